@@ -1,0 +1,342 @@
+"""The chain protocol: one geometry family, two chains (an open dyad and a closed 4-bar).
+
+Every chain's constraint manifold is the paper's ``D = g d'(theta^, phi^) h = G+(g) H-(h) d'``
+(eqs. 7, 11, 18): a constant matrix ``M = G+(g) H-(h)`` for a design times the displacement
+along the dyad ``d' = z(theta^) x(link) z(phi^)``.  A :class:`Family` (planar, spherical,
+spatial) supplies the pieces that differ:
+
+- the algebra and the two frames ``g(p_fixed)``, ``h(p_moving)`` with their Jacobians;
+- ``d'`` with its joint derivatives to second order and its link derivatives;
+- the link constraint of a second dyad: ``e = g2* D h2*`` is of the form ``z x(link) z``
+  exactly when ``e^T P_i e = c_i(link)`` for ``i < m``.
+
+From these, :class:`OpenChain` (RR, CC) and :class:`ClosedChain` (4R, 4C) are generic.  A
+closed chain eliminates ``phi^`` by its loop closure ``F_i = d'^T K_i d' - c_i = 0`` with
+``K_i = M1^T N2^T P_i N2 M1``; the real part is ``A cos(phi) + B sin(phi) + C = 0`` and the
+dual part (spatial) is affine in the slide ``c1``.  Its derivatives follow from the implicit
+function theorem, so no chain writes a derivative of its own beyond ``d'`` and the frames.
+
+Joint vectors: ``theta^`` and ``phi^`` each have ``m`` components (``m = 1``: an angle;
+``m = 2``: an angle and a slide).  An open chain's joints are ``x = (theta^, phi^)``, a closed
+chain's are ``theta^``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.algebra import Algebra
+
+Array = NDArray[np.float64]
+
+
+class Family(Protocol):
+    """What a geometry (planar, spherical, spatial) provides to its chains."""
+
+    name: str
+    algebra: Algebra
+    m: int  # components of one joint variable: 1 (R) or 2 (C: angle and slide)
+    n_frame: int  # parameters of one frame (fixed or moving)
+    n_link: int  # parameters of the link between the two joints
+    link_P: Array  # shape (m, k, k): the link constraint's quadratic forms
+    length_params: Array  # shape (n_dyad,): True where a dyad parameter is a length
+
+    def frame_fixed(self, p: Array) -> tuple[Array, Array]:
+        """``g`` of shape (k,) and ``dg/dp`` of shape (n_frame, k)."""
+        ...
+
+    def frame_moving(self, p: Array) -> tuple[Array, Array]:
+        """``h`` of shape (k,) and ``dh/dp`` of shape (n_frame, k)."""
+        ...
+
+    def dprime(self, x: Array, link: Array, order: int) -> tuple[Array, ...]:
+        """``d'`` at joints ``x`` of shape (..., 2m).
+
+        Returns ``d`` (..., k), and for ``order >= 1`` also ``d_x`` (..., 2m, k) and
+        ``d_link`` (..., n_link, k), and for ``order >= 2`` also ``d_xx`` (..., 2m, 2m, k).
+        """
+        ...
+
+    def link_value(self, link: Array) -> tuple[Array, Array]:
+        """``c`` of shape (m,) and ``dc/dlink`` of shape (m, n_link)."""
+        ...
+
+
+def frame_matrices(family: Family, p_dyad: Array) -> tuple[Array, Array]:
+    """``M = G+(g) H-(h)`` of one dyad and its derivative.
+
+    Parameters
+    ----------
+    p_dyad : ndarray, shape (2 n_frame + n_link,)
+        ``(fixed frame, moving frame, link)``.
+
+    Returns
+    -------
+    M : ndarray, shape (k, k)
+    dM : ndarray, shape (2 n_frame + n_link, k, k)
+        Zero for the link parameters, which enter through ``d'`` only.
+    """
+    alg, nf = family.algebra, family.n_frame
+    g, dg = family.frame_fixed(p_dyad[:nf])
+    h, dh = family.frame_moving(p_dyad[nf : 2 * nf])
+    Gp, Hm = alg.gplus(g), alg.hminus(h)
+    dM = np.zeros((p_dyad.size, alg.dim, alg.dim))
+    dM[:nf] = alg.gplus(dg) @ Hm
+    dM[nf : 2 * nf] = Gp @ alg.hminus(dh)
+    return Gp @ Hm, dM
+
+
+@dataclass
+class Manifold:
+    """A chain's constraint manifold for one design: ``D(joints)`` and its derivatives.
+
+    Built by :meth:`OpenChain.manifold` or :meth:`ClosedChain.manifold`; the inner problem
+    only calls :meth:`evaluate` and :meth:`param_jacobian`.
+    """
+
+    chain: Chain
+    params: Array
+    branch: int
+    cache: dict[str, Any] = field(default_factory=dict)
+
+    def evaluate(self, joints: Array, order: int = 0) -> tuple[Array, ...]:
+        """``D`` at ``joints`` of shape (N, n_joints).
+
+        Returns ``(D, valid)`` for ``order = 0``, ``(D, valid, D_j)`` for 1 and
+        ``(D, valid, D_j, D_jj)`` for 2, with shapes (N, k), (N,), (N, nj, k), (N, nj, nj, k).
+        ``valid`` is False where a closed chain cannot be assembled.
+        """
+        return self.chain._evaluate(self, joints, order)
+
+    def param_jacobian(self, joints: Array) -> Array:
+        """``dD/dparams`` at fixed joints, shape (N, n_params, k) (the envelope theorem's)."""
+        return self.chain._param_jacobian(self, joints)
+
+
+class Chain:
+    """Common shape of the two chain kinds; see :class:`OpenChain` and :class:`ClosedChain`."""
+
+    name: str
+    family: Family
+    closed: bool
+    n_joints: int
+    n_params: int
+
+    def __init__(self, name: str, family: Family) -> None:
+        self.name = name
+        self.family = family
+        self.n_dyad = 2 * family.n_frame + family.n_link
+
+    @property
+    def slides(self) -> Array:
+        """Boolean mask over the joints: True for translations (``D`` is affine in them)."""
+        per = np.array([False, True][: self.family.m])
+        return np.tile(per, self.n_joints // self.family.m)
+
+    @property
+    def angles(self) -> Array:
+        return ~self.slides
+
+    def manifold(self, params: Array, branch: int = 1) -> Manifold:
+        return Manifold(self, np.asarray(params, dtype=float), branch)
+
+    def _evaluate(self, man: Manifold, joints: Array, order: int) -> tuple[Array, ...]:
+        raise NotImplementedError
+
+    def _param_jacobian(self, man: Manifold, joints: Array) -> Array:
+        raise NotImplementedError
+
+
+class OpenChain(Chain):
+    """An RR or CC dyad: ``D = M d'(theta^, phi^)``, ``2m`` joints, one dyad of parameters."""
+
+    closed = False
+
+    def __init__(self, name: str, family: Family) -> None:
+        super().__init__(name, family)
+        self.n_joints = 2 * family.m
+        self.n_params = self.n_dyad
+
+    def _mats(self, man: Manifold) -> tuple[Array, Array]:
+        if "M" not in man.cache:
+            man.cache["M"], man.cache["dM"] = frame_matrices(self.family, man.params)
+        return man.cache["M"], man.cache["dM"]
+
+    def _evaluate(self, man: Manifold, joints: Array, order: int) -> tuple[Array, ...]:
+        M, _ = self._mats(man)
+        link = man.params[-self.family.n_link :]
+        parts = self.family.dprime(joints, link, order)
+        D = parts[0] @ M.T
+        valid = np.ones(D.shape[0], dtype=bool)
+        if order == 0:
+            return D, valid
+        if order == 1:
+            return D, valid, parts[1] @ M.T
+        return D, valid, parts[1] @ M.T, parts[3] @ M.T
+
+    def _param_jacobian(self, man: Manifold, joints: Array) -> Array:
+        M, dM = self._mats(man)
+        fam = self.family
+        d, _, d_link = fam.dprime(joints, man.params[-fam.n_link :], 1)[:3]
+        J = np.einsum("pij,nj->npi", dM, d)
+        J[:, -fam.n_link :] = d_link @ M.T
+        return J
+
+
+class ClosedChain(Chain):
+    """A 4R or 4C closed chain: two dyads on one moving body, ``phi^`` from the loop closure.
+
+    Parameters are ``(dyad 1, dyad 2)``; dyad 1 is the driving dyad whose ``theta^`` is the
+    joint variable.  ``branch`` (+1 or -1) is the sign in ``phi = atan2(B, A) +/- acos(-C/rho)``.
+    """
+
+    closed = True
+
+    def __init__(self, name: str, family: Family) -> None:
+        super().__init__(name, family)
+        self.n_joints = family.m
+        self.n_params = 2 * self.n_dyad
+
+    def _mats(self, man: Manifold) -> dict[str, Any]:
+        c = man.cache
+        if "M1" in c:
+            return c
+        fam, alg, nd = self.family, self.family.algebra, self.n_dyad
+        p1, p2 = man.params[:nd], man.params[nd:]
+        c["M1"], c["dM1"] = frame_matrices(fam, p1)
+        nf = fam.n_frame
+        g2, dg2 = fam.frame_fixed(p2[:nf])
+        h2, dh2 = fam.frame_moving(p2[nf : 2 * nf])
+        # N2 maps D to e = g2* D h2*, which must be of the form z x(link2) z.
+        G2, H2 = alg.gplus(alg.conj(g2)), alg.hminus(alg.conj(h2))
+        c["N2"] = G2 @ H2
+        dN2 = np.zeros((nd, alg.dim, alg.dim))
+        dN2[:nf] = alg.gplus(alg.conj(dg2)) @ H2
+        dN2[nf : 2 * nf] = G2 @ alg.hminus(alg.conj(dh2))
+        c["dN2"] = dN2
+        c["Q"] = np.einsum("ji,ejk,kl->eil", c["N2"], fam.link_P, c["N2"])  # N2^T P N2
+        c["K"] = np.einsum("ji,ejk,kl->eil", c["M1"], c["Q"], c["M1"])  # M1^T Q M1
+        c["c"], c["dc"] = fam.link_value(p2[-fam.n_link :])
+        return c
+
+    def _closure_residual(self, man: Manifold, x: Array) -> Array:
+        """``F_i(x) = d'^T K_i d' - c_i`` at open-chain joints x of shape (..., 2m)."""
+        c = self._mats(man)
+        d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
+        return np.einsum("...i,eij,...j->...e", d, c["K"], d) - c["c"]
+
+    def open_joints(self, man: Manifold, theta: Array) -> tuple[Array, Array]:
+        """Solve the loop closure: ``x = (theta^, phi^)`` of shape (N, 2m) and ``valid`` (N,)."""
+        m = self.family.m
+        N = theta.shape[0]
+        x = np.zeros((N, 2 * m))
+        x[:, :m] = theta
+        # The real closure is A cos(phi) + B sin(phi) + C: three values of phi fix A, B, C.
+        vals = []
+        for phi in (0.0, np.pi / 2, np.pi):
+            xs = x.copy()
+            xs[:, m] = phi
+            vals.append(self._closure_residual(man, xs)[:, 0])
+        f0, f90, f180 = vals
+        C = (f0 + f180) / 2
+        A = (f0 - f180) / 2
+        B = f90 - C
+        rho = np.hypot(A, B)
+        ratio = -C / np.where(rho > 1e-300, rho, 1e-300)
+        valid = (np.abs(ratio) <= 1.0) & (rho > 1e-14)
+        x[:, m] = np.arctan2(B, A) + man.branch * np.arccos(np.clip(ratio, -1.0, 1.0))
+        if m == 2:
+            # The dual closure is affine in the slide c1: one exact linear solve.
+            fam = self.family
+            link1 = man.params[self.n_dyad - fam.n_link : self.n_dyad]
+            d, d_x = fam.dprime(x, link1, 1)[:2]
+            K = self._mats(man)["K"][1]
+            F1 = np.einsum("ni,ij,nj->n", d, K, d) - self._mats(man)["c"][1]
+            slope = 2 * np.einsum("ni,ij,nj->n", d, K, d_x[:, 3])
+            x[:, 3] = -F1 / np.where(np.abs(slope) > 1e-300, slope, 1e-300)
+        return x, valid
+
+    def _closure_partials(self, man: Manifold, x: Array, order: int) -> dict[str, Array]:
+        """Open-chain ``d'`` and the closure's partials at the solved joints ``x``."""
+        fam = self.family
+        nd = self.n_dyad
+        link1 = man.params[nd - fam.n_link : nd]
+        parts = fam.dprime(x, link1, max(order, 1))
+        d, d_x, d_link = parts[:3]
+        K = self._mats(man)["K"]
+        Kd = np.einsum("eij,nj->nei", K, d)  # (N, m, k)
+        out = {"d": d, "d_x": d_x, "d_link": d_link, "Kd": Kd}
+        out["F_x"] = 2 * np.einsum("nei,nai->nea", Kd, d_x)  # (N, m, 2m)
+        if order >= 2:
+            d_xx = parts[3]
+            out["d_xx"] = d_xx
+            out["F_xx"] = 2 * (
+                np.einsum("nai,eij,nbj->neab", d_x, K, d_x)
+                + np.einsum("nei,nabi->neab", Kd, d_xx)
+            )
+        return out
+
+    def _evaluate(self, man: Manifold, joints: Array, order: int) -> tuple[Array, ...]:
+        m = self.family.m
+        M1 = self._mats(man)["M1"]
+        x, valid = self.open_joints(man, joints)
+        if order == 0:
+            d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
+            return d @ M1.T, valid
+        P = self._closure_partials(man, x, order)
+        F_theta, F_phi = P["F_x"][..., :m], P["F_x"][..., m:]
+        F_phi = _regularised(F_phi)
+        phi_theta = -np.linalg.solve(F_phi, F_theta)  # (N, m, m)
+        X = np.concatenate([np.broadcast_to(np.eye(m), phi_theta.shape), phi_theta], axis=1)
+        D = P["d"] @ M1.T
+        D_j = np.einsum("nja,nji->nai", X, P["d_x"]) @ M1.T
+        if order == 1:
+            return D, valid, D_j
+        T = np.einsum("nejk,nja,nkb->neab", P["F_xx"], X, X)
+        phi_tt = -np.linalg.solve(F_phi, T.reshape(T.shape[0], m, m * m)).reshape(T.shape)
+        d_tt = np.einsum("njki,nja,nkb->nabi", P["d_xx"], X, X) + np.einsum(
+            "nci,ncab->nabi", P["d_x"][:, m:], phi_tt
+        )
+        return D, valid, D_j, d_tt @ M1.T
+
+    def _param_jacobian(self, man: Manifold, joints: Array) -> Array:
+        fam, m, nd = self.family, self.family.m, self.n_dyad
+        c = self._mats(man)
+        x, _ = self.open_joints(man, joints)
+        P = self._closure_partials(man, x, 1)
+        M1, N2 = c["M1"], c["N2"]
+        d = P["d"]
+        D = d @ M1.T
+        N = d.shape[0]
+        # dD/dp at fixed open-chain joints: dyad 1 only.
+        D_p = np.zeros((N, self.n_params, fam.algebra.dim))
+        D_p[:, :nd] = np.einsum("pij,nj->npi", c["dM1"], d)
+        D_p[:, nd - fam.n_link : nd] = P["d_link"] @ M1.T
+        # dF/dp at fixed open-chain joints; Q is symmetric, so d(D^T Q D) = 2 D^T Q dD.
+        QD = np.einsum("eij,nj->nei", c["Q"], D)
+        F_p = np.zeros((N, m, self.n_params))
+        F_p[..., :nd] = 2 * np.einsum("nei,npi->nep", QD, D_p[:, :nd])
+        e = D @ N2.T
+        Pe = np.einsum("eij,nj->nei", fam.link_P, e)
+        de = np.einsum("pij,nj->npi", c["dN2"], D)
+        F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
+        F_p[..., -fam.n_link :] = -c["dc"]
+        F_phi = _regularised(P["F_x"][..., m:])
+        phi_p = -np.linalg.solve(F_phi, F_p)  # (N, m, n_params)
+        D_phi = P["d_x"][:, m:] @ M1.T  # (N, m, k)
+        return D_p + np.einsum("ncp,nci->npi", phi_p, D_phi)
+
+
+def _regularised(F_phi: Array) -> Array:
+    """Keep the closure Jacobian invertible at dead points, where ``dF/dphi`` vanishes."""
+    m = F_phi.shape[-1]
+    det = np.linalg.det(F_phi)
+    tiny = np.abs(det) < 1e-300
+    if np.any(tiny):
+        F_phi = F_phi.copy()
+        F_phi[tiny] += 1e-150 * np.eye(m)
+    return F_phi

@@ -1,0 +1,182 @@
+"""Planar RR dyads and 4R linkages in the image space of planar quaternions (eqs. 12-18).
+
+A dyad's parameters are the paper's ``(ux, uy, vx, vy, a)`` of eq. (14),
+``D = x(ux) y(uy) z(theta) x(a) z(phi) x(vx) y(vy)``, so that ``g = (ux/2, uy/2, 0, 1)`` and
+``h = (vx/2, vy/2, 0, 1)`` (CONVENTIONS.md, item 2).  The fixed pivot is ``u`` in the world,
+the moving pivot is ``-v`` in the moving frame, and the crank length is ``|a|``.
+
+A 4R is two such dyads on one moving body, ``(u, v, a)`` the crank dyad and
+``(u2, v2, b)`` the follower dyad: fixed pivots ``O = u`` and ``C = u2``, moving pivots
+``A = -v`` and ``B = -v2`` in the moving frame.  Its joint variable is the crank angle
+``theta`` measured from the world x axis.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field
+
+from solver.algebra import PLANAR, planar_quaternion_from_pose
+from solver.chains.base import ClosedChain, OpenChain
+from solver.chains.zxz import rotary_dprime
+
+Array = NDArray[np.float64]
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+class PlanarLocation(BaseModel):
+    """A planar location: the moving frame's origin ``(x, y)`` and its angle in degrees."""
+
+    model_config = ConfigDict(extra="forbid")
+    x: Finite
+    y: Finite
+    theta_deg: Finite
+
+
+class PlanarRRDesign(BaseModel):
+    """Eq. (14): fixed pivot ``u`` (world), ``v`` = minus the moving pivot (moving frame),
+    crank length ``a``."""
+
+    model_config = ConfigDict(extra="ignore")
+    u: Vec2
+    v: Vec2
+    a: Finite
+
+
+class Planar4RDesign(BaseModel):
+    """Fixed pivots ``O``, ``C`` (world), moving pivots ``A``, ``B`` (moving frame), crank
+    ``a = |OA|``, follower ``b = |CB|``, and the assembly ``branch`` (+1 or -1)."""
+
+    model_config = ConfigDict(extra="ignore")
+    O: Vec2
+    A: Vec2
+    C: Vec2
+    B: Vec2
+    a: Finite
+    b: Finite
+    branch: Literal[1, -1] = 1
+
+
+class PlanarFamily:
+    """Planar geometry: the numerics of the chain protocol and the readable designs."""
+
+    name = "planar"
+    algebra = PLANAR
+    m = 1
+    n_frame = 2
+    n_link = 1
+    link_P = np.diag([1.0, 1.0, 0.0, 0.0])[None]  # e1^2 + e2^2 = (a/2)^2
+    length_params = np.ones(5, dtype=bool)
+    location_model = PlanarLocation
+    location_formats = {"pose": {"x": "length", "y": "length", "theta_deg": "degrees"}}
+    joint_names = ("theta_deg", "phi_deg")
+
+    # -- numerics ---------------------------------------------------------------------------
+    def frame_fixed(self, p: Array) -> tuple[Array, Array]:
+        return np.array([p[0] / 2, p[1] / 2, 0.0, 1.0]), np.array(
+            [[0.5, 0.0, 0.0, 0.0], [0.0, 0.5, 0.0, 0.0]]
+        )
+
+    frame_moving = frame_fixed
+
+    def dprime(self, x: Array, link: Array, order: int) -> tuple[Array, ...]:
+        return rotary_dprime(x, (link[0] / 2, 1.0, 0.5, 0.0), order)
+
+    def link_value(self, link: Array) -> tuple[Array, Array]:
+        return np.array([link[0] ** 2 / 4]), np.array([[link[0] / 2]])
+
+    # -- task -------------------------------------------------------------------------------
+    def image_points(self, locations: list[PlanarLocation], length: float) -> Array:
+        """Planar quaternions of the locations, shape (N, 4), translations divided by length."""
+        x = np.array([[loc.x, loc.y, np.radians(loc.theta_deg)] for loc in locations])
+        return planar_quaternion_from_pose(x[:, 0] / length, x[:, 1] / length, x[:, 2])
+
+    def auto_length(self, q: Array) -> float:
+        """RMS distance of the locations' origins from their centroid (``"auto"`` length)."""
+        origin, _ = self.poses(q)
+        return max(float(np.sqrt(((origin - origin.mean(0)) ** 2).sum(1).mean())), 1e-12)
+
+    def poses(self, q: Array) -> tuple[Array, Array]:
+        """Origins (N, 2) and rotation matrices (N, 2, 2) of planar quaternions."""
+        s, c = q[:, 2], q[:, 3]
+        R = np.stack([np.stack([c * c - s * s, -2 * s * c], -1),
+                      np.stack([2 * s * c, c * c - s * s], -1)], -2)
+        # [q1, q2] = 1/2 R(-t/2) origin, so origin = 2 R(t/2) [q1, q2].
+        origin = 2 * np.stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]], -1)
+        return origin, R
+
+    def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
+        """A start from a random circle point: a moving-frame point near the task is picked,
+        and the circle fitted to its N world positions gives the fixed pivot and crank."""
+        origin, R = self.poses(q)
+        center = origin.mean(0)
+        spread = max(float(np.sqrt(((origin - center) ** 2).sum(1).mean())), 1e-3)
+        # A moving-frame point whose world positions straddle the task's centre.
+        pivot_m = rng.normal(0.0, 1.5 * spread, 2) + np.einsum("nji,nj->i", R, center - origin) / len(q)
+        pts = origin + np.einsum("nij,j->ni", R, pivot_m)
+        A = np.column_stack([2 * pts, np.ones(len(pts))])
+        sol, *_ = np.linalg.lstsq(A, (pts**2).sum(1), rcond=None)
+        c0 = sol[:2]
+        r = np.sqrt(max(sol[2] + c0 @ c0, (0.1 * spread) ** 2))
+        if not np.all(np.isfinite(c0)) or np.linalg.norm(c0 - center) > 20 * spread:
+            c0 = center + rng.normal(0.0, spread, 2)
+            r = spread * rng.uniform(0.3, 1.5)
+        return np.array([c0[0], c0[1], -pivot_m[0], -pivot_m[1], r])
+
+    # -- designs ----------------------------------------------------------------------------
+    def design_model(self, closed: bool) -> type[BaseModel]:
+        return Planar4RDesign if closed else PlanarRRDesign
+
+    def params_from_design(self, design: Any, closed: bool, length: float) -> tuple[Array, int]:
+        if not closed:
+            p = np.array([*design.u, *design.v, design.a])
+            return p / length, 1
+        p = np.array([*design.O, *(-np.array(design.A)), design.a,
+                      *design.C, *(-np.array(design.B)), design.b])
+        return p / length, int(design.branch)
+
+    def design(self, params: Array, closed: bool, branch: int, length: float) -> dict[str, Any]:
+        p = np.asarray(params) * length
+        if not closed:
+            return {
+                "u": p[0:2].tolist(), "v": p[2:4].tolist(), "a": float(p[4]),
+                "fixed_pivot": p[0:2].tolist(), "moving_pivot": (-p[2:4]).tolist(),
+                "crank_length": float(abs(p[4])),
+            }
+        O, A, a, C, B, b = p[0:2], -p[2:4], p[4], p[5:7], -p[7:9], p[9]
+        ground, coupler = float(np.linalg.norm(C - O)), float(np.linalg.norm(A - B))
+        return {
+            "O": O.tolist(), "A": A.tolist(), "C": C.tolist(), "B": B.tolist(),
+            "a": float(a), "b": float(b), "branch": int(branch),
+            "links": {"ground": ground, "crank": float(abs(a)), "coupler": coupler,
+                      "follower": float(abs(b))},
+            "grashof": grashof_class(ground, abs(a), coupler, abs(b)),
+        }
+
+
+def grashof_class(ground: float, crank: float, coupler: float, follower: float) -> str:
+    """Grashof class of a four-bar from its link lengths (or spherical link angles).
+
+    ``s + l < p + q`` is Grashof, and the shortest link names the class; ``s + l > p + q`` is
+    a non-Grashof triple rocker; equality is a change-point linkage.
+    """
+    lengths = {"ground": ground, "crank": crank, "coupler": coupler, "follower": follower}
+    ordered = sorted(lengths.values())
+    excess = ordered[0] + ordered[3] - ordered[1] - ordered[2]
+    if abs(excess) <= 1e-9 * max(ordered[3], 1e-300):
+        return "change-point"
+    if excess > 0:
+        return "triple-rocker"
+    shortest = min(lengths, key=lengths.__getitem__)
+    return {"ground": "double-crank", "crank": "crank-rocker",
+            "follower": "rocker-crank", "coupler": "double-rocker"}[shortest]
+
+
+PLANAR_FAMILY = PlanarFamily()
+PLANAR_RR = OpenChain("planar_rr", PLANAR_FAMILY)
+PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY)

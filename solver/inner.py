@@ -1,0 +1,273 @@
+"""The inner problem: for each desired image point, the nearest point of the manifold.
+
+``d_min^2(r, q) = min over joints and over the sign of q of |D(joints; r) -/+ q|^2`` (the
+paper's eq. 19; q and -q are one displacement).  Two modes:
+
+- ``"grid"``: the paper's direct search of a fine joint grid, exploiting the separation of
+  variables: the grid of ``d'`` times the constant ``(G+ H-)^T`` is one matrix product.
+- ``"refined"`` (default): a coarse grid picks each point's basin, then damped Newton steps
+  on the joints reach the stationary point to full precision.
+
+Slides (the translations of C joints) enter ``D`` affinely, so on the grid they are solved
+exactly by linear least squares instead of being discretised.  A closed chain is searched on
+one assembly circuit: the connected arc of the crank circle, on the design's branch, whose
+nearest points give the smallest sum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.chains.base import Chain, Manifold
+
+Array = NDArray[np.float64]
+
+GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 3600}}
+"""Joint grid points per angle: by mode, then by closed chain (one angle) or not (two)."""
+
+CANDIDATES = 4
+"""Grid basins refined per point in the refined mode."""
+
+SCREEN_STEPS = 3
+"""Newton steps that every candidate gets before the best one per point is refined on."""
+
+NEWTON_MAX_STEPS = 25
+NEWTON_TOL = 1e-13
+
+
+@dataclass
+class Nearest:
+    """Nearest manifold points, one per desired location.
+
+    Attributes
+    ----------
+    joints : ndarray, shape (N, n_joints)
+    sign : ndarray, shape (N,)
+        +1 or -1: the nearest of ``q`` and ``-q``.
+    D : ndarray, shape (N, k)
+    sqdist : ndarray, shape (N,)
+        ``|D - sign q|^2``; ``inf`` where a closed chain cannot be assembled at all.
+    """
+
+    joints: Array
+    sign: Array
+    D: Array
+    sqdist: Array
+
+    @property
+    def objective(self) -> float:
+        return float(self.sqdist.sum())
+
+
+@lru_cache(maxsize=32)
+def joint_grid(chain: Chain, n: int) -> Array:
+    """The grid of joints, shape (G, n_joints): ``n`` angles per angle joint, slides zero."""
+    angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    n_angles = int(chain.angles.sum())
+    mesh = np.meshgrid(*([angles] * n_angles), indexing="ij")
+    grid = np.zeros((n**n_angles, chain.n_joints))
+    grid[:, chain.angles] = np.column_stack([g.ravel() for g in mesh])
+    grid.setflags(write=False)
+    return grid
+
+
+def _grid_distances(man: Manifold, grid: Array, q: Array) -> tuple[Array, Array, Array | None]:
+    """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides)."""
+    chain = man.chain
+    D0, valid = man.evaluate(grid)
+    qq = (q**2).sum(1)
+    Dq = D0 @ q.T  # (G, N)
+    base = (D0**2).sum(1)[:, None] + qq[None, :]
+    slides = np.flatnonzero(chain.slides)
+    if slides.size == 0:
+        sign = np.where(Dq >= 0, 1.0, -1.0)
+        sq = base - 2 * np.abs(Dq)
+        slide_values = None
+    else:
+        B = np.stack([man.evaluate(grid + np.eye(chain.n_joints)[s])[0] - D0 for s in slides], 1)
+        gram_inv = np.linalg.inv(B @ B.transpose(0, 2, 1) + 1e-300 * np.eye(slides.size))
+        Bq = B @ q.T  # (G, ns, N)
+        Bd = np.einsum("gsk,gk->gs", B, D0)[..., None]
+        best = None
+        for sgn in (1.0, -1.0):
+            b = sgn * Bq - Bd
+            sol = np.einsum("gst,gtn->gsn", gram_inv, b)
+            sq_s = base - 2 * sgn * Dq - np.einsum("gsn,gsn->gn", b, sol)
+            if best is None:
+                best = (sq_s, np.full_like(sq_s, sgn), sol)
+            else:
+                take = sq_s < best[0]
+                best = (np.where(take, sq_s, best[0]), np.where(take, sgn, best[1]),
+                        np.where(take[:, None, :], sol, best[2]))
+        sq, sign, sol = best
+        slide_values = sol.transpose(0, 2, 1)  # (G, N, ns)
+    sq = np.where(valid[:, None], np.maximum(sq, 0.0), np.inf)
+    return sq, sign, slide_values
+
+
+def _circular_components(valid: Array) -> Array:
+    """Labels (G,) of the connected runs of True on a circular grid; -1 where False."""
+    labels = np.full(valid.size, -1)
+    if not valid.any():
+        return labels
+    if valid.all():
+        return np.zeros(valid.size, dtype=int)
+    start = int(np.flatnonzero(~valid)[0])  # rotate so that the circle starts in a gap
+    order = np.roll(np.arange(valid.size), -start)
+    v = valid[order]
+    run = np.cumsum(v & ~np.roll(v, 1)) - 1
+    labels[order[v]] = run[v]
+    return labels
+
+
+def nearest_points(
+    man: Manifold, q: Array, mode: str = "refined", resolution: int | None = None,
+    warm: Nearest | None = None,
+) -> Nearest:
+    """Solve the inner problem for all desired image points at once.
+
+    Parameters
+    ----------
+    man : Manifold
+        The chain's manifold for one design.
+    q : ndarray, shape (N, k)
+        Desired image points.
+    mode : {"refined", "grid"}
+    resolution : int, optional
+        Grid points per angle; defaults to :data:`GRID_DEFAULT`.
+    warm : Nearest, optional
+        The nearest points of a nearby design (the previous outer iterate): refined as one
+        more candidate per point, which keeps each point's basin as the design moves.
+
+    Returns
+    -------
+    Nearest
+    """
+    chain = man.chain
+    n = resolution or GRID_DEFAULT[mode][chain.closed]
+    grid = joint_grid(chain, n)
+    sq, sign, slide_values = _grid_distances(man, grid, q)
+    if chain.closed:
+        labels = _circular_components(np.isfinite(sq[:, 0]))
+        if labels.max() > 0:
+            # One circuit: the arc whose nearest points sum smallest.
+            sums = [np.where((labels == c)[:, None], sq, np.inf).min(0).sum() for c in range(labels.max() + 1)]
+            sq = np.where((labels == int(np.argmin(sums)))[:, None], sq, np.inf)
+    N = q.shape[0]
+    if mode == "grid":
+        cells = np.argmin(sq, axis=0)[None, :]  # (1, N)
+    else:
+        cells = _basin_cells(sq, n, int(chain.angles.sum()), CANDIDATES)  # (K, N)
+    idx = np.broadcast_to(np.arange(N), cells.shape)
+    joints = grid[cells].copy()  # (K, N, nj)
+    if slide_values is not None:
+        joints[..., chain.slides] = slide_values[cells, idx]
+    s = sign[cells, idx]
+    if mode == "grid" or not np.all(np.isfinite(sq[cells[0], idx[0]])):
+        D, _ = man.evaluate(joints[0])
+        return Nearest(joints[0], s[0], D, np.where(np.isfinite(sq[cells[0], idx[0]]),
+                                                    ((D - s[0][:, None] * q) ** 2).sum(1), np.inf))
+    if warm is not None and warm.joints.shape == joints.shape[1:]:
+        joints = np.concatenate([joints, warm.joints[None]], 0)
+        s = np.concatenate([s, warm.sign[None]], 0)
+    K = joints.shape[0]
+    step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
+    # A few Newton steps rank the candidates; only each point's best is taken to convergence.
+    res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), step, SCREEN_STEPS)
+    best = np.argmin(res.sqdist.reshape(K, N), axis=0) * N + np.arange(N)
+    return refine(man, q, res.joints[best], res.sign[best], step)
+
+
+def _basin_cells(sq: Array, n: int, n_angles: int, k: int) -> Array:
+    """Up to ``k`` grid cells per point, (k, N): the best local minima of the periodic grid.
+
+    Basins of the distance can be narrower than a grid cell along one direction (the
+    translation part of the metric scales with the task), so the single best cell is not
+    always in the nearest point's basin; every basin's best cell is a local minimum.
+    """
+    shaped = sq.reshape((n,) * n_angles + (sq.shape[1],))
+    is_min = np.ones(shaped.shape, dtype=bool)
+    for axis in range(n_angles):
+        for shift in (1, -1):
+            is_min &= shaped <= np.roll(shaped, shift, axis=axis)
+    ranked = np.where(is_min.reshape(sq.shape), sq, np.inf)
+    k = min(k, sq.shape[0])
+    cells = np.argpartition(ranked, k - 1, axis=0)[:k]
+    # Fill cells that are not minima (fewer than k basins) with the overall best cell.
+    filler = np.argmin(sq, axis=0)
+    return np.where(np.isfinite(ranked[cells, np.arange(sq.shape[1])]), cells, filler)
+
+
+def refine(
+    man: Manifold, q: Array, joints: Array, sign: Array, max_angle_step: float = 1.0,
+    max_steps: int = NEWTON_MAX_STEPS,
+) -> Nearest:
+    """Damped Newton on the joints of every point at once, from ``joints`` (N, n_joints).
+
+    The step solves ``(H + mu I) dx = -grad`` with ``H = 2 (J J^T + sum_k r_k D_k'')``,
+    ``mu`` lifting ``H`` to positive definite.  A trial point is evaluated with its
+    derivatives, so an accepted step costs one evaluation; a step that does not decrease the
+    distance (or leaves a closed chain's assembly region) is halved.
+    """
+    target = sign[:, None] * q
+    angles = man.chain.angles
+    nj = joints.shape[1]
+    eye = np.eye(nj)
+
+    def at(x: Array) -> tuple[Array, ...]:
+        D, valid, J, Hd = man.evaluate(x, 2)
+        r = D - target
+        return D, valid, J, Hd, r, (r**2).sum(1)
+
+    x = joints.copy()
+    D, _, J, Hd, r, f = at(x)
+    for _ in range(max_steps):
+        g = 2 * np.einsum("njk,nk->nj", J, r)
+        H = 2 * (np.einsum("njk,nik->nji", J, J) + np.einsum("njik,nk->nji", Hd, r))
+        lo = _min_eigenvalue(H)
+        scale = np.abs(H).max(axis=(1, 2)) + 1e-300
+        mu = np.where(lo < 1e-10 * scale, 1e-8 * scale - lo, 0.0)
+        new = -np.linalg.solve(H + mu[:, None, None] * eye, g[..., None])[..., 0]
+        big = np.abs(new[:, angles]).max(1)
+        new *= np.minimum(1.0, max_angle_step / np.maximum(big, 1e-300))[:, None]
+        tol = NEWTON_TOL * (1 + np.abs(x).max(1))
+        pending = np.abs(new).max(1) > tol
+        if not pending.any():
+            break
+        step = np.where(pending[:, None], new, 0.0)
+        moved = False
+        for _ in range(40):
+            trial = x + step
+            Dt, vt, Jt, Hdt, rt, ft = at(trial)
+            ok = pending & vt & (ft <= f * (1 + 1e-14) + 1e-300)
+            if ok.any():
+                moved = True
+                keep = [ok.reshape((-1,) + (1,) * (a.ndim - 1)) for a in (D, J, Hd)]
+                x = np.where(ok[:, None], trial, x)
+                D, J, Hd, r = (np.where(k, b, a) for k, a, b in
+                               zip(keep + [ok[:, None]], (D, J, Hd, r), (Dt, Jt, Hdt, rt)))
+                f = np.where(ok, ft, f)
+            # Rejected rows halve their step; a row whose step falls below tol has converged.
+            pending &= ~ok
+            step = np.where(pending[:, None], step / 2, 0.0)
+            pending &= np.abs(step).max(1) > tol
+            if not pending.any():
+                break
+        if not moved:
+            break
+    return Nearest(x, sign, D, f)
+
+
+def _min_eigenvalue(H: Array) -> Array:
+    """Smallest eigenvalue of symmetric (N, n, n) matrices; closed form for n <= 2."""
+    n = H.shape[-1]
+    if n == 1:
+        return H[:, 0, 0]
+    if n == 2:
+        a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
+        return (a + c) / 2 - np.hypot((a - c) / 2, b)
+    return np.linalg.eigvalsh(H)[:, 0]

@@ -1,0 +1,279 @@
+"""Multi-start synthesis: seeded starts, the nested optimisation of each, distinct solutions.
+
+A run is split into independent starts so that workers can farm them: start ``i`` draws its
+design from ``numpy.random.default_rng([seed, i])`` alone, and :func:`summarize` sorts the
+starts by index, so a run gives the same result in one process or spread over many.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.chains import CHAINS, Chain, ClosedChain
+from solver.errors import InfeasibleDesign
+from solver.inner import Nearest, nearest_points
+from solver.outer import bfgs, finite_difference_gradient
+
+Array = NDArray[np.float64]
+
+REACH_TOLERANCE = 0.01
+"""A start 'reaches the best' when its objective is within 1% of the best one."""
+
+SAME_POINT_TOLERANCE = 1e-5
+"""Two solutions are one when their nearest image points agree to this (relative) distance."""
+
+MAX_SOLUTIONS = 20
+"""Distinct local optima reported, best first."""
+
+SAMPLE_TRIES = 20
+"""Random designs drawn for one start before giving up on an assemblable one."""
+
+
+@dataclass
+class Task:
+    """A validated request turned into numbers, shared by every start of a run.
+
+    Attributes
+    ----------
+    chain : Chain
+    q : ndarray, shape (N, k)
+        Desired image points, translations divided by ``length``.
+    length : float
+        The characteristic length used.
+    mode : str
+        ``"refined"`` or ``"grid"``.
+    resolution : int or None
+        Grid points per angle (None: the mode's default).
+    guesses : list of (params, branch)
+        The user's initial designs, in scaled units.
+    """
+
+    request: Any
+    chain: Chain
+    q: Array
+    length: float
+    mode: str
+    resolution: int | None
+    guesses: list[tuple[Array, int]]
+    seed: int
+    random_starts: int
+    max_iterations: int
+
+    @property
+    def total_starts(self) -> int:
+        return len(self.guesses) + self.random_starts
+
+
+def image_points(chain: Chain, locations: list[Any], length_option: float | str) -> tuple[Array, float]:
+    """Image points of validated locations, and the characteristic length that was used."""
+    fam = chain.family
+    if length_option == "auto":
+        length = fam.auto_length(fam.image_points(locations, 1.0))
+    else:
+        length = float(length_option)
+    return fam.image_points(locations, length), length
+
+
+def prepare(request: Any) -> Task:
+    """Turn a validated synthesis request into a :class:`Task` (cheap and deterministic)."""
+    chain = CHAINS[request.chain]
+    opts = request.options
+    q, length = image_points(chain, request.locations, opts.characteristic_length)
+    guesses = [chain.family.params_from_design(g, chain.closed, length) for g in request.initial_guesses]
+    return Task(request, chain, q, length, opts.inner, opts.grid, guesses, request.seed,
+                request.starts, opts.max_iterations)
+
+
+class Problem:
+    """The nested objective of one chain, task and branch: ``f(r)`` and its gradient.
+
+    It remembers the last nearest points and offers them to the inner problem as a warm
+    candidate, which keeps each location's basin as the outer loop moves the design.
+    """
+
+    def __init__(self, task: Task, branch: int = 1) -> None:
+        self.task = task
+        self.branch = branch
+        self.warm: Nearest | None = None
+
+    def nearest(self, params: Array) -> Nearest:
+        t = self.task
+        man = t.chain.manifold(params, self.branch)
+        near = nearest_points(man, t.q, t.mode, t.resolution, self.warm if t.mode == "refined" else None)
+        if np.all(np.isfinite(near.sqdist)):
+            self.warm = near
+        return near
+
+    def fun(self, params: Array) -> float:
+        return self.nearest(params).objective
+
+    def fun_grad(self, params: Array) -> tuple[float, Array]:
+        """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
+        near = self.nearest(params)
+        if not np.isfinite(near.objective):
+            return np.inf, np.zeros_like(params)
+        man = self.task.chain.manifold(params, self.branch)
+        D_p = man.param_jacobian(near.joints)
+        r = near.D - near.sign[:, None] * self.task.q
+        return near.objective, 2 * np.einsum("nk,npk->p", r, D_p)
+
+    def objective(self) -> Callable[[Array], tuple[float, Array]]:
+        """The outer loop's ``(f, grad)``: analytic, or finite differences in grid mode."""
+        if self.task.mode == "grid":
+            return finite_difference_gradient(self.fun)
+        return self.fun_grad
+
+
+def start_design(task: Task, index: int) -> tuple[Array, int]:
+    """The design start ``index`` begins from: a user guess, or a seeded random draw.
+
+    A closed chain's branch is the one on which the drawn linkage lies nearer the task.
+    """
+    if index < len(task.guesses):
+        return task.guesses[index]
+    chain, fam = task.chain, task.chain.family
+    rng = np.random.default_rng([task.seed, index])
+    best: tuple[float, Array, int] | None = None
+    for _ in range(SAMPLE_TRIES):
+        if chain.closed:
+            params = np.concatenate([fam.sample_dyad(rng, task.q), fam.sample_dyad(rng, task.q)])
+            branches = (1, -1)
+        else:
+            params = fam.sample_dyad(rng, task.q)
+            branches = (1,)
+        for branch in branches:
+            f = Problem(task, branch).fun(params)
+            if np.isfinite(f) and (best is None or f < best[0]):
+                best = (f, params, branch)
+        if best is not None:
+            return best[1], best[2]
+    raise InfeasibleDesign(f"start {index}: no assemblable design in {SAMPLE_TRIES} draws")
+
+
+def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:
+    """Run start ``index`` of a task to convergence.
+
+    Returns
+    -------
+    dict
+        JSON-able: ``index``, ``source`` ("guess" or "random"), ``objective``, ``params``,
+        ``branch``, ``design``, ``iterations``, ``evaluations``, ``converged``, ``trace`` (the
+        objective at the start and after each iteration) and ``elapsed_s``.
+    """
+    t0 = time.perf_counter()
+    source = "guess" if index < len(task.guesses) else "random"
+    try:
+        params, branch = start_design(task, index)
+    except InfeasibleDesign as exc:
+        return {"index": index, "source": source, "objective": None, "params": None, "branch": None,
+                "design": None, "iterations": 0, "evaluations": 0, "converged": False,
+                "trace": [], "elapsed_s": time.perf_counter() - t0, "error": str(exc)}
+    problem = Problem(task, branch)
+    out = bfgs(problem.objective(), params, task.max_iterations, should_stop=should_stop)
+    finite = bool(np.isfinite(out.f))
+    return {
+        "index": index,
+        "source": source,
+        "objective": out.f if finite else None,
+        "params": out.x.tolist(),
+        "branch": branch,
+        "design": task.chain.family.design(out.x, task.chain.closed, branch, task.length),
+        "iterations": out.iterations,
+        "evaluations": out.evaluations,
+        "converged": out.converged and finite,
+        "trace": [v if np.isfinite(v) else None for v in out.trace],
+        "elapsed_s": time.perf_counter() - t0,
+    }
+
+
+def location_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
+    """Per-location ``squared_distance``, ``distance`` and named joint values of a design."""
+    chain, fam = task.chain, task.chain.family
+    man = chain.manifold(params, branch)
+    near = nearest_points(man, task.q, task.mode, task.resolution)
+    x = near.joints
+    if isinstance(chain, ClosedChain):
+        x, _ = chain.open_joints(man, near.joints)
+    names = fam.joint_names
+    rows = []
+    for i in range(len(task.q)):
+        joints = {}
+        for j, name in enumerate(names[: x.shape[1]]):
+            if name.endswith("_deg"):
+                joints[name] = float(np.degrees(x[i, j]) % 360.0)
+            else:
+                joints[name] = float(x[i, j] * task.length)
+        sq = float(near.sqdist[i])
+        rows.append({"squared_distance": sq, "distance": float(np.sqrt(sq)), "joints": joints})
+    return rows, near
+
+
+def _same_motion(a: Nearest, b: Nearest) -> bool:
+    """Whether two designs put the same nearest points on the task (sign-blind)."""
+    diff = np.minimum(np.abs(a.D - b.D).max(1), np.abs(a.D + b.D).max(1))
+    scale = 1.0 + np.abs(a.D).max()
+    return bool(diff.max() <= SAME_POINT_TOLERANCE * scale)
+
+
+def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
+    """Merge start results (any order) into the run's result.
+
+    Distinct solutions are told apart by their motion, not their parameters: two starts are
+    one solution when their nearest image points coincide, which is blind to the
+    parameterisation's symmetries (a pivot's two descriptions, a crank of length ``-a``).
+    """
+    results = sorted(start_results, key=lambda r: r["index"])
+    done = [r for r in results if r["objective"] is not None]
+    done.sort(key=lambda r: (r["objective"], r["index"]))
+    solutions: list[dict[str, Any]] = []
+    motions: list[Nearest] = []
+    for r in done:
+        params = np.asarray(r["params"])
+        rows, near = location_report(task, params, r["branch"])
+        for sol, motion in zip(solutions, motions):
+            if _same_motion(near, motion):
+                sol["starts"].append(r["index"])
+                break
+        else:
+            if len(solutions) < MAX_SOLUTIONS:
+                solutions.append({"objective": float(near.objective), "design": r["design"],
+                                  "locations": rows, "starts": [r["index"]]})
+                motions.append(near)
+    best = solutions[0] if solutions else None
+    reached = 0
+    if best is not None:
+        reached = sum(1 for r in done if r["objective"] <= best["objective"] * (1 + REACH_TOLERANCE) + 1e-300)
+    return {
+        "chain": task.chain.name,
+        "best": best,
+        "solutions": [dict(s, rank=i + 1) for i, s in enumerate(solutions)],
+        "starts": {
+            "total": len(results),
+            "converged": sum(1 for r in results if r["converged"]),
+            "failed": sum(1 for r in results if r["objective"] is None),
+            "reached_best": reached,
+            "median_time_s": float(np.median([r["elapsed_s"] for r in results])) if results else 0.0,
+        },
+        "seed": task.seed,
+        "options": {"inner": task.mode, "grid": task.resolution,
+                    "characteristic_length": task.length,
+                    "max_iterations": task.max_iterations},
+        "elapsed_s": elapsed_s,
+    }
+
+
+def solve(request: Any, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Run every start of a request in this process and summarise (``motionsynth solve``)."""
+    t0 = time.perf_counter()
+    task = prepare(request)
+    results = []
+    for i in range(task.total_starts):
+        results.append(run_start(task, i))
+        if progress is not None:
+            progress(i + 1, task.total_starts)
+    return summarize(task, results, time.perf_counter() - t0)
