@@ -117,3 +117,20 @@ def parse_synthesis(body: Any) -> Any:
 def parse_evaluate(body: Any) -> Any:
     """Validate an evaluate request body; raises :class:`pydantic.ValidationError`."""
     return _evaluate.validate_python(body)
+
+
+def error_list(exc: Any) -> list[dict[str, str]]:
+    """A validation error as ``[{"field": "locations.3.x", "message": ...}, ...]``.
+
+    The discriminator's tag (the chain name pydantic puts first in each path) is dropped,
+    and a bad or missing chain is reported on the field ``chain``.
+    """
+    out = []
+    for err in exc.errors(include_input=False, include_url=False):
+        loc = list(err["loc"])
+        if loc and loc[0] in CHAINS:
+            loc = loc[1:]
+        if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            loc = loc + ["chain"]
+        out.append({"field": ".".join(str(p) for p in loc) or "(body)", "message": err["msg"]})
+    return out

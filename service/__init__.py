@@ -1,0 +1,1 @@
+"""motionsynth's HTTP front end, settings and command line."""
