@@ -1,0 +1,161 @@
+"""Child processes of the service: spawn, wait for, stop.
+
+Shared by the embedded mode (store and workers), the tests and the benchmark, which all run
+the real ``motionsynth`` commands as separate processes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import IO, TypeVar
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+
+STOP_TIMEOUT = 5.0
+"""Seconds a child gets after each polite signal before the next, harder one."""
+
+# `motionsynth` with this interpreter when the console script is not next to it.
+_BOOT = "import sys; from service.cli import main; sys.exit(main())"
+
+
+def motionsynth_argv(*args: str) -> list[str]:
+    """argv running ``motionsynth ARGS`` with the current interpreter's installation."""
+    script = Path(sys.executable).with_name("motionsynth")
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script), *args]
+    return [sys.executable, "-c", _BOOT, *args]
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """Return a TCP port that was free a moment ago (the child binds it right after)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+def _die_with_parent() -> None:
+    # preexec_fn of every child: Linux sends it SIGTERM when its parent dies, so a SIGKILLed
+    # parent does not leave a store or workers behind.
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
+
+
+def spawn(
+    argv: Sequence[str],
+    *,
+    env: Mapping[str, str] | None = None,
+    stdout: int | IO[bytes] | None = None,
+    stderr: int | IO[bytes] | None = None,
+) -> subprocess.Popen[bytes]:
+    """Start a child in its own session (a terminal's Ctrl-C reaches only the parent, which
+    stops its children in order) that dies with its parent.
+
+    Parameters
+    ----------
+    env : mapping, optional
+        The child's whole environment (default: this process').
+    """
+    return subprocess.Popen(  # noqa: S603 - argv is built by the caller, not from user input
+        list(argv),
+        env=dict(env) if env is not None else None,
+        stdout=stdout,
+        stderr=stderr,
+        preexec_fn=_die_with_parent,  # noqa: PLW1509 - runs before the child has threads
+        start_new_session=True,
+    )
+
+
+def child_pids(pid: int) -> list[int]:
+    """Direct children of a process (Linux ``/proc``; empty elsewhere).
+
+    An rq worker's horse runs in a process group of its own, so killing the worker's group
+    misses it; this finds it.
+    """
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            # "pid (comm) state ppid ...": comm may hold spaces, so split after its ")".
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            children.append(int(stat.parent.name))
+    return children
+
+
+def kill_tree(pid: int) -> None:
+    """SIGKILL a process, its group, and its children's groups (an rq horse among them)."""
+    for target in [*child_pids(pid), pid]:
+        for kill in (os.killpg, os.kill):
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                kill(target, signal.SIGKILL)
+
+
+def stop(
+    process: subprocess.Popen[bytes],
+    name: str,
+    signals: Sequence[int] = (signal.SIGTERM,),
+    timeout: float = STOP_TIMEOUT,
+) -> int:
+    """Send each signal in turn until the process exits, then SIGKILL its process group.
+
+    An rq worker's horse (the forked child running a job) must not outlive it, hence
+    :func:`kill_tree` at the end. Returns the exit status.
+    """
+    for sig in signals:
+        if process.poll() is not None:
+            break
+        with contextlib.suppress(ProcessLookupError):
+            process.send_signal(sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            process.wait(timeout)
+    if process.poll() is None:
+        log.warning("%s (pid %d) did not stop, killing it", name, process.pid)
+        kill_tree(process.pid)
+    else:
+        # Exited; whatever is left in its group (nothing, normally) goes too.
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(process.pid, signal.SIGKILL)
+    return process.wait()
+
+
+def wait_until(
+    probe: Callable[[], T | None],
+    timeout: float,
+    what: str,
+    interval: float = 0.05,
+    alive: subprocess.Popen[bytes] | None = None,
+) -> T:
+    """Poll ``probe`` until it returns something truthy; raise TimeoutError after ``timeout``.
+
+    Exceptions from the probe count as "not yet" (a server that is still starting refuses
+    connections). With ``alive``, give up as soon as that process exited.
+    """
+    deadline = time.monotonic() + timeout
+    last_error: BaseException | None = None
+    while time.monotonic() < deadline:
+        if alive is not None and alive.poll() is not None:
+            raise RuntimeError(f"{what}: process exited with status {alive.returncode}")
+        try:
+            value = probe()
+        except Exception as exc:  # noqa: BLE001 - retried until the deadline
+            last_error = exc
+        else:
+            if value:
+                return value
+        time.sleep(interval)
+    raise TimeoutError(f"timed out after {timeout:g} s waiting for {what} (last error: {last_error})")

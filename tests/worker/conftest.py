@@ -1,0 +1,39 @@
+"""Fixtures of the worker tests: a real Redis on a dedicated, flushed database (rq's way)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from redis import Redis
+
+REDIS_URL = os.environ.get("MOTIONSYNTH_TEST_REDIS_URL_WORKER", "redis://127.0.0.1:6379/13")
+"""Database 13 belongs to these tests: it is flushed before and after each test."""
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "planar_rr.json"
+
+
+@pytest.fixture
+def redis_conn() -> Iterator[Redis]:
+    """A client on the test database, flushed around the test."""
+    conn = Redis.from_url(REDIS_URL)
+    try:
+        conn.ping()
+    except Exception as exc:  # noqa: BLE001
+        conn.close()
+        pytest.fail(f"these tests need a real Redis at {REDIS_URL} (.ci/run starts one): {exc}")
+    conn.flushdb()
+    yield conn
+    conn.flushdb()
+    conn.close()
+
+
+@pytest.fixture
+def paper_body() -> dict[str, Any]:
+    """The paper's planar RR task (10 locations) as a request body."""
+    body: dict[str, Any] = json.loads(EXAMPLE.read_text())
+    return body

@@ -1,0 +1,176 @@
+"""Chunk and fan-in jobs, drained in-process by rq's SimpleWorker on a real Redis."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from typing import Any, Callable
+
+import pytest
+from redis import Redis
+from rq import SimpleWorker
+from rq.job import Job, JobStatus
+from rq.serializers import JSONSerializer
+
+import worker.jobs
+from solver.errors import Cancelled
+from solver.multistart import solve
+from solver.schema import parse_synthesis
+from worker import constants as c
+from worker import fanout
+from worker.jobs import CancelProbe
+from worker.storage import SynthesisStore
+
+# Few and short starts: these tests are about the plumbing, not the optimum.
+FAST = {"starts": 4, "options": {"max_iterations": 15}}
+
+
+def _submit(redis_conn: Redis, body: dict[str, Any], **options: Any) -> str:
+    request = parse_synthesis(body)
+    meta = fanout.submit(
+        redis_conn, request.model_dump(mode="json"), request, fanout.FarmOptions(**options)
+    )
+    return meta.id
+
+
+def _drain(redis_conn: Redis) -> None:
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    SimpleWorker([queue], connection=redis_conn, serializer=JSONSerializer).work(
+        burst=True, logging_level="WARNING"
+    )
+
+
+def _wrap_run_start(
+    monkeypatch: pytest.MonkeyPatch, before: Callable[[Any, int, Any], None]
+) -> None:
+    real = worker.jobs.run_start
+
+    def run_start(task: Any, index: int, should_stop: Any = None) -> dict[str, Any]:
+        before(task, index, should_stop)
+        return real(task, index, should_stop=should_stop)
+
+    monkeypatch.setattr(worker.jobs, "run_start", run_start)
+
+
+def _without_timing(result: dict[str, Any]) -> dict[str, Any]:
+    out = dict(result, elapsed_s=None)
+    out["starts"] = dict(result["starts"], median_time_s=None)
+    return out
+
+
+def test_plan_chunks_covers_every_start_once() -> None:
+    assert fanout.plan_chunks(10, 4) == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]
+    assert fanout.plan_chunks(0, 4) == []
+    with pytest.raises(ValueError):
+        fanout.plan_chunks(3, 0)
+
+
+def test_chunked_run_equals_the_cli(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
+    body = dict(paper_body, **FAST)
+    sid = _submit(redis_conn, body, chunk_size=1)
+    _drain(redis_conn)
+    snap = SynthesisStore(redis_conn).snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    assert snap.done == snap.meta.total == 4
+    assert snap.meta.started_at and snap.meta.finished_at
+    assert [r.state for r in snap.chunks] == [c.CHUNK_FINISHED] * 4
+    assert snap.result is not None
+    assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
+
+
+def test_a_failing_chunk_is_retried(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: Counter[int] = Counter()
+
+    def flaky(task: Any, index: int, should_stop: Any) -> None:
+        calls[index] += 1
+        if index == 1 and calls[index] == 1:
+            raise RuntimeError("transient")
+
+    _wrap_run_start(monkeypatch, flaky)
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=2, chunk_retries=2)
+    _drain(redis_conn)
+    store = SynthesisStore(redis_conn)
+    assert store.meta(sid).status == c.STATUS_FINISHED
+    first = store.chunks(sid)[0]
+    assert (first.attempts, first.state, first.error) == (2, c.CHUNK_FINISHED, None)
+    assert calls[0] == 1  # the retry skipped the start the first attempt had recorded
+
+
+def test_a_chunk_out_of_retries_fails_the_synthesis_with_a_reason(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def broken(task: Any, index: int, should_stop: Any) -> None:
+        if index == 3:
+            raise ValueError("start 3 is cursed")
+
+    _wrap_run_start(monkeypatch, broken)
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=2, chunk_retries=1)
+    _drain(redis_conn)
+    meta = SynthesisStore(redis_conn).meta(sid)
+    assert meta.status == c.STATUS_FAILED
+    assert meta.error is not None
+    assert "chunk 1 (starts 2-3) gave up after 2 attempt(s)" in meta.error
+    assert "ValueError: start 3 is cursed" in meta.error
+
+
+def test_cancel_before_any_work_drops_the_queued_jobs(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=1)
+    assert fanout.cancel(redis_conn, sid, c.DEFAULT_QUEUE_NAME) is True
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.count == 0
+    statuses = {
+        job.get_status()
+        for job in Job.fetch_many(
+            [fanout.chunk_job_id(sid, k) for k in range(4)] + [fanout.finalize_job_id(sid)],
+            connection=redis_conn,
+            serializer=JSONSerializer,
+        )
+        if job is not None
+    }
+    assert statuses == {JobStatus.CANCELED}
+    _drain(redis_conn)
+    snap = SynthesisStore(redis_conn).snapshot(sid)
+    assert (snap.meta.status, snap.done) == (c.STATUS_CANCELED, 0)
+
+
+def test_cancel_stops_a_running_chunk_inside_a_start(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The solver polls should_stop; the chunk turns Cancelled into a clean stop."""
+    seen: list[int] = []
+    task_sid: list[str] = []
+
+    def long_start(task: Any, index: int, should_stop: Any) -> None:
+        seen.append(index)
+        if index == 1:
+            fanout.cancel(redis_conn, task_sid[0], c.DEFAULT_QUEUE_NAME)
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline:  # a start that would run for a long time
+                if should_stop():
+                    raise Cancelled("asked to stop")
+                time.sleep(0.01)
+            raise AssertionError("should_stop never saw the cancel")
+
+    _wrap_run_start(monkeypatch, long_start)
+    task_sid.append(_submit(redis_conn, dict(paper_body, **FAST), chunk_size=4))
+    _drain(redis_conn)
+    store = SynthesisStore(redis_conn)
+    snap = store.snapshot(task_sid[0])
+    assert snap.meta.status == c.STATUS_CANCELED
+    assert seen == [0, 1] and snap.done == 1
+    assert snap.chunks[0].state == c.CHUNK_STOPPED
+
+
+def test_cancel_probe_throttles_and_latches(redis_conn: Redis) -> None:
+    store = SynthesisStore(redis_conn)
+    store.create("p", {}, [[0]], ttl=60, lease_ttl=5, chunk_size=1)
+    probe = CancelProbe(store, "p", interval=3600)
+    assert probe.check_now() is False
+    store.cancel("p")
+    assert probe() is False  # throttled: no read within the interval
+    assert probe.check_now() is True
+    assert probe() is True  # latched

@@ -1,0 +1,78 @@
+"""Constants of the worker layer, one per line with what it is (rq's ``defaults.py`` style)."""
+
+from __future__ import annotations
+
+KEY_PREFIX = "motionsynth"
+"""Prefix of every Redis key this package writes (rq's own keys start with ``rq:``)."""
+
+STATUS_QUEUED = "queued"
+"""A synthesis whose chunks are enqueued and none has started yet."""
+
+STATUS_RUNNING = "running"
+"""A synthesis with at least one chunk started and no final state yet."""
+
+STATUS_FINISHED = "finished"
+"""A synthesis whose result was merged and written."""
+
+STATUS_FAILED = "failed"
+"""A synthesis that cannot finish: a chunk spent its retries, or the fan-in raised."""
+
+STATUS_CANCELED = "canceled"
+"""A synthesis canceled by a client; it stays canceled whatever its chunks do afterwards."""
+
+STATUSES = (STATUS_QUEUED, STATUS_RUNNING, STATUS_FINISHED, STATUS_FAILED, STATUS_CANCELED)
+"""Every status a synthesis can have, in lifecycle order."""
+
+TERMINAL_STATUSES = frozenset({STATUS_FINISHED, STATUS_FAILED, STATUS_CANCELED})
+"""Statuses that never change again."""
+
+CHUNK_QUEUED = "queued"
+"""A chunk whose job waits in the queue."""
+
+CHUNK_RUNNING = "running"
+"""A chunk a worker is executing now."""
+
+CHUNK_FINISHED = "finished"
+"""A chunk whose starts are all recorded."""
+
+CHUNK_FAILED = "failed"
+"""A chunk whose last attempt raised; rq retries it while retries are left."""
+
+CHUNK_STOPPED = "stopped"
+"""A chunk that stopped early because its synthesis was canceled."""
+
+DEFAULT_QUEUE_NAME = "motionsynth"
+"""The rq queue name service and workers share unless settings say otherwise."""
+
+DEFAULT_RESULT_TTL = 7 * 24 * 3600
+"""Seconds that a synthesis (request, progress, result, traces) is kept after its last write."""
+
+DEFAULT_CHUNK_SIZE = 8
+"""Starts per chunk job: small enough that a job spreads over every worker, big enough that
+the per-job overhead (fork, fetch, ``prepare``) stays a few percent of the work."""
+
+DEFAULT_JOB_TIMEOUT = 1800
+"""Seconds a chunk or fan-in job may run before rq kills it."""
+
+DEFAULT_CHUNK_RETRIES = 2
+"""How many times rq re-runs a chunk that raised or was abandoned, before it counts as failed."""
+
+DEFAULT_LEASE_TTL = 15
+"""Seconds a running job's lease lives without renewal; a lease that lapsed marks the job as
+abandoned by a dead worker, far sooner than rq's own heartbeat expiry (at least 60 s)."""
+
+LEASE_RENEW_FRACTION = 3
+"""A lease is renewed every ``lease_ttl / LEASE_RENEW_FRACTION`` seconds by the job's horse."""
+
+DEFAULT_MAINTENANCE_INTERVAL = 10
+"""Seconds between a worker's maintenance passes (rq's registry cleaning plus our lease reaper);
+rq's default of 600 s would leave an abandoned chunk for ten minutes."""
+
+DEFAULT_JOB_MONITORING_INTERVAL = 5
+"""Seconds between a worker's heartbeats while its horse runs a job (rq's default is 30 s)."""
+
+REAPER_LOCK_TTL = 30
+"""Seconds the reaper lock lives, so one worker at a time requeues abandoned jobs."""
+
+CANCEL_POLL_INTERVAL = 0.1
+"""Seconds between reads of the cancel flag from inside a running start (``should_stop``)."""

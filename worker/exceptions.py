@@ -1,0 +1,26 @@
+"""Exceptions of the worker layer (one module, rq's ``exceptions.py`` style)."""
+
+from __future__ import annotations
+
+
+class WorkerLayerError(Exception):
+    """Base class of the errors raised by :mod:`worker`."""
+
+
+class NoSuchSynthesis(WorkerLayerError):
+    """No synthesis with this id is stored (never created, or its TTL expired)."""
+
+    def __init__(self, synthesis_id: str) -> None:
+        super().__init__(f"no synthesis with id {synthesis_id!r}")
+        self.synthesis_id = synthesis_id
+
+
+class AlreadyFinal(WorkerLayerError):
+    """The synthesis reached a final status that an operation (cancel) cannot change."""
+
+    def __init__(self, synthesis_id: str, status: str) -> None:
+        super().__init__(f"synthesis {synthesis_id!r} is already {status}")
+        self.synthesis_id = synthesis_id
+        self.status = status
+
+

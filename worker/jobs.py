@@ -1,0 +1,223 @@
+"""rq job functions: a chunk of starts, and the fan-in that finalises a synthesis.
+
+Both take only JSON-able arguments (ids and start indices) because the queue uses rq's JSON
+serializer; everything else is read from :mod:`worker.storage`. Both are idempotent: a retry
+after a crash or an abandoned run repeats no recorded start and cannot undo a cancel.
+"""
+
+from __future__ import annotations
+
+import logging
+import socket
+import threading
+import time
+from datetime import datetime, timezone
+from types import TracebackType
+from typing import Any
+
+from redis import RedisError
+from rq import get_current_job
+from rq.job import Job
+
+from solver.errors import Cancelled
+from solver.multistart import prepare, run_start, summarize
+from solver.schema import parse_synthesis
+from worker import constants as c
+from worker.storage import ChunkRecord, SynthesisStore, utc_now
+
+log = logging.getLogger(__name__)
+
+
+class Lease:
+    """Keep a job's lease alive from a daemon thread while the job runs.
+
+    A thread, rather than renewals from the solver's callback, keeps the lease independent of
+    how long one solver iteration takes. If the worker dies (its horse with it), renewals stop
+    and the lease lapses after ``ttl`` seconds; :mod:`worker.reaper` then requeues the job.
+
+    The lease is deliberately not deleted on exit: rq removes the job from its started
+    registry only after the function returned, and a reaper must not see that gap as an
+    abandoned job. It simply expires.
+    """
+
+    def __init__(self, store: SynthesisStore, job_id: str, owner: str, ttl: int) -> None:
+        self._store = store
+        self._job_id = job_id
+        self._owner = owner
+        self._ttl = max(1, int(ttl))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._renew, name=f"lease-{job_id}", daemon=True)
+
+    def __enter__(self) -> Lease:
+        self._store.touch_lease(self._job_id, self._owner, self._ttl)
+        self._thread.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _renew(self) -> None:
+        while not self._stop.wait(self._ttl / c.LEASE_RENEW_FRACTION):
+            try:
+                self._store.touch_lease(self._job_id, self._owner, self._ttl)
+            except RedisError as exc:  # a blip must not kill the job; the next renewal retries
+                log.warning("lease renewal of %s failed: %s", self._job_id, exc)
+
+
+class CancelProbe:
+    """``should_stop`` callable: reads the synthesis' status at most every ``interval`` s.
+
+    The solver polls it every outer iteration (milliseconds apart), so reads are throttled;
+    once it saw a final status it answers True without asking again.
+    """
+
+    def __init__(self, store: SynthesisStore, synthesis_id: str, interval: float) -> None:
+        self._store = store
+        self._synthesis_id = synthesis_id
+        self._interval = interval
+        self._next_check = 0.0
+        self._stopped = False
+
+    def check_now(self) -> bool:
+        """Read the status now; True when the synthesis is canceled, final or expired."""
+        status = self._store.status(self._synthesis_id)
+        self._stopped = status is None or status in c.TERMINAL_STATUSES
+        self._next_check = time.monotonic() + self._interval
+        return self._stopped
+
+    def __call__(self) -> bool:
+        if self._stopped:
+            return True
+        if time.monotonic() < self._next_check:
+            return False
+        return self.check_now()
+
+
+def _current_job() -> Job:
+    job = get_current_job()
+    if job is None:
+        raise RuntimeError("worker.jobs functions run inside an rq job")
+    return job
+
+
+def _worker_name(job: Job) -> str:
+    return job.worker_name or socket.gethostname()
+
+
+def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, Any]:
+    """Run a batch of starts of a synthesis and record each one as it finishes.
+
+    Parameters
+    ----------
+    synthesis_id : str
+        The synthesis.
+    chunk : int
+        Chunk number, for the chunk record.
+    indices : list of int
+        Start indices of this chunk.
+
+    Returns
+    -------
+    dict
+        ``{"chunk", "state", "ran", "worker"}``: small, it lands in rq's job result.
+    """
+    job = _current_job()
+    store = SynthesisStore(job.connection)
+    worker = _worker_name(job)
+    probe = CancelProbe(store, synthesis_id, c.CANCEL_POLL_INTERVAL)
+    if probe.check_now():
+        return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
+    meta = store.meta(synthesis_id)
+    store.update_chunk(
+        synthesis_id, chunk, worker=worker, state=c.CHUNK_RUNNING, started_at=utc_now(), error=None
+    )
+    store.mark_running(synthesis_id)
+    ran = 0
+    state = c.CHUNK_FINISHED
+    try:
+        with Lease(store, job.id, worker, meta.lease_ttl):
+            task = prepare(parse_synthesis(store.request(synthesis_id)))
+            # A retry after a crash skips what the previous attempt already recorded: start i
+            # depends only on (seed, i), so its record is the same whoever computed it.
+            recorded = store.done_indices(synthesis_id)
+            todo = [i for i in indices if i not in recorded]
+            for index in todo:
+                if probe():
+                    state = c.CHUNK_STOPPED
+                    break
+                try:
+                    start = run_start(task, index, should_stop=probe)
+                except Cancelled:
+                    state = c.CHUNK_STOPPED
+                    break
+                store.record_start(synthesis_id, start, meta.ttl)
+                ran += 1
+    except Exception as exc:
+        store.update_chunk(
+            synthesis_id,
+            chunk,
+            state=c.CHUNK_FAILED,
+            error=f"{type(exc).__name__}: {exc}",
+            finished_at=utc_now(),
+        )
+        raise
+    done = len(set(indices) & store.done_indices(synthesis_id))
+    store.update_chunk(synthesis_id, chunk, state=state, done=done, finished_at=utc_now())
+    return {"chunk": chunk, "state": state, "ran": ran, "worker": worker}
+
+
+def _describe_missing(chunks: list[ChunkRecord], missing: set[int]) -> str:
+    parts = []
+    for record in chunks:
+        lost = missing.intersection(record.starts)
+        if not lost:
+            continue
+        span = f"starts {record.starts[0]}-{record.starts[-1]}" if record.starts else "no starts"
+        what = record.error or f"abandoned while {record.state}"
+        where = f" (last on {record.worker})" if record.worker else ""
+        parts.append(
+            f"chunk {record.chunk} ({span}) gave up after {record.attempts} attempt(s){where}: "
+            f"{what}"
+        )
+    return "; ".join(parts) or f"{len(missing)} start(s) have no result"
+
+
+def _elapsed_since(started_at: str | None) -> float:
+    if not started_at:
+        return 0.0
+    return (datetime.now(timezone.utc) - datetime.fromisoformat(started_at)).total_seconds()
+
+
+def finalize(synthesis_id: str) -> dict[str, Any]:
+    """Fan-in: merge every start into the result, or mark the synthesis failed with a reason.
+
+    It runs once all chunks finished or spent their retries (``allow_failure=True``). A
+    start missing at this point means its chunk failed for good.
+    """
+    job = _current_job()
+    store = SynthesisStore(job.connection)
+    meta = store.meta(synthesis_id)
+    if meta.is_final:
+        return {"status": meta.status}
+    try:
+        with Lease(store, job.id, _worker_name(job), meta.lease_ttl):
+            starts = store.start_results(synthesis_id)
+            missing = set(range(meta.total)) - {int(s["index"]) for s in starts}
+            if missing:
+                store.fail(synthesis_id, _describe_missing(store.chunks(synthesis_id), missing))
+                return {"status": c.STATUS_FAILED, "missing": len(missing)}
+            task = prepare(parse_synthesis(store.request(synthesis_id)))
+            # summarize() sorts by index, so the result does not depend on chunk order.
+            result = summarize(task, starts, _elapsed_since(meta.started_at))
+            store.finish(synthesis_id, result)
+    except Exception as exc:
+        # Deterministic failures would fail again on retry: say so now, then let rq record it.
+        store.fail(synthesis_id, f"fan-in failed: {type(exc).__name__}: {exc}")
+        raise
+    return {"status": store.status(synthesis_id)}

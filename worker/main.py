@@ -1,0 +1,126 @@
+"""``motionsynth worker``: a forking rq worker on the synthesis queue, JSON serializer.
+
+Start as many as there are cores, on as many machines as reach the same ``REDIS_URL``: every
+synthesis is split into chunk jobs, so one big job spreads over all of them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import socket
+import sys
+
+from redis import Redis, RedisError
+from rq import Worker
+from rq.serializers import JSONSerializer
+
+# Imported here, in the parent, so that each forked horse starts with numpy, scipy and the
+# solver already loaded instead of importing them for every chunk.
+import worker.jobs  # noqa: F401
+from worker.fanout import make_queue
+from worker.reaper import reap
+from worker.storage import SynthesisStore
+
+log = logging.getLogger(__name__)
+
+
+class SynthesisWorker(Worker):
+    """rq's forking ``Worker`` whose maintenance pass also requeues lease-less jobs.
+
+    Parameters
+    ----------
+    lease_grace : float
+        Seconds a started job may go without a lease before it counts as abandoned.
+    *args, **kwargs
+        As for :class:`rq.Worker`.
+    """
+
+    def __init__(self, *args: object, lease_grace: float, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.lease_grace = lease_grace
+
+    def run_maintenance_tasks(self) -> None:
+        """rq's maintenance, then the lease reaper on each queue."""
+        super().run_maintenance_tasks()
+        store = SynthesisStore(self.connection)
+        for queue in self.queues:
+            try:
+                reap(queue, store, self.lease_grace, owner=self.name)
+            except RedisError as exc:  # maintenance must never take the worker down
+                self.log.warning("lease reaper on %s failed: %s", queue.name, exc)
+
+
+def default_worker_name() -> str:
+    """A readable name that is unique per live process: ``<host>-<pid>``."""
+    return f"{socket.gethostname()}-{os.getpid()}"
+
+
+def build_worker(
+    connection: Redis,
+    *,
+    queue_name: str,
+    name: str | None = None,
+    lease_ttl: int,
+    maintenance_interval: int,
+    job_monitoring_interval: int,
+) -> SynthesisWorker:
+    """Configure a worker the way ``motionsynth worker`` runs it (tests build theirs here too).
+
+    ``worker_ttl`` is derived so that an idle worker wakes from its blocking dequeue every
+    ``maintenance_interval`` seconds (rq waits ``worker_ttl - 15`` s), which is what lets it
+    reap jobs of a dead worker while nothing else is queued.
+    """
+    return SynthesisWorker(
+        [make_queue(connection, queue_name)],
+        connection=connection,
+        name=name or default_worker_name(),
+        serializer=JSONSerializer,
+        maintenance_interval=maintenance_interval,
+        job_monitoring_interval=job_monitoring_interval,
+        worker_ttl=maintenance_interval + 15,
+        lease_grace=float(lease_ttl),
+    )
+
+
+def worker_command(args: argparse.Namespace) -> None:
+    """Entry point of ``motionsynth worker``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``burst`` (bool: quit when the queue is empty) and ``name`` (str or None).
+
+    Raises
+    ------
+    SystemExit
+        Status 2 when ``REDIS_URL`` is missing, 1 when Redis cannot be used.
+    """
+    # The shared settings class lives with the service (one class for both, by design); it
+    # imports no FastAPI, so the worker stays light.
+    from service.config import Settings
+
+    settings = Settings()
+    if not settings.redis_url:
+        print(
+            "motionsynth worker: REDIS_URL is not set (e.g. REDIS_URL=redis://127.0.0.1:6379/0)",
+            file=sys.stderr,
+        )
+        raise SystemExit(2)
+    connection = Redis.from_url(settings.redis_url)
+    try:
+        worker = build_worker(
+            connection,
+            queue_name=settings.queue_name,
+            name=getattr(args, "name", None),
+            lease_ttl=settings.lease_ttl,
+            maintenance_interval=settings.maintenance_interval,
+            job_monitoring_interval=settings.job_monitoring_interval,
+        )
+        worker.work(burst=bool(getattr(args, "burst", False)), logging_level="INFO")
+    except RedisError as exc:
+        print(f"motionsynth worker: cannot use Redis at {settings.redis_url}: {exc}", file=sys.stderr)
+        raise SystemExit(1) from None
+    finally:
+        connection.close()

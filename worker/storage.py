@@ -1,0 +1,431 @@
+"""The Redis layout of a synthesis: the only module that knows keys, TTLs and JSON shapes.
+
+One synthesis ``<id>`` owns these keys, every one refreshed to the synthesis' TTL on each
+write so that a synthesis disappears as a whole once nobody touched it for that long:
+
+``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, lease_ttl
+``motionsynth:syn:<id>:request``    string: the request body as JSON
+``motionsynth:syn:<id>:starts``     hash: start index -> ``run_start`` dict as JSON
+``motionsynth:syn:<id>:objectives`` sorted set: start index scored by its objective
+``motionsynth:syn:<id>:chunks``     hash: chunk number -> chunk record as JSON
+``motionsynth:syn:<id>:result``     string: the merged result as JSON, once finished
+
+and, outside a synthesis, ``motionsynth:lease:<job id>`` (a running job's lease) and
+``motionsynth:reaper-lock``.
+
+Per-start records make progress idempotent: a chunk that is retried after a crash rewrites
+the same fields, so ``done`` never counts a start twice, and it can skip the starts that a
+previous attempt already recorded. Status changes go through one Lua script, so that a
+``canceled`` written by a client is never overwritten by a chunk or the fan-in.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Any, Iterable, Sequence
+
+from redis import Redis
+
+from worker import constants as c
+from worker.exceptions import AlreadyFinal, NoSuchSynthesis
+
+# Moves a synthesis to a new status only from one of the allowed ones, stamping a timestamp
+# field and optionally an error and a payload key (the result) in the same atomic step.
+# KEYS: meta, payload key ("" skips). ARGV: new status, timestamp field ("" skips),
+# timestamp, error ("" skips), payload, ttl, allowed statuses...
+# Returns {changed (0/1), previous status} or nil when the synthesis does not exist.
+_TRANSITION_LUA = """
+local current = redis.call('HGET', KEYS[1], 'status')
+if not current then return nil end
+for i = 7, #ARGV do
+  if current == ARGV[i] then
+    redis.call('HSET', KEYS[1], 'status', ARGV[1])
+    if ARGV[2] ~= '' then redis.call('HSET', KEYS[1], ARGV[2], ARGV[3]) end
+    if ARGV[4] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[4]) end
+    if KEYS[2] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
+    return {1, current}
+  end
+end
+return {0, current}
+"""
+
+
+def utc_now() -> str:
+    """Return the current time as an ISO 8601 string in UTC (the timestamps' format)."""
+    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+
+
+def _text(value: bytes | str | None) -> str | None:
+    if value is None:
+        return None
+    return value.decode() if isinstance(value, bytes) else value
+
+
+@dataclass(frozen=True)
+class SynthesisMeta:
+    """The small, always-present part of a stored synthesis."""
+
+    id: str
+    status: str
+    created_at: str
+    started_at: str | None
+    finished_at: str | None
+    total: int
+    n_chunks: int
+    chunk_size: int
+    error: str | None
+    ttl: int
+    lease_ttl: int
+
+    @property
+    def is_final(self) -> bool:
+        """Whether the status can no longer change."""
+        return self.status in c.TERMINAL_STATUSES
+
+
+@dataclass(frozen=True)
+class ChunkRecord:
+    """Which starts a chunk holds, who ran it and how it went."""
+
+    chunk: int
+    starts: list[int]
+    state: str = c.CHUNK_QUEUED
+    attempts: int = 0
+    workers: list[str] = field(default_factory=list)
+    done: int = 0
+    error: str | None = None
+    started_at: str | None = None
+    finished_at: str | None = None
+
+    @property
+    def worker(self) -> str | None:
+        """The worker of the latest attempt, if any."""
+        return self.workers[-1] if self.workers else None
+
+    def to_json(self) -> str:
+        """Serialise for the chunks hash."""
+        return json.dumps(self.__dict__)
+
+    @classmethod
+    def from_json(cls, text: bytes | str) -> ChunkRecord:
+        """Inverse of :meth:`to_json`."""
+        return cls(**json.loads(text))
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """Everything a status read returns, taken in one round trip (plus one for the best)."""
+
+    meta: SynthesisMeta
+    done: int
+    best: dict[str, Any] | None
+    chunks: list[ChunkRecord]
+    result: dict[str, Any] | None
+
+
+class SynthesisStore:
+    """Reads and writes syntheses in Redis.
+
+    Parameters
+    ----------
+    connection : redis.Redis
+        A client with ``decode_responses=False`` (the same one rq uses).
+    """
+
+    def __init__(self, connection: Redis) -> None:
+        self.connection = connection
+        self._transition = connection.register_script(_TRANSITION_LUA)
+
+    # -- keys ---------------------------------------------------------------------------
+
+    @staticmethod
+    def _key(synthesis_id: str, part: str | None = None) -> str:
+        base = f"{c.KEY_PREFIX}:syn:{synthesis_id}"
+        return base if part is None else f"{base}:{part}"
+
+    def _keys(self, synthesis_id: str) -> list[str]:
+        return [self._key(synthesis_id)] + [
+            self._key(synthesis_id, part)
+            for part in ("request", "starts", "objectives", "chunks", "result")
+        ]
+
+    @staticmethod
+    def _lease_key(job_id: str) -> str:
+        return f"{c.KEY_PREFIX}:lease:{job_id}"
+
+    _REAPER_LOCK_KEY = f"{c.KEY_PREFIX}:reaper-lock"
+
+    def _refresh_ttl(self, pipe: Any, synthesis_id: str, ttl: int) -> None:
+        # EXPIRE on a key that does not exist yet is a no-op, so all keys can be touched.
+        for key in self._keys(synthesis_id):
+            pipe.expire(key, ttl)
+
+    # -- creation and reads ---------------------------------------------------------------
+
+    def ping(self) -> bool:
+        """Return True when Redis answers (raises ``redis.RedisError`` otherwise)."""
+        return bool(self.connection.ping())
+
+    def create(
+        self,
+        synthesis_id: str,
+        request_body: dict[str, Any],
+        chunks: Sequence[Sequence[int]],
+        *,
+        ttl: int,
+        lease_ttl: int,
+        chunk_size: int,
+    ) -> SynthesisMeta:
+        """Store a new synthesis in status ``queued`` with its request and chunk plan."""
+        total = sum(len(chunk) for chunk in chunks)
+        created_at = utc_now()
+        mapping = {
+            "status": c.STATUS_QUEUED,
+            "created_at": created_at,
+            "total": total,
+            "n_chunks": len(chunks),
+            "chunk_size": chunk_size,
+            "ttl": ttl,
+            "lease_ttl": lease_ttl,
+        }
+        records = {
+            str(k): ChunkRecord(chunk=k, starts=list(starts)).to_json()
+            for k, starts in enumerate(chunks)
+        }
+        with self.connection.pipeline(transaction=True) as pipe:
+            pipe.hset(self._key(synthesis_id), mapping=mapping)
+            pipe.set(self._key(synthesis_id, "request"), json.dumps(request_body))
+            if records:
+                pipe.hset(self._key(synthesis_id, "chunks"), mapping=records)
+            self._refresh_ttl(pipe, synthesis_id, ttl)
+            pipe.execute()
+        return SynthesisMeta(
+            id=synthesis_id,
+            status=c.STATUS_QUEUED,
+            created_at=created_at,
+            started_at=None,
+            finished_at=None,
+            total=total,
+            n_chunks=len(chunks),
+            chunk_size=chunk_size,
+            error=None,
+            ttl=ttl,
+            lease_ttl=lease_ttl,
+        )
+
+    @staticmethod
+    def _meta_from_hash(synthesis_id: str, raw: dict[bytes, bytes]) -> SynthesisMeta:
+        h = {_text(k): _text(v) for k, v in raw.items()}
+        return SynthesisMeta(
+            id=synthesis_id,
+            status=h["status"] or "",
+            created_at=h["created_at"] or "",
+            started_at=h.get("started_at"),
+            finished_at=h.get("finished_at"),
+            total=int(h["total"] or 0),
+            n_chunks=int(h["n_chunks"] or 0),
+            chunk_size=int(h.get("chunk_size") or 0),
+            error=h.get("error"),
+            ttl=int(h.get("ttl") or c.DEFAULT_RESULT_TTL),
+            lease_ttl=int(h.get("lease_ttl") or c.DEFAULT_LEASE_TTL),
+        )
+
+    def meta(self, synthesis_id: str) -> SynthesisMeta:
+        """Return the synthesis' metadata; raises :class:`NoSuchSynthesis`."""
+        raw = self.connection.hgetall(self._key(synthesis_id))
+        if not raw:
+            raise NoSuchSynthesis(synthesis_id)
+        return self._meta_from_hash(synthesis_id, raw)
+
+    def status(self, synthesis_id: str) -> str | None:
+        """Return only the status (None when the synthesis does not exist)."""
+        return _text(self.connection.hget(self._key(synthesis_id), "status"))
+
+    def request(self, synthesis_id: str) -> dict[str, Any]:
+        """Return the stored request body."""
+        raw = self.connection.get(self._key(synthesis_id, "request"))
+        if raw is None:
+            raise NoSuchSynthesis(synthesis_id)
+        body: dict[str, Any] = json.loads(raw)
+        return body
+
+    def snapshot(self, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
+        """Return status, progress, best so far, chunk records and (optionally) the result."""
+        with self.connection.pipeline(transaction=True) as pipe:
+            pipe.hgetall(self._key(synthesis_id))
+            pipe.zcard(self._key(synthesis_id, "objectives"))
+            pipe.zrange(self._key(synthesis_id, "objectives"), 0, 0)
+            pipe.hvals(self._key(synthesis_id, "chunks"))
+            if with_result:
+                pipe.get(self._key(synthesis_id, "result"))
+            raw_meta, done, best_index, raw_chunks, *rest = pipe.execute()
+        if not raw_meta:
+            raise NoSuchSynthesis(synthesis_id)
+        meta = self._meta_from_hash(synthesis_id, raw_meta)
+        raw_result = rest[0] if rest else None
+        result = json.loads(raw_result) if raw_result is not None else None
+        best: dict[str, Any] | None = None
+        if result is not None and result.get("best"):
+            best = {
+                "objective": result["best"]["objective"],
+                "design": result["best"]["design"],
+            }
+        elif result is None and best_index:
+            raw_start = self.connection.hget(self._key(synthesis_id, "starts"), best_index[0])
+            start = json.loads(raw_start) if raw_start is not None else None
+            if start is not None and start.get("objective") is not None:
+                best = {
+                    "objective": start["objective"],
+                    "design": start["design"],
+                    "start": start["index"],
+                }
+        chunks = sorted((ChunkRecord.from_json(v) for v in raw_chunks), key=lambda r: r.chunk)
+        return Snapshot(meta=meta, done=int(done), best=best, chunks=chunks, result=result)
+
+    def start_results(self, synthesis_id: str) -> list[dict[str, Any]]:
+        """Return every recorded ``run_start`` dict, sorted by start index."""
+        raw = self.connection.hvals(self._key(synthesis_id, "starts"))
+        return sorted((json.loads(v) for v in raw), key=lambda s: int(s["index"]))
+
+    def done_indices(self, synthesis_id: str) -> set[int]:
+        """Return the indices of the starts already recorded."""
+        return {int(k) for k in self.connection.hkeys(self._key(synthesis_id, "starts"))}
+
+    def chunks(self, synthesis_id: str) -> list[ChunkRecord]:
+        """Return every chunk record, by chunk number."""
+        raw = self.connection.hvals(self._key(synthesis_id, "chunks"))
+        return sorted((ChunkRecord.from_json(v) for v in raw), key=lambda r: r.chunk)
+
+    # -- writes by the jobs ---------------------------------------------------------------
+
+    def record_start(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> None:
+        """Record one finished start: its full dict, and its objective for the best so far."""
+        objective = start.get("objective")
+        # A start with no objective (an infeasible draw) can never be the best; Redis rejects
+        # NaN scores, so those rank last too.
+        score = float(objective) if objective is not None else math.inf
+        score = score if math.isfinite(score) else math.inf
+        index = int(start["index"])
+        with self.connection.pipeline(transaction=True) as pipe:
+            pipe.hset(self._key(synthesis_id, "starts"), str(index), json.dumps(start))
+            pipe.zadd(self._key(synthesis_id, "objectives"), {str(index): score})
+            self._refresh_ttl(pipe, synthesis_id, ttl)
+            pipe.execute()
+
+    def update_chunk(self, synthesis_id: str, chunk: int, **changes: Any) -> ChunkRecord:
+        """Read-modify-write one chunk record.
+
+        Only the job that holds the chunk writes its record, so no lock is needed; the
+        ``attempt`` and ``worker`` keywords append to the attempt count and worker list.
+        """
+        key = self._key(synthesis_id, "chunks")
+        raw = self.connection.hget(key, str(chunk))
+        record = ChunkRecord.from_json(raw) if raw is not None else ChunkRecord(chunk, [])
+        fields = dict(record.__dict__)
+        worker = changes.pop("worker", None)
+        if worker is not None:
+            fields["workers"] = [*record.workers, worker]
+            fields["attempts"] = record.attempts + 1
+        fields.update(changes)
+        updated = ChunkRecord(**fields)
+        self.connection.hset(key, str(chunk), updated.to_json())
+        return updated
+
+    def _move(
+        self,
+        synthesis_id: str,
+        new_status: str,
+        allowed: Iterable[str],
+        *,
+        timestamp_field: str = "",
+        error: str = "",
+        result: dict[str, Any] | None = None,
+        ttl: int | None = None,
+    ) -> tuple[bool, str]:
+        ttl = ttl if ttl is not None else self.meta(synthesis_id).ttl
+        payload_key = self._key(synthesis_id, "result") if result is not None else ""
+        answer = self._transition(
+            keys=[self._key(synthesis_id), payload_key],
+            args=[
+                new_status,
+                timestamp_field,
+                utc_now(),
+                error,
+                json.dumps(result) if result is not None else "",
+                ttl,
+                *allowed,
+            ],
+        )
+        if answer is None:
+            raise NoSuchSynthesis(synthesis_id)
+        changed, previous = int(answer[0]), _text(answer[1]) or ""
+        if changed:
+            with self.connection.pipeline(transaction=False) as pipe:
+                self._refresh_ttl(pipe, synthesis_id, ttl)
+                pipe.execute()
+        return bool(changed), previous
+
+    def mark_running(self, synthesis_id: str) -> bool:
+        """Move ``queued`` to ``running`` and stamp ``started_at`` (the first chunk wins)."""
+        changed, _ = self._move(
+            synthesis_id, c.STATUS_RUNNING, [c.STATUS_QUEUED], timestamp_field="started_at"
+        )
+        return changed
+
+    def finish(self, synthesis_id: str, result: dict[str, Any]) -> bool:
+        """Write the result and move to ``finished``, unless the synthesis was canceled."""
+        changed, _ = self._move(
+            synthesis_id,
+            c.STATUS_FINISHED,
+            [c.STATUS_QUEUED, c.STATUS_RUNNING],
+            timestamp_field="finished_at",
+            result=result,
+        )
+        return changed
+
+    def fail(self, synthesis_id: str, reason: str) -> bool:
+        """Move to ``failed`` with a reason, unless the synthesis already reached a final status."""
+        changed, _ = self._move(
+            synthesis_id,
+            c.STATUS_FAILED,
+            [c.STATUS_QUEUED, c.STATUS_RUNNING],
+            timestamp_field="finished_at",
+            error=reason,
+        )
+        return changed
+
+    def cancel(self, synthesis_id: str) -> bool:
+        """Move to ``canceled``; True if this call canceled it, False if it already was.
+
+        Raises :class:`AlreadyFinal` when the synthesis finished or failed before.
+        """
+        changed, previous = self._move(
+            synthesis_id,
+            c.STATUS_CANCELED,
+            [c.STATUS_QUEUED, c.STATUS_RUNNING],
+            timestamp_field="finished_at",
+        )
+        if not changed and previous != c.STATUS_CANCELED:
+            raise AlreadyFinal(synthesis_id, previous)
+        return changed
+
+    # -- leases -----------------------------------------------------------------------------
+
+    def touch_lease(self, job_id: str, owner: str, ttl: int) -> None:
+        """Create or renew the lease of a running job."""
+        self.connection.set(self._lease_key(job_id), owner, ex=ttl)
+
+    def has_lease(self, job_id: str) -> bool:
+        """Whether a running job renewed its lease within its TTL."""
+        return bool(self.connection.exists(self._lease_key(job_id)))
+
+    def acquire_reaper_lock(self, owner: str) -> bool:
+        """Take the reaper lock so that one worker at a time requeues abandoned jobs."""
+        return bool(self.connection.set(self._REAPER_LOCK_KEY, owner, nx=True, ex=c.REAPER_LOCK_TTL))
+
+    def release_reaper_lock(self) -> None:
+        """Give the reaper lock back."""
+        self.connection.delete(self._REAPER_LOCK_KEY)
