@@ -32,6 +32,9 @@ GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 36
 CANDIDATES = 4
 """Grid basins refined per point in the refined mode."""
 
+MAX_HALVINGS = 6
+"""Step halvings per Newton step before a point is left where it is (blocked or converged)."""
+
 SCREEN_STEPS = 3
 """Newton steps that every candidate gets before the best one per point is refined on."""
 
@@ -51,12 +54,16 @@ class Nearest:
     D : ndarray, shape (N, k)
     sqdist : ndarray, shape (N,)
         ``|D - sign q|^2``; ``inf`` where a closed chain cannot be assembled at all.
+    branch : ndarray, shape (N,), or None
+        A closed chain's closure branch at each point (a circuit that does not turn fully
+        round passes through both branches); None for open chains.
     """
 
     joints: Array
     sign: Array
     D: Array
     sqdist: Array
+    branch: Array | None = None
 
     @property
     def objective(self) -> float:
@@ -64,21 +71,32 @@ class Nearest:
 
 
 @lru_cache(maxsize=32)
-def joint_grid(chain: Chain, n: int) -> Array:
-    """The grid of joints, shape (G, n_joints): ``n`` angles per angle joint, slides zero."""
+def joint_grid(chain: Chain, n: int) -> tuple[Array, Array | None]:
+    """The grid of joints, shape (G, n_joints), and each row's branch (G,) or None.
+
+    ``n`` angles per angle joint, slides zero; a closed chain's grid is its crank circle
+    once on each branch.
+    """
     angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
     n_angles = int(chain.angles.sum())
     mesh = np.meshgrid(*([angles] * n_angles), indexing="ij")
     grid = np.zeros((n**n_angles, chain.n_joints))
     grid[:, chain.angles] = np.column_stack([g.ravel() for g in mesh])
+    branch = None
+    if chain.closed:
+        grid = np.concatenate([grid, grid])
+        branch = np.repeat([1.0, -1.0], n)
+        branch.setflags(write=False)
     grid.setflags(write=False)
-    return grid
+    return grid, branch
 
 
-def _grid_distances(man: Manifold, grid: Array, q: Array) -> tuple[Array, Array, Array | None]:
+def _grid_distances(
+    man: Manifold, grid: Array, branch: Array | None, q: Array
+) -> tuple[Array, Array, Array | None]:
     """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides)."""
     chain = man.chain
-    D0, valid = man.evaluate(grid)
+    D0, valid = man.evaluate(grid, 0, branch)
     qq = (q**2).sum(1)
     Dq = D0 @ q.T  # (G, N)
     base = (D0**2).sum(1)[:, None] + qq[None, :]
@@ -88,7 +106,8 @@ def _grid_distances(man: Manifold, grid: Array, q: Array) -> tuple[Array, Array,
         sq = base - 2 * np.abs(Dq)
         slide_values = None
     else:
-        B = np.stack([man.evaluate(grid + np.eye(chain.n_joints)[s])[0] - D0 for s in slides], 1)
+        unit = np.eye(chain.n_joints)
+        B = np.stack([man.evaluate(grid + unit[s], 0, branch)[0] - D0 for s in slides], 1)
         gram_inv = np.linalg.inv(B @ B.transpose(0, 2, 1) + 1e-300 * np.eye(slides.size))
         Bq = B @ q.T  # (G, ns, N)
         Bd = np.einsum("gsk,gk->gs", B, D0)[..., None]
@@ -124,6 +143,25 @@ def _circular_components(valid: Array) -> Array:
     return labels
 
 
+def _one_circuit(sq: Array, n: int, design_branch: int) -> Array:
+    """Keep the grid rows (2n, N) of one assembly circuit of a closed chain; others -> inf.
+
+    Where the crank turns fully round, each branch is a circuit of its own and the design's
+    branch is kept.  Otherwise a circuit is an arc of crank angles traced once on each branch
+    (the branches meet at the arc's dead points), and the arc whose nearest points sum
+    smallest is kept.
+    """
+    valid = np.isfinite(sq[:n, 0])
+    if valid.all():
+        keep = np.repeat([design_branch == 1, design_branch != 1], n)
+    else:
+        labels = np.tile(_circular_components(valid), 2)
+        sums = [np.where((labels == c)[:, None], sq, np.inf).min(0).sum()
+                for c in range(labels.max() + 1)]
+        keep = labels == int(np.argmin(sums)) if sums else np.zeros(2 * n, dtype=bool)
+    return np.where(keep[:, None], sq, np.inf)
+
+
 def nearest_points(
     man: Manifold, q: Array, mode: str = "refined", resolution: int | None = None,
     warm: Nearest | None = None,
@@ -149,49 +187,66 @@ def nearest_points(
     """
     chain = man.chain
     n = resolution or GRID_DEFAULT[mode][chain.closed]
-    grid = joint_grid(chain, n)
-    sq, sign, slide_values = _grid_distances(man, grid, q)
+    grid, grid_branch = joint_grid(chain, n)
+    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
     if chain.closed:
-        labels = _circular_components(np.isfinite(sq[:, 0]))
-        if labels.max() > 0:
-            # One circuit: the arc whose nearest points sum smallest.
-            sums = [np.where((labels == c)[:, None], sq, np.inf).min(0).sum() for c in range(labels.max() + 1)]
-            sq = np.where((labels == int(np.argmin(sums)))[:, None], sq, np.inf)
+        sq = _one_circuit(sq, n, man.branch)
+        shape: tuple[int, ...] = (2, n)
+        periodic: tuple[int, ...] = (1,)
+    else:
+        shape = (n,) * int(chain.angles.sum())
+        periodic = tuple(range(len(shape)))
     N = q.shape[0]
     if mode == "grid":
         cells = np.argmin(sq, axis=0)[None, :]  # (1, N)
     else:
-        cells = _basin_cells(sq, n, int(chain.angles.sum()), CANDIDATES)  # (K, N)
+        cells = _basin_cells(sq, shape, periodic, CANDIDATES)  # (K, N)
     idx = np.broadcast_to(np.arange(N), cells.shape)
     joints = grid[cells].copy()  # (K, N, nj)
     if slide_values is not None:
         joints[..., chain.slides] = slide_values[cells, idx]
     s = sign[cells, idx]
+    br = None if grid_branch is None else grid_branch[cells]
     if mode == "grid" or not np.all(np.isfinite(sq[cells[0], idx[0]])):
-        D, _ = man.evaluate(joints[0])
-        return Nearest(joints[0], s[0], D, np.where(np.isfinite(sq[cells[0], idx[0]]),
-                                                    ((D - s[0][:, None] * q) ** 2).sum(1), np.inf))
+        b0 = None if br is None else br[0]
+        D, _ = man.evaluate(joints[0], 0, b0)
+        sq0 = np.where(np.isfinite(sq[cells[0], idx[0]]), ((D - s[0][:, None] * q) ** 2).sum(1), np.inf)
+        return Nearest(joints[0], s[0], D, sq0, b0)
     if warm is not None and warm.joints.shape == joints.shape[1:]:
-        joints = np.concatenate([joints, warm.joints[None]], 0)
-        s = np.concatenate([s, warm.sign[None]], 0)
+        wj, ws, wb = warm.joints, warm.sign, warm.branch
+        if chain.closed:
+            # Only a warm point on the chosen circuit may compete.
+            cell = np.rint((wj[:, 0] % (2 * np.pi)) / (2 * np.pi / n)).astype(int) % n
+            on = np.isfinite(sq[cell + np.where(wb == 1, 0, n), 0])
+            wj = np.where(on[:, None], wj, joints[0])
+            ws, wb = np.where(on, ws, s[0]), np.where(on, wb, br[0])
+        joints = np.concatenate([joints, wj[None]], 0)
+        s = np.concatenate([s, ws[None]], 0)
+        if br is not None:
+            br = np.concatenate([br, wb[None]], 0)
     K = joints.shape[0]
     step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
+    flat_b = None if br is None else br.reshape(-1)
     # A few Newton steps rank the candidates; only each point's best is taken to convergence.
-    res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), step, SCREEN_STEPS)
+    res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), flat_b,
+                 step, SCREEN_STEPS)
     best = np.argmin(res.sqdist.reshape(K, N), axis=0) * N + np.arange(N)
-    return refine(man, q, res.joints[best], res.sign[best], step)
+    b_best = None if res.branch is None else res.branch[best]
+    return refine(man, q, res.joints[best], res.sign[best], b_best, step)
 
 
-def _basin_cells(sq: Array, n: int, n_angles: int, k: int) -> Array:
-    """Up to ``k`` grid cells per point, (k, N): the best local minima of the periodic grid.
+def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k: int) -> Array:
+    """Up to ``k`` grid cells per point, (k, N): the best local minima of the grid.
 
-    Basins of the distance can be narrower than a grid cell along one direction (the
-    translation part of the metric scales with the task), so the single best cell is not
-    always in the nearest point's basin; every basin's best cell is a local minimum.
+    ``shape`` is the grid's layout and ``periodic`` its angle axes (a closed chain's
+    leading axis is its branch, which is not periodic).  Basins of the distance can be narrower than a grid cell
+    along one direction (the translation part of the metric scales with the task), so the
+    single best cell is not always in the nearest point's basin; every basin's best cell is
+    a local minimum.
     """
-    shaped = sq.reshape((n,) * n_angles + (sq.shape[1],))
+    shaped = sq.reshape(shape + (sq.shape[1],))
     is_min = np.ones(shaped.shape, dtype=bool)
-    for axis in range(n_angles):
+    for axis in periodic:
         for shift in (1, -1):
             is_min &= shaped <= np.roll(shaped, shift, axis=axis)
     ranked = np.where(is_min.reshape(sq.shape), sq, np.inf)
@@ -203,10 +258,13 @@ def _basin_cells(sq: Array, n: int, n_angles: int, k: int) -> Array:
 
 
 def refine(
-    man: Manifold, q: Array, joints: Array, sign: Array, max_angle_step: float = 1.0,
-    max_steps: int = NEWTON_MAX_STEPS,
+    man: Manifold, q: Array, joints: Array, sign: Array, branch: Array | None = None,
+    max_angle_step: float = 1.0, max_steps: int = NEWTON_MAX_STEPS,
 ) -> Nearest:
     """Damped Newton on the joints of every point at once, from ``joints`` (N, n_joints).
+
+    ``branch`` (N,) holds a closed chain's closure branch per point (fixed during the
+    refinement); None for open chains.
 
     The step solves ``(H + mu I) dx = -grad`` with ``H = 2 (J J^T + sum_k r_k D_k'')``,
     ``mu`` lifting ``H`` to positive definite.  A trial point is evaluated with its
@@ -219,7 +277,7 @@ def refine(
     eye = np.eye(nj)
 
     def at(x: Array) -> tuple[Array, ...]:
-        D, valid, J, Hd = man.evaluate(x, 2)
+        D, valid, J, Hd = man.evaluate(x, 2, branch)
         r = D - target
         return D, valid, J, Hd, r, (r**2).sum(1)
 
@@ -240,7 +298,7 @@ def refine(
             break
         step = np.where(pending[:, None], new, 0.0)
         moved = False
-        for _ in range(40):
+        for _ in range(MAX_HALVINGS):
             trial = x + step
             Dt, vt, Jt, Hdt, rt, ft = at(trial)
             ok = pending & vt & (ft <= f * (1 + 1e-14) + 1e-300)
@@ -259,7 +317,7 @@ def refine(
                 break
         if not moved:
             break
-    return Nearest(x, sign, D, f)
+    return Nearest(x, sign, D, f, branch)
 
 
 def _min_eigenvalue(H: Array) -> Array:

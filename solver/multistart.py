@@ -8,7 +8,7 @@ starts by index, so a run gives the same result in one process or spread over ma
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from solver.chains import CHAINS, Chain, ClosedChain
 from solver.errors import InfeasibleDesign
-from solver.inner import Nearest, nearest_points
+from solver.inner import GRID_DEFAULT, Nearest, nearest_points
 from solver.outer import bfgs, finite_difference_gradient
 
 Array = NDArray[np.float64]
@@ -27,11 +27,17 @@ REACH_TOLERANCE = 0.01
 SAME_POINT_TOLERANCE = 1e-5
 """Two solutions are one when their nearest image points agree to this (relative) distance."""
 
+REPORT_GRID_FACTOR = 4
+"""A reported design's nearest points are searched on a grid this much finer than the loop's."""
+
 MAX_SOLUTIONS = 20
 """Distinct local optima reported, best first."""
 
 SAMPLE_TRIES = 20
 """Random designs drawn for one start before giving up on an assemblable one."""
+
+DYAD_PRESTART_ITERATIONS = 40
+"""Outer iterations fitting each dyad alone before a closed chain's start joins them."""
 
 
 @dataclass
@@ -118,7 +124,7 @@ class Problem:
         if not np.isfinite(near.objective):
             return np.inf, np.zeros_like(params)
         man = self.task.chain.manifold(params, self.branch)
-        D_p = man.param_jacobian(near.joints)
+        D_p = man.param_jacobian(near.joints, near.branch)
         r = near.D - near.sign[:, None] * self.task.q
         return near.objective, 2 * np.einsum("nk,npk->p", r, D_p)
 
@@ -132,7 +138,8 @@ class Problem:
 def start_design(task: Task, index: int) -> tuple[Array, int]:
     """The design start ``index`` begins from: a user guess, or a seeded random draw.
 
-    A closed chain's branch is the one on which the drawn linkage lies nearer the task.
+    A closed chain starts from two dyads, each first fitted to the task on its own (a good
+    linkage is made of two good dyads), on the branch where it lies nearer the task.
     """
     if index < len(task.guesses):
         return task.guesses[index]
@@ -140,8 +147,12 @@ def start_design(task: Task, index: int) -> tuple[Array, int]:
     rng = np.random.default_rng([task.seed, index])
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
-        if chain.closed:
-            params = np.concatenate([fam.sample_dyad(rng, task.q), fam.sample_dyad(rng, task.q)])
+        if isinstance(chain, ClosedChain):
+            dyad_task = replace(task, chain=chain.dyad)
+            params = np.concatenate([
+                bfgs(Problem(dyad_task).objective(), fam.sample_dyad(rng, task.q), DYAD_PRESTART_ITERATIONS).x
+                for _ in range(2)
+            ])
             branches = (1, -1)
         else:
             params = fam.sample_dyad(rng, task.q)
@@ -176,6 +187,7 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
     problem = Problem(task, branch)
     out = bfgs(problem.objective(), params, task.max_iterations, should_stop=should_stop)
     finite = bool(np.isfinite(out.f))
+    near = problem.nearest(out.x)
     return {
         "index": index,
         "source": source,
@@ -187,18 +199,31 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
         "evaluations": out.evaluations,
         "converged": out.converged and finite,
         "trace": [v if np.isfinite(v) else None for v in out.trace],
+        "nearest": {"joints": near.joints.tolist(), "sign": near.sign.tolist(),
+                    "branch": None if near.branch is None else near.branch.tolist()},
         "elapsed_s": time.perf_counter() - t0,
     }
 
 
-def location_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
-    """Per-location ``squared_distance``, ``distance`` and named joint values of a design."""
+def location_report(
+    task: Task, params: Array, branch: int, warm: Nearest | None = None
+) -> tuple[list[dict[str, Any]], Nearest]:
+    """Per-location ``squared_distance``, ``distance`` and named joint values of a design.
+
+    A report is made once per design, so in the refined mode it searches a grid
+    :data:`REPORT_GRID_FACTOR` times finer than the outer loop's (which follows each point's
+    basin from iterate to iterate instead), with the run's own nearest points as ``warm``
+    candidates.
+    """
     chain, fam = task.chain, task.chain.family
     man = chain.manifold(params, branch)
-    near = nearest_points(man, task.q, task.mode, task.resolution)
+    resolution = task.resolution
+    if task.mode == "refined":
+        resolution = REPORT_GRID_FACTOR * (task.resolution or GRID_DEFAULT["refined"][chain.closed])
+    near = nearest_points(man, task.q, task.mode, resolution, warm)
     x = near.joints
     if isinstance(chain, ClosedChain):
-        x, _ = chain.open_joints(man, near.joints)
+        x, _ = chain.open_joints(man, near.joints, near.branch)
     names = fam.joint_names
     rows = []
     for i in range(len(task.q)):
@@ -211,6 +236,17 @@ def location_report(task: Task, params: Array, branch: int) -> tuple[list[dict[s
         sq = float(near.sqdist[i])
         rows.append({"squared_distance": sq, "distance": float(np.sqrt(sq)), "joints": joints})
     return rows, near
+
+
+def _warm(start_result: dict[str, Any]) -> Nearest | None:
+    """A start's final nearest points, as :func:`run_start` stored them."""
+    near = start_result.get("nearest")
+    if not near:
+        return None
+    joints = np.asarray(near["joints"], dtype=float)
+    branch = None if near["branch"] is None else np.asarray(near["branch"], dtype=float)
+    n = len(joints)
+    return Nearest(joints, np.asarray(near["sign"], dtype=float), np.zeros((n, 0)), np.zeros(n), branch)
 
 
 def _same_motion(a: Nearest, b: Nearest) -> bool:
@@ -234,7 +270,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     motions: list[Nearest] = []
     for r in done:
         params = np.asarray(r["params"])
-        rows, near = location_report(task, params, r["branch"])
+        rows, near = location_report(task, params, r["branch"], _warm(r))
         for sol, motion in zip(solutions, motions):
             if _same_motion(near, motion):
                 sol["starts"].append(r["index"])
@@ -244,6 +280,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
                 solutions.append({"objective": float(near.objective), "design": r["design"],
                                   "locations": rows, "starts": [r["index"]]})
                 motions.append(near)
+    solutions.sort(key=lambda sol: sol["objective"])
     best = solutions[0] if solutions else None
     reached = 0
     if best is not None:

@@ -103,18 +103,20 @@ class Manifold:
     branch: int
     cache: dict[str, Any] = field(default_factory=dict)
 
-    def evaluate(self, joints: Array, order: int = 0) -> tuple[Array, ...]:
+    def evaluate(self, joints: Array, order: int = 0, branch: Array | None = None) -> tuple[Array, ...]:
         """``D`` at ``joints`` of shape (N, n_joints).
 
         Returns ``(D, valid)`` for ``order = 0``, ``(D, valid, D_j)`` for 1 and
         ``(D, valid, D_j, D_jj)`` for 2, with shapes (N, k), (N,), (N, nj, k), (N, nj, nj, k).
-        ``valid`` is False where a closed chain cannot be assembled.
+        ``valid`` is False where a closed chain cannot be assembled (or sits at a dead
+        point, where its derivatives do not exist).  ``branch`` (N,) overrides the design's
+        branch per row; open chains ignore it.
         """
-        return self.chain._evaluate(self, joints, order)
+        return self.chain._evaluate(self, joints, order, branch)
 
-    def param_jacobian(self, joints: Array) -> Array:
+    def param_jacobian(self, joints: Array, branch: Array | None = None) -> Array:
         """``dD/dparams`` at fixed joints, shape (N, n_params, k) (the envelope theorem's)."""
-        return self.chain._param_jacobian(self, joints)
+        return self.chain._param_jacobian(self, joints, branch)
 
 
 class Chain:
@@ -144,10 +146,10 @@ class Chain:
     def manifold(self, params: Array, branch: int = 1) -> Manifold:
         return Manifold(self, np.asarray(params, dtype=float), branch)
 
-    def _evaluate(self, man: Manifold, joints: Array, order: int) -> tuple[Array, ...]:
+    def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
         raise NotImplementedError
 
-    def _param_jacobian(self, man: Manifold, joints: Array) -> Array:
+    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
         raise NotImplementedError
 
 
@@ -166,7 +168,7 @@ class OpenChain(Chain):
             man.cache["M"], man.cache["dM"] = frame_matrices(self.family, man.params)
         return man.cache["M"], man.cache["dM"]
 
-    def _evaluate(self, man: Manifold, joints: Array, order: int) -> tuple[Array, ...]:
+    def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
         M, _ = self._mats(man)
         link = man.params[-self.family.n_link :]
         parts = self.family.dprime(joints, link, order)
@@ -178,7 +180,7 @@ class OpenChain(Chain):
             return D, valid, parts[1] @ M.T
         return D, valid, parts[1] @ M.T, parts[3] @ M.T
 
-    def _param_jacobian(self, man: Manifold, joints: Array) -> Array:
+    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
         M, dM = self._mats(man)
         fam = self.family
         d, _, d_link = fam.dprime(joints, man.params[-fam.n_link :], 1)[:3]
@@ -196,8 +198,9 @@ class ClosedChain(Chain):
 
     closed = True
 
-    def __init__(self, name: str, family: Family) -> None:
+    def __init__(self, name: str, family: Family, dyad: OpenChain) -> None:
         super().__init__(name, family)
+        self.dyad = dyad  # the open chain each of its two dyads is
         self.n_joints = family.m
         self.n_params = 2 * self.n_dyad
 
@@ -229,8 +232,12 @@ class ClosedChain(Chain):
         d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
         return np.einsum("...i,eij,...j->...e", d, c["K"], d) - c["c"]
 
-    def open_joints(self, man: Manifold, theta: Array) -> tuple[Array, Array]:
-        """Solve the loop closure: ``x = (theta^, phi^)`` of shape (N, 2m) and ``valid`` (N,)."""
+    def open_joints(self, man: Manifold, theta: Array, branch: Array | None = None) -> tuple[Array, Array]:
+        """Solve the loop closure: ``x = (theta^, phi^)`` of shape (N, 2m) and ``valid`` (N,).
+
+        ``branch`` (N,) gives each row's sign of the arccos; default the design's.
+        """
+        sign = man.branch if branch is None else branch
         m = self.family.m
         N = theta.shape[0]
         x = np.zeros((N, 2 * m))
@@ -248,7 +255,7 @@ class ClosedChain(Chain):
         rho = np.hypot(A, B)
         ratio = -C / np.where(rho > 1e-300, rho, 1e-300)
         valid = (np.abs(ratio) <= 1.0) & (rho > 1e-14)
-        x[:, m] = np.arctan2(B, A) + man.branch * np.arccos(np.clip(ratio, -1.0, 1.0))
+        x[:, m] = np.arctan2(B, A) + sign * np.arccos(np.clip(ratio, -1.0, 1.0))
         if m == 2:
             # The dual closure is affine in the slide c1: one exact linear solve.
             fam = self.family
@@ -280,33 +287,37 @@ class ClosedChain(Chain):
             )
         return out
 
-    def _evaluate(self, man: Manifold, joints: Array, order: int) -> tuple[Array, ...]:
+    def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
         m = self.family.m
         M1 = self._mats(man)["M1"]
-        x, valid = self.open_joints(man, joints)
+        x, valid = self.open_joints(man, joints, branch)
         if order == 0:
             d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
             return d @ M1.T, valid
         P = self._closure_partials(man, x, order)
         F_theta, F_phi = P["F_x"][..., :m], P["F_x"][..., m:]
-        F_phi = _regularised(F_phi)
-        phi_theta = -np.linalg.solve(F_phi, F_theta)  # (N, m, m)
-        X = np.concatenate([np.broadcast_to(np.eye(m), phi_theta.shape), phi_theta], axis=1)
-        D = P["d"] @ M1.T
-        D_j = np.einsum("nja,nji->nai", X, P["d_x"]) @ M1.T
-        if order == 1:
-            return D, valid, D_j
-        T = np.einsum("nejk,nja,nkb->neab", P["F_xx"], X, X)
-        phi_tt = -np.linalg.solve(F_phi, T.reshape(T.shape[0], m, m * m)).reshape(T.shape)
-        d_tt = np.einsum("njki,nja,nkb->nabi", P["d_xx"], X, X) + np.einsum(
-            "nci,ncab->nabi", P["d_x"][:, m:], phi_tt
-        )
-        return D, valid, D_j, d_tt @ M1.T
+        with np.errstate(all="ignore"):  # dead points: dphi/dtheta is infinite there
+            F_phi = _regularised(F_phi)
+            phi_theta = -np.linalg.solve(F_phi, F_theta)  # (N, m, m)
+            X = np.concatenate([np.broadcast_to(np.eye(m), phi_theta.shape), phi_theta], axis=1)
+            D = P["d"] @ M1.T
+            D_j = np.einsum("nja,nji->nai", X, P["d_x"]) @ M1.T
+            out = [D_j]
+            if order >= 2:
+                T = np.einsum("nejk,nja,nkb->neab", P["F_xx"], X, X)
+                phi_tt = -np.linalg.solve(F_phi, T.reshape(T.shape[0], m, m * m)).reshape(T.shape)
+                d_tt = np.einsum("njki,nja,nkb->nabi", P["d_xx"], X, X) + np.einsum(
+                    "nci,ncab->nabi", P["d_x"][:, m:], phi_tt
+                )
+                out.append(d_tt @ M1.T)
+        finite = np.all([np.isfinite(a).reshape(len(D), -1).all(1) for a in out], axis=0)
+        valid = valid & finite & (np.abs(phi_theta).reshape(len(D), -1).max(1) < DEAD_POINT_RATE)
+        return (D, valid, *(np.where(valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0) for a in out))
 
-    def _param_jacobian(self, man: Manifold, joints: Array) -> Array:
+    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
         fam, m, nd = self.family, self.family.m, self.n_dyad
         c = self._mats(man)
-        x, _ = self.open_joints(man, joints)
+        x, _ = self.open_joints(man, joints, branch)
         P = self._closure_partials(man, x, 1)
         M1, N2 = c["M1"], c["N2"]
         d = P["d"]
@@ -326,9 +337,14 @@ class ClosedChain(Chain):
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
         F_p[..., -fam.n_link :] = -c["dc"]
         F_phi = _regularised(P["F_x"][..., m:])
-        phi_p = -np.linalg.solve(F_phi, F_p)  # (N, m, n_params)
+        with np.errstate(all="ignore"):
+            phi_p = -np.linalg.solve(F_phi, F_p)  # (N, m, n_params)
         D_phi = P["d_x"][:, m:] @ M1.T  # (N, m, k)
         return D_p + np.einsum("ncp,nci->npi", phi_p, D_phi)
+
+
+DEAD_POINT_RATE = 1e8
+"""Joints where ``|dphi/dtheta|`` exceeds this are treated as dead points (not usable)."""
 
 
 def _regularised(F_phi: Array) -> Array:

@@ -179,4 +179,4 @@ def grashof_class(ground: float, crank: float, coupler: float, follower: float) 
 
 PLANAR_FAMILY = PlanarFamily()
 PLANAR_RR = OpenChain("planar_rr", PLANAR_FAMILY)
-PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY)
+PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR)
