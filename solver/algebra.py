@@ -25,30 +25,20 @@ from numpy.typing import NDArray
 Array = NDArray[np.float64]
 
 
+# G+(g)[i, j] = sign * g[index]: the paper's matrices of eq. (3) and (4) as index tables.
+_GPLUS_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
+_GPLUS_SIGN = np.array([[1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, 1, 1], [-1, -1, -1, 1]], dtype=float)
+_HMINUS_SIGN = np.array([[1, 1, -1, 1], [-1, 1, 1, 1], [1, -1, 1, 1], [-1, -1, -1, 1]], dtype=float)
+
+
 def _quat_gplus(g: Array) -> Array:
-    g1, g2, g3, g4 = np.moveaxis(g, -1, 0)
-    return np.stack(
-        [
-            np.stack([g4, -g3, g2, g1], -1),
-            np.stack([g3, g4, -g1, g2], -1),
-            np.stack([-g2, g1, g4, g3], -1),
-            np.stack([-g1, -g2, -g3, g4], -1),
-        ],
-        -2,
-    )
+    """``G+(g)``: rows ``(g4, -g3, g2, g1), (g3, g4, -g1, g2), (-g2, g1, g4, g3), (-g1, -g2, -g3, g4)``."""
+    return np.asarray(g)[..., _GPLUS_INDEX] * _GPLUS_SIGN
 
 
 def _quat_hminus(h: Array) -> Array:
-    h1, h2, h3, h4 = np.moveaxis(h, -1, 0)
-    return np.stack(
-        [
-            np.stack([h4, h3, -h2, h1], -1),
-            np.stack([-h3, h4, h1, h2], -1),
-            np.stack([h2, -h1, h4, h3], -1),
-            np.stack([-h1, -h2, -h3, h4], -1),
-        ],
-        -2,
-    )
+    """``H-(h)``: rows ``(h4, h3, -h2, h1), (-h3, h4, h1, h2), (h2, -h1, h4, h3), (-h1, -h2, -h3, h4)``."""
+    return np.asarray(h)[..., _GPLUS_INDEX] * _HMINUS_SIGN
 
 
 def _dual(block: Callable[[Array], Array]) -> Callable[[Array], Array]:

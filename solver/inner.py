@@ -212,20 +212,10 @@ def nearest_points(
         D, _ = man.evaluate(joints[0], 0, b0)
         sq0 = np.where(np.isfinite(sq[cells[0], idx[0]]), ((D - s[0][:, None] * q) ** 2).sum(1), np.inf)
         return Nearest(joints[0], s[0], D, sq0, b0)
-    if warm is not None and warm.joints.shape == joints.shape[1:]:
-        wj, ws, wb = warm.joints, warm.sign, warm.branch
-        if chain.closed:
-            # Only a warm point on the chosen circuit may compete.
-            cell = np.rint((wj[:, 0] % (2 * np.pi)) / (2 * np.pi / n)).astype(int) % n
-            on = np.isfinite(sq[cell + np.where(wb == 1, 0, n), 0])
-            wj = np.where(on[:, None], wj, joints[0])
-            ws, wb = np.where(on, ws, s[0]), np.where(on, wb, br[0])
-        joints = np.concatenate([joints, wj[None]], 0)
-        s = np.concatenate([s, ws[None]], 0)
-        if br is not None:
-            br = np.concatenate([br, wb[None]], 0)
     K = joints.shape[0]
     step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
+    if warm is not None and warm.joints.shape == joints.shape[1:]:
+        return _refine_from_warm(man, q, warm, joints, s, br, sq, n, step)
     flat_b = None if br is None else br.reshape(-1)
     # A few Newton steps rank the candidates; only each point's best is taken to convergence.
     res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), flat_b,
@@ -233,6 +223,41 @@ def nearest_points(
     best = np.argmin(res.sqdist.reshape(K, N), axis=0) * N + np.arange(N)
     b_best = None if res.branch is None else res.branch[best]
     return refine(man, q, res.joints[best], res.sign[best], b_best, step)
+
+
+def _refine_from_warm(
+    man: Manifold, q: Array, warm: Nearest, joints: Array, s: Array, br: Array | None,
+    sq: Array, n: int, step: float,
+) -> Nearest:
+    """Refine the warm points, and the grid basins only of the points that they may lose.
+
+    A grid basin competes with a point's warm candidate only where the grid's best cell is
+    already nearer than the warm point is at the new design: a basin's minimum lies below
+    its cells, so elsewhere the warm basin is kept as the loop moves (the reported design is
+    searched afresh on a finer grid, see :func:`solver.multistart.location_report`).
+    """
+    chain = man.chain
+    N = q.shape[0]
+    wj, ws, wb = warm.joints, warm.sign, warm.branch
+    if chain.closed:
+        # Only a warm point on the chosen circuit may compete.
+        cell = np.rint((wj[:, 0] % (2 * np.pi)) / (2 * np.pi / n)).astype(int) % n
+        on = np.isfinite(sq[cell + np.where(wb == 1, 0, n), 0])
+        wj = np.where(on[:, None], wj, joints[0])
+        ws, wb = np.where(on, ws, s[0]), np.where(on, wb, br[0])
+    Dw, vw = man.evaluate(wj, 0, wb)
+    w_val = np.where(vw, ((Dw - ws[:, None] * q) ** 2).sum(1), np.inf)
+    challenged = np.flatnonzero(sq.min(0) < w_val)
+    K = joints.shape[0]
+    loc = np.concatenate([np.arange(N), np.tile(challenged, K)])
+    cand = np.concatenate([wj, joints[:, challenged].reshape(-1, joints.shape[2])])
+    signs = np.concatenate([ws, s[:, challenged].reshape(-1)])
+    branch = None if br is None else np.concatenate([wb, br[:, challenged].reshape(-1)])
+    res = refine(man, q[loc], cand, signs, branch, step)
+    order = np.lexsort((res.sqdist, loc))
+    first = order[np.r_[True, loc[order][1:] != loc[order][:-1]]]  # best row per location
+    return Nearest(res.joints[first], res.sign[first], res.D[first], res.sqdist[first],
+                   None if res.branch is None else res.branch[first])
 
 
 def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k: int) -> Array:
@@ -293,7 +318,11 @@ def refine(
         big = np.abs(new[:, angles]).max(1)
         new *= np.minimum(1.0, max_angle_step / np.maximum(big, 1e-300))[:, None]
         tol = NEWTON_TOL * (1 + np.abs(x).max(1))
-        pending = np.abs(new).max(1) > tol
+        # Stop where the step cannot lower f measurably: its predicted decrease -g.dx is
+        # below f's rounding (relative, and absolute at the floor of |D - q|).
+        predicted = -(g * new).sum(1)
+        floor = 1e-14 * f + (1e-15 * (1 + np.abs(D).max(1))) ** 2
+        pending = (np.abs(new).max(1) > tol) & (predicted > floor)
         if not pending.any():
             break
         step = np.where(pending[:, None], new, 0.0)

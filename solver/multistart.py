@@ -128,6 +128,29 @@ class Problem:
         r = near.D - near.sign[:, None] * self.task.q
         return near.objective, 2 * np.einsum("nk,npk->p", r, D_p)
 
+    def gauss_newton_inverse(self, params: Array) -> Array | None:
+        """An initial metric for the outer loop: the inverse Gauss-Newton Hessian of f.
+
+        Moving the design moves each nearest point along the manifold too, so only the part
+        of ``dD/dr`` normal to the manifold changes the distance (variable projection):
+        ``J_i = (I - T (T^T T)^+ T^T) dD_i/dr`` with ``T = dD_i/djoints``, and
+        ``hess f ~ 2 sum_i J_i^T J_i``.  None where it cannot be formed.
+        """
+        near = self.nearest(params)
+        if not np.isfinite(near.objective):
+            return None
+        man = self.task.chain.manifold(params, self.branch)
+        _, valid, T = man.evaluate(near.joints, 1, near.branch)
+        D_p = man.param_jacobian(near.joints, near.branch)  # (N, p, k)
+        T = T.transpose(0, 2, 1)  # (N, k, nj)
+        coef = np.linalg.pinv(T) @ D_p.transpose(0, 2, 1)  # (N, nj, p)
+        J = D_p.transpose(0, 2, 1) - T @ coef  # (N, k, p)
+        H = 2 * np.einsum("nkp,nkq->pq", J, J)
+        H += 1e-9 * np.trace(H) / len(H) * np.eye(len(H))
+        if not (np.all(valid) and np.all(np.isfinite(H))):
+            return None
+        return np.linalg.inv(H)
+
     def objective(self) -> Callable[[Array], tuple[float, Array]]:
         """The outer loop's ``(f, grad)``: analytic, or finite differences in grid mode."""
         if self.task.mode == "grid":
@@ -185,7 +208,9 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
                 "design": None, "iterations": 0, "evaluations": 0, "converged": False,
                 "trace": [], "elapsed_s": time.perf_counter() - t0, "error": str(exc)}
     problem = Problem(task, branch)
-    out = bfgs(problem.objective(), params, task.max_iterations, should_stop=should_stop)
+    metric = problem.gauss_newton_inverse(params) if task.mode == "refined" else None
+    out = bfgs(problem.objective(), params, task.max_iterations, should_stop=should_stop,
+               inverse_hessian=metric)
     finite = bool(np.isfinite(out.f))
     near = problem.nearest(out.x)
     return {

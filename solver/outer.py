@@ -58,6 +58,7 @@ def bfgs(
     max_iterations: int = 200,
     callback: Callable[[int, float], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    inverse_hessian: Array | None = None,
 ) -> OuterResult:
     """Minimise with BFGS updates of the inverse Hessian and a backtracking line search.
 
@@ -73,6 +74,8 @@ def bfgs(
     should_stop : callable, optional
         Polled every iteration; when it returns True, :class:`~solver.errors.Cancelled` is
         raised.
+    inverse_hessian : ndarray, shape (n, n), optional
+        The initial metric; by default a scaled identity.
 
     Notes
     -----
@@ -86,7 +89,7 @@ def bfgs(
     evaluations = 1
     trace = [float(f)]
     n = x.size
-    H: Array | None = None
+    H: Array | None = None if inverse_hessian is None else np.array(inverse_hessian, dtype=float)
     stalls = 0
     converged = False
     iteration = 0
@@ -130,7 +133,7 @@ def bfgs(
         sy = float(s @ y)
         if sy > 1e-300:
             if H is None:
-                H = np.eye(n) * (sy / float(y @ y))
+                H = np.eye(n) * (sy / float(y @ y))  # Nocedal and Wright, eq. 6.20
             rho = 1.0 / sy
             Hy = H @ y
             H = H - rho * (np.outer(s, Hy) + np.outer(Hy, s)) + (rho * rho * float(y @ Hy) + rho) * np.outer(s, s)

@@ -84,19 +84,19 @@ def rotary_dprime(x: Array, link: tuple[Array, Array, Array, Array], order: int)
     d = base * L
     if order == 0:
         return (d,)
-    # Each pair's derivative by its half angle; theta and phi differ in delta's sign only.
-    turn = np.stack([-sd, cd, cs, -ss], -1) * (L / 2)
-    d_x = np.stack([turn, turn * _PHI_SIGN], -2)
+    # Each pair's derivative by its half angle is the pair turned a quarter; theta and phi
+    # differ only in delta's sign, and second derivatives turn the pair back, negated.
+    turn = base[..., [1, 0, 3, 2]] * (L * [-0.5, 0.5, 0.5, -0.5])
+    d_x = turn[..., None, :] * _FIRST
     d_link = (base * np.array([link[2], link[2], link[3], link[3]]))[..., None, :]
     if order == 1:
         return d, d_x, d_link
-    curl = d / 4
-    d_xx = np.stack([np.stack([-curl, -curl * _PHI_SIGN], -2),
-                     np.stack([-curl * _PHI_SIGN, -curl], -2)], -3)
-    return d, d_x, d_link, d_xx
+    return d, d_x, d_link, d[..., None, None, :] * _SECOND
 
 
 _PHI_SIGN = np.array([-1.0, -1.0, 1.0, 1.0])
+_FIRST = np.stack([np.ones(4), _PHI_SIGN])  # (2, 4): d/dtheta, d/dphi
+_SECOND = -0.25 * np.stack([np.stack([np.ones(4), _PHI_SIGN]), np.stack([_PHI_SIGN, np.ones(4)])])
 
 
 def spatial_dprime(x: Array, link: Array, order: int) -> tuple[Array, ...]:

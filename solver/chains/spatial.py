@@ -1,0 +1,348 @@
+"""Spatial CC dyads and 4C linkages in the image space of dual quaternions (eqs. 2-7).
+
+A dyad is ``D = g z(theta, d1) x(alpha, a) z(phi, c1) h`` (eq. 6) with the minimal frames
+
+- ``g = R(lam, beta) T(px, py, 0)``: rotate by ``z(lam) y(beta)`` (the spherical family's
+  frame), then translate along the rotated x and y axes.  The fixed line is the link frame's
+  z axis: direction ``R e_z`` through ``R (px, py, 0)``, its point nearest the origin;
+- ``h = conj(R(lam', beta') T(qx, qy, 0))``: the moving line in the moving frame is
+  direction ``R' e_z`` through ``R' (qx, qy, 0)``;
+
+and the dual link angle ``(alpha, a)``: the twist and the distance between the two lines
+along their common normal.  Translations along and rotations about either line are absorbed
+into ``(theta, d1)`` and ``(phi, c1)``, so the ten parameters
+``(lam, beta, px, py, lam', beta', qx, qy, alpha, a)`` are minimal.  ``px, py, qx, qy, a``
+(and the slides ``d1, c1``) are lengths, held internally in units of the characteristic
+length.
+
+A 4C is two such dyads on one moving body; its joint variables are the crank's
+``(theta, d1)``, and the loop closure gives ``phi`` (real part) and ``c1`` (dual part).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from solver.algebra import (
+    DUAL_QUATERNION,
+    dual_quaternion_from_rotation_translation,
+    matrix_from_quaternion,
+    rotation_translation_from_dual_quaternion,
+)
+from solver.chains.base import ClosedChain, OpenChain
+from solver.chains.spherical import (
+    RANDOM_START_FRACTION,
+    SPHERICAL_FAMILY,
+    angles_from_direction,
+    axis_angle_deg,
+    direction_from_angles,
+    random_direction,
+    spherical_grashof_class,
+    twist_deg,
+    zy_rotation,
+)
+from solver.chains.zxz import spatial_dprime
+from solver.rotations import SPATIAL_FORMATS, Finite, SpatialLocation, Vec3, unit_vector
+
+Array = NDArray[np.float64]
+
+FAR_START = 20.0
+"""A fitted start line farther than this many task spreads from the task is redrawn at random."""
+
+_ZERO4 = np.zeros(4)
+
+
+# -- lines ----------------------------------------------------------------------------------------
+class Line(BaseModel):
+    """A line: any ``point`` on it and a non-zero ``direction`` (normalised)."""
+
+    model_config = ConfigDict(extra="ignore")
+    point: Vec3 = Field(description="Any point on the line (a length).")
+    direction: Vec3 = Field(description="Direction of the line (normalised; not zero).")
+
+    @model_validator(mode="after")
+    def _nonzero(self) -> Line:
+        unit_vector(self.direction, "direction")
+        return self
+
+    def normalised(self) -> tuple[Array, Array]:
+        """``(point nearest the origin, unit direction)``, each shape (3,)."""
+        s = unit_vector(self.direction)
+        p = np.asarray(self.point, dtype=float)
+        return p - (p @ s) * s, s
+
+
+def line_params(point: Array, s: Array) -> Array:
+    """``(lam, beta, px, py)`` of the line through ``point`` with unit direction ``s``.
+
+    ``(px, py, 0) = R^T p`` for the point ``p`` of the line nearest the origin, where
+    ``R = z(lam) y(beta)`` takes ``e_z`` to ``s``.
+    """
+    lam, beta = angles_from_direction(s)
+    p = point - (point @ s) * s
+    R = matrix_from_quaternion(zy_rotation(lam, beta)[0])
+    local = R.T @ p
+    return np.array([lam, beta, local[0], local[1]])
+
+
+def line_from_params(p: Array) -> tuple[Array, Array]:
+    """``(point nearest the origin, unit direction)`` of frame parameters (4,)."""
+    R = matrix_from_quaternion(zy_rotation(p[0], p[1])[0])
+    return R @ np.array([p[2], p[3], 0.0]), direction_from_angles(p[0], p[1])
+
+
+def dual_angle(p1: Array, s1: Array, p2: Array, s2: Array) -> tuple[float, float]:
+    """Twist (degrees, ``[0, 180]``) and distance (``>= 0``) between two lines."""
+    cross = np.cross(s1, s2)
+    sin = float(np.linalg.norm(cross))
+    if sin > 1e-12:
+        dist = abs(float((p2 - p1) @ cross)) / sin
+    else:  # parallel: the distance of p2 from line 1
+        dist = float(np.linalg.norm(np.cross(p2 - p1, s1)))
+    return axis_angle_deg(s1, s2), dist
+
+
+# -- design models --------------------------------------------------------------------------------
+class SpatialCCDesign(BaseModel):
+    """A spatial CC dyad: ``fixed_line`` (world), ``moving_line`` (moving frame) and the dual
+    angle between them, twist ``alpha_deg`` and distance ``a``."""
+
+    model_config = ConfigDict(extra="ignore")
+    fixed_line: Line = Field(description="Fixed joint's line, world frame.")
+    moving_line: Line = Field(description="Moving joint's line, moving frame.")
+    alpha_deg: Finite = Field(description="Twist of the dual link angle, degrees.")
+    a: Finite = Field(description="Distance of the dual link angle (common normal length).")
+
+
+class Spatial4CDesign(BaseModel):
+    """A spatial 4C: the crank dyad (``fixed_line_1``, ``moving_line_1``, ``crank_alpha_deg``,
+    ``crank_a``), the follower dyad (``fixed_line_2``, ``moving_line_2``,
+    ``follower_alpha_deg``, ``follower_a``) and the assembly ``branch`` (+1 or -1)."""
+
+    model_config = ConfigDict(extra="ignore")
+    fixed_line_1: Line = Field(description="Crank's fixed line, world frame.")
+    moving_line_1: Line = Field(description="Crank's moving line, moving frame.")
+    crank_alpha_deg: Finite = Field(description="Crank twist, degrees.")
+    crank_a: Finite = Field(description="Crank distance.")
+    fixed_line_2: Line = Field(description="Follower's fixed line, world frame.")
+    moving_line_2: Line = Field(description="Follower's moving line, moving frame.")
+    follower_alpha_deg: Finite = Field(description="Follower twist, degrees.")
+    follower_a: Finite = Field(description="Follower distance.")
+    branch: Literal[1, -1] = Field(1, description="Assembly branch of the loop closure.")
+
+
+# -- the family -----------------------------------------------------------------------------------
+class SpatialFamily:
+    """Spatial geometry: the numerics of the chain protocol and the readable designs.
+
+    A dyad's parameters are ``(lam, beta, px, py, lam', beta', qx, qy, alpha, a)``.
+    """
+
+    name = "spatial"
+    algebra = DUAL_QUATERNION
+    m = 2
+    n_frame = 4
+    n_link = 2
+    # Real part: e1^2 + e2^2 = sin^2(alpha/2); dual part, its derivative by transference:
+    # 2 (e1 e5 + e2 e6) = (a/2) sin(alpha).
+    link_P = np.zeros((2, 8, 8))
+    link_P[0, 0, 0] = link_P[0, 1, 1] = 1.0
+    link_P[1, 0, 4] = link_P[1, 4, 0] = link_P[1, 1, 5] = link_P[1, 5, 1] = 1.0
+    length_params = np.array([False, False, True, True] * 2 + [False, True])
+    location_model = SpatialLocation
+    location_formats = SPATIAL_FORMATS
+    joint_names = ("theta_deg", "d1", "phi_deg", "c1")
+    random_start_fraction = RANDOM_START_FRACTION
+
+    # -- numerics ---------------------------------------------------------------------------
+    def frame_fixed(self, p: Array) -> tuple[Array, Array]:
+        """``g = R(lam, beta) T(px, py, 0)``, shape (8,), and ``dg/dp``, shape (4, 8).
+
+        ``R = (z(lam) y(beta), 0)`` and ``T = ((0, 0, 0, 1), (px/2, py/2, 0, 0))``; the
+        derivatives follow by the product rule.
+        """
+        r, dr = zy_rotation(p[0], p[1])
+        R = np.concatenate([r, _ZERO4])
+        T = dual_quaternion_from_rotation_translation(np.array([0.0, 0.0, 0.0, 1.0]),
+                                                      np.array([p[2], p[3], 0.0]))
+        dR = np.concatenate([dr, np.zeros((2, 4))], 1)  # (2, 8)
+        dT = np.zeros((2, 8))
+        dT[0, 4] = dT[1, 5] = 0.5
+        mul = DUAL_QUATERNION.mul
+        return mul(R, T), np.concatenate([mul(dR, T), mul(R, dT)], 0)
+
+    def frame_moving(self, p: Array) -> tuple[Array, Array]:
+        """``h = conj(R(lam', beta') T(qx, qy, 0))``, shape (8,), and ``dh/dp``, shape (4, 8)."""
+        g, dg = self.frame_fixed(p)
+        return DUAL_QUATERNION.conj(g), DUAL_QUATERNION.conj(dg)
+
+    def dprime(self, x: Array, link: Array, order: int) -> tuple[Array, ...]:
+        """``d' = z(theta, d1) x(alpha, a) z(phi, c1)`` by transference (``zxz.spatial_dprime``)."""
+        return spatial_dprime(x, link, order)
+
+    def link_value(self, link: Array) -> tuple[Array, Array]:
+        """``c = (sin^2(alpha/2), (a/2) sin(alpha))`` and ``dc/d(alpha, a)``, (2,) and (2, 2)."""
+        alpha, a = link[0], link[1]
+        c = np.array([np.sin(alpha / 2) ** 2, a / 2 * np.sin(alpha)])
+        dc = np.array([[np.sin(alpha) / 2, 0.0], [a / 2 * np.cos(alpha), np.sin(alpha) / 2]])
+        return c, dc
+
+    # -- task -------------------------------------------------------------------------------
+    def image_points(self, locations: list[SpatialLocation], length: float) -> Array:
+        """Dual quaternions of the locations, shape (N, 8), translations divided by length."""
+        q = np.array([loc.rotation for loc in locations], dtype=float).reshape(-1, 4)
+        t = np.array([loc.translation_vector for loc in locations], dtype=float).reshape(-1, 3)
+        return dual_quaternion_from_rotation_translation(q, t / length)
+
+    def auto_length(self, q: Array) -> float:
+        """RMS distance of the translations from their centroid (``"auto"``), or 1 when the
+        translations coincide (a spherical task posed as spatial has no length of its own)."""
+        t = rotation_translation_from_dual_quaternion(q)[1]
+        rms = float(np.sqrt(((t - t.mean(0)) ** 2).sum(1).mean()))
+        return rms if rms > 1e-12 else 1.0
+
+    def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
+        """A start (10,): a cone fit for the directions and a least-squares line, or random.
+
+        The moving line has a random direction ``w`` through a random moving-frame point
+        whose world positions straddle the task's centre.  Carried by the task, it gives
+        lines ``(x_i, v_i)``; the fixed direction ``s`` and twist come from the spherical cone
+        fit of the ``v_i``.  With ``n_i = s x v_i / |s x v_i|`` the signed distance of a CC
+        dyad's moving line from its fixed line is the constant ``a = n_i . (x_i - p)``, which
+        is linear in the fixed line's point ``p`` (in the plane normal to ``s``) and ``a``:
+        one least-squares solve.  A share :attr:`random_start_fraction` of starts (and any
+        fit that fails or lands far from the task) takes random lines through the task's
+        region instead.
+        """
+        rot, t = rotation_translation_from_dual_quaternion(q)
+        R = matrix_from_quaternion(rot)
+        center = t.mean(0)
+        spread = max(float(np.sqrt(((t - center) ** 2).sum(1).mean())), 1e-3)
+        random = bool(rng.uniform() < self.random_start_fraction)
+        s, w, alpha = SPHERICAL_FAMILY.sample_axes(rng, rot, random)
+        # A moving-frame point near the task: the task centre seen from each location, averaged.
+        p_m = rng.normal(0.0, spread, 3) + np.einsum("nji,nj->i", R, center - t) / len(t)
+        fitted = None if random else _fit_fixed_line(s, R, t, p_m, w)
+        if fitted is None or np.linalg.norm(fitted[0] - center) > FAR_START * spread:
+            if not random:
+                s = random_direction(rng)
+            p_f, a = center + rng.normal(0.0, spread, 3), float(rng.normal(0.0, spread))
+        else:
+            p_f, a = fitted
+        return np.concatenate([line_params(p_f, s), line_params(p_m, w), [alpha, a]])
+
+    # -- designs ----------------------------------------------------------------------------
+    def design_model(self, closed: bool) -> type[BaseModel]:
+        return Spatial4CDesign if closed else SpatialCCDesign
+
+    def _dyad_params(self, fixed: Line, moving: Line, alpha_deg: float, a: float, length: float) -> Array:
+        (pf, s), (pm, w) = fixed.normalised(), moving.normalised()
+        return np.concatenate([line_params(pf / length, s), line_params(pm / length, w),
+                               [np.radians(alpha_deg), a / length]])
+
+    def params_from_design(self, design: Any, closed: bool, length: float) -> tuple[Array, int]:
+        d = design
+        if not closed:
+            return self._dyad_params(d.fixed_line, d.moving_line, d.alpha_deg, d.a, length), 1
+        return np.concatenate([
+            self._dyad_params(d.fixed_line_1, d.moving_line_1, d.crank_alpha_deg, d.crank_a, length),
+            self._dyad_params(d.fixed_line_2, d.moving_line_2, d.follower_alpha_deg, d.follower_a, length),
+        ]), int(d.branch)
+
+    def _lines(self, p: Array, length: float) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
+        (pf, s), (pm, w) = line_from_params(p[0:4]), line_from_params(p[4:8])
+        return (pf * length, s), (pm * length, w)
+
+    def design(self, params: Array, closed: bool, branch: int, length: float) -> dict[str, Any]:
+        p = np.asarray(params, dtype=float)
+
+        def line(pt: Array, d: Array) -> dict[str, list[float]]:
+            return {"point": pt.tolist(), "direction": d.tolist()}
+
+        if not closed:
+            fixed, moving = self._lines(p, length)
+            scaled = p * np.where(self.length_params, length, 1.0)
+            return {
+                "fixed_line": line(*fixed), "moving_line": line(*moving),
+                "alpha_deg": twist_deg(p[8]), "a": float(p[9] * length),
+                "f": self.frame_fixed(scaled[0:4])[0].tolist(),
+                "m": self.frame_moving(scaled[4:8])[0].tolist(),
+                "alpha": float(np.radians(twist_deg(p[8]))),
+            }
+        (f1, m1), (f2, m2) = self._lines(p[:10], length), self._lines(p[10:], length)
+        links = {
+            "ground": dual_angle(*f1, *f2), "crank": (abs(twist_deg(p[8])), abs(float(p[9] * length))),
+            "coupler": dual_angle(*m1, *m2), "follower": (abs(twist_deg(p[18])), abs(float(p[19] * length))),
+        }
+        return {
+            "fixed_line_1": line(*f1), "moving_line_1": line(*m1),
+            "crank_alpha_deg": twist_deg(p[8]), "crank_a": float(p[9] * length),
+            "fixed_line_2": line(*f2), "moving_line_2": line(*m2),
+            "follower_alpha_deg": twist_deg(p[18]), "follower_a": float(p[19] * length),
+            "branch": int(branch),
+            "links": {name: {"alpha_deg": ang, "a": dist} for name, (ang, dist) in links.items()},
+            # The rotations of a 4C are those of the spherical 4R of its line directions.
+            "spherical_grashof": spherical_grashof_class(*(np.radians(v[0]) for v in links.values())),
+        }
+
+
+def _fit_fixed_line(s: Array, R: Array, t: Array, p_m: Array, w: Array) -> tuple[Array, float] | None:
+    """Least-squares fixed-line point (3,) and distance ``a`` for fixed direction ``s``, or None.
+
+    Parameters
+    ----------
+    s : ndarray, shape (3,)
+    R : ndarray, shape (N, 3, 3)
+        The task's rotations.
+    t : ndarray, shape (N, 3)
+        The task's translations (scaled).
+    p_m, w : ndarray, shape (3,)
+        The moving line's point and direction in the moving frame.
+    """
+    x = np.einsum("nij,j->ni", R, p_m) + t
+    v = np.einsum("nij,j->ni", R, w)
+    n = np.cross(s, v)
+    norm = np.linalg.norm(n, axis=1)
+    if norm.min() < 1e-6:  # a carried line (nearly) parallel to s: no common normal
+        return None
+    n /= norm[:, None]
+    e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(s, e1)
+    A = np.column_stack([n @ e1, n @ e2, np.ones(len(n))])
+    sol, _, rank, _ = np.linalg.lstsq(A, np.einsum("ni,ni->n", n, x), rcond=None)
+    if rank < 3 or not np.all(np.isfinite(sol)):
+        return None
+    return sol[0] * e1 + sol[1] * e2, float(sol[2])
+
+
+SLIDE_LIMIT = 1e8
+"""A closure slide ``|c1|`` above this (in characteristic lengths) marks a dead point."""
+
+
+class SpatialClosedChain(ClosedChain):
+    """The 4C closed chain, with the dual closure guarded where the loop does not close.
+
+    By transference the dual closure's slope in ``c1`` equals the real closure's slope in
+    ``phi``, so both vanish together at dead points and wherever the real closure has no
+    solution (there ``phi`` is the clipped ``arccos(+-1)``).  ``ClosedChain.open_joints``
+    then divides by a floor of 1e-300 and returns ``c1 ~ 1e299``; ``_evaluate``'s
+    ``np.linalg.solve`` on ``[[0, 0], [~1e299, 0]] + 1e-150 I`` raises ``LinAlgError``.
+    This override keeps such slides finite and the rows invalid.  Remove it once base.py
+    guards the slide itself (see tests/solver/test_spatial.py, the xfail test).
+    """
+
+    def open_joints(self, man: Any, theta: Array, branch: Array | None = None) -> tuple[Array, Array]:
+        x, valid = super().open_joints(man, theta, branch)
+        bad = ~np.isfinite(x[:, 3]) | (np.abs(x[:, 3]) > SLIDE_LIMIT)
+        x[:, 3] = np.where(bad | ~valid, 0.0, x[:, 3])
+        return x, valid & ~bad
+
+
+SPATIAL_FAMILY = SpatialFamily()
+SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY)
+SPATIAL_4C = SpatialClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC)
