@@ -33,9 +33,9 @@ class PlanarLocation(BaseModel):
     """A planar location: the moving frame's origin ``(x, y)`` and its angle in degrees."""
 
     model_config = ConfigDict(extra="forbid")
-    x: Finite
-    y: Finite
-    theta_deg: Finite
+    x: Finite = Field(description="Moving frame origin, world x.")
+    y: Finite = Field(description="Moving frame origin, world y.")
+    theta_deg: Finite = Field(description="Moving frame angle, degrees.")
 
 
 class PlanarRRDesign(BaseModel):
@@ -43,9 +43,9 @@ class PlanarRRDesign(BaseModel):
     crank length ``a``."""
 
     model_config = ConfigDict(extra="ignore")
-    u: Vec2
-    v: Vec2
-    a: Finite
+    u: Vec2 = Field(description="Fixed pivot in the world frame (eq. 14).")
+    v: Vec2 = Field(description="Minus the moving pivot, in the moving frame (eq. 14).")
+    a: Finite = Field(description="Crank length (eq. 14); its sign only shifts theta by pi.")
 
 
 class Planar4RDesign(BaseModel):
@@ -53,13 +53,14 @@ class Planar4RDesign(BaseModel):
     ``a = |OA|``, follower ``b = |CB|``, and the assembly ``branch`` (+1 or -1)."""
 
     model_config = ConfigDict(extra="ignore")
-    O: Vec2
-    A: Vec2
-    C: Vec2
-    B: Vec2
-    a: Finite
-    b: Finite
-    branch: Literal[1, -1] = 1
+    O: Vec2 = Field(description="Crank's fixed pivot, world frame.")
+    A: Vec2 = Field(description="Crank's moving pivot, moving frame.")
+    C: Vec2 = Field(description="Follower's fixed pivot, world frame.")
+    B: Vec2 = Field(description="Follower's moving pivot, moving frame.")
+    a: Finite = Field(description="Crank length |OA|.")
+    b: Finite = Field(description="Follower length |CB|.")
+    branch: Literal[1, -1] = Field(
+        1, description="Assembly branch: the sign in phi = atan2(B, A) +/- acos(-C/rho).")
 
 
 class PlanarFamily:
