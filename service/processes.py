@@ -26,6 +26,12 @@ T = TypeVar("T")
 STOP_TIMEOUT = 5.0
 """Seconds a child gets after each polite signal before the next, harder one."""
 
+API_COMMAND = ("serve",)
+"""``motionsynth`` subcommand of the API (docker-compose.yml runs the same)."""
+
+WORKER_COMMAND = ("worker",)
+"""``motionsynth`` subcommand of a worker (docker-compose.yml runs the same)."""
+
 # `motionsynth` with this interpreter when the console script is not next to it.
 _BOOT = "import sys; from service.cli import main; sys.exit(main())"
 
@@ -159,3 +165,119 @@ def wait_until(
                 return value
         time.sleep(interval)
     raise TimeoutError(f"timed out after {timeout:g} s waiting for {what} (last error: {last_error})")
+
+
+def service_env(redis_url: str | None, settings: Mapping[str, str] | None = None) -> dict[str, str]:
+    """This process' environment with ``REDIS_URL`` set (or removed, for the embedded mode)
+    and ``MOTIONSYNTH_<NAME>`` settings overridden."""
+    env = {k: v for k, v in os.environ.items() if k not in ("REDIS_URL", "MOTIONSYNTH_REDIS_URL")}
+    if redis_url is not None:
+        env["REDIS_URL"] = redis_url
+    for name, value in (settings or {}).items():
+        env[f"MOTIONSYNTH_{name.upper()}"] = str(value)
+    return env
+
+
+class LocalService:
+    """``motionsynth serve`` plus N ``motionsynth worker`` processes on one Redis.
+
+    The same commands a deployment runs (see docker-compose.yml), started as real processes
+    for the tests and the benchmark. Use as a context manager; logs go to ``log_dir``.
+
+    Parameters
+    ----------
+    redis_url : str
+        Redis for API and workers.
+    workers : int
+        Worker processes, named ``worker-1`` ... ``worker-N``.
+    log_dir : Path
+        Where ``api.log`` and ``worker-K.log`` are written.
+    settings : mapping, optional
+        ``MOTIONSYNTH_*`` overrides, by lower-case field name (``{"chunk_size": 4}``).
+    startup_timeout : float
+        Seconds to wait for the API to be ready and the workers to register.
+    """
+
+    def __init__(
+        self,
+        redis_url: str,
+        workers: int,
+        log_dir: Path,
+        settings: Mapping[str, object] | None = None,
+        startup_timeout: float = 60.0,
+    ) -> None:
+        self.redis_url = redis_url
+        self.worker_names = [f"worker-{k + 1}" for k in range(workers)]
+        self.log_dir = Path(log_dir)
+        self.env = service_env(redis_url, {k: str(v) for k, v in (settings or {}).items()})
+        self.queue_name = self.env.get("MOTIONSYNTH_QUEUE_NAME", "motionsynth")
+        self.port = free_port()
+        self.base_url = f"http://127.0.0.1:{self.port}"
+        self.startup_timeout = startup_timeout
+        self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self._logs: list[IO[bytes]] = []
+
+    def _start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
+        log_file = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+        self._logs.append(log_file)
+        process = spawn(motionsynth_argv(*args), env=self.env, stdout=log_file, stderr=subprocess.STDOUT)
+        self.processes[name] = process
+        return process
+
+    def start(self, wait: bool = True) -> LocalService:
+        """Start workers and API; with ``wait``, until the API is ready and every worker listens."""
+        import httpx
+        from redis import Redis
+        from rq import Worker
+
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        for name in self.worker_names:
+            self._start(name, *WORKER_COMMAND, "--name", name)
+        api = self._start("api", *API_COMMAND, "--host", "127.0.0.1", "--port", str(self.port))
+        if not wait:
+            return self
+        with httpx.Client(base_url=self.base_url, timeout=5) as client:
+            wait_until(
+                lambda: client.get("/readyz").status_code == 200,
+                self.startup_timeout,
+                f"the API on {self.base_url}",
+                alive=api,
+                interval=0.1,
+            )
+        with Redis.from_url(self.redis_url) as redis:
+            wait_until(
+                lambda: {w.name for w in Worker.all(connection=redis)} >= set(self.worker_names),
+                self.startup_timeout,
+                f"workers {self.worker_names} to register",
+                interval=0.1,
+            )
+        return self
+
+    def stop(self) -> None:
+        """Stop API and workers (a worker's second SIGTERM kills its running job)."""
+        for process in self.processes.values():  # all at once: they stop in parallel
+            with contextlib.suppress(ProcessLookupError):
+                process.send_signal(signal.SIGTERM)
+        for name, process in self.processes.items():
+            # A second SIGTERM is rq's cold shutdown; rq's warm one now and then hangs while
+            # closing its pubsub thread, and nothing here is worth waiting for.
+            stop(process, name, (signal.SIGTERM,), timeout=2.0)
+        for log_file in self._logs:
+            log_file.close()
+        self.processes.clear()
+        self._logs.clear()
+
+    def log(self, name: str) -> str:
+        """The log of one process, for failure messages."""
+        path = self.log_dir / f"{name}.log"
+        return path.read_text(errors="replace") if path.exists() else ""
+
+    def __enter__(self) -> LocalService:
+        try:
+            return self.start()
+        except BaseException:
+            self.stop()
+            raise
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()

@@ -3,18 +3,13 @@
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 from redis import Redis
 
-REDIS_URL = os.environ.get("MOTIONSYNTH_TEST_REDIS_URL_WORKER", "redis://127.0.0.1:6379/13")
-"""Database 13 belongs to these tests: it is flushed before and after each test."""
-
-EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "planar_rr.json"
+from worker_support import EXAMPLE, REDIS_URL
 
 
 @pytest.fixture

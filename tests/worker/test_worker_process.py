@@ -11,7 +11,7 @@ from typing import Any
 
 from redis import Redis
 
-from conftest import REDIS_URL
+from worker_support import REDIS_URL
 from service.processes import kill_tree, motionsynth_argv, spawn, stop, wait_until
 from solver.schema import parse_synthesis
 from worker import constants as c

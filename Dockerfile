@@ -1,0 +1,12 @@
+# The image of the api and worker services of docker-compose.yml.
+FROM python:3.11-slim
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY solver ./solver
+COPY service ./service
+COPY worker ./worker
+COPY examples ./examples
+RUN pip install --no-cache-dir .
+EXPOSE 8000
+# Without REDIS_URL this is the embedded mode (fakeredis store, no redis-server in the image).
+CMD ["motionsynth", "serve", "--host", "0.0.0.0"]

@@ -1,0 +1,57 @@
+# motionsynth as separate services: Redis, the API, and workers that scale out.
+#
+#   docker compose up -d --scale worker=4
+#   curl -s localhost:8000/readyz
+#
+# The commands are the ones the tests run (tests/service/test_compose.py checks it).
+services:
+  redis:
+    image: redis:7-alpine
+    # AOF: queued jobs survive a crash of Redis (RDB snapshots alone lost them in a probe);
+    # noeviction: Redis must refuse writes rather than drop queued jobs when memory is full.
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory-policy", "noeviction"]
+    volumes:
+      - redis-data:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+    restart: unless-stopped
+
+  api:
+    build: .
+    image: motionsynth:latest
+    command: ["motionsynth", "serve", "--host", "0.0.0.0", "--port", "8000"]
+    environment:
+      REDIS_URL: redis://redis:6379/0
+      MOTIONSYNTH_CORS_ORIGINS: ${MOTIONSYNTH_CORS_ORIGINS:-}
+    ports:
+      - "8000:8000"
+    depends_on:
+      redis:
+        condition: service_healthy
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=3)"]
+      interval: 10s
+      timeout: 5s
+      retries: 5
+    restart: unless-stopped
+
+  worker:
+    # No ports and no container_name, so that `--scale worker=N` can run N of them; each is
+    # named after its container's hostname and pid.
+    image: motionsynth:latest
+    build: .
+    command: ["motionsynth", "worker"]
+    environment:
+      REDIS_URL: redis://redis:6379/0
+    depends_on:
+      redis:
+        condition: service_healthy
+    # rq finishes the running chunk on SIGTERM (warm shutdown); a chunk is seconds long.
+    stop_grace_period: 60s
+    restart: unless-stopped
+
+volumes:
+  redis-data:

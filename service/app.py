@@ -1,0 +1,141 @@
+"""The FastAPI application factory.
+
+``create_app()`` wires settings, one Redis client, CORS, the body-size limit, the error
+handlers and one router per resource. Errors are always JSON: ``{"detail": ...}`` where a
+validation error's detail is a list of ``{"loc", "msg", "type"}``.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import HTMLResponse, JSONResponse
+from redis import Redis, RedisError
+from redis.backoff import ExponentialBackoff
+from redis.retry import Retry
+
+from service.config import Settings
+from service.middleware import BodySizeLimitMiddleware
+from service.routes import chains, evaluate, health, syntheses
+from solver.chains import CHAINS
+from worker.exceptions import AlreadyFinal, NoSuchSynthesis
+
+log = logging.getLogger(__name__)
+
+API_VERSION = "1.0.0"
+"""Version of the HTTP contract (v1 paths)."""
+
+
+def make_redis(settings: Settings) -> Redis:
+    """Return the API's Redis client.
+
+    Timeouts are short and retries few, so that an unreachable Redis turns into a 503 within
+    a few seconds instead of a hang (redis-py's default retries 10 times with backoff).
+    """
+    if not settings.redis_url:
+        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
+    return Redis.from_url(
+        settings.redis_url,
+        socket_connect_timeout=settings.redis_timeout,
+        socket_timeout=settings.redis_timeout,
+        retry=Retry(ExponentialBackoff(cap=0.2, base=0.05), 1),
+        health_check_interval=30,
+    )
+
+
+def _error_item(error: Any) -> dict[str, Any]:
+    # The offending "input" is dropped on purpose: it may be NaN or Infinity, which JSON
+    # cannot carry (FastAPI's default handler then fails with a 500), and echoing a large
+    # body back helps nobody. "ctx" can hold exception objects, so it goes too.
+    loc = [part if isinstance(part, (int, str)) else str(part) for part in error["loc"]]
+    kind = str(error.get("type", "value_error"))
+    # Requests are unions tagged by "chain": pydantic puts the tag into the path
+    # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.
+    if len(loc) > 1 and loc[1] in CHAINS:
+        del loc[1]
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        loc.append("chain")
+    return {"loc": loc, "msg": str(error["msg"]), "type": kind}
+
+
+async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    return JSONResponse(
+        status_code=422, content={"detail": [_error_item(e) for e in exc.errors()]}
+    )
+
+
+async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
+    log.warning("Redis unavailable: %s", exc)
+    return JSONResponse(
+        status_code=503,
+        content={"detail": f"the job store (Redis) is unavailable, try again later: {exc}"},
+        headers={"Retry-After": "5"},
+    )
+
+
+async def _on_no_such_synthesis(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(status_code=404, content={"detail": str(exc)})
+
+
+async def _on_already_final(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the app.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Defaults to ``Settings()`` read from the environment; ``redis_url`` must be set.
+    """
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.redis = make_redis(settings)
+        try:
+            yield
+        finally:
+            app.state.redis.close()
+
+    app = FastAPI(
+        title="motionsynth",
+        version=API_VERSION,
+        summary="Approximate motion synthesis of dyads and closed chains, farmed over rq workers.",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=["*"],
+        )
+    app.add_exception_handler(RequestValidationError, _on_validation_error)
+    app.add_exception_handler(RedisError, _on_redis_error)
+    app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
+    app.add_exception_handler(AlreadyFinal, _on_already_final)
+    for module in (syntheses, evaluate, chains, health):
+        app.include_router(module.router)
+
+    index = Path(__file__).with_name("static") / "index.html"
+
+    @app.get("/", include_in_schema=False)
+    def home() -> HTMLResponse:
+        """The small web page, if it is installed."""
+        if not index.is_file():
+            return HTMLResponse('<p>motionsynth: see <a href="/docs">/docs</a></p>')
+        return HTMLResponse(index.read_text(encoding="utf-8"))
+
+    return app

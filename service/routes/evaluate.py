@@ -1,0 +1,33 @@
+"""Synchronous evaluation of one design."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter
+
+from service.deps import SettingsDep
+from service.limits import check_limits
+from service.schemas import Message, ValidationErrorBody
+from solver.evaluate import evaluate
+from solver.schema import EvaluateRequest
+
+router = APIRouter(prefix="/v1", tags=["evaluate"])
+
+
+@router.post(
+    "/evaluate",
+    responses={
+        413: {"model": Message, "description": "Body too large."},
+        422: {"model": ValidationErrorBody, "description": "Invalid request."},
+    },
+)
+def evaluate_design(request: EvaluateRequest, settings: SettingsDep) -> dict[str, Any]:
+    """Objective and per-location distances of a given design (the CLI's ``evaluate``).
+
+    It runs in the API process (one inner problem per location: milliseconds), so it needs
+    no worker.
+    """
+    check_limits(request, settings)
+    result: dict[str, Any] = evaluate(request)
+    return result

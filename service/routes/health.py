@@ -1,0 +1,33 @@
+"""Liveness and readiness probes."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import JSONResponse
+from redis import RedisError
+
+from service.deps import StoreDep
+from service.schemas import Health
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/healthz", response_model=Health)
+def healthz() -> Health:
+    """Liveness: the API process answers (Redis is not consulted)."""
+    return Health(status="ok")
+
+
+@router.get(
+    "/readyz",
+    response_model=Health,
+    responses={503: {"model": Health, "description": "Redis does not answer."}},
+)
+def readyz(store: StoreDep) -> Health | JSONResponse:
+    """Readiness: the API can reach Redis, so it can accept and serve syntheses."""
+    try:
+        store.ping()
+    except RedisError as exc:
+        body = Health(status="unavailable", redis=f"{type(exc).__name__}: {exc}")
+        return JSONResponse(status_code=503, content=body.model_dump())
+    return Health(status="ready", redis="ok")

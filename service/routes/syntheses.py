@@ -1,0 +1,161 @@
+"""Syntheses: submit, read, trace, stream progress, cancel."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from typing import Annotated, Any
+
+import anyio
+from fastapi import APIRouter, Depends, Path, Response
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+from redis import RedisError
+
+from service.deps import FarmOptionsDep, RedisDep, SettingsDep, StoreDep
+from service.limits import check_limits
+from service.schemas import (
+    Links,
+    Message,
+    StartTrace,
+    SynthesisCreated,
+    SynthesisView,
+    TraceView,
+    ValidationErrorBody,
+)
+from solver.schema import SynthesisRequest
+from worker import fanout
+from worker.exceptions import NoSuchSynthesis
+from worker.storage import Snapshot, SynthesisStore
+
+router = APIRouter(prefix="/v1/syntheses", tags=["syntheses"])
+
+EVENT_POLL_INTERVAL = 0.25
+"""Seconds between two reads of a synthesis while streaming its events."""
+
+SynthesisId = Annotated[str, Path(description="Id returned by POST /v1/syntheses.", max_length=64)]
+
+_NOT_FOUND = {404: {"model": Message, "description": "No synthesis with this id (or expired)."}}
+_UNAVAILABLE = {503: {"model": Message, "description": "Redis is unavailable."}}
+
+
+@router.post(
+    "",
+    status_code=202,
+    responses={
+        413: {"model": Message, "description": "Body too large."},
+        422: {"model": ValidationErrorBody, "description": "Invalid request."},
+        **_UNAVAILABLE,
+    },
+)
+def create_synthesis(
+    request: SynthesisRequest,
+    redis: RedisDep,
+    settings: SettingsDep,
+    options: FarmOptionsDep,
+    response: Response,
+) -> SynthesisCreated:
+    """Validate, store and enqueue a synthesis; it runs on the workers.
+
+    The body is the one `motionsynth solve` takes. Poll the `self` link, or follow the
+    `events` link, until the status is final.
+    """
+    check_limits(request, settings)
+    # The validated request, dumped, is what workers re-parse: the same fields and defaults
+    # whoever reads it, which is what makes a chunked run equal the CLI's.
+    meta = fanout.submit(redis, request.model_dump(mode="json"), request, options)
+    links = Links.for_id(meta.id)
+    response.headers["Location"] = links.self_
+    return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
+
+
+@router.get("/{synthesis_id}", responses={**_NOT_FOUND, **_UNAVAILABLE})
+def read_synthesis(synthesis_id: SynthesisId, store: StoreDep) -> SynthesisView:
+    """Status, progress, best so far, timestamps and, once finished, the result."""
+    return SynthesisView.from_snapshot(store.snapshot(synthesis_id))
+
+
+@router.get("/{synthesis_id}/trace", responses={**_NOT_FOUND, **_UNAVAILABLE})
+def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
+    """Convergence traces (objective per outer iteration) of the starts finished so far."""
+    meta = store.meta(synthesis_id)
+    starts = [
+        StartTrace(
+            index=s["index"],
+            objective=s.get("objective"),
+            iterations=s.get("iterations", 0),
+            converged=bool(s.get("converged")),
+            trace=s.get("trace", []),
+            error=s.get("error"),
+        )
+        for s in store.start_results(synthesis_id)
+    ]
+    return TraceView(id=synthesis_id, status=meta.status, starts=starts)  # type: ignore[arg-type]
+
+
+@router.delete("/{synthesis_id}", responses={
+    **_NOT_FOUND,
+    409: {"model": Message, "description": "Already finished or failed."},
+    **_UNAVAILABLE,
+})
+def cancel_synthesis(synthesis_id: SynthesisId, redis: RedisDep, settings: SettingsDep) -> SynthesisView:
+    """Cancel: queued chunks are dropped, running ones stop at their next check.
+
+    Cancelling twice is harmless; a synthesis that already finished or failed answers 409.
+    """
+    fanout.cancel(redis, synthesis_id, settings.queue_name)
+    return SynthesisView.from_snapshot(SynthesisStore(redis).snapshot(synthesis_id))
+
+
+def _existing_snapshot(synthesis_id: SynthesisId, store: StoreDep) -> Snapshot:
+    # A dependency, so that an unknown id answers 404 before the event stream starts.
+    return store.snapshot(synthesis_id, with_result=False)
+
+
+def _progress_data(snapshot: Snapshot) -> dict[str, Any]:
+    return {
+        "id": snapshot.meta.id,
+        "status": snapshot.meta.status,
+        "done": snapshot.done,
+        "total": snapshot.meta.total,
+        "best": snapshot.best,
+    }
+
+
+@router.get(
+    "/{synthesis_id}/events",
+    response_class=EventSourceResponse,
+    responses={**_NOT_FOUND, **_UNAVAILABLE},
+)
+async def stream_events(
+    synthesis_id: SynthesisId,
+    store: StoreDep,
+    first: Annotated[Snapshot, Depends(_existing_snapshot)],
+) -> AsyncIterator[ServerSentEvent]:
+    """Server-sent events: `progress` whenever starts finish, then one final event.
+
+    The final event is named after the final status (`finished`, `failed` or `canceled`)
+    and carries the synthesis as `GET /v1/syntheses/{id}` returns it, without the result;
+    then the stream closes. Each event's data is JSON.
+    """
+    snapshot: Snapshot | None = first
+    last: tuple[int, str] | None = None
+    while snapshot is not None:
+        meta = snapshot.meta
+        if (snapshot.done, meta.status) != last:
+            last = (snapshot.done, meta.status)
+            yield ServerSentEvent(event="progress", data=_progress_data(snapshot), id=str(snapshot.done))
+        if meta.is_final:
+            view = SynthesisView.from_snapshot(snapshot)
+            yield ServerSentEvent(event=meta.status, data=view.model_dump(mode="json", by_alias=True))
+            return
+        await anyio.sleep(EVENT_POLL_INTERVAL)
+        try:
+            snapshot = await anyio.to_thread.run_sync(
+                lambda: store.snapshot(synthesis_id, with_result=False)
+            )
+        except NoSuchSynthesis:
+            yield ServerSentEvent(event="failed", data={"id": synthesis_id, "detail": "expired"})
+            snapshot = None
+        except RedisError as exc:
+            # Headers are long sent, a 503 is impossible: say it in the stream and close.
+            yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": str(exc)})
+            snapshot = None

@@ -1,0 +1,39 @@
+"""Constants and helpers of the service tests (importable, unlike conftest.py)."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+REDIS_URL = os.environ.get("MOTIONSYNTH_TEST_REDIS_URL_SERVICE", "redis://127.0.0.1:6379/12")
+"""Database 12 belongs to these tests: flushed when the stack starts and when it stops."""
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "planar_rr.json"
+
+# Settings of the stack under test: small chunks (so that 32 starts make 8 chunks and both
+# workers get some), and limits low enough to test without huge bodies.
+STACK_SETTINGS = {
+    "chunk_size": 4,
+    "max_starts": 5000,
+    "max_locations": 50,
+    "max_body_bytes": 200_000,
+    "cors_origins": "http://client.example",
+}
+
+FINAL = {"finished", "failed", "canceled"}
+
+
+def wait_final(client: httpx.Client, synthesis_id: str, timeout: float = 180) -> dict[str, Any]:
+    """Poll a synthesis until its status is final; return its last view."""
+    deadline = time.monotonic() + timeout
+    while True:
+        view: dict[str, Any] = client.get(f"/v1/syntheses/{synthesis_id}").raise_for_status().json()
+        if view["status"] in FINAL:
+            return view
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"synthesis {synthesis_id} still {view['status']}: {view['progress']}")
+        time.sleep(0.1)

@@ -1,0 +1,58 @@
+"""docker-compose.yml: valid, with the services, commands and healthchecks the design asks."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from service.processes import API_COMMAND, WORKER_COMMAND
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict[str, Any]:
+    spec: dict[str, Any] = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    return spec
+
+
+def test_services(compose: dict[str, Any]) -> None:
+    assert set(compose["services"]) == {"redis", "api", "worker"}
+
+
+def test_redis_is_durable_and_never_evicts(compose: dict[str, Any]) -> None:
+    redis = compose["services"]["redis"]
+    command = redis["command"]
+    flags = dict(zip(command[1::2], command[2::2]))
+    assert command[0] == "redis-server"
+    assert flags == {
+        "--appendonly": "yes",
+        "--appendfsync": "everysec",
+        "--maxmemory-policy": "noeviction",
+    }
+    assert redis["healthcheck"]["test"] == ["CMD", "redis-cli", "ping"]
+
+
+def test_api_and_worker_run_the_commands_the_tests_run(compose: dict[str, Any]) -> None:
+    api, worker = compose["services"]["api"], compose["services"]["worker"]
+    assert api["command"] == ["motionsynth", *API_COMMAND, "--host", "0.0.0.0", "--port", "8000"]
+    assert worker["command"] == ["motionsynth", *WORKER_COMMAND]
+    for service in (api, worker):
+        assert service["environment"]["REDIS_URL"] == "redis://redis:6379/0"
+        assert service["depends_on"] == {"redis": {"condition": "service_healthy"}}
+    assert "/readyz" in " ".join(api["healthcheck"]["test"])
+
+
+def test_worker_can_be_scaled(compose: dict[str, Any]) -> None:
+    worker = compose["services"]["worker"]
+    assert "container_name" not in worker and "ports" not in worker
+
+
+def test_the_image_is_buildable_from_the_repository(compose: dict[str, Any]) -> None:
+    for name in ("api", "worker"):
+        assert compose["services"][name]["build"] == "."
+    dockerfile = (ROOT / "Dockerfile").read_text()
+    assert "pip install" in dockerfile

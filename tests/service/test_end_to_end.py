@@ -1,0 +1,68 @@
+"""The paper's planar RR task through HTTP, farmed over two real workers."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+import httpx
+import pytest
+
+from stack_support import wait_final
+from service.processes import LocalService
+from solver.multistart import solve
+from solver.schema import parse_synthesis
+
+PAPER_OBJECTIVE = 3.62e-3
+
+
+def _leaves(value: Any, path: str = "") -> dict[str, Any]:
+    """A nested JSON value as {path: leaf}, for approximate comparison."""
+    if isinstance(value, dict):
+        return {k: v for key, item in value.items() for k, v in _leaves(item, f"{path}.{key}").items()}
+    if isinstance(value, list):
+        return {k: v for i, item in enumerate(value) for k, v in _leaves(item, f"{path}.{i}").items()}
+    return {path: value}
+
+
+def test_paper_planar_rr_end_to_end(
+    client: httpx.Client, stack: LocalService, paper_body: dict[str, Any]
+) -> None:
+    body = dict(paper_body, starts=32, seed=0)
+    created = client.post("/v1/syntheses", json=body)
+    assert created.status_code == 202, created.text
+    sid = created.json()["id"]
+    assert created.json()["status"] == "queued"
+    assert created.headers["location"] == f"/v1/syntheses/{sid}"
+
+    view = wait_final(client, sid)
+    assert view["status"] == "finished", view["error"]
+    result = view["result"]
+
+    # The optimum, and the very same result as `motionsynth solve` for this seed.
+    cli = solve(parse_synthesis(body))
+    assert result["best"]["objective"] <= PAPER_OBJECTIVE
+    assert result["best"]["objective"] == pytest.approx(cli["best"]["objective"], rel=1e-12)
+    assert _leaves(result["best"]["design"]) == pytest.approx(_leaves(cli["best"]["design"]), rel=1e-9)
+    assert result.keys() == cli.keys()
+    assert len(result["solutions"]) == len(cli["solutions"])
+    assert view["best"]["objective"] == result["best"]["objective"]
+
+    # Progress reached the total; timestamps are ordered.
+    assert view["progress"] == {"done": 32, "total": 32}
+    created_at, started_at, finished_at = (
+        datetime.fromisoformat(view[k]) for k in ("created_at", "started_at", "finished_at")
+    )
+    assert created_at <= started_at <= finished_at
+
+    # The traces are there, one per start, each decreasing to its start's objective.
+    trace = client.get(f"/v1/syntheses/{sid}/trace").raise_for_status().json()
+    assert [s["index"] for s in trace["starts"]] == list(range(32))
+    for start in trace["starts"]:
+        assert len(start["trace"]) >= 1
+        assert start["trace"][-1] == pytest.approx(start["objective"])
+
+    # The 8 chunks were spread over both workers.
+    chunks = view["chunks"]
+    assert chunks["total"] == chunks["finished"] == 8
+    assert set(chunks["workers"]) == set(stack.worker_names), chunks

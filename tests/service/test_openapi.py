@@ -1,0 +1,61 @@
+"""The OpenAPI schema is complete, /docs works, and CORS follows the settings."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import httpx
+
+
+def _schema(spec: dict[str, Any], ref: str) -> dict[str, Any]:
+    schema: dict[str, Any] = spec["components"]["schemas"][ref.rsplit("/", 1)[-1]]
+    return schema
+
+
+def test_openapi_lists_every_operation_with_its_models(client: httpx.Client) -> None:
+    spec = client.get("/openapi.json").raise_for_status().json()
+    paths = spec["paths"]
+    expected = {
+        "/v1/syntheses": {"post"},
+        "/v1/syntheses/{synthesis_id}": {"get", "delete"},
+        "/v1/syntheses/{synthesis_id}/trace": {"get"},
+        "/v1/syntheses/{synthesis_id}/events": {"get"},
+        "/v1/evaluate": {"post"},
+        "/v1/chains": {"get"},
+        "/healthz": {"get"},
+        "/readyz": {"get"},
+    }
+    for path, methods in expected.items():
+        assert methods <= set(paths[path]), path
+
+    post = paths["/v1/syntheses"]["post"]
+    body = post["requestBody"]["content"]["application/json"]["schema"]
+    assert body["discriminator"]["propertyName"] == "chain"
+    rr = _schema(spec, body["discriminator"]["mapping"]["planar_rr"])
+    assert {"chain", "locations", "starts", "seed", "initial_guesses", "options"} <= set(rr["properties"])
+    location = _schema(spec, rr["properties"]["locations"]["items"]["$ref"])
+    assert set(location["required"]) == {"x", "y", "theta_deg"}
+    assert {"202", "413", "422", "503"} <= set(post["responses"])
+    created = post["responses"]["202"]["content"]["application/json"]["schema"]["$ref"]
+    assert set(_schema(spec, created)["properties"]) == {"id", "status", "links"}
+    view = _schema(spec, "SynthesisView")
+    assert {"status", "progress", "best", "created_at", "result"} <= set(view["properties"])
+    events = paths["/v1/syntheses/{synthesis_id}/events"]["get"]["responses"]["200"]["content"]
+    assert "text/event-stream" in events
+
+
+def test_docs_page_is_served(client: httpx.Client) -> None:
+    docs = client.get("/docs")
+    assert docs.status_code == 200 and "swagger" in docs.text.lower()
+
+
+def test_cors_allows_the_configured_origin_only(client: httpx.Client) -> None:
+    allowed = client.get("/healthz", headers={"Origin": "http://client.example"})
+    assert allowed.headers["access-control-allow-origin"] == "http://client.example"
+    other = client.get("/healthz", headers={"Origin": "http://elsewhere.example"})
+    assert "access-control-allow-origin" not in other.headers
+    preflight = client.options(
+        "/v1/syntheses",
+        headers={"Origin": "http://client.example", "Access-Control-Request-Method": "POST"},
+    )
+    assert preflight.status_code == 200
