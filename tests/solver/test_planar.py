@@ -87,6 +87,15 @@ def test_solve_planar_4r_beats_the_paper_on_one_circuit(paper: dict) -> None:
     near = nearest_points(man, task.q)
     assert near.objective == pytest.approx(best["objective"], rel=1e-9)
     assert circuit_of(man, near)
+    # Plain geometry, independent of image space: at every nearest pose both links keep
+    # their lengths, so the linkage really reaches it.
+    x, y, t = pose_from_planar_quaternion(near.D)
+    for xi, yi, ti in zip(x, y, t):
+        R = np.array([[np.cos(ti), -np.sin(ti)], [np.sin(ti), np.cos(ti)]])
+        A = np.array([xi, yi]) + R @ design["A"]
+        B = np.array([xi, yi]) + R @ design["B"]
+        assert np.linalg.norm(A - design["O"]) == pytest.approx(abs(design["a"]), abs=1e-9)
+        assert np.linalg.norm(B - design["C"]) == pytest.approx(abs(design["b"]), abs=1e-9)
 
 
 def test_same_request_and_seed_give_the_same_result(paper: dict) -> None:
