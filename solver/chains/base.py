@@ -243,12 +243,9 @@ class ClosedChain(Chain):
         x = np.zeros((N, 2 * m))
         x[:, :m] = theta
         # The real closure is A cos(phi) + B sin(phi) + C: three values of phi fix A, B, C.
-        vals = []
-        for phi in (0.0, np.pi / 2, np.pi):
-            xs = x.copy()
-            xs[:, m] = phi
-            vals.append(self._closure_residual(man, xs)[:, 0])
-        f0, f90, f180 = vals
+        xs = np.tile(x, (3, 1))
+        xs[:, m] = np.repeat([0.0, np.pi / 2, np.pi], N)
+        f0, f90, f180 = self._closure_residual(man, xs)[:, 0].reshape(3, N)
         C = (f0 + f180) / 2
         A = (f0 - f180) / 2
         B = f90 - C
