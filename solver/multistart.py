@@ -30,6 +30,9 @@ SAME_POINT_TOLERANCE = 1e-5
 REPORT_GRID_FACTOR = 4
 """A reported design's nearest points are searched on a grid this much finer than the loop's."""
 
+DEGENERATE_LENGTH = 1000.0
+"""A solution with a length over this many times the task's spread is flagged degenerate."""
+
 MAX_SOLUTIONS = 20
 """Distinct local optima reported, best first."""
 
@@ -274,6 +277,17 @@ def _warm(start_result: dict[str, Any]) -> Nearest | None:
     return Nearest(joints, np.asarray(near["sign"], dtype=float), np.zeros((n, 0)), np.zeros(n), branch)
 
 
+def _degenerate(task: Task, params: Array) -> bool:
+    """A design whose lengths run off to infinity: a pivot at infinity, i.e. the chain tends
+    to one with a prismatic joint, which a revolute design only approximates."""
+    fam = task.chain.family
+    mask = np.tile(fam.length_params, len(params) // len(fam.length_params))
+    if not mask.any():
+        return False
+    spread = fam.auto_length(task.q)
+    return bool(np.abs(params[mask]).max() > DEGENERATE_LENGTH * max(spread, 1.0))
+
+
 def _same_motion(a: Nearest, b: Nearest) -> bool:
     """Whether two designs put the same nearest points on the task (sign-blind)."""
     diff = np.minimum(np.abs(a.D - b.D).max(1), np.abs(a.D + b.D).max(1))
@@ -303,7 +317,8 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
         else:
             if len(solutions) < MAX_SOLUTIONS:
                 solutions.append({"objective": float(near.objective), "design": r["design"],
-                                  "locations": rows, "starts": [r["index"]]})
+                                  "locations": rows, "starts": [r["index"]],
+                                  "degenerate": _degenerate(task, params)})
                 motions.append(near)
     solutions.sort(key=lambda sol: sol["objective"])
     best = solutions[0] if solutions else None
