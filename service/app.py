@@ -67,9 +67,7 @@ def _error_item(error: Any) -> dict[str, Any]:
 
 async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
-    return JSONResponse(
-        status_code=422, content={"detail": [_error_item(e) for e in exc.errors()]}
-    )
+    return JSONResponse(status_code=422, content={"detail": [_error_item(e) for e in exc.errors()]})
 
 
 async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:

@@ -9,7 +9,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import AliasChoices, Field, PositiveFloat, PositiveInt, NonNegativeInt, field_validator
+from pydantic import (
+    AliasChoices,
+    Field,
+    NonNegativeInt,
+    PositiveFloat,
+    PositiveInt,
+    field_validator,
+)
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from worker import constants as c
@@ -27,43 +34,42 @@ class Settings(BaseSettings):
         validation_alias=AliasChoices("REDIS_URL", "MOTIONSYNTH_REDIS_URL"),
         description="Redis to queue on and store in; None runs the embedded store.",
     )
-    queue_name: str = Field(c.DEFAULT_QUEUE_NAME, min_length=1, description="rq queue name.")
+    queue_name: str = Field(default=c.DEFAULT_QUEUE_NAME, min_length=1, description="rq queue.")
     result_ttl: PositiveInt = Field(
-        c.DEFAULT_RESULT_TTL, description="Seconds requests, results and traces are kept."
+        default=c.DEFAULT_RESULT_TTL, description="Seconds requests, results and traces are kept."
     )
-    chunk_size: PositiveInt = Field(c.DEFAULT_CHUNK_SIZE, description="Starts per chunk job.")
+    chunk_size: PositiveInt = Field(default=c.DEFAULT_CHUNK_SIZE, description="Starts per chunk.")
     job_timeout: PositiveInt = Field(
-        c.DEFAULT_JOB_TIMEOUT, description="Seconds one chunk or fan-in job may run."
+        default=c.DEFAULT_JOB_TIMEOUT, description="Seconds one chunk or fan-in job may run."
     )
     chunk_retries: NonNegativeInt = Field(
-        c.DEFAULT_CHUNK_RETRIES, description="Retries of a failed or abandoned chunk."
+        default=c.DEFAULT_CHUNK_RETRIES, description="Retries of a failed or abandoned chunk."
     )
     lease_ttl: PositiveInt = Field(
-        c.DEFAULT_LEASE_TTL, description="Seconds after which a silent job counts as abandoned."
+        default=c.DEFAULT_LEASE_TTL, description="Seconds after which a silent job is abandoned."
     )
     maintenance_interval: PositiveInt = Field(
-        c.DEFAULT_MAINTENANCE_INTERVAL,
+        default=c.DEFAULT_MAINTENANCE_INTERVAL,
         description="Seconds between a worker's maintenance passes (requeues abandoned jobs).",
     )
     job_monitoring_interval: PositiveInt = Field(
-        c.DEFAULT_JOB_MONITORING_INTERVAL, description="Seconds between worker heartbeats."
+        default=c.DEFAULT_JOB_MONITORING_INTERVAL, description="Seconds between heartbeats."
     )
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list,
         description="Origins allowed by CORS, comma separated in the environment; '*' for any.",
     )
-    max_starts: PositiveInt = Field(4096, description="Most starts one request may ask for.")
-    max_locations: PositiveInt = Field(
-        1000, description="Most locations one request may give."
-    )
+    max_starts: PositiveInt = Field(default=4096, description="Most starts per request.")
+    max_locations: PositiveInt = Field(default=1000, description="Most locations per request.")
     max_body_bytes: PositiveInt = Field(
-        1_000_000, description="Largest request body in bytes (413 above)."
+        default=1_000_000, description="Largest request body in bytes (413 above)."
     )
     redis_timeout: PositiveFloat = Field(
-        2.0, description="Socket timeout of the API's Redis client, so a dead Redis answers 503."
+        default=2.0,
+        description="Socket timeout of the API's Redis client, so a dead Redis answers 503.",
     )
     embedded_store: Literal["auto", "redis-server", "fakeredis"] = Field(
-        "auto",
+        default="auto",
         description="Store of the embedded mode: a redis-server on PATH, else fakeredis.",
     )
 

@@ -43,7 +43,7 @@ def _wait_for_ping(url: str, process: subprocess.Popen[bytes], timeout: float) -
 
     # No client-side retries: wait_until() is the retry loop, and it watches the process.
     quick = {"socket_connect_timeout": 0.5, "socket_timeout": 0.5, "retry": Retry(NoBackoff(), 0)}
-    with Redis.from_url(url, **quick) as client:  # type: ignore[arg-type]
+    with Redis.from_url(url, **quick) as client:
         try:
             return bool(wait_until(client.ping, timeout, f"store at {url}", alive=process))
         except (TimeoutError, RuntimeError):
@@ -69,7 +69,7 @@ class Store:
 def start_redis_server(executable: str, host: str = "127.0.0.1") -> Store:
     """Start ``redis-server`` on a free port in a temporary directory, without persistence."""
     workdir = tempfile.mkdtemp(prefix="motionsynth-redis-")
-    banner = subprocess.run(  # noqa: S603
+    banner = subprocess.run(
         [executable, "--version"], capture_output=True, text=True, check=False
     ).stdout.split()
     # "Redis server v=7.0.15 sha=... malloc=..." -> "v=7.0.15"

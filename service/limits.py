@@ -21,19 +21,23 @@ def check_limits(request: Any, settings: Settings) -> None:
     """
     errors: list[dict[str, Any]] = []
     if len(request.locations) > settings.max_locations:
-        errors.append({
-            "loc": ("body", "locations"),
-            "msg": f"at most {settings.max_locations} locations per request on this service, "
-                   f"got {len(request.locations)}",
-            "type": "too_long",
-        })
+        errors.append(
+            {
+                "loc": ("body", "locations"),
+                "msg": f"at most {settings.max_locations} locations per request on this service, "
+                f"got {len(request.locations)}",
+                "type": "too_long",
+            }
+        )
     starts = getattr(request, "starts", None)
     if starts is not None and starts > settings.max_starts:
-        errors.append({
-            "loc": ("body", "starts"),
-            "msg": f"at most {settings.max_starts} starts per request on this service, "
-                   f"got {starts}",
-            "type": "less_than_equal",
-        })
+        errors.append(
+            {
+                "loc": ("body", "starts"),
+                "msg": f"at most {settings.max_starts} starts per request on this service, "
+                f"got {starts}",
+                "type": "less_than_equal",
+            }
+        )
     if errors:
         raise RequestValidationError(errors)

@@ -75,12 +75,12 @@ def spawn(
     env : mapping, optional
         The child's whole environment (default: this process').
     """
-    return subprocess.Popen(  # noqa: S603 - argv is built by the caller, not from user input
+    return subprocess.Popen(
         list(argv),
         env=dict(env) if env is not None else None,
         stdout=stdout,
         stderr=stderr,
-        preexec_fn=_die_with_parent,  # noqa: PLW1509 - runs before the child has threads
+        preexec_fn=_die_with_parent,
         start_new_session=True,
     )
 
@@ -158,13 +158,15 @@ def wait_until(
             raise RuntimeError(f"{what}: process exited with status {alive.returncode}")
         try:
             value = probe()
-        except Exception as exc:  # noqa: BLE001 - retried until the deadline
+        except Exception as exc:
             last_error = exc
         else:
             if value:
                 return value
         time.sleep(interval)
-    raise TimeoutError(f"timed out after {timeout:g} s waiting for {what} (last error: {last_error})")
+    raise TimeoutError(
+        f"timed out after {timeout:g} s waiting for {what} (last error: {last_error})"
+    )
 
 
 def service_env(redis_url: str | None, settings: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -220,7 +222,9 @@ class LocalService:
     def _start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
         log_file = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
         self._logs.append(log_file)
-        process = spawn(motionsynth_argv(*args), env=self.env, stdout=log_file, stderr=subprocess.STDOUT)
+        process = spawn(
+            motionsynth_argv(*args), env=self.env, stdout=log_file, stderr=subprocess.STDOUT
+        )
         self.processes[name] = process
         return process
 

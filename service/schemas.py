@@ -27,7 +27,9 @@ class Links(BaseModel):
     def for_id(cls, synthesis_id: str) -> Links:
         """Links of one synthesis."""
         base = f"/v1/syntheses/{synthesis_id}"
-        return cls(self_=base, trace=f"{base}/trace", events=f"{base}/events")
+        return cls.model_validate(
+            {"self": base, "trace": f"{base}/trace", "events": f"{base}/events"}
+        )
 
 
 class Progress(BaseModel):
@@ -42,7 +44,7 @@ class Best(BaseModel):
 
     objective: float = Field(description="Sum of squared image-space distances, f(r).")
     design: dict[str, Any]
-    start: int | None = Field(None, description="Start index it came from, while running.")
+    start: int | None = Field(default=None, description="Start index it came from, while running.")
 
 
 class ChunkSummary(BaseModel):
@@ -92,7 +94,8 @@ class SynthesisView(BaseModel):
     chunks: ChunkSummary
     links: Links
     result: dict[str, Any] | None = Field(
-        None, description="When finished: the result, the same JSON as `motionsynth solve`."
+        default=None,
+        description="When finished: the result, the same JSON as `motionsynth solve`.",
     )
 
     @classmethod
@@ -124,7 +127,7 @@ class StartTrace(BaseModel):
     trace: list[float | None] = Field(
         description="Objective at the start and after each outer iteration (null: not finite)."
     )
-    error: str | None = Field(None, description="Why the start failed, if it did.")
+    error: str | None = Field(default=None, description="Why the start failed, if it did.")
 
 
 class TraceView(BaseModel):

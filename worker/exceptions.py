@@ -22,5 +22,3 @@ class AlreadyFinal(WorkerLayerError):
         super().__init__(f"synthesis {synthesis_id!r} is already {status}")
         self.synthesis_id = synthesis_id
         self.status = status
-
-

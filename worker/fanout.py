@@ -8,6 +8,7 @@ the fan-in must run to mark the synthesis failed when a chunk spent its retries.
 
 from __future__ import annotations
 
+import contextlib
 import uuid
 from dataclasses import dataclass
 from typing import Any
@@ -19,7 +20,6 @@ from rq.job import Dependency, Job, JobStatus
 from rq.serializers import JSONSerializer
 
 from solver.multistart import prepare
-from solver.schema import SynthesisRequest
 from worker import constants as c
 from worker.jobs import finalize, run_chunk
 from worker.storage import SynthesisMeta, SynthesisStore
@@ -62,7 +62,7 @@ def finalize_job_id(synthesis_id: str) -> str:
 def submit(
     connection: Redis,
     body: dict[str, Any],
-    request: SynthesisRequest,
+    request: Any,
     options: FarmOptions,
 ) -> SynthesisMeta:
     """Store a validated request and enqueue its chunks and fan-in.
@@ -73,8 +73,8 @@ def submit(
         Client for storage and queue.
     body : dict
         The request body as the client sent it (stored, and re-parsed by every chunk).
-    request : SynthesisRequest
-        The same body, validated.
+    request : solver.schema.SynthesisRequest
+        The same body, validated (a union of pydantic models, hence ``Any`` for mypy).
     options : FarmOptions
         Queue, chunking, timeouts, retries and TTLs.
 
@@ -127,11 +127,10 @@ def submit(
             **common,
         )
     except Exception:
-        # Without its jobs the synthesis would wait forever; say why, best effort.
-        try:
+        # Without its jobs the synthesis would wait forever; say why, best effort (Redis is
+        # most likely gone, and the caller reports the original error).
+        with contextlib.suppress(Exception):
             store.fail(synthesis_id, "could not enqueue the synthesis' jobs")
-        except Exception:  # noqa: BLE001 - Redis is most likely gone; the caller reports it
-            pass
         raise
     return meta
 

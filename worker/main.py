@@ -16,12 +16,17 @@ from redis import Redis, RedisError
 from rq import Worker
 from rq.serializers import JSONSerializer
 
+# One BLAS thread per worker process: the parallelism is the workers (one per core), and
+# the solver's matrices are small, so BLAS threads would only contend. Set before numpy loads.
+for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_variable, "1")
+
 # Imported here, in the parent, so that each forked horse starts with numpy, scipy and the
 # solver already loaded instead of importing them for every chunk.
-import worker.jobs  # noqa: F401
-from worker.fanout import make_queue
-from worker.reaper import reap
-from worker.storage import SynthesisStore
+import worker.jobs  # noqa: E402, F401
+from worker.fanout import make_queue  # noqa: E402
+from worker.reaper import reap  # noqa: E402
+from worker.storage import SynthesisStore  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +48,7 @@ class SynthesisWorker(Worker):
 
     def run_maintenance_tasks(self) -> None:
         """rq's maintenance, then the lease reaper on each queue."""
-        super().run_maintenance_tasks()
+        super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
         store = SynthesisStore(self.connection)
         for queue in self.queues:
             try:
@@ -120,7 +125,9 @@ def worker_command(args: argparse.Namespace) -> None:
         )
         worker.work(burst=bool(getattr(args, "burst", False)), logging_level="INFO")
     except RedisError as exc:
-        print(f"motionsynth worker: cannot use Redis at {settings.redis_url}: {exc}", file=sys.stderr)
+        print(
+            f"motionsynth worker: cannot use Redis at {settings.redis_url}: {exc}", file=sys.stderr
+        )
         raise SystemExit(1) from None
     finally:
         connection.close()

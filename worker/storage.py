@@ -23,9 +23,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from redis import Redis
 
@@ -182,7 +183,7 @@ class SynthesisStore:
         """Store a new synthesis in status ``queued`` with its request and chunk plan."""
         total = sum(len(chunk) for chunk in chunks)
         created_at = utc_now()
-        mapping = {
+        mapping: dict[str, str | int] = {
             "status": c.STATUS_QUEUED,
             "created_at": created_at,
             "total": total,
@@ -191,15 +192,15 @@ class SynthesisStore:
             "ttl": ttl,
             "lease_ttl": lease_ttl,
         }
-        records = {
+        records: dict[str, str] = {
             str(k): ChunkRecord(chunk=k, starts=list(starts)).to_json()
             for k, starts in enumerate(chunks)
         }
         with self.connection.pipeline(transaction=True) as pipe:
-            pipe.hset(self._key(synthesis_id), mapping=mapping)
+            pipe.hset(self._key(synthesis_id), mapping=mapping)  # type: ignore[arg-type]
             pipe.set(self._key(synthesis_id, "request"), json.dumps(request_body))
             if records:
-                pipe.hset(self._key(synthesis_id, "chunks"), mapping=records)
+                pipe.hset(self._key(synthesis_id, "chunks"), mapping=records)  # type: ignore[arg-type]
             self._refresh_ttl(pipe, synthesis_id, ttl)
             pipe.execute()
         return SynthesisMeta(
@@ -217,7 +218,7 @@ class SynthesisStore:
         )
 
     @staticmethod
-    def _meta_from_hash(synthesis_id: str, raw: dict[bytes, bytes]) -> SynthesisMeta:
+    def _meta_from_hash(synthesis_id: str, raw: Mapping[Any, Any]) -> SynthesisMeta:
         h = {_text(k): _text(v) for k, v in raw.items()}
         return SynthesisMeta(
             id=synthesis_id,
@@ -424,7 +425,9 @@ class SynthesisStore:
 
     def acquire_reaper_lock(self, owner: str) -> bool:
         """Take the reaper lock so that one worker at a time requeues abandoned jobs."""
-        return bool(self.connection.set(self._REAPER_LOCK_KEY, owner, nx=True, ex=c.REAPER_LOCK_TTL))
+        return bool(
+            self.connection.set(self._REAPER_LOCK_KEY, owner, nx=True, ex=c.REAPER_LOCK_TTL)
+        )
 
     def release_reaper_lock(self) -> None:
         """Give the reaper lock back."""

@@ -5,10 +5,12 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter
+from fastapi.exceptions import RequestValidationError
 
 from service.deps import SettingsDep
 from service.limits import check_limits
 from service.schemas import Message, ValidationErrorBody
+from solver.errors import SolverError
 from solver.evaluate import evaluate
 from solver.schema import EvaluateRequest
 
@@ -22,12 +24,20 @@ router = APIRouter(prefix="/v1", tags=["evaluate"])
         422: {"model": ValidationErrorBody, "description": "Invalid request."},
     },
 )
-def evaluate_design(request: EvaluateRequest, settings: SettingsDep) -> dict[str, Any]:
+def evaluate_design(
+    request: EvaluateRequest,  # type: ignore[valid-type]  # a union built at runtime
+    settings: SettingsDep,
+) -> dict[str, Any]:
     """Objective and per-location distances of a given design (the CLI's ``evaluate``).
 
     It runs in the API process (one inner problem per location: milliseconds), so it needs
     no worker.
     """
     check_limits(request, settings)
-    result: dict[str, Any] = evaluate(request)
+    try:
+        result: dict[str, Any] = evaluate(request)
+    except SolverError as exc:  # e.g. a closed chain that cannot be assembled at all
+        raise RequestValidationError(
+            [{"loc": ("body", "design"), "msg": str(exc), "type": "value_error"}]
+        ) from exc
     return result

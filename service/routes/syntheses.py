@@ -33,8 +33,9 @@ EVENT_POLL_INTERVAL = 0.25
 
 SynthesisId = Annotated[str, Path(description="Id returned by POST /v1/syntheses.", max_length=64)]
 
-_NOT_FOUND = {404: {"model": Message, "description": "No synthesis with this id (or expired)."}}
-_UNAVAILABLE = {503: {"model": Message, "description": "Redis is unavailable."}}
+_Responses = dict[int | str, dict[str, Any]]
+_NOT_FOUND: _Responses = {404: {"model": Message, "description": "No synthesis with this id."}}
+_UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
 
 
 @router.post(
@@ -47,7 +48,7 @@ _UNAVAILABLE = {503: {"model": Message, "description": "Redis is unavailable."}}
     },
 )
 def create_synthesis(
-    request: SynthesisRequest,
+    request: SynthesisRequest,  # type: ignore[valid-type]  # a union built at runtime
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
@@ -61,7 +62,7 @@ def create_synthesis(
     check_limits(request, settings)
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
-    meta = fanout.submit(redis, request.model_dump(mode="json"), request, options)
+    meta = fanout.submit(redis, request.model_dump(mode="json"), request, options)  # type: ignore[attr-defined]
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
     return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
@@ -91,12 +92,17 @@ def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
     return TraceView(id=synthesis_id, status=meta.status, starts=starts)  # type: ignore[arg-type]
 
 
-@router.delete("/{synthesis_id}", responses={
-    **_NOT_FOUND,
-    409: {"model": Message, "description": "Already finished or failed."},
-    **_UNAVAILABLE,
-})
-def cancel_synthesis(synthesis_id: SynthesisId, redis: RedisDep, settings: SettingsDep) -> SynthesisView:
+@router.delete(
+    "/{synthesis_id}",
+    responses={
+        **_NOT_FOUND,
+        409: {"model": Message, "description": "Already finished or failed."},
+        **_UNAVAILABLE,
+    },
+)
+def cancel_synthesis(
+    synthesis_id: SynthesisId, redis: RedisDep, settings: SettingsDep
+) -> SynthesisView:
     """Cancel: queued chunks are dropped, running ones stop at their next check.
 
     Cancelling twice is harmless; a synthesis that already finished or failed answers 409.
@@ -142,10 +148,14 @@ async def stream_events(
         meta = snapshot.meta
         if (snapshot.done, meta.status) != last:
             last = (snapshot.done, meta.status)
-            yield ServerSentEvent(event="progress", data=_progress_data(snapshot), id=str(snapshot.done))
+            yield ServerSentEvent(
+                event="progress", data=_progress_data(snapshot), id=str(snapshot.done)
+            )
         if meta.is_final:
             view = SynthesisView.from_snapshot(snapshot)
-            yield ServerSentEvent(event=meta.status, data=view.model_dump(mode="json", by_alias=True))
+            yield ServerSentEvent(
+                event=meta.status, data=view.model_dump(mode="json", by_alias=True)
+            )
             return
         await anyio.sleep(EVENT_POLL_INTERVAL)
         try:

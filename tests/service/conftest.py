@@ -13,16 +13,16 @@ from typing import Any
 import httpx
 import pytest
 from redis import Redis
+from stack_support import EXAMPLE, REDIS_URL, STACK_SETTINGS
 
 from service.processes import LocalService
-from stack_support import EXAMPLE, REDIS_URL, STACK_SETTINGS
 
 
 def _redis_or_fail(url: str) -> Redis:
     conn = Redis.from_url(url)
     try:
         conn.ping()
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         conn.close()
         pytest.fail(f"these tests need a real Redis at {url} (.ci/run starts one): {exc}")
     return conn

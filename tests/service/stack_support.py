@@ -35,5 +35,7 @@ def wait_final(client: httpx.Client, synthesis_id: str, timeout: float = 180) ->
         if view["status"] in FINAL:
             return view
         if time.monotonic() > deadline:
-            raise TimeoutError(f"synthesis {synthesis_id} still {view['status']}: {view['progress']}")
+            raise TimeoutError(
+                f"synthesis {synthesis_id} still {view['status']}: {view['progress']}"
+            )
         time.sleep(0.1)

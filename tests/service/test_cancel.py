@@ -8,8 +8,8 @@ from typing import Any
 import httpx
 from redis import Redis
 from rq import Worker
-
 from stack_support import REDIS_URL, wait_final
+
 from service.processes import LocalService, wait_until
 from worker.fanout import make_queue
 

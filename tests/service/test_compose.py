@@ -26,7 +26,7 @@ def test_services(compose: dict[str, Any]) -> None:
 def test_redis_is_durable_and_never_evicts(compose: dict[str, Any]) -> None:
     redis = compose["services"]["redis"]
     command = redis["command"]
-    flags = dict(zip(command[1::2], command[2::2]))
+    flags = dict(zip(command[1::2], command[2::2], strict=True))
     assert command[0] == "redis-server"
     assert flags == {
         "--appendonly": "yes",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 from collections.abc import Iterator
@@ -12,8 +11,8 @@ from typing import Any
 
 import httpx
 import pytest
-
 from stack_support import wait_final
+
 from service.processes import (
     child_pids,
     free_port,
@@ -28,7 +27,9 @@ from solver.schema import parse_synthesis
 
 
 @contextmanager
-def embedded_serve(log: Path, **settings: str) -> Iterator[tuple[httpx.Client, subprocess.Popen[bytes]]]:
+def embedded_serve(
+    log: Path, **settings: str
+) -> Iterator[tuple[httpx.Client, subprocess.Popen[bytes]]]:
     port = free_port()
     with open(log, "wb") as out:
         process = spawn(

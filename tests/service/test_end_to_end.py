@@ -7,8 +7,8 @@ from typing import Any
 
 import httpx
 import pytest
-
 from stack_support import wait_final
+
 from service.processes import LocalService
 from solver.multistart import solve
 from solver.schema import parse_synthesis
@@ -19,9 +19,13 @@ PAPER_OBJECTIVE = 3.62e-3
 def _leaves(value: Any, path: str = "") -> dict[str, Any]:
     """A nested JSON value as {path: leaf}, for approximate comparison."""
     if isinstance(value, dict):
-        return {k: v for key, item in value.items() for k, v in _leaves(item, f"{path}.{key}").items()}
+        return {
+            k: v for key, item in value.items() for k, v in _leaves(item, f"{path}.{key}").items()
+        }
     if isinstance(value, list):
-        return {k: v for i, item in enumerate(value) for k, v in _leaves(item, f"{path}.{i}").items()}
+        return {
+            k: v for i, item in enumerate(value) for k, v in _leaves(item, f"{path}.{i}").items()
+        }
     return {path: value}
 
 
@@ -43,7 +47,9 @@ def test_paper_planar_rr_end_to_end(
     cli = solve(parse_synthesis(body))
     assert result["best"]["objective"] <= PAPER_OBJECTIVE
     assert result["best"]["objective"] == pytest.approx(cli["best"]["objective"], rel=1e-12)
-    assert _leaves(result["best"]["design"]) == pytest.approx(_leaves(cli["best"]["design"]), rel=1e-9)
+    assert _leaves(result["best"]["design"]) == pytest.approx(
+        _leaves(cli["best"]["design"]), rel=1e-9
+    )
     assert result.keys() == cli.keys()
     assert len(result["solutions"]) == len(cli["solutions"])
     assert view["best"]["objective"] == result["best"]["objective"]

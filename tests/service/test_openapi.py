@@ -32,7 +32,9 @@ def test_openapi_lists_every_operation_with_its_models(client: httpx.Client) -> 
     body = post["requestBody"]["content"]["application/json"]["schema"]
     assert body["discriminator"]["propertyName"] == "chain"
     rr = _schema(spec, body["discriminator"]["mapping"]["planar_rr"])
-    assert {"chain", "locations", "starts", "seed", "initial_guesses", "options"} <= set(rr["properties"])
+    assert {"chain", "locations", "starts", "seed", "initial_guesses", "options"} <= set(
+        rr["properties"]
+    )
     location = _schema(spec, rr["properties"]["locations"]["items"]["$ref"])
     assert set(location["required"]) == {"x", "y", "theta_deg"}
     assert {"202", "413", "422", "503"} <= set(post["responses"])

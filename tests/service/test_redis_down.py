@@ -21,7 +21,9 @@ QUICK = 5.0
 
 
 @pytest.fixture
-def api_with_its_own_redis(tmp_path: Path) -> Iterator[tuple[LocalService, subprocess.Popen[bytes]]]:
+def api_with_its_own_redis(
+    tmp_path: Path,
+) -> Iterator[tuple[LocalService, subprocess.Popen[bytes]]]:
     """An API (no workers) on a private redis-server that the test can kill."""
     executable = shutil.which("redis-server")
     if executable is None:
@@ -72,7 +74,9 @@ def test_post_answers_503_when_redis_dies(
         assert client.post("/v1/syntheses", json={"chain": "nope"}).status_code == 422
 
 
-def test_an_api_started_without_a_redis_answers_503(tmp_path: Path, paper_body: dict[str, Any]) -> None:
+def test_an_api_started_without_a_redis_answers_503(
+    tmp_path: Path, paper_body: dict[str, Any]
+) -> None:
     """Nothing ever listened on the port: readiness waits in vain, POST still answers quickly."""
     api = LocalService(f"redis://127.0.0.1:{free_port()}/0", workers=0, log_dir=tmp_path)
     api.start(wait=False)  # its readiness probe would wait in vain

@@ -7,7 +7,6 @@ from typing import Any
 
 import httpx
 import pytest
-
 from stack_support import STACK_SETTINGS
 
 PAPER_DESIGN = {"u": [14.98, -2.08], "v": [-11.22, 4.62], "a": 6.45}
@@ -87,7 +86,9 @@ def test_limits_from_settings_answer_422_naming_the_field(
     assert errors[0]["loc"] == ["body", "locations"] and "at most 50 locations" in errors[0]["msg"]
 
 
-def test_a_body_over_the_size_limit_answers_413(client: httpx.Client, paper_body: dict[str, Any]) -> None:
+def test_a_body_over_the_size_limit_answers_413(
+    client: httpx.Client, paper_body: dict[str, Any]
+) -> None:
     body = dict(paper_body, padding="x" * 300_000)
     response = client.post("/v1/syntheses", json=body)  # rejected by its Content-Length
     assert response.status_code == 413

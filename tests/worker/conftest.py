@@ -8,7 +8,6 @@ from typing import Any
 
 import pytest
 from redis import Redis
-
 from worker_support import EXAMPLE, REDIS_URL
 
 
@@ -18,7 +17,7 @@ def redis_conn() -> Iterator[Redis]:
     conn = Redis.from_url(REDIS_URL)
     try:
         conn.ping()
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:
         conn.close()
         pytest.fail(f"these tests need a real Redis at {REDIS_URL} (.ci/run starts one): {exc}")
     conn.flushdb()

@@ -10,8 +10,8 @@ from contextlib import contextmanager
 from typing import Any
 
 from redis import Redis
-
 from worker_support import REDIS_URL
+
 from service.processes import kill_tree, motionsynth_argv, spawn, stop, wait_until
 from solver.schema import parse_synthesis
 from worker import constants as c
