@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import tempfile
@@ -64,8 +65,9 @@ def farm_wall_time(
 
 def submission_latency(
     redis_url: str, body: dict[str, Any], log_dir: Path, clients: int = 20, total: int = 200
-) -> list[float]:
-    """Latencies (s) of ``total`` POSTs from ``clients`` threads, each with its own client."""
+) -> tuple[list[float], float]:
+    """Latencies (s) of ``total`` POSTs from ``clients`` threads, each with its own client,
+    and the wall time of all of them."""
     with Redis.from_url(redis_url) as redis:
         redis.flushdb()
     latencies: list[float] = []
@@ -86,13 +88,15 @@ def submission_latency(
 
         per_client = [total // clients + (1 if k < total % clients else 0) for k in range(clients)]
         threads = [threading.Thread(target=one_client, args=(n,)) for n in per_client]
+        t0 = time.perf_counter()
         for thread in threads:
             thread.start()
         for thread in threads:
             thread.join()
+        wall = time.perf_counter() - t0
     with Redis.from_url(redis_url) as redis:
         redis.flushdb()
-    return latencies
+    return latencies, wall
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -119,6 +123,8 @@ def main(argv: list[str] | None = None) -> int:
     log_dir = Path(tempfile.mkdtemp(prefix="motionsynth-bench-"))
     print(f"planar_rr, paper's 10 locations, {args.starts} starts, seed {args.seed}")
     print(f"  process logs in {log_dir}")
+    # Other work on the machine skews the speed-up; say how busy it was.
+    print(f"  {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
 
     t0 = time.perf_counter()
     local = solve(parse_synthesis(body))
@@ -140,13 +146,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  same best objective in all three runs: {same}")
 
     latency_body = dict(body, starts=32)
-    latencies = submission_latency(args.redis_url, latency_body, log_dir)
+    latencies, wall = submission_latency(args.redis_url, latency_body, log_dir)
     print(
         f"submission latency, {len(latencies)} POSTs (32 starts each) from 20 concurrent clients:"
     )
     p50, p99 = (percentile(latencies, q) * 1e3 for q in (0.50, 0.99))
     mean, worst = statistics.fmean(latencies) * 1e3, max(latencies) * 1e3
     print(f"  p50 {p50:7.1f} ms   p99 {p99:7.1f} ms   mean {mean:7.1f} ms   max {worst:7.1f} ms")
+    print(f"  throughput {len(latencies) / wall:7.0f} POST/s (one API process)")
     return 0
 
 

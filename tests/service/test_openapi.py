@@ -61,3 +61,9 @@ def test_cors_allows_the_configured_origin_only(client: httpx.Client) -> None:
         headers={"Origin": "http://client.example", "Access-Control-Request-Method": "POST"},
     )
     assert preflight.status_code == 200
+
+
+def test_the_web_page_is_served_at_the_root(client: httpx.Client) -> None:
+    page = client.get("/")
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    assert "EventSource" in page.text and "/v1/syntheses" in page.text
