@@ -44,7 +44,7 @@ class Best(BaseModel):
 
     objective: float = Field(description="Sum of squared image-space distances, f(r).")
     design: dict[str, Any]
-    start: int | None = Field(default=None, description="Start index it came from, while running.")
+    start: int | None = Field(default=None, description="Index of the start it came from.")
 
 
 class ChunkSummary(BaseModel):

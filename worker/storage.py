@@ -270,9 +270,11 @@ class SynthesisStore:
         result = json.loads(raw_result) if raw_result is not None else None
         best: dict[str, Any] | None = None
         if result is not None and result.get("best"):
+            final = result["best"]
             best = {
-                "objective": result["best"]["objective"],
-                "design": result["best"]["design"],
+                "objective": final["objective"],
+                "design": final["design"],
+                "start": (final.get("starts") or [None])[0],
             }
         elif result is None and best_index:
             raw_start = self.connection.hget(self._key(synthesis_id, "starts"), best_index[0])

@@ -85,12 +85,12 @@ def test_cancel_wins_over_a_later_finish(store: SynthesisStore) -> None:
 
 
 def test_finish_writes_the_result_and_blocks_cancel(store: SynthesisStore) -> None:
-    result = {"best": {"objective": 0.125, "design": {"a": 1}}, "solutions": []}
+    result = {"best": {"objective": 0.125, "design": {"a": 1}, "starts": [3, 0]}, "solutions": []}
     assert store.finish("s1", result)
     snap = store.snapshot("s1")
     assert snap.meta.status == c.STATUS_FINISHED
     assert snap.result == result
-    assert snap.best == {"objective": 0.125, "design": {"a": 1}}
+    assert snap.best == {"objective": 0.125, "design": {"a": 1}, "start": 3}
     with pytest.raises(AlreadyFinal):
         store.cancel("s1")
 
