@@ -76,3 +76,7 @@ REAPER_LOCK_TTL = 30
 
 CANCEL_POLL_INTERVAL = 0.1
 """Seconds between reads of the cancel flag from inside a running start (``should_stop``)."""
+
+PUBSUB_POLL_INTERVAL = 1.0
+"""Seconds a worker's command-channel thread waits per poll; rq's 60 s made a warm shutdown
+of an idle worker hang for up to a minute with redis-py 8 (see ``SynthesisWorker.subscribe``)."""

@@ -148,7 +148,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             recorded = store.done_indices(synthesis_id)
             todo = [i for i in indices if i not in recorded]
             for index in todo:
-                if probe():
+                if probe.check_now():  # between starts: always ask (one read per start)
                     state = c.CHUNK_STOPPED
                     break
                 try:

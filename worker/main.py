@@ -24,6 +24,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # Imported here, in the parent, so that each forked horse starts with numpy, scipy and the
 # solver already loaded instead of importing them for every chunk.
 import worker.jobs  # noqa: E402, F401
+from worker import constants as c  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
 from worker.reaper import reap  # noqa: E402
 from worker.storage import SynthesisStore  # noqa: E402
@@ -45,6 +46,22 @@ class SynthesisWorker(Worker):
     def __init__(self, *args: object, lease_grace: float, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self.lease_grace = lease_grace
+
+    def subscribe(self) -> None:
+        """rq's command channel, with a 1 s instead of a 60 s poll of its pubsub thread.
+
+        redis-py 8 joins that thread without a timeout on ``stop()``, and once rq has
+        unsubscribed, the thread sleeps out its full poll: with rq's 60 s, a warm shutdown
+        of an idle worker could hang for a minute.
+        """
+        self.log.info("Worker %s: subscribing to channel %s", self.name, self.pubsub_channel_name)
+        self.pubsub = self.connection.pubsub()
+        self.pubsub.subscribe(**{self.pubsub_channel_name: self.handle_payload})
+        self.pubsub_thread = self.pubsub.run_in_thread(  # type: ignore[assignment]
+            sleep_time=c.PUBSUB_POLL_INTERVAL,
+            daemon=True,
+            exception_handler=self._pubsub_exception_handler,
+        )
 
     def run_maintenance_tasks(self) -> None:
         """rq's maintenance, then the lease reaper on each queue."""
