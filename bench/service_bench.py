@@ -24,6 +24,7 @@ import sys
 import tempfile
 import threading
 import time
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,7 @@ from redis import Redis
 from service.processes import LocalService
 from solver.multistart import solve
 from solver.schema import parse_synthesis
+from worker.storage import SynthesisStore
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "planar_rr.json"
 
@@ -60,7 +62,25 @@ def farm_wall_time(
         "best": view["result"]["best"]["objective"],
         "chunks": view["chunks"]["total"],
         "workers": view["chunks"]["workers"],
+        "busy_s": busy_seconds(redis_url, sid),
     }
+
+
+def busy_seconds(redis_url: str, synthesis_id: str) -> dict[str, float]:
+    """Seconds each worker spent in chunks of a synthesis, from the chunk records.
+
+    When a worker's share of the busy time grows with more workers, the workers did not get
+    a core each (other load on the machine), which caps the speed-up.
+    """
+    busy: dict[str, float] = {}
+    with Redis.from_url(redis_url) as redis:
+        for record in SynthesisStore(redis).chunks(synthesis_id):
+            if record.worker and record.started_at and record.finished_at:
+                spent = datetime.fromisoformat(record.finished_at) - datetime.fromisoformat(
+                    record.started_at
+                )
+                busy[record.worker] = busy.get(record.worker, 0.0) + spent.total_seconds()
+    return busy
 
 
 def submission_latency(
@@ -141,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
             f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
             f"   {r['chunks']} chunks {r['workers']}"
         )
+        busy = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in sorted(r["busy_s"].items()))
+        print(f"    busy in chunks: {busy}")
     print(f"  speed-up 1 -> 2 workers:  {runs[1]['wall_s'] / runs[2]['wall_s']:7.2f} x")
     same = runs[1]["best"] == runs[2]["best"] == local["best"]["objective"]
     print(f"  same best objective in all three runs: {same}")
