@@ -97,8 +97,8 @@ def start_redis_server(executable: str, host: str = "127.0.0.1") -> Store:
                 cleanup=lambda: shutil.rmtree(workdir, ignore_errors=True),
             )
         stop(process, "redis-server")
-    shutil.rmtree(workdir, ignore_errors=True)
-    raise RuntimeError(f"redis-server ({executable}) did not start; see its log in {workdir}")
+    # The directory is kept: its redis.log says why.
+    raise RuntimeError(f"redis-server ({executable}) did not start; see {workdir}/redis.log")
 
 
 def start_fake_store(reason: str, host: str = "127.0.0.1") -> Store:
