@@ -206,34 +206,71 @@ class SpatialFamily:
         return rms if rms > 1e-12 else 1.0
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
-        """A start (10,): a cone fit for the directions and a least-squares line, or random.
+        """A start (10,): a cone fit for the directions, then both lines placed by least squares.
 
-        The moving line has a random direction ``w`` through a random moving-frame point
-        whose world positions straddle the task's centre.  Carried by the task, it gives
-        lines ``(x_i, v_i)``; the fixed direction ``s`` and twist come from the spherical cone
-        fit of the ``v_i``.  With ``n_i = s x v_i / |s x v_i|`` the signed distance of a CC
-        dyad's moving line from its fixed line is the constant ``a = n_i . (x_i - p)``, which
-        is linear in the fixed line's point ``p`` (in the plane normal to ``s``) and ``a``:
-        one least-squares solve.  A share :attr:`random_start_fraction` of starts (and any
-        fit that fails or lands far from the task) takes random lines through the task's
-        region instead.
+        The directions come from the spherical family's cone fit on the task's rotations
+        (:meth:`SphericalFamily.sample_axes`): a random moving direction ``w``, the fixed
+        direction ``s`` and twist that fit it best.  The lines' points follow linearly: with
+        ``n_i = s x v_i / |s x v_i|`` for the carried directions ``v_i = R_i w``, a CC dyad's
+        moving line, through ``x_i = R_i p_m + t_i``, lies at the constant signed distance
+        ``a = n_i . (x_i - p_f)`` from its fixed line, which is linear in the fixed point
+        ``p_f`` (normal to ``s``), the moving point ``p_m`` (normal to ``w``) and ``a``: one
+        least-squares solve (:func:`fit_lines`).  A share :attr:`random_start_fraction` of
+        starts, and any fit that fails or lands far from the task, takes random lines through
+        the task's region instead.
+        """
+        rot = q[:, :4]
+        random = bool(rng.uniform() < self.random_start_fraction)
+        s, w, alpha = SPHERICAL_FAMILY.sample_axes(rng, rot, random)
+        fitted = None if random else self.dyad_from_directions(s, w, alpha, q)
+        if fitted is not None:
+            return fitted
+        rot, t = rotation_translation_from_dual_quaternion(q)
+        R = matrix_from_quaternion(rot)
+        center, spread = _centre_and_spread(t)
+        if not random:
+            s = random_direction(rng)
+        p_f = center + rng.normal(0.0, spread, 3)
+        # A moving-frame point whose world positions straddle the task's centre.
+        p_m = rng.normal(0.0, spread, 3) + np.einsum("nji,nj->i", R, center - t) / len(t)
+        a = float(rng.normal(0.0, spread))
+        return np.concatenate([line_params(p_f, s), line_params(p_m, w), [alpha, a]])
+
+    def dyad_from_directions(self, s: Array, w: Array, alpha: float, q: Array) -> Array | None:
+        """The CC dyad (10,) with these directions whose lines fit the task ``q`` (N, 8) best.
+
+        The lines are placed by :func:`fit_lines`; None when that fails or puts a line
+        farther than :data:`FAR_START` task spreads from the task.
         """
         rot, t = rotation_translation_from_dual_quaternion(q)
         R = matrix_from_quaternion(rot)
-        center = t.mean(0)
-        spread = max(float(np.sqrt(((t - center) ** 2).sum(1).mean())), 1e-3)
-        random = bool(rng.uniform() < self.random_start_fraction)
-        s, w, alpha = SPHERICAL_FAMILY.sample_axes(rng, rot, random)
-        # A moving-frame point near the task: the task centre seen from each location, averaged.
-        p_m = rng.normal(0.0, spread, 3) + np.einsum("nji,nj->i", R, center - t) / len(t)
-        fitted = None if random else _fit_fixed_line(s, R, t, p_m, w)
-        if fitted is None or np.linalg.norm(fitted[0] - center) > FAR_START * spread:
-            if not random:
-                s = random_direction(rng)
-            p_f, a = center + rng.normal(0.0, spread, 3), float(rng.normal(0.0, spread))
-        else:
-            p_f, a = fitted
+        fitted = fit_lines(s, w, R, t)
+        if fitted is None:
+            return None
+        p_f, p_m, a = fitted
+        center, spread = _centre_and_spread(t)
+        # The fixed line and the moving line's world positions must pass near the task.
+        carried = np.einsum("nij,j->ni", R, p_m) + t
+        if max(_line_distance(p_f, s, center), float(np.abs(carried - center).max())) > FAR_START * spread:
+            return None
         return np.concatenate([line_params(p_f, s), line_params(p_m, w), [alpha, a]])
+
+    def from_spherical(self, params: Array, q: Array) -> Array | None:
+        """Spatial parameters from a spherical RR (5,) or 4R (10,) fitted to the rotations.
+
+        A CC dyad's or 4C's rotations are those of the spherical chain of its line
+        directions (its indicatrix), so a spherical fit to the task's rotations ``q[:, :4]``
+        fixes every direction and twist; :meth:`dyad_from_directions` then places the lines.
+        For a 4C the spherical 4R's branch is the 4C's.  None when a placement fails.
+        """
+        out = []
+        for k in range(0, len(params), 5):
+            s, w, alpha = SPHERICAL_FAMILY.dyad_axes(np.asarray(params[k : k + 5], dtype=float))
+            dyad = self.dyad_from_directions(s, w, alpha, q)
+            if dyad is None:
+                return None
+            out.append(dyad)
+        return np.concatenate(out)
 
     # -- designs ----------------------------------------------------------------------------
     def design_model(self, closed: bool) -> type[BaseModel]:
@@ -290,34 +327,65 @@ class SpatialFamily:
         }
 
 
-def _fit_fixed_line(s: Array, R: Array, t: Array, p_m: Array, w: Array) -> tuple[Array, float] | None:
-    """Least-squares fixed-line point (3,) and distance ``a`` for fixed direction ``s``, or None.
+def _plane_basis(s: Array) -> Array:
+    """Two orthonormal vectors normal to the unit vector ``s``, shape (2, 3)."""
+    e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return np.array([e1, np.cross(s, e1)])
+
+
+def _centre_and_spread(t: Array) -> tuple[Array, float]:
+    """Centroid (3,) of translations (N, 3) and their RMS distance from it (at least 1e-3)."""
+    center = t.mean(0)
+    return center, max(float(np.sqrt(((t - center) ** 2).sum(1).mean())), 1e-3)
+
+
+def _line_distance(p: Array, s: Array, x: Array) -> float:
+    """Distance of the point ``x`` from the line through ``p`` with unit direction ``s``."""
+    return float(np.linalg.norm(np.cross(x - p, s)))
+
+
+def fit_lines(s: Array, w: Array, R: Array, t: Array) -> tuple[Array, Array, float] | None:
+    """Least-squares points of a CC dyad's two lines, given their directions, or None.
 
     Parameters
     ----------
-    s : ndarray, shape (3,)
+    s, w : ndarray, shape (3,)
+        Unit directions of the fixed line (world) and the moving line (moving frame).
     R : ndarray, shape (N, 3, 3)
         The task's rotations.
     t : ndarray, shape (N, 3)
-        The task's translations (scaled).
-    p_m, w : ndarray, shape (3,)
-        The moving line's point and direction in the moving frame.
+        The task's translations.
+
+    Returns
+    -------
+    p_f : ndarray, shape (3,)
+        The fixed line's point nearest the origin.
+    p_m : ndarray, shape (3,)
+        The moving line's point nearest the moving frame's origin.
+    a : float
+        The signed distance between the lines along ``s x v_i``.
+
+    Notes
+    -----
+    ``n_i . (R_i p_m + t_i - p_f) = a`` for every location, with ``p_f = E u`` and
+    ``p_m = F v`` in the planes normal to ``s`` and ``w``: ``N`` linear equations in the
+    five unknowns ``(u, v, a)``.  None when a carried direction is parallel to ``s`` (no
+    common normal) or the system is rank deficient (too little rotation in the task).
     """
-    x = np.einsum("nij,j->ni", R, p_m) + t
     v = np.einsum("nij,j->ni", R, w)
     n = np.cross(s, v)
     norm = np.linalg.norm(n, axis=1)
-    if norm.min() < 1e-6:  # a carried line (nearly) parallel to s: no common normal
+    if norm.min() < 1e-6:
         return None
     n /= norm[:, None]
-    e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(s, e1)
-    A = np.column_stack([n @ e1, n @ e2, np.ones(len(n))])
-    sol, _, rank, _ = np.linalg.lstsq(A, np.einsum("ni,ni->n", n, x), rcond=None)
-    if rank < 3 or not np.all(np.isfinite(sol)):
+    E, F = _plane_basis(s), _plane_basis(w)
+    Rn = np.einsum("nji,nj->ni", R, n)  # R_i^T n_i, so that n_i . R_i p_m = (R_i^T n_i) . p_m
+    A = np.column_stack([-n @ E.T, Rn @ F.T, -np.ones(len(n))])
+    sol, _, rank, sv = np.linalg.lstsq(A, -np.einsum("ni,ni->n", n, t), rcond=None)
+    if rank < 5 or sv[-1] < 1e-8 * sv[0] or not np.all(np.isfinite(sol)):
         return None
-    return sol[0] * e1 + sol[1] * e2, float(sol[2])
+    return sol[0:2] @ E, sol[2:4] @ F, float(sol[4])
 
 
 SLIDE_LIMIT = 1e8
