@@ -62,24 +62,25 @@ def farm_wall_time(
         "best": view["result"]["best"]["objective"],
         "chunks": view["chunks"]["total"],
         "workers": view["chunks"]["workers"],
-        "busy_s": busy_seconds(redis_url, sid),
+        "busy": busy_seconds(redis_url, sid),
     }
 
 
-def busy_seconds(redis_url: str, synthesis_id: str) -> dict[str, float]:
-    """Seconds each worker spent in chunks of a synthesis, from the chunk records.
+def busy_seconds(redis_url: str, synthesis_id: str) -> dict[str, tuple[float, float]]:
+    """Per worker: (wall, CPU) seconds spent in the chunks of a synthesis, from its records.
 
-    When a worker's share of the busy time grows with more workers, the workers did not get
-    a core each (other load on the machine), which caps the speed-up.
+    CPU / wall is the share of a core the worker got: well below 1, the machine was busy
+    with other work, which caps the speed-up whatever the service does.
     """
-    busy: dict[str, float] = {}
+    busy: dict[str, tuple[float, float]] = {}
     with Redis.from_url(redis_url) as redis:
         for record in SynthesisStore(redis).chunks(synthesis_id):
             if record.worker and record.started_at and record.finished_at:
                 spent = datetime.fromisoformat(record.finished_at) - datetime.fromisoformat(
                     record.started_at
                 )
-                busy[record.worker] = busy.get(record.worker, 0.0) + spent.total_seconds()
+                wall, cpu = busy.get(record.worker, (0.0, 0.0))
+                busy[record.worker] = (wall + spent.total_seconds(), cpu + (record.cpu_s or 0.0))
     return busy
 
 
@@ -161,8 +162,9 @@ def main(argv: list[str] | None = None) -> int:
             f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
             f"   {r['chunks']} chunks {r['workers']}"
         )
-        busy = ", ".join(f"{name} {seconds:.2f} s" for name, seconds in sorted(r["busy_s"].items()))
-        print(f"    busy in chunks: {busy}")
+        for name, (wall, cpu) in sorted(r["busy"].items()):
+            share = cpu / wall if wall else 0.0
+            print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
     print(f"  speed-up 1 -> 2 workers:  {runs[1]['wall_s'] / runs[2]['wall_s']:7.2f} x")
     same = runs[1]["best"] == runs[2]["best"] == local["best"]["objective"]
     print(f"  same best objective in all three runs: {same}")

@@ -140,6 +140,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     store.mark_running(synthesis_id)
     ran = 0
     state = c.CHUNK_FINISHED
+    cpu_start = time.process_time()  # with the wall times, shows how much of a core it got
     try:
         with Lease(store, job.id, worker, meta.lease_ttl):
             task = prepare(parse_synthesis(store.request(synthesis_id)))
@@ -168,7 +169,14 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         )
         raise
     done = len(set(indices) & store.done_indices(synthesis_id))
-    store.update_chunk(synthesis_id, chunk, state=state, done=done, finished_at=utc_now())
+    store.update_chunk(
+        synthesis_id,
+        chunk,
+        state=state,
+        done=done,
+        finished_at=utc_now(),
+        cpu_s=time.process_time() - cpu_start,
+    )
     return {"chunk": chunk, "state": state, "ran": ran, "worker": worker}
 
 

@@ -100,6 +100,7 @@ class ChunkRecord:
     error: str | None = None
     started_at: str | None = None
     finished_at: str | None = None
+    cpu_s: float | None = None
 
     @property
     def worker(self) -> str | None:
