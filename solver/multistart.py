@@ -298,7 +298,9 @@ def _same_motion(a: Nearest, b: Nearest) -> bool:
 def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
     """Merge start results (any order) into the run's result.
 
-    Distinct solutions are told apart by their motion, not their parameters: two starts are
+    The result holds ``best``, the ranked distinct ``solutions``, the ``starts`` counts,
+    every start's convergence trace (``traces``: the objective per iteration) and the
+    options used.  Distinct solutions are told apart by their motion, not their parameters: two starts are
     one solution when their nearest image points coincide, which is blind to the
     parameterisation's symmetries (a pivot's two descriptions, a crank of length ``-a``).
     """
@@ -336,6 +338,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
             "reached_best": reached,
             "median_time_s": float(np.median([r["elapsed_s"] for r in results])) if results else 0.0,
         },
+        "traces": [{"index": r["index"], "trace": r["trace"]} for r in results],
         "seed": task.seed,
         "options": {"inner": task.mode, "grid": task.resolution,
                     "characteristic_length": task.length,
