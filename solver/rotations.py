@@ -176,7 +176,7 @@ class SphericalLocation(BaseModel):
                 + (f" (got {' and '.join(given)})" if given else " (got none)")
             )
         translation = None
-        if self.axis is not None:
+        if self.axis is not None and self.angle_deg is not None:
             q = quaternion_from_axis_angle(unit_vector(self.axis, "axis"), np.radians(self.angle_deg))
         elif self.quaternion is not None:
             q = check_quaternion(self.quaternion)

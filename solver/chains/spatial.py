@@ -21,7 +21,7 @@ A 4C is two such dyads on one moving body; its joint variables are the crank's
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,7 +35,6 @@ from solver.algebra import (
 )
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.spherical import (
-    RANDOM_START_FRACTION,
     SPHERICAL_FAMILY,
     angles_from_direction,
     axis_angle_deg,
@@ -156,7 +155,10 @@ class SpatialFamily:
     location_model = SpatialLocation
     location_formats = SPATIAL_FORMATS
     joint_names = ("theta_deg", "d1", "phi_deg", "c1")
-    random_start_fraction = RANDOM_START_FRACTION
+    # Random lines reached the best in none of 8 starts on the CC example (the cone fit with
+    # least-squares lines in half of them; bench/chains_bench.py), so every start is fitted;
+    # random lines remain the fallback where a fit fails.
+    random_start_fraction = 0.0
 
     # -- numerics ---------------------------------------------------------------------------
     def frame_fixed(self, p: Array) -> tuple[Array, Array]:
@@ -210,7 +212,9 @@ class SpatialFamily:
 
         The directions come from the spherical family's cone fit on the task's rotations
         (:meth:`SphericalFamily.sample_axes`): a random moving direction ``w``, the fixed
-        direction ``s`` and twist that fit it best.  The lines' points follow linearly: with
+        direction ``s`` and twist that fit it best, then both directions refined to the
+        least-squares cone (:func:`~solver.chains.spherical.refine_cone`).  The lines' points
+        follow linearly: with
         ``n_i = s x v_i / |s x v_i|`` for the carried directions ``v_i = R_i w``, a CC dyad's
         moving line, through ``x_i = R_i p_m + t_i``, lies at the constant signed distance
         ``a = n_i . (x_i - p_f)`` from its fixed line, which is linear in the fixed point
@@ -221,7 +225,8 @@ class SpatialFamily:
         """
         rot = q[:, :4]
         random = bool(rng.uniform() < self.random_start_fraction)
-        s, w, alpha = SPHERICAL_FAMILY.sample_axes(rng, rot, random)
+        # The lines' placement is sensitive to the directions: refine the cone first.
+        s, w, alpha = SPHERICAL_FAMILY.sample_axes(rng, rot, random, refine=True)
         fitted = None if random else self.dyad_from_directions(s, w, alpha, q)
         if fitted is not None:
             return fitted
@@ -405,10 +410,12 @@ class SpatialClosedChain(ClosedChain):
     """
 
     def open_joints(self, man: Any, theta: Array, branch: Array | None = None) -> tuple[Array, Array]:
-        x, valid = super().open_joints(man, theta, branch)
+        x, closes = super().open_joints(man, theta, branch)
+        valid = np.asarray(closes, dtype=bool)
         bad = ~np.isfinite(x[:, 3]) | (np.abs(x[:, 3]) > SLIDE_LIMIT)
         x[:, 3] = np.where(bad | ~valid, 0.0, x[:, 3])
-        return x, valid & ~bad
+        # (base.ClosedChain.open_joints annotates its boolean mask as a float Array)
+        return x, cast(Array, valid & ~bad)
 
 
 SPATIAL_FAMILY = SpatialFamily()

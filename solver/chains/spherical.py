@@ -41,9 +41,11 @@ from solver.rotations import (
 
 Array = NDArray[np.float64]
 
-RANDOM_START_FRACTION = 0.25
-"""Default share of starts drawn uniformly at random instead of by the cone fit (a family's
-``random_start_fraction``; bench/chains_bench.py compares the choices)."""
+RANDOM_START_FRACTION = 0.1
+"""Share of spherical starts drawn uniformly at random instead of by the cone fit (the
+family's ``random_start_fraction``).  bench/chains_bench.py compares: on the examples the
+cone fit reaches the best more often than random starts (RR 50% vs 38%, 4R 88% vs 62% of
+8 starts); a few random starts are kept for variety among a task's distinct solutions."""
 
 PAPER_FORM_TOLERANCE = 1e-6
 """When a design gives both the axes and the paper's ``f``, ``m``, ``alpha``, they must agree
@@ -116,6 +118,51 @@ def cone_fit(v: Array) -> tuple[Array, float]:
     s = vecs[:, 0]
     alpha = float(np.arccos(np.clip((v @ s).mean(), -1.0, 1.0)))
     return s, alpha
+
+
+def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int = 60) -> tuple[Array, Array, float]:
+    """Least-squares refinement of an RR dyad's axes on the rotations alone.
+
+    Minimises ``sum_i (s . R_i w - cos(alpha))^2`` over both axes and the twist (the
+    constraint of a spherical RR dyad, and the real part of a CC's), with each axis moved in
+    its tangent plane so that no direction is a coordinate pole.
+
+    Parameters
+    ----------
+    s, w : ndarray, shape (3,)
+        Unit fixed axis (world) and moving axis (moving frame) to start from.
+    alpha : float
+    R : ndarray, shape (N, 3, 3)
+        The task's rotation matrices.
+
+    Returns
+    -------
+    s, w : ndarray, shape (3,)
+    alpha : float
+        In ``[0, pi]``.
+    """
+    from scipy.optimize import least_squares  # only the spatial starts need it
+
+    Es, Ew = _tangent_basis(s), _tangent_basis(w)
+
+    def axes(u: Array) -> tuple[Array, Array]:
+        a, b = s + u[0:2] @ Es, w + u[2:4] @ Ew
+        return a / np.linalg.norm(a), b / np.linalg.norm(b)
+
+    def residual(u: Array) -> Array:
+        a, b = axes(u)
+        return np.einsum("i,nij,j->n", a, R, b) - np.cos(u[4])
+
+    fit = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, alpha]), max_nfev=max_evaluations)
+    a, b = axes(fit.x)
+    return a, b, float(np.arccos(np.clip(np.cos(fit.x[4]), -1.0, 1.0)))
+
+
+def _tangent_basis(s: Array) -> Array:
+    """Two orthonormal vectors normal to the unit vector ``s``, shape (2, 3)."""
+    e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return np.array([e1, np.cross(s, e1)])
 
 
 def twist_deg(alpha: float) -> float:
@@ -323,18 +370,22 @@ class SphericalFamily:
         s, w, alpha = self.sample_axes(rng, q, rng.uniform() < self.random_start_fraction)
         return self.dyad_params(s, w, alpha)
 
-    def sample_axes(self, rng: np.random.Generator, q: Array, random: bool) -> tuple[Array, Array, float]:
+    def sample_axes(self, rng: np.random.Generator, q: Array, random: bool,
+                    refine: bool = False) -> tuple[Array, Array, float]:
         """Axes ``s`` (world), ``w`` (moving frame) and twist of a start for the rotations
         ``q[:, :4]`` (N, 4) (the spatial family passes its dual quaternions).
 
         Cone fit: a random moving axis ``w`` is carried by the task's N rotations; the fixed
         axis is the one whose angles to the N carried axes are most nearly constant
-        (:func:`cone_fit`), and the twist is their mean angle.
+        (:func:`cone_fit`), and the twist is their mean angle.  With ``refine`` both axes
+        then move to the nearest least-squares cone (:func:`refine_cone`).
         """
         w = random_direction(rng)
         if random:
             return random_direction(rng), w, float(rng.uniform(0.1, np.pi - 0.1))
         s, alpha = cone_fit(rotate(q[:, :4], w))
+        if refine:
+            return refine_cone(s, w, alpha, matrix_from_quaternion(q[:, :4]))
         return s, w, alpha
 
     # -- designs ----------------------------------------------------------------------------

@@ -3,7 +3,8 @@ known linkages and their motions, and tasks made from them."""
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +44,7 @@ def check_derivatives(chain: Chain, params: Array, joints: Array, branch: int = 
         Valid joints of the design.
     """
     man = chain.manifold(params, branch)
-    D, valid, D_j, D_jj = man.evaluate(joints, 2)
+    _, valid, D_j, D_jj = man.evaluate(joints, 2)
     assert valid.all()
     # dD/dparams at fixed joints (a closed chain's phi follows the closure)
     J = man.param_jacobian(joints)  # (N, P, k)

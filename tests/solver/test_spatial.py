@@ -28,7 +28,12 @@ from solver.chains.spatial import (
     line_from_params,
     line_params,
 )
-from solver.chains.spherical import SPHERICAL_FAMILY, random_direction, rotate, zy_rotation
+from solver.chains.spherical import (
+    SPHERICAL_FAMILY,
+    random_direction,
+    rotate,
+    zy_rotation,
+)
 from solver.evaluate import evaluate
 from solver.multistart import Problem, solve
 from solver.schema import error_list, parse_evaluate, parse_synthesis

@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from solver.algebra import QUATERNION, matrix_from_quaternion, quaternion_from_axis_angle
+from solver.algebra import (
+    QUATERNION,
+    matrix_from_quaternion,
+    quaternion_from_axis_angle,
+)
 from solver.chains import CHAINS, catalog
 from solver.chains.planar import grashof_class
 from solver.chains.spherical import (
