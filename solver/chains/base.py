@@ -261,7 +261,11 @@ class ClosedChain(Chain):
             K = self._mats(man)["K"][1]
             F1 = np.einsum("ni,ij,nj->n", d, K, d) - self._mats(man)["c"][1]
             slope = 2 * np.einsum("ni,ij,nj->n", d, K, d_x[:, 3])
-            x[:, 3] = -F1 / np.where(np.abs(slope) > 1e-300, slope, 1e-300)
+            # By transference the slope in c1 is the real closure's slope in phi, which
+            # vanishes at dead points and where the loop does not close: no slide there.
+            solvable = np.abs(slope) > 1e-10 * np.maximum(rho, 1e-300)
+            valid &= solvable
+            x[:, 3] = np.where(solvable, -F1 / np.where(solvable, slope, 1.0), 0.0)
         return x, valid
 
     def _closure_partials(self, man: Manifold, x: Array, order: int) -> dict[str, Array]:
@@ -294,7 +298,7 @@ class ClosedChain(Chain):
         P = self._closure_partials(man, x, order)
         F_theta, F_phi = P["F_x"][..., :m], P["F_x"][..., m:]
         with np.errstate(all="ignore"):  # dead points: dphi/dtheta is infinite there
-            F_phi = _regularised(F_phi)
+            F_phi = _regularised(np.where(valid[:, None, None], F_phi, np.eye(m)))
             phi_theta = -np.linalg.solve(F_phi, F_theta)  # (N, m, m)
             X = np.concatenate([np.broadcast_to(np.eye(m), phi_theta.shape), phi_theta], axis=1)
             D = P["d"] @ M1.T
@@ -314,7 +318,7 @@ class ClosedChain(Chain):
     def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
         fam, m, nd = self.family, self.family.m, self.n_dyad
         c = self._mats(man)
-        x, _ = self.open_joints(man, joints, branch)
+        x, closes = self.open_joints(man, joints, branch)
         P = self._closure_partials(man, x, 1)
         M1, N2 = c["M1"], c["N2"]
         d = P["d"]
@@ -333,7 +337,7 @@ class ClosedChain(Chain):
         de = np.einsum("pij,nj->npi", c["dN2"], D)
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
         F_p[..., -fam.n_link :] = -c["dc"]
-        F_phi = _regularised(P["F_x"][..., m:])
+        F_phi = _regularised(np.where(closes[:, None, None], P["F_x"][..., m:], np.eye(m)))
         with np.errstate(all="ignore"):
             phi_p = -np.linalg.solve(F_phi, F_p)  # (N, m, n_params)
         D_phi = P["d_x"][:, m:] @ M1.T  # (N, m, k)
