@@ -81,6 +81,12 @@ def cmd_serve(args: argparse.Namespace) -> None:
     serve_command(args)
 
 
+def cmd_demo(args: argparse.Namespace) -> None:
+    from service.demo import main as demo
+
+    demo([args.file] + ([] if args.workers is None else ["--workers", str(args.workers)]))
+
+
 def cmd_worker(args: argparse.Namespace) -> None:
     from worker.main import worker_command
 
@@ -106,6 +112,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None,
                    help="embedded mode: worker processes (default: one per core)")
     p.set_defaults(func=cmd_serve)
+    p = sub.add_parser("demo", help="run a request through the embedded service, print its result")
+    p.add_argument("file", help="request JSON file, e.g. examples/planar_rr.json")
+    p.add_argument("--workers", type=int, default=None, help="default: one per core")
+    p.set_defaults(func=cmd_demo)
     p = sub.add_parser("worker", help="an rq worker against REDIS_URL")
     p.add_argument("--burst", action="store_true", help="exit when the queue is empty")
     p.add_argument("--name", default=None, help="worker name (default: rq's)")
