@@ -21,7 +21,7 @@ A 4C is two such dyads on one moving body; its joint variables are the crank's
 
 from __future__ import annotations
 
-from typing import Any, Literal, cast
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,7 @@ from solver.chains.spherical import (
     direction_from_angles,
     random_direction,
     spherical_grashof_class,
+    tangent_basis,
     twist_deg,
     zy_rotation,
 )
@@ -57,7 +58,9 @@ _ZERO4 = np.zeros(4)
 
 # -- lines ----------------------------------------------------------------------------------------
 class Line(BaseModel):
-    """A line: any ``point`` on it and a non-zero ``direction`` (normalised)."""
+    """A directed line: any ``point`` on it and a non-zero ``direction`` (normalised).
+
+    The direction's sense goes with the dyad's twist, as a spherical axis's does."""
 
     model_config = ConfigDict(extra="ignore")
     point: Vec3 = Field(description="Any point on the line (a length).")
@@ -332,13 +335,6 @@ class SpatialFamily:
         }
 
 
-def _plane_basis(s: Array) -> Array:
-    """Two orthonormal vectors normal to the unit vector ``s``, shape (2, 3)."""
-    e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
-    e1 /= np.linalg.norm(e1)
-    return np.array([e1, np.cross(s, e1)])
-
-
 def _centre_and_spread(t: Array) -> tuple[Array, float]:
     """Centroid (3,) of translations (N, 3) and their RMS distance from it (at least 1e-3)."""
     center = t.mean(0)
@@ -384,7 +380,7 @@ def fit_lines(s: Array, w: Array, R: Array, t: Array) -> tuple[Array, Array, flo
     if norm.min() < 1e-6:
         return None
     n /= norm[:, None]
-    E, F = _plane_basis(s), _plane_basis(w)
+    E, F = tangent_basis(s), tangent_basis(w)
     Rn = np.einsum("nji,nj->ni", R, n)  # R_i^T n_i, so that n_i . R_i p_m = (R_i^T n_i) . p_m
     A = np.column_stack([-n @ E.T, Rn @ F.T, -np.ones(len(n))])
     sol, _, rank, sv = np.linalg.lstsq(A, -np.einsum("ni,ni->n", n, t), rcond=None)
@@ -393,31 +389,6 @@ def fit_lines(s: Array, w: Array, R: Array, t: Array) -> tuple[Array, Array, flo
     return sol[0:2] @ E, sol[2:4] @ F, float(sol[4])
 
 
-SLIDE_LIMIT = 1e8
-"""A closure slide ``|c1|`` above this (in characteristic lengths) marks a dead point."""
-
-
-class SpatialClosedChain(ClosedChain):
-    """The 4C closed chain, with the dual closure guarded where the loop does not close.
-
-    By transference the dual closure's slope in ``c1`` equals the real closure's slope in
-    ``phi``, so both vanish together at dead points and wherever the real closure has no
-    solution (there ``phi`` is the clipped ``arccos(+-1)``).  ``ClosedChain.open_joints``
-    then divides by a floor of 1e-300 and returns ``c1 ~ 1e299``; ``_evaluate``'s
-    ``np.linalg.solve`` on ``[[0, 0], [~1e299, 0]] + 1e-150 I`` raises ``LinAlgError``.
-    This override keeps such slides finite and the rows invalid.  Remove it once base.py
-    guards the slide itself (see tests/solver/test_spatial.py, the xfail test).
-    """
-
-    def open_joints(self, man: Any, theta: Array, branch: Array | None = None) -> tuple[Array, Array]:
-        x, closes = super().open_joints(man, theta, branch)
-        valid = np.asarray(closes, dtype=bool)
-        bad = ~np.isfinite(x[:, 3]) | (np.abs(x[:, 3]) > SLIDE_LIMIT)
-        x[:, 3] = np.where(bad | ~valid, 0.0, x[:, 3])
-        # (base.ClosedChain.open_joints annotates its boolean mask as a float Array)
-        return x, cast(Array, valid & ~bad)
-
-
 SPATIAL_FAMILY = SpatialFamily()
 SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY)
-SPATIAL_4C = SpatialClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC)
+SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC)

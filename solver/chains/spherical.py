@@ -141,9 +141,9 @@ def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int
     alpha : float
         In ``[0, pi]``.
     """
-    from scipy.optimize import least_squares  # only the spatial starts need it
+    from scipy.optimize import least_squares  # type: ignore[import-untyped]  # spatial starts only
 
-    Es, Ew = _tangent_basis(s), _tangent_basis(w)
+    Es, Ew = tangent_basis(s), tangent_basis(w)
 
     def axes(u: Array) -> tuple[Array, Array]:
         a, b = s + u[0:2] @ Es, w + u[2:4] @ Ew
@@ -158,7 +158,7 @@ def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int
     return a, b, float(np.arccos(np.clip(np.cos(fit.x[4]), -1.0, 1.0)))
 
 
-def _tangent_basis(s: Array) -> Array:
+def tangent_basis(s: Array) -> Array:
     """Two orthonormal vectors normal to the unit vector ``s``, shape (2, 3)."""
     e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
@@ -231,8 +231,9 @@ class SphericalRRDesign(BaseModel):
     twist ``alpha_deg`` between them; or the paper's quaternions ``f``, ``m`` ([x, y, z, w])
     and ``alpha`` (radians) of eq. (9), ``D = f z(theta) x(alpha) z(phi) m``.
 
-    Axes of any non-zero length are normalised.  When both forms are given (a reported
-    design fed back), they must describe the same dyad.
+    Axes of any non-zero length are normalised; their sense goes with the twist (reversing
+    one axis is the same dyad with ``180 - alpha_deg``).  When both forms are given (a
+    reported design fed back), they must describe the same dyad.
     """
 
     model_config = ConfigDict(extra="ignore")

@@ -18,7 +18,6 @@ from solver.algebra import (
     rotation_translation_from_dual_quaternion,
 )
 from solver.chains import CHAINS, catalog
-from solver.chains.base import ClosedChain
 from solver.chains.spatial import (
     SPATIAL_4C,
     SPATIAL_CC,
@@ -416,28 +415,27 @@ def test_4c_design_round_trips_and_reports_its_links() -> None:
     assert reported["spherical_grashof"] in {"crank-rocker", "double-crank"}
 
 
-# -- a defect of the shared closed-chain code, worked around in SpatialClosedChain ------------------
-@pytest.mark.xfail(raises=np.linalg.LinAlgError, strict=True,
-                   reason="base.ClosedChain.open_joints divides the 4C's dual closure by a vanishing "
-                          "slope where the loop does not close; _evaluate's solve then fails")
-def test_plain_closed_chain_evaluates_a_4c_where_its_loop_does_not_close() -> None:
-    """A 4C whose crank does not turn fully round, evaluated over the whole crank circle with
-    derivatives: the rows that cannot be assembled must come back invalid, not raise.
-    ``SPATIAL_4C`` (a :class:`SpatialClosedChain`) does this; the plain base class does not."""
-    plain = ClosedChain("spatial_4c_plain", FAM, SPATIAL_CC)
+# -- where the loop does not close --------------------------------------------------------------
+def test_4c_rows_that_do_not_close_come_back_invalid_with_finite_derivatives() -> None:
+    """A 4C whose crank does not turn fully round, over the whole crank circle with
+    derivatives.  By transference the dual closure's slope in c1 is the real closure's slope
+    in phi, so both vanish where the loop does not close: those rows must be invalid and
+    finite, not raise (``np.linalg.solve`` raised ``LinAlgError`` before 8c39506)."""
     rng = np.random.default_rng(0)
     grid = np.zeros((360, 2))
     grid[:, 0] = np.linspace(0, 2 * np.pi, 360, endpoint=False)
     for _ in range(50):
         p1 = random_dyad(rng)
         params = np.concatenate([p1, p1 + rng.normal(0, 1, 10)])
-        valid = plain.manifold(params).evaluate(grid)[1]
-        if valid.any() and not valid.all():
+        valid = SPATIAL_4C.manifold(params).evaluate(grid)[1]
+        if 0.2 < valid.mean() < 0.8:
             break
-    guarded = SPATIAL_4C.manifold(params).evaluate(grid, 2)
-    assert np.array_equal(guarded[1], valid) and all(np.isfinite(a).all() for a in guarded)
-    out = plain.manifold(params).evaluate(grid, 2)
-    assert np.array_equal(out[1], valid)
+    D, valid2, D_j, D_jj = SPATIAL_4C.manifold(params).evaluate(grid, 2)
+    assert np.array_equal(valid2, valid)
+    assert all(np.isfinite(a).all() for a in (D, D_j, D_jj))
+    assert np.isfinite(SPATIAL_4C.manifold(params).param_jacobian(grid)).all()
+    x, closes = SPATIAL_4C.open_joints(SPATIAL_4C.manifold(params), grid)
+    assert np.array_equal(closes, valid) and np.all(x[~closes, 3] == 0.0)
 
 
 # -- registry, catalogue, examples ------------------------------------------------------------------
