@@ -173,6 +173,10 @@ def start_design(task: Task, index: int) -> tuple[Array, int]:
     rng = np.random.default_rng([task.seed, index])
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
+        if isinstance(chain, ClosedChain) and fam.indicatrix is not None:
+            lifted = _start_from_indicatrix(task, index, fam.indicatrix)
+            if lifted is not None:
+                return lifted
         if isinstance(chain, ClosedChain):
             dyad_task = replace(task, chain=chain.dyad)
             params = np.concatenate([
@@ -190,6 +194,24 @@ def start_design(task: Task, index: int) -> tuple[Array, int]:
         if best is not None:
             return best[1], best[2]
     raise InfeasibleDesign(f"start {index}: no assemblable design in {SAMPLE_TRIES} draws")
+
+
+def _start_from_indicatrix(task: Task, index: int, indicatrix: ClosedChain) -> tuple[Array, int] | None:
+    """A spatial closed chain's start: its spherical indicatrix fitted to the rotations (the
+    real parts of the image points), then the lines placed by the family; None if that fails.
+
+    By transference the rotations of a 4C are those of the spherical 4R of its directions,
+    so this fixes every direction and twist before the translations are looked at; random
+    4C starts reach the best far less often (bench/chains_bench.py).
+    """
+    sph = replace(task, chain=indicatrix, q=task.q[:, :4], guesses=[], length=1.0)
+    r = run_start(sph, index)
+    if r["params"] is None:
+        return None
+    params = task.chain.family.from_spherical(np.asarray(r["params"]), task.q)
+    if params is None or not np.isfinite(Problem(task, r["branch"]).fun(params)):
+        return None
+    return params, int(r["branch"])
 
 
 def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:

@@ -44,6 +44,11 @@ class Family(Protocol):
     n_link: int  # parameters of the link between the two joints
     link_P: Array  # shape (m, k, k): the link constraint's quadratic forms
     length_params: Array  # shape (n_dyad,): True where a dyad parameter is a length
+    indicatrix: ClosedChain | None  # a closed chain whose fit to the rotations seeds ours
+
+    def from_spherical(self, params: Array, q: Array) -> Array | None:
+        """Our parameters from the indicatrix's (only where ``indicatrix`` is set)."""
+        ...
 
     def frame_fixed(self, p: Array) -> tuple[Array, Array]:
         """``g`` of shape (k,) and ``dg/dp`` of shape (n_frame, k)."""

@@ -75,6 +75,7 @@ class PlanarFamily:
     length_params = np.ones(5, dtype=bool)
     location_model = PlanarLocation
     location_formats = {"pose": {"x": "length", "y": "length", "theta_deg": "degrees"}}
+    indicatrix = None  # closed-chain starts are two dyads fitted alone (see multistart)
     joint_names = ("theta_deg", "phi_deg")
 
     # -- numerics ---------------------------------------------------------------------------

@@ -35,6 +35,7 @@ from solver.algebra import (
 )
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.spherical import (
+    SPHERICAL_4R,
     SPHERICAL_FAMILY,
     angles_from_direction,
     axis_angle_deg,
@@ -162,6 +163,9 @@ class SpatialFamily:
     # least-squares lines in half of them; bench/chains_bench.py), so every start is fitted;
     # random lines remain the fallback where a fit fails.
     random_start_fraction = 0.0
+    # A 4C's rotations are those of the spherical 4R of its line directions (its
+    # indicatrix): its starts fit that 4R to the rotations first (see multistart).
+    indicatrix: ClosedChain | None = SPHERICAL_4R
 
     # -- numerics ---------------------------------------------------------------------------
     def frame_fixed(self, p: Array) -> tuple[Array, Array]:

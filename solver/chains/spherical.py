@@ -331,6 +331,7 @@ class SphericalFamily:
     length_params = np.zeros(5, dtype=bool)
     location_model = SphericalLocation
     location_formats = SPHERICAL_FORMATS
+    indicatrix = None  # closed-chain starts are two dyads fitted alone (see multistart)
     joint_names = ("theta_deg", "phi_deg")
     random_start_fraction = RANDOM_START_FRACTION
 
