@@ -22,7 +22,10 @@ from solver.outer import bfgs, finite_difference_gradient
 Array = NDArray[np.float64]
 
 REACH_TOLERANCE = 0.01
-"""A start 'reaches the best' when its objective is within 1% of the best one."""
+"""A start 'reaches the best' when its objective is within 1% of the best one..."""
+
+REACH_FLOOR = 1e-12
+"""... or within this of it: on an exact task (best ~1e-25) 1% alone would mean nothing."""
 
 SAME_POINT_TOLERANCE = 1e-5
 """Two solutions are one when their nearest image points agree to this (relative) distance."""
@@ -310,11 +313,27 @@ def _degenerate(task: Task, params: Array) -> bool:
     return bool(np.abs(params[mask]).max() > DEGENERATE_LENGTH * max(spread, 1.0))
 
 
-def _same_motion(a: Nearest, b: Nearest) -> bool:
-    """Whether two designs put the same nearest points on the task (sign-blind)."""
-    diff = np.minimum(np.abs(a.D - b.D).max(1), np.abs(a.D + b.D).max(1))
-    scale = 1.0 + np.abs(a.D).max()
-    return bool(diff.max() <= SAME_POINT_TOLERANCE * scale)
+def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int, Nearest]) -> bool:
+    """Whether two designs ``(params, branch, nearest points)`` guide the body alike.
+
+    First they must put the same nearest points on the task (sign-blind).  Exact tasks
+    (five locations) pass that test for every exact solution, so then points of ``a``'s
+    manifold away from the task (its nearest joints shifted) must lie on ``b``'s manifold.
+    """
+    (pa, ba, na), (pb, bb, nb) = a, b
+    diff = np.minimum(np.abs(na.D - nb.D).max(1), np.abs(na.D + nb.D).max(1))
+    scale = 1.0 + np.abs(na.D).max()
+    if diff.max() > SAME_POINT_TOLERANCE * scale:
+        return False
+    chain = task.chain
+    shift = np.where(chain.angles, 0.5, 0.0)
+    joints = np.concatenate([na.joints + shift, na.joints - shift])
+    branch = None if na.branch is None else np.concatenate([na.branch, na.branch])
+    points, valid = chain.manifold(pa, ba).evaluate(joints, 0, branch)
+    if not valid.any():
+        return True
+    far = nearest_points(chain.manifold(pb, bb), points[valid], task.mode, task.resolution)
+    return bool(np.sqrt(far.sqdist.max()) <= SAME_POINT_TOLERANCE * scale)
 
 
 def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
@@ -330,12 +349,13 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     done = [r for r in results if r["objective"] is not None]
     done.sort(key=lambda r: (r["objective"], r["index"]))
     solutions: list[dict[str, Any]] = []
-    motions: list[Nearest] = []
+    motions: list[tuple[Array, int, Nearest]] = []
     for r in done:
         params = np.asarray(r["params"])
         rows, near = location_report(task, params, r["branch"], _warm(r))
+        this = (params, r["branch"], near)
         for sol, motion in zip(solutions, motions):
-            if _same_motion(near, motion):
+            if _same_motion(task, motion, this):
                 sol["starts"].append(r["index"])
                 break
         else:
@@ -343,12 +363,13 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
                 solutions.append({"objective": float(near.objective), "design": r["design"],
                                   "locations": rows, "starts": [r["index"]],
                                   "degenerate": _degenerate(task, params)})
-                motions.append(near)
+                motions.append(this)
     solutions.sort(key=lambda sol: sol["objective"])
     best = solutions[0] if solutions else None
     reached = 0
     if best is not None:
-        reached = sum(1 for r in done if r["objective"] <= best["objective"] * (1 + REACH_TOLERANCE) + 1e-300)
+        limit = best["objective"] * (1 + REACH_TOLERANCE) + REACH_FLOOR
+        reached = sum(1 for r in done if r["objective"] <= limit)
     return {
         "chain": task.chain.name,
         "best": best,

@@ -237,7 +237,9 @@ class ClosedChain(Chain):
         d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
         return np.einsum("...i,eij,...j->...e", d, c["K"], d) - c["c"]
 
-    def open_joints(self, man: Manifold, theta: Array, branch: Array | None = None) -> tuple[Array, Array]:
+    def open_joints(
+        self, man: Manifold, theta: Array, branch: Array | None = None
+    ) -> tuple[Array, NDArray[np.bool_]]:
         """Solve the loop closure: ``x = (theta^, phi^)`` of shape (N, 2m) and ``valid`` (N,).
 
         ``branch`` (N,) gives each row's sign of the arccos; default the design's.
