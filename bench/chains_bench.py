@@ -22,10 +22,7 @@ the strategy's best objective and the median outer iterations.
 
 from __future__ import annotations
 
-import os
-
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"  # one core per run
+from common import time_to_best  # first: it pins one core before numpy loads
 
 import argparse
 import json
@@ -100,13 +97,6 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["spherical-first"] = spherical_first
     return out
 
-
-def time_to_best(t_start: float, p: float) -> float:
-    if p <= 0:
-        return math.inf
-    if p >= 1:
-        return t_start
-    return t_start * math.ceil(math.log(0.01) / math.log(1 - p))
 
 
 def main() -> None:

@@ -15,10 +15,7 @@ probability (``t_start * ceil(log(0.01) / log(1 - p))``), and the ratios between
 
 from __future__ import annotations
 
-import os
-
-for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[var] = "1"  # one core, as the issue asks
+from common import time_to_best  # first: it pins one core before numpy loads
 
 import argparse
 import json
@@ -45,13 +42,6 @@ def run_mode(body: dict, mode: str, starts: int, grid: int | None) -> list[dict]
         results.append(r)
     return results
 
-
-def time_to_best(t_start: float, p: float) -> float:
-    if p <= 0:
-        return math.inf
-    if p >= 1:
-        return t_start
-    return t_start * math.ceil(math.log(0.01) / math.log(1 - p))
 
 
 def main() -> None:
