@@ -40,6 +40,8 @@ SCREEN_STEPS = 3
 
 NEWTON_MAX_STEPS = 25
 NEWTON_TOL = 1e-13
+NEWTON_RTOL = 1e-12
+"""Newton stops when a step would lower a distance by less than this fraction of it."""
 
 
 @dataclass
@@ -229,12 +231,12 @@ def _refine_from_warm(
     man: Manifold, q: Array, warm: Nearest, joints: Array, s: Array, br: Array | None,
     sq: Array, n: int, step: float,
 ) -> Nearest:
-    """Refine the warm points, and the grid basins only of the points that they may lose.
+    """Refine the warm points, then the grid basins only of the points that they may lose.
 
-    A grid basin competes with a point's warm candidate only where the grid's best cell is
-    already nearer than the warm point is at the new design: a basin's minimum lies below
-    its cells, so elsewhere the warm basin is kept as the loop moves (the reported design is
-    searched afresh on a finer grid, see :func:`solver.multistart.location_report`).
+    A grid basin competes with a point's refined warm candidate only where the grid's best
+    cell is already nearer: a basin's minimum lies below its cells, so elsewhere the warm
+    basin is kept as the loop moves (the reported design is searched afresh on a finer
+    grid, see :func:`solver.multistart.location_report`).
     """
     chain = man.chain
     N = q.shape[0]
@@ -245,14 +247,15 @@ def _refine_from_warm(
         on = np.isfinite(sq[cell + np.where(wb == 1, 0, n), 0])
         wj = np.where(on[:, None], wj, joints[0])
         ws, wb = np.where(on, ws, s[0]), np.where(on, wb, br[0])
-    Dw, vw = man.evaluate(wj, 0, wb)
-    w_val = np.where(vw, ((Dw - ws[:, None] * q) ** 2).sum(1), np.inf)
-    challenged = np.flatnonzero(sq.min(0) < w_val)
+    near = refine(man, q, wj, ws, wb, step)
+    challenged = np.flatnonzero(sq.min(0) < near.sqdist)
+    if challenged.size == 0:
+        return near
     K = joints.shape[0]
     loc = np.concatenate([np.arange(N), np.tile(challenged, K)])
-    cand = np.concatenate([wj, joints[:, challenged].reshape(-1, joints.shape[2])])
-    signs = np.concatenate([ws, s[:, challenged].reshape(-1)])
-    branch = None if br is None else np.concatenate([wb, br[:, challenged].reshape(-1)])
+    cand = np.concatenate([near.joints, joints[:, challenged].reshape(-1, joints.shape[2])])
+    signs = np.concatenate([near.sign, s[:, challenged].reshape(-1)])
+    branch = None if br is None else np.concatenate([near.branch, br[:, challenged].reshape(-1)])
     res = refine(man, q[loc], cand, signs, branch, step)
     order = np.lexsort((res.sqdist, loc))
     first = order[np.r_[True, loc[order][1:] != loc[order][:-1]]]  # best row per location
@@ -307,7 +310,8 @@ def refine(
         return D, valid, J, Hd, r, (r**2).sum(1)
 
     x = joints.copy()
-    D, _, J, Hd, r, f = at(x)
+    D, valid, J, Hd, r, f = at(x)
+    f = np.where(valid, f, np.inf)  # a start that cannot be assembled never wins
     for _ in range(max_steps):
         g = 2 * np.einsum("njk,nk->nj", J, r)
         H = 2 * (np.einsum("njk,nik->nji", J, J) + np.einsum("njik,nk->nji", Hd, r))
@@ -321,7 +325,7 @@ def refine(
         # Stop where the step cannot lower f measurably: its predicted decrease -g.dx is
         # below f's rounding (relative, and absolute at the floor of |D - q|).
         predicted = -(g * new).sum(1)
-        floor = 1e-14 * f + (1e-15 * (1 + np.abs(D).max(1))) ** 2
+        floor = NEWTON_RTOL * f + (1e-15 * (1 + np.abs(D).max(1))) ** 2
         pending = (np.abs(new).max(1) > tol) & (predicted > floor)
         if not pending.any():
             break
