@@ -26,6 +26,12 @@ GTOL = 1e-10
 FTOL = 1e-13
 """Stop when an iteration lowers f by less than ``FTOL * f`` twice in a row."""
 
+ROUGH_BACKTRACKS = 4
+ROUGH_ITERATIONS = 3
+"""Give up (not converged) after ROUGH_ITERATIONS iterations in a row whose line search
+backtracked more than ROUGH_BACKTRACKS times: the quadratic model keeps failing, as it does
+where nearest points sit at a closed chain's dead points."""
+
 
 @dataclass
 class OuterResult:
@@ -91,6 +97,7 @@ def bfgs(
     n = x.size
     H: Array | None = None if inverse_hessian is None else np.array(inverse_hessian, dtype=float)
     stalls = 0
+    rough = 0
     converged = False
     iteration = 0
     for iteration in range(1, max_iterations + 1):
@@ -111,7 +118,9 @@ def bfgs(
             direction = -g * (0.01 * (1 + np.abs(x).max()) / np.abs(g).max())
             slope = float(g @ direction)
         t = 1.0
+        backtracks = -1
         while True:
+            backtracks += 1
             x_new = x + t * direction
             f_new, g_new = fun_grad(x_new)
             evaluations += 1
@@ -139,6 +148,7 @@ def bfgs(
             H = H - rho * (np.outer(s, Hy) + np.outer(Hy, s)) + (rho * rho * float(y @ Hy) + rho) * np.outer(s, s)
         decrease = f - f_new
         x, f, g = x_new, f_new, g_new
+        rough = rough + 1 if backtracks > ROUGH_BACKTRACKS else 0
         trace.append(float(f))
         if callback is not None:
             callback(iteration, float(f))
@@ -146,6 +156,8 @@ def bfgs(
         if stalls >= 2:
             converged = True
             break
+        if rough >= ROUGH_ITERATIONS:
+            break  # the model keeps failing: a kinked objective, not worth more evaluations
     return OuterResult(x, float(f), iteration, evaluations, converged, trace)
 
 
