@@ -28,6 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import BaseModel
 
 from solver.algebra import Algebra
 
@@ -68,6 +69,35 @@ class Family(Protocol):
 
     def link_value(self, link: Array) -> tuple[Array, Array]:
         """``c`` of shape (m,) and ``dc/dlink`` of shape (m, n_link)."""
+        ...
+
+    # -- the task and the designs a person reads ----------------------------------------------
+    location_model: type[BaseModel]  # one desired location, as requests give it
+    location_formats: dict[str, Any]  # what GET /v1/chains says of the location formats
+    joint_names: tuple[str, ...]  # names of an open chain's 2m joints ("_deg": degrees)
+
+    def image_points(self, locations: list[Any], length: float) -> Array:
+        """Image points (N, k) of validated locations, translations divided by ``length``."""
+        ...
+
+    def auto_length(self, q: Array) -> float:
+        """The ``"auto"`` characteristic length of image points (N, k) made with length 1."""
+        ...
+
+    def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
+        """A start (n_dyad,) scaled to the task ``q`` (N, k)."""
+        ...
+
+    def design_model(self, closed: bool) -> type[BaseModel]:
+        """The pydantic model of an open (dyad) or closed chain's design."""
+        ...
+
+    def params_from_design(self, design: Any, closed: bool, length: float) -> tuple[Array, int]:
+        """Parameters (scaled by ``1/length``) and branch of a validated design."""
+        ...
+
+    def design(self, params: Array, closed: bool, branch: int, length: float) -> dict[str, Any]:
+        """The readable design, derived fields included, in the task's units."""
         ...
 
 
