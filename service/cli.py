@@ -69,10 +69,16 @@ def cmd_solve(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
+    from solver.errors import SolverError
     from solver.evaluate import evaluate
     from solver.schema import parse_evaluate
 
-    _emit(evaluate(_parse(args.file, parse_evaluate)))
+    request = _parse(args.file, parse_evaluate)
+    try:
+        result = evaluate(request)
+    except SolverError as exc:
+        _fail(str(exc))
+    _emit(result)
 
 
 def cmd_serve(args: argparse.Namespace) -> None:

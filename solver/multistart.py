@@ -353,6 +353,8 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     for r in done:
         params = np.asarray(r["params"])
         rows, near = location_report(task, params, r["branch"], _warm(r))
+        if not np.isfinite(near.objective):
+            continue  # cannot happen for a finite start objective; never emit inf in JSON
         this = (params, r["branch"], near)
         for sol, motion in zip(solutions, motions):
             if _same_motion(task, motion, this):

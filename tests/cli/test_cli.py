@@ -57,6 +57,9 @@ GOOD = {"chain": "planar_rr", "locations": PAPER["locations"]}
         ("solve", json.dumps(GOOD | {"options": {"inner": "fast"}}), "options.inner"),
         ("solve", "{not json", "not valid JSON"),
         ("evaluate", json.dumps(GOOD | {"design": {"u": [1, 2], "a": 3}}), "design.v"),
+        ("evaluate", json.dumps({"chain": "planar_4r", "locations": PAPER["locations"],
+                                 "design": {"O": [0, 0], "A": [0, 0], "C": [100, 0], "B": [1, 0],
+                                            "a": 1, "b": 1}}), "cannot be assembled"),
     ],
 )
 def test_bad_input_exits_2_with_the_field_and_no_traceback(command: str, text: str, field: str) -> None:

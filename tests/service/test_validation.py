@@ -135,6 +135,15 @@ def test_evaluate_with_a_design_missing_a_field_answers_422(
     assert ["body", "design", "v"] in locs and ["body", "design", "a"] in locs
 
 
+def test_evaluate_of_a_linkage_that_cannot_close_answers_422_on_design(
+    client: httpx.Client, paper_body: dict[str, Any]
+) -> None:
+    design = {"O": [0, 0], "A": [0, 0], "C": [100, 0], "B": [1, 0], "a": 1, "b": 1}
+    body = {"chain": "planar_4r", "locations": paper_body["locations"], "design": design}
+    errors = _errors(client.post("/v1/evaluate", json=body))
+    assert errors[0]["loc"] == ["body", "design"] and "assembled" in errors[0]["msg"]
+
+
 def test_chains_lists_the_catalogue(client: httpx.Client) -> None:
     chains = client.get("/v1/chains").raise_for_status().json()["chains"]
     names = {c["name"] for c in chains}
