@@ -29,6 +29,9 @@ Array = NDArray[np.float64]
 GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 3600}}
 """Joint grid points per angle: by mode, then by closed chain (one angle) or not (two)."""
 
+GRID_MAX_POINTS = 2**19
+"""The most joint-grid points searched for one design (memory: points x locations floats)."""
+
 CANDIDATES = 4
 """Grid basins refined per point in the refined mode."""
 
@@ -70,6 +73,12 @@ class Nearest:
     @property
     def objective(self) -> float:
         return float(self.sqdist.sum())
+
+
+def grid_points(chain: Chain, n: int) -> int:
+    """Points per angle, capped so that a grid has at most :data:`GRID_MAX_POINTS` points."""
+    n_angles = int(chain.angles.sum())
+    return max(2, min(n, int(GRID_MAX_POINTS ** (1.0 / n_angles) + 1e-9)))
 
 
 @lru_cache(maxsize=32)
@@ -188,7 +197,7 @@ def nearest_points(
     Nearest
     """
     chain = man.chain
-    n = resolution or GRID_DEFAULT[mode][chain.closed]
+    n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
     grid, grid_branch = joint_grid(chain, n)
     sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
     if chain.closed:

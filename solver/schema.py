@@ -40,7 +40,8 @@ class Options(BaseModel):
     grid: int | None = Field(
         None, ge=8, le=4096,
         description="Grid points per joint angle; default 24 (refined) or 360 (grid) for open "
-        "chains, 180 or 3600 for closed chains.",
+        "chains, 180 or 3600 for closed chains; capped so that a grid has at most 524288 "
+        "points (724 per angle for open chains).",
     )
     characteristic_length: PositiveFinite | Literal["auto"] = Field(
         1.0,
