@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver.chains import CHAINS, Chain, ClosedChain
+from solver.chains.base import Manifold
 from solver.errors import InfeasibleDesign
 from solver.inner import GRID_DEFAULT, Nearest, nearest_points
 from solver.outer import bfgs, finite_difference_gradient
@@ -113,23 +114,26 @@ class Problem:
         self.branch = branch
         self.warm: Nearest | None = None
 
-    def nearest(self, params: Array) -> Nearest:
+    def _solve(self, params: Array) -> tuple[Nearest, Manifold]:
+        """Nearest points and the manifold they lie on (whose frame matrices it caches)."""
         t = self.task
         man = t.chain.manifold(params, self.branch)
         near = nearest_points(man, t.q, t.mode, t.resolution, self.warm if t.mode == "refined" else None)
         if np.all(np.isfinite(near.sqdist)):
             self.warm = near
-        return near
+        return near, man
+
+    def nearest(self, params: Array) -> Nearest:
+        return self._solve(params)[0]
 
     def fun(self, params: Array) -> float:
         return self.nearest(params).objective
 
     def fun_grad(self, params: Array) -> tuple[float, Array]:
         """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
-        near = self.nearest(params)
+        near, man = self._solve(params)
         if not np.isfinite(near.objective):
             return np.inf, np.zeros_like(params)
-        man = self.task.chain.manifold(params, self.branch)
         D_p = man.param_jacobian(near.joints, near.branch)
         r = near.D - near.sign[:, None] * self.task.q
         return near.objective, 2 * np.einsum("nk,npk->p", r, D_p)
@@ -142,10 +146,9 @@ class Problem:
         ``J_i = (I - T (T^T T)^+ T^T) dD_i/dr`` with ``T = dD_i/djoints``, and
         ``hess f ~ 2 sum_i J_i^T J_i``.  None where it cannot be formed.
         """
-        near = self.nearest(params)
+        near, man = self._solve(params)
         if not np.isfinite(near.objective):
             return None
-        man = self.task.chain.manifold(params, self.branch)
         _, valid, T = man.evaluate(near.joints, 1, near.branch)
         D_p = man.param_jacobian(near.joints, near.branch)  # (N, p, k)
         T = T.transpose(0, 2, 1)  # (N, k, nj)
