@@ -163,3 +163,10 @@ class Health(BaseModel):
 
     status: Literal["ok", "ready", "unavailable"]
     redis: str | None = None
+
+
+BAD_BODY_RESPONSES: dict[int | str, dict[str, Any]] = {
+    413: {"model": Message, "description": "Body too large."},
+    422: {"model": ValidationErrorBody, "description": "Invalid request."},
+}
+"""The OpenAPI answers of every route that reads a request body."""

@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 
 from service.deps import SettingsDep
 from service.limits import check_limits
-from service.schemas import Message, ValidationErrorBody
+from service.schemas import BAD_BODY_RESPONSES
 from solver.errors import SolverError
 from solver.evaluate import evaluate
 from solver.schema import EvaluateRequest
@@ -19,10 +19,7 @@ router = APIRouter(prefix="/v1", tags=["evaluate"])
 
 @router.post(
     "/evaluate",
-    responses={
-        413: {"model": Message, "description": "Body too large."},
-        422: {"model": ValidationErrorBody, "description": "Invalid request."},
-    },
+    responses=BAD_BODY_RESPONSES,
 )
 def evaluate_design(
     request: EvaluateRequest,  # type: ignore[valid-type]  # a union built at runtime

@@ -13,13 +13,13 @@ from redis import RedisError
 from service.deps import FarmOptionsDep, RedisDep, SettingsDep, StoreDep
 from service.limits import check_limits
 from service.schemas import (
+    BAD_BODY_RESPONSES,
     Links,
     Message,
     StartTrace,
     SynthesisCreated,
     SynthesisView,
     TraceView,
-    ValidationErrorBody,
 )
 from solver.schema import SynthesisRequest
 from worker import fanout
@@ -41,11 +41,7 @@ _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is una
 @router.post(
     "",
     status_code=202,
-    responses={
-        413: {"model": Message, "description": "Body too large."},
-        422: {"model": ValidationErrorBody, "description": "Invalid request."},
-        **_UNAVAILABLE,
-    },
+    responses={**BAD_BODY_RESPONSES, **_UNAVAILABLE},
 )
 def create_synthesis(
     request: SynthesisRequest,  # type: ignore[valid-type]  # a union built at runtime
