@@ -9,8 +9,9 @@ from typing import Any
 
 import httpx
 
-REDIS_URL = os.environ.get("MOTIONSYNTH_TEST_REDIS_URL_SERVICE", "redis://127.0.0.1:6379/12")
-"""Database 12 belongs to these tests: flushed when the stack starts and when it stops."""
+REDIS_URL = os.environ["MOTIONSYNTH_TEST_REDIS_URL"] + "/12"
+"""Database 12 of the test run's own redis-server (tests/conftest.py): flushed when the stack
+starts and when it stops."""
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "planar_rr.json"
 
