@@ -6,39 +6,43 @@ from typing import Any
 
 import numpy as np
 
-from solver.chains import CHAINS
 from solver.errors import InfeasibleDesign
-from solver.multistart import Task, image_points, location_report
+from solver.problem import from_user, task_from
+from solver.report import design_report
 
 
 def evaluate(request: Any) -> dict[str, Any]:
     """Objective and per-location distances of ``request.design`` on ``request.locations``.
+
+    With a synthesis result's ``options``, a reported design gives its reported objective:
+    both come from :func:`solver.report.design_report` on the same metric.
 
     Returns
     -------
     dict
         ``chain``, ``objective`` (the paper's f: the sum of squared distances), ``design``
         (as the solver reports it, derived fields included), ``locations`` (per location:
-        ``squared_distance``, ``distance``, ``joints``), ``characteristic_length``.
+        ``squared_distance``, ``distance``, ``joints``), ``characteristic_length``,
+        ``options`` and ``warnings``.
 
     Raises
     ------
     InfeasibleDesign
         When a closed chain's design cannot be assembled at all.
     """
-    chain = CHAINS[request.chain]
-    opts = request.options
-    q, length = image_points(chain, request.locations, opts.characteristic_length)
-    params, branch = chain.family.params_from_design(request.design, chain.closed, length)
-    task = Task(request, chain, q, length, opts.inner, opts.grid, [], 0, 0, opts.max_iterations)
-    rows, near = location_report(task, params, branch)
+    task = task_from(request, request.locations, request.options)
+    chain, fam = task.chain, task.chain.family
+    params, branch = from_user(task, *fam.params_from_design(request.design, chain.closed, task.length))
+    rows, near = design_report(task, params, branch)
     if not np.all(np.isfinite(near.sqdist)):
         raise InfeasibleDesign("design: the linkage cannot be assembled at any crank angle")
     return {
         "chain": chain.name,
         "objective": near.objective,
-        "design": chain.family.design(params, chain.closed, branch, length),
+        "design": fam.design(fam.params_from_design(request.design, chain.closed, task.length)[0],
+                             chain.closed, branch, task.length),
         "locations": rows,
-        "characteristic_length": length,
-        "options": {"inner": opts.inner, "grid": opts.grid},
+        "characteristic_length": task.length,
+        "options": task.options,
+        "warnings": task.warnings,
     }

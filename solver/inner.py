@@ -35,6 +35,13 @@ GRID_MAX_POINTS = 2**19
 CANDIDATES = 4
 """Grid basins refined per point in the refined mode."""
 
+GLOBAL_BASINS = 8
+"""Grid basins refined per point by the global search of a reported design (every basin of
+a usual grid; the cap bounds a pathological one)."""
+
+GLOBAL_GRID_FACTOR = 4
+"""The global search's grid is this much finer than the outer loop's."""
+
 MAX_HALVINGS = 6
 """Step halvings per Newton step before a point is left where it is (blocked or converged)."""
 
@@ -75,10 +82,15 @@ class Nearest:
         return float(self.sqdist.sum())
 
 
-def grid_points(chain: Chain, n: int) -> int:
-    """Points per angle, capped so that a grid has at most :data:`GRID_MAX_POINTS` points."""
+GLOBAL_MAX_POINTS = 2**15
+"""The most joint-grid points of a global search, however large the design (time: every
+reported design is searched once, and every descent is checked once)."""
+
+
+def grid_points(chain: Chain, n: int, most: int = GRID_MAX_POINTS) -> int:
+    """Points per angle, capped so that a grid has at most ``most`` points."""
     n_angles = int(chain.angles.sum())
-    return max(2, min(n, int(GRID_MAX_POINTS ** (1.0 / n_angles) + 1e-9)))
+    return max(2, min(n, int(most ** (1.0 / n_angles) + 1e-9)))
 
 
 @lru_cache(maxsize=32)
@@ -236,6 +248,71 @@ def nearest_points(
     return refine(man, q, res.joints[best], res.sign[best], b_best, step)
 
 
+def design_size(man: Manifold, spread: float) -> float:
+    """The design's largest length over the task's spread (at least 1; 1 without lengths).
+
+    A joint that turns a link of length ``R`` moves the body ``R`` per radian, so basins of
+    the distance are ``R / spread`` times narrower in that joint than on a design of the
+    task's own size: a grid must be that much finer to see them all.
+    """
+    fam = man.chain.family
+    mask = np.tile(fam.length_params, man.params.size // fam.length_params.size)
+    if spread <= 0 or not mask.any():
+        return 1.0
+    return max(1.0, float(np.abs(man.params[mask]).max()) / spread)
+
+
+def global_nearest(
+    man: Manifold, q: Array, mode: str = "refined", resolution: int | None = None, spread: float = 0.0
+) -> Nearest:
+    """The nearest points of a design searched afresh, a deterministic function of the design.
+
+    The refined mode searches a grid :data:`GLOBAL_GRID_FACTOR` times finer than the outer
+    loop's and takes every grid basin (up to :data:`GLOBAL_BASINS` per point) to convergence;
+    no warm candidate is used, so a reported objective and ``evaluate`` of the same design
+    agree.  The grid mode is the paper's direct search on its own grid.
+
+    Parameters
+    ----------
+    man : Manifold
+    q : ndarray, shape (N, k)
+    mode : {"refined", "grid"}
+    resolution : int, optional
+        The outer loop's grid points per angle (default :data:`GRID_DEFAULT`).
+    spread : float, optional
+        The task's length scale in image units: the grid is refined further by
+        :func:`design_size` (within :data:`GRID_MAX_POINTS`).
+    """
+    chain = man.chain
+    if mode == "grid":
+        return nearest_points(man, q, "grid", resolution)
+    base = GLOBAL_GRID_FACTOR * (resolution or GRID_DEFAULT["refined"][chain.closed])
+    n = grid_points(chain, int(np.ceil(base * design_size(man, spread))), GLOBAL_MAX_POINTS)
+    grid, grid_branch = joint_grid(chain, n)
+    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
+    if chain.closed:
+        sq = _one_circuit(sq, n, man.branch)
+        shape: tuple[int, ...] = (2, n)
+        periodic: tuple[int, ...] = (1,)
+    else:
+        shape = (n,) * int(chain.angles.sum())
+        periodic = tuple(range(len(shape)))
+    N = q.shape[0]
+    cells = _basin_cells(sq, shape, periodic, GLOBAL_BASINS)  # (K, N)
+    K = cells.shape[0]
+    idx = np.broadcast_to(np.arange(N), cells.shape)
+    joints = grid[cells].copy()
+    if slide_values is not None:
+        joints[..., chain.slides] = slide_values[cells, idx]
+    s = sign[cells, idx]
+    br = None if grid_branch is None else grid_branch[cells].reshape(-1)
+    step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
+    res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), br, step)
+    best = np.argmin(res.sqdist.reshape(K, N), axis=0) * N + np.arange(N)
+    return Nearest(res.joints[best], res.sign[best], res.D[best], res.sqdist[best],
+                   None if res.branch is None else res.branch[best])
+
+
 def _refine_from_warm(
     man: Manifold, q: Array, warm: Nearest, joints: Array, s: Array, br: Array | None,
     sq: Array, n: int, step: float,
@@ -244,8 +321,8 @@ def _refine_from_warm(
 
     A grid basin competes with a point's refined warm candidate only where the grid's best
     cell is already nearer: a basin's minimum lies below its cells, so elsewhere the warm
-    basin is kept as the loop moves (the reported design is searched afresh on a finer
-    grid, see :func:`solver.multistart.location_report`).
+    basin is kept as the loop moves (a stale basin is caught by :func:`global_nearest`
+    when the loop ends, see :func:`solver.multistart.run_start`).
     """
     chain = man.chain
     N = q.shape[0]
@@ -308,6 +385,8 @@ def refine(
     derivatives, so an accepted step costs one evaluation; a step that does not decrease the
     distance (or leaves a closed chain's assembly region) is halved.
     """
+    if man.chain.closed:
+        return _refine_circuit(man, q, joints, sign, branch, max_angle_step, max_steps)
     target = sign[:, None] * q
     angles = man.chain.angles
     nj = joints.shape[1]
@@ -360,6 +439,100 @@ def refine(
         if not moved:
             break
     return Nearest(x, sign, D, f, branch)
+
+
+def _tangents(F_x: Array) -> Array:
+    """Orthonormal bases (N, 2m, m) of the null spaces of closure Jacobians (N, m, 2m)."""
+    if F_x.shape[1] == 1:
+        t = np.stack([-F_x[:, 0, 1], F_x[:, 0, 0]], -1)
+        return (t / np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-300))[..., None]
+    _, _, Vt = np.linalg.svd(F_x, full_matrices=True)
+    return Vt[:, F_x.shape[1] :, :].transpose(0, 2, 1)
+
+
+def _refine_circuit(
+    man: Manifold, q: Array, joints: Array, sign: Array, branch: Array | None,
+    max_angle_step: float, max_steps: int,
+) -> Nearest:
+    """Newton along a closed chain's circuit, in the open chain's joints ``x`` (N, 2m).
+
+    The distance is minimised on the curve ``F(x) = 0`` (:meth:`ClosedChain.on_circuit`),
+    which is smooth where the crank is at a dead point: a point whose nearest location lies
+    past the dead point walks on to the other branch instead of stopping at the kink that
+    the crank parameterisation has there.  The step is Newton's in the tangent space,
+    ``u = -(T^T L T)^-1 T^T grad g`` with ``T`` the tangent basis, ``L = hess g - lam F_xx``
+    the Lagrangian's Hessian and ``lam`` the least-squares multiplier of
+    ``grad g = F_x^T lam``; the trial ``x + T u`` is projected back onto the circuit.
+    """
+    chain = man.chain
+    m = chain.family.m
+    target = sign[:, None] * q
+    angles = chain.dyad.angles
+    x, ok = chain.open_joints(man, joints, branch)
+    eye = np.eye(m)
+
+    def at(x: Array) -> tuple[dict[str, Array], Array, Array]:
+        c = chain.on_circuit(man, x)
+        r = c["D"] - target
+        return c, r, (r**2).sum(1)
+
+    c, r, f = at(x)
+    f = np.where(ok, f, np.inf)
+    for _ in range(max_steps):
+        g = 2 * np.einsum("nak,nk->na", c["D_x"], r)
+        H = 2 * (np.einsum("nak,nbk->nab", c["D_x"], c["D_x"]) + np.einsum("nabk,nk->nab", c["D_xx"], r))
+        F_x = c["F_x"]
+        G = F_x @ F_x.transpose(0, 2, 1) + 1e-300 * eye
+        lam = np.linalg.solve(G, np.einsum("nea,na->ne", F_x, g)[..., None])[..., 0]
+        L = H - np.einsum("ne,neab->nab", lam, c["F_xx"])
+        T = _tangents(F_x)
+        gt = np.einsum("nam,na->nm", T, g)
+        Ht = np.einsum("nam,nab,nbl->nml", T, L, T)
+        lo = _min_eigenvalue(Ht)
+        scale = np.abs(Ht).max(axis=(1, 2)) + 1e-300
+        mu = np.where(lo < 1e-10 * scale, 1e-8 * scale - lo, 0.0)
+        u = -np.linalg.solve(Ht + mu[:, None, None] * eye, gt[..., None])[..., 0]
+        dx = np.einsum("nam,nm->na", T, u)
+        big = np.abs(dx[:, angles]).max(1)
+        shrink = np.minimum(1.0, max_angle_step / np.maximum(big, 1e-300))
+        dx *= shrink[:, None]
+        u *= shrink[:, None]
+        tol = NEWTON_TOL * (1 + np.abs(x).max(1))
+        predicted = -(gt * u).sum(1)
+        floor = NEWTON_RTOL * f + (1e-15 * (1 + np.abs(c["D"]).max(1))) ** 2
+        pending = np.isfinite(f) & (np.abs(dx).max(1) > tol) & (predicted > floor)
+        if not pending.any():
+            break
+        step = np.where(pending[:, None], dx, 0.0)
+        moved = False
+        for _ in range(MAX_HALVINGS):
+            rows = np.flatnonzero(pending)
+            trial, closes = chain.project(man, x[rows] + step[rows])
+            ct = chain.on_circuit(man, trial)
+            rt = ct["D"] - target[rows]
+            ft = (rt**2).sum(1)
+            good = closes & np.isfinite(ft) & (ft <= f[rows] * (1 + 1e-14) + 1e-300)
+            if good.any():
+                moved = True
+                take = rows[good]
+                x[take] = trial[good]
+                f[take] = ft[good]
+                r[take] = rt[good]
+                for key in c:
+                    c[key][take] = ct[key][good]
+            pending[rows[good]] = False
+            step = np.where(pending[:, None], step / 2, 0.0)
+            pending &= np.abs(step).max(1) > tol
+            if not pending.any():
+                break
+        if not moved:
+            break
+    theta, br = chain.closed_joints(man, x)
+    # The curve is walked on the double cover of the joints (d' has half angles): a point
+    # that went once round phi carries -D, which is the same displacement for the other sign.
+    D = man.evaluate(theta, 0, br)[0]
+    flip = np.where((D * c["D"]).sum(1) < 0, -1.0, 1.0)
+    return Nearest(theta, sign * flip, D, f, br)
 
 
 def _min_eigenvalue(H: Array) -> Array:

@@ -43,11 +43,18 @@ class Options(BaseModel):
         "chains, 180 or 3600 for closed chains; capped so that a grid has at most 524288 "
         "points (724 per angle for open chains).",
     )
-    characteristic_length: PositiveFinite | Literal["auto"] = Field(
-        1.0,
+    characteristic_length: PositiveFinite | Literal["auto"] | None = Field(
+        None,
         description="Translations are divided by this length before image points are formed "
         "(the image-space metric depends on units). 'auto' takes the RMS distance of the "
-        "locations' origins from their centroid. Default 1, the paper's choice.",
+        "locations' origins from their centroid. Default: 1 (the paper's choice) in the "
+        "'as_given' frame, 'auto' in the 'centred' frame. The result reports the value used.",
+    )
+    frame: Literal["as_given", "centred"] = Field(
+        "as_given",
+        description="World frame of the metric: 'as_given' (the paper's) uses the locations' "
+        "own origin; 'centred' puts the origin at the centroid of the locations' origins (and "
+        "defaults the length to 'auto'). Designs are always given in the user's frame.",
     )
     max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
 

@@ -88,6 +88,20 @@ class Family(Protocol):
         """A start (n_dyad,) scaled to the task ``q`` (N, k)."""
         ...
 
+    def origins(self, q: Array) -> Array | None:
+        """The moving frame's origins (N, 3 or 2) at image points (N, k); None without
+        translations (spherical)."""
+        ...
+
+    def world_shift(self, c: Array) -> Array:
+        """The image-space element ``T(-c)`` (k,) that moves the world origin to ``c``:
+        a location ``q`` becomes ``T(-c) q`` (left product)."""
+        ...
+
+    def shift_dyad(self, p_dyad: Array, c: Array) -> Array:
+        """Parameters (n_dyad,) of the same dyad with the world origin moved to ``c``."""
+        ...
+
     def design_model(self, closed: bool) -> type[BaseModel]:
         """The pydantic model of an open (dyad) or closed chain's design."""
         ...
@@ -153,6 +167,11 @@ class Manifold:
         """``dD/dparams`` at fixed joints, shape (N, n_params, k) (the envelope theorem's)."""
         return self.chain._param_jacobian(self, joints, branch)
 
+    def sqdist_gradient(self, joints: Array, branch: Array | None, r: Array) -> Array:
+        """``d|D - s q|^2 / dparams`` (N, n_params) at nearest points ``joints`` with residuals
+        ``r = D - s q`` (N, k), by the envelope theorem."""
+        return self.chain._sqdist_gradient(self, joints, branch, r)
+
 
 class Chain:
     """Common shape of the two chain kinds; see :class:`OpenChain` and :class:`ClosedChain`."""
@@ -186,6 +205,9 @@ class Chain:
 
     def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
         raise NotImplementedError
+
+    def _sqdist_gradient(self, man: Manifold, joints: Array, branch: Array | None, r: Array) -> Array:
+        return 2 * np.einsum("nk,npk->np", r, self._param_jacobian(man, joints, branch))
 
 
 class OpenChain(Chain):
@@ -315,6 +337,7 @@ class ClosedChain(Chain):
         K = self._mats(man)["K"]
         Kd = np.einsum("eij,nj->nei", K, d)  # (N, m, k)
         out = {"d": d, "d_x": d_x, "d_link": d_link, "Kd": Kd}
+        out["F"] = np.einsum("nei,ni->ne", Kd, d) - self._mats(man)["c"]  # (N, m)
         out["F_x"] = 2 * np.einsum("nei,nai->nea", Kd, d_x)  # (N, m, 2m)
         if order >= 2:
             d_xx = parts[3]
@@ -324,6 +347,55 @@ class ClosedChain(Chain):
                 + np.einsum("nei,nabi->neab", Kd, d_xx)
             )
         return out
+
+    # -- the circuit as a curve in the open chain's joints ------------------------------------
+    def on_circuit(self, man: Manifold, x: Array) -> dict[str, Array]:
+        """The motion and the closure at open-chain joints ``x`` (N, 2m), to second order.
+
+        A circuit is the curve (surface for 4C) ``F(x) = 0`` in the open joints; unlike the
+        crank parameterisation it is smooth through the crank's dead points, where
+        ``dphi/dtheta`` is infinite.
+
+        Returns
+        -------
+        dict
+            ``D`` (N, k), ``D_x`` (N, 2m, k), ``D_xx`` (N, 2m, 2m, k) of the driving dyad,
+            and ``F`` (N, m), ``F_x`` (N, m, 2m), ``F_xx`` (N, m, 2m, 2m) of the closure.
+        """
+        M1 = self._mats(man)["M1"]
+        P = self._closure_partials(man, x, 2)
+        return {"D": P["d"] @ M1.T, "D_x": P["d_x"] @ M1.T, "D_xx": P["d_xx"] @ M1.T,
+                "F": P["F"], "F_x": P["F_x"], "F_xx": P["F_xx"]}
+
+    def project(self, man: Manifold, x: Array, steps: int = 6) -> tuple[Array, NDArray[np.bool_]]:
+        """Open joints (N, 2m) moved onto the circuit by minimum-norm Newton steps
+        ``x <- x - F_x^T (F_x F_x^T)^-1 F``; and whether each row closed (``|F| < 1e-13``)."""
+        m = self.family.m
+        x = x.copy()
+        rows = np.arange(len(x))
+        for _ in range(steps):
+            P = self._closure_partials(man, x[rows], 1)
+            F, F_x = P["F"], P["F_x"]
+            open_ = ~np.all(np.abs(F) < 1e-14, axis=1)
+            rows, F, F_x = rows[open_], F[open_], F_x[open_]
+            if rows.size == 0:
+                break
+            G = F_x @ F_x.transpose(0, 2, 1) + 1e-300 * np.eye(m)
+            x[rows] -= np.einsum("nea,ne->na", F_x, np.linalg.solve(G, F[..., None])[..., 0])
+        F = self._closure_residual(man, x)
+        return x, np.all(np.abs(F) < 1e-13, axis=1) & np.all(np.isfinite(x), axis=1)
+
+    def closed_joints(self, man: Manifold, x: Array) -> tuple[Array, Array]:
+        """The crank joints (N, m) and the branch (N,) of open joints ``x`` on the circuit."""
+        m = self.family.m
+        theta = x[:, :m].copy()
+        plus, _ = self.open_joints(man, theta, np.ones(len(x)))
+        minus, _ = self.open_joints(man, theta, -np.ones(len(x)))
+
+        def gap(y: Array) -> Array:
+            return np.abs(np.angle(np.exp(1j * (y[:, m] - x[:, m]))))
+
+        return theta, np.where(gap(plus) <= gap(minus), 1.0, -1.0)
 
     def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
         m = self.family.m
@@ -352,10 +424,11 @@ class ClosedChain(Chain):
         valid = valid & finite & (np.abs(phi_theta).reshape(len(D), -1).max(1) < DEAD_POINT_RATE)
         return (D, valid, *(np.where(valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0) for a in out))
 
-    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
+    def _param_partials(self, man: Manifold, x: Array) -> tuple[Array, Array, Array]:
+        """``dD/dp`` (N, n_params, k) and ``dF/dp`` (N, m, n_params) at fixed open joints
+        ``x`` (N, 2m), and ``d'``'s joint derivatives ``D_x`` (N, 2m, k)."""
         fam, m, nd = self.family, self.family.m, self.n_dyad
         c = self._mats(man)
-        x, closes = self.open_joints(man, joints, branch)
         P = self._closure_partials(man, x, 1)
         M1, N2 = c["M1"], c["N2"]
         d = P["d"]
@@ -374,11 +447,30 @@ class ClosedChain(Chain):
         de = np.einsum("pij,nj->npi", c["dN2"], D)
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
         F_p[..., -fam.n_link :] = -c["dc"]
+        return D_p, F_p, P
+
+    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
+        m = self.family.m
+        x, closes = self.open_joints(man, joints, branch)
+        D_p, F_p, P = self._param_partials(man, x)
         F_phi = _regularised(np.where(closes[:, None, None], P["F_x"][..., m:], np.eye(m)))
         with np.errstate(all="ignore"):
             phi_p = -np.linalg.solve(F_phi, F_p)  # (N, m, n_params)
-        D_phi = P["d_x"][:, m:] @ M1.T  # (N, m, k)
+        D_phi = P["d_x"][:, m:] @ self._mats(man)["M1"].T  # (N, m, k)
         return D_p + np.einsum("ncp,nci->npi", phi_p, D_phi)
+
+    def _sqdist_gradient(self, man: Manifold, joints: Array, branch: Array | None, r: Array) -> Array:
+        """Lagrange's form of the envelope theorem, smooth through dead points: at a nearest
+        point on the circuit ``2 D_x r = F_x^T lam``, and
+        ``d|D - q|^2/dp = 2 r^T dD/dp - lam^T dF/dp`` at fixed open joints."""
+        m = self.family.m
+        x, _ = self.open_joints(man, joints, branch)
+        D_p, F_p, P = self._param_partials(man, x)
+        g = 2 * np.einsum("nak,nk->na", P["d_x"] @ self._mats(man)["M1"].T, r)
+        F_x = P["F_x"]
+        G = F_x @ F_x.transpose(0, 2, 1) + 1e-300 * np.eye(m)
+        lam = np.linalg.solve(G, np.einsum("nea,na->ne", F_x, g)[..., None])[..., 0]
+        return 2 * np.einsum("nk,npk->np", r, D_p) - np.einsum("ne,nep->np", lam, F_p)
 
 
 DEAD_POINT_RATE = 1e8

@@ -103,6 +103,18 @@ class PlanarFamily:
         origin, _ = self.poses(q)
         return max(float(np.sqrt(((origin - origin.mean(0)) ** 2).sum(1).mean())), 1e-12)
 
+    def origins(self, q: Array) -> Array:
+        return self.poses(q)[0]
+
+    def world_shift(self, c: Array) -> Array:
+        return planar_quaternion_from_pose(-c[0], -c[1], 0.0)
+
+    def shift_dyad(self, p_dyad: Array, c: Array) -> Array:
+        """The fixed pivot ``u`` is the only world quantity of a dyad."""
+        out = np.array(p_dyad, dtype=float)
+        out[0:2] -= c
+        return out
+
     def poses(self, q: Array) -> tuple[Array, Array]:
         """Origins (N, 2) and rotation matrices (N, 2, 2) of planar quaternions."""
         s, c = q[:, 2], q[:, 3]

@@ -214,6 +214,20 @@ class SpatialFamily:
         rms = float(np.sqrt(((t - t.mean(0)) ** 2).sum(1).mean()))
         return rms if rms > 1e-12 else 1.0
 
+    def origins(self, q: Array) -> Array:
+        return rotation_translation_from_dual_quaternion(q)[1]
+
+    def world_shift(self, c: Array) -> Array:
+        return dual_quaternion_from_rotation_translation(np.array([0.0, 0.0, 0.0, 1.0]), -np.asarray(c))
+
+    def shift_dyad(self, p_dyad: Array, c: Array) -> Array:
+        """The fixed line is the only world quantity of a dyad; a shift along it is taken up
+        by the slide ``d1``."""
+        point, s = line_from_params(p_dyad[0:4])
+        out = np.array(p_dyad, dtype=float)
+        out[0:4] = line_params(point - c, s)
+        return out
+
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start (10,): a cone fit for the directions, then both lines placed by least squares.
 
@@ -278,6 +292,9 @@ class SpatialFamily:
         out = []
         for k in range(0, len(params), 5):
             s, w, alpha = SPHERICAL_FAMILY.dyad_axes(np.asarray(params[k : k + 5], dtype=float))
+            # A spherical follower's twist enters only as sin^2(alpha/2), so its sign is
+            # arbitrary; the lines' common normal s x v fixes the sense of a CC twist.
+            alpha = abs(np.radians(twist_deg(alpha)))
             dyad = self.dyad_from_directions(s, w, alpha, q)
             if dyad is None:
                 return None

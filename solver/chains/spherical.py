@@ -363,6 +363,15 @@ class SphericalFamily:
         """Spherical tasks have no translations: the characteristic length is 1."""
         return 1.0
 
+    def origins(self, q: Array) -> None:
+        return None
+
+    def world_shift(self, c: Array) -> Array:
+        raise NotImplementedError("spherical tasks have no translations to centre")
+
+    def shift_dyad(self, p_dyad: Array, c: Array) -> Array:
+        raise NotImplementedError("spherical tasks have no translations to centre")
+
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start ``(lam, beta, lam', beta', alpha)`` (5,) by a cone fit, or at random.
 

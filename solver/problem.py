@@ -1,0 +1,227 @@
+"""The task and the nested objective: what every start of a run shares.
+
+A :class:`Task` is a validated request turned into numbers, in the solver's own frame; a
+:class:`Problem` is the outer objective ``f(r) = sum_i d_min^2(r, q_i)`` of one task and branch,
+with its envelope-theorem gradient.
+
+Frames.  The image-space metric depends on where the world origin is (rotating the world
+about its origin changes no distance, moving it does).  ``options.frame = "as_given"`` keeps
+the user's world frame (the paper's); ``"centred"`` puts the solver's world origin at the
+centroid of the locations' origins, ``c``, so a location ``q`` is searched as ``T(-c) q``.
+Designs cross the frame boundary through :func:`to_user` and :func:`from_user` only, so every
+design a user reads or gives is in the user's frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.chains import CHAINS, Chain
+from solver.chains.base import Manifold
+from solver.inner import Nearest, nearest_points
+from solver.outer import finite_difference_gradient
+
+Array = NDArray[np.float64]
+
+FAR_ORIGIN_SPREADS = 3.0
+"""A warning is given when the locations' centroid lies farther than this many spreads from
+the world origin of an ``"as_given"`` frame."""
+
+
+@dataclass
+class Task:
+    """A validated request turned into numbers, shared by every start of a run.
+
+    Attributes
+    ----------
+    chain : Chain
+    q : ndarray, shape (N, k)
+        Desired image points in the solver's frame, translations divided by ``length``.
+    length : float
+        The characteristic length used.
+    frame : str
+        ``"as_given"`` or ``"centred"``.
+    centre : ndarray, shape (3,) or (2,), or None
+        The solver's world origin in the user's frame, in units of ``length`` (None: the
+        user's origin).
+    mode : str
+        ``"refined"`` or ``"grid"``.
+    resolution : int or None
+        Grid points per angle (None: the mode's default).
+    guesses : list of (params, branch)
+        The user's initial designs, in the solver's frame and units.
+    spread : float
+        RMS distance of the locations' origins from their centroid, in image units (0 for
+        a task without translations): the task's own length scale.
+    warnings : list of str
+        What the result should tell the user about the task.
+    """
+
+    request: Any
+    chain: Chain
+    q: Array
+    length: float
+    mode: str
+    resolution: int | None
+    guesses: list[tuple[Array, int]]
+    seed: int
+    random_starts: int
+    max_iterations: int
+    frame: str = "as_given"
+    centre: Array | None = None
+    spread: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def total_starts(self) -> int:
+        return len(self.guesses) + self.random_starts
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The options that reproduce this task's metric: passed back to ``evaluate`` with a
+        reported design, they give the reported objective."""
+        return {"inner": self.mode, "grid": self.resolution, "characteristic_length": self.length,
+                "frame": self.frame, "max_iterations": self.max_iterations}
+
+
+def _spread(origins: Array) -> float:
+    return float(np.sqrt(((origins - origins.mean(0)) ** 2).sum(1).mean()))
+
+
+def task_from(request: Any, locations: list[Any], options: Any) -> Task:
+    """The numbers of a request's locations and options (no starts yet); shared by synthesis
+    and ``evaluate`` so that both see one metric."""
+    chain = CHAINS[request.chain]
+    fam = chain.family
+    frame = options.frame
+    q1 = fam.image_points(locations, 1.0)
+    origins = fam.origins(q1)
+    if origins is None:
+        frame = "as_given"  # rotations alone: no origin to move, no length
+    length_option = options.characteristic_length
+    if length_option is None:
+        length_option = "auto" if frame == "centred" else 1.0
+    length = fam.auto_length(q1) if length_option == "auto" else float(length_option)
+    q = fam.image_points(locations, length)
+    warnings: list[str] = []
+    centre = None
+    spread = 0.0
+    if origins is not None:
+        centroid = origins.mean(0)
+        spread = _spread(origins) / length
+        if frame == "centred":
+            centre = centroid / length
+            q = fam.algebra.mul(fam.world_shift(centre), q)
+        elif np.linalg.norm(centroid) > FAR_ORIGIN_SPREADS * max(_spread(origins), 1e-300):
+            warnings.append(
+                f"the locations' centroid lies {np.linalg.norm(centroid) / max(_spread(origins), 1e-300):.3g} "
+                "spreads from the world origin, and the image-space metric depends on where the "
+                "origin is: consider options.frame = 'centred' (origin at the centroid, length 'auto')"
+            )
+    return Task(request, chain, q, length, options.inner, options.grid, [], 0, 0,
+                options.max_iterations, frame, centre, spread, warnings)
+
+
+def prepare(request: Any) -> Task:
+    """Turn a validated synthesis request into a :class:`Task` (cheap and deterministic)."""
+    task = task_from(request, request.locations, request.options)
+    fam, closed = task.chain.family, task.chain.closed
+    task.guesses = [from_user(task, *fam.params_from_design(g, closed, task.length))
+                    for g in request.initial_guesses]
+    task.seed, task.random_starts = request.seed, request.starts
+    return task
+
+
+def _shift(task: Task, params: Array, c: Array) -> Array:
+    fam, nd = task.chain.family, task.chain.n_dyad
+    p = np.asarray(params, dtype=float)
+    return np.concatenate([fam.shift_dyad(p[k : k + nd], c) for k in range(0, p.size, nd)])
+
+
+def from_user(task: Task, params: Array, branch: int) -> tuple[Array, int]:
+    """Parameters in the user's frame (scaled units) -> the solver's frame."""
+    return (params if task.centre is None else _shift(task, params, task.centre)), branch
+
+
+def to_user(task: Task, params: Array) -> Array:
+    """Parameters in the solver's frame -> the user's frame (scaled units)."""
+    return params if task.centre is None else _shift(task, params, -task.centre)
+
+
+class Problem:
+    """The nested objective of one chain, task and branch: ``f(r)`` and its gradient.
+
+    It remembers the last nearest points and offers them to the inner problem as a warm
+    candidate, which keeps each location's basin as the outer loop moves the design, and it
+    keeps the manifold of the last design so that the gradient and the metric at the point
+    just evaluated reuse its frames.
+    """
+
+    def __init__(self, task: Task, branch: int = 1) -> None:
+        self.task = task
+        self.branch = branch
+        self.warm: Nearest | None = None
+        self._last: tuple[Array, Nearest, Manifold] | None = None
+
+    def _solve(self, params: Array) -> tuple[Nearest, Manifold]:
+        """Nearest points and the manifold they lie on (whose frame matrices it caches)."""
+        if self._last is not None and np.array_equal(self._last[0], params):
+            return self._last[1], self._last[2]
+        t = self.task
+        man = t.chain.manifold(params, self.branch)
+        near = nearest_points(man, t.q, t.mode, t.resolution, self.warm if t.mode == "refined" else None)
+        if np.all(np.isfinite(near.sqdist)):
+            self.warm = near
+        self._last = (np.array(params, dtype=float), near, man)
+        return near, man
+
+    def adopt(self, params: Array, near: Nearest) -> None:
+        """Take ``near`` (a global search's nearest points at ``params``) as the warm basin."""
+        self.warm = near
+        self._last = None
+
+    def nearest(self, params: Array) -> Nearest:
+        return self._solve(params)[0]
+
+    def fun(self, params: Array) -> float:
+        return self.nearest(params).objective
+
+    def fun_grad(self, params: Array) -> tuple[float, Array]:
+        """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
+        near, man = self._solve(params)
+        if not np.isfinite(near.objective):
+            return np.inf, np.zeros_like(params)
+        r = near.D - near.sign[:, None] * self.task.q
+        return near.objective, man.sqdist_gradient(near.joints, near.branch, r).sum(0)
+
+    def gauss_newton_inverse(self, params: Array) -> Array | None:
+        """An initial metric for the outer loop: the inverse Gauss-Newton Hessian of f.
+
+        Moving the design moves each nearest point along the manifold too, so only the part
+        of ``dD/dr`` normal to the manifold changes the distance (variable projection):
+        ``J_i = (I - T (T^T T)^+ T^T) dD_i/dr`` with ``T = dD_i/djoints``, and
+        ``hess f ~ 2 sum_i J_i^T J_i``.  None where it cannot be formed.
+        """
+        near, man = self._solve(params)
+        if not np.isfinite(near.objective):
+            return None
+        _, valid, T = man.evaluate(near.joints, 1, near.branch)
+        D_p = man.param_jacobian(near.joints, near.branch)  # (N, p, k)
+        T = T.transpose(0, 2, 1)  # (N, k, nj)
+        coef = np.linalg.pinv(T) @ D_p.transpose(0, 2, 1)  # (N, nj, p)
+        J = D_p.transpose(0, 2, 1) - T @ coef  # (N, k, p)
+        H = 2 * np.einsum("nkp,nkq->pq", J, J)
+        H += 1e-9 * np.trace(H) / len(H) * np.eye(len(H))
+        if not (np.all(valid) and np.all(np.isfinite(H))):
+            return None
+        return np.linalg.inv(H)
+
+    def objective(self) -> Callable[[Array], tuple[float, Array]]:
+        """The outer loop's ``(f, grad)``: analytic, or finite differences in grid mode."""
+        if self.task.mode == "grid":
+            return finite_difference_gradient(self.fun)
+        return self.fun_grad

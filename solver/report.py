@@ -1,0 +1,182 @@
+"""Reports: a design's nearest points searched globally, and the distinct solutions of a run.
+
+Every objective a result reports is the objective of the design it reports: a start's report
+is made by :func:`design_report` from the design exactly as the result gives it (read back
+through the family's design model, as ``evaluate`` reads it), with a global search of each
+location's nearest point.  :func:`summarize` only merges and de-duplicates those reports, so
+the fan-in of a farmed run recomputes nothing but the motion test of exact tasks.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.chains import ClosedChain
+from solver.inner import Nearest, global_nearest, nearest_points
+from solver.problem import Task, from_user, to_user
+
+Array = NDArray[np.float64]
+
+REACH_TOLERANCE = 0.01
+"""A start 'reaches the best' when its objective is within 1% of the best one..."""
+
+REACH_FLOOR = 1e-12
+"""... or within this of it: on an exact task (best ~1e-25) 1% alone would mean nothing."""
+
+SAME_POINT_TOLERANCE = 1e-5
+"""Two solutions are one when their nearest image points agree to this (relative) distance."""
+
+DEGENERATE_LENGTH = 1000.0
+"""A solution with a length over this many times the task's spread is flagged degenerate."""
+
+MAX_SOLUTIONS = 20
+"""Distinct local optima reported, best first."""
+
+
+def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
+    """Per-location ``squared_distance``, ``distance`` and named joints of a design.
+
+    Parameters
+    ----------
+    task : Task
+    params : ndarray, shape (n_params,)
+        The design in the solver's frame and units.
+    branch : int
+
+    Returns
+    -------
+    rows : list of dict
+        One per location; joints in degrees and the task's length unit.
+    near : Nearest
+        The global search's nearest points (:func:`solver.inner.global_nearest`).
+    """
+    chain, fam = task.chain, task.chain.family
+    man = chain.manifold(params, branch)
+    near = global_nearest(man, task.q, task.mode, task.resolution, task.spread)
+    x = near.joints
+    if isinstance(chain, ClosedChain):
+        x, _ = chain.open_joints(man, near.joints, near.branch)
+    names = fam.joint_names
+    rows = []
+    for i in range(len(task.q)):
+        joints = {}
+        for j, name in enumerate(names[: x.shape[1]]):
+            if name.endswith("_deg"):
+                joints[name] = float(np.degrees(x[i, j]) % 360.0)
+            else:
+                joints[name] = float(x[i, j] * task.length)
+        sq = float(near.sqdist[i])
+        rows.append({"squared_distance": sq, "distance": float(np.sqrt(sq)), "joints": joints})
+    return rows, near
+
+
+def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Array]:
+    """The design a user reads (user's frame and units), and the solver-frame parameters
+    that reading it back gives: the ones its reported objective belongs to."""
+    chain, fam = task.chain, task.chain.family
+    design = fam.design(to_user(task, params), chain.closed, branch, task.length)
+    model = fam.design_model(chain.closed).model_validate(design)
+    canonical, _ = from_user(task, *fam.params_from_design(model, chain.closed, task.length))
+    return design, canonical
+
+
+def degenerate(task: Task, params: Array) -> bool:
+    """A design whose lengths run off to infinity: a pivot at infinity, i.e. the chain tends
+    to one with a prismatic joint, which a revolute design only approximates."""
+    fam = task.chain.family
+    mask = np.tile(fam.length_params, len(params) // len(fam.length_params))
+    if not mask.any():
+        return False
+    scale = task.spread if task.spread > 0 else 1.0
+    return bool(np.abs(params[mask]).max() > DEGENERATE_LENGTH * scale)
+
+
+def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int, Nearest]) -> bool:
+    """Whether two designs ``(params, branch, nearest points)`` guide the body alike.
+
+    First they must put the same nearest points on the task (sign-blind).  Exact tasks
+    (five locations) pass that test for every exact solution, so then points of ``a``'s
+    manifold away from the task (its nearest joints shifted) must lie on ``b``'s manifold.
+    """
+    (pa, ba, na), (pb, bb, nb) = a, b
+    diff = np.minimum(np.abs(na.D - nb.D).max(1), np.abs(na.D + nb.D).max(1))
+    scale = 1.0 + np.abs(na.D).max()
+    if diff.max() > SAME_POINT_TOLERANCE * scale:
+        return False
+    chain = task.chain
+    shift = np.where(chain.angles, 0.5, 0.0)
+    joints = np.concatenate([na.joints + shift, na.joints - shift])
+    branch = None if na.branch is None else np.concatenate([na.branch, na.branch])
+    points, valid = chain.manifold(pa, ba).evaluate(joints, 0, branch)
+    if not valid.any():
+        return True
+    far = nearest_points(chain.manifold(pb, bb), points[valid], task.mode, task.resolution)
+    return bool(np.sqrt(far.sqdist.max()) <= SAME_POINT_TOLERANCE * scale)
+
+
+def nearest_record(near: Nearest) -> dict[str, Any]:
+    """A start's nearest points as JSON (what :func:`summarize` needs of them)."""
+    return {"joints": near.joints.tolist(), "sign": near.sign.tolist(), "D": near.D.tolist(),
+            "branch": None if near.branch is None else near.branch.tolist()}
+
+
+def _nearest(record: dict[str, Any]) -> Nearest:
+    joints = np.asarray(record["joints"], dtype=float)
+    D = np.asarray(record["D"], dtype=float)
+    branch = None if record["branch"] is None else np.asarray(record["branch"], dtype=float)
+    return Nearest(joints, np.asarray(record["sign"], dtype=float), D, np.zeros(len(D)), branch)
+
+
+def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
+    """Merge start results (any order) into the run's result; nothing is searched again.
+
+    The result holds ``best``, the ranked distinct ``solutions``, the ``starts`` counts,
+    every start's convergence trace (``traces``: the objective per iteration), the options
+    that reproduce the objectives, and ``warnings``.  Distinct solutions are told apart by
+    their motion, not their parameters: two starts are one solution when their nearest image
+    points coincide, which is blind to the parameterisation's symmetries (a pivot's two
+    descriptions, a crank of length ``-a``).
+    """
+    results = sorted(start_results, key=lambda r: r["index"])
+    done = [r for r in results if r["objective"] is not None]
+    done.sort(key=lambda r: (r["objective"], r["index"]))
+    solutions: list[dict[str, Any]] = []
+    motions: list[tuple[Array, int, Nearest]] = []
+    for r in done:
+        params = np.asarray(r["params"])
+        this = (params, r["branch"], _nearest(r["nearest"]))
+        for sol, motion in zip(solutions, motions):
+            if _same_motion(task, motion, this):
+                sol["starts"].append(r["index"])
+                break
+        else:
+            if len(solutions) < MAX_SOLUTIONS:
+                solutions.append({"objective": r["objective"], "design": r["design"],
+                                  "locations": r["locations"], "starts": [r["index"]],
+                                  "degenerate": degenerate(task, params)})
+                motions.append(this)
+    best = solutions[0] if solutions else None
+    reached = 0
+    if best is not None:
+        limit = best["objective"] * (1 + REACH_TOLERANCE) + REACH_FLOOR
+        reached = sum(1 for r in done if r["objective"] <= limit)
+    return {
+        "chain": task.chain.name,
+        "best": best,
+        "solutions": [dict(s, rank=i + 1) for i, s in enumerate(solutions)],
+        "starts": {
+            "total": len(results),
+            "converged": sum(1 for r in results if r["converged"]),
+            "failed": sum(1 for r in results if r["objective"] is None),
+            "reached_best": reached,
+            "median_time_s": float(np.median([r["elapsed_s"] for r in results])) if results else 0.0,
+        },
+        "traces": [{"index": r["index"], "trace": r["trace"]} for r in results],
+        "seed": task.seed,
+        "options": task.options,
+        "warnings": list(task.warnings),
+        "elapsed_s": elapsed_s,
+    }
