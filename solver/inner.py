@@ -45,6 +45,9 @@ GLOBAL_GRID_FACTOR = 4
 MAX_HALVINGS = 6
 """Step halvings per Newton step before a point is left where it is (blocked or converged)."""
 
+CIRCUIT_HALVINGS = 4
+"""Step halvings on a closed chain's circuit (each trial is projected, which costs more)."""
+
 SCREEN_STEPS = 3
 """Newton steps that every candidate gets before the best one per point is refined on."""
 
@@ -151,38 +154,41 @@ def _grid_distances(
     return sq, sign, slide_values
 
 
-def _circular_components(valid: Array) -> Array:
-    """Labels (G,) of the connected runs of True on a circular grid; -1 where False."""
-    labels = np.full(valid.size, -1)
-    if not valid.any():
-        return labels
-    if valid.all():
-        return np.zeros(valid.size, dtype=int)
-    start = int(np.flatnonzero(~valid)[0])  # rotate so that the circle starts in a gap
-    order = np.roll(np.arange(valid.size), -start)
-    v = valid[order]
-    run = np.cumsum(v & ~np.roll(v, 1)) - 1
-    labels[order[v]] = run[v]
-    return labels
-
-
-def _one_circuit(sq: Array, n: int, design_branch: int) -> Array:
+def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, Array]:
     """Keep the grid rows (2n, N) of one assembly circuit of a closed chain; others -> inf.
 
     Where the crank turns fully round, each branch is a circuit of its own and the design's
     branch is kept.  Otherwise a circuit is an arc of crank angles traced once on each branch
     (the branches meet at the arc's dead points), and the arc whose nearest points sum
-    smallest is kept.
+    smallest is kept.  Arcs come exact from :meth:`ClosedChain.circuit_arcs`.
+
+    Returns
+    -------
+    sq : ndarray, shape (2n, N)
+    keep : ndarray, shape (2,)
+        The circuit kept: ``(branch, -2)`` for a full turn, ``(0, arc)`` for an arc.
     """
-    valid = np.isfinite(sq[:n, 0])
-    if valid.all():
-        keep = np.repeat([design_branch == 1, design_branch != 1], n)
+    chain = man.chain
+    arc = chain.arc_of(man, grid[:n, 0])
+    if np.all(arc == 0) and chain.circuit_arcs(man)[0].size == 0:
+        keep_rows = np.repeat([man.branch == 1, man.branch != 1], n)
+        kept = np.array([man.branch, -2])
     else:
-        labels = np.tile(_circular_components(valid), 2)
-        sums = [np.where((labels == c)[:, None], sq, np.inf).min(0).sum()
-                for c in range(labels.max() + 1)]
-        keep = labels == int(np.argmin(sums)) if sums else np.zeros(2 * n, dtype=bool)
-    return np.where(keep[:, None], sq, np.inf)
+        labels = np.tile(arc, 2)
+        valid = np.isfinite(sq[:, 0]) & (labels >= 0)
+        sums = {c: np.where((valid & (labels == c))[:, None], sq, np.inf).min(0).sum()
+                for c in np.unique(labels[labels >= 0])}
+        best = min(sums, key=sums.__getitem__) if sums else -1
+        keep_rows = valid & (labels == best)
+        kept = np.array([0, best])
+    return np.where(keep_rows[:, None], sq, np.inf), kept
+
+
+def _on_kept(man: Manifold, joints: Array, branch: Array, kept: Array) -> Array:
+    """Whether points (crank joints (N, m), branch (N,)) lie on the circuit ``kept``."""
+    if kept[1] == -2:
+        return branch == kept[0]
+    return man.chain.arc_of(man, joints[:, 0]) == kept[1]
 
 
 def nearest_points(
@@ -212,8 +218,9 @@ def nearest_points(
     n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
     grid, grid_branch = joint_grid(chain, n)
     sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
+    kept = None
     if chain.closed:
-        sq = _one_circuit(sq, n, man.branch)
+        sq, kept = _one_circuit(man, grid, sq, n)
         shape: tuple[int, ...] = (2, n)
         periodic: tuple[int, ...] = (1,)
     else:
@@ -238,7 +245,7 @@ def nearest_points(
     K = joints.shape[0]
     step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
     if warm is not None and warm.joints.shape == joints.shape[1:]:
-        return _refine_from_warm(man, q, warm, joints, s, br, sq, n, step)
+        return _refine_from_warm(man, q, warm, joints, s, br, sq, kept, step)
     flat_b = None if br is None else br.reshape(-1)
     # A few Newton steps rank the candidates; only each point's best is taken to convergence.
     res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), flat_b,
@@ -291,7 +298,7 @@ def global_nearest(
     grid, grid_branch = joint_grid(chain, n)
     sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
     if chain.closed:
-        sq = _one_circuit(sq, n, man.branch)
+        sq, _ = _one_circuit(man, grid, sq, n)
         shape: tuple[int, ...] = (2, n)
         periodic: tuple[int, ...] = (1,)
     else:
@@ -315,7 +322,7 @@ def global_nearest(
 
 def _refine_from_warm(
     man: Manifold, q: Array, warm: Nearest, joints: Array, s: Array, br: Array | None,
-    sq: Array, n: int, step: float,
+    sq: Array, kept: Array | None, step: float,
 ) -> Nearest:
     """Refine the warm points, then the grid basins only of the points that they may lose.
 
@@ -327,10 +334,9 @@ def _refine_from_warm(
     chain = man.chain
     N = q.shape[0]
     wj, ws, wb = warm.joints, warm.sign, warm.branch
-    if chain.closed:
+    if kept is not None:
         # Only a warm point on the chosen circuit may compete.
-        cell = np.rint((wj[:, 0] % (2 * np.pi)) / (2 * np.pi / n)).astype(int) % n
-        on = np.isfinite(sq[cell + np.where(wb == 1, 0, n), 0])
+        on = _on_kept(man, wj, wb, kept)
         wj = np.where(on[:, None], wj, joints[0])
         ws, wb = np.where(on, ws, s[0]), np.where(on, wb, br[0])
     near = refine(man, q, wj, ws, wb, step)
@@ -505,9 +511,13 @@ def _refine_circuit(
             break
         step = np.where(pending[:, None], dx, 0.0)
         moved = False
-        for _ in range(MAX_HALVINGS):
+        for _ in range(CIRCUIT_HALVINGS):
             rows = np.flatnonzero(pending)
             trial, closes = chain.project(man, x[rows] + step[rows])
+            # A projection that moves farther than half the step has left this circuit for
+            # another component of F = 0 (they come close near a change point): halve.
+            moved_off = np.abs(trial - x[rows] - step[rows]).max(1) > 0.5 * np.abs(step[rows]).max(1)
+            closes &= ~moved_off
             ct = chain.on_circuit(man, trial)
             rt = ct["D"] - target[rows]
             ft = (rt**2).sum(1)

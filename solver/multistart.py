@@ -29,6 +29,10 @@ warm one it followed."""
 STALE_TOLERANCE = 1e-9
 """A warm basin is stale when the global search lowers f by more than this fraction."""
 
+RUNAWAY_SIZE = 100.0
+"""A descent stops once a length of its design exceeds this many task spreads: it is
+crawling towards a pivot at infinity (a slider), where f falls ever more slowly."""
+
 
 def start_design(task: Task, index: int) -> tuple[np.ndarray, int]:
     """The design start ``index`` of a task begins from (:func:`solver.starts.start_design`)."""
@@ -54,10 +58,16 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     iterations = evaluations = 0
     trace: list[float] = []
     converged = False
+    fam = task.chain.family
+    mask = np.tile(fam.length_params, x.size // fam.length_params.size)
+
+    def runaway(p: np.ndarray) -> bool:
+        return bool(task.spread > 0 and mask.any() and np.abs(p[mask]).max() > RUNAWAY_SIZE * task.spread)
+
     for round_ in range(STALE_ROUNDS + 1):
         metric = problem.gauss_newton_inverse(x) if task.mode == "refined" else None
         out = bfgs(problem.objective(), x, max(task.max_iterations - iterations, 1),
-                   should_stop=should_stop, inverse_hessian=metric)
+                   should_stop=should_stop, inverse_hessian=metric, runaway=runaway)
         converged = out.converged
         iterations += out.iterations
         evaluations += out.evaluations

@@ -65,6 +65,7 @@ def bfgs(
     callback: Callable[[int, float], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     inverse_hessian: Array | None = None,
+    runaway: Callable[[Array], bool] | None = None,
 ) -> OuterResult:
     """Minimise with BFGS updates of the inverse Hessian and a backtracking line search.
 
@@ -82,6 +83,9 @@ def bfgs(
         raised.
     inverse_hessian : ndarray, shape (n, n), optional
         The initial metric; by default a scaled identity.
+    runaway : callable, optional
+        ``runaway(x) -> bool``: stop (not converged) once it is True of an iterate, for a
+        descent that heads off to a limit the parameters cannot reach (a pivot at infinity).
 
     Notes
     -----
@@ -158,6 +162,8 @@ def bfgs(
             break
         if rough >= ROUGH_ITERATIONS:
             break  # the model keeps failing: a kinked objective, not worth more evaluations
+        if runaway is not None and runaway(x):
+            break
     return OuterResult(x, float(f), iteration, evaluations, converged, trace)
 
 

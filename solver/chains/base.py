@@ -289,6 +289,63 @@ class ClosedChain(Chain):
         d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
         return np.einsum("...i,eij,...j->...e", d, c["K"], d) - c["c"]
 
+    def _closure_abc(self, man: Manifold, x: Array) -> tuple[Array, Array, Array]:
+        """``A, B, C`` (N,) of the real closure ``A cos(phi) + B sin(phi) + C`` at the crank
+        joints of ``x`` (N, 2m); three values of phi fix them."""
+        m, N = self.family.m, x.shape[0]
+        xs = np.tile(x, (3, 1))
+        xs[:, m] = np.repeat([0.0, np.pi / 2, np.pi], N)
+        f0, f90, f180 = self._closure_residual(man, xs)[:, 0].reshape(3, N)
+        C = (f0 + f180) / 2
+        return (f0 - f180) / 2, f90 - C, C
+
+    def circuit_arcs(self, man: Manifold) -> tuple[Array, Array]:
+        """Where the crank can turn: the ends of its arcs and which arcs assemble.
+
+        The loop closes where ``disc = A^2 + B^2 - C^2 >= 0``.  ``A, B, C`` are trigonometric
+        polynomials of degree 1 in the crank angle (``d'`` is bilinear in the half-angle
+        pairs of both joints), so ``disc`` has degree 2: its five Fourier coefficients come
+        exactly from eight samples, and its roots are those of
+        ``z^2 disc = sum_k c_k z^(k+2)`` on the unit circle.  Exact, where a grid would
+        miss an arc's gap narrower than its cells.
+
+        Returns
+        -------
+        ends : ndarray, shape (r,)
+            Sorted crank angles in ``[0, 2 pi)`` where ``disc`` changes sign (r = 0: the
+            crank turns fully, or never assembles).
+        assembles : ndarray of bool, shape (max(r, 1),)
+            Whether arc ``i`` (from ``ends[i - 1]`` to ``ends[i]``, arc 0 wrapping round)
+            assembles.
+        """
+        if "arcs" in man.cache:
+            return man.cache["arcs"]
+        m = self.family.m
+
+        def disc(theta: Array) -> Array:
+            x = np.zeros((theta.size, 2 * m))
+            x[:, 0] = theta
+            A, B, C = self._closure_abc(man, x)
+            return A**2 + B**2 - C**2
+
+        c = np.fft.fft(disc(2 * np.pi * np.arange(8) / 8)) / 8
+        coeffs = np.array([c[2], c[1], c[0], c[7], c[6]])  # z^4 .. z^0
+        scale = np.abs(coeffs).max()
+        roots = np.roots(coeffs) if scale > 0 else np.zeros(0)
+        on_circle = roots[np.abs(np.abs(roots) - 1) < 1e-6]
+        ends = np.unique(np.round(np.sort(np.angle(on_circle) % (2 * np.pi)), 12))
+        mids = (np.r_[ends[-1] - 2 * np.pi, ends[:-1]] + ends) / 2 if ends.size else np.zeros(1)
+        assembles = disc(mids) > 0
+        man.cache["arcs"] = (ends, assembles)
+        return ends, assembles
+
+    def arc_of(self, man: Manifold, theta: Array) -> Array:
+        """The arc (:meth:`circuit_arcs`) of each crank angle ``theta`` (N,), -1 where the
+        chain does not assemble there."""
+        ends, assembles = self.circuit_arcs(man)
+        arc = np.searchsorted(ends, theta % (2 * np.pi)) % max(ends.size, 1)
+        return np.where(assembles[arc], arc, -1)
+
     def open_joints(
         self, man: Manifold, theta: Array, branch: Array | None = None
     ) -> tuple[Array, NDArray[np.bool_]]:
@@ -301,13 +358,7 @@ class ClosedChain(Chain):
         N = theta.shape[0]
         x = np.zeros((N, 2 * m))
         x[:, :m] = theta
-        # The real closure is A cos(phi) + B sin(phi) + C: three values of phi fix A, B, C.
-        xs = np.tile(x, (3, 1))
-        xs[:, m] = np.repeat([0.0, np.pi / 2, np.pi], N)
-        f0, f90, f180 = self._closure_residual(man, xs)[:, 0].reshape(3, N)
-        C = (f0 + f180) / 2
-        A = (f0 - f180) / 2
-        B = f90 - C
+        A, B, C = self._closure_abc(man, x)
         rho = np.hypot(A, B)
         ratio = -C / np.where(rho > 1e-300, rho, 1e-300)
         valid = (np.abs(ratio) <= 1.0) & (rho > 1e-14)
@@ -367,7 +418,7 @@ class ClosedChain(Chain):
         return {"D": P["d"] @ M1.T, "D_x": P["d_x"] @ M1.T, "D_xx": P["d_xx"] @ M1.T,
                 "F": P["F"], "F_x": P["F_x"], "F_xx": P["F_xx"]}
 
-    def project(self, man: Manifold, x: Array, steps: int = 6) -> tuple[Array, NDArray[np.bool_]]:
+    def project(self, man: Manifold, x: Array, steps: int = 4) -> tuple[Array, NDArray[np.bool_]]:
         """Open joints (N, 2m) moved onto the circuit by minimum-norm Newton steps
         ``x <- x - F_x^T (F_x F_x^T)^-1 F``; and whether each row closed (``|F| < 1e-13``)."""
         m = self.family.m
