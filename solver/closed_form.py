@@ -94,8 +94,9 @@ FFT_SAMPLES = 16
 LEADING_FLOOR = 1e-12
 """A leading coefficient of ``P`` below this fraction of its row's largest is lifted to it."""
 
-POLISH_STEPS = 2
-"""Safeguarded Newton steps on each candidate; the roots are already stationary points."""
+POLISH_STEPS = 1
+"""Safeguarded Newton steps on every candidate (the roots are stationary points to about
+1e-8), before the best gets one more."""
 
 POLISH_SHORT_STEP = 1e-6
 """Radians: a Newton step this short is kept where it shrinks ``f'`` even if ``f`` does not
@@ -258,26 +259,28 @@ def planar_rr_nearest(man: Manifold, q: Array) -> Nearest:
     polished by safeguarded Newton steps; the best is kept.  See the module docstring.
     """
     red = _ReducedPlanar(man, q)
-    sigma, (f, _, _, c1, c2) = _polish(red, red.candidates(), POLISH_STEPS)
-    rows, best = np.arange(len(f)), np.argmin(f, axis=1)
+    sigma = red.candidates()
+    sigma, state = _polish(red, sigma, red.f(sigma), POLISH_STEPS)
+    rows, best = np.arange(len(sigma)), np.argmin(state[0], axis=1)
     # Candidates in one basin tie in f to rounding: one more step on the best one takes
     # it to where f' vanishes, which f alone cannot tell apart.
-    sigma, (f, _, _, c1, c2) = _polish(red, sigma[rows, best][:, None], 1)
+    sigma, (_, _, _, c1, c2) = _polish(red, sigma[rows, best][:, None],
+                                       tuple(a[rows, best][:, None] for a in state), 1)
     # The circle point nearest -c: n(delta) = -sign(L1) c / |c| (any delta where c = 0).
     delta = np.arctan2(red.flip * c2[:, 0], red.flip * c1[:, 0])
     return _finish(man, q, delta, sigma[:, 0])
 
 
-def _polish(red: _ReducedPlanar, sigma: Array, steps: int) -> tuple[Array, tuple[Array, ...]]:
-    """Safeguarded Newton steps on ``f`` from ``sigma`` (N, K): the new ``sigma`` and
-    :meth:`_ReducedPlanar.f` there.
+def _polish(red: _ReducedPlanar, sigma: Array, state: tuple[Array, ...],
+            steps: int) -> tuple[Array, tuple[Array, ...]]:
+    """Safeguarded Newton steps on ``f`` from ``sigma`` (N, K), where :meth:`_ReducedPlanar.f`
+    is ``state``: the new ``sigma`` and its state.
 
     A step is taken where ``f`` is convex, and kept where it lowers ``f``, or where it is
     below :data:`POLISH_SHORT_STEP` and ``f'`` shrinks: so close to the minimum the change
     of ``f`` is below its rounding (``f`` is a sum of squares of differences), which a
     comparison of ``f`` alone cannot see.
     """
-    state = red.f(sigma)
     for _ in range(steps):
         f, df, ddf = state[:3]
         step = np.clip(np.where(ddf > 0, -df / np.where(ddf > 0, ddf, 1.0), 0.0), -0.1, 0.1)
