@@ -30,11 +30,11 @@ planar_rr
 
         f(sigma) = (h - rho)^2 + r(sigma),   h = |L1|,  rho = |c(sigma)|,  r = |L2 e - q34'|^2.
 
-    Its minima need not be found on a grid: at large task scales the translation term is
-    ``~scale^2`` and vanishes on up to four narrow intervals (where the ellipse ``L2 B' e``
-    crosses the circle of radius ``h`` about ``q12'``); two of them can fall inside one grid
-    cell, and which one is the global minimum then depends on the small rotation term, so a
-    grid plus a local search picks the wrong one with probability about the cell's width.
+    Its minima are not searched on a grid: at large task scales the translation term is
+    ``~scale^2`` and small only near the (up to four) ``sigma`` where the ellipse
+    ``L2 B' e(sigma)`` crosses the circle of radius ``h`` about ``q12'``, so the basins
+    are narrower than any affordable grid cell, two of them can share a cell, and which is
+    the global minimum then depends on the small rotation term.
     Instead every stationary point is found: ``f' = X (1 - h/rho) + r'`` with
     ``X = (rho^2)'``, and ``f' = 0`` squared is
 
@@ -48,8 +48,8 @@ planar_rr
     points of the far circle point, and complex roots add non-stationary ones: harmless,
     every candidate is a real point of the manifold and only the best is kept).
     ``rho = 0`` is an upward cusp of ``f`` (never a minimum when ``h > 0``) and a double
-    root of ``P``.  Each candidate gets a few safeguarded Newton steps on ``f`` to full
-    precision.  The polynomial's leading coefficient is ``P(sigma0 + pi)``; a vanishing
+    root of ``P``.  Each candidate gets a safeguarded Newton step on ``f``, and the best
+    one more, to full precision.  The polynomial's leading coefficient is ``P(sigma0 + pi)``; a vanishing
     one (a root exactly there) is lifted to a tiny fraction of the row's coefficients,
     which only adds a root near infinity.
 
@@ -67,13 +67,14 @@ spatial_cc (no closed form; see :func:`nearest_closed_form`)
         |d_r - p_r|^2 + (a L1' + L2 kappa - n . p_d12)^2 + (a L2' - L1 kappa - e . p_d34)^2,
 
     ``(L1', L2') = dL/dalpha``.  The bilinear ``kappa`` couples ``delta`` and ``sigma``
-    whenever ``W12 != 0`` (every design whose lines do not meet the frames' z axes), and for
-    fixed ``sigma`` the function of ``delta`` is a trigonometric polynomial of degree 2,
-    whose minimum is a quartic's root, not an ``atan2``.  So the CC dyad reduces to the 2D
-    angle search that :mod:`solver.inner` already does (slides solved linearly), or to a
-    1D search in ``sigma`` with a quartic per ``sigma``; neither is exact in the sense of
-    the two closed forms above, nor clearly cheaper than the refined grid, so it is not
-    implemented.
+    wherever ``W12 != 0`` (it is 0 only for special designs, e.g. when neither frame has a
+    dual part), and for fixed ``sigma`` the function of ``delta`` is a trigonometric
+    polynomial of degree 2, whose minimum is a quartic's root, not an ``atan2``.  So the CC
+    dyad reduces only to the 2D angle search that :mod:`solver.inner` already does (slides
+    solved linearly), or to a 1D search in ``sigma`` with a quartic in ``delta`` at every
+    ``sigma``, searched on a grid with the narrow basins of the planar case; that is not
+    exact, so it is not implemented (``tests/solver/test_closed_form.py`` checks the
+    coupling on a random design).
 """
 
 from __future__ import annotations
@@ -95,8 +96,8 @@ LEADING_FLOOR = 1e-12
 """A leading coefficient of ``P`` below this fraction of its row's largest is lifted to it."""
 
 POLISH_STEPS = 1
-"""Safeguarded Newton steps on every candidate (the roots are stationary points to about
-1e-8), before the best gets one more."""
+"""Safeguarded Newton steps on every candidate before the best gets one more (at task scale
+1e-3 the roots alone leave distances 1e-8 too large, relative)."""
 
 POLISH_SHORT_STEP = 1e-6
 """Radians: a Newton step this short is kept where it shrinks ``f'`` even if ``f`` does not
