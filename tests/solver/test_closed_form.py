@@ -266,6 +266,21 @@ def test_spatial_cc_couples_its_half_angles() -> None:
         slides, *_ = np.linalg.lstsq(Dx.T, q[0] - D0, rcond=None)
         return float(((D0 + slides @ Dx - q[0]) ** 2).sum())
 
+    # The docstring's form: real part, then the dual residual along n(delta) and e(sigma).
+    R = M[:4, :4]
+    p_r, p_d = R.T @ q[0, :4], R.T @ q[0, 4:]
+    alpha, a = p[8], p[9]
+    L1, L2, dL1, dL2 = np.sin(alpha / 2), np.cos(alpha / 2), np.cos(alpha / 2) / 2, -np.sin(alpha / 2) / 2
+
+    def docstring_form(delta: float, sigma: float) -> float:
+        n, e = np.array([np.cos(delta), np.sin(delta)]), np.array([np.sin(sigma), np.cos(sigma)])
+        kappa = n @ W[:2, 2:] @ e
+        real = ((np.concatenate([L1 * n, L2 * e]) - p_r) ** 2).sum()
+        return float(real + (a * dL1 + L2 * kappa - n @ p_d[:2]) ** 2
+                     + (a * dL2 - L1 * kappa - e @ p_d[2:]) ** 2)
+
     d1, d2, s1, s2 = rng.uniform(0, 2 * np.pi, 4)
+    for delta, sigma in ((d1, s1), (d2, s2), (d1, s2), (d2, s1)):
+        assert docstring_form(delta, sigma) == pytest.approx(reduced(delta, sigma), rel=1e-10)
     mixed = reduced(d1, s1) + reduced(d2, s2) - reduced(d1, s2) - reduced(d2, s1)
     assert abs(mixed) > 1e-3
