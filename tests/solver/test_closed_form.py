@@ -21,8 +21,8 @@ from solver.inner import Nearest, nearest_points, refine
 DESIGNS = 200
 LOCATIONS = 5
 BRUTE_GRID = 360
-"""Brute-force points per half angle: a (delta, sigma) grid of 360 x 360 is a (theta, phi)
-lattice of twice the density of a 360 x 360 joint grid, then Newton from its best cell."""
+"""Brute-force points per half angle: every point of a 360 x 360 grid of ``(delta, sigma)``
+in ``[0, 2 pi)^2`` against both signs of q, then Newton in the joints from the best."""
 
 SIGMA_GRID = 2**14
 """Points of the planar brute force over ``sigma`` alone (:func:`brute_force_sigma`)."""
