@@ -41,7 +41,7 @@ planar_rr
         P(sigma) = rho^2 (X + r')^2 - h^2 X^2 = 0,
 
     a trigonometric polynomial of degree 6 (``rho^2`` and ``X`` have degree 2, ``r'``
-    degree 1).  Its 13 Fourier coefficients come exactly from 16 samples by an FFT; with
+    degree 1).  Its 13 Fourier coefficients come exactly from 16 samples by a DFT; with
     ``t = tan((sigma - sigma0)/2)`` it is ``(1 + t^2)^-6`` times a real polynomial of
     degree 12, whose roots are the eigenvalues of its companion matrix, and
     ``sigma0 + 2 atan(Re t)`` of every root is a candidate (squaring adds the stationary
@@ -89,8 +89,8 @@ from solver.inner import Nearest
 
 Array = NDArray[np.float64]
 
-FFT_SAMPLES = 16
-"""Samples of the degree-6 polynomial ``P``: more than 12, so its FFT has no aliasing."""
+P_SAMPLES = 16
+"""Samples of the degree-6 polynomial ``P``: more than 12, so its DFT has no aliasing."""
 
 LEADING_FLOOR = 1e-12
 """A leading coefficient of ``P`` below this fraction of its row's largest is lifted to it."""
@@ -197,9 +197,9 @@ class _ReducedPlanar:
     def candidates(self) -> Array:
         """Candidates (N, 13) for ``sigma``: the roots of ``P`` and the rotation's own minimum.
 
-        ``P``'s Fourier coefficients come from an FFT of 16 samples; in ``t = tan((sigma -
-        SIGMA_OFFSET)/2)`` it is ``(1 + t^2)^-6`` times a real polynomial of degree 12,
-        whose roots are the eigenvalues of its companion matrix.  The rotation term's
+        16 samples of ``P`` give its coefficients in ``t = tan((sigma - SIGMA_OFFSET)/2)``
+        (:func:`_samples_to_tan_half`): ``(1 + t^2)^-6`` times a real polynomial of degree
+        12, whose roots are the eigenvalues of its companion matrix.  The rotation term's
         minimum ``atan2(L2 q3', L2 q4')`` covers a ``P`` that vanishes identically.
         """
         s, co = _SAMPLE_SIN, _SAMPLE_COS
@@ -207,8 +207,7 @@ class _ReducedPlanar:
         X = 2 * (c1 * (self.b00 * co - self.b01 * s) + c2 * (self.b10 * co - self.b11 * s))
         dr = -2 * self.L2 * (co * self.q3 - s * self.q4)
         P = (c1 * c1 + c2 * c2) * (X + dr) ** 2 - self.h**2 * X**2  # (N, S)
-        F = np.fft.rfft(P, axis=1) / FFT_SAMPLES  # C_k for k >= 0; C_-k = conj(C_k)
-        coef = (F[:, :7] @ _TAN_HALF_POS + np.conj(F[:, 1:7]) @ _TAN_HALF_NEG).real[:, ::-1]
+        coef = P @ _SAMPLES_TO_TAN_HALF  # t^12 ... t^0
         scale = np.abs(coef).max(1) + 1e-300
         # t^12's coefficient is sum_k C_k (-1)^k = P(SIGMA_OFFSET + pi): zero only at a root there.
         lead = coef[:, 0]
@@ -221,20 +220,25 @@ class _ReducedPlanar:
         return np.concatenate([SIGMA_OFFSET + 2 * np.arctan(roots), rotation], 1)
 
 
-def _tan_half_basis() -> Array:
-    """``V`` (13, 13): ``(1 + t^2)^6 exp(i k s) = sum_j V[k + 6, j] t^j`` for ``t = tan(s/2)``.
+def _samples_to_tan_half() -> Array:
+    """``Q`` (16, 13): samples of a trigonometric polynomial of degree 6 at :data:`_SAMPLES`
+    times ``Q`` are its coefficients in ``t = tan((sigma - SIGMA_OFFSET)/2)``, ``t^12`` first.
 
-    ``exp(i s) = (1 + i t)^2 / (1 + t^2)``, so the product is ``(1 + i t)^(6+k) (1 - i t)^(6-k)``.
+    The DFT gives the Fourier coefficients ``C_k`` (no aliasing: 16 > 12), and
+    ``(1 + t^2)^6 exp(i k s) = (1 + i t)^(6+k) (1 - i t)^(6-k)`` since
+    ``exp(i s) = (1 + i t)^2 / (1 + t^2)``; both maps are linear, so they compose to ``Q``.
     """
     pp = np.polynomial.polynomial
-    return np.array([pp.polymul(pp.polypow([1, 1j], 6 + k), pp.polypow([1, -1j], 6 - k))
-                     for k in range(-6, 7)])
+    V = np.array([pp.polymul(pp.polypow([1, 1j], 6 + k), pp.polypow([1, -1j], 6 - k))
+                  for k in range(-6, 7)])  # (13 k, 13 powers of t)
+    j = np.arange(P_SAMPLES)[:, None]
+    dft = np.exp(-2j * np.pi * j * np.arange(-6, 7)[None, :] / P_SAMPLES) / P_SAMPLES
+    return (dft @ V).real[:, ::-1].copy()
 
 
-_TAN_HALF = _tan_half_basis()
-_TAN_HALF_POS, _TAN_HALF_NEG = _TAN_HALF[6:], _TAN_HALF[5::-1]  # rows k = 0..6 and -1..-6
-_SAMPLES = SIGMA_OFFSET + 2 * np.pi * np.arange(FFT_SAMPLES) / FFT_SAMPLES
+_SAMPLES = SIGMA_OFFSET + 2 * np.pi * np.arange(P_SAMPLES) / P_SAMPLES
 _SAMPLE_SIN, _SAMPLE_COS = np.sin(_SAMPLES), np.cos(_SAMPLES)
+_SAMPLES_TO_TAN_HALF = _samples_to_tan_half()
 _SUB = np.arange(1, 12)
 
 
