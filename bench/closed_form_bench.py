@@ -1,13 +1,18 @@
-"""Closed-form nearest points against the refined grid-and-Newton search, per call.
+"""Closed-form nearest points against the grid-and-Newton searches, per call.
 
-For each RR dyad, the example task's 10 locations (``examples/<chain>.json``, through
-``parse_synthesis`` and ``prepare``) and ``--designs`` designs from the family's
+Cases: for each RR dyad, the example task's 10 locations (``examples/<chain>.json``, through
+``parse_synthesis`` and ``prepare``) with ``--designs`` designs from the family's
 ``sample_dyad``; then planar random tasks of 10 locations with translations of size 1e-3, 1
-and 1e3, not normalised by a characteristic length, each with a design from ``sample_dyad``.  Each call gets a fresh manifold (so both pay for ``M``) and the best of
-``--repeat`` timings.  Prints the median and mean time per call of each path and their
-ratio, and how many of the locations each path put farther than the other by more than
-1e-12 relative plus the rounding of ``|D - q|^2`` (``8 eps |D - q| (1 + |q|)``: a distance of
-1e-8 is only known to about 1e-12 of itself).
+and 1e3 (image points made with length 1), each with a design from ``sample_dyad``.
+
+Paths: the closed form (:func:`solver.closed_form.nearest_closed_form`), the outer loop's
+refined search (:func:`solver.inner.nearest_points`, no warm start) and the reported
+design's global search (:func:`solver.inner.global_nearest`, with the task's spread).  Each
+call gets a fresh manifold (so every path pays for ``M``) and the best of ``--repeat``
+timings.  Prints the median and mean time per call, the ratios to the closed form, and how
+many locations each search put farther than the closed form, or the closed form farther
+than it, by more than 1e-12 relative plus the rounding of ``|D - q|^2``
+(``8 eps |D - q| (1 + |q|)``: a distance of 1e-8 is only known to about 1e-12 of itself).
 
     python bench/closed_form_bench.py [--designs 200] [--repeat 3]
 """
@@ -29,13 +34,39 @@ from solver.algebra import planar_quaternion_from_pose
 from solver.chains import Chain
 from solver.chains.planar import PLANAR_RR
 from solver.closed_form import nearest_closed_form
-from solver.inner import Nearest, nearest_points
-from solver.multistart import prepare
+from solver.inner import Nearest, global_nearest, nearest_points
+from solver.problem import prepare
 from solver.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 Array = NDArray[np.float64]
 RELATIVE = 1e-12
+
+Case = tuple[Array, Array, float]
+"""A design's parameters, the task's image points (N, k) and its spread in image units."""
+
+
+def example_cases(chain_name: str, designs: int) -> tuple[Chain, list[Case]]:
+    """The example task's image points and ``designs`` designs from ``sample_dyad``."""
+    task = prepare(parse_synthesis(json.loads((ROOT / "examples" / f"{chain_name}.json").read_text())))
+    rng = np.random.default_rng(0)
+    fam = task.chain.family
+    return task.chain, [(fam.sample_dyad(rng, task.q), task.q, task.spread) for _ in range(designs)]
+
+
+def scaled_planar_cases(scale: float, designs: int) -> tuple[Chain, list[Case]]:
+    """Random planar tasks of 10 locations, translations of size ``scale`` and angles of any
+    size, each with a design from ``sample_dyad``."""
+    rng = np.random.default_rng(1)
+    fam = PLANAR_RR.family
+    cases = []
+    for _ in range(designs):
+        q = planar_quaternion_from_pose(*(rng.normal(0.0, scale, 10) for _ in range(2)),
+                                        rng.uniform(-np.pi, np.pi, 10))
+        origins = fam.origins(q)
+        spread = float(np.sqrt(((origins - origins.mean(0)) ** 2).sum(1).mean()))
+        cases.append((fam.sample_dyad(rng, q), q, spread))
+    return PLANAR_RR, cases
 
 
 def best_time(call: Callable[[], Nearest | None], repeat: int) -> tuple[float, Nearest]:
@@ -49,52 +80,43 @@ def best_time(call: Callable[[], Nearest | None], repeat: int) -> tuple[float, N
     return best, out
 
 
-def example_cases(chain_name: str, designs: int) -> tuple[Chain, list[tuple[Array, Array]]]:
-    """The example task's image points and ``designs`` designs from ``sample_dyad``."""
-    task = prepare(parse_synthesis(json.loads((ROOT / "examples" / f"{chain_name}.json").read_text())))
-    rng = np.random.default_rng(0)
-    return task.chain, [(task.chain.family.sample_dyad(rng, task.q), task.q) for _ in range(designs)]
+def farther(a: Array, b: Array, q: Array) -> int:
+    """How many of the distances ``a`` exceed ``b`` beyond 1e-12 relative and rounding."""
+    size = 1.0 + np.abs(q).max(1)
+    rounding = 8 * np.finfo(float).eps * np.sqrt(b) * size + (1e-15 * size) ** 2
+    return int((a > b * (1 + RELATIVE) + rounding).sum())
 
 
-def scaled_planar_cases(scale: float, designs: int) -> tuple[Chain, list[tuple[Array, Array]]]:
-    """Random planar tasks of 10 locations, translations of size ``scale`` and angles of any
-    size (unnormalised, unlike a prepared task), each with a design from ``sample_dyad``."""
-    rng = np.random.default_rng(1)
-    cases = []
-    for _ in range(designs):
-        q = planar_quaternion_from_pose(*(rng.normal(0.0, scale, 10) for _ in range(2)),
-                                        rng.uniform(-np.pi, np.pi, 10))
-        cases.append((PLANAR_RR.family.sample_dyad(rng, q), q))
-    return PLANAR_RR, cases
-
-
-def bench(label: str, chain: Chain, cases: list[tuple[Array, Array]], repeat: int) -> None:
-    """Print the figures of one set of (design, task) cases (module docstring)."""
-
-    def farther(a: Array, b: Array, q: Array) -> int:
-        size = 1.0 + np.abs(q).max(1)
-        rounding = 8 * np.finfo(float).eps * np.sqrt(b) * size + (1e-15 * size) ** 2
-        return int((a > b * (1 + RELATIVE) + rounding).sum())
-
-    times: dict[str, list[float]] = {"closed form": [], "refined": []}
-    cf_worse = ref_worse = 0
-    for p, q in cases:
-        t_cf, cf = best_time(lambda: nearest_closed_form(chain.manifold(p), q), repeat)
-        t_ref, ref = best_time(lambda: nearest_points(chain.manifold(p), q), repeat)
-        times["closed form"].append(t_cf)
-        times["refined"].append(t_ref)
-        cf_worse += farther(cf.sqdist, ref.sqdist, q)
-        ref_worse += farther(ref.sqdist, cf.sqdist, q)
+def bench(label: str, chain: Chain, cases: list[Case], repeat: int) -> None:
+    """Print the figures of one set of cases (module docstring)."""
+    paths: dict[str, Callable[[Array, Array, float], Nearest | None]] = {
+        "closed form": lambda p, q, spread: nearest_closed_form(chain.manifold(p), q),
+        "refined": lambda p, q, spread: nearest_points(chain.manifold(p), q),
+        "global": lambda p, q, spread: global_nearest(chain.manifold(p), q, spread=spread),
+    }
+    times: dict[str, list[float]] = {k: [] for k in paths}
+    worse = {k: [0, 0] for k in paths if k != "closed form"}  # [it, closed form] farther
+    for p, q, spread in cases:
+        out = {}
+        for k, path in paths.items():
+            t, out[k] = best_time(lambda: path(p, q, spread), repeat)
+            times[k].append(t)
+        cf = out["closed form"].sqdist
+        for k, counts in worse.items():
+            counts[0] += farther(out[k].sqdist, cf, q)
+            counts[1] += farther(cf, out[k].sqdist, q)
     med = {k: float(np.median(v)) for k, v in times.items()}
     mean = {k: float(np.mean(v)) for k, v in times.items()}
-    n_loc = sum(len(q) for _, q in cases)
+    n_loc = sum(len(q) for _, q, _ in cases)
     print(f"{label}: {len(cases)} designs x {len(cases[0][1])} locations, best of {repeat}")
-    for k in times:
-        print(f"  {k:12s} median {med[k] * 1e3:8.3f} ms   mean {mean[k] * 1e3:8.3f} ms per call")
-    print(f"  ratio refined / closed form: median {med['refined'] / med['closed form']:.1f}x, "
-          f"mean {mean['refined'] / mean['closed form']:.1f}x")
-    print(f"  closed form worse than refined (>{RELATIVE:g} rel): {cf_worse} of {n_loc} locations")
-    print(f"  refined worse than closed form (>{RELATIVE:g} rel): {ref_worse} of {n_loc} locations")
+    for k in paths:
+        ratio = "" if k == "closed form" else (
+            f"   / closed form: median {med[k] / med['closed form']:5.1f}x, "
+            f"mean {mean[k] / mean['closed form']:5.1f}x")
+        print(f"  {k:12s} median {med[k] * 1e3:7.3f} ms, mean {mean[k] * 1e3:7.3f} ms per call{ratio}")
+    for k, (it, closed) in worse.items():
+        print(f"  {k} farther than closed form: {it} of {n_loc} locations; "
+              f"closed form farther than {k}: {closed}")
 
 
 def main() -> None:
@@ -105,8 +127,8 @@ def main() -> None:
     for name in ("planar_rr", "spherical_rr"):
         bench(f"{name} example", *example_cases(name, args.designs), args.repeat)
     for scale in (1e-3, 1.0, 1e3):
-        bench(f"planar_rr random task, translations x{scale:g}", *scaled_planar_cases(scale, args.designs),
-              args.repeat)
+        bench(f"planar_rr random task, translations x{scale:g}",
+              *scaled_planar_cases(scale, args.designs), args.repeat)
 
 
 if __name__ == "__main__":
