@@ -97,7 +97,7 @@ LEADING_FLOOR = 1e-12
 
 POLISH_STEPS = 1
 """Safeguarded Newton steps on every candidate before the best gets one more (at task scale
-1e-3 the roots alone leave distances 1e-8 too large, relative)."""
+1e-3 the roots alone left distances up to 1e-7 too large, relative)."""
 
 POLISH_SHORT_STEP = 1e-6
 """Radians: a Newton step this short is kept where it shrinks ``f'`` even if ``f`` does not
