@@ -213,8 +213,14 @@ def nearest_points(
     Returns
     -------
     Nearest
+        In the refined mode, the exact nearest points of chains with a closed form
+        (:mod:`solver.closed_form`: planar and spherical RR dyads), with no grid.
     """
     chain = man.chain
+    if mode == "refined":
+        exact = _closed_form(man, q)
+        if exact is not None:
+            return exact
     n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
     grid, grid_branch = joint_grid(chain, n)
     sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
@@ -255,6 +261,13 @@ def nearest_points(
     return refine(man, q, res.joints[best], res.sign[best], b_best, step)
 
 
+def _closed_form(man: Manifold, q: Array) -> Nearest | None:
+    """The exact nearest points where the chain has a closed form (the RR dyads)."""
+    from solver.closed_form import nearest_closed_form  # it builds on Nearest, defined here
+
+    return nearest_closed_form(man, q)
+
+
 def design_size(man: Manifold, spread: float) -> float:
     """The design's largest length over the task's spread (at least 1; 1 without lengths).
 
@@ -293,6 +306,9 @@ def global_nearest(
     chain = man.chain
     if mode == "grid":
         return nearest_points(man, q, "grid", resolution)
+    exact = _closed_form(man, q)
+    if exact is not None:
+        return exact
     base = GLOBAL_GRID_FACTOR * (resolution or GRID_DEFAULT["refined"][chain.closed])
     n = grid_points(chain, int(np.ceil(base * design_size(man, spread))), GLOBAL_MAX_POINTS)
     grid, grid_branch = joint_grid(chain, n)
