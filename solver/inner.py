@@ -407,8 +407,6 @@ def refine(
     derivatives, so an accepted step costs one evaluation; a step that does not decrease the
     distance (or leaves a closed chain's assembly region) is halved.
     """
-    if man.chain.closed:
-        return _refine_circuit(man, q, joints, sign, branch, max_angle_step, max_steps)
     target = sign[:, None] * q
     angles = man.chain.angles
     nj = joints.shape[1]
@@ -422,6 +420,7 @@ def refine(
     x = joints.copy()
     D, valid, J, Hd, r, f = at(x)
     f = np.where(valid, f, np.inf)  # a start that cannot be assembled never wins
+    edge = np.zeros(len(x), dtype=bool)  # a step ran off the crank's assembly region
     for _ in range(max_steps):
         g = 2 * np.einsum("njk,nk->nj", J, r)
         H = 2 * (np.einsum("njk,nik->nji", J, J) + np.einsum("njik,nk->nji", Hd, r))
@@ -444,6 +443,7 @@ def refine(
         for _ in range(MAX_HALVINGS):
             trial = x + step
             Dt, vt, Jt, Hdt, rt, ft = at(trial)
+            edge |= pending & ~vt
             ok = pending & vt & (ft <= f * (1 + 1e-14) + 1e-300)
             if ok.any():
                 moved = True
@@ -460,7 +460,18 @@ def refine(
                 break
         if not moved:
             break
-    return Nearest(x, sign, D, f, branch)
+    near = Nearest(x, sign, D, f, branch)
+    stuck = np.flatnonzero(edge & np.isfinite(f))
+    if man.chain.closed and stuck.size:
+        # Points that met a dead point walk on along the circuit, where it is smooth.
+        walked = _refine_circuit(man, q[stuck], x[stuck], sign[stuck], branch[stuck],
+                                 max_angle_step, max_steps)
+        better = walked.sqdist < f[stuck]
+        rows = stuck[better]
+        near.joints[rows], near.sign[rows] = walked.joints[better], walked.sign[better]
+        near.D[rows], near.sqdist[rows] = walked.D[better], walked.sqdist[better]
+        near.branch[rows] = walked.branch[better]
+    return near
 
 
 def _tangents(F_x: Array) -> Array:
