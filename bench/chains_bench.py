@@ -15,7 +15,12 @@ core, under one or more start strategies:
 A start succeeds when it ends within 1% of the best objective found for the chain by any
 strategy.  Printed per chain and strategy: median and mean seconds per start, success rate,
 the time to reach the best with 99% probability (``t_start * ceil(log(0.01) / log(1 - p))``),
-the strategy's best objective and the median outer iterations.
+the strategy's best objective, the median outer iterations and the share of starts that
+converged (not stopped by the iteration cap, a kinked objective or a runaway design).
+
+Closed planar and spherical chains also run ``unpaired``: each start from two random dyads
+fitted alone for a few iterations, the closed-chain starts before the dyad pool (the pool's
+cost is in the first start's time).
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick]
 """
@@ -39,6 +44,7 @@ from solver.chains import CHAINS
 from solver.multistart import Problem, Task, prepare, run_start, start_design
 from solver.outer import bfgs
 from solver.schema import parse_synthesis
+from solver import starts as solver_starts
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01
@@ -50,8 +56,17 @@ def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
         t0 = time.perf_counter()
         r = run_start(task, i)
         out.append({"objective": r["objective"], "iterations": r["iterations"],
-                    "wall_s": time.perf_counter() - t0})
+                    "converged": r["converged"], "wall_s": time.perf_counter() - t0})
     return out
+
+
+def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Closed chains from two random dyads each fitted alone (the starts before the pool)."""
+    solver_starts.PAIR_FROM_POOL = False
+    try:
+        return default_runs(task, starts)
+    finally:
+        solver_starts.PAIR_FROM_POOL = True
 
 
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
@@ -89,6 +104,8 @@ def spherical_first(task: Task, starts: int) -> list[dict[str, Any]]:
 def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[dict[str, Any]]]]:
     out: dict[str, Callable[[Task, int], list[dict[str, Any]]]] = {"default": default_runs}
     family = CHAINS[chain].family.name
+    if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
+        out["unpaired"] = unpaired
     if quick or family == "planar":
         return out
     out["cone"] = with_fraction(0.0)
@@ -107,7 +124,7 @@ def main() -> None:
     args = parser.parse_args()
     print(f"{args.starts} seeded starts per chain and strategy, 10 locations (examples/), one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
-              f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s}")
+              f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
     print("-" * len(header))
     for chain in args.chains:
@@ -122,7 +139,8 @@ def main() -> None:
             t = float(np.median(walls))
             print(f"{chain:13s} {name:16s} {t:9.3f} {np.mean(walls):8.3f} {p:8.2f} "
                   f"{time_to_best(t, p):8.1f} {min(objs) if objs else math.inf:15.6e} "
-                  f"{np.median([r['iterations'] for r in rs]):6.0f}", flush=True)
+                  f"{np.median([r['iterations'] for r in rs]):6.0f} "
+                  f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,10 @@ POOL_SEED = 1 << 40
 POOL_SIZE = 8
 """Distinct pool dyads kept (best first): ``POOL_SIZE * (POOL_SIZE - 1)`` ordered pairs."""
 
+PAIR_FROM_POOL = True
+"""Closed-chain starts pair pool dyads (False: every start fits two random dyads alone; the
+bench compares the two)."""
+
 _POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
 _POOLS_KEPT = 8
 
@@ -118,7 +122,7 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
             lifted = _start_from_indicatrix(task, index, fam.indicatrix, run_start)
             if lifted is not None:
                 return lifted
-        else:
+        elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             order = pairs(pool)
             r = index - len(task.guesses)
