@@ -435,7 +435,8 @@ def refine(
         # below f's rounding (relative, and absolute at the floor of |D - q|).
         predicted = -(g * new).sum(1)
         floor = NEWTON_RTOL * f + (1e-15 * (1 + np.abs(D).max(1))) ** 2
-        pending = (np.abs(new).max(1) > tol) & (predicted > floor)
+        # A point that met a dead point is done here: it walks on along the circuit below.
+        pending = (np.abs(new).max(1) > tol) & (predicted > floor) & ~edge
         if not pending.any():
             break
         step = np.where(pending[:, None], new, 0.0)
@@ -443,7 +444,8 @@ def refine(
         for _ in range(MAX_HALVINGS):
             trial = x + step
             Dt, vt, Jt, Hdt, rt, ft = at(trial)
-            edge |= pending & ~vt
+            hit = pending & ~vt
+            edge |= hit
             ok = pending & vt & (ft <= f * (1 + 1e-14) + 1e-300)
             if ok.any():
                 moved = True
@@ -453,7 +455,7 @@ def refine(
                                zip(keep + [ok[:, None]], (D, J, Hd, r), (Dt, Jt, Hdt, rt)))
                 f = np.where(ok, ft, f)
             # Rejected rows halve their step; a row whose step falls below tol has converged.
-            pending &= ~ok
+            pending &= ~ok & ~(hit & man.chain.closed)
             step = np.where(pending[:, None], step / 2, 0.0)
             pending &= np.abs(step).max(1) > tol
             if not pending.any():
