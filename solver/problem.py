@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from solver.chains import CHAINS, Chain
 from solver.chains.base import Manifold
 from solver.inner import Nearest, nearest_points
+from solver.kernels import objective_for
 from solver.outer import finite_difference_gradient
 
 Array = NDArray[np.float64]
@@ -192,6 +193,9 @@ class Problem:
 
     def fun_grad(self, params: Array) -> tuple[float, Array]:
         """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
+        kernel = objective_for(self.task.chain.name) if self.task.mode == "refined" else None
+        if kernel is not None:  # the same f and gradient, compiled (solver.kernels)
+            return kernel(params, self.task.q)
         near, man = self._solve(params)
         if not np.isfinite(near.objective):
             return np.inf, np.zeros_like(params)

@@ -1,0 +1,468 @@
+"""Compiled nested objectives of the RR dyads: ``f``, its gradient and the nearest points in one call.
+
+``rr_objective(params (5,), q (N, 4)) -> (f, grad (5,), joints (N, 2), sign (N,))`` is
+:meth:`solver.problem.Problem.fun_grad` of a ``planar_rr`` or ``spherical_rr`` task in the
+refined mode, written as scalar loops for numba: the frames ``M = G+(g) H-(h)`` and ``dM``
+(:func:`solver.chains.base.frame_matrices`), the exact nearest points of
+:mod:`solver.closed_form` (its constants, its candidates, its polishing) and the envelope
+gradient ``2 sum_i r_i . dD_i/dp``.  At ten locations the reference spends about a
+millisecond per evaluation in numpy dispatch; these loops spend tens of microseconds.
+
+One difference in method, not in result: the reference takes the candidates for ``sigma``
+from the eigenvalues of the degree-12 polynomial's companion matrix (the real part of
+every root), which costs more than the rest of the objective together even compiled.  Here
+only the real roots are found, by isolating them between the real roots of the
+polynomial's derivatives (degree 1, 2, ..., 12 in turn, each root bracketed where its
+polynomial is monotone and taken by safeguarded Newton to full precision), once on
+``|t| <= 1`` and once on the reversed polynomial for ``|t| > 1``.  Every minimum of
+``f(sigma)`` is a sign change of ``f'`` and so of ``P`` (its square's factor), so it is a
+real root; a complex root only adds a candidate that is not stationary.
+
+Compilation: every kernel is ``numba.njit(cache=True)``, so a process compiles it once per
+install and later processes load it from the cache; :func:`warm_kernels` does either on tiny
+inputs and says how long it took.  Without numba, or with ``MOTIONSYNTH_NO_JIT=1``, the same
+functions run as plain Python (slower than the numpy reference: :func:`objective_for` then
+offers none, and the reference path is used), which is what the tests compare against.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.closed_form import (LEADING_FLOOR, P_SAMPLES, POLISH_SHORT_STEP, POLISH_STEPS,
+                                SIGMA_OFFSET, _SAMPLE_COS, _SAMPLE_SIN, _SAMPLES_TO_TAN_HALF)
+
+Array = NDArray[np.float64]
+Kernel = Callable[[Array, Array], tuple[float, Array, Array, Array]]
+
+try:
+    if os.environ.get("MOTIONSYNTH_NO_JIT", "") not in ("", "0"):
+        raise ImportError("MOTIONSYNTH_NO_JIT is set")
+    import numba
+
+    def _jit(fn: Callable) -> Callable:
+        return numba.njit(cache=True, fastmath=False)(fn)
+
+    COMPILED = True
+except ImportError:
+
+    def _jit(fn: Callable) -> Callable:
+        return fn
+
+    COMPILED = False
+
+ENABLED = True
+"""Whether :func:`objective_for` offers the kernels (a switch for benches and tests)."""
+
+DEGREE = 12
+"""Degree of ``P``'s polynomial in ``t = tan((sigma - SIGMA_OFFSET)/2)``."""
+
+ROOT_ITERATIONS = 100
+"""Safeguarded Newton steps per bracketed root at most (bisection alone needs about 55)."""
+
+ROOT_TOLERANCE = 1e-13
+"""A root of ``P`` in ``t`` is taken as found when Newton moves it less than this (``|t| <= 1``);
+the polishing of ``f`` that follows takes ``sigma`` to full precision."""
+
+_GPLUS_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
+_GPLUS_SIGN = np.array([[1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, 1, 1], [-1, -1, -1, 1]], dtype=np.float64)
+_HMINUS_SIGN = np.array([[1, 1, -1, 1], [-1, 1, 1, 1], [1, -1, 1, 1], [-1, -1, -1, 1]], dtype=np.float64)
+_Q = np.ascontiguousarray(_SAMPLES_TO_TAN_HALF)  # (16, 13)
+_SIN = np.ascontiguousarray(_SAMPLE_SIN)
+_COS = np.ascontiguousarray(_SAMPLE_COS)
+
+
+# -- frames ---------------------------------------------------------------------------------------
+@_jit
+def _product_matrix(g: Array, signs: Array, planar: bool) -> Array:
+    """``G+(g)`` (``signs = _GPLUS_SIGN``) or ``H-(g)`` (``_HMINUS_SIGN``) of :mod:`solver.algebra`;
+    the planar algebra's has its lower-left block zeroed."""
+    out = np.empty((4, 4))
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = 0.0 if (planar and i >= 2 and j < 2) else signs[i, j] * g[_GPLUS_INDEX[i, j]]
+    return out
+
+
+@_jit
+def _matmul4(a: Array, b: Array) -> Array:
+    out = np.zeros((4, 4))
+    for i in range(4):
+        for k in range(4):
+            for j in range(4):
+                out[i, j] += a[i, k] * b[k, j]
+    return out
+
+
+@_jit
+def _frames(g: Array, dg: Array, h: Array, dh: Array, planar: bool) -> tuple[Array, Array]:
+    """``M = G+(g) H-(h)`` and ``dM`` (5, 4, 4) of :func:`solver.chains.base.frame_matrices`."""
+    Gp, Hm = _product_matrix(g, _GPLUS_SIGN, planar), _product_matrix(h, _HMINUS_SIGN, planar)
+    dM = np.zeros((5, 4, 4))
+    for p in range(2):
+        dM[p] = _matmul4(_product_matrix(dg[p], _GPLUS_SIGN, planar), Hm)
+        dM[2 + p] = _matmul4(Gp, _product_matrix(dh[p], _HMINUS_SIGN, planar))
+    return _matmul4(Gp, Hm), dM
+
+
+@_jit
+def _zy_rotation(lam: float, beta: float) -> tuple[Array, Array]:
+    """:func:`solver.chains.spherical.zy_rotation`."""
+    cl, sl = np.cos(lam / 2), np.sin(lam / 2)
+    cb, sb = np.cos(beta / 2), np.sin(beta / 2)
+    q = np.array([-sl * sb, cl * sb, sl * cb, cl * cb])
+    dq = np.empty((2, 4))
+    dq[0, 0], dq[0, 1], dq[0, 2], dq[0, 3] = -cl * sb / 2, -sl * sb / 2, cl * cb / 2, -sl * cb / 2
+    dq[1, 0], dq[1, 1], dq[1, 2], dq[1, 3] = -sl * cb / 2, cl * cb / 2, -sl * sb / 2, -cl * sb / 2
+    return q, dq
+
+
+@_jit
+def _planar_frames(p: Array) -> tuple[Array, Array, Array]:
+    """``M``, ``dM`` and the link factors ``(L1, L2, dL1, dL2)`` of a planar RR dyad
+    (:class:`solver.chains.planar.PlanarFamily`)."""
+    g = np.array([p[0] / 2, p[1] / 2, 0.0, 1.0])
+    h = np.array([p[2] / 2, p[3] / 2, 0.0, 1.0])
+    dg = np.zeros((2, 4))
+    dg[0, 0], dg[1, 1] = 0.5, 0.5
+    M, dM = _frames(g, dg, h, dg, True)
+    return M, dM, np.array([p[4] / 2, 1.0, 0.5, 0.0])
+
+
+@_jit
+def _spherical_frames(p: Array) -> tuple[Array, Array, Array]:
+    """``M``, ``dM`` and the link factors of a spherical RR dyad
+    (:class:`solver.chains.spherical.SphericalFamily`: ``h`` is a conjugate)."""
+    g, dg = _zy_rotation(p[0], p[1])
+    h, dh = _zy_rotation(p[2], p[3])
+    conj = np.array([-1.0, -1.0, -1.0, 1.0])
+    h, dh = h * conj, dh * conj
+    M, dM = _frames(g, dg, h, dh, False)
+    s, c = np.sin(p[4] / 2), np.cos(p[4] / 2)
+    return M, dM, np.array([s, c, c / 2, -s / 2])
+
+
+# -- the reduced planar problem -------------------------------------------------------------------
+@_jit
+def _reduced(sigma: float, b: Array, qr: Array, h: float, L2: float) -> tuple[float, float, float, float, float]:
+    """``f``, ``f'``, ``f''`` and ``c`` of :meth:`solver.closed_form._ReducedPlanar.f` at one
+    ``sigma``; ``b = L2 B'`` (4,) row-major, ``qr = (q12', q34')``."""
+    s, co = np.sin(sigma), np.cos(sigma)
+    c1 = b[0] * s + b[1] * co - qr[0]
+    c2 = b[2] * s + b[3] * co - qr[1]
+    dc1, dc2 = b[0] * co - b[1] * s, b[2] * co - b[3] * s
+    rho = np.sqrt(c1 * c1 + c2 * c2)
+    safe = max(rho, 1e-300)
+    gap = h - rho
+    drho = (c1 * dc1 + c2 * dc2) / safe
+    ddrho = (dc1 * dc1 + dc2 * dc2 - c1 * (c1 + qr[0]) - c2 * (c2 + qr[1]) - drho * drho) / safe
+    r3, r4 = L2 * s - qr[2], L2 * co - qr[3]
+    f = gap * gap + r3 * r3 + r4 * r4
+    df = -2 * gap * drho - 2 * L2 * (co * qr[2] - s * qr[3])
+    ddf = 2 * drho * drho - 2 * gap * ddrho + 2 * L2 * (s * qr[2] + co * qr[3])
+    return f, df, ddf, c1, c2
+
+
+@_jit
+def _horner(c: Array, k: int, x: float) -> tuple[float, float]:
+    """The polynomial ``c[:k + 1]`` (highest power first) and its derivative at ``x``."""
+    p, dp = c[0], 0.0
+    for j in range(1, k + 1):
+        dp = dp * x + p
+        p = p * x + c[j]
+    return p, dp
+
+
+@_jit
+def _taylor_guess(table: Array, k: int, end: float, p: float, side: float) -> float:
+    """Where the quadratic Taylor model of the degree-``k`` polynomial at ``end`` (its value
+    ``p``) first vanishes going ``side`` (+1 or -1); NaN where it does not.  Bracket ends
+    are roots of the derivative, where a Newton step from the end is undefined."""
+    dp = _horner(table[k - 1], k - 1, end)[0] * side
+    a = 0.5 * _horner(table[k - 2], k - 2, end)[0]
+    if a == 0.0:
+        return end - side * p / dp if dp != 0.0 else np.nan
+    disc = dp * dp - 4 * a * p
+    if disc < 0.0:
+        return np.nan
+    root = np.sqrt(disc)
+    q = -0.5 * (dp + (root if dp >= 0 else -root))  # the stable pair of roots: q / a, p / q
+    d1 = q / a
+    d2 = p / q if q != 0.0 else np.nan
+    d = min(d1 if d1 > 0 else np.inf, d2 if d2 > 0 else np.inf)
+    return end + side * d if d < np.inf else np.nan
+
+
+@_jit
+def _monotone_root(table: Array, k: int, lo: float, hi: float, p_lo: float, p_hi: float) -> float:
+    """The root of the degree-``k`` polynomial ``table[k]`` in ``[lo, hi]``, where it is
+    monotone and changes sign from ``p_lo`` to ``p_hi``: Newton steps from the Taylor guess
+    at the nearer end (:func:`_taylor_guess`), bisection where one would leave the bracket."""
+    c = table[k]
+    x = _taylor_guess(table, k, lo, p_lo, 1.0) if abs(p_lo) < abs(p_hi) else \
+        _taylor_guess(table, k, hi, p_hi, -1.0)
+    if not lo < x < hi:
+        x = lo - p_lo * (hi - lo) / (p_hi - p_lo)
+        if not lo < x < hi:
+            x = 0.5 * (lo + hi)
+    for _ in range(ROOT_ITERATIONS):
+        p, dp = _horner(c, k, x)
+        if p == 0.0:
+            return x
+        if (p > 0.0) == (p_lo > 0.0):
+            lo = x
+        else:
+            hi = x
+        if dp != 0.0:
+            step = -p / dp
+            if abs(step) <= ROOT_TOLERANCE:  # converged (before the bracket test: at
+                return x + step  # the root, x + step may round onto an end)
+            if lo < x + step < hi:
+                x = x + step
+                continue
+        x = 0.5 * (lo + hi)
+        if hi - lo <= ROOT_TOLERANCE:
+            return x
+    return x
+
+
+@_jit
+def _real_roots(c: Array, out: Array, start: int) -> int:
+    """The real roots in ``[-1, 1]`` of the degree-12 polynomial ``c`` (13,), increasing,
+    written to ``out[start:]``; returns how many.
+
+    The roots of the ``(12 - k)``-th derivative (degree ``k``) split ``[-1, 1]`` into
+    intervals where the ``(11 - k)``-th is monotone, each holding at most one of its roots.
+    """
+    table = np.zeros((DEGREE + 1, DEGREE + 1))  # row k: the derivative of degree k
+    table[DEGREE] = c
+    for k in range(DEGREE, 0, -1):
+        for j in range(k):
+            table[k - 1, j] = table[k, j] * (k - j)
+    prev = np.empty(DEGREE)
+    cur = np.empty(DEGREE)
+    m = 0
+    if table[1, 0] != 0.0:
+        r = -table[1, 1] / table[1, 0]
+        if -1.0 <= r <= 1.0:
+            prev[0] = r
+            m = 1
+    for k in range(2, DEGREE + 1):
+        n = 0
+        lo = -1.0
+        p_lo = _horner(table[k], k, lo)[0]
+        if p_lo == 0.0:
+            cur[n] = lo
+            n += 1
+        for i in range(m + 1):
+            hi = prev[i] if i < m else 1.0
+            p_hi = _horner(table[k], k, hi)[0]
+            if p_hi == 0.0:
+                if n == 0 or cur[n - 1] != hi:
+                    cur[n] = hi
+                    n += 1
+            elif p_lo != 0.0 and (p_lo > 0.0) != (p_hi > 0.0):
+                cur[n] = _monotone_root(table, k, lo, hi, p_lo, p_hi)
+                n += 1
+            lo, p_lo = hi, p_hi
+        prev, cur, m = cur, prev, n
+    for i in range(m):
+        out[start + i] = prev[i]
+    return m
+
+
+@_jit
+def _planar_sigma_candidates(b: Array, qr: Array, h: float, L2: float, out: Array) -> int:
+    """Candidates for ``sigma`` (:meth:`solver.closed_form._ReducedPlanar.candidates`): the
+    real roots of ``P`` and the rotation term's minimum, written to ``out``; returns how many."""
+    coef = np.zeros(DEGREE + 1)
+    for j in range(P_SAMPLES):
+        s, co = _SIN[j], _COS[j]
+        c1 = b[0] * s + b[1] * co - qr[0]
+        c2 = b[2] * s + b[3] * co - qr[1]
+        X = 2 * (c1 * (b[0] * co - b[1] * s) + c2 * (b[2] * co - b[3] * s))
+        dr = -2 * L2 * (co * qr[2] - s * qr[3])
+        P = (c1 * c1 + c2 * c2) * (X + dr) ** 2 - h * h * X * X
+        for i in range(DEGREE + 1):
+            coef[i] += P * _Q[j, i]
+    scale = np.abs(coef).max() + 1e-300
+    if not abs(coef[0]) > LEADING_FLOOR * scale:
+        coef[0] = LEADING_FLOOR * scale
+    n = _real_roots(coef, out, 0)
+    for i in range(n):  # |t| <= 1
+        out[i] = SIGMA_OFFSET + 2 * np.arctan(out[i])
+    m = _real_roots(coef[::-1].copy(), out, n)  # u = 1/t, |u| <= 1
+    for i in range(n, n + m):
+        out[i] = SIGMA_OFFSET + np.pi - 2 * np.arctan(out[i])
+    out[n + m] = np.arctan2(L2 * qr[2], L2 * qr[3])
+    return n + m + 1
+
+
+@_jit
+def _polish(sigma: float, state: Array, b: Array, qr: Array, h: float, L2: float, steps: int) -> float:
+    """:func:`solver.closed_form._polish` of one candidate; ``state`` (5,) is updated in place."""
+    for _ in range(steps):
+        f, df, ddf = state[0], state[1], state[2]
+        step = -df / ddf if ddf > 0 else 0.0
+        step = min(max(step, -0.1), 0.1)
+        t = _reduced(sigma + step, b, qr, h, L2)
+        short = abs(step) < POLISH_SHORT_STEP
+        if t[0] < f or (short and abs(t[1]) < abs(df)):
+            sigma = sigma + step
+            for i in range(5):
+                state[i] = t[i]
+    return sigma
+
+
+@_jit
+def _planar_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
+    """``(delta, sigma)`` (N,) of :func:`solver.closed_form.planar_rr_nearest`."""
+    N = q.shape[0]
+    L1, L2 = link[0], link[1]
+    h = abs(L1)
+    flip = -np.sign(L1)
+    b = np.empty(4)  # L2 A^T B, row-major
+    for i in range(2):
+        for j in range(2):
+            b[2 * i + j] = L2 * (M[0, i] * M[0, 2 + j] + M[1, i] * M[1, 2 + j])
+    delta, sigma = np.empty(N), np.empty(N)
+    cand = np.empty(2 * DEGREE + 1)
+    qr = np.empty(4)
+    state = np.empty(5)
+    best_state = np.empty(5)
+    for n in range(N):
+        for j in range(2):
+            qr[j] = q[n, 0] * M[0, j] + q[n, 1] * M[1, j]  # q12 A
+            qr[2 + j] = q[n, 2] * M[2, 2 + j] + q[n, 3] * M[3, 2 + j]  # q34 C
+        k = _planar_sigma_candidates(b, qr, h, L2, cand)
+        best, best_f = 0.0, np.inf
+        found = False
+        for i in range(k):
+            t = _reduced(cand[i], b, qr, h, L2)
+            for j in range(5):
+                state[j] = t[j]
+            s = _polish(cand[i], state, b, qr, h, L2, POLISH_STEPS)
+            if not found or state[0] < best_f or np.isnan(state[0]) and not np.isnan(best_f):
+                found = True
+                best, best_f = s, state[0]
+                best_state[:] = state
+        # Candidates in one basin tie in f to rounding: one more step on the best one.
+        best = _polish(best, best_state, b, qr, h, L2, 1)
+        sigma[n] = best
+        delta[n] = np.arctan2(flip * best_state[4], flip * best_state[3])
+    return delta, sigma
+
+
+@_jit
+def _spherical_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
+    """``(delta, sigma)`` (N,) of :func:`solver.closed_form.spherical_rr_nearest`."""
+    N = q.shape[0]
+    L1, L2 = link[0], link[1]
+    delta, sigma = np.empty(N), np.empty(N)
+    for n in range(N):
+        p = np.zeros(4)  # M^T q
+        for j in range(4):
+            for i in range(4):
+                p[j] += q[n, i] * M[i, j]
+        delta[n] = np.arctan2(L1 * p[1], L1 * p[0])
+        sigma[n] = np.arctan2(L2 * p[2], L2 * p[3])
+    return delta, sigma
+
+
+# -- the objective --------------------------------------------------------------------------------
+@_jit
+def _objective(M: Array, dM: Array, link: Array, q: Array, delta: Array,
+               sigma: Array) -> tuple[float, Array, Array, Array]:
+    """``f``, the envelope gradient, joints and signs at half angles (N,)
+    (:func:`solver.closed_form._finish`, then :meth:`solver.problem.Problem.fun_grad`)."""
+    N = q.shape[0]
+    joints = np.empty((N, 2))
+    sign = np.empty(N)
+    grad = np.zeros(5)
+    f = 0.0
+    two_pi = 2 * np.pi
+    d, dl, D, r = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    for n in range(N):
+        th = (sigma[n] + delta[n]) % two_pi
+        ph = (sigma[n] - delta[n]) % two_pi
+        joints[n, 0], joints[n, 1] = th, ph
+        de, si = (th - ph) / 2, (th + ph) / 2
+        cd, sd, cs, ss = np.cos(de), np.sin(de), np.cos(si), np.sin(si)
+        d[0], d[1], d[2], d[3] = link[0] * cd, link[0] * sd, link[1] * ss, link[1] * cs
+        dl[0], dl[1], dl[2], dl[3] = link[2] * cd, link[2] * sd, link[3] * ss, link[3] * cs
+        dot = 0.0
+        for i in range(4):
+            D[i] = M[i, 0] * d[0] + M[i, 1] * d[1] + M[i, 2] * d[2] + M[i, 3] * d[3]
+            dot += D[i] * q[n, i]
+        s = 1.0 if dot >= 0 else -1.0
+        sign[n] = s
+        for i in range(4):
+            r[i] = D[i] - s * q[n, i]
+            f += r[i] * r[i]
+        for p in range(4):
+            acc = 0.0
+            for i in range(4):
+                acc += r[i] * (dM[p, i, 0] * d[0] + dM[p, i, 1] * d[1] + dM[p, i, 2] * d[2] + dM[p, i, 3] * d[3])
+            grad[p] += 2 * acc
+        acc = 0.0
+        for i in range(4):
+            acc += r[i] * (M[i, 0] * dl[0] + M[i, 1] * dl[1] + M[i, 2] * dl[2] + M[i, 3] * dl[3])
+        grad[4] += 2 * acc
+    return f, grad, joints, sign
+
+
+@_jit
+def planar_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
+    """``(f, grad (5,), joints (N, 2), sign (N,))`` of a planar RR dyad at the task ``q`` (N, 4)."""
+    M, dM, link = _planar_frames(params)
+    delta, sigma = _planar_half_angles(M, link, q)
+    return _objective(M, dM, link, q, delta, sigma)
+
+
+@_jit
+def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
+    """``(f, grad (5,), joints (N, 2), sign (N,))`` of a spherical RR dyad at the task ``q`` (N, 4)."""
+    M, dM, link = _spherical_frames(params)
+    delta, sigma = _spherical_half_angles(M, link, q)
+    return _objective(M, dM, link, q, delta, sigma)
+
+
+KERNELS: dict[str, Kernel] = {"planar_rr": planar_rr_objective, "spherical_rr": spherical_rr_objective}
+"""Chain name -> its nested objective in the refined mode."""
+
+
+def _fun_grad(kernel: Kernel) -> Callable[[Array, Array], tuple[float, Array]]:
+    def fun_grad(params: Array, q: Array) -> tuple[float, Array]:
+        # Contiguous float64 always: another layout would compile another specialisation.
+        f, grad, _, _ = kernel(np.ascontiguousarray(params, dtype=np.float64),
+                               np.ascontiguousarray(q, dtype=np.float64))
+        return float(f), grad
+
+    return fun_grad
+
+
+_FUN_GRADS = {name: _fun_grad(kernel) for name, kernel in KERNELS.items()}
+
+
+def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Array]] | None:
+    """``(params, q) -> (f, grad)`` of a chain's refined-mode objective, or None where the
+    chain has no kernel, the kernels are not compiled (as plain Python they are slower than
+    the numpy reference) or :data:`ENABLED` is off."""
+    return _FUN_GRADS.get(chain_name) if COMPILED and ENABLED else None
+
+
+def warm_kernels() -> float:
+    """Compile every kernel, or load it from numba's cache, on tiny inputs: the seconds taken.
+
+    A worker calls this when it starts, so that no request pays for the compilation.
+    """
+    t0 = time.perf_counter()
+    q = np.array([[0.1, 0.2, 0.3, 0.9]])
+    for fun_grad in _FUN_GRADS.values():
+        fun_grad(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
+    return time.perf_counter() - t0

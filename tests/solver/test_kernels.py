@@ -1,0 +1,143 @@
+"""The compiled RR objectives (solver.kernels) against the numpy reference path.
+
+The reference is ``Problem.fun_grad`` with the kernels switched off: the closed-form
+nearest points of :mod:`solver.closed_form` and the envelope gradient of the chain.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver import kernels
+from solver.algebra import planar_quaternion_from_pose
+from solver.chains import CHAINS
+from solver.problem import Problem, Task
+
+ROOT = Path(__file__).resolve().parents[2]
+SCALES = (1e-3, 1.0, 1e3)
+
+pytestmark = pytest.mark.skipif(not kernels.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
+
+
+def _task(chain_name: str, q: np.ndarray) -> Task:
+    return Task(None, CHAINS[chain_name], q, 1.0, "refined", None, [], 0, 0, 200)
+
+
+def _random_task(chain_name: str, rng: np.random.Generator, scale: float, n: int = 10) -> Task:
+    """A task of ``n`` random locations; planar translations of size ``scale``."""
+    if chain_name == "planar_rr":
+        q = planar_quaternion_from_pose(rng.normal(0.0, scale, n), rng.normal(0.0, scale, n),
+                                        rng.uniform(-np.pi, np.pi, n))
+    else:
+        q = rng.normal(size=(n, 4))
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
+    return _task(chain_name, np.ascontiguousarray(q))
+
+
+def _cases(chain_name: str, designs: int = 15):
+    """(task, design) pairs: random tasks at every scale (spherical: one, rotations have no
+    scale), each with designs from ``sample_dyad``."""
+    rng = np.random.default_rng(7)
+    for scale in SCALES if chain_name == "planar_rr" else (1.0,):
+        for _ in range(4):
+            task = _random_task(chain_name, rng, scale)
+            for _ in range(designs):
+                yield task, task.chain.family.sample_dyad(rng, task.q)
+
+
+def _reference(task: Task, params: np.ndarray, monkeypatch: pytest.MonkeyPatch):
+    with monkeypatch.context() as m:
+        m.setattr(kernels, "ENABLED", False)
+        problem = Problem(task)
+        f, grad = problem.fun_grad(params)
+        return f, grad, problem.nearest(params)
+
+
+@pytest.mark.parametrize("chain_name", ["planar_rr", "spherical_rr"])
+def test_kernel_matches_the_reference(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    kernel = kernels.KERNELS[chain_name]
+    for task, params in _cases(chain_name):
+        f0, g0, near = _reference(task, params, monkeypatch)
+        f, g, joints, sign = kernel(params, task.q)
+        assert abs(f - f0) <= 1e-10 * f0
+        assert np.linalg.norm(g - g0) <= 1e-8 * np.linalg.norm(g0)
+        # The joints are wrapped to [0, 2 pi) on both paths, and the sign goes with them.
+        turn = np.angle(np.exp(1j * (joints - near.joints)))
+        assert np.abs(turn).max() < 1e-6
+        np.testing.assert_array_equal(sign, near.sign)
+
+
+@pytest.mark.parametrize("chain_name", ["planar_rr", "spherical_rr"])
+def test_problem_uses_the_kernel(chain_name: str) -> None:
+    task, params = next(_cases(chain_name))
+    f, g = Problem(task).fun_grad(params)
+    fk, gk, _, _ = kernels.KERNELS[chain_name](params, task.q)
+    assert f == fk and np.array_equal(g, gk)
+    assert kernels.objective_for("planar_4r") is None
+    assert kernels.objective_for("spatial_cc") is None
+
+
+@pytest.mark.parametrize("chain_name", ["planar_rr", "spherical_rr"])
+def test_gradient_matches_finite_differences(chain_name: str) -> None:
+    kernel = kernels.KERNELS[chain_name]
+    rng = np.random.default_rng(3)
+    for scale in SCALES if chain_name == "planar_rr" else (1.0,):
+        task = _random_task(chain_name, rng, scale)
+        size = scale if chain_name == "planar_rr" else 1.0
+        for _ in range(5):
+            p = task.chain.family.sample_dyad(rng, task.q)
+            _, g, _, _ = kernel(p, task.q)
+            fd = np.empty(5)
+            for i in range(5):
+                h = 1e-5 * max(abs(p[i]), size)
+                e = np.zeros(5)
+                e[i] = h
+                fd[i] = (kernel(p + e, task.q)[0] - kernel(p - e, task.q)[0]) / (2 * h)
+            assert np.linalg.norm(fd - g) <= 1e-5 * np.linalg.norm(g), (scale, p)
+
+
+FALLBACK = """
+import json, sys
+import numpy as np
+from solver import kernels
+assert not kernels.COMPILED
+cases = json.load(sys.stdin)
+out = []
+for name, params, q in cases:
+    f, g, joints, sign = kernels.KERNELS[name](np.array(params), np.array(q))
+    out.append([f, g.tolist(), joints.tolist(), sign.tolist()])
+print(json.dumps(out))
+"""
+
+
+def test_uncompiled_fallback_gives_the_same_numbers() -> None:
+    """``MOTIONSYNTH_NO_JIT=1`` runs the very same functions as plain Python."""
+    cases = []
+    for name in ("planar_rr", "spherical_rr"):
+        for k, (task, params) in enumerate(_cases(name, designs=1)):
+            if k % 2 == 0:
+                cases.append((name, params.tolist(), task.q.tolist()))
+    env = os.environ | {"MOTIONSYNTH_NO_JIT": "1", "PYTHONPATH": str(ROOT)}
+    run = subprocess.run([sys.executable, "-c", FALLBACK], input=json.dumps(cases), env=env,
+                         capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    plain = json.loads(run.stdout)
+    for (name, params, q), (f0, g0, j0, s0) in zip(cases, plain):
+        f, g, joints, sign = kernels.KERNELS[name](np.array(params), np.array(q))
+        # Equal but for libm's and LLVM's last bits, which the rounding of a small
+        # residual r in 2 sum r . dD/dp magnifies in the gradient: the reference's bounds.
+        assert abs(f - f0) <= 1e-12 * f0
+        assert np.linalg.norm(g - np.array(g0)) <= 1e-8 * np.linalg.norm(g0)
+        assert np.abs(np.angle(np.exp(1j * (joints - np.array(j0))))).max() < 1e-8
+        assert sign.tolist() == s0
+
+
+def test_warm_kernels_reports_its_time() -> None:
+    assert 0.0 <= kernels.warm_kernels() < 60.0
