@@ -204,8 +204,9 @@ def _monotone_root(table: Array, k: int, lo: float, hi: float, p_lo: float, p_hi
     monotone and changes sign from ``p_lo`` to ``p_hi``: Newton steps from the Taylor guess
     at the nearer end (:func:`_taylor_guess`), bisection where one would leave the bracket."""
     c = table[k]
-    x = _taylor_guess(table, k, lo, p_lo, 1.0) if abs(p_lo) < abs(p_hi) else \
-        _taylor_guess(table, k, hi, p_hi, -1.0)
+    near_lo = abs(p_lo) < abs(p_hi)
+    x = _taylor_guess(table, k, lo if near_lo else hi, p_lo if near_lo else p_hi,
+                      1.0 if near_lo else -1.0)
     if not lo < x < hi:
         x = lo - p_lo * (hi - lo) / (p_hi - p_lo)
         if not lo < x < hi:
@@ -290,17 +291,22 @@ def _planar_sigma_candidates(b: Array, qr: Array, h: float, L2: float, out: Arra
         P = (c1 * c1 + c2 * c2) * (X + dr) ** 2 - h * h * X * X
         for i in range(DEGREE + 1):
             coef[i] += P * _Q[j, i]
-    scale = np.abs(coef).max() + 1e-300
+    scale = 1e-300
+    for i in range(DEGREE + 1):
+        scale = max(scale, abs(coef[i]))
     if not abs(coef[0]) > LEADING_FLOOR * scale:
         coef[0] = LEADING_FLOOR * scale
-    n = _real_roots(coef, out, 0)
-    for i in range(n):  # |t| <= 1
-        out[i] = SIGMA_OFFSET + 2 * np.arctan(out[i])
-    m = _real_roots(coef[::-1].copy(), out, n)  # u = 1/t, |u| <= 1
-    for i in range(n, n + m):
-        out[i] = SIGMA_OFFSET + np.pi - 2 * np.arctan(out[i])
-    out[n + m] = np.arctan2(L2 * qr[2], L2 * qr[3])
-    return n + m + 1
+    halves = np.empty((2, DEGREE + 1))  # t on |t| <= 1, then u = 1/t on |u| <= 1
+    for i in range(DEGREE + 1):
+        halves[0, i], halves[1, DEGREE - i] = coef[i], coef[i]
+    n = 0
+    for half in range(2):
+        m = _real_roots(halves[half], out, n)
+        for i in range(n, n + m):
+            out[i] = SIGMA_OFFSET + (2 * np.arctan(out[i]) if half == 0 else np.pi - 2 * np.arctan(out[i]))
+        n += m
+    out[n] = np.arctan2(L2 * qr[2], L2 * qr[3])
+    return n + 1
 
 
 @_jit
@@ -341,20 +347,24 @@ def _planar_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
             qr[2 + j] = q[n, 2] * M[2, 2 + j] + q[n, 3] * M[3, 2 + j]  # q34 C
         k = _planar_sigma_candidates(b, qr, h, L2, cand)
         best, best_f = 0.0, np.inf
-        found = False
-        for i in range(k):
-            t = _reduced(cand[i], b, qr, h, L2)
-            for j in range(5):
-                state[j] = t[j]
-            s = _polish(cand[i], state, b, qr, h, L2, POLISH_STEPS)
-            if not found or state[0] < best_f or np.isnan(state[0]) and not np.isnan(best_f):
-                found = True
-                best, best_f = s, state[0]
+        # Pass k takes the best candidate one more step (candidates in one basin tie in f
+        # to rounding; f' tells them apart).  One call site of _polish: numba inlines each.
+        for i in range(k + 1):
+            if i < k:
+                x = cand[i]
+                t = _reduced(x, b, qr, h, L2)
+                for j in range(5):
+                    state[j] = t[j]
+            else:
+                x = best
+                state[:] = best_state
+            x = _polish(x, state, b, qr, h, L2, POLISH_STEPS if i < k else 1)
+            if i == k:
+                sigma[n] = x
+                delta[n] = np.arctan2(flip * state[4], flip * state[3])
+            elif i == 0 or state[0] < best_f or np.isnan(state[0]) and not np.isnan(best_f):
+                best, best_f = x, state[0]  # np.argmin's choice: the first least, or first NaN
                 best_state[:] = state
-        # Candidates in one basin tie in f to rounding: one more step on the best one.
-        best = _polish(best, best_state, b, qr, h, L2, 1)
-        sigma[n] = best
-        delta[n] = np.arctan2(flip * best_state[4], flip * best_state[3])
     return delta, sigma
 
 
