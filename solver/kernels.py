@@ -69,6 +69,10 @@ ROOT_TOLERANCE = 1e-13
 """A root of ``P`` in ``t`` is taken as found when Newton moves it less than this (``|t| <= 1``);
 the polishing of ``f`` that follows takes ``sigma`` to full precision."""
 
+NEAR_DOUBLE = 1e-9
+"""A root of ``P``'s derivative where ``|P|`` is below this fraction of its rounding scale
+is a candidate too: a double root, as far as rounding can tell (:func:`_real_roots`)."""
+
 _GPLUS_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
 _GPLUS_SIGN = np.array([[1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, 1, 1], [-1, -1, -1, 1]], dtype=np.float64)
 _HMINUS_SIGN = np.array([[1, 1, -1, 1], [-1, 1, 1, 1], [1, -1, 1, 1], [-1, -1, -1, 1]], dtype=np.float64)
@@ -234,11 +238,15 @@ def _monotone_root(table: Array, k: int, lo: float, hi: float, p_lo: float, p_hi
 
 @_jit
 def _real_roots(c: Array, out: Array, start: int) -> int:
-    """The real roots in ``[-1, 1]`` of the degree-12 polynomial ``c`` (13,), increasing,
-    written to ``out[start:]``; returns how many.
+    """The real roots in ``[-1, 1]`` of the degree-12 polynomial ``c`` (13,), and its
+    numerically double ones, written to ``out[start:]``; returns how many.
 
     The roots of the ``(12 - k)``-th derivative (degree ``k``) split ``[-1, 1]`` into
     intervals where the ``(11 - k)``-th is monotone, each holding at most one of its roots.
+    Two roots closer than ``c``'s rounding resolves (a narrow basin at a large task scale)
+    show no sign change; the root of the derivative between them is kept instead where
+    ``|c|`` there is below :data:`NEAR_DOUBLE` of its rounding scale ``sum |c_i| |t|^i``
+    (the companion matrix's eigenvalues give such a pair as two close roots).
     """
     table = np.zeros((DEGREE + 1, DEGREE + 1))  # row k: the derivative of degree k
     table[DEGREE] = c
@@ -247,6 +255,8 @@ def _real_roots(c: Array, out: Array, start: int) -> int:
             table[k - 1, j] = table[k, j] * (k - j)
     prev = np.empty(DEGREE)
     cur = np.empty(DEGREE)
+    double = np.empty(DEGREE)
+    n_double = 0
     m = 0
     if table[1, 0] != 0.0:
         r = -table[1, 1] / table[1, 0]
@@ -270,11 +280,20 @@ def _real_roots(c: Array, out: Array, start: int) -> int:
             elif p_lo != 0.0 and (p_lo > 0.0) != (p_hi > 0.0):
                 cur[n] = _monotone_root(table, k, lo, hi, p_lo, p_hi)
                 n += 1
+            if k == DEGREE and i < m and p_hi != 0.0:
+                size = 0.0
+                for j in range(DEGREE + 1):
+                    size = size * abs(hi) + abs(c[j])
+                if abs(p_hi) <= NEAR_DOUBLE * size:
+                    double[n_double] = hi
+                    n_double += 1
             lo, p_lo = hi, p_hi
         prev, cur, m = cur, prev, n
     for i in range(m):
         out[start + i] = prev[i]
-    return m
+    for i in range(n_double):
+        out[start + m + i] = double[i]
+    return m + n_double
 
 
 @_jit
@@ -337,7 +356,7 @@ def _planar_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
         for j in range(2):
             b[2 * i + j] = L2 * (M[0, i] * M[0, 2 + j] + M[1, i] * M[1, 2 + j])
     delta, sigma = np.empty(N), np.empty(N)
-    cand = np.empty(2 * DEGREE + 1)
+    cand = np.empty(4 * DEGREE + 1)  # per half: roots and double roots, then the rotation's
     qr = np.empty(4)
     state = np.empty(5)
     best_state = np.empty(5)

@@ -141,3 +141,19 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
 
 def test_warm_kernels_reports_its_time() -> None:
     assert 0.0 <= kernels.warm_kernels() < 60.0
+
+
+def test_narrow_basins_at_a_large_scale(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Designs 0.1 to 10 times the task's size, translations of 1e3: pairs of roots of
+    ``P`` closer than its rounding resolves, which only the double-root candidates find
+    (without them f was up to 13% too large on 59 of 1000 such designs).  Only f is
+    compared: there the reference's own gradient moves by 1e-7 when the design moves by
+    4e-16, so no path's gradient is known to 1e-8."""
+    rng = np.random.default_rng(11)
+    kernel = kernels.KERNELS["planar_rr"]
+    for _ in range(8):
+        task = _random_task("planar_rr", rng, 1e3, 12)
+        for _ in range(10):
+            params = task.chain.family.sample_dyad(rng, task.q) * rng.uniform(0.1, 10)
+            f0, _, _ = _reference(task, params, monkeypatch)
+            assert abs(kernel(params, task.q)[0] - f0) <= 1e-10 * f0
