@@ -1,0 +1,433 @@
+"""The motion of a fitted mechanism: its circuit, the body's poses and the joints' places.
+
+A design on a task (the body ``POST /v1/evaluate`` takes) moves its body along one circuit:
+
+- a closed chain (4R, 4C) on the crank angles where it can be assembled: all of them on the
+  design's branch when the crank turns fully round, otherwise one arc traced out on one branch
+  and back on the other (they meet at the arc's dead points), which is the circuit that the
+  inner problem fits (:func:`solver.inner.nearest_points`); a 4C's crank slide, which the
+  closure leaves free, follows the nearest slides of the locations along the circuit;
+- an open chain (RR, CC) has two (four) free joints, so its motion is the path through the
+  nearest joints of the locations, in the task's order, each joint turning the short way.
+
+Every sample gives the joint values, the body's pose in the request's location format, and
+the world coordinates of the joints (planar: pivots; spherical: axis points on the unit
+sphere; spatial: the feet of each link's common normal on its joint lines).  The nearest
+joints of each location are samples themselves, so the motion passes through every nearest
+manifold point exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.algebra import (
+    matrix_from_quaternion,
+    pose_from_planar_quaternion,
+    rotation_translation_from_dual_quaternion,
+)
+from solver.chains import CHAINS, Chain, ClosedChain
+from solver.chains.base import Manifold
+from solver.chains.spatial import line_from_params
+from solver.errors import InfeasibleDesign
+from solver.inner import Nearest
+from solver.multistart import Task, image_points, location_report
+
+Array = NDArray[np.float64]
+
+DEFAULT_SAMPLES = 120
+"""Samples along the circuit when a request names no number."""
+
+MAX_SAMPLES = 5000
+"""Most samples of one motion (the answer is a few hundred bytes per sample)."""
+
+ASSEMBLY_GRID = 1440
+"""Crank angles at which a closed chain's assembly is tested to find its arcs."""
+
+DEAD_POINT_BISECTIONS = 50
+"""Bisections that pin an arc's dead point between an assembled and a broken crank angle."""
+
+
+@dataclass
+class Fitted:
+    """A design on a task: its manifold and the nearest point of each location.
+
+    Attributes
+    ----------
+    chain : Chain
+    task : Task
+        The task, translations in units of ``task.length``.
+    manifold : Manifold
+    near : Nearest
+        Nearest manifold points of the locations.
+    rows : list of dict
+        Per location ``squared_distance``, ``distance`` and ``joints``, as evaluate reports.
+    design : dict
+        The readable design.
+    """
+
+    chain: Chain
+    task: Task
+    manifold: Manifold
+    near: Nearest
+    rows: list[dict[str, Any]]
+    design: dict[str, Any]
+
+    @property
+    def length(self) -> float:
+        return self.task.length
+
+
+def fit(request: Any) -> Fitted:
+    """The nearest points of a validated evaluate request's design (as ``evaluate`` finds them).
+
+    Raises
+    ------
+    InfeasibleDesign
+        When a closed chain's design cannot be assembled at any crank angle.
+    """
+    chain = CHAINS[request.chain]
+    opts = request.options
+    q, length = image_points(chain, request.locations, opts.characteristic_length)
+    params, branch = chain.family.params_from_design(request.design, chain.closed, length)
+    task = Task(request, chain, q, length, opts.inner, opts.grid, [], 0, 0, opts.max_iterations)
+    rows, near = location_report(task, params, branch)
+    if not np.all(np.isfinite(near.sqdist)):
+        raise InfeasibleDesign("design: the linkage cannot be assembled at any crank angle")
+    design = chain.family.design(params, chain.closed, branch, length)
+    return Fitted(chain, task, chain.manifold(params, branch), near, rows, design)
+
+
+# -- poses ----------------------------------------------------------------------------------------
+def frames(chain: Chain, D: Array, length: float) -> tuple[Array, Array]:
+    """Rotations and translations of image points ``D`` (N, k), in the task's units.
+
+    Returns ``R`` (N, 2, 2) and ``t`` (N, 2) for planar chains, ``R`` (N, 3, 3) and ``t``
+    (N, 3) otherwise (spherical: ``t = 0``).
+    """
+    family = chain.family.name
+    if family == "planar":
+        x, y, theta = pose_from_planar_quaternion(D)
+        c, s = np.cos(theta), np.sin(theta)
+        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        return R, np.stack([x, y], -1) * length
+    if family == "spherical":
+        return matrix_from_quaternion(_unit(D)), np.zeros((len(D), 3))
+    real, t = rotation_translation_from_dual_quaternion(D)
+    return matrix_from_quaternion(_unit(real)), t * length
+
+
+def _unit(q: Array) -> Array:
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def poses(chain: Chain, D: Array, length: float) -> list[dict[str, Any]]:
+    """Image points ``D`` (N, k) as locations in the request's format.
+
+    Planar ``{x, y, theta_deg}``; spherical ``{quaternion}`` (scalar last); spatial
+    ``{quaternion, translation}``.  A quaternion's sign is chosen with a non-negative scalar.
+    """
+    family = chain.family.name
+    if family == "planar":
+        x, y, theta = pose_from_planar_quaternion(D)
+        deg = (np.degrees(theta) + 180.0) % 360.0 - 180.0
+        return [{"x": float(a * length), "y": float(b * length), "theta_deg": float(c)}
+                for a, b, c in zip(x, y, deg)]
+    rot = _unit(D[:, :4])
+    rot = rot * np.where(rot[:, 3:4] < 0, -1.0, 1.0)
+    if family == "spherical":
+        return [{"quaternion": r.tolist()} for r in rot]
+    _, t = rotation_translation_from_dual_quaternion(D)
+    return [{"quaternion": r.tolist(), "translation": (v * length).tolist()} for r, v in zip(rot, t)]
+
+
+# -- joint places ---------------------------------------------------------------------------------
+def _dyads(fitted: Fitted) -> list[Array]:
+    p, nd = fitted.manifold.params, fitted.chain.n_dyad
+    return [p[i * nd : (i + 1) * nd] for i in range(2 if fitted.chain.closed else 1)]
+
+
+def _suffixes(fitted: Fitted) -> list[str]:
+    return ["_1", "_2"] if fitted.chain.closed else [""]
+
+
+def joint_names(fitted: Fitted) -> tuple[list[str], list[tuple[str, str]]]:
+    """Names of the joint points, and the links between them (pairs of names)."""
+    chain = fitted.chain
+    if chain.family.name == "planar":
+        if chain.closed:
+            return ["O", "A", "B", "C"], [("O", "A"), ("A", "B"), ("B", "C"), ("C", "O")]
+        return ["fixed_pivot", "moving_pivot"], [("fixed_pivot", "moving_pivot")]
+    kind = "axis" if chain.family.name == "spherical" else "line"
+    names = []
+    links = []
+    for sfx in _suffixes(fitted):
+        names += [f"fixed_{kind}{sfx}", f"moving_{kind}{sfx}"]
+        links.append((f"fixed_{kind}{sfx}", f"moving_{kind}{sfx}"))
+    if chain.closed:
+        links += [(f"moving_{kind}_1", f"moving_{kind}_2"), (f"fixed_{kind}_2", f"fixed_{kind}_1")]
+    return names, links
+
+
+def joint_points(fitted: Fitted, D: Array) -> tuple[dict[str, Array], dict[str, Array]]:
+    """World places of the joints at image points ``D`` (N, k), in the task's units.
+
+    Returns
+    -------
+    points : dict of name -> ndarray, shape (N, 2) or (N, 3)
+        Planar: the pivots; spherical: the axes' points on the unit sphere; spatial: the
+        feet of each dyad's common normal on its fixed and moving lines.
+    directions : dict of name -> ndarray, shape (N, 3)
+        Spatial only: the joint lines' unit directions (empty for the other families).
+    """
+    chain, L = fitted.chain, fitted.length
+    R, t = frames(chain, D, L)
+    family = chain.family
+    points: dict[str, Array] = {}
+    directions: dict[str, Array] = {}
+    for p, sfx in zip(_dyads(fitted), _suffixes(fitted)):
+        if family.name == "planar":
+            fixed = np.broadcast_to(p[0:2] * L, t.shape)
+            moving = t + R @ (-p[2:4] * L)
+            if chain.closed:
+                a, b = ("O", "A") if sfx == "_1" else ("C", "B")
+            else:
+                a, b = "fixed_pivot", "moving_pivot"
+            points[a], points[b] = np.array(fixed), moving
+        elif family.name == "spherical":
+            s, w, _ = family.dyad_axes(p)  # type: ignore[attr-defined]
+            points[f"fixed_axis{sfx}"] = np.broadcast_to(s, t.shape).copy()
+            points[f"moving_axis{sfx}"] = R @ w
+        else:
+            (pf, s), (pm, w) = line_from_params(p[0:4]), line_from_params(p[4:8])
+            pm_world = t + R @ (pm * L)
+            w_world = R @ w
+            foot_f, foot_m = _common_normal(np.broadcast_to(pf * L, t.shape), s, pm_world, w_world)
+            points[f"fixed_line{sfx}"], points[f"moving_line{sfx}"] = foot_f, foot_m
+            directions[f"fixed_line{sfx}"] = np.broadcast_to(s, t.shape).copy()
+            directions[f"moving_line{sfx}"] = w_world
+    return points, directions
+
+
+def _common_normal(p1: Array, s1: Array, p2: Array, s2: Array) -> tuple[Array, Array]:
+    """Feet (N, 3) of the common normal of lines ``p1 + u s1`` and ``p2 + v s2`` (rows)."""
+    s1 = np.broadcast_to(s1, p1.shape)
+    s2 = np.broadcast_to(s2, p2.shape)
+    b = np.einsum("ni,ni->n", s1, s2)
+    r = p2 - p1
+    e, f = np.einsum("ni,ni->n", s1, r), np.einsum("ni,ni->n", s2, r)
+    den = 1.0 - b * b
+    parallel = den < 1e-12
+    # Parallel lines have a normal at every height: take the one through p1.
+    u = np.where(parallel, 0.0, (e - b * f) / np.where(parallel, 1.0, den))
+    v = np.where(parallel, -f, (b * e - f) / np.where(parallel, 1.0, den))
+    return p1 + u[:, None] * s1, p2 + v[:, None] * s2
+
+
+# -- the circuit ----------------------------------------------------------------------------------
+@dataclass
+class Circuit:
+    """Samples along a fitted mechanism's circuit.
+
+    Attributes
+    ----------
+    kind : str
+        ``"full-rotation"``, ``"rocking"`` (one arc, out on one branch and back on the other)
+        or ``"path"`` (an open chain's path through the locations' nearest joints).
+    joints : ndarray, shape (S, n_joints)
+        The chain's joint variables at each sample.
+    branch : ndarray, shape (S,), or None
+        A closed chain's branch at each sample.
+    at_location : ndarray of int, shape (N,)
+        The sample that is each location's nearest point.
+    """
+
+    kind: str
+    joints: Array
+    branch: Array | None
+    at_location: NDArray[np.int_]
+
+
+def circuit(fitted: Fitted, samples: int = DEFAULT_SAMPLES) -> Circuit:
+    """About ``samples`` points along the circuit, plus one at each location's nearest joints."""
+    if isinstance(fitted.chain, ClosedChain):
+        return _closed_circuit(fitted, fitted.chain, samples)
+    return _open_path(fitted, samples)
+
+
+def _open_path(fitted: Fitted, samples: int) -> Circuit:
+    x = fitted.near.joints.copy()
+    angles = fitted.chain.angles
+    # Each angle turns the short way from one location to the next.
+    steps = np.diff(x, axis=0)
+    steps[:, angles] = (steps[:, angles] + np.pi) % (2 * np.pi) - np.pi
+    x = np.concatenate([x[:1], x[:1] + np.cumsum(steps, axis=0)])
+    n = len(x)
+    per = max(1, int(np.ceil((samples - 1) / max(n - 1, 1))))
+    s = np.arange((n - 1) * per + 1) / per  # location i at s = i
+    joints = np.stack([np.interp(s, np.arange(n), x[:, j]) for j in range(x.shape[1])], -1)
+    return Circuit("path", joints, None, np.arange(n) * per)
+
+
+def _assembles(chain: ClosedChain, man: Manifold, theta: Array) -> NDArray[np.bool_]:
+    joints = np.zeros((len(theta), chain.n_joints))
+    joints[:, 0] = theta
+    return chain.open_joints(man, joints)[1]
+
+
+def _closed_circuit(fitted: Fitted, chain: ClosedChain, samples: int) -> Circuit:
+    man, near = fitted.manifold, fitted.near
+    m = chain.family.m
+    theta_i = near.joints[:, 0] % (2 * np.pi)
+    branch_i = near.branch if near.branch is not None else np.full(len(theta_i), man.branch)
+    grid = np.linspace(0.0, 2 * np.pi, ASSEMBLY_GRID, endpoint=False)
+    ok = _assembles(chain, man, grid)
+    if ok.all():
+        kind, period = "full-rotation", 2 * np.pi
+        start = theta_i[0]
+        s_i = (theta_i - start) % period
+        branch_i = np.full(len(theta_i), float(man.branch))
+
+        def place(s: Array) -> tuple[Array, Array]:
+            return start + s, np.full(len(s), float(man.branch))
+    else:
+        lo, hi = _arc(chain, man, grid, ok, theta_i[0])
+        width = (hi - lo) % (2 * np.pi)
+        kind, period = "rocking", 2.0
+        # s in [0, 1): out from lo to hi on branch +1; s in [1, 2): back on branch -1.
+        rel = np.clip(((theta_i - lo) % (2 * np.pi)) / width, 0.0, 1.0)
+        s_i = np.where(branch_i > 0, rel, 2.0 - rel) % period
+
+        def place(s: Array) -> tuple[Array, Array]:
+            out = s < 1.0
+            return lo + width * np.where(out, s, 2.0 - s), np.where(out, 1.0, -1.0)
+
+    s = np.concatenate([np.arange(samples) * period / samples, s_i])
+    order = np.argsort(s, kind="stable")
+    s = s[order]
+    at_location = np.empty(len(theta_i), dtype=int)
+    at_location[order[order >= samples] - samples] = np.nonzero(order >= samples)[0]
+    theta, branch = place(s)
+    # The locations' own samples keep their nearest branch and joints exactly.
+    theta[at_location] = near.joints[:, 0]
+    branch[at_location] = branch_i
+    joints = np.zeros((len(s), chain.n_joints))
+    joints[:, 0] = theta
+    if m == 2:
+        # The crank's slide is free: it follows the locations' nearest slides.
+        ks = np.argsort(s_i)
+        joints[:, 1] = np.interp(s, s_i[ks], near.joints[ks, 1], period=period)
+        joints[at_location, 1] = near.joints[:, 1]
+    return Circuit(kind, joints, branch, at_location)
+
+
+def _arc(chain: ClosedChain, man: Manifold, grid: Array, ok: NDArray[np.bool_], theta: float) -> tuple[float, float]:
+    """Dead points ``(lo, hi)`` of the arc of assembled crank angles that holds ``theta``."""
+    n = len(grid)
+    step = grid[1] - grid[0]
+    k = int(round(theta / step)) % n
+    if not ok[k]:  # the location sits between the grid's last assembled angle and its dead point
+        near_ok = np.nonzero(ok)[0]
+        k = int(near_ok[np.argmin(np.abs((near_ok - k + n // 2) % n - n // 2))])
+    lo_k, hi_k = k, k
+    while ok[(lo_k - 1) % n]:
+        lo_k -= 1
+    while ok[(hi_k + 1) % n]:
+        hi_k += 1
+
+    def pin(inside: float, outside: float) -> float:
+        for _ in range(DEAD_POINT_BISECTIONS):
+            mid = (inside + outside) / 2
+            if _assembles(chain, man, np.array([mid]))[0]:
+                inside = mid
+            else:
+                outside = mid
+        return inside
+
+    # Indices are unwrapped (lo_k may be negative), and grid[i] is i * step.
+    lo = pin(lo_k * step, (lo_k - 1) * step)
+    hi = pin(hi_k * step, (hi_k + 1) * step)
+    return lo, hi
+
+
+# -- the motion as JSON ---------------------------------------------------------------------------
+def _joint_values(fitted: Fitted, joints: Array, branch: Array | None) -> Array:
+    """A closed chain's crank joints completed by its loop closure (the open-chain joints)."""
+    chain = fitted.chain
+    if isinstance(chain, ClosedChain):
+        return chain.open_joints(fitted.manifold, joints, branch)[0]
+    return joints
+
+
+def _named_joints(fitted: Fitted, x: Array) -> list[dict[str, float]]:
+    names = fitted.chain.family.joint_names
+    out = []
+    for row in x:
+        out.append({
+            name: float(np.degrees(v) % 360.0) if name.endswith("_deg") else float(v * fitted.length)
+            for name, v in zip(names, row)
+        })
+    return out
+
+
+def motion(request: Any, samples: int = DEFAULT_SAMPLES) -> dict[str, Any]:
+    """The motion of a validated evaluate request's design, as JSON.
+
+    Returns
+    -------
+    dict
+        ``chain``, ``circuit`` (its kind), ``design``, ``links`` (pairs of joint names),
+        ``samples`` (per sample: ``joints``, ``pose`` in the request's location format,
+        ``points`` name -> world coordinates, and for spatial chains ``directions`` of the
+        joint lines; closed chains also ``branch``) and ``locations`` (per desired location:
+        ``sample``, the index of the sample that is its nearest point, ``fraction`` along the
+        motion, ``distance`` and the ``achieved`` pose).
+    """
+    fitted = fit(request)
+    path = circuit(fitted, samples)
+    D, valid = fitted.manifold.evaluate(path.joints, 0, path.branch)
+    # Dead points may fail the assembly test by a rounding error; the samples next to them
+    # carry the motion, so they are dropped rather than reported broken.
+    keep = valid.copy()
+    keep[path.at_location] = True
+    index = np.cumsum(keep) - 1
+    D, joints = D[keep], path.joints[keep]
+    branch = None if path.branch is None else path.branch[keep]
+    D[index[path.at_location]] = fitted.near.D
+    x = _joint_values(fitted, joints, branch)
+    points, directions = joint_points(fitted, D)
+    names, links = joint_names(fitted)
+    pose = poses(fitted.chain, D, fitted.length)
+    named = _named_joints(fitted, x)
+    out_samples = []
+    for k in range(len(D)):
+        sample: dict[str, Any] = {
+            "joints": named[k],
+            "pose": pose[k],
+            "points": {n: points[n][k].tolist() for n in names},
+        }
+        if directions:
+            sample["directions"] = {n: directions[n][k].tolist() for n in names}
+        if branch is not None:
+            sample["branch"] = int(branch[k])
+        out_samples.append(sample)
+    achieved = poses(fitted.chain, fitted.near.D, fitted.length)
+    last = max(len(D) - 1, 1)
+    locations = [
+        {"index": i, "sample": int(index[k]), "fraction": float(index[k] / last),
+         "distance": fitted.rows[i]["distance"], "achieved": achieved[i]}
+        for i, k in enumerate(path.at_location)
+    ]
+    return {
+        "chain": fitted.chain.name,
+        "circuit": path.kind,
+        "design": fitted.design,
+        "links": [list(pair) for pair in links],
+        "samples": out_samples,
+        "locations": locations,
+        "characteristic_length": fitted.length,
+    }
