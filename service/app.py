@@ -16,14 +16,16 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
 from redis import Redis, RedisError
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
 from service.config import Settings
 from service.middleware import BodySizeLimitMiddleware
-from service.routes import chains, evaluate, health, syntheses
+from service.routes import chains, evaluate, health, motion, pictures, syntheses
 from solver.chains import CHAINS
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis
 
@@ -87,6 +89,24 @@ async def _on_already_final(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse(status_code=409, content={"detail": str(exc)})
 
 
+def _mount_docs(app: FastAPI) -> None:
+    """``/docs``: Swagger UI from the assets a Python package ships, so that it renders offline."""
+    import swagger_ui_bundle
+
+    app.mount("/docs/assets", StaticFiles(directory=swagger_ui_bundle.swagger_ui_path),
+              name="swagger-ui")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=f"{app.title}: API",
+            swagger_js_url="/docs/assets/swagger-ui-bundle.js",
+            swagger_css_url="/docs/assets/swagger-ui.css",
+            swagger_favicon_url="/docs/assets/favicon-32x32.png",
+        )
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the app.
 
@@ -110,6 +130,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=API_VERSION,
         summary="Approximate motion synthesis of dyads and closed chains, farmed over rq workers.",
         lifespan=lifespan,
+        docs_url=None,  # served below from local assets: no CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
@@ -124,10 +146,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RedisError, _on_redis_error)
     app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
     app.add_exception_handler(AlreadyFinal, _on_already_final)
-    for module in (syntheses, evaluate, chains, health):
+    for module in (syntheses, pictures, motion, evaluate, chains, health):
         app.include_router(module.router)
 
-    index = Path(__file__).with_name("static") / "index.html"
+    _mount_docs(app)
+    static = Path(__file__).with_name("static")
+    app.mount("/static", StaticFiles(directory=static), name="static")
+    index = static / "index.html"
 
     @app.get("/", include_in_schema=False)
     def home() -> HTMLResponse:

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from dataclasses import dataclass
+from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, HTTPException, Path, Query, Request
+from fastapi.exceptions import RequestValidationError
 from redis import Redis
 
 from service.config import Settings
+from solver.motion import solution_request
+from solver.schema import parse_evaluate
 from worker.fanout import FarmOptions
 from worker.storage import SynthesisStore
 
@@ -47,3 +51,41 @@ def get_farm_options(settings: SettingsDep) -> FarmOptions:
 
 StoreDep = Annotated[SynthesisStore, Depends(get_store)]
 FarmOptionsDep = Annotated[FarmOptions, Depends(get_farm_options)]
+
+
+@dataclass(frozen=True)
+class Finished:
+    """What the per-synthesis pictures and motion are drawn from."""
+
+    id: str
+    result: dict[str, Any]
+    request: dict[str, Any]
+
+    def solution_request(self, solution: int) -> Any:
+        """The validated evaluate request of the ``solution``-th distinct solution; a 422 on
+        ``solution`` when there is none."""
+        try:
+            body = solution_request(self.result, self.request["locations"], solution)
+        except ValueError as exc:
+            raise RequestValidationError(
+                [{"loc": ("query", "solution"), "msg": str(exc), "type": "value_error"}]
+            ) from exc
+        return parse_evaluate(body)
+
+
+def get_finished(synthesis_id: Annotated[str, Path(max_length=64)], store: StoreDep) -> Finished:
+    """A finished synthesis' result and request, read as ``GET /v1/syntheses/{id}`` reads it."""
+    snapshot = store.snapshot(synthesis_id)
+    if snapshot.meta.status != "finished" or snapshot.result is None:
+        raise HTTPException(
+            409,
+            f"synthesis {synthesis_id!r} is {snapshot.meta.status}: its result, pictures and "
+            "motion exist once it has finished",
+        )
+    return Finished(synthesis_id, snapshot.result, store.request(synthesis_id))
+
+
+FinishedDep = Annotated[Finished, Depends(get_finished)]
+Solution = Annotated[
+    int, Query(ge=1, le=1000, description="Rank of the distinct solution (1: the best).")
+]

@@ -170,3 +170,78 @@ BAD_BODY_RESPONSES: dict[int | str, dict[str, Any]] = {
     422: {"model": ValidationErrorBody, "description": "Invalid request."},
 }
 """The OpenAPI answers of every route that reads a request body."""
+
+FINISHED_RESPONSES: dict[int | str, dict[str, Any]] = {
+    404: {"model": Message, "description": "No synthesis with this id."},
+    409: {"model": Message, "description": "The synthesis has not finished."},
+    422: {"model": ValidationErrorBody, "description": "No such solution, or a bad query."},
+    503: {"model": Message, "description": "Redis is unavailable."},
+}
+"""The OpenAPI answers of the routes that read a finished synthesis' result."""
+
+_PAPER_LOCATIONS = [
+    {"x": x, "y": y, "theta_deg": t}
+    for x, y, t in [(0, 0, 40), (4.5, 4, 20), (8.5, 8, 0), (13, 11.5, -30), (13, 12.5, -35),
+                    (9.5, 14, -35), (5, 13.5, -30), (1, 10.5, -15), (-1, 6.5, 0), (-1.5, 3, 20)]
+]
+
+EVALUATE_EXAMPLES: dict[str, dict[str, Any]] = {
+    "planar_rr": {
+        "summary": "The best planar RR dyad of the paper's task",
+        "value": {"chain": "planar_rr", "locations": _PAPER_LOCATIONS,
+                  "design": {"u": [15.28, -12.30], "v": [-10.05, -6.46], "a": 26.40}},
+    },
+}
+"""Examples of the bodies that ``/v1/evaluate``, ``/v1/plot`` and ``/v1/motion`` take."""
+
+
+class MotionSample(BaseModel):
+    """One sample of a motion."""
+
+    joints: dict[str, float] = Field(
+        description="Joint values by name (`_deg`: degrees; slides in the task's units).")
+    pose: dict[str, Any] = Field(
+        description="The moving frame's pose, in the request's location format.")
+    points: dict[str, list[float]] = Field(
+        description="World coordinates of each joint: planar pivots, spherical axis points on "
+        "the unit sphere, spatial feet of each link's common normal on its joint lines.")
+    directions: dict[str, list[float]] | None = Field(
+        default=None, description="Spatial chains: the joint lines' unit directions.")
+    branch: int | None = Field(default=None, description="Closed chains: the assembly branch.")
+
+
+class MotionLocation(BaseModel):
+    """Where one desired location falls along the motion."""
+
+    index: int = Field(description="The location's index in the request.")
+    sample: int = Field(description="The sample that is the location's nearest point.")
+    fraction: float = Field(description="That sample's place along the motion, 0 to 1.")
+    distance: float = Field(description="Image-space distance of the location to the motion.")
+    achieved: dict[str, Any] = Field(description="The nearest pose, in the location format.")
+
+
+class MotionView(BaseModel):
+    """A fitted mechanism sampled along the circuit it moves on."""
+
+    model_config = ConfigDict(json_schema_extra={"examples": [{
+        "chain": "planar_rr", "circuit": "path",
+        "design": {"u": [15.28, -12.3], "v": [-10.05, -6.46], "a": 26.4},
+        "links": [["fixed_pivot", "moving_pivot"]],
+        "samples": [{"joints": {"theta_deg": 90.6, "phi_deg": 247.5},
+                     "pose": {"x": 0.04, "y": 0.02, "theta_deg": 39.9},
+                     "points": {"fixed_pivot": [15.28, -12.3], "moving_pivot": [3.58, 11.37]}}],
+        "locations": [{"index": 0, "sample": 0, "fraction": 0.0, "distance": 0.0032,
+                       "achieved": {"x": 0.04, "y": 0.02, "theta_deg": 39.9}}],
+        "characteristic_length": 1.0,
+    }]})
+
+    chain: str
+    circuit: Literal["full-rotation", "rocking", "path"] = Field(
+        description="`full-rotation`: the crank turns fully round on the design's branch; "
+        "`rocking`: one arc of crank angles, out on one branch and back on the other; `path`: "
+        "an open chain's path through the locations' nearest joints, in order.")
+    design: dict[str, Any]
+    links: list[list[str]] = Field(description="Pairs of joint names joined by a link.")
+    samples: list[MotionSample]
+    locations: list[MotionLocation]
+    characteristic_length: float

@@ -354,6 +354,24 @@ def _arc(chain: ClosedChain, man: Manifold, grid: Array, ok: NDArray[np.bool_], 
     return lo, hi
 
 
+def solution_request(result: dict[str, Any], locations: list[Any], solution: int = 1) -> dict[str, Any]:
+    """The evaluate body of a result's ``solution``-th distinct solution (1 = the best).
+
+    The result's ``options`` are passed on, so that evaluating the body reproduces the
+    solution's objective (its characteristic length above all).
+
+    Raises
+    ------
+    ValueError
+        When the result has no such solution.
+    """
+    solutions = result.get("solutions") or []
+    if not 1 <= solution <= len(solutions):
+        raise ValueError(f"solution must be between 1 and {len(solutions)}, not {solution}")
+    return {"chain": result["chain"], "locations": locations,
+            "design": solutions[solution - 1]["design"], "options": result["options"]}
+
+
 # -- the motion as JSON ---------------------------------------------------------------------------
 def _joint_values(fitted: Fitted, joints: Array, branch: Array | None) -> Array:
     """A closed chain's crank joints completed by its loop closure (the open-chain joints)."""

@@ -219,24 +219,6 @@ def _great_circle(a: Array, b: Array, n: int = 40) -> Array:
 
 
 # -- a run's result -------------------------------------------------------------------------------
-def solution_request(result: dict[str, Any], locations: list[Any], solution: int = 1) -> dict[str, Any]:
-    """The evaluate body of a result's ``solution``-th distinct solution (1 = the best).
-
-    The result's ``options`` are passed on, so that evaluating the body reproduces the
-    solution's objective (its characteristic length above all).
-
-    Raises
-    ------
-    ValueError
-        When the result has no such solution.
-    """
-    solutions = result.get("solutions") or []
-    if not 1 <= solution <= len(solutions):
-        raise ValueError(f"solution must be between 1 and {len(solutions)}, not {solution}")
-    return {"chain": result["chain"], "locations": locations,
-            "design": solutions[solution - 1]["design"], "options": result["options"]}
-
-
 def trace_picture(starts: list[dict[str, Any]], solutions: list[dict[str, Any]], fmt: str = "svg") -> bytes:
     """Objective against iteration for every start (log scale).
 

@@ -1,0 +1,58 @@
+"""Motion: a fitted mechanism sampled along its circuit, for front ends that animate it."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Query
+from fastapi.exceptions import RequestValidationError
+
+from service.deps import FinishedDep, SettingsDep, Solution
+from service.limits import check_limits
+from service.routes.syntheses import SynthesisId
+from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES, MotionView
+from solver import motion as mo
+from solver.errors import SolverError
+from solver.schema import EvaluateRequest
+
+router = APIRouter(tags=["motion"])
+
+Samples = Annotated[int, Query(ge=2, le=mo.MAX_SAMPLES,
+                               description="Samples along the circuit (each location adds one).")]
+
+
+def _motion(request: Any, samples: int) -> dict[str, Any]:
+    try:
+        return mo.motion(request, samples)
+    except SolverError as exc:
+        raise RequestValidationError(
+            [{"loc": ("body", "design"), "msg": str(exc), "type": "value_error"}]
+        ) from exc
+
+
+@router.get("/v1/syntheses/{synthesis_id}/motion", responses=FINISHED_RESPONSES)
+def synthesis_motion(
+    synthesis_id: SynthesisId,
+    finished: FinishedDep,
+    solution: Solution = 1,
+    samples: Samples = mo.DEFAULT_SAMPLES,
+) -> MotionView:
+    """The best design (or the `solution`-th distinct one) sampled along the circuit it moves on.
+
+    Each sample gives the joint values, the moving frame's pose in the request's location
+    format and the world coordinates of every joint; `locations` says which sample is each
+    desired location's nearest point.
+    """
+    return MotionView.model_validate(
+        _motion(finished.solution_request(solution), samples))
+
+
+@router.post("/v1/motion", responses=BAD_BODY_RESPONSES)
+def design_motion(
+    request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
+    settings: SettingsDep,
+    samples: Samples = mo.DEFAULT_SAMPLES,
+) -> MotionView:
+    """The motion of a given design: the body `POST /v1/evaluate` takes."""
+    check_limits(request, settings)
+    return MotionView.model_validate(_motion(request, samples))
