@@ -27,6 +27,7 @@ from service.config import Settings
 from service.middleware import BodySizeLimitMiddleware
 from service.routes import chains, evaluate, health, motion, pictures, syntheses
 from solver.chains import CHAINS
+from solver.schema import chain_error
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis
 
 log = logging.getLogger(__name__)
@@ -62,9 +63,10 @@ def _error_item(error: Any) -> dict[str, Any]:
     # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.
     if len(loc) > 1 and loc[1] in CHAINS:
         del loc[1]
-    if kind in ("union_tag_invalid", "union_tag_not_found"):
+    message = chain_error(kind, error.get("ctx"))
+    if message is not None:
         loc.append("chain")
-    return {"loc": loc, "msg": str(error["msg"]), "type": kind}
+    return {"loc": loc, "msg": message or str(error["msg"]), "type": kind}
 
 
 async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, create_model
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, create_model
 
 from solver.chains import CHAINS, Chain
 
@@ -59,6 +59,36 @@ class Options(BaseModel):
     max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
 
 
+def _format_names(chain: Chain) -> str:
+    """The location formats of a chain in a person's words: ``{x, y, theta_deg}``, ..."""
+    shapes = ["{" + ", ".join(fields) + "}" for fields in chain.family.location_formats.values()]
+    return shapes[0] if len(shapes) == 1 else ", ".join(shapes[:-1]) + " or " + shapes[-1]
+
+
+def _location_type(chain: Chain) -> Any:
+    """The chain's location model, which first rejects a location of another format whole:
+    one line naming the formats instead of one "extra input" per field."""
+    keys = {key for fields in chain.family.location_formats.values() for key in fields}
+    expected = f"a {chain.name} location is {_format_names(chain)}"
+
+    def check(value: Any) -> Any:
+        if not isinstance(value, dict) or (value and not keys & set(value)):
+            raise ValueError(f"not a {chain.family.name} location: {expected}")
+        return value
+
+    return Annotated[chain.family.location_model, BeforeValidator(check)]
+
+
+def chain_error(kind: str, ctx: dict[str, Any] | None) -> str | None:
+    """A person's message for a missing or unknown ``chain`` (pydantic speaks of tags)."""
+    names = ", ".join(CHAINS)
+    if kind == "union_tag_not_found":
+        return f"chain is required; one of: {names}"
+    if kind == "union_tag_invalid":
+        return f"chain {(ctx or {}).get('tag')!r} is not one of: {names}"
+    return None
+
+
 def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.split("_"))
 
@@ -71,7 +101,7 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
         __doc__=f"A synthesis request for a {chain.name} chain.",
         chain=(Literal[chain.name], ...),  # type: ignore[valid-type]
         locations=(
-            list[fam.location_model],  # type: ignore[name-defined]
+            list[_location_type(chain)],  # type: ignore[misc]
             Field(min_length=MIN_LOCATIONS, max_length=MAX_LOCATIONS,
                   description="Desired locations of the workpiece."),
         ),
@@ -95,7 +125,7 @@ def _evaluate_model(chain: Chain) -> type[BaseModel]:
         __doc__=f"Distances of one {chain.name} design to the desired locations.",
         chain=(Literal[chain.name], ...),  # type: ignore[valid-type]
         locations=(
-            list[fam.location_model],  # type: ignore[name-defined]
+            list[_location_type(chain)],  # type: ignore[misc]
             Field(min_length=1, max_length=MAX_LOCATIONS),
         ),
         design=(fam.design_model(chain.closed), ...),
@@ -138,7 +168,9 @@ def error_list(exc: Any) -> list[dict[str, str]]:
         loc = list(err["loc"])
         if loc and loc[0] in CHAINS:
             loc = loc[1:]
-        if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+        message = chain_error(err["type"], err.get("ctx"))
+        if message is not None:
             loc = loc + ["chain"]
-        out.append({"field": ".".join(str(p) for p in loc) or "(body)", "message": err["msg"]})
+        out.append({"field": ".".join(str(p) for p in loc) or "(body)",
+                    "message": message or err["msg"]})
     return out
