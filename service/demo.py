@@ -1,28 +1,30 @@
 """Run one request through the embedded service, as a client would, and print the result.
 
-``python -m service.demo examples/planar_rr.json`` starts ``motionsynth serve`` (the embedded
-default: a store, one worker per core, the API), submits the request over HTTP, follows its
-server-sent events on stderr, prints the finished result JSON on stdout (the same JSON as
-``motionsynth solve``), and stops the service.
+``motionsynth demo examples/planar_rr.json`` (or ``python -m service.demo ...``) starts
+``motionsynth serve`` (the embedded default: a store, one worker per core, the API), submits
+the request over HTTP, follows its server-sent events, and stops the service; the command
+line (:mod:`service.cli`) shows the progress and prints the result as ``solve`` does.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import subprocess
 import sys
-from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import httpx
 
 from service.processes import free_port, motionsynth_argv, service_env, spawn, stop, wait_until
 
 
-def follow(client: httpx.Client, events_path: str) -> None:
-    """Print each ``progress`` event as one line on stderr until the stream ends."""
+Progress = Callable[[int, int, "float | None"], None]
+"""Called with (starts done, total, best objective so far or None) on each progress event."""
+
+
+def follow(client: httpx.Client, events_path: str, progress: Progress) -> None:
+    """Pass each ``progress`` event on to ``progress`` until the stream ends."""
     name = ""
     with client.stream("GET", events_path, timeout=None) as response:
         for line in response.iter_lines():
@@ -31,16 +33,12 @@ def follow(client: httpx.Client, events_path: str) -> None:
             elif line.startswith("data:") and name == "progress":
                 data = json.loads(line.split(":", 1)[1])
                 best = data["best"]["objective"] if data.get("best") else None
-                shown = f"{best:.6e}" if best is not None else "-"
-                print(
-                    f"{data['status']:>8}  {data['done']}/{data['total']} starts  best {shown}",
-                    file=sys.stderr,
-                )
+                progress(data["done"], data["total"], best)
 
 
-def run(request_file: Path, workers: int | None) -> dict[str, Any]:
-    """Serve, submit, follow, fetch; return the synthesis as ``GET`` answers it."""
-    body = json.loads(request_file.read_text())
+def run(body: dict[str, Any], workers: int | None, progress: Progress) -> dict[str, Any]:
+    """Serve, submit ``body`` (a validated request), follow, fetch; return the synthesis as
+    ``GET`` answers it."""
     port = free_port()
     argv = motionsynth_argv("serve", "--port", str(port))
     if workers:
@@ -62,7 +60,7 @@ def run(request_file: Path, workers: int | None) -> dict[str, Any]:
                 raise SystemExit(f"rejected ({created.status_code}): {created.text}")
             links = created.json()["links"]
             print(f"submitted {created.json()['id']}", file=sys.stderr)
-            follow(client, links["events"])
+            follow(client, links["events"], progress)
             view: dict[str, Any] = client.get(links["self"]).raise_for_status().json()
             return view
     finally:
@@ -70,15 +68,10 @@ def run(request_file: Path, workers: int | None) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m service.demo", description=__doc__)
-    parser.add_argument("file", type=Path, help="request JSON, e.g. examples/planar_rr.json")
-    parser.add_argument("--workers", type=int, default=None, help="default: one per core")
-    args = parser.parse_args(argv)
-    view = run(args.file, args.workers)
-    if view["status"] != "finished":
-        raise SystemExit(f"synthesis {view['status']}: {view.get('error')}")
-    json.dump(view["result"], sys.stdout, indent=2)
-    sys.stdout.write("\n")
+    """``python -m service.demo FILE`` is ``motionsynth demo FILE``."""
+    from service.cli import main as cli
+
+    cli(["demo", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

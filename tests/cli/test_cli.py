@@ -73,3 +73,91 @@ def test_bad_input_exits_2_with_the_field_and_no_traceback(command: str, text: s
 def test_missing_file_exits_2() -> None:
     proc = run(["solve", "/nonexistent/request.json"])
     assert proc.returncode == 2 and "cannot read" in proc.stderr
+
+
+def test_solve_summarises_on_stderr_and_keeps_traces_out_of_stdout(tmp_path: Path) -> None:
+    body = json.loads((ROOT / "examples" / "planar_rr.json").read_text()) | {"starts": 3}
+    proc = run(["solve", "-"], json.dumps(body))
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert "traces" not in result and len(result["locations"]) == 10
+    assert f"best objective {result['best']['objective']:.4e}" in proc.stderr
+    assert "fixed pivot" in proc.stderr and "crank length" in proc.stderr
+    assert f"reached by {result['starts']['reached_best']} of 3 starts" in proc.stderr
+    assert "3/3 starts  best " in proc.stderr  # the progress bar shows the best so far
+
+    out, picture = tmp_path / "result.json", tmp_path / "best.svg"
+    proc = run(["solve", "-", "-o", str(out), "--traces", "--plot", str(picture)], json.dumps(body))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == ""
+    saved = json.loads(out.read_text())
+    assert len(saved["traces"]) == 3 and "best objective" in proc.stderr
+    assert picture.read_bytes().startswith(b"<?xml")
+
+    # The saved result is drawable on its own, its convergence too.
+    for extra, name in (([], "again.png"), (["--trace"], "trace.svg"), (["--solution", str(len(saved["solutions"]))], "last.svg")):
+        proc = run(["plot", str(out), "-o", str(tmp_path / name), *extra])
+        assert proc.returncode == 0, proc.stderr
+        assert (tmp_path / name).stat().st_size > 1000
+    proc = run(["plot", str(out), "-o", str(tmp_path / "x.svg"), "--solution", "99"])
+    assert proc.returncode == 2 and "--solution" in proc.stderr
+
+
+def test_a_reported_design_evaluated_with_the_results_options_gives_its_objective(tmp_path: Path) -> None:
+    body = json.loads((ROOT / "examples" / "spatial_cc.json").read_text()) | {"starts": 1}
+    proc = run(["solve", "-", "-q"], json.dumps(body))
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    again = {"chain": "spatial_cc", "locations": body["locations"],
+             "design": result["best"]["design"], "options": result["options"]}
+    proc = run(["evaluate", "-"], json.dumps(again))
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["objective"] == pytest.approx(result["best"]["objective"], rel=1e-6)
+
+
+def test_closed_stdout_is_no_traceback() -> None:
+    body = json.loads((ROOT / "examples" / "planar_rr.json").read_text()) | {"starts": 2}
+    request = json.dumps(body)
+    # A result bigger than a pipe's buffer, read by a reader that stops after one line.
+    proc = subprocess.run(
+        f"{sys.executable} -m service.cli solve - --traces -q | head -1",
+        shell=True, input=request, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.stdout == "{\n"
+    assert "Traceback" not in proc.stderr and "Error" not in proc.stderr, proc.stderr
+
+
+def test_version() -> None:
+    proc = run(["--version"])
+    assert proc.returncode == 0 and proc.stdout.startswith("motionsynth ")
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (json.dumps({"locations": PAPER["locations"]}), "chain is required; one of: planar_rr,"),
+        (json.dumps({"chain": "spherical_rr", "locations": PAPER["locations"]}),
+         "locations.0, 1, 2, 3, 4, 5, 6, 7, 8, 9: Value error, not a spherical location: a "
+         "spherical_rr location is {axis, angle_deg}, {quaternion} or {matrix}"),
+    ],
+)
+def test_friendly_messages_for_chain_and_location_format(text: str, expected: str) -> None:
+    proc = run(["solve", "-"], text)
+    assert proc.returncode == 2
+    assert expected in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 2, proc.stderr  # the heading and one line
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [(None, "cannot read"), ("{not json", "not valid JSON"),
+     (json.dumps({"chain": "planar_rr", "locations": []}), "locations")],
+)
+def test_demo_checks_the_file_before_it_starts_any_service(
+    tmp_path: Path, content: str | None, message: str
+) -> None:
+    path = tmp_path / "request.json"
+    if content is not None:
+        path.write_text(content)
+    proc = run(["demo", str(path)])
+    assert proc.returncode == 2 and message in proc.stderr
+    assert "Traceback" not in proc.stderr and "submitted" not in proc.stderr

@@ -26,6 +26,6 @@ def test_demo_prints_the_result_of_the_embedded_service(
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     assert result["chain"] == "planar_rr" and result["starts"]["total"] == 8
-    assert "8/8 starts" in done.stderr and done.stderr.rstrip().splitlines()[-1].startswith(
-        "finished"
-    )
+    assert "traces" not in result
+    assert "8/8 starts" in done.stderr and "finished" in done.stderr
+    assert f"best objective {result['best']['objective']:.4e}" in done.stderr

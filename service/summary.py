@@ -1,0 +1,64 @@
+"""A run's result in a person's words, for the command line's stderr."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _vec(v: list[float]) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
+
+def _line(line: dict[str, list[float]]) -> str:
+    return f"through {_vec(line['point'])} along {_vec(line['direction'])}"
+
+
+def describe_design(chain: str, d: dict[str, Any]) -> list[str]:
+    """The design's pivots (axes, lines), link lengths (angles) and class, one fact a line."""
+    if chain == "planar_rr":
+        return [f"fixed pivot {_vec(d['fixed_pivot'])} (world), moving pivot "
+                f"{_vec(d['moving_pivot'])} (moving frame), crank length {d['crank_length']:.4g}"]
+    if chain == "planar_4r":
+        links = d["links"]
+        return [f"fixed pivots O {_vec(d['O'])}, C {_vec(d['C'])} (world); moving pivots "
+                f"A {_vec(d['A'])}, B {_vec(d['B'])} (moving frame)",
+                "links: " + ", ".join(f"{k} {v:.4g}" for k, v in links.items())
+                + f"; {d['grashof']}, branch {d['branch']:+d}"]
+    if chain == "spherical_rr":
+        return [f"fixed axis {_vec(d['fixed_axis'])} (world), moving axis "
+                f"{_vec(d['moving_axis'])} (moving frame), link angle {d['link_angle_deg']:.4g} deg"]
+    if chain == "spherical_4r":
+        return [f"fixed axes {_vec(d['fixed_axis_1'])}, {_vec(d['fixed_axis_2'])} (world); moving "
+                f"axes {_vec(d['moving_axis_1'])}, {_vec(d['moving_axis_2'])} (moving frame)",
+                "link angles: " + ", ".join(f"{k.removesuffix('_deg')} {v:.4g} deg"
+                                            for k, v in d["links"].items())
+                + f"; {d['grashof']}, branch {d['branch']:+d}"]
+    if chain == "spatial_cc":
+        return [f"fixed line {_line(d['fixed_line'])} (world)",
+                f"moving line {_line(d['moving_line'])} (moving frame)",
+                f"link: twist {d['alpha_deg']:.4g} deg, distance {d['a']:.4g}"]
+    if chain == "spatial_4c":
+        return [f"fixed lines {_line(d['fixed_line_1'])}; {_line(d['fixed_line_2'])} (world)",
+                f"moving lines {_line(d['moving_line_1'])}; {_line(d['moving_line_2'])} (moving frame)",
+                "links (twist, distance): " + ", ".join(
+                    f"{k} {v['alpha_deg']:.4g} deg {v['a']:.4g}" for k, v in d["links"].items())
+                + f"; indicatrix {d['spherical_grashof']}, branch {d['branch']:+d}"]
+    return [str(d)]
+
+
+def summary(result: dict[str, Any]) -> str:
+    """A few lines: the best objective, its design, how many starts reached it, the time."""
+    best = result.get("best")
+    starts = result["starts"]
+    if best is None:
+        return f"no start converged to a design ({starts['failed']} of {starts['total']} failed)"
+    lines = [
+        f"best objective {best['objective']:.4e} (sum of squared image-space distances), "
+        f"reached by {starts['reached_best']} of {starts['total']} starts",
+        *("  " + line for line in describe_design(result["chain"], best["design"])),
+        f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
+        f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s",
+    ]
+    if best.get("degenerate"):
+        lines.insert(1, "  degenerate: a length runs off to infinity (a prismatic joint, nearly)")
+    return "\n".join(lines)
