@@ -7,6 +7,7 @@ validation error's detail is a list of ``{"loc", "msg", "type"}``.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -155,6 +156,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     static = Path(__file__).with_name("static")
     app.mount("/static", StaticFiles(directory=static), name="static")
     index = static / "index.html"
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+
+    @app.get("/examples", include_in_schema=False)
+    def shipped_examples() -> dict[str, Any]:
+        """The shipped example requests by name, for the page (empty outside a source tree)."""
+        files = sorted(examples.glob("*.json")) if examples.is_dir() else []
+        return {f.stem: json.loads(f.read_text(encoding="utf-8")) for f in files}
 
     @app.get("/", include_in_schema=False)
     def home() -> HTMLResponse:

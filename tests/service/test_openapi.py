@@ -49,6 +49,10 @@ def test_openapi_lists_every_operation_with_its_models(client: httpx.Client) -> 
 def test_docs_page_is_served(client: httpx.Client) -> None:
     docs = client.get("/docs")
     assert docs.status_code == 200 and "swagger" in docs.text.lower()
+    # Its assets are the app's own: nothing loads from a CDN.
+    assert "/docs/assets/swagger-ui-bundle.js" in docs.text and "cdn" not in docs.text.lower()
+    assert client.get("/docs/assets/swagger-ui-bundle.js").status_code == 200
+    assert client.get("/redoc").status_code == 404
 
 
 def test_cors_allows_the_configured_origin_only(client: httpx.Client) -> None:
@@ -66,4 +70,6 @@ def test_cors_allows_the_configured_origin_only(client: httpx.Client) -> None:
 def test_the_web_page_is_served_at_the_root(client: httpx.Client) -> None:
     page = client.get("/")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
-    assert "EventSource" in page.text and "/v1/syntheses" in page.text
+    assert '<script src="/static/page.js">' in page.text
+    script = client.get("/static/page.js")
+    assert script.status_code == 200 and "/v1/syntheses" in script.text and "X-API-Key" in script.text
