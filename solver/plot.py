@@ -119,7 +119,10 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
         marker.set_gid(f"pivot-{n}")
         ax.annotate(n.replace("_", " "), pts[n][0], xytext=(6, -10), textcoords="offset points",
                     fontsize=8, color=GROUND if fixed else LINK)
-    ax.set_aspect("equal", adjustable="datalim")
+    lo, hi = _view(np.concatenate([td, ta]), np.array([p[0] for p in pts.values()]))
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal", adjustable="box")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_xlabel("x")
     ax.set_ylabel("y")
@@ -148,20 +151,21 @@ def _spatial(ax: Any, fitted: mo.Fitted, D_path: Array, sphere: bool) -> None:
         u, v = np.mgrid[0 : 2 * np.pi : 25j, 0 : np.pi : 13j]
         ax.plot_wireframe(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v),
                           color="#bbbbbb", lw=0.3)
+    pts, dirs = mo.joint_points(fitted, fitted.near.D[:1])
+    if sphere:
+        lo, hi = -np.ones(3), np.ones(3)
     else:
-        spread = max(float(np.sqrt(((td - td.mean(0)) ** 2).sum(1).mean())), 1e-9)
-        size, reach = 0.15 * spread, spread
+        lo, hi = _view(np.concatenate([td, ta]), np.array([p[0] for p in pts.values()]))
+        size = 0.05 * float((hi - lo).max())  # frames visible in the view, whatever its scale
+        reach = float((hi - lo).max())
     for i in range(len(td)):
         _frame(ax, td[i], Rd[i], size, DESIRED, "-", f"desired-{i}")
         _frame(ax, ta[i], Ra[i], size, ACHIEVED, "--", f"achieved-{i}")
         (err,) = ax.plot(*np.stack([td[i], ta[i]]).T, color=ERROR, lw=1.5)
         err.set_gid(f"error-{i}")
         ax.text(*td[i], f" {i + 1}", color=DESIRED, fontsize=8)
-    pts, dirs = mo.joint_points(fitted, fitted.near.D[:1])
     names, links = mo.joint_names(fitted)
     _moving_paths(ax, fitted, D_path, names)
-    if not sphere:  # the joint lines reach across the task
-        reach = max(reach, max(float(np.linalg.norm(p[0] - td.mean(0))) for p in pts.values()))
     for a, b in links:
         if sphere:
             arc = _great_circle(pts[a][0], pts[b][0])
@@ -181,10 +185,6 @@ def _spatial(ax: Any, fitted: mo.Fitted, D_path: Array, sphere: bool) -> None:
         (marker,) = ax.plot(*p, marker="^" if fixed else "o", ms=8, color=color)
         marker.set_gid(f"pivot-{n}")
         ax.text(*p, " " + n.replace("_", " "), fontsize=7, color=color)
-    everything = np.concatenate([td, ta] + [v for v in pts.values()])
-    if sphere:
-        everything = np.concatenate([everything, np.array([[-1, -1, -1], [1, 1, 1.0]])])
-    lo, hi = everything.min(0), everything.max(0)
     centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1e-9) * 1.1
     ax.set_xlim(centre[0] - half, centre[0] + half)
     ax.set_ylim(centre[1] - half, centre[1] + half)
@@ -198,6 +198,21 @@ def _spatial(ax: Any, fitted: mo.Fitted, D_path: Array, sphere: bool) -> None:
     ax.plot([], [], color=DESIRED, label="desired")
     ax.plot([], [], color=ACHIEVED, ls="--", label="achieved (nearest)")
     ax.legend(loc="upper left", fontsize=8)
+
+
+VIEW_REACH = 10.0
+"""Joints farther than this many task sizes from the task stay out of view (degenerate
+designs put pivots near infinity, and the task would shrink to a dot)."""
+
+
+def _view(task: Array, joints: Array) -> tuple[Array, Array]:
+    """Corners of the view: the task's locations and the joints near enough to them."""
+    centre = task.mean(0)
+    size = max(float(np.abs(task - centre).max()), 1e-9)
+    near = joints[np.abs(joints - centre).max(1) <= VIEW_REACH * size]
+    shown = np.concatenate([task, near])
+    margin = 0.08 * max(float((shown.max(0) - shown.min(0)).max()), size)
+    return shown.min(0) - margin, shown.max(0) + margin
 
 
 def _moving_paths(ax: Any, fitted: mo.Fitted, D_path: Array, names: list[str]) -> None:
