@@ -36,6 +36,9 @@ PNG_DPI = 110
 MARKED_OPTIMA = 6
 """Distinct optima marked in the convergence picture, best first."""
 
+LABEL_GAP = 0.08
+"""Decades between two optima's labels, below which the worse one goes unlabelled."""
+
 
 def render(fig: Figure, fmt: str) -> bytes:
     """The figure as ``"svg"`` or ``"png"`` bytes (no timestamp in the SVG: stable output)."""
@@ -265,13 +268,17 @@ def trace_figure(starts: list[dict[str, Any]], solutions: list[dict[str, Any]]) 
                           zorder=3 if is_best else 2,
                           label=f"best start ({s['index']})" if is_best else None)
         line.set_gid(f"trace-{s['index']}")
+    labelled: list[float] = []
     for rank, sol in enumerate(solutions[:MARKED_OPTIMA], 1):
         ends = [(len(s["trace"]) - 1, finals[s["index"]]) for s in starts
                 if s["index"] in sol["starts"] and finals.get(s["index"])]
         ax.axhline(sol["objective"], color=LINK, lw=0.4, ls=":", zorder=1)
-        ax.annotate(f"#{rank} {sol['objective']:.3e} ({len(sol['starts'])})",
-                    (1.0, sol["objective"]), xycoords=("axes fraction", "data"),
-                    xytext=(3, 0), textcoords="offset points", fontsize=7, va="center")
+        level = np.log10(max(sol["objective"], 1e-300))
+        if all(abs(level - other) > LABEL_GAP for other in labelled):  # labels must not overlap
+            labelled.append(level)
+            ax.annotate(f"#{rank} {sol['objective']:.3e} ({len(sol['starts'])})",
+                        (1.0, sol["objective"]), xycoords=("axes fraction", "data"),
+                        xytext=(3, 0), textcoords="offset points", fontsize=7, va="center")
         if ends:
             x, y = np.array(ends, dtype=float).T
             (mark,) = ax.plot(x, y, ls="none", marker="o", ms=5, mfc="none", color=LINK, zorder=4)
