@@ -123,8 +123,11 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
         ax.annotate(n.replace("_", " "), pts[n][0], xytext=(6, -10), textcoords="offset points",
                     fontsize=8, color=GROUND if fixed else LINK)
     lo, hi = _view(np.concatenate([td, ta]), np.array([p[0] for p in pts.values()]))
-    ax.set_xlim(lo[0], hi[0])
-    ax.set_ylim(lo[1], hi[1])
+    # Widen the narrower side to the axes' own shape, so that the picture fills them.
+    centre, half = (lo + hi) / 2, (hi - lo) / 2
+    half = np.maximum(half, half[::-1] * np.array([PLANAR_ASPECT, 1 / PLANAR_ASPECT]))
+    ax.set_xlim(centre[0] - half[0], centre[0] + half[0])
+    ax.set_ylim(centre[1] - half[1], centre[1] + half[1])
     ax.set_aspect("equal", adjustable="box")
     ax.grid(True, lw=0.3, alpha=0.5)
     ax.set_xlabel("x")
@@ -202,6 +205,9 @@ def _spatial(ax: Any, fitted: mo.Fitted, D_path: Array, sphere: bool) -> None:
     ax.plot([], [], color=ACHIEVED, ls="--", label="achieved (nearest)")
     ax.legend(loc="upper left", fontsize=8)
 
+
+PLANAR_ASPECT = 1.25
+"""Width over height of a planar picture's axes."""
 
 VIEW_REACH = 10.0
 """Joints farther than this many task sizes from the task stay out of view (degenerate
