@@ -19,7 +19,7 @@ manifold point exactly.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -35,7 +35,8 @@ from solver.chains.base import Manifold
 from solver.chains.spatial import line_from_params
 from solver.errors import InfeasibleDesign
 from solver.inner import Nearest
-from solver.multistart import Task, image_points, location_report
+from solver.problem import from_user, task_from
+from solver.report import design_report
 
 Array = NDArray[np.float64]
 
@@ -56,11 +57,16 @@ DEAD_POINT_BISECTIONS = 50
 class Fitted:
     """A design on a task: its manifold and the nearest point of each location.
 
+    Everything here is in the user's world frame (a ``"centred"`` task searches its nearest
+    points in its own frame; the joints are the same in both).
+
     Attributes
     ----------
     chain : Chain
-    task : Task
-        The task, translations in units of ``task.length``.
+    q : ndarray, shape (N, k)
+        The desired image points, translations divided by ``length``.
+    length : float
+        The characteristic length.
     manifold : Manifold
     near : Nearest
         Nearest manifold points of the locations.
@@ -71,35 +77,34 @@ class Fitted:
     """
 
     chain: Chain
-    task: Task
+    q: Array
+    length: float
     manifold: Manifold
     near: Nearest
     rows: list[dict[str, Any]]
     design: dict[str, Any]
 
-    @property
-    def length(self) -> float:
-        return self.task.length
-
 
 def fit(request: Any) -> Fitted:
-    """The nearest points of a validated evaluate request's design (as ``evaluate`` finds them).
+    """The nearest points of a validated evaluate request's design, as ``evaluate`` finds them.
 
     Raises
     ------
     InfeasibleDesign
         When a closed chain's design cannot be assembled at any crank angle.
     """
-    chain = CHAINS[request.chain]
-    opts = request.options
-    q, length = image_points(chain, request.locations, opts.characteristic_length)
-    params, branch = chain.family.params_from_design(request.design, chain.closed, length)
-    task = Task(request, chain, q, length, opts.inner, opts.grid, [], 0, 0, opts.max_iterations)
-    rows, near = location_report(task, params, branch)
+    task = task_from(request, request.locations, request.options)
+    chain, fam = task.chain, task.chain.family
+    params, branch = fam.params_from_design(request.design, chain.closed, task.length)
+    rows, near = design_report(task, from_user(task, params, branch)[0], branch)
     if not np.all(np.isfinite(near.sqdist)):
         raise InfeasibleDesign("design: the linkage cannot be assembled at any crank angle")
-    design = chain.family.design(params, chain.closed, branch, length)
-    return Fitted(chain, task, chain.manifold(params, branch), near, rows, design)
+    man = chain.manifold(params, branch)
+    # The same joints on the user's frame's manifold: the nearest points as the user sees them.
+    near = replace(near, D=man.evaluate(near.joints, 0, near.branch)[0])
+    q = fam.image_points(request.locations, task.length)
+    design = fam.design(params, chain.closed, branch, task.length)
+    return Fitted(chain, q, task.length, man, near, rows, design)
 
 
 # -- poses ----------------------------------------------------------------------------------------

@@ -85,7 +85,7 @@ def mechanism_figure(request: Any, title: str | None = None) -> Figure:
 
 
 def _desired_frames(fitted: mo.Fitted) -> tuple[Array, Array]:
-    q = fitted.task.q * fitted.near.sign[:, None]
+    q = fitted.q * fitted.near.sign[:, None]
     return mo.frames(fitted.chain, q, fitted.length)
 
 
