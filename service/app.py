@@ -7,6 +7,7 @@ validation error's detail is a list of ``{"loc", "msg", "type"}``.
 
 from __future__ import annotations
 
+import json
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -16,15 +17,18 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
 from redis import Redis, RedisError
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
 from service.config import Settings
 from service.middleware import BodySizeLimitMiddleware
-from service.routes import chains, evaluate, health, syntheses
+from service.routes import chains, evaluate, health, motion, pictures, syntheses
 from solver.chains import CHAINS
+from solver.schema import chain_error
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis
 
 log = logging.getLogger(__name__)
@@ -60,9 +64,10 @@ def _error_item(error: Any) -> dict[str, Any]:
     # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.
     if len(loc) > 1 and loc[1] in CHAINS:
         del loc[1]
-    if kind in ("union_tag_invalid", "union_tag_not_found"):
+    message = chain_error(kind, error.get("ctx"))
+    if message is not None:
         loc.append("chain")
-    return {"loc": loc, "msg": str(error["msg"]), "type": kind}
+    return {"loc": loc, "msg": message or str(error["msg"]), "type": kind}
 
 
 async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:
@@ -85,6 +90,24 @@ async def _on_no_such_synthesis(request: Request, exc: Exception) -> JSONRespons
 
 async def _on_already_final(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+
+def _mount_docs(app: FastAPI) -> None:
+    """``/docs``: Swagger UI from the assets a Python package ships, so that it renders offline."""
+    import swagger_ui_bundle
+
+    app.mount("/docs/assets", StaticFiles(directory=swagger_ui_bundle.swagger_ui_path),
+              name="swagger-ui")
+
+    @app.get("/docs", include_in_schema=False)
+    def docs() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=app.openapi_url or "/openapi.json",
+            title=f"{app.title}: API",
+            swagger_js_url="/docs/assets/swagger-ui-bundle.js",
+            swagger_css_url="/docs/assets/swagger-ui.css",
+            swagger_favicon_url="/docs/assets/favicon-32x32.png",
+        )
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -110,6 +133,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version=API_VERSION,
         summary="Approximate motion synthesis of dyads and closed chains, farmed over rq workers.",
         lifespan=lifespan,
+        docs_url=None,  # served below from local assets: no CDN
+        redoc_url=None,
     )
     app.state.settings = settings
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
@@ -124,10 +149,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RedisError, _on_redis_error)
     app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
     app.add_exception_handler(AlreadyFinal, _on_already_final)
-    for module in (syntheses, evaluate, chains, health):
+    for module in (syntheses, pictures, motion, evaluate, chains, health):
         app.include_router(module.router)
 
-    index = Path(__file__).with_name("static") / "index.html"
+    _mount_docs(app)
+    static = Path(__file__).with_name("static")
+    app.mount("/static", StaticFiles(directory=static), name="static")
+    index = static / "index.html"
+
+    examples = Path(__file__).resolve().parents[1] / "examples"
+
+    @app.get("/examples", include_in_schema=False)
+    def shipped_examples() -> dict[str, Any]:
+        """The shipped example requests by name, for the page (empty outside a source tree)."""
+        files = sorted(examples.glob("*.json")) if examples.is_dir() else []
+        return {f.stem: json.loads(f.read_text(encoding="utf-8")) for f in files}
 
     @app.get("/", include_in_schema=False)
     def home() -> HTMLResponse:
