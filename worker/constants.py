@@ -80,3 +80,17 @@ CANCEL_POLL_INTERVAL = 0.1
 PUBSUB_POLL_INTERVAL = 1.0
 """Seconds a worker's command-channel thread waits per poll; rq's 60 s made a warm shutdown
 of an idle worker hang for up to a minute with redis-py 8 (see ``SynthesisWorker.subscribe``)."""
+
+FANIN_QUEUE_SUFFIX = "-fanin"
+"""The fan-in queue is the chunk queue's name plus this; workers take it first, so that a
+synthesis whose starts are all done gets its result whatever else is queued."""
+
+DEFAULT_QUEUE_WINDOW = 2
+"""Chunk jobs kept in the chunk queue; the scheduler tops it up round-robin as workers take
+them, so a new synthesis waits behind at most this many chunks of the others."""
+
+DEFAULT_MAX_BATCH = 100
+"""Most requests in one ``POST /v1/syntheses:batch``."""
+
+IDEMPOTENCY_TTL = 24 * 3600
+"""Seconds an ``Idempotency-Key`` is remembered."""

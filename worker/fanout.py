@@ -1,9 +1,10 @@
-"""Fan-out of one synthesis into chunk jobs, plus a fan-in job, and their cancellation.
+"""Fan-out of one synthesis into chunk jobs, their fair feeding, and their cancellation.
 
-A synthesis of ``total`` starts becomes ``ceil(total / chunk_size)`` chunk jobs, each a
-contiguous batch of start indices, and one ``finalize`` job that depends on all of them with
-``allow_failure=True``: rq leaves a plain dependent of a failed parent DEFERRED forever, and
-the fan-in must run to mark the synthesis failed when a chunk spent its retries.
+A synthesis of ``total`` starts becomes ``ceil(total / chunk_size)`` chunks, each a
+contiguous batch of start indices. Submission stores the synthesis and enters it in the
+round-robin of :mod:`worker.scheduler` in one transaction, then tops the chunk queue up;
+workers keep topping it up as they take chunks, and whoever settles the last chunk enqueues
+the fan-in (``finalize``) on the fan-in queue, which workers take first.
 """
 
 from __future__ import annotations
@@ -13,16 +14,27 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from redis import Redis
-from rq import Queue, Retry
+from redis import Redis, RedisError
 from rq.exceptions import InvalidJobOperation, NoSuchJobError
-from rq.job import Dependency, Job, JobStatus
+from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
-from solver.multistart import prepare
 from worker import constants as c
-from worker.jobs import finalize, run_chunk
-from worker.storage import SynthesisMeta, SynthesisStore
+from worker import scheduler
+from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
+from worker.storage import Command, SynthesisMeta, SynthesisStore, run_sync
+
+__all__ = [
+    "FarmOptions",
+    "cancel",
+    "chunk_job_id",
+    "finalize_job_id",
+    "make_queue",
+    "plan_chunks",
+    "start_count",
+    "submission",
+    "submit",
+]
 
 
 @dataclass(frozen=True)
@@ -35,11 +47,7 @@ class FarmOptions:
     chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
     result_ttl: int = c.DEFAULT_RESULT_TTL
     lease_ttl: int = c.DEFAULT_LEASE_TTL
-
-
-def make_queue(connection: Redis, name: str) -> Queue:
-    """Return the rq queue, always with the JSON serializer (nothing is pickled)."""
-    return Queue(name, connection=connection, serializer=JSONSerializer)
+    queue_window: int = c.DEFAULT_QUEUE_WINDOW
 
 
 def plan_chunks(total: int, chunk_size: int) -> list[list[int]]:
@@ -49,14 +57,33 @@ def plan_chunks(total: int, chunk_size: int) -> list[list[int]]:
     return [list(range(lo, min(lo + chunk_size, total))) for lo in range(0, total, chunk_size)]
 
 
-def chunk_job_id(synthesis_id: str, chunk: int) -> str:
-    """rq job id of a chunk: derived from the synthesis, so nothing else needs storing."""
-    return f"{synthesis_id}-chunk-{chunk}"
+def start_count(request: Any) -> int:
+    """Starts of a validated request: its initial guesses, then its random starts.
+
+    Counted from the request itself, so that submission needs no solver set-up (the order
+    is :func:`solver.multistart.prepare`'s).
+    """
+    return len(request.initial_guesses) + int(request.starts)
 
 
-def finalize_job_id(synthesis_id: str) -> str:
-    """rq job id of the fan-in job."""
-    return f"{synthesis_id}-finalize"
+def submission(
+    body: dict[str, Any], request: Any, options: FarmOptions, owner: str | None = None
+) -> tuple[list[Command], SynthesisMeta]:
+    """The one transaction that stores a synthesis and enters it in the round-robin."""
+    chunks = plan_chunks(start_count(request), options.chunk_size)
+    synthesis_id = uuid.uuid4().hex
+    commands, meta = SynthesisStore.create_commands(
+        synthesis_id,
+        body,
+        chunks,
+        ttl=options.result_ttl,
+        lease_ttl=options.lease_ttl,
+        chunk_size=options.chunk_size,
+        owner=owner,
+        job_timeout=options.job_timeout,
+        chunk_retries=options.chunk_retries,
+    )
+    return commands + scheduler.enlist_commands(owner, synthesis_id), meta
 
 
 def submit(
@@ -64,8 +91,9 @@ def submit(
     body: dict[str, Any],
     request: Any,
     options: FarmOptions,
+    owner: str | None = None,
 ) -> SynthesisMeta:
-    """Store a validated request and enqueue its chunks and fan-in.
+    """Store a validated request and top the chunk queue up.
 
     Parameters
     ----------
@@ -77,61 +105,20 @@ def submit(
         The same body, validated (a union of pydantic models, hence ``Any`` for mypy).
     options : FarmOptions
         Queue, chunking, timeouts, retries and TTLs.
+    owner : str, optional
+        Who submitted it (None in open mode): the round-robin shares per owner first.
 
     Returns
     -------
     SynthesisMeta
-        The stored synthesis, in status ``queued``.
+        The stored synthesis, in status ``queued``. Once stored it cannot be lost: should
+        the enqueue below fail, a worker's maintenance pass feeds it.
     """
-    task = prepare(request)
-    chunks = plan_chunks(int(task.total_starts), options.chunk_size)
-    synthesis_id = uuid.uuid4().hex
-    store = SynthesisStore(connection)
-    meta = store.create(
-        synthesis_id,
-        body,
-        chunks,
-        ttl=options.result_ttl,
-        lease_ttl=options.lease_ttl,
-        chunk_size=options.chunk_size,
-    )
-    queue = make_queue(connection, options.queue_name)
-    common: dict[str, Any] = {
-        "timeout": options.job_timeout,
-        "result_ttl": options.result_ttl,
-        "failure_ttl": options.result_ttl,
-        "retry": Retry(max=options.chunk_retries) if options.chunk_retries > 0 else None,
-    }
-    try:
-        queue.enqueue_many(
-            [
-                Queue.prepare_data(
-                    run_chunk,
-                    args=(synthesis_id, k, indices),
-                    job_id=chunk_job_id(synthesis_id, k),
-                    description=f"synthesis {synthesis_id} chunk {k} ({len(indices)} starts)",
-                    **common,
-                )
-                for k, indices in enumerate(chunks)
-            ]
-        )
-        queue.enqueue_call(
-            finalize,
-            args=(synthesis_id,),
-            job_id=finalize_job_id(synthesis_id),
-            description=f"synthesis {synthesis_id} fan-in",
-            depends_on=Dependency(
-                jobs=[chunk_job_id(synthesis_id, k) for k in range(len(chunks))],
-                allow_failure=True,
-            ),
-            **common,
-        )
-    except Exception:
-        # Without its jobs the synthesis would wait forever; say why, best effort (Redis is
-        # most likely gone, and the caller reports the original error).
-        with contextlib.suppress(Exception):
-            store.fail(synthesis_id, "could not enqueue the synthesis' jobs")
-        raise
+    commands, meta = submission(body, request, options, owner)
+    run_sync(connection, commands)
+    with contextlib.suppress(RedisError):
+        # Best effort: stored is accepted; scheduler.recover()/feed() on any worker catch up.
+        scheduler.feed(connection, options.queue_name, options.queue_window)
     return meta
 
 
@@ -149,8 +136,8 @@ def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
     store = SynthesisStore(connection)
     meta = store.meta(synthesis_id)
     changed = store.cancel(synthesis_id)
-    job_ids = [chunk_job_id(synthesis_id, k) for k in range(meta.n_chunks)]
-    job_ids.append(finalize_job_id(synthesis_id))
+    # Only fed chunks have jobs; the scheduler never feeds a canceled synthesis again.
+    job_ids = [chunk_job_id(synthesis_id, k) for k in range(meta.fed)]
     droppable = {JobStatus.QUEUED, JobStatus.DEFERRED, JobStatus.SCHEDULED}
     for job in Job.fetch_many(job_ids, connection=connection, serializer=JSONSerializer):
         if job is None:

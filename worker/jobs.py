@@ -7,12 +7,13 @@ after a crash or an abandoned run repeats no recorded start and cannot undo a ca
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import socket
 import threading
 import time
 from datetime import datetime, timezone
-from types import TracebackType
+from types import FrameType, TracebackType
 from typing import Any
 
 from redis import RedisError
@@ -23,9 +24,20 @@ from solver.errors import Cancelled
 from solver.multistart import prepare, run_start, summarize
 from solver.schema import parse_synthesis
 from worker import constants as c
+from worker import scheduler, stats
+from worker.exceptions import NoSuchSynthesis
 from worker.storage import ChunkRecord, SynthesisStore, utc_now
 
 log = logging.getLogger(__name__)
+
+HAND_BACK = threading.Event()
+"""Set in a horse when its worker is stopping gracefully: the running chunk finishes its
+current start, then gives its remaining starts back to the scheduler."""
+
+
+def request_hand_back(signum: int, frame: FrameType | None) -> None:
+    """Signal handler (``SIGUSR1``) that sets :data:`HAND_BACK`."""
+    HAND_BACK.set()
 
 
 class Lease:
@@ -110,6 +122,14 @@ def _worker_name(job: Job) -> str:
     return job.worker_name or socket.gethostname()
 
 
+def _feed(job: Job) -> None:
+    # This chunk just left the queue: top it up, so that idle workers get the next chunks.
+    try:
+        scheduler.feed(job.connection, job.origin)
+    except RedisError as exc:  # the maintenance pass feeds too
+        log.warning("feeding the queue failed: %s", exc)
+
+
 def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, Any]:
     """Run a batch of starts of a synthesis and record each one as it finishes.
 
@@ -125,13 +145,18 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     Returns
     -------
     dict
-        ``{"chunk", "state", "ran", "worker"}``: small, it lands in rq's job result.
+        ``{"chunk", "state", "ran", "worker", "given_back"}``: small, it lands in rq's job
+        result.
     """
     job = _current_job()
-    store = SynthesisStore(job.connection)
+    connection = job.connection
+    store = SynthesisStore(connection)
     worker = _worker_name(job)
+    _feed(job)
     probe = CancelProbe(store, synthesis_id, c.CANCEL_POLL_INTERVAL)
     if probe.check_now():
+        with contextlib.suppress(NoSuchSynthesis):  # expired: nothing is left to settle
+            scheduler.settle(connection, synthesis_id, chunk, job.origin)
         return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
     meta = store.meta(synthesis_id)
     store.update_chunk(
@@ -140,7 +165,9 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     store.mark_running(synthesis_id)
     ran = 0
     state = c.CHUNK_FINISHED
+    given_back: list[int] = []
     cpu_start = time.process_time()  # with the wall times, shows how much of a core it got
+    wall_start = time.perf_counter()
     try:
         with Lease(store, job.id, worker, meta.lease_ttl):
             task = prepare(parse_synthesis(store.request(synthesis_id)))
@@ -148,7 +175,10 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             # depends only on (seed, i), so its record is the same whoever computed it.
             recorded = store.done_indices(synthesis_id)
             todo = [i for i in indices if i not in recorded]
-            for index in todo:
+            for position, index in enumerate(todo):
+                if HAND_BACK.is_set():  # the worker is stopping: the rest goes elsewhere
+                    given_back = todo[position:]
+                    break
                 if probe.check_now():  # between starts: always ask (one read per start)
                     state = c.CHUNK_STOPPED
                     break
@@ -167,17 +197,30 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             error=f"{type(exc).__name__}: {exc}",
             finished_at=utc_now(),
         )
+        if not job.should_retry:  # the last attempt: the fan-in must run to report it
+            scheduler.settle(connection, synthesis_id, chunk, job.origin)
         raise
-    done = len(set(indices) & store.done_indices(synthesis_id))
+    kept = [i for i in indices if i not in given_back]
+    done = len(set(kept) & store.done_indices(synthesis_id))
     store.update_chunk(
         synthesis_id,
         chunk,
+        starts=kept,
         state=state,
         done=done,
         finished_at=utc_now(),
         cpu_s=time.process_time() - cpu_start,
     )
-    return {"chunk": chunk, "state": state, "ran": ran, "worker": worker}
+    if ran:
+        stats.observe(connection, stats.CHUNKS, meta.chain, time.perf_counter() - wall_start, ran)
+    scheduler.settle(connection, synthesis_id, chunk, job.origin, give_back=given_back)
+    return {
+        "chunk": chunk,
+        "state": state,
+        "ran": ran,
+        "worker": worker,
+        "given_back": len(given_back),
+    }
 
 
 def _describe_missing(chunks: list[ChunkRecord], missing: set[int]) -> str:
@@ -222,8 +265,15 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
                 return {"status": c.STATUS_FAILED, "missing": len(missing)}
             task = prepare(parse_synthesis(store.request(synthesis_id)))
             # summarize() sorts by index, so the result does not depend on chunk order.
-            result = summarize(task, starts, _elapsed_since(meta.started_at))
+            # elapsed_s is the synthesis' own compute, the sum over its starts (what one
+            # process would take, as `motionsynth solve` reports it); wall_s, beside it, is
+            # the time from submission to this result, queueing included.
+            compute = sum(float(s.get("elapsed_s") or 0.0) for s in starts)
+            result = summarize(task, starts, compute)
+            result["wall_s"] = _elapsed_since(meta.created_at)
             store.finish(synthesis_id, result)
+        if meta.settled_at:
+            stats.observe(job.connection, stats.FANIN, "all", _elapsed_since(meta.settled_at))
     except Exception as exc:
         # Deterministic failures would fail again on retry: say so now, then let rq record it.
         store.fail(synthesis_id, f"fan-in failed: {type(exc).__name__}: {exc}")

@@ -9,8 +9,10 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import signal
 import socket
 import sys
+from types import FrameType
 
 from redis import Redis, RedisError
 from rq import Worker
@@ -25,6 +27,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # solver already loaded instead of importing them for every chunk.
 import worker.jobs  # noqa: E402, F401
 from worker import constants as c  # noqa: E402
+from worker import scheduler  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
 from worker.reaper import reap  # noqa: E402
 from worker.storage import SynthesisStore  # noqa: E402
@@ -33,7 +36,14 @@ log = logging.getLogger(__name__)
 
 
 class SynthesisWorker(Worker):
-    """rq's forking ``Worker`` whose maintenance pass also requeues lease-less jobs.
+    """rq's forking ``Worker``: graceful stops hand work back, maintenance repairs and feeds.
+
+    - The first SIGTERM (rq's warm shutdown) also tells the running horse, by ``SIGUSR1``,
+      to finish its current start and give the rest of its chunk back, instead of running
+      the whole chunk first.
+    - The maintenance pass requeues jobs whose lease lapsed (:mod:`worker.reaper`), repairs
+      what a crash between two scheduler steps left (:func:`worker.scheduler.recover`) and
+      tops the chunk queue up.
 
     Parameters
     ----------
@@ -46,6 +56,21 @@ class SynthesisWorker(Worker):
     def __init__(self, *args: object, lease_grace: float, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
         self.lease_grace = lease_grace
+
+    def _install_signal_handlers(self) -> None:
+        super()._install_signal_handlers()  # type: ignore[no-untyped-call]
+        # Installed before any fork, so a horse has it from its first instruction on (the
+        # default action of SIGUSR1 would kill it).
+        signal.signal(signal.SIGUSR1, worker.jobs.request_hand_back)
+
+    def request_stop(self, signum: int, frame: FrameType | None) -> None:
+        """Warm shutdown, and the running chunk hands its remaining starts back."""
+        if self.horse_pid:
+            try:
+                os.kill(self.horse_pid, signal.SIGUSR1)
+            except ProcessLookupError:
+                pass
+        super().request_stop(signum, frame)  # type: ignore[no-untyped-call]
 
     def subscribe(self) -> None:
         """rq's command channel, with a 1 s instead of a 60 s poll of its pubsub thread.
@@ -67,11 +92,18 @@ class SynthesisWorker(Worker):
         """rq's maintenance, then the lease reaper on each queue."""
         super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
         store = SynthesisStore(self.connection)
-        for queue in self.queues:
-            try:
+        try:
+            for queue in self.queues:
                 reap(queue, store, self.lease_grace, owner=self.name)
-            except RedisError as exc:  # maintenance must never take the worker down
-                self.log.warning("lease reaper on %s failed: %s", queue.name, exc)
+            scheduler.recover(self.connection, self.chunk_queue_name)
+            scheduler.feed(self.connection, self.chunk_queue_name)
+        except RedisError as exc:  # maintenance must never take the worker down
+            self.log.warning("maintenance failed: %s", exc)
+
+    @property
+    def chunk_queue_name(self) -> str:
+        """The chunk queue (the last one listened to; the fan-in queue comes first)."""
+        return str(self.queues[-1].name)
 
 
 def default_worker_name() -> str:
@@ -92,10 +124,14 @@ def build_worker(
 
     ``worker_ttl`` is derived so that an idle worker wakes from its blocking dequeue every
     ``maintenance_interval`` seconds (rq waits ``worker_ttl - 15`` s), which is what lets it
-    reap jobs of a dead worker while nothing else is queued.
+    reap jobs of a dead worker while nothing else is queued. The fan-in queue is listed
+    first: rq takes from its queues in order, so a fan-in never waits behind chunks.
     """
     return SynthesisWorker(
-        [make_queue(connection, queue_name)],
+        [
+            make_queue(connection, scheduler.fanin_queue_name(queue_name)),
+            make_queue(connection, queue_name),
+        ],
         connection=connection,
         name=name or default_worker_name(),
         serializer=JSONSerializer,

@@ -52,6 +52,17 @@ def find_abandoned(queue: Queue, store: SynthesisStore, grace: float) -> list[tu
     return abandoned
 
 
+def _settle_failed_chunks(queue: Queue, job_ids: list[str]) -> None:
+    # A chunk abandoned on its last attempt is failed by rq's cleanup; settling it lets the
+    # fan-in run and report the lost starts.
+    from worker import scheduler
+
+    for job in Job.fetch_many(job_ids, connection=queue.connection, serializer=queue.serializer):
+        if job is not None and job.func_name == _OUR_FUNCTIONS[0] and job.is_failed:
+            synthesis_id, chunk = job.args[0], int(job.args[1])
+            scheduler.settle(queue.connection, synthesis_id, chunk, queue.name)
+
+
 def reap(queue: Queue, store: SynthesisStore, grace: float, owner: str) -> list[str]:
     """Hand abandoned jobs to rq's cleanup (retry or fail); return their ids.
 
@@ -71,6 +82,7 @@ def reap(queue: Queue, store: SynthesisStore, grace: float, owner: str) -> list[
         )
         registry.cleanup()
         ids = [job_id for job_id, _ in abandoned]
+        _settle_failed_chunks(queue, ids)
         log.warning("requeued or failed abandoned jobs (lease lapsed): %s", ", ".join(ids))
         return ids
     finally:

@@ -9,9 +9,18 @@ write so that a synthesis disappears as a whole once nobody touched it for that 
 ``motionsynth:syn:<id>:objectives`` sorted set: start index scored by its objective
 ``motionsynth:syn:<id>:chunks``     hash: chunk number -> chunk record as JSON
 ``motionsynth:syn:<id>:result``     string: the merged result as JSON, once finished
+``motionsynth:syn:<id>:settled``    set: chunk numbers that reached a final state
 
-and, outside a synthesis, ``motionsynth:lease:<job id>`` (a running job's lease) and
-``motionsynth:reaper-lock``.
+and, outside a synthesis, ``motionsynth:lease:<job id>`` (a running job's lease),
+``motionsynth:reaper-lock``, ``motionsynth:index:<owner>`` (sorted set: the owner's syntheses
+by creation time, for listing), ``motionsynth:idem:<owner>:<key>`` (an idempotency key's
+synthesis) and ``motionsynth:status-counts`` (hash: syntheses per status, for the metrics).
+The scheduler's rings (:mod:`worker.scheduler`) and the event channels (:mod:`worker.events`)
+are described where they are used.
+
+Reads and writes that the API also makes from ``redis.asyncio`` are written once, as lists
+of commands (:data:`Command`) plus a function parsing their replies; :func:`run_sync` and
+:func:`run_async` send such a list as one transaction.
 
 Per-start records make progress idempotent: a chunk that is retried after a crash rewrites
 the same fields, so ``done`` never counts a start twice, and it can skip the starts that a
@@ -21,6 +30,7 @@ previous attempt already recorded. Status changes go through one Lua script, so 
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -31,11 +41,36 @@ from typing import Any
 from redis import Redis
 
 from worker import constants as c
+from worker import events
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis
+
+Command = tuple[str, tuple[Any, ...], dict[str, Any]]
+"""One Redis command as ``(client method name, args, kwargs)``, for sync or async clients."""
+
+
+def run_sync(connection: Redis, commands: Sequence[Command]) -> list[Any]:
+    """Send commands as one MULTI/EXEC transaction on a sync client; return the replies."""
+    with connection.pipeline(transaction=True) as pipe:
+        for name, args, kwargs in commands:
+            getattr(pipe, name)(*args, **kwargs)
+        return list(pipe.execute())
+
+
+async def run_async(connection: Any, commands: Sequence[Command]) -> list[Any]:
+    """As :func:`run_sync`, on a ``redis.asyncio`` client."""
+    async with connection.pipeline(transaction=True) as pipe:
+        for name, args, kwargs in commands:
+            getattr(pipe, name)(*args, **kwargs)
+        return list(await pipe.execute())
+
+
+def owner_tag(owner: str | None) -> str:
+    """How an owner appears in keys: open mode (no API keys) has the one owner ``-``."""
+    return owner or "-"
 
 # Moves a synthesis to a new status only from one of the allowed ones, stamping a timestamp
 # field and optionally an error and a payload key (the result) in the same atomic step.
-# KEYS: meta, payload key ("" skips). ARGV: new status, timestamp field ("" skips),
+# KEYS: meta, payload key ("" skips), status counts. ARGV: new status, timestamp field ("" skips),
 # timestamp, error ("" skips), payload, ttl, allowed statuses...
 # Returns {changed (0/1), previous status} or nil when the synthesis does not exist.
 _TRANSITION_LUA = """
@@ -44,6 +79,8 @@ if not current then return nil end
 for i = 7, #ARGV do
   if current == ARGV[i] then
     redis.call('HSET', KEYS[1], 'status', ARGV[1])
+    redis.call('HINCRBY', KEYS[3], current, -1)
+    redis.call('HINCRBY', KEYS[3], ARGV[1], 1)
     if ARGV[2] ~= '' then redis.call('HSET', KEYS[1], ARGV[2], ARGV[3]) end
     if ARGV[4] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[4]) end
     if KEYS[2] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
@@ -51,6 +88,24 @@ for i = 7, #ARGV do
   end
 end
 return {0, current}
+"""
+
+
+# The record of the start with the lowest objective (nil before any start finished).
+_BEST_START_LUA = """
+local best = redis.call('ZRANGE', KEYS[1], 0, 0)
+if #best == 0 then return false end
+return redis.call('HGET', KEYS[2], best[1])
+"""
+
+# An index page: ``count`` entries at or below the cursor's score, plus every entry sharing
+# that score (ids created in the same millisecond), which the caller filters by id.
+# KEYS: index. ARGV: top score ("+inf" for the first page), count.
+_PAGE_LUA = """
+local extra = 0
+if ARGV[1] ~= '+inf' then extra = redis.call('ZCOUNT', KEYS[1], ARGV[1], ARGV[1]) end
+return redis.call('ZREVRANGEBYSCORE', KEYS[1], ARGV[1], '-inf', 'WITHSCORES', 'LIMIT', 0,
+                  tonumber(ARGV[2]) + extra)
 """
 
 
@@ -80,6 +135,12 @@ class SynthesisMeta:
     error: str | None
     ttl: int
     lease_ttl: int
+    owner: str | None = None
+    chain: str = ""
+    fed: int = 0
+    job_timeout: int = c.DEFAULT_JOB_TIMEOUT
+    chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
+    settled_at: str | None = None
 
     @property
     def is_final(self) -> bool:
@@ -144,19 +205,36 @@ class SynthesisStore:
     # -- keys ---------------------------------------------------------------------------
 
     @staticmethod
-    def _key(synthesis_id: str, part: str | None = None) -> str:
+    def key(synthesis_id: str, part: str | None = None) -> str:
+        """Key of a synthesis' hash, or of one of its parts (``"request"``, ``"starts"``...)."""
         base = f"{c.KEY_PREFIX}:syn:{synthesis_id}"
         return base if part is None else f"{base}:{part}"
+
+    _key = key
 
     def _keys(self, synthesis_id: str) -> list[str]:
         return [self._key(synthesis_id)] + [
             self._key(synthesis_id, part)
-            for part in ("request", "starts", "objectives", "chunks", "result")
+            for part in ("request", "starts", "objectives", "chunks", "result", "settled")
         ]
 
     @staticmethod
     def _lease_key(job_id: str) -> str:
         return f"{c.KEY_PREFIX}:lease:{job_id}"
+
+    @staticmethod
+    def index_key(owner: str | None) -> str:
+        """Sorted set of an owner's syntheses, scored by creation time (ms since the epoch)."""
+        return f"{c.KEY_PREFIX}:index:{owner_tag(owner)}"
+
+    @staticmethod
+    def idempotency_key(owner: str | None, key: str) -> str:
+        """Where the synthesis created under an ``Idempotency-Key`` is remembered."""
+        digest = hashlib.sha256(key.encode()).hexdigest()
+        return f"{c.KEY_PREFIX}:idem:{owner_tag(owner)}:{digest}"
+
+    STATUS_COUNTS_KEY = f"{c.KEY_PREFIX}:status-counts"
+    """Hash: syntheses per status (every transition moves one count), for the metrics."""
 
     _REAPER_LOCK_KEY = f"{c.KEY_PREFIX}:reaper-lock"
 
@@ -171,8 +249,9 @@ class SynthesisStore:
         """Return True when Redis answers (raises ``redis.RedisError`` otherwise)."""
         return bool(self.connection.ping())
 
-    def create(
-        self,
+    @classmethod
+    def create_commands(
+        cls,
         synthesis_id: str,
         request_body: dict[str, Any],
         chunks: Sequence[Sequence[int]],
@@ -180,10 +259,18 @@ class SynthesisStore:
         ttl: int,
         lease_ttl: int,
         chunk_size: int,
-    ) -> SynthesisMeta:
-        """Store a new synthesis in status ``queued`` with its request and chunk plan."""
+        owner: str | None = None,
+        job_timeout: int = c.DEFAULT_JOB_TIMEOUT,
+        chunk_retries: int = c.DEFAULT_CHUNK_RETRIES,
+    ) -> tuple[list[Command], SynthesisMeta]:
+        """The commands that store a new synthesis in status ``queued``, and its metadata.
+
+        The synthesis is also entered in its owner's index (listing) and counted as queued.
+        """
         total = sum(len(chunk) for chunk in chunks)
-        created_at = utc_now()
+        created = datetime.now(timezone.utc)
+        created_at = created.isoformat(timespec="milliseconds")
+        chain = str(request_body.get("chain", ""))
         mapping: dict[str, str | int] = {
             "status": c.STATUS_QUEUED,
             "created_at": created_at,
@@ -192,19 +279,33 @@ class SynthesisStore:
             "chunk_size": chunk_size,
             "ttl": ttl,
             "lease_ttl": lease_ttl,
+            "owner": owner_tag(owner),
+            "chain": chain,
+            "fed": 0,
+            "job_timeout": job_timeout,
+            "chunk_retries": chunk_retries,
         }
         records: dict[str, str] = {
             str(k): ChunkRecord(chunk=k, starts=list(starts)).to_json()
             for k, starts in enumerate(chunks)
         }
-        with self.connection.pipeline(transaction=True) as pipe:
-            pipe.hset(self._key(synthesis_id), mapping=mapping)  # type: ignore[arg-type]
-            pipe.set(self._key(synthesis_id, "request"), json.dumps(request_body))
-            if records:
-                pipe.hset(self._key(synthesis_id, "chunks"), mapping=records)  # type: ignore[arg-type]
-            self._refresh_ttl(pipe, synthesis_id, ttl)
-            pipe.execute()
-        return SynthesisMeta(
+        commands: list[Command] = [
+            ("hset", (cls.key(synthesis_id),), {"mapping": mapping}),
+            ("set", (cls.key(synthesis_id, "request"), json.dumps(request_body)), {}),
+        ]
+        if records:
+            commands.append(("hset", (cls.key(synthesis_id, "chunks"),), {"mapping": records}))
+        commands += [
+            ("expire", (key, ttl), {})
+            for key in (cls.key(synthesis_id), *(cls.key(synthesis_id, p) for p in ("request", "chunks")))
+        ]
+        index = cls.index_key(owner)
+        commands += [
+            ("zadd", (index, {synthesis_id: int(created.timestamp() * 1000)}), {}),
+            ("expire", (index, ttl), {}),
+            ("hincrby", (cls.STATUS_COUNTS_KEY, c.STATUS_QUEUED, 1), {}),
+        ]
+        meta = SynthesisMeta(
             id=synthesis_id,
             status=c.STATUS_QUEUED,
             created_at=created_at,
@@ -216,11 +317,29 @@ class SynthesisStore:
             error=None,
             ttl=ttl,
             lease_ttl=lease_ttl,
+            owner=owner,
+            chain=chain,
+            job_timeout=job_timeout,
+            chunk_retries=chunk_retries,
         )
+        return commands, meta
+
+    def create(
+        self,
+        synthesis_id: str,
+        request_body: dict[str, Any],
+        chunks: Sequence[Sequence[int]],
+        **options: Any,
+    ) -> SynthesisMeta:
+        """Store a new synthesis (see :meth:`create_commands`) in one transaction."""
+        commands, meta = self.create_commands(synthesis_id, request_body, chunks, **options)
+        run_sync(self.connection, commands)
+        return meta
 
     @staticmethod
     def _meta_from_hash(synthesis_id: str, raw: Mapping[Any, Any]) -> SynthesisMeta:
         h = {_text(k): _text(v) for k, v in raw.items()}
+        owner = h.get("owner")
         return SynthesisMeta(
             id=synthesis_id,
             status=h["status"] or "",
@@ -233,6 +352,12 @@ class SynthesisStore:
             error=h.get("error"),
             ttl=int(h.get("ttl") or c.DEFAULT_RESULT_TTL),
             lease_ttl=int(h.get("lease_ttl") or c.DEFAULT_LEASE_TTL),
+            owner=None if owner in (None, "-") else owner,
+            chain=h.get("chain") or "",
+            fed=int(h.get("fed") or 0),
+            job_timeout=int(h.get("job_timeout") or c.DEFAULT_JOB_TIMEOUT),
+            chunk_retries=int(h.get("chunk_retries") or 0),
+            settled_at=h.get("settled_at"),
         )
 
     def meta(self, synthesis_id: str) -> SynthesisMeta:
@@ -254,19 +379,39 @@ class SynthesisStore:
         body: dict[str, Any] = json.loads(raw)
         return body
 
-    def snapshot(self, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
-        """Return status, progress, best so far, chunk records and (optionally) the result."""
-        with self.connection.pipeline(transaction=True) as pipe:
-            pipe.hgetall(self._key(synthesis_id))
-            pipe.zcard(self._key(synthesis_id, "objectives"))
-            pipe.zrange(self._key(synthesis_id, "objectives"), 0, 0)
-            pipe.hvals(self._key(synthesis_id, "chunks"))
-            if with_result:
-                pipe.get(self._key(synthesis_id, "result"))
-            raw_meta, done, best_index, raw_chunks, *rest = pipe.execute()
+    @classmethod
+    def snapshot_commands(cls, synthesis_id: str, *, with_result: bool = True) -> list[Command]:
+        """Commands whose replies :meth:`parse_snapshot` turns into a :class:`Snapshot`.
+
+        The best start's record is read by a small script in the same transaction, so that
+        a status read is one round trip.
+        """
+        commands: list[Command] = [
+            ("hgetall", (cls.key(synthesis_id),), {}),
+            ("zcard", (cls.key(synthesis_id, "objectives"),), {}),
+            (
+                "eval",
+                (
+                    _BEST_START_LUA,
+                    2,
+                    cls.key(synthesis_id, "objectives"),
+                    cls.key(synthesis_id, "starts"),
+                ),
+                {},
+            ),
+            ("hvals", (cls.key(synthesis_id, "chunks"),), {}),
+        ]
+        if with_result:
+            commands.append(("get", (cls.key(synthesis_id, "result"),), {}))
+        return commands
+
+    @classmethod
+    def parse_snapshot(cls, synthesis_id: str, replies: Sequence[Any]) -> Snapshot:
+        """The :class:`Snapshot` from the replies to :meth:`snapshot_commands`."""
+        raw_meta, done, raw_start, raw_chunks, *rest = replies
         if not raw_meta:
             raise NoSuchSynthesis(synthesis_id)
-        meta = self._meta_from_hash(synthesis_id, raw_meta)
+        meta = cls._meta_from_hash(synthesis_id, raw_meta)
         raw_result = rest[0] if rest else None
         result = json.loads(raw_result) if raw_result is not None else None
         best: dict[str, Any] | None = None
@@ -277,10 +422,9 @@ class SynthesisStore:
                 "design": final["design"],
                 "start": (final.get("starts") or [None])[0],
             }
-        elif result is None and best_index:
-            raw_start = self.connection.hget(self._key(synthesis_id, "starts"), best_index[0])
-            start = json.loads(raw_start) if raw_start is not None else None
-            if start is not None and start.get("objective") is not None:
+        elif result is None and raw_start:
+            start = json.loads(raw_start)
+            if start.get("objective") is not None:
                 best = {
                     "objective": start["objective"],
                     "design": start["design"],
@@ -288,6 +432,11 @@ class SynthesisStore:
                 }
         chunks = sorted((ChunkRecord.from_json(v) for v in raw_chunks), key=lambda r: r.chunk)
         return Snapshot(meta=meta, done=int(done), best=best, chunks=chunks, result=result)
+
+    def snapshot(self, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
+        """Return status, progress, best so far, chunk records and (optionally) the result."""
+        commands = self.snapshot_commands(synthesis_id, with_result=with_result)
+        return self.parse_snapshot(synthesis_id, run_sync(self.connection, commands))
 
     def start_results(self, synthesis_id: str) -> list[dict[str, Any]]:
         """Return every recorded ``run_start`` dict, sorted by start index."""
@@ -303,10 +452,48 @@ class SynthesisStore:
         raw = self.connection.hvals(self._key(synthesis_id, "chunks"))
         return sorted((ChunkRecord.from_json(v) for v in raw), key=lambda r: r.chunk)
 
+    # -- listing ----------------------------------------------------------------------------
+
+    @classmethod
+    def page_commands(cls, owner: str | None, before: tuple[int, str] | None, count: int) -> list[Command]:
+        """Commands reading the next ``count`` ids of an owner's index, newest first.
+
+        ``before`` is the cursor: ``(created ms, id)`` of the last item already listed.
+        Ties in the creation time are broken by id, so paging never skips nor repeats one.
+        """
+        top = "+inf" if before is None else str(before[0])
+        return [("eval", (_PAGE_LUA, 1, cls.index_key(owner), top, count), {})]
+
+    @staticmethod
+    def parse_page(replies: Sequence[Any], before: tuple[int, str] | None) -> list[tuple[int, str]]:
+        """``(created ms, id)`` pairs after the cursor, newest first."""
+        flat = replies[0]
+        pairs = [(int(float(flat[i + 1])), _text(flat[i]) or "") for i in range(0, len(flat), 2)]
+        pairs.sort(key=lambda p: (-p[0], p[1]))
+        if before is not None:
+            pairs = [p for p in pairs if (-p[0], p[1]) > (-before[0], before[1])]
+        return pairs
+
+    @classmethod
+    def metas_commands(cls, synthesis_ids: Sequence[str]) -> list[Command]:
+        """Commands reading the hashes of several syntheses."""
+        return [("hgetall", (cls.key(sid),), {}) for sid in synthesis_ids]
+
+    @classmethod
+    def parse_metas(cls, synthesis_ids: Sequence[str], replies: Sequence[Any]) -> list[SynthesisMeta | None]:
+        """The metadata of each synthesis (None for one that expired)."""
+        return [
+            cls._meta_from_hash(sid, raw) if raw else None
+            for sid, raw in zip(synthesis_ids, replies, strict=True)
+        ]
+
     # -- writes by the jobs ---------------------------------------------------------------
 
     def record_start(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> None:
-        """Record one finished start: its full dict, and its objective for the best so far."""
+        """Record one finished start: its full dict, and its objective for the best so far.
+
+        The same transaction publishes a progress event (:mod:`worker.events`).
+        """
         objective = start.get("objective")
         # A start with no objective (an infeasible draw) can never be the best; Redis rejects
         # NaN scores, so those rank last too.
@@ -317,6 +504,7 @@ class SynthesisStore:
             pipe.hset(self._key(synthesis_id, "starts"), str(index), json.dumps(start))
             pipe.zadd(self._key(synthesis_id, "objectives"), {str(index): score})
             self._refresh_ttl(pipe, synthesis_id, ttl)
+            events.publish(pipe, synthesis_id, events.PROGRESS)
             pipe.execute()
 
     def update_chunk(self, synthesis_id: str, chunk: int, **changes: Any) -> ChunkRecord:
@@ -352,7 +540,7 @@ class SynthesisStore:
         ttl = ttl if ttl is not None else self.meta(synthesis_id).ttl
         payload_key = self._key(synthesis_id, "result") if result is not None else ""
         answer = self._transition(
-            keys=[self._key(synthesis_id), payload_key],
+            keys=[self._key(synthesis_id), payload_key, self.STATUS_COUNTS_KEY],
             args=[
                 new_status,
                 timestamp_field,
@@ -369,6 +557,7 @@ class SynthesisStore:
         if changed:
             with self.connection.pipeline(transaction=False) as pipe:
                 self._refresh_ttl(pipe, synthesis_id, ttl)
+                events.publish(pipe, synthesis_id, events.STATUS)
                 pipe.execute()
         return bool(changed), previous
 
@@ -415,6 +604,11 @@ class SynthesisStore:
         if not changed and previous != c.STATUS_CANCELED:
             raise AlreadyFinal(synthesis_id, previous)
         return changed
+
+    def status_counts(self) -> dict[str, int]:
+        """Syntheses per status (expired ones keep counting in their final status)."""
+        raw = self.connection.hgetall(self.STATUS_COUNTS_KEY)
+        return {(_text(k) or ""): int(v) for k, v in raw.items()}
 
     # -- leases -----------------------------------------------------------------------------
 

@@ -18,7 +18,7 @@ from solver.errors import Cancelled
 from solver.multistart import solve
 from solver.schema import parse_synthesis
 from worker import constants as c
-from worker import fanout
+from worker import fanout, scheduler
 from worker.jobs import CancelProbe
 from worker.storage import SynthesisStore
 
@@ -34,9 +34,24 @@ def _submit(redis_conn: Redis, body: dict[str, Any], **options: Any) -> str:
     return meta.id
 
 
+class _Drainer(SimpleWorker):
+    """rq's SimpleWorker without its command channel: a burst drain needs none, and closing
+    the channel's thread can wait out redis-py's 60 s poll (see SynthesisWorker.subscribe)."""
+
+    def subscribe(self) -> None:
+        pass
+
+    def unsubscribe(self) -> None:
+        pass
+
+
 def _drain(redis_conn: Redis) -> None:
-    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
-    SimpleWorker([queue], connection=redis_conn, serializer=JSONSerializer).work(
+    # As a worker listens: the fan-in queue first.
+    queues = [
+        fanout.make_queue(redis_conn, name)
+        for name in (scheduler.fanin_queue_name(c.DEFAULT_QUEUE_NAME), c.DEFAULT_QUEUE_NAME)
+    ]
+    _Drainer(queues, connection=redis_conn, serializer=JSONSerializer).work(
         burst=True, logging_level="WARNING"
     )
 
@@ -54,7 +69,7 @@ def _wrap_run_start(
 
 
 def _without_timing(result: dict[str, Any]) -> dict[str, Any]:
-    out = dict(result, elapsed_s=None)
+    out = {k: v for k, v in result.items() if k not in ("elapsed_s", "wall_s")}
     out["starts"] = dict(result["starts"], median_time_s=None)
     return out
 

@@ -1,0 +1,309 @@
+"""Fair feeding of chunk jobs: round-robin per owner first, then per synthesis.
+
+rq's queue is first in, first out: enqueueing every chunk of a synthesis at once put a
+small synthesis behind all of a big one's chunks, and its fan-in behind everything. Here the
+chunk queue holds only a few jobs (the *window*). Whenever a worker starts a chunk it tops
+the queue up with chunks picked round-robin: the next owner in the ring of owners, that
+owner's next synthesis in its ring, that synthesis' next chunk. A new synthesis waits behind
+at most a window of others' chunks, then shares the workers evenly. The fan-in of a synthesis
+is enqueued on its own queue, which workers take first, by whoever settles its last chunk.
+
+Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
+
+``motionsynth:sched:owners``          list: ring of owners with chunks left to feed
+``motionsynth:sched:owner:<owner>``   list: ring of that owner's syntheses with chunks left
+``motionsynth:sched:active``          set: syntheses not yet final, for :func:`recover`
+
+A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
+twice. A crash between a pick and its enqueue leaves a fed chunk without a job, and a crash
+between a chunk's end and its settling leaves a chunk unsettled: :func:`recover`, run on
+every worker's maintenance pass, finds and repairs both, so nothing accepted is lost.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from typing import Any
+
+from redis import Redis
+from rq import Queue, Retry
+from rq.job import Job, JobStatus
+from rq.serializers import JSONSerializer
+
+from worker import constants as c
+from worker.storage import ChunkRecord, Command, SynthesisStore, owner_tag, utc_now
+
+log = logging.getLogger(__name__)
+
+OWNERS_KEY = f"{c.KEY_PREFIX}:sched:owners"
+ACTIVE_KEY = f"{c.KEY_PREFIX}:sched:active"
+
+
+def owner_ring_key(owner: str | None) -> str:
+    """The ring of one owner's syntheses that have chunks left to feed."""
+    return f"{c.KEY_PREFIX}:sched:owner:{owner_tag(owner)}"
+
+
+def fanin_queue_name(queue_name: str) -> str:
+    """Name of the fan-in queue that goes with a chunk queue."""
+    return queue_name + c.FANIN_QUEUE_SUFFIX
+
+
+def make_queue(connection: Redis, name: str) -> Queue:
+    """Return an rq queue, always with the JSON serializer (nothing is pickled)."""
+    return Queue(name, connection=connection, serializer=JSONSerializer)
+
+
+def chunk_job_id(synthesis_id: str, chunk: int) -> str:
+    """rq job id of a chunk: derived from the synthesis, so nothing else needs storing."""
+    return f"{synthesis_id}-chunk-{chunk}"
+
+
+def finalize_job_id(synthesis_id: str) -> str:
+    """rq job id of the fan-in job."""
+    return f"{synthesis_id}-finalize"
+
+
+# Enter a synthesis in its owner's ring and the owner in the ring of owners (once each).
+# KEYS: owners ring, owner ring, active set. ARGV: owner tag, synthesis id.
+_ENLIST_LUA = """
+if not redis.call('LPOS', KEYS[2], ARGV[2]) then redis.call('RPUSH', KEYS[2], ARGV[2]) end
+if not redis.call('LPOS', KEYS[1], ARGV[1]) then redis.call('RPUSH', KEYS[1], ARGV[1]) end
+redis.call('SADD', KEYS[3], ARGV[2])
+return 1
+"""
+
+# Pick up to (window - queue length) chunks round-robin, advancing each synthesis' `fed`.
+# Syntheses that are final, expired or fully fed leave their ring; owners with an empty ring
+# leave theirs. KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
+# Returns a flat list: synthesis id, chunk, chunk record JSON, job timeout, retries, ttl, ...
+_PICK_LUA = """
+local want = tonumber(ARGV[2]) - redis.call('LLEN', KEYS[2])
+local out = {}
+while want > 0 do
+  local owner = redis.call('LMOVE', KEYS[1], KEYS[1], 'LEFT', 'RIGHT')
+  if not owner then break end
+  local ring = ARGV[1] .. 'sched:owner:' .. owner
+  local picked = false
+  for _ = 1, redis.call('LLEN', ring) do
+    local sid = redis.call('LMOVE', ring, ring, 'LEFT', 'RIGHT')
+    if not sid then break end
+    local meta = ARGV[1] .. 'syn:' .. sid
+    local h = redis.call('HMGET', meta, 'status', 'fed', 'n_chunks', 'job_timeout',
+                         'chunk_retries', 'ttl')
+    local fed, total = tonumber(h[2] or '0'), tonumber(h[3] or '0')
+    if (h[1] == 'queued' or h[1] == 'running') and fed < total then
+      redis.call('HSET', meta, 'fed', fed + 1)
+      if fed + 1 >= total then redis.call('LREM', ring, 0, sid) end
+      local record = redis.call('HGET', meta .. ':chunks', tostring(fed)) or ''
+      for _, v in ipairs({sid, tostring(fed), record, h[4] or '', h[5] or '0', h[6] or ''}) do
+        table.insert(out, v)
+      end
+      picked = true
+      break
+    end
+    redis.call('LREM', ring, 0, sid)
+  end
+  if redis.call('LLEN', ring) == 0 then redis.call('LREM', KEYS[1], 0, owner) end
+  if picked then want = want - 1 end
+end
+return out
+"""
+
+# Settle a chunk once (a set of settled chunk numbers); optionally split off the chunk's
+# unfinished starts as a new chunk, fed again later (a worker that stops gracefully gives
+# them back). KEYS: meta, settled set, chunks hash, owners ring, owner ring, active set.
+# ARGV: chunk, new record JSON for the given-back starts ("" for none), owner tag, id, now.
+# Returns {newly settled (0/1), settled count, n_chunks, status, new chunk number or -1}.
+_SETTLE_LUA = """
+local status = redis.call('HGET', KEYS[1], 'status')
+if not status then return nil end
+local new_chunk = -1
+if ARGV[2] ~= '' then
+  new_chunk = redis.call('HINCRBY', KEYS[1], 'n_chunks', 1) - 1
+  local record = string.gsub(ARGV[2], '"chunk": %-1,', '"chunk": ' .. new_chunk .. ',', 1)
+  redis.call('HSET', KEYS[3], tostring(new_chunk), record)
+  if not redis.call('LPOS', KEYS[5], ARGV[4]) then redis.call('RPUSH', KEYS[5], ARGV[4]) end
+  if not redis.call('LPOS', KEYS[4], ARGV[3]) then redis.call('RPUSH', KEYS[4], ARGV[3]) end
+end
+local added = redis.call('SADD', KEYS[2], ARGV[1])
+local settled = redis.call('SCARD', KEYS[2])
+local total = tonumber(redis.call('HGET', KEYS[1], 'n_chunks'))
+redis.call('EXPIRE', KEYS[2], tonumber(redis.call('HGET', KEYS[1], 'ttl') or '604800'))
+if added == 1 and settled >= total then redis.call('HSET', KEYS[1], 'settled_at', ARGV[5]) end
+return {added, settled, total, status, new_chunk}
+"""
+
+
+def enlist_commands(owner: str | None, synthesis_id: str) -> list[Command]:
+    """Commands entering a new synthesis in the round-robin (sent with its creation)."""
+    keys = (OWNERS_KEY, owner_ring_key(owner), ACTIVE_KEY)
+    return [("eval", (_ENLIST_LUA, len(keys), *keys, owner_tag(owner), synthesis_id), {})]
+
+
+def pick_commands(queue_name: str, window: int) -> list[Command]:
+    """Commands picking the chunks that top the chunk queue up to ``window`` jobs."""
+    queue_key = Queue.redis_queue_namespace_prefix + queue_name
+    return [("eval", (_PICK_LUA, 2, OWNERS_KEY, queue_key, f"{c.KEY_PREFIX}:", window), {})]
+
+
+def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> list[str]:
+    """Enqueue the chunk jobs a pick returned (the flat list of :data:`_PICK_LUA`)."""
+    from worker.jobs import run_chunk  # the job function; jobs imports this module
+
+    if not picked:
+        return []
+    fields = [v.decode() if isinstance(v, bytes) else str(v) for v in picked]
+    data = []
+    for i in range(0, len(fields), 6):
+        sid, chunk, record, timeout, retries, ttl = fields[i : i + 6]
+        k = int(chunk)
+        starts = ChunkRecord.from_json(record).starts if record else []
+        ttl_s = int(ttl) if ttl else c.DEFAULT_RESULT_TTL
+        data.append(
+            Queue.prepare_data(
+                run_chunk,
+                args=(sid, k, starts),
+                job_id=chunk_job_id(sid, k),
+                description=f"synthesis {sid} chunk {k} ({len(starts)} starts)",
+                timeout=int(timeout) if timeout else c.DEFAULT_JOB_TIMEOUT,
+                result_ttl=ttl_s,
+                failure_ttl=ttl_s,
+                retry=Retry(max=int(retries)) if int(retries or 0) > 0 else None,
+            )
+        )
+    jobs = make_queue(connection, queue_name).enqueue_many(data)
+    return [job.id for job in jobs]
+
+
+def feed(connection: Redis, queue_name: str, window: int = c.DEFAULT_QUEUE_WINDOW) -> list[str]:
+    """Top the chunk queue up to ``window`` jobs, round-robin; return the enqueued job ids."""
+    (picked,) = _run(connection, pick_commands(queue_name, window))
+    return enqueue_picks(connection, queue_name, picked)
+
+
+def _run(connection: Redis, commands: Sequence[Command]) -> list[Any]:
+    return [getattr(connection, name)(*args, **kwargs) for name, args, kwargs in commands]
+
+
+def enqueue_finalize(connection: Redis, synthesis_id: str, queue_name: str, ttl: int, timeout: int) -> None:
+    """Put a synthesis' fan-in on the fan-in queue (idempotent: the job id is fixed)."""
+    from worker.jobs import finalize
+
+    make_queue(connection, fanin_queue_name(queue_name)).enqueue_call(
+        finalize,
+        args=(synthesis_id,),
+        job_id=finalize_job_id(synthesis_id),
+        description=f"synthesis {synthesis_id} fan-in",
+        timeout=timeout,
+        result_ttl=ttl,
+        failure_ttl=ttl,
+    )
+
+
+def settle(
+    connection: Redis,
+    synthesis_id: str,
+    chunk: int,
+    queue_name: str,
+    give_back: Sequence[int] = (),
+) -> int | None:
+    """Mark a chunk as done with (finished, stopped, failed for good), once.
+
+    Parameters
+    ----------
+    give_back : sequence of int
+        Starts of the chunk that did not run (a worker stopping gracefully): they become a
+        new chunk of the same synthesis, fed again round-robin.
+
+    Returns
+    -------
+    int or None
+        The new chunk's number when starts were given back.
+
+    The call that settles the last chunk enqueues the fan-in.
+    """
+    store = SynthesisStore(connection)
+    meta = store.meta(synthesis_id)
+    record = ChunkRecord(chunk=-1, starts=list(give_back)).to_json() if give_back else ""
+    keys = (
+        store.key(synthesis_id),
+        store.key(synthesis_id, "settled"),
+        store.key(synthesis_id, "chunks"),
+        OWNERS_KEY,
+        owner_ring_key(meta.owner),
+        ACTIVE_KEY,
+    )
+    answer = connection.eval(
+        _SETTLE_LUA, len(keys), *keys, chunk, record, owner_tag(meta.owner), synthesis_id, utc_now()
+    )
+    if answer is None:
+        return None
+    added, settled, total, status, new_chunk = answer
+    status = status.decode() if isinstance(status, bytes) else status
+    if int(added) and int(settled) >= int(total) and status not in c.TERMINAL_STATUSES:
+        enqueue_finalize(connection, synthesis_id, queue_name, meta.ttl, meta.job_timeout)
+    if int(new_chunk) >= 0:
+        feed(connection, queue_name)
+        return int(new_chunk)
+    return None
+
+
+def recover(connection: Redis, queue_name: str) -> list[str]:
+    """Repair what a crash between two steps left behind; return what was done.
+
+    For every synthesis not yet final: a fed chunk without a job is enqueued again, a chunk
+    whose job finished or failed for good but was not settled is settled, and a synthesis
+    whose chunks are all settled but that has no fan-in job gets one. Final syntheses leave
+    the active set. Cheap: only fed, unsettled chunks are looked at.
+    """
+    store = SynthesisStore(connection)
+    done: list[str] = []
+    for raw in connection.smembers(ACTIVE_KEY):
+        sid = raw.decode() if isinstance(raw, bytes) else str(raw)
+        try:
+            meta = store.meta(sid)
+        except Exception:
+            connection.srem(ACTIVE_KEY, sid)
+            continue
+        if meta.is_final:
+            connection.srem(ACTIVE_KEY, sid)
+            continue
+        settled = {int(k) for k in connection.smembers(store.key(sid, "settled"))}
+        if len(settled) >= meta.n_chunks:
+            if not Job.exists(finalize_job_id(sid), connection=connection):
+                enqueue_finalize(connection, sid, queue_name, meta.ttl, meta.job_timeout)
+                done.append(f"fan-in of {sid}")
+            continue
+        open_chunks = [k for k in range(meta.fed) if k not in settled]
+        if not open_chunks:
+            continue
+        records = {r.chunk: r for r in store.chunks(sid)}
+        jobs = Job.fetch_many(
+            [chunk_job_id(sid, k) for k in open_chunks], connection=connection, serializer=JSONSerializer
+        )
+        for k, job in zip(open_chunks, jobs, strict=True):
+            record = records.get(k)
+            state = record.state if record else c.CHUNK_QUEUED
+            status = job.get_status(refresh=False) if job is not None else None
+            if job is None and state not in (c.CHUNK_FINISHED, c.CHUNK_STOPPED):
+                starts = record.starts if record else []
+                picked = [sid, k, ChunkRecord(k, starts).to_json(), meta.job_timeout, meta.chunk_retries, meta.ttl]
+                enqueue_picks(connection, queue_name, [str(v) for v in picked])
+                done.append(f"requeued {chunk_job_id(sid, k)}")
+            elif (job is None and state in (c.CHUNK_FINISHED, c.CHUNK_STOPPED)) or (
+                status in (JobStatus.FINISHED, JobStatus.FAILED, JobStatus.CANCELED)
+            ):
+                settle(connection, sid, k, queue_name)
+                done.append(f"settled {chunk_job_id(sid, k)}")
+    if done:
+        log.warning("scheduler recovery: %s", "; ".join(done))
+    return done
+
+
+def queue_depths(connection: Redis, queue_name: str) -> dict[str, int]:
+    """Jobs waiting in the chunk queue and in the fan-in queue."""
+    names = (queue_name, fanin_queue_name(queue_name))
+    return {name: make_queue(connection, name).count for name in names}
+
