@@ -18,13 +18,16 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import HTMLResponse, JSONResponse
 from redis import Redis, RedisError
+from redis.asyncio import Redis as AsyncRedis
+from redis.asyncio.retry import Retry as AsyncRetry
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
 
 from service.config import Settings
+from service.errors import error_item
+from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
-from service.routes import chains, evaluate, health, syntheses
-from solver.chains import CHAINS
+from service.routes import chains, evaluate, health, metrics, syntheses
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis
 
 log = logging.getLogger(__name__)
@@ -50,24 +53,22 @@ def make_redis(settings: Settings) -> Redis:
     )
 
 
-def _error_item(error: Any) -> dict[str, Any]:
-    # The offending "input" is dropped on purpose: it may be NaN or Infinity, which JSON
-    # cannot carry (FastAPI's default handler then fails with a 500), and echoing a large
-    # body back helps nobody. "ctx" can hold exception objects, so it goes too.
-    loc = [part if isinstance(part, (int, str)) else str(part) for part in error["loc"]]
-    kind = str(error.get("type", "value_error"))
-    # Requests are unions tagged by "chain": pydantic puts the tag into the path
-    # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.
-    if len(loc) > 1 and loc[1] in CHAINS:
-        del loc[1]
-    if kind in ("union_tag_invalid", "union_tag_not_found"):
-        loc.append("chain")
-    return {"loc": loc, "msg": str(error["msg"]), "type": kind}
+def make_async_redis(settings: Settings) -> AsyncRedis:
+    """The ``redis.asyncio`` twin of :func:`make_redis`, for the async routes."""
+    if not settings.redis_url:
+        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
+    return AsyncRedis.from_url(
+        settings.redis_url,
+        socket_connect_timeout=settings.redis_timeout,
+        socket_timeout=settings.redis_timeout,
+        retry=AsyncRetry(ExponentialBackoff(cap=0.2, base=0.05), 1),
+        health_check_interval=30,
+    )
 
 
 async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
-    return JSONResponse(status_code=422, content={"detail": [_error_item(e) for e in exc.errors()]})
+    return JSONResponse(status_code=422, content={"detail": [error_item(e) for e in exc.errors()]})
 
 
 async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
@@ -100,9 +101,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.redis = make_redis(settings)
+        app.state.aredis = make_async_redis(settings)
+        app.state.metrics.registry.register(
+            FarmCollector(app.state.redis, settings.queue_name)
+        )
         try:
             yield
         finally:
+            await app.state.aredis.aclose()
             app.state.redis.close()
 
     app = FastAPI(
@@ -112,6 +118,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.state.metrics = Metrics()
+    app.add_middleware(RequestTimingMiddleware, metrics=app.state.metrics)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     if settings.cors_origins:
         app.add_middleware(
@@ -124,7 +132,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RedisError, _on_redis_error)
     app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
     app.add_exception_handler(AlreadyFinal, _on_already_final)
-    for module in (syntheses, evaluate, chains, health):
+    for module in (syntheses, evaluate, chains, health, metrics):
         app.include_router(module.router)
 
     index = Path(__file__).with_name("static") / "index.html"

@@ -73,6 +73,18 @@ class Settings(BaseSettings):
         description="Store of the embedded mode: a redis-server on PATH, else fakeredis.",
     )
 
+    # -- farming at scale: fair feeding, batches, API processes ----------------------------
+    queue_window: PositiveInt = Field(
+        default=c.DEFAULT_QUEUE_WINDOW,
+        description="Chunk jobs kept queued; more are fed round-robin as workers take them.",
+    )
+    max_batch: PositiveInt = Field(
+        default=c.DEFAULT_MAX_BATCH, description="Most requests in one POST /v1/syntheses:batch."
+    )
+    api_workers: PositiveInt = Field(
+        default=1, description="API processes `motionsynth serve` runs (uvicorn workers)."
+    )
+
     @field_validator("redis_url", mode="before")
     @classmethod
     def _empty_url_is_none(cls, value: Any) -> Any:

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from redis import Redis
+from redis.asyncio import Redis as AsyncRedis
 
 from service.config import Settings
 from worker.fanout import FarmOptions
@@ -24,8 +25,25 @@ def get_redis(request: Request) -> Redis:
     return redis
 
 
+def get_async_redis(request: Request) -> AsyncRedis:
+    """The app's ``redis.asyncio`` client, for the async routes."""
+    redis: AsyncRedis = request.app.state.aredis
+    return redis
+
+
+def get_owner() -> str | None:
+    """Who is calling: None in open mode (no API keys), which is one owner for all.
+
+    Listing, idempotency keys and the scheduler's fair share are all per owner; an API-key
+    dependency replaces this one to give each key its own.
+    """
+    return None
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[Redis, Depends(get_redis)]
+AsyncRedisDep = Annotated[AsyncRedis, Depends(get_async_redis)]
+OwnerDep = Annotated[str | None, Depends(get_owner)]
 
 
 def get_store(redis: RedisDep) -> SynthesisStore:
@@ -42,6 +60,7 @@ def get_farm_options(settings: SettingsDep) -> FarmOptions:
         chunk_retries=settings.chunk_retries,
         result_ttl=settings.result_ttl,
         lease_ttl=settings.lease_ttl,
+        queue_window=settings.queue_window,
     )
 
 

@@ -168,11 +168,26 @@ def _raise_system_exit(signum: int, frame: FrameType | None) -> None:
 
 
 def run_api(settings: Settings, host: str, port: int) -> None:
-    """Serve the API with uvicorn in this process until it is told to stop."""
+    """Serve the API with uvicorn until it is told to stop.
+
+    With ``settings.api_workers`` above 1, uvicorn runs that many API processes on the one
+    port; each builds its app from the environment, which therefore gets the Redis URL.
+    """
     import uvicorn
 
     from service.app import create_app
 
+    if settings.api_workers > 1:
+        os.environ["REDIS_URL"] = settings.redis_url or ""
+        uvicorn.run(
+            "service.app:create_app",
+            factory=True,
+            host=host,
+            port=port,
+            workers=settings.api_workers,
+            log_level="info",
+        )
+        return
     uvicorn.Server(
         uvicorn.Config(create_app(settings), host=host, port=port, log_level="info")
     ).run()

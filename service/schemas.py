@@ -9,7 +9,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from worker import constants as c
-from worker.storage import ChunkRecord, Snapshot
+from worker.storage import ChunkRecord, Snapshot, SynthesisMeta
 
 Status = Literal["queued", "running", "finished", "failed", "canceled"]
 
@@ -117,6 +117,75 @@ class SynthesisView(BaseModel):
         )
 
 
+class ErrorItem(BaseModel):
+    """One validation error."""
+
+    loc: list[str | int] = Field(description="Path of the offending field, from 'body'.")
+    msg: str
+    type: str
+
+
+class SynthesisSummary(BaseModel):
+    """One synthesis in a listing: what it is and where it stands, without its progress."""
+
+    id: str
+    status: Status
+    chain: str
+    starts: int = Field(description="Starts in total.")
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    error: str | None
+    links: Links
+
+    @classmethod
+    def from_meta(cls, meta: SynthesisMeta) -> SynthesisSummary:
+        """Build the summary from stored metadata."""
+        return cls(
+            id=meta.id,
+            status=meta.status,  # type: ignore[arg-type]
+            chain=meta.chain,
+            starts=meta.total,
+            created_at=datetime.fromisoformat(meta.created_at),
+            started_at=datetime.fromisoformat(meta.started_at) if meta.started_at else None,
+            finished_at=datetime.fromisoformat(meta.finished_at) if meta.finished_at else None,
+            error=meta.error,
+            links=Links.for_id(meta.id),
+        )
+
+
+class SynthesisList(BaseModel):
+    """Answer of ``GET /v1/syntheses``: a page, newest first."""
+
+    items: list[SynthesisSummary]
+    next_cursor: str | None = Field(description="Pass as `cursor` for the next page; null at the end.")
+
+
+class BatchRequest(BaseModel):
+    """Body of ``POST /v1/syntheses:batch``."""
+
+    requests: list[Any] = Field(
+        min_length=1, description="Request bodies, each the one `POST /v1/syntheses` takes."
+    )
+
+
+class BatchItem(BaseModel):
+    """The answer to one request of a batch: a synthesis (202) or its errors (422)."""
+
+    index: int = Field(description="Position of the request in `requests`.")
+    status_code: Literal[202, 422]
+    id: str | None = None
+    status: Status | None = None
+    links: Links | None = None
+    detail: list[ErrorItem] | None = Field(default=None, description="The 422 errors.")
+
+
+class BatchResult(BaseModel):
+    """Answer of ``POST /v1/syntheses:batch``, one item per request, in order."""
+
+    items: list[BatchItem]
+
+
 class StartTrace(BaseModel):
     """Convergence of one start."""
 
@@ -136,14 +205,6 @@ class TraceView(BaseModel):
     id: str
     status: Status
     starts: list[StartTrace]
-
-
-class ErrorItem(BaseModel):
-    """One validation error."""
-
-    loc: list[str | int] = Field(description="Path of the offending field, from 'body'.")
-    msg: str
-    type: str
 
 
 class ValidationErrorBody(BaseModel):

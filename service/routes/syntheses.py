@@ -1,73 +1,348 @@
-"""Syntheses: submit, read, trace, stream progress, cancel."""
+"""Syntheses: submit (one, or a batch), list, read, trace, stream progress, cancel."""
 
 from __future__ import annotations
 
+import base64
+import binascii
+import hashlib
+import json
+import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Path, Response
+from fastapi import APIRouter, Depends, Header, Path, Query, Response
+from fastapi.exceptions import RequestValidationError
 from fastapi.sse import EventSourceResponse, ServerSentEvent
-from redis import RedisError
+from pydantic import ValidationError
+from redis import Redis, RedisError
 
-from service.deps import FarmOptionsDep, RedisDep, SettingsDep, StoreDep
+from service.config import Settings
+from service.deps import (
+    AsyncRedisDep,
+    FarmOptionsDep,
+    OwnerDep,
+    RedisDep,
+    SettingsDep,
+    StoreDep,
+)
+from service.errors import error_item
 from service.limits import check_limits
 from service.schemas import (
     BAD_BODY_RESPONSES,
+    BatchItem,
+    BatchRequest,
+    BatchResult,
     Links,
     Message,
     StartTrace,
+    Status,
     SynthesisCreated,
+    SynthesisList,
+    SynthesisSummary,
     SynthesisView,
     TraceView,
 )
-from solver.schema import SynthesisRequest
-from worker import fanout
+from solver.chains import CHAINS
+from solver.schema import SynthesisRequest, parse_synthesis
+from worker import constants as c
+from worker import events, fanout, scheduler
 from worker.exceptions import NoSuchSynthesis
-from worker.storage import Snapshot, SynthesisStore
+from worker.storage import Command, Snapshot, SynthesisMeta, SynthesisStore, run_async
 
 router = APIRouter(prefix="/v1/syntheses", tags=["syntheses"])
 
-EVENT_POLL_INTERVAL = 0.25
-"""Seconds between two reads of a synthesis while streaming its events."""
+EVENT_IDLE_CHECK = 15.0
+"""Seconds without a pushed event after which a stream re-reads the synthesis anyway: a
+safety net should a message be lost with a dropped pub/sub connection."""
+
+EVENT_WAIT = 1.0
+"""Seconds one wait for a pub/sub message lasts (below the Redis client's socket timeout)."""
+
+LIST_SCAN_ROUNDS = 10
+"""Index pages read at most per listing call when filters reject most entries; the cursor
+then points where the scan stopped."""
 
 SynthesisId = Annotated[str, Path(description="Id returned by POST /v1/syntheses.", max_length=64)]
+ChainName = Annotated[str, Query(description="Only syntheses of this chain.")]
 
 _Responses = dict[int | str, dict[str, Any]]
 _NOT_FOUND: _Responses = {404: {"model": Message, "description": "No synthesis with this id."}}
 _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
 
 
+async def _submit(
+    aredis: Any,
+    redis: Redis,
+    items: list[tuple[dict[str, Any], Any]],
+    options: fanout.FarmOptions,
+    owner: str | None,
+) -> list[SynthesisMeta]:
+    """Store syntheses in one transaction, then top the chunk queue up.
+
+    The request path is validation, this transaction and the pick: the rq enqueue (sync
+    only, hence a worker thread) happens only when the queue is below its window, which it
+    is not while the workers are busy.
+    """
+    commands: list[Command] = []
+    metas = []
+    for body, request in items:
+        more, meta = fanout.submission(body, request, options, owner)
+        commands += more
+        metas.append(meta)
+    commands += scheduler.pick_commands(options.queue_name, options.queue_window)
+    *_, picked = await run_async(aredis, commands)
+    if picked:
+        await anyio.to_thread.run_sync(
+            scheduler.enqueue_picks, redis, options.queue_name, picked
+        )
+    return metas
+
+
+def _body_digest(body: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
 @router.post(
     "",
     status_code=202,
-    responses={**BAD_BODY_RESPONSES, **_UNAVAILABLE},
+    responses={
+        **BAD_BODY_RESPONSES,
+        409: {"model": Message, "description": "Idempotency-Key reused with another body."},
+        **_UNAVAILABLE,
+    },
 )
-def create_synthesis(
+async def create_synthesis(
     request: SynthesisRequest,  # type: ignore[valid-type]  # a union built at runtime
+    aredis: AsyncRedisDep,
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
+    owner: OwnerDep,
     response: Response,
+    idempotency_key: Annotated[
+        str | None,
+        Header(
+            max_length=200,
+            description="Retrying a POST with the same key returns the first one's synthesis.",
+        ),
+    ] = None,
 ) -> SynthesisCreated:
     """Validate, store and enqueue a synthesis; it runs on the workers.
 
     The body is the one `motionsynth solve` takes. Poll the `self` link, or follow the
-    `events` link, until the status is final.
+    `events` link, until the status is final. With an `Idempotency-Key` header, a retry of
+    the same request (same key, same body, within a day) answers the first one's id instead
+    of starting a second synthesis.
     """
     check_limits(request, settings)
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
-    meta = fanout.submit(redis, request.model_dump(mode="json"), request, options)  # type: ignore[attr-defined]
+    body = request.model_dump(mode="json")  # type: ignore[attr-defined]
+    claim = None
+    if idempotency_key is not None:
+        claim = SynthesisStore.idempotency_key(owner, idempotency_key)
+        digest = _body_digest(body)
+        # Claim the key before creating, so two concurrent retries cannot both create.
+        if not await aredis.set(claim, f"pending:{digest}", nx=True, ex=c.IDEMPOTENCY_TTL):
+            return await _replay(aredis, claim, digest, response)
+    try:
+        (meta,) = await _submit(aredis, redis, [(body, request)], options, owner)
+    except BaseException:
+        if claim is not None:
+            await aredis.delete(claim)
+        raise
+    if claim is not None:
+        await aredis.set(claim, f"{meta.id}:{digest}", ex=c.IDEMPOTENCY_TTL)
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
     return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
 
 
+async def _replay(aredis: Any, claim: str, digest: str, response: Response) -> SynthesisCreated:
+    from fastapi import HTTPException
+
+    for _ in range(50):  # the first request may still be storing its synthesis
+        raw = await aredis.get(claim)
+        value = raw.decode() if isinstance(raw, bytes) else (raw or "")
+        synthesis_id, _, first_digest = value.partition(":")
+        if first_digest and first_digest != digest:
+            raise HTTPException(
+                409, "this Idempotency-Key was used with a different request body"
+            )
+        if synthesis_id and synthesis_id != "pending":
+            status = await aredis.hget(SynthesisStore.key(synthesis_id), "status")
+            links = Links.for_id(synthesis_id)
+            response.headers["Location"] = links.self_
+            response.headers["Idempotent-Replayed"] = "true"
+            return SynthesisCreated(
+                id=synthesis_id,
+                status=(status or b"queued").decode(),  # type: ignore[arg-type]
+                links=links,
+            )
+        if not value:
+            break
+        await anyio.sleep(0.02)
+    raise HTTPException(409, "a request with this Idempotency-Key is still being stored; retry")
+
+
+@router.post(
+    ":batch",
+    responses={**BAD_BODY_RESPONSES, **_UNAVAILABLE},
+)
+async def create_batch(
+    batch: BatchRequest,
+    aredis: AsyncRedisDep,
+    redis: RedisDep,
+    settings: SettingsDep,
+    options: FarmOptionsDep,
+    owner: OwnerDep,
+) -> BatchResult:
+    """Submit several syntheses in one call, each validated on its own.
+
+    Each item of the answer, in the order of `requests`, holds either the new synthesis'
+    `id` (and `status`, `links`) or a 422 `error` whose `detail` names the item's fields
+    (`["body", "requests", 3, "locations", 0, "x"]`). Valid items are stored together.
+    """
+    if len(batch.requests) > settings.max_batch:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("body", "requests"),
+                    "msg": f"at most {settings.max_batch} requests per batch on this service, "
+                    f"got {len(batch.requests)}",
+                    "type": "too_long",
+                }
+            ]
+        )
+    answers: list[BatchItem | None] = []
+    valid: list[tuple[int, dict[str, Any], Any]] = []
+    for index, raw in enumerate(batch.requests):
+        detail = _validate_item(raw, settings, index)
+        if isinstance(detail, list):
+            answers.append(BatchItem(index=index, status_code=422, detail=detail))
+        else:
+            answers.append(None)
+            valid.append((index, detail.model_dump(mode="json"), detail))
+    metas = await _submit(aredis, redis, [(b, r) for _, b, r in valid], options, owner) if valid else []
+    for (index, _, _), meta in zip(valid, metas, strict=True):
+        answers[index] = BatchItem(
+            index=index,
+            status_code=202,
+            id=meta.id,
+            status=meta.status,  # type: ignore[arg-type]
+            links=Links.for_id(meta.id),
+        )
+    return BatchResult(items=[a for a in answers if a is not None])
+
+
+def _validate_item(raw: Any, settings: Settings, index: int) -> Any:
+    """The validated request, or the list of its errors with paths from the batch body."""
+
+    def located(error: Any) -> dict[str, Any]:
+        item = error_item({**error, "loc": ("body", *error["loc"])})
+        item["loc"] = ["body", "requests", index, *item["loc"][1:]]
+        return item
+
+    try:
+        request = parse_synthesis(raw)
+        check_limits(request, settings)
+    except ValidationError as exc:
+        return [located(e) for e in exc.errors(include_url=False)]
+    except RequestValidationError as exc:
+        return [located({**e, "loc": e["loc"][1:]}) for e in exc.errors()]
+    return request
+
+
+def _encode_cursor(created_ms: int, synthesis_id: str) -> str:
+    return base64.urlsafe_b64encode(f"{created_ms}:{synthesis_id}".encode()).decode().rstrip("=")
+
+
+def _decode_cursor(cursor: str) -> tuple[int, str]:
+    try:
+        text = base64.urlsafe_b64decode(cursor + "=" * (-len(cursor) % 4)).decode()
+        created, _, synthesis_id = text.partition(":")
+        if not synthesis_id:
+            raise ValueError("no id")
+        return int(created), synthesis_id
+    except (ValueError, binascii.Error, UnicodeDecodeError):
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("query", "cursor"),
+                    "msg": "not a cursor this service returned (use next_cursor as it is)",
+                    "type": "value_error",
+                }
+            ]
+        ) from None
+
+
+@router.get("", responses={**_UNAVAILABLE})
+async def list_syntheses(
+    aredis: AsyncRedisDep,
+    owner: OwnerDep,
+    status: Annotated[Status | None, Query(description="Only syntheses in this status.")] = None,
+    chain: Annotated[
+        str | None, Query(description="Only syntheses of this chain.", max_length=64)
+    ] = None,
+    limit: Annotated[int, Query(ge=1, le=100, description="Most items in this page.")] = 20,
+    cursor: Annotated[
+        str | None, Query(max_length=200, description="`next_cursor` of the previous page.")
+    ] = None,
+) -> SynthesisList:
+    """The caller's syntheses, newest first, a page at a time.
+
+    Pass a page's `next_cursor` as `cursor` for the next one; `next_cursor` is null on the
+    last page. With API keys, a caller sees only its own syntheses.
+    """
+    if chain is not None and chain not in CHAINS:
+        raise RequestValidationError(
+            [
+                {
+                    "loc": ("query", "chain"),
+                    "msg": f"unknown chain; one of {', '.join(sorted(CHAINS))}",
+                    "type": "enum",
+                }
+            ]
+        )
+    before = _decode_cursor(cursor) if cursor else None
+    items: list[SynthesisSummary] = []
+    exhausted = False
+    for _ in range(LIST_SCAN_ROUNDS):
+        (page_reply,) = await run_async(aredis, SynthesisStore.page_commands(owner, before, limit))
+        page = SynthesisStore.parse_page([page_reply], before)[:limit]
+        if not page:
+            exhausted = True
+            break
+        ids = [sid for _, sid in page]
+        metas = SynthesisStore.parse_metas(ids, await run_async(aredis, SynthesisStore.metas_commands(ids)))
+        for (created_ms, sid), meta in zip(page, metas, strict=True):
+            before = (created_ms, sid)
+            if meta is None or (status and meta.status != status) or (chain and meta.chain != chain):
+                continue
+            items.append(SynthesisSummary.from_meta(meta))
+            if len(items) == limit:
+                break
+        if len(items) == limit:
+            break
+    next_cursor = None if exhausted or before is None else _encode_cursor(*before)
+    if len(items) == limit and next_cursor is not None:
+        # Is there anything older at all? Saves the client a last, empty page.
+        (more,) = await run_async(aredis, SynthesisStore.page_commands(owner, before, 1))
+        if not SynthesisStore.parse_page([more], before):
+            next_cursor = None
+    return SynthesisList(items=items, next_cursor=next_cursor)
+
+
+async def _snapshot(aredis: Any, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
+    commands = SynthesisStore.snapshot_commands(synthesis_id, with_result=with_result)
+    return SynthesisStore.parse_snapshot(synthesis_id, await run_async(aredis, commands))
+
+
 @router.get("/{synthesis_id}", responses={**_NOT_FOUND, **_UNAVAILABLE})
-def read_synthesis(synthesis_id: SynthesisId, store: StoreDep) -> SynthesisView:
+async def read_synthesis(synthesis_id: SynthesisId, aredis: AsyncRedisDep) -> SynthesisView:
     """Status, progress, best so far, timestamps and, once finished, the result."""
-    return SynthesisView.from_snapshot(store.snapshot(synthesis_id))
+    return SynthesisView.from_snapshot(await _snapshot(aredis, synthesis_id))
 
 
 @router.get("/{synthesis_id}/trace", responses={**_NOT_FOUND, **_UNAVAILABLE})
@@ -107,18 +382,19 @@ def cancel_synthesis(
     return SynthesisView.from_snapshot(SynthesisStore(redis).snapshot(synthesis_id))
 
 
-def _existing_snapshot(synthesis_id: SynthesisId, store: StoreDep) -> Snapshot:
+async def _existing_snapshot(synthesis_id: SynthesisId, aredis: AsyncRedisDep) -> Snapshot:
     # A dependency, so that an unknown id answers 404 before the event stream starts.
-    return store.snapshot(synthesis_id, with_result=False)
+    return await _snapshot(aredis, synthesis_id, with_result=False)
 
 
-def _progress_data(snapshot: Snapshot) -> dict[str, Any]:
+def _progress_data(snapshot: Snapshot, at: float | None) -> dict[str, Any]:
     return {
         "id": snapshot.meta.id,
         "status": snapshot.meta.status,
         "done": snapshot.done,
         "total": snapshot.meta.total,
         "best": snapshot.best,
+        "at": at,
     }
 
 
@@ -129,39 +405,60 @@ def _progress_data(snapshot: Snapshot) -> dict[str, Any]:
 )
 async def stream_events(
     synthesis_id: SynthesisId,
-    store: StoreDep,
+    aredis: AsyncRedisDep,
     first: Annotated[Snapshot, Depends(_existing_snapshot)],
 ) -> AsyncIterator[ServerSentEvent]:
     """Server-sent events: `progress` whenever starts finish, then one final event.
 
-    The final event is named after the final status (`finished`, `failed` or `canceled`)
-    and carries the synthesis as `GET /v1/syntheses/{id}` returns it, without the result;
-    then the stream closes. Each event's data is JSON.
+    Workers push their progress over Redis pub/sub and the stream forwards it as it comes.
+    A client that connects, or reconnects (with `Last-Event-ID` or not), first gets the
+    current state. A `progress` event's `id` is the number of starts done, and `at` the
+    time (Unix seconds) the worker recorded the change it reports (null for the first,
+    current-state event). The final event is named after the final status (`finished`,
+    `failed` or `canceled`) and carries the synthesis as `GET /v1/syntheses/{id}` returns
+    it, without the result; then the stream closes. Each event's data is JSON.
     """
-    snapshot: Snapshot | None = first
-    last: tuple[int, str] | None = None
-    while snapshot is not None:
-        meta = snapshot.meta
-        if (snapshot.done, meta.status) != last:
-            last = (snapshot.done, meta.status)
-            yield ServerSentEvent(
-                event="progress", data=_progress_data(snapshot), id=str(snapshot.done)
-            )
-        if meta.is_final:
-            view = SynthesisView.from_snapshot(snapshot)
-            yield ServerSentEvent(
-                event=meta.status, data=view.model_dump(mode="json", by_alias=True)
-            )
-            return
-        await anyio.sleep(EVENT_POLL_INTERVAL)
-        try:
-            snapshot = await anyio.to_thread.run_sync(
-                lambda: store.snapshot(synthesis_id, with_result=False)
-            )
-        except NoSuchSynthesis:
-            yield ServerSentEvent(event="failed", data={"id": synthesis_id, "detail": "expired"})
-            snapshot = None
-        except RedisError as exc:
-            # Headers are long sent, a 503 is impossible: say it in the stream and close.
-            yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": str(exc)})
-            snapshot = None
+    pubsub = aredis.pubsub()
+    try:
+        await pubsub.subscribe(events.channel(synthesis_id))
+        # Read after subscribing: a change between the dependency's read and the
+        # subscription would otherwise be missed.
+        snapshot = await _snapshot(aredis, synthesis_id, with_result=False)
+        at: float | None = None
+        last: tuple[int, str] | None = None
+        idle = 0.0
+        while True:
+            meta = snapshot.meta
+            if (snapshot.done, meta.status) != last:
+                last = (snapshot.done, meta.status)
+                yield ServerSentEvent(
+                    event="progress", data=_progress_data(snapshot, at), id=str(snapshot.done)
+                )
+            if meta.is_final:
+                view = SynthesisView.from_snapshot(snapshot)
+                yield ServerSentEvent(
+                    event=meta.status, data=view.model_dump(mode="json", by_alias=True)
+                )
+                return
+            message = await pubsub.get_message(ignore_subscribe_messages=True, timeout=EVENT_WAIT)
+            if message is None:
+                idle += EVENT_WAIT
+                if idle < EVENT_IDLE_CHECK:
+                    continue
+            idle = 0.0
+            # Several starts may finish at once: one read answers every message queued now.
+            while message is not None:
+                at = events.parse(message["data"]).get("at") or at
+                message = await pubsub.get_message(ignore_subscribe_messages=True, timeout=0)
+            snapshot = await _snapshot(aredis, synthesis_id, with_result=False)
+    except NoSuchSynthesis:
+        yield ServerSentEvent(event="failed", data={"id": synthesis_id, "detail": "expired"})
+    except RedisError as exc:
+        # Headers are long sent, a 503 is impossible: say it in the stream and close.
+        yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": str(exc)})
+    finally:
+        with anyio.CancelScope(shield=True):
+            try:
+                await pubsub.aclose()
+            except RedisError:
+                pass

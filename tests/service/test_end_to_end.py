@@ -50,7 +50,10 @@ def test_paper_planar_rr_end_to_end(
     assert _leaves(result["best"]["design"]) == pytest.approx(
         _leaves(cli["best"]["design"]), rel=1e-9
     )
-    assert result.keys() == cli.keys()
+    # The service adds the wall time from submission beside elapsed_s, the synthesis' own
+    # compute (its starts' time, as one process would spend it).
+    assert result.keys() == cli.keys() | {"wall_s"}
+    assert 0 < result["elapsed_s"] and 0 < result["wall_s"]
     assert len(result["solutions"]) == len(cli["solutions"])
     assert view["best"]["objective"] == result["best"]["objective"]
 

@@ -1,0 +1,23 @@
+"""Validation errors as the API answers them: ``{"loc", "msg", "type"}`` with the field path."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from solver.chains import CHAINS
+
+
+def error_item(error: Any) -> dict[str, Any]:
+    """One validation error as ``{"loc", "msg", "type"}``, with the client's field path."""
+    # The offending "input" is dropped on purpose: it may be NaN or Infinity, which JSON
+    # cannot carry (FastAPI's default handler then fails with a 500), and echoing a large
+    # body back helps nobody. "ctx" can hold exception objects, so it goes too.
+    loc = [part if isinstance(part, (int, str)) else str(part) for part in error["loc"]]
+    kind = str(error.get("type", "value_error"))
+    # Requests are unions tagged by "chain": pydantic puts the tag into the path
+    # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.
+    if len(loc) > 1 and loc[1] in CHAINS:
+        del loc[1]
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        loc.append("chain")
+    return {"loc": loc, "msg": str(error["msg"]), "type": kind}
