@@ -211,9 +211,12 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         finished_at=utc_now(),
         cpu_s=time.process_time() - cpu_start,
     )
+    seconds = time.perf_counter() - wall_start
     if ran:
-        stats.observe(connection, stats.CHUNKS, meta.chain, time.perf_counter() - wall_start, ran)
-    scheduler.settle(connection, synthesis_id, chunk, job.origin, give_back=given_back)
+        stats.observe(connection, stats.CHUNKS, meta.chain, seconds, ran)
+    scheduler.settle(
+        connection, synthesis_id, chunk, job.origin, give_back=given_back, seconds=seconds
+    )
     return {
         "chunk": chunk,
         "state": state,

@@ -2,16 +2,17 @@
 
 rq's queue is first in, first out: enqueueing every chunk of a synthesis at once put a
 small synthesis behind all of a big one's chunks, and its fan-in behind everything. Here the
-chunk queue holds only a few jobs (the *window*). Whenever a worker starts a chunk it tops
-the queue up with chunks picked round-robin: the next owner in the ring of owners, that
-owner's next synthesis in its ring, that synthesis' next chunk. A new synthesis waits behind
-at most a window of others' chunks, then shares the workers evenly. The fan-in of a synthesis
-is enqueued on its own queue, which workers take first, by whoever settles its last chunk.
+chunk queue holds only a few jobs (the *window*, one by default). Whenever a worker starts a
+chunk it tops the queue up with the chunk of the least loaded owner's least loaded synthesis,
+a synthesis' load being its chunks in flight (fed and not yet settled). A new synthesis thus
+waits behind at most a window of others' chunks, then gets an equal share of the workers,
+per owner first (with API keys, per key), then per synthesis. The fan-in of a synthesis is
+enqueued on its own queue, which workers take first, by whoever settles its last chunk.
 
 Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
 
-``motionsynth:sched:owners``          list: ring of owners with chunks left to feed
-``motionsynth:sched:owner:<owner>``   list: ring of that owner's syntheses with chunks left
+``motionsynth:sched:owners``          list: owners with chunks left to feed (ties go in order)
+``motionsynth:sched:owner:<owner>``   list: that owner's syntheses with chunks left
 ``motionsynth:sched:active``          set: syntheses not yet final, for :func:`recover`
 
 A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
@@ -74,39 +75,63 @@ redis.call('SADD', KEYS[3], ARGV[2])
 return 1
 """
 
-# Pick up to (window - queue length) chunks round-robin, advancing each synthesis' `fed`.
-# Syntheses that are final, expired or fully fed leave their ring; owners with an empty ring
-# leave theirs. KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
+# Pick up to (window - queue length) chunks, advancing each picked synthesis' `fed`.
+# A synthesis' load is its chunks in flight (fed, not settled), an owner's the sum over its
+# syntheses: the least loaded owner is served first, then its least loaded synthesis. Ties
+# go to the synthesis with the shorter chunks so far (busy_s / settled; a new one has none):
+# its running chunk frees a worker soonest, and without the queued chunk it would then have
+# none, while the other keeps its worker for a long chunk. Then to the one fed least so far,
+# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired or fully fed leave their ring,
+# owners with an empty ring leave theirs.
+# KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
 # Returns a flat list: synthesis id, chunk, chunk record JSON, job timeout, retries, ttl, ...
 _PICK_LUA = """
+local prefix = ARGV[1]
 local want = tonumber(ARGV[2]) - redis.call('LLEN', KEYS[2])
 local out = {}
 while want > 0 do
-  local owner = redis.call('LMOVE', KEYS[1], KEYS[1], 'LEFT', 'RIGHT')
-  if not owner then break end
-  local ring = ARGV[1] .. 'sched:owner:' .. owner
-  local picked = false
-  for _ = 1, redis.call('LLEN', ring) do
-    local sid = redis.call('LMOVE', ring, ring, 'LEFT', 'RIGHT')
-    if not sid then break end
-    local meta = ARGV[1] .. 'syn:' .. sid
-    local h = redis.call('HMGET', meta, 'status', 'fed', 'n_chunks', 'job_timeout',
-                         'chunk_retries', 'ttl')
-    local fed, total = tonumber(h[2] or '0'), tonumber(h[3] or '0')
-    if (h[1] == 'queued' or h[1] == 'running') and fed < total then
-      redis.call('HSET', meta, 'fed', fed + 1)
-      if fed + 1 >= total then redis.call('LREM', ring, 0, sid) end
-      local record = redis.call('HGET', meta .. ':chunks', tostring(fed)) or ''
-      for _, v in ipairs({sid, tostring(fed), record, h[4] or '', h[5] or '0', h[6] or ''}) do
-        table.insert(out, v)
+  local best_owner, best_sid, best_load = nil, nil, nil
+  for _, owner in ipairs(redis.call('LRANGE', KEYS[1], 0, -1)) do
+    local ring = prefix .. 'sched:owner:' .. owner
+    local owner_load, pick, pick_load, pick_chunk_s, pick_fed = 0, nil, nil, nil, nil
+    for _, sid in ipairs(redis.call('LRANGE', ring, 0, -1)) do
+      local meta = prefix .. 'syn:' .. sid
+      local h = redis.call('HMGET', meta, 'status', 'fed', 'n_chunks', 'busy_s')
+      local fed, total = tonumber(h[2] or '0'), tonumber(h[3] or '0')
+      if (h[1] == 'queued' or h[1] == 'running') and fed < total then
+        local settled = redis.call('SCARD', meta .. ':settled')
+        local load = fed - settled
+        local chunk_s = tonumber(h[4] or '0') / math.max(settled, 1)
+        owner_load = owner_load + load
+        if pick == nil or load < pick_load or (load == pick_load and (chunk_s < pick_chunk_s
+            or (chunk_s == pick_chunk_s and fed < pick_fed))) then
+          pick, pick_load, pick_chunk_s, pick_fed = sid, load, chunk_s, fed
+        end
+      else
+        redis.call('LREM', ring, 0, sid)
       end
-      picked = true
-      break
     end
-    redis.call('LREM', ring, 0, sid)
+    if pick == nil then
+      redis.call('LREM', KEYS[1], 0, owner)
+    elseif best_load == nil or owner_load < best_load then
+      best_owner, best_sid, best_load = owner, pick, owner_load
+    end
   end
-  if redis.call('LLEN', ring) == 0 then redis.call('LREM', KEYS[1], 0, owner) end
-  if picked then want = want - 1 end
+  if best_owner == nil then break end
+  local ring = prefix .. 'sched:owner:' .. best_owner
+  redis.call('LREM', KEYS[1], 0, best_owner)
+  redis.call('RPUSH', KEYS[1], best_owner)
+  redis.call('LREM', ring, 0, best_sid)
+  local meta = prefix .. 'syn:' .. best_sid
+  local h = redis.call('HMGET', meta, 'fed', 'n_chunks', 'job_timeout', 'chunk_retries', 'ttl')
+  local fed = tonumber(h[1] or '0')
+  redis.call('HSET', meta, 'fed', fed + 1)
+  if fed + 1 < tonumber(h[2] or '0') then redis.call('RPUSH', ring, best_sid) end
+  local record = redis.call('HGET', meta .. ':chunks', tostring(fed)) or ''
+  for _, v in ipairs({best_sid, tostring(fed), record, h[3] or '', h[4] or '0', h[5] or ''}) do
+    table.insert(out, v)
+  end
+  want = want - 1
 end
 return out
 """
@@ -114,7 +139,8 @@ return out
 # Settle a chunk once (a set of settled chunk numbers); optionally split off the chunk's
 # unfinished starts as a new chunk, fed again later (a worker that stops gracefully gives
 # them back). KEYS: meta, settled set, chunks hash, owners ring, owner ring, active set.
-# ARGV: chunk, new record JSON for the given-back starts ("" for none), owner tag, id, now.
+# ARGV: chunk, new record JSON for the given-back starts ("" for none), owner tag, id, now,
+# seconds the chunk ran (added to the synthesis' busy_s, which the pick's tie-break uses).
 # Returns {newly settled (0/1), settled count, n_chunks, status, new chunk number or -1}.
 _SETTLE_LUA = """
 local status = redis.call('HGET', KEYS[1], 'status')
@@ -128,6 +154,7 @@ if ARGV[2] ~= '' then
   if not redis.call('LPOS', KEYS[4], ARGV[3]) then redis.call('RPUSH', KEYS[4], ARGV[3]) end
 end
 local added = redis.call('SADD', KEYS[2], ARGV[1])
+if added == 1 then redis.call('HINCRBYFLOAT', KEYS[1], 'busy_s', ARGV[6]) end
 local settled = redis.call('SCARD', KEYS[2])
 local total = tonumber(redis.call('HGET', KEYS[1], 'n_chunks'))
 redis.call('EXPIRE', KEYS[2], tonumber(redis.call('HGET', KEYS[1], 'ttl') or '604800'))
@@ -178,7 +205,7 @@ def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> 
 
 
 def feed(connection: Redis, queue_name: str, window: int = c.DEFAULT_QUEUE_WINDOW) -> list[str]:
-    """Top the chunk queue up to ``window`` jobs, round-robin; return the enqueued job ids."""
+    """Top the chunk queue up to ``window`` jobs, fairly; return the enqueued job ids."""
     (picked,) = _run(connection, pick_commands(queue_name, window))
     return enqueue_picks(connection, queue_name, picked)
 
@@ -208,6 +235,7 @@ def settle(
     chunk: int,
     queue_name: str,
     give_back: Sequence[int] = (),
+    seconds: float = 0.0,
 ) -> int | None:
     """Mark a chunk as done with (finished, stopped, failed for good), once.
 
@@ -215,7 +243,9 @@ def settle(
     ----------
     give_back : sequence of int
         Starts of the chunk that did not run (a worker stopping gracefully): they become a
-        new chunk of the same synthesis, fed again round-robin.
+        new chunk of the same synthesis, fed again.
+    seconds : float
+        How long the chunk ran (the scheduler favours syntheses with short chunks on ties).
 
     Returns
     -------
@@ -236,7 +266,8 @@ def settle(
         ACTIVE_KEY,
     )
     answer = connection.eval(
-        _SETTLE_LUA, len(keys), *keys, chunk, record, owner_tag(meta.owner), synthesis_id, utc_now()
+        _SETTLE_LUA, len(keys), *keys, chunk, record, owner_tag(meta.owner), synthesis_id, utc_now(),
+        repr(float(seconds)),
     )
     if answer is None:
         return None

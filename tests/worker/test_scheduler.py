@@ -1,0 +1,122 @@
+"""The fair feeder on a real Redis: which chunk goes next, give-backs, and crash recovery.
+
+No worker runs here: a test "starts" a chunk by taking its job out of the queue (as a
+worker's dequeue does) and feeds, as the chunk's first step does.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from redis import Redis
+from rq.job import Job
+from rq.serializers import JSONSerializer
+
+from solver.schema import parse_synthesis
+from worker import constants as c
+from worker import fanout, scheduler
+from worker.storage import SynthesisStore, run_sync
+
+
+def _submit(redis_conn: Redis, body: dict[str, Any], starts: int, owner: str | None = None) -> str:
+    request = parse_synthesis(dict(body, starts=starts))
+    options = fanout.FarmOptions(chunk_size=1, queue_window=1)
+    return fanout.submit(redis_conn, request.model_dump(mode="json"), request, options, owner).id
+
+
+def _take(redis_conn: Redis) -> tuple[str, int]:
+    """Dequeue the one queued chunk, as a worker would, and feed; return (synthesis, chunk)."""
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    (job_id,) = queue.job_ids
+    queue.remove(job_id)
+    scheduler.feed(redis_conn, c.DEFAULT_QUEUE_NAME, window=1)
+    job = Job.fetch(job_id, connection=redis_conn, serializer=JSONSerializer)
+    return job.args[0], job.args[1]
+
+
+def _finish(redis_conn: Redis, synthesis_id: str, chunk: int) -> None:
+    scheduler.settle(redis_conn, synthesis_id, chunk, c.DEFAULT_QUEUE_NAME)
+
+
+def test_only_a_window_of_chunks_is_queued(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
+    sid = _submit(redis_conn, paper_body, starts=50)
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.job_ids == [fanout.chunk_job_id(sid, 0)]
+    assert SynthesisStore(redis_conn).meta(sid).fed == 1
+
+
+def test_a_new_synthesis_gets_the_next_chunks_until_its_share_is_even(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    big = _submit(redis_conn, paper_body, starts=100)
+    assert _take(redis_conn) == (big, 0)  # two workers run big chunks; one more is queued
+    assert _take(redis_conn) == (big, 1)
+    small = _submit(redis_conn, paper_body, starts=3)
+    # big has chunks 0, 1 running and 2 queued (load 3): small goes next, then again while
+    # its load is lower, and on a tie too (it was fed less so far).
+    assert _take(redis_conn) == (big, 2)
+    assert _take(redis_conn) == (small, 0)
+    _finish(redis_conn, big, 0)
+    _finish(redis_conn, small, 0)
+    assert _take(redis_conn) == (small, 1)
+    _finish(redis_conn, small, 1)
+    assert _take(redis_conn) == (small, 2)
+    assert _take(redis_conn) == (big, 3)  # small is fully fed: it left the round-robin
+
+
+def test_owners_share_first_then_their_syntheses(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    a1 = _submit(redis_conn, paper_body, starts=20, owner="alice")
+    a2 = _submit(redis_conn, paper_body, starts=20, owner="alice")
+    b1 = _submit(redis_conn, paper_body, starts=20, owner="bob")
+    order = []
+    for _ in range(8):  # every chunk finishes at once: only the rotation decides
+        sid, chunk = _take(redis_conn)
+        order.append(sid)
+        _finish(redis_conn, sid, chunk)
+    # alice's first chunk was queued at her first submission; then the owners alternate, and
+    # alice's turns alternate between her two syntheses.
+    assert order[1:] == [b1, a2, b1, a1, b1, a2, b1]
+    assert order[0] == a1
+
+
+def test_a_given_back_rest_becomes_a_new_chunk_and_the_fan_in_waits_for_it(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    request = parse_synthesis(dict(paper_body, starts=4))
+    options = fanout.FarmOptions(chunk_size=4, queue_window=1)
+    sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+    assert _take(redis_conn) == (sid, 0)
+    new = scheduler.settle(redis_conn, sid, 0, c.DEFAULT_QUEUE_NAME, give_back=[2, 3])
+    assert new == 1
+    store = SynthesisStore(redis_conn)
+    assert store.meta(sid).n_chunks == 2
+    assert store.chunks(sid)[1].starts == [2, 3]
+    fanin = fanout.make_queue(redis_conn, scheduler.fanin_queue_name(c.DEFAULT_QUEUE_NAME))
+    assert fanin.count == 0  # chunk 1 is still to run
+    assert _take(redis_conn) == (sid, 1)
+    _finish(redis_conn, sid, 1)
+    assert fanin.job_ids == [fanout.finalize_job_id(sid)]
+    _finish(redis_conn, sid, 1)  # settling twice enqueues nothing more
+    assert fanin.count == 1
+
+
+def test_recovery_feeds_a_stored_synthesis_and_requeues_a_lost_job(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    request = parse_synthesis(dict(paper_body, starts=2))
+    options = fanout.FarmOptions(chunk_size=1, queue_window=1)
+    commands, meta = fanout.submission(request.model_dump(mode="json"), request, options)
+    run_sync(redis_conn, commands)  # stored, then the process died before feeding
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.count == 0
+    scheduler.feed(redis_conn, c.DEFAULT_QUEUE_NAME, window=1)  # any worker's maintenance
+    assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
+    # A pick whose enqueue never happened: the chunk is fed, its job missing.
+    queue.remove(fanout.chunk_job_id(meta.id, 0))
+    Job.fetch(fanout.chunk_job_id(meta.id, 0), connection=redis_conn).delete()
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME) == [
+        f"requeued {fanout.chunk_job_id(meta.id, 0)}"
+    ]
+    assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
