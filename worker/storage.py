@@ -99,7 +99,7 @@ return redis.call('HGET', KEYS[2], best[1])
 """
 
 # An index page: ``count`` entries at or below the cursor's score, plus every entry sharing
-# that score (ids created in the same millisecond), which the caller filters by id.
+# that score (ids created in the same microsecond), which the caller filters by id.
 # KEYS: index. ARGV: top score ("+inf" for the first page), count.
 _PAGE_LUA = """
 local extra = 0
@@ -224,7 +224,8 @@ class SynthesisStore:
 
     @staticmethod
     def index_key(owner: str | None) -> str:
-        """Sorted set of an owner's syntheses, scored by creation time (ms since the epoch)."""
+        """Sorted set of an owner's syntheses, scored by creation time (µs since the epoch,
+        exact in a double)."""
         return f"{c.KEY_PREFIX}:index:{owner_tag(owner)}"
 
     @staticmethod
@@ -301,7 +302,7 @@ class SynthesisStore:
         ]
         index = cls.index_key(owner)
         commands += [
-            ("zadd", (index, {synthesis_id: int(created.timestamp() * 1000)}), {}),
+            ("zadd", (index, {synthesis_id: int(created.timestamp() * 1_000_000)}), {}),
             ("expire", (index, ttl), {}),
             ("hincrby", (cls.STATUS_COUNTS_KEY, c.STATUS_QUEUED, 1), {}),
         ]
@@ -458,7 +459,7 @@ class SynthesisStore:
     def page_commands(cls, owner: str | None, before: tuple[int, str] | None, count: int) -> list[Command]:
         """Commands reading the next ``count`` ids of an owner's index, newest first.
 
-        ``before`` is the cursor: ``(created ms, id)`` of the last item already listed.
+        ``before`` is the cursor: ``(created µs, id)`` of the last item already listed.
         Ties in the creation time are broken by id, so paging never skips nor repeats one.
         """
         top = "+inf" if before is None else str(before[0])
@@ -466,12 +467,13 @@ class SynthesisStore:
 
     @staticmethod
     def parse_page(replies: Sequence[Any], before: tuple[int, str] | None) -> list[tuple[int, str]]:
-        """``(created ms, id)`` pairs after the cursor, newest first."""
+        """``(created µs, id)`` pairs after the cursor, newest first."""
         flat = replies[0]
         pairs = [(int(float(flat[i + 1])), _text(flat[i]) or "") for i in range(0, len(flat), 2)]
-        pairs.sort(key=lambda p: (-p[0], p[1]))
+        # Redis' own order: by score, then by id, both descending.
+        pairs.sort(reverse=True)
         if before is not None:
-            pairs = [p for p in pairs if (-p[0], p[1]) > (-before[0], before[1])]
+            pairs = [p for p in pairs if p < before]
         return pairs
 
     @classmethod

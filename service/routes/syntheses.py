@@ -254,8 +254,8 @@ def _validate_item(raw: Any, settings: Settings, index: int) -> Any:
     return request
 
 
-def _encode_cursor(created_ms: int, synthesis_id: str) -> str:
-    return base64.urlsafe_b64encode(f"{created_ms}:{synthesis_id}".encode()).decode().rstrip("=")
+def _encode_cursor(created_us: int, synthesis_id: str) -> str:
+    return base64.urlsafe_b64encode(f"{created_us}:{synthesis_id}".encode()).decode().rstrip("=")
 
 
 def _decode_cursor(cursor: str) -> tuple[int, str]:
@@ -316,8 +316,8 @@ async def list_syntheses(
             break
         ids = [sid for _, sid in page]
         metas = SynthesisStore.parse_metas(ids, await run_async(aredis, SynthesisStore.metas_commands(ids)))
-        for (created_ms, sid), meta in zip(page, metas, strict=True):
-            before = (created_ms, sid)
+        for (created_us, sid), meta in zip(page, metas, strict=True):
+            before = (created_us, sid)
             if meta is None or (status and meta.status != status) or (chain and meta.chain != chain):
                 continue
             items.append(SynthesisSummary.from_meta(meta))

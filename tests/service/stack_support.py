@@ -23,6 +23,7 @@ STACK_SETTINGS = {
     "max_locations": 50,
     "max_body_bytes": 200_000,
     "cors_origins": "http://client.example",
+    "max_batch": 10,
 }
 
 FINAL = {"finished", "failed", "canceled"}

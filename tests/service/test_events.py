@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import time
 from typing import Any
 
 import httpx
+from stack_support import wait_final
 
 
 def _read_events(response: httpx.Response) -> list[tuple[str, dict[str, Any]]]:
@@ -50,3 +52,74 @@ def test_events_of_an_unknown_id_answer_404(client: httpx.Client) -> None:
     response = client.get("/v1/syntheses/no-such-id/events")
     assert response.status_code == 404
     assert "no-such-id" in response.json()["detail"]
+
+
+def _timed_events(response: httpx.Response) -> list[tuple[float, str, dict[str, Any]]]:
+    """Events with the time each one was received (the blank line that ends it)."""
+    events = []
+    name, data = "message", []
+    for line in response.iter_lines():
+        if line.startswith(":"):
+            continue
+        if not line:
+            if data:
+                events.append((time.time(), name, json.loads("\n".join(data))))
+            name, data = "message", []
+        elif line.startswith("event:"):
+            name = line.split(":", 1)[1].strip()
+        elif line.startswith("data:"):
+            data.append(line.split(":", 1)[1].strip())
+    return events
+
+
+def test_progress_is_pushed_within_100_ms_of_a_start_finishing(
+    client: httpx.Client, paper_body: dict[str, Any]
+) -> None:
+    # Starts of ~0.1 s each, so that each progress event reports one worker's new start.
+    body = dict(paper_body, starts=24, seed=3)
+    sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
+    with client.stream("GET", f"/v1/syntheses/{sid}/events", timeout=120) as response:
+        events = _timed_events(response)
+    # `at` is when the worker recorded the start (and published it): the delay is the push
+    # through Redis pub/sub, the stream's read and the HTTP write, clocks of one machine.
+    delays = [received - data["at"] for received, name, data in events if data.get("at")]
+    print(f"push delays, ms: {sorted(round(d * 1000, 1) for d in delays)}")  # shown with -s
+    assert len(delays) >= 5, events
+    assert all(d >= 0 for d in delays)
+    assert max(delays) <= 0.100, sorted(round(d * 1000, 1) for d in delays)
+
+
+def test_a_late_or_reconnecting_client_first_gets_the_current_state(
+    client: httpx.Client, paper_body: dict[str, Any]
+) -> None:
+    body = dict(paper_body, starts=40)
+    sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
+    url = f"/v1/syntheses/{sid}/events"
+    with client.stream("GET", url, timeout=120) as response:
+        lines = response.iter_lines()
+        seen = 0
+        for line in lines:  # follow until a few starts are done, then drop the connection
+            if line.startswith("id:"):
+                seen = int(line.split(":", 1)[1])
+                if seen >= 8:
+                    break
+    with client.stream("GET", url, headers={"Last-Event-ID": str(seen)}, timeout=120) as again:
+        first_name, first = _timed_events_first(again)
+    assert first_name == "progress"
+    assert first["done"] >= seen and first["at"] is None  # the state now, not a replay
+    wait_final(client, sid)
+    with client.stream("GET", url, timeout=30) as late:  # after the end: state, then the end
+        names = [name for _, name, _ in _timed_events(late)]
+    assert names == ["progress", "finished"]
+
+
+def _timed_events_first(response: httpx.Response) -> tuple[str, dict[str, Any]]:
+    name, data = "message", []
+    for line in response.iter_lines():
+        if not line and data:
+            return name, json.loads("\n".join(data))
+        if line.startswith("event:"):
+            name = line.split(":", 1)[1].strip()
+        elif line.startswith("data:"):
+            data.append(line.split(":", 1)[1].strip())
+    raise AssertionError("the stream ended without an event")
