@@ -49,8 +49,11 @@ services:
     depends_on:
       redis:
         condition: service_healthy
-    # rq finishes the running chunk on SIGTERM (warm shutdown); a chunk is seconds long.
-    stop_grace_period: 60s
+    # On SIGTERM a worker finishes its current start and hands the rest of its chunk back.
+    # The grace period covers a whole chunk even so: the longest of the shipped examples
+    # (spatial_4c, 8 starts) took 42 s on one core (bench/chunk_bench.py), within the
+    # 1800 s job timeout (MOTIONSYNTH_JOB_TIMEOUT) by far.
+    stop_grace_period: 120s
     restart: unless-stopped
 
 volumes:

@@ -9,8 +9,13 @@ import pytest
 import yaml
 
 from service.processes import API_COMMAND, WORKER_COMMAND
+from worker import constants as c
 
 ROOT = Path(__file__).resolve().parents[2]
+
+LONGEST_EXAMPLE_CHUNK_S = 42.1
+"""The longest chunk the shipped examples produce (spatial_4c, 8 starts, one core), measured
+with ``python bench/chunk_bench.py`` on the development machine."""
 
 
 @pytest.fixture(scope="module")
@@ -56,3 +61,18 @@ def test_the_image_is_buildable_from_the_repository(compose: dict[str, Any]) -> 
         assert compose["services"][name]["build"] == "."
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert "pip install" in dockerfile
+
+
+def _seconds(duration: str) -> float:
+    units = {"s": 1, "m": 60, "h": 3600}
+    return float(duration[:-1]) * units[duration[-1]]
+
+
+def test_grace_period_and_job_timeout_fit_the_longest_chunk(compose: dict[str, Any]) -> None:
+    # A stopping worker hands back all but its current start; the grace period still lets a
+    # whole chunk finish on a loaded core, and the job timeout kills only a runaway chunk.
+    grace = _seconds(compose["services"]["worker"]["stop_grace_period"])
+    timeout = c.DEFAULT_JOB_TIMEOUT
+    assert 2 * LONGEST_EXAMPLE_CHUNK_S <= grace < timeout
+    assert timeout >= 10 * LONGEST_EXAMPLE_CHUNK_S
+    assert "MOTIONSYNTH_JOB_TIMEOUT" not in compose["services"]["worker"]["environment"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from typing import Any
 
 import httpx
@@ -132,3 +134,13 @@ def test_metrics_in_prometheus_text_format(
         )
         >= 1
     )
+
+
+def test_rq_info_reads_the_service_redis_with_the_json_serializer(stack: LocalService) -> None:
+    # The README's command, as a user would type it (`rq` is `python -m rq.cli`).
+    command = [sys.executable, "-m", "rq.cli", "info", "--serializer",
+               "rq.serializers.JSONSerializer", "-u", stack.redis_url]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, timeout=60, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "2 workers" in done.stdout
+    assert f"{stack.queue_name}-fanin, {stack.queue_name}" in done.stdout
