@@ -1,29 +1,40 @@
-"""Service benchmark (not a test): farming speed-up over workers, and submission latency.
+"""Service benchmark (not a test): farming speed-up, fairness under mixed load, submission
+latency under 50 concurrent clients.
 
 It runs the real processes (``motionsynth serve`` with ``REDIS_URL`` and ``motionsynth
-worker``) on a real Redis database that it flushes, and prints:
+worker``) on a redis-server of its own (started on a free port in a temporary directory,
+unless ``--redis-url`` names a database it may flush), and prints:
 
 1. the wall time of one 256-start ``planar_rr`` job on the paper's task, from POST to
    ``finished``, with 1 and with 2 workers, and the speed-up between them (plus the same
    starts in one process with ``solver.multistart.solve`` for reference);
-2. the p50 and p99 latency of 200 POSTs sent by 20 concurrent clients (the API alone, no
-   workers running, so that the figure is the API's and Redis', not CPU contention).
+2. the mixed load: the six shipped examples submitted at once to two workers; per
+   synthesis its wall time from submission to result, its own compute (``elapsed_s``) and
+   its fan-in latency (last chunk settled to result written);
+3. submission latency: 50 clients, each on its own keep-alive connection, POSTing back to
+   back (closed loop), then each POSTing every 0.5 s (open loop, 100 POST/s in all), for
+   one API process and for ``MOTIONSYNTH_API_WORKERS=2``; p50, p99, max and throughput.
+   No workers run, so the figures are the API's and Redis', not CPU contention with the
+   solver; the queue window is full after the first POST, as on a busy farm.
 
 Usage::
 
-    python bench/service_bench.py [--redis-url redis://127.0.0.1:6379/14] [--starts 256]
+    python bench/service_bench.py [--redis-url redis://host:port/db] [--starts 256]
+        [--only speedup,mixed,latency] [--clients 50] [--posts 2000]
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
+import contextlib
 import json
 import os
-import statistics
+import shutil
 import sys
 import tempfile
-import threading
 import time
+from collections.abc import Iterator
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -31,27 +42,29 @@ from typing import Any
 import httpx
 from redis import Redis
 
+from service.embedded import start_redis_server
 from service.processes import LocalService
 from solver.multistart import solve
 from solver.schema import parse_synthesis
 from worker.storage import SynthesisStore
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "planar_rr.json"
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+EXAMPLE = EXAMPLES / "planar_rr.json"
+FINAL = ("finished", "failed", "canceled")
 
 
 def farm_wall_time(
     redis_url: str, workers: int, body: dict[str, Any], log_dir: Path
 ) -> dict[str, Any]:
     """Seconds from POST to ``finished`` for one job, with ``workers`` workers."""
-    with Redis.from_url(redis_url) as redis:
-        redis.flushdb()
+    flush(redis_url)
     service = LocalService(redis_url, workers=workers, log_dir=log_dir / f"w{workers}")
     with service, httpx.Client(base_url=service.base_url, timeout=30) as client:
         t0 = time.perf_counter()
         sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
         while True:
             view = client.get(f"/v1/syntheses/{sid}").raise_for_status().json()
-            if view["status"] in ("finished", "failed", "canceled"):
+            if view["status"] in FINAL:
                 break
             time.sleep(0.05)
         wall = time.perf_counter() - t0
@@ -84,40 +97,133 @@ def busy_seconds(redis_url: str, synthesis_id: str) -> dict[str, tuple[float, fl
     return busy
 
 
-def submission_latency(
-    redis_url: str, body: dict[str, Any], log_dir: Path, clients: int = 20, total: int = 200
+def percentile(values: list[float], q: float) -> float:
+    """The q-quantile (0..1) with linear interpolation."""
+    ordered = sorted(values)
+    position = q * (len(ordered) - 1)
+    lower = int(position)
+    upper = min(lower + 1, len(ordered) - 1)
+    return ordered[lower] + (ordered[upper] - ordered[lower]) * (position - lower)
+
+
+def flush(redis_url: str) -> None:
+    """Empty the benchmark's database."""
+    with Redis.from_url(redis_url) as redis:
+        redis.flushdb()
+
+
+def mixed_load(redis_url: str, log_dir: Path) -> list[dict[str, Any]]:
+    """The six shipped examples submitted at once to two workers."""
+    flush(redis_url)
+    bodies = {p.stem: json.loads(p.read_text()) for p in sorted(EXAMPLES.glob("*.json"))}
+    rows = []
+    with LocalService(redis_url, workers=2, log_dir=log_dir / "mixed") as service, httpx.Client(
+        base_url=service.base_url, timeout=30
+    ) as client:
+        ids = {
+            name: client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
+            for name, body in bodies.items()
+        }
+        pending = dict(ids)
+        while pending:
+            for name, sid in list(pending.items()):
+                if client.get(f"/v1/syntheses/{sid}").json()["status"] in FINAL:
+                    del pending[name]
+            time.sleep(0.2)
+        with Redis.from_url(redis_url) as redis:
+            store = SynthesisStore(redis)
+            for name, sid in ids.items():
+                view = client.get(f"/v1/syntheses/{sid}").json()
+                meta = store.meta(sid)
+                fanin = (
+                    datetime.fromisoformat(meta.finished_at)
+                    - datetime.fromisoformat(meta.settled_at)
+                ).total_seconds() if meta.finished_at and meta.settled_at else float("nan")
+                result = view["result"] or {}
+                rows.append(
+                    {
+                        "name": name,
+                        "status": view["status"],
+                        "starts": view["progress"]["total"],
+                        "wall_s": result.get("wall_s", float("nan")),
+                        "elapsed_s": result.get("elapsed_s", float("nan")),
+                        "fanin_s": fanin,
+                    }
+                )
+    return rows
+
+
+async def _post(
+    reader: asyncio.StreamReader, writer: asyncio.StreamWriter, request: bytes
+) -> float:
+    # A bare HTTP/1.1 keep-alive client: the figure is the server's, not an HTTP library's.
+    t0 = time.perf_counter()
+    writer.write(request)
+    head = await reader.readuntil(b"\r\n\r\n")
+    status = head.split(b" ", 2)[1]
+    length = next(
+        int(line.split(b":", 1)[1])
+        for line in head.split(b"\r\n")
+        if line.lower().startswith(b"content-length:")
+    )
+    await reader.readexactly(length)
+    took = time.perf_counter() - t0
+    if status != b"202":
+        raise RuntimeError(f"POST answered {status.decode()}")
+    return took
+
+
+async def _clients(
+    port: int, body: dict[str, Any], clients: int, posts: int, interval: float | None
 ) -> tuple[list[float], float]:
-    """Latencies (s) of ``total`` POSTs from ``clients`` threads, each with its own client,
-    and the wall time of all of them."""
-    with Redis.from_url(redis_url) as redis:
-        redis.flushdb()
+    payload = json.dumps(body).encode()
+    request = (
+        b"POST /v1/syntheses HTTP/1.1\r\nhost: 127.0.0.1\r\ncontent-type: application/json\r\n"
+        + f"content-length: {len(payload)}\r\n\r\n".encode()
+        + payload
+    )
+    connections = [await asyncio.open_connection("127.0.0.1", port) for _ in range(clients)]
+    for reader, writer in connections:  # warm up each connection (and the server)
+        await _post(reader, writer, request)
     latencies: list[float] = []
-    lock = threading.Lock()
-    with LocalService(redis_url, workers=0, log_dir=log_dir / "latency") as service:
-        start = threading.Barrier(clients)
+    per_client = [posts // clients + (1 if k < posts % clients else 0) for k in range(clients)]
 
-        def one_client(count: int) -> None:
-            with httpx.Client(base_url=service.base_url, timeout=60) as client:
-                client.get("/healthz")  # connect before the clock starts
-                start.wait()
-                for _ in range(count):
-                    t0 = time.perf_counter()
-                    client.post("/v1/syntheses", json=body).raise_for_status()
-                    took = time.perf_counter() - t0
-                    with lock:
-                        latencies.append(took)
+    async def client(k: int) -> None:
+        reader, writer = connections[k]
+        if interval:  # spread the clients' phases over one interval
+            await asyncio.sleep(interval * k / clients)
+        for _ in range(per_client[k]):
+            t0 = time.perf_counter()
+            latencies.append(await _post(reader, writer, request))
+            if interval:
+                await asyncio.sleep(max(0.0, interval - (time.perf_counter() - t0)))
 
-        per_client = [total // clients + (1 if k < total % clients else 0) for k in range(clients)]
-        threads = [threading.Thread(target=one_client, args=(n,)) for n in per_client]
-        t0 = time.perf_counter()
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join()
-        wall = time.perf_counter() - t0
-    with Redis.from_url(redis_url) as redis:
-        redis.flushdb()
+    t0 = time.perf_counter()
+    await asyncio.gather(*(client(k) for k in range(clients)))
+    wall = time.perf_counter() - t0
+    for _, writer in connections:
+        writer.close()
     return latencies, wall
+
+
+def submission_latency(
+    redis_url: str,
+    body: dict[str, Any],
+    log_dir: Path,
+    api_workers: int,
+    clients: int,
+    posts: int,
+    interval: float | None,
+) -> tuple[list[float], float]:
+    """Latencies (s) of ``posts`` POSTs from ``clients`` connections, and their wall time."""
+    flush(redis_url)
+    settings = {"api_workers": api_workers}
+    with LocalService(
+        redis_url, workers=0, log_dir=log_dir / f"api{api_workers}", settings=settings
+    ) as service:
+        result = asyncio.run(_clients(service.port, body, clients, posts, interval))
+    flush(redis_url)
+    return result
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -129,34 +235,88 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[lower] + (ordered[upper] - ordered[lower]) * (position - lower)
 
 
+@contextlib.contextmanager
+def bench_redis(url: str | None) -> Iterator[str]:
+    """The given database, or a redis-server of the benchmark's own."""
+    if url:
+        yield url
+        return
+    executable = shutil.which("redis-server")
+    if executable is None:
+        raise SystemExit("no redis-server on PATH; pass --redis-url of a database to flush")
+    store = start_redis_server(executable)
+    try:
+        yield store.url
+    finally:
+        store.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "--redis-url",
-        default="redis://127.0.0.1:6379/14",
-        help="a Redis database this benchmark may flush (default: db 14)",
+        "--redis-url", default=None, help="a Redis database this benchmark may flush "
+        "(default: a redis-server of its own)"
     )
     parser.add_argument("--starts", type=int, default=256)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--only", default="speedup,mixed,latency")
+    parser.add_argument("--clients", type=int, default=50)
+    parser.add_argument("--posts", type=int, default=2000)
     args = parser.parse_args(argv)
+    parts = set(args.only.split(","))
 
     body = dict(json.loads(EXAMPLE.read_text()), starts=args.starts, seed=args.seed)
     log_dir = Path(tempfile.mkdtemp(prefix="motionsynth-bench-"))
-    print(f"planar_rr, paper's 10 locations, {args.starts} starts, seed {args.seed}")
-    print(f"  process logs in {log_dir}")
-    # Other work on the machine skews the speed-up; say how busy it was.
-    print(f"  {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
+    print(f"process logs in {log_dir}")
+    # Other work on the machine skews every figure; say how busy it was.
+    print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
+    with bench_redis(args.redis_url) as redis_url:
+        if "speedup" in parts:
+            speedup(redis_url, body, log_dir, args)
+        if "mixed" in parts:
+            print("mixed load: the six examples submitted at once, 2 workers")
+            for row in mixed_load(redis_url, log_dir):
+                print(
+                    f"  {row['name']:13s} {row['status']:8s} {row['starts']:4d} starts"
+                    f"   wall {row['wall_s']:7.2f} s   own compute {row['elapsed_s']:7.2f} s"
+                    f"   fan-in {row['fanin_s']:5.2f} s"
+                )
+            print(f"  load average {os.getloadavg()[0]:.2f} at the end")
+        if "latency" in parts:
+            latency_body = dict(body, starts=32)
+            for api_workers in (1, 2):
+                for interval in (None, 0.5):
+                    latencies, wall = submission_latency(
+                        redis_url, latency_body, log_dir, api_workers, args.clients,
+                        args.posts, interval,
+                    )  # fmt: skip
+                    mode = "back to back" if interval is None else f"every {interval:g} s each"
+                    p50, p99 = (percentile(latencies, q) * 1e3 for q in (0.50, 0.99))
+                    worst = max(latencies) * 1e3
+                    print(
+                        f"submission latency, {len(latencies)} POSTs, {args.clients} clients "
+                        f"{mode}, {api_workers} API process(es):"
+                    )
+                    print(
+                        f"  p50 {p50:7.1f} ms   p99 {p99:7.1f} ms   max {worst:7.1f} ms"
+                        f"   throughput {len(latencies) / wall:6.0f} POST/s"
+                        f"   (load average {os.getloadavg()[0]:.2f})"
+                    )
+    return 0
 
+
+def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.Namespace) -> None:
+    """Part 1: one job with 1 and 2 workers, and in one process."""
+    print(f"planar_rr, paper's 10 locations, {args.starts} starts, seed {args.seed}")
     t0 = time.perf_counter()
     local = solve(parse_synthesis(body))
     in_process = time.perf_counter() - t0
     print(
         f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}"
     )
-
     runs = {}
     for workers in (1, 2):
-        runs[workers] = farm_wall_time(args.redis_url, workers, body, log_dir)
+        runs[workers] = farm_wall_time(redis_url, workers, body, log_dir)
         r = runs[workers]
         print(
             f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
@@ -168,17 +328,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  speed-up 1 -> 2 workers:  {runs[1]['wall_s'] / runs[2]['wall_s']:7.2f} x")
     same = runs[1]["best"] == runs[2]["best"] == local["best"]["objective"]
     print(f"  same best objective in all three runs: {same}")
-
-    latency_body = dict(body, starts=32)
-    latencies, wall = submission_latency(args.redis_url, latency_body, log_dir)
-    print(
-        f"submission latency, {len(latencies)} POSTs (32 starts each) from 20 concurrent clients:"
-    )
-    p50, p99 = (percentile(latencies, q) * 1e3 for q in (0.50, 0.99))
-    mean, worst = statistics.fmean(latencies) * 1e3, max(latencies) * 1e3
-    print(f"  p50 {p50:7.1f} ms   p99 {p99:7.1f} ms   mean {mean:7.1f} ms   max {worst:7.1f} ms")
-    print(f"  throughput {len(latencies) / wall:7.0f} POST/s (one API process)")
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,4 +1,8 @@
-"""Annotated dependency aliases for the routes (full-stack-fastapi-template's ``deps.py``)."""
+"""Annotated dependency aliases for the routes (full-stack-fastapi-template's ``deps.py``).
+
+The dependencies are ``async`` although none awaits anything: FastAPI runs a plain ``def``
+dependency in its thread pool, and those hand-offs were a third of a submission's time.
+"""
 
 from __future__ import annotations
 
@@ -13,25 +17,25 @@ from worker.fanout import FarmOptions
 from worker.storage import SynthesisStore
 
 
-def get_settings(request: Request) -> Settings:
+async def get_settings(request: Request) -> Settings:
     """The settings the app was created with."""
     settings: Settings = request.app.state.settings
     return settings
 
 
-def get_redis(request: Request) -> Redis:
+async def get_redis(request: Request) -> Redis:
     """The app's Redis client (short timeouts: a dead Redis answers 503 fast)."""
     redis: Redis = request.app.state.redis
     return redis
 
 
-def get_async_redis(request: Request) -> AsyncRedis:
+async def get_async_redis(request: Request) -> AsyncRedis:
     """The app's ``redis.asyncio`` client, for the async routes."""
     redis: AsyncRedis = request.app.state.aredis
     return redis
 
 
-def get_owner() -> str | None:
+async def get_owner() -> str | None:
     """Who is calling: None in open mode (no API keys), which is one owner for all.
 
     Listing, idempotency keys and the scheduler's fair share are all per owner; an API-key
@@ -46,12 +50,12 @@ AsyncRedisDep = Annotated[AsyncRedis, Depends(get_async_redis)]
 OwnerDep = Annotated[str | None, Depends(get_owner)]
 
 
-def get_store(redis: RedisDep) -> SynthesisStore:
+async def get_store(redis: RedisDep) -> SynthesisStore:
     """Storage of syntheses, the only reader and writer of their keys."""
     return SynthesisStore(redis)
 
 
-def get_farm_options(settings: SettingsDep) -> FarmOptions:
+async def get_farm_options(settings: SettingsDep) -> FarmOptions:
     """How a new synthesis is split, queued, retried and kept."""
     return FarmOptions(
         queue_name=settings.queue_name,
