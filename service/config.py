@@ -73,11 +73,7 @@ class Settings(BaseSettings):
         description="Store of the embedded mode: a redis-server on PATH, else fakeredis.",
     )
 
-    # -- farming at scale: fair feeding, batches, API processes ----------------------------
-    queue_window: PositiveInt = Field(
-        default=c.DEFAULT_QUEUE_WINDOW,
-        description="Chunk jobs kept queued; more are fed round-robin as workers take them.",
-    )
+    # -- farming at scale: batches, API processes ----------------------------
     max_batch: PositiveInt = Field(
         default=c.DEFAULT_MAX_BATCH, description="Most requests in one POST /v1/syntheses:batch."
     )

@@ -64,7 +64,6 @@ async def get_farm_options(settings: SettingsDep) -> FarmOptions:
         chunk_retries=settings.chunk_retries,
         result_ttl=settings.result_ttl,
         lease_ttl=settings.lease_ttl,
-        queue_window=settings.queue_window,
     )
 
 

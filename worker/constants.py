@@ -85,7 +85,7 @@ FANIN_QUEUE_SUFFIX = "-fanin"
 """The fan-in queue is the chunk queue's name plus this; workers take it first, so that a
 synthesis whose starts are all done gets its result whatever else is queued."""
 
-DEFAULT_QUEUE_WINDOW = 1
+QUEUE_WINDOW = 1
 """Chunk jobs kept in the chunk queue; the scheduler tops it up as workers take them, so a
 new synthesis waits behind at most this many chunks of the others. One is enough to keep
 every worker busy (each chunk that starts feeds the next) and decides the next chunk as

@@ -47,7 +47,6 @@ class FarmOptions:
     chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
     result_ttl: int = c.DEFAULT_RESULT_TTL
     lease_ttl: int = c.DEFAULT_LEASE_TTL
-    queue_window: int = c.DEFAULT_QUEUE_WINDOW
 
 
 def plan_chunks(total: int, chunk_size: int) -> list[list[int]]:
@@ -118,7 +117,7 @@ def submit(
     run_sync(connection, commands)
     with contextlib.suppress(RedisError):
         # Best effort: stored is accepted; scheduler.recover()/feed() on any worker catch up.
-        scheduler.feed(connection, options.queue_name, options.queue_window)
+        scheduler.feed(connection, options.queue_name)
     return meta
 
 

@@ -2,7 +2,7 @@
 
 rq's queue is first in, first out: enqueueing every chunk of a synthesis at once put a
 small synthesis behind all of a big one's chunks, and its fan-in behind everything. Here the
-chunk queue holds only a few jobs (the *window*, one by default). Whenever a worker starts a
+chunk queue holds only a few jobs (the *window*, ``QUEUE_WINDOW``: one). Whenever a worker starts a
 chunk it tops the queue up with the chunk of the least loaded owner's least loaded synthesis,
 a synthesis' load being its chunks in flight (fed and not yet settled). A new synthesis thus
 waits behind at most a window of others' chunks, then gets an equal share of the workers,
@@ -204,7 +204,7 @@ def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> 
     return [job.id for job in jobs]
 
 
-def feed(connection: Redis, queue_name: str, window: int = c.DEFAULT_QUEUE_WINDOW) -> list[str]:
+def feed(connection: Redis, queue_name: str, window: int = c.QUEUE_WINDOW) -> list[str]:
     """Top the chunk queue up to ``window`` jobs, fairly; return the enqueued job ids."""
     (picked,) = _run(connection, pick_commands(queue_name, window))
     return enqueue_picks(connection, queue_name, picked)

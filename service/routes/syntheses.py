@@ -90,7 +90,7 @@ async def _submit(
         more, meta = fanout.submission(body, request, options, owner)
         commands += more
         metas.append(meta)
-    commands += scheduler.pick_commands(options.queue_name, options.queue_window)
+    commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
     *_, picked = await run_async(aredis, commands)
     if picked:
         await anyio.to_thread.run_sync(

@@ -20,7 +20,7 @@ from worker.storage import SynthesisStore, run_sync
 
 def _submit(redis_conn: Redis, body: dict[str, Any], starts: int, owner: str | None = None) -> str:
     request = parse_synthesis(dict(body, starts=starts))
-    options = fanout.FarmOptions(chunk_size=1, queue_window=1)
+    options = fanout.FarmOptions(chunk_size=1)
     return fanout.submit(redis_conn, request.model_dump(mode="json"), request, options, owner).id
 
 
@@ -85,7 +85,7 @@ def test_a_given_back_rest_becomes_a_new_chunk_and_the_fan_in_waits_for_it(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:
     request = parse_synthesis(dict(paper_body, starts=4))
-    options = fanout.FarmOptions(chunk_size=4, queue_window=1)
+    options = fanout.FarmOptions(chunk_size=4)
     sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
     assert _take(redis_conn) == (sid, 0)
     new = scheduler.settle(redis_conn, sid, 0, c.DEFAULT_QUEUE_NAME, give_back=[2, 3])
@@ -106,7 +106,7 @@ def test_recovery_feeds_a_stored_synthesis_and_requeues_a_lost_job(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:
     request = parse_synthesis(dict(paper_body, starts=2))
-    options = fanout.FarmOptions(chunk_size=1, queue_window=1)
+    options = fanout.FarmOptions(chunk_size=1)
     commands, meta = fanout.submission(request.model_dump(mode="json"), request, options)
     run_sync(redis_conn, commands)  # stored, then the process died before feeding
     queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
