@@ -1,9 +1,9 @@
-"""Fair feeding of chunk jobs: round-robin per owner first, then per synthesis.
+"""Fair feeding of chunk jobs: an equal share of the workers per owner first, then per synthesis.
 
 rq's queue is first in, first out: enqueueing every chunk of a synthesis at once put a
 small synthesis behind all of a big one's chunks, and its fan-in behind everything. Here the
-chunk queue holds only a few jobs (the *window*, ``QUEUE_WINDOW``: one). Whenever a worker starts a
-chunk it tops the queue up with the chunk of the least loaded owner's least loaded synthesis,
+chunk queue holds only a few jobs (the *window*, ``QUEUE_WINDOW``: one). Whenever a worker
+starts a chunk it tops the queue up with the chunk of the least loaded owner's least loaded synthesis,
 a synthesis' load being its chunks in flight (fed and not yet settled). A new synthesis thus
 waits behind at most a window of others' chunks, then gets an equal share of the workers,
 per owner first (with API keys, per key), then per synthesis. The fan-in of a synthesis is
