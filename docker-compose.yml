@@ -51,9 +51,9 @@ services:
         condition: service_healthy
     # On SIGTERM a worker finishes its current start and hands the rest of its chunk back.
     # The grace period covers a whole chunk even so: the longest of the shipped examples
-    # (spatial_4c, 8 starts) took 42 s on one core (bench/chunk_bench.py), within the
-    # 1800 s job timeout (MOTIONSYNTH_JOB_TIMEOUT) by far.
-    stop_grace_period: 120s
+    # (planar_4r, 8 starts, its dyad pool included) took 76 s on one core of a loaded machine
+    # (bench/chunk_bench.py), within the 1800 s job timeout (MOTIONSYNTH_JOB_TIMEOUT) by far.
+    stop_grace_period: 180s
     restart: unless-stopped
 
 volumes:

@@ -13,9 +13,9 @@ from worker import constants as c
 
 ROOT = Path(__file__).resolve().parents[2]
 
-LONGEST_EXAMPLE_CHUNK_S = 42.1
-"""The longest chunk the shipped examples produce (spatial_4c, 8 starts, one core), measured
-with ``python bench/chunk_bench.py`` on the development machine."""
+LONGEST_EXAMPLE_CHUNK_S = 75.9
+"""The longest chunk the shipped examples produce (planar_4r, 8 starts, one core of a loaded
+machine, load average 5), measured with ``python bench/chunk_bench.py``."""
 
 
 @pytest.fixture(scope="module")
