@@ -200,7 +200,7 @@ def serve_command(args: argparse.Namespace) -> None:
     ----------
     args : argparse.Namespace
         ``host`` and ``port`` of the API, ``workers`` (embedded mode only; None or 0 means one
-        per core).
+        per core), ``api_workers`` (API processes; default ``MOTIONSYNTH_API_WORKERS``).
 
     Raises
     ------
@@ -210,6 +210,9 @@ def serve_command(args: argparse.Namespace) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     signal.signal(signal.SIGTERM, _raise_system_exit)
     settings = Settings()
+    api_workers = getattr(args, "api_workers", None)  # `--api-workers N`, where the CLI has it
+    if api_workers:
+        settings = settings.model_copy(update={"api_workers": int(api_workers)})
     host = getattr(args, "host", None) or "127.0.0.1"
     port = int(getattr(args, "port", None) or 8000)
     if settings.redis_url:
