@@ -6,7 +6,6 @@ import base64
 import binascii
 import hashlib
 import json
-import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
