@@ -2,7 +2,7 @@
 
 A synthesis of ``total`` starts becomes ``ceil(total / chunk_size)`` chunks, each a
 contiguous batch of start indices. Submission stores the synthesis and enters it in the
-round-robin of :mod:`worker.scheduler` in one transaction, then tops the chunk queue up;
+scheduler of :mod:`worker.scheduler` and tops the chunk queue up, in one transaction;
 workers keep topping it up as they take chunks, and whoever settles the last chunk enqueues
 the fan-in (``finalize``) on the fan-in queue, which workers take first.
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import uuid
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -34,6 +35,7 @@ __all__ = [
     "start_count",
     "submission",
     "submit",
+    "submit_many",
 ]
 
 
@@ -85,6 +87,47 @@ def submission(
     return commands + scheduler.enlist_commands(owner, synthesis_id), meta
 
 
+def submit_many(
+    connection: Redis,
+    items: Sequence[tuple[dict[str, Any], Any]],
+    options: FarmOptions,
+    owner: str | None = None,
+) -> list[SynthesisMeta]:
+    """Store validated requests and top the chunk queue up, in one transaction.
+
+    Parameters
+    ----------
+    connection : redis.Redis
+        Client for storage and queue.
+    items : sequence of (dict, SynthesisRequest)
+        Each request body as the client sent it (stored, and re-parsed by every chunk), and
+        the same body validated (a union of pydantic models, hence ``Any`` for mypy).
+    options : FarmOptions
+        Queue, chunking, timeouts, retries and TTLs.
+    owner : str, optional
+        Who submitted them (None in open mode): the scheduler shares per owner first.
+
+    Returns
+    -------
+    list of SynthesisMeta
+        The stored syntheses, in status ``queued``. Once stored they cannot be lost: the
+        same transaction picks the chunks that top the queue up, and should their enqueue
+        fail, a worker's maintenance pass (:func:`worker.scheduler.recover`) enqueues them.
+    """
+    commands: list[Command] = []
+    metas = []
+    for body, request in items:
+        more, meta = submission(body, request, options, owner)
+        commands += more
+        metas.append(meta)
+    commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
+    *_, picked = run_sync(connection, commands)
+    with contextlib.suppress(RedisError):
+        # Nothing to enqueue while the workers are busy: the queue holds its window already.
+        scheduler.enqueue_picks(connection, options.queue_name, picked)
+    return metas
+
+
 def submit(
     connection: Redis,
     body: dict[str, Any],
@@ -92,33 +135,8 @@ def submit(
     options: FarmOptions,
     owner: str | None = None,
 ) -> SynthesisMeta:
-    """Store a validated request and top the chunk queue up.
-
-    Parameters
-    ----------
-    connection : redis.Redis
-        Client for storage and queue.
-    body : dict
-        The request body as the client sent it (stored, and re-parsed by every chunk).
-    request : solver.schema.SynthesisRequest
-        The same body, validated (a union of pydantic models, hence ``Any`` for mypy).
-    options : FarmOptions
-        Queue, chunking, timeouts, retries and TTLs.
-    owner : str, optional
-        Who submitted it (None in open mode): the round-robin shares per owner first.
-
-    Returns
-    -------
-    SynthesisMeta
-        The stored synthesis, in status ``queued``. Once stored it cannot be lost: should
-        the enqueue below fail, a worker's maintenance pass feeds it.
-    """
-    commands, meta = submission(body, request, options, owner)
-    run_sync(connection, commands)
-    with contextlib.suppress(RedisError):
-        # Best effort: stored is accepted; scheduler.recover()/feed() on any worker catch up.
-        scheduler.feed(connection, options.queue_name)
-    return meta
+    """Store one validated request and top the chunk queue up (see :func:`submit_many`)."""
+    return submit_many(connection, [(body, request)], options, owner)[0]
 
 
 def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:

@@ -6,11 +6,12 @@ import base64
 import binascii
 import hashlib
 import json
+import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Header, Path, Query, Response
+from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic import ValidationError
@@ -45,9 +46,9 @@ from service.schemas import (
 from solver.chains import CHAINS
 from solver.schema import SynthesisRequest, parse_synthesis
 from worker import constants as c
-from worker import events, fanout, scheduler
+from worker import events, fanout
 from worker.exceptions import NoSuchSynthesis
-from worker.storage import Command, Snapshot, SynthesisMeta, SynthesisStore, run_async
+from worker.storage import Snapshot, SynthesisStore, run_async
 
 router = APIRouter(prefix="/v1/syntheses", tags=["syntheses"])
 
@@ -70,34 +71,6 @@ _NOT_FOUND: _Responses = {404: {"model": Message, "description": "No synthesis w
 _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
 
 
-async def _submit(
-    aredis: Any,
-    redis: Redis,
-    items: list[tuple[dict[str, Any], Any]],
-    options: fanout.FarmOptions,
-    owner: str | None,
-) -> list[SynthesisMeta]:
-    """Store syntheses in one transaction, then top the chunk queue up.
-
-    The request path is validation, this transaction and the pick: the rq enqueue (sync
-    only, hence a worker thread) happens only when the queue is below its window, which it
-    is not while the workers are busy.
-    """
-    commands: list[Command] = []
-    metas = []
-    for body, request in items:
-        more, meta = fanout.submission(body, request, options, owner)
-        commands += more
-        metas.append(meta)
-    commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
-    *_, picked = await run_async(aredis, commands)
-    if picked:
-        await anyio.to_thread.run_sync(
-            scheduler.enqueue_picks, redis, options.queue_name, picked
-        )
-    return metas
-
-
 def _body_digest(body: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
@@ -111,9 +84,8 @@ def _body_digest(body: dict[str, Any]) -> str:
         **_UNAVAILABLE,
     },
 )
-async def create_synthesis(
+def create_synthesis(
     request: SynthesisRequest,  # type: ignore[valid-type]  # a union built at runtime
-    aredis: AsyncRedisDep,
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
@@ -134,6 +106,8 @@ async def create_synthesis(
     the same request (same key, same body, within a day) answers the first one's id instead
     of starting a second synthesis.
     """
+    # A plain def, run in the thread pool with the sync client: measured faster here than
+    # the same transaction through redis.asyncio (bench/service_bench.py, README).
     check_limits(request, settings)
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
@@ -143,26 +117,24 @@ async def create_synthesis(
         claim = SynthesisStore.idempotency_key(owner, idempotency_key)
         digest = _body_digest(body)
         # Claim the key before creating, so two concurrent retries cannot both create.
-        if not await aredis.set(claim, f"pending:{digest}", nx=True, ex=c.IDEMPOTENCY_TTL):
-            return await _replay(aredis, claim, digest, response)
+        if not redis.set(claim, f"pending:{digest}", nx=True, ex=c.IDEMPOTENCY_TTL):
+            return _replay(redis, claim, digest, response)
     try:
-        (meta,) = await _submit(aredis, redis, [(body, request)], options, owner)
+        meta = fanout.submit(redis, body, request, options, owner)
     except BaseException:
         if claim is not None:
-            await aredis.delete(claim)
+            redis.delete(claim)
         raise
     if claim is not None:
-        await aredis.set(claim, f"{meta.id}:{digest}", ex=c.IDEMPOTENCY_TTL)
+        redis.set(claim, f"{meta.id}:{digest}", ex=c.IDEMPOTENCY_TTL)
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
     return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
 
 
-async def _replay(aredis: Any, claim: str, digest: str, response: Response) -> SynthesisCreated:
-    from fastapi import HTTPException
-
+def _replay(redis: Redis, claim: str, digest: str, response: Response) -> SynthesisCreated:
     for _ in range(50):  # the first request may still be storing its synthesis
-        raw = await aredis.get(claim)
+        raw = redis.get(claim)
         value = raw.decode() if isinstance(raw, bytes) else (raw or "")
         synthesis_id, _, first_digest = value.partition(":")
         if first_digest and first_digest != digest:
@@ -170,7 +142,7 @@ async def _replay(aredis: Any, claim: str, digest: str, response: Response) -> S
                 409, "this Idempotency-Key was used with a different request body"
             )
         if synthesis_id and synthesis_id != "pending":
-            status = await aredis.hget(SynthesisStore.key(synthesis_id), "status")
+            status = redis.hget(SynthesisStore.key(synthesis_id), "status")
             links = Links.for_id(synthesis_id)
             response.headers["Location"] = links.self_
             response.headers["Idempotent-Replayed"] = "true"
@@ -181,7 +153,7 @@ async def _replay(aredis: Any, claim: str, digest: str, response: Response) -> S
             )
         if not value:
             break
-        await anyio.sleep(0.02)
+        time.sleep(0.02)
     raise HTTPException(409, "a request with this Idempotency-Key is still being stored; retry")
 
 
@@ -189,9 +161,8 @@ async def _replay(aredis: Any, claim: str, digest: str, response: Response) -> S
     ":batch",
     responses={**BAD_BODY_RESPONSES, **_UNAVAILABLE},
 )
-async def create_batch(
+def create_batch(
     batch: BatchRequest,
-    aredis: AsyncRedisDep,
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
@@ -223,7 +194,7 @@ async def create_batch(
         else:
             answers.append(None)
             valid.append((index, detail.model_dump(mode="json"), detail))
-    metas = await _submit(aredis, redis, [(b, r) for _, b, r in valid], options, owner) if valid else []
+    metas = fanout.submit_many(redis, [(b, r) for _, b, r in valid], options, owner) if valid else []
     for (index, _, _), meta in zip(valid, metas, strict=True):
         answers[index] = BatchItem(
             index=index,
