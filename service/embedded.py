@@ -168,11 +168,26 @@ def _raise_system_exit(signum: int, frame: FrameType | None) -> None:
 
 
 def run_api(settings: Settings, host: str, port: int) -> None:
-    """Serve the API with uvicorn in this process until it is told to stop."""
+    """Serve the API with uvicorn until it is told to stop.
+
+    With ``settings.api_workers`` above 1, uvicorn runs that many API processes on the one
+    port; each builds its app from the environment, which therefore gets the Redis URL.
+    """
     import uvicorn
 
     from service.app import create_app
 
+    if settings.api_workers > 1:
+        os.environ["REDIS_URL"] = settings.redis_url or ""
+        uvicorn.run(
+            "service.app:create_app",
+            factory=True,
+            host=host,
+            port=port,
+            workers=settings.api_workers,
+            log_level="info",
+        )
+        return
     uvicorn.Server(
         uvicorn.Config(create_app(settings), host=host, port=port, log_level="info")
     ).run()
@@ -185,7 +200,7 @@ def serve_command(args: argparse.Namespace) -> None:
     ----------
     args : argparse.Namespace
         ``host`` and ``port`` of the API, ``workers`` (embedded mode only; None or 0 means one
-        per core).
+        per core), ``api_workers`` (API processes; default ``MOTIONSYNTH_API_WORKERS``).
 
     Raises
     ------
@@ -195,6 +210,9 @@ def serve_command(args: argparse.Namespace) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     signal.signal(signal.SIGTERM, _raise_system_exit)
     settings = Settings()
+    api_workers = getattr(args, "api_workers", None)  # `--api-workers N`, where the CLI has it
+    if api_workers:
+        settings = settings.model_copy(update={"api_workers": int(api_workers)})
     host = getattr(args, "host", None) or "127.0.0.1"
     port = int(getattr(args, "port", None) or 8000)
     if settings.redis_url:
