@@ -13,19 +13,24 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.routing import APIRoute
 from redis import Redis, RedisError
 from redis.backoff import ExponentialBackoff
 from redis.retry import Retry
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
+from service.auth import UNAUTHORIZED, get_owner, is_open
 from service.config import Settings
 from service.middleware import BodySizeLimitMiddleware
 from service.routes import chains, evaluate, health, syntheses
 from solver.chains import CHAINS
-from worker.exceptions import AlreadyFinal, NoSuchSynthesis
+from worker.exceptions import AlreadyFinal, NoSuchSynthesis, QuotaExceeded
 
 log = logging.getLogger(__name__)
 
@@ -70,13 +75,63 @@ async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse
     return JSONResponse(status_code=422, content={"detail": [_error_item(e) for e in exc.errors()]})
 
 
+def _state_limits(schema: dict[str, Any], settings: Settings) -> None:
+    """Write this service's caps into the request schemas, so that the schema tells clients
+    (and generators) the real limits rather than the solver's hard ones."""
+    for name, component in schema.get("components", {}).get("schemas", {}).items():
+        fields = component.get("properties", {})
+        if name.endswith(("SynthesisRequest", "EvaluateRequest")) and "locations" in fields:
+            fields["locations"]["maxItems"] = settings.max_locations
+        if name.endswith("SynthesisRequest") and "starts" in fields:
+            fields["starts"]["maximum"] = settings.max_starts
+        if name == "Options":
+            fields["max_iterations"]["maximum"] = settings.max_iterations
+
+
 async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
-    log.warning("Redis unavailable: %s", exc)
+    # The cause stays in the log: it names Redis' host and port, which clients need not know.
+    log.warning("Redis unavailable: %s: %s", type(exc).__name__, exc)
     return JSONResponse(
         status_code=503,
-        content={"detail": f"the job store (Redis) is unavailable, try again later: {exc}"},
+        content={"detail": "the job store (Redis) is unavailable, try again later"},
         headers={"Retry-After": "5"},
     )
+
+
+async def _on_quota_exceeded(request: Request, exc: Exception) -> JSONResponse:
+    return JSONResponse(status_code=429, content={"detail": str(exc)}, headers={"Retry-After": "10"})
+
+
+async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
+    # A bug, or MemoryError: the traceback goes to the log, the client gets JSON it can parse
+    # and nothing of the internals.
+    log.error("unhandled %s on %s %s", type(exc).__name__, request.method, request.url.path,
+              exc_info=exc)
+    return JSONResponse(status_code=500, content={"detail": "internal error; it was logged"})
+
+
+async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    headers = dict(exc.headers or {})
+    if exc.status_code == 405:
+        # Starlette's Allow names only the first route that matched the path; a path with
+        # GET and DELETE routes must list both.
+        headers["Allow"] = ", ".join(_allowed_methods(request))
+    return JSONResponse(
+        status_code=exc.status_code, content={"detail": exc.detail}, headers=headers
+    )
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    methods: set[str] = set()
+    for route in request.app.router.routes:
+        if isinstance(route, APIRoute) and route.methods:
+            match, _ = route.matches({**request.scope, "method": next(iter(route.methods))})
+            if match == Match.FULL:
+                methods |= route.methods
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
 
 
 async def _on_no_such_synthesis(request: Request, exc: Exception) -> JSONResponse:
@@ -124,8 +179,28 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(RedisError, _on_redis_error)
     app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
     app.add_exception_handler(AlreadyFinal, _on_already_final)
-    for module in (syntheses, evaluate, chains, health):
-        app.include_router(module.router)
+    app.add_exception_handler(QuotaExceeded, _on_quota_exceeded)
+    app.add_exception_handler(StarletteHTTPException, _on_http_error)
+    app.add_exception_handler(Exception, _on_unexpected)
+    for module in (syntheses, evaluate, chains):
+        # Every /v1 route: an API key when keys are set (get_owner answers 401 otherwise).
+        app.include_router(module.router, dependencies=[Depends(get_owner)], responses=UNAUTHORIZED)
+    app.include_router(health.router)
+    if is_open(settings):
+        log.warning("no MOTIONSYNTH_API_KEYS set: the service is open, without authentication")
+    else:
+        log.info("API keys required on /v1 (%d configured)", len(settings.api_keys))
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = get_openapi(
+                title=app.title, version=app.version, summary=app.summary, routes=app.routes
+            )
+            _state_limits(schema, settings)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
     index = Path(__file__).with_name("static") / "index.html"
 

@@ -15,6 +15,7 @@ from pydantic import (
     NonNegativeInt,
     PositiveFloat,
     PositiveInt,
+    SecretStr,
     field_validator,
 )
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -45,9 +46,6 @@ class Settings(BaseSettings):
     chunk_retries: NonNegativeInt = Field(
         default=c.DEFAULT_CHUNK_RETRIES, description="Retries of a failed or abandoned chunk."
     )
-    lease_ttl: PositiveInt = Field(
-        default=c.DEFAULT_LEASE_TTL, description="Seconds after which a silent job is abandoned."
-    )
     maintenance_interval: PositiveInt = Field(
         default=c.DEFAULT_MAINTENANCE_INTERVAL,
         description="Seconds between a worker's maintenance passes (requeues abandoned jobs).",
@@ -72,6 +70,42 @@ class Settings(BaseSettings):
         default="auto",
         description="Store of the embedded mode: a redis-server on PATH, else fakeredis.",
     )
+
+    # -- access and resource caps: a service on a network (issue 8) --------------------------
+    api_keys: Annotated[tuple[SecretStr, ...], NoDecode] = Field(
+        default=(),
+        description="API keys, comma separated in the environment; none: the service is open.",
+    )
+    max_active_per_key: PositiveInt = Field(
+        default=16, description="Most queued or running syntheses per API key (429 above)."
+    )
+    max_grid_cells: PositiveInt = Field(
+        default=2**23,
+        description="Most joint-grid points times locations of one request (the grid search's "
+        "memory: a few floats per cell).",
+    )
+    max_iterations: PositiveInt = Field(
+        default=1000, description="Most outer iterations per start (options.max_iterations)."
+    )
+    max_start_locations: PositiveInt = Field(
+        default=500_000, description="Most starts times locations of one synthesis."
+    )
+    max_synthesis_seconds: PositiveInt = Field(
+        default=3600, description="Seconds a synthesis may take before it is failed."
+    )
+    min_characteristic_length: PositiveFloat = Field(
+        default=1e-6, description="Smallest options.characteristic_length accepted."
+    )
+    max_characteristic_length: PositiveFloat = Field(
+        default=1e6, description="Largest options.characteristic_length accepted."
+    )
+
+    @field_validator("api_keys", mode="before")
+    @classmethod
+    def _split_keys(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return tuple(key.strip() for key in value.split(",") if key.strip())
+        return value
 
     @field_validator("redis_url", mode="before")
     @classmethod

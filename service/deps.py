@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 from redis import Redis
 
 from service.config import Settings
@@ -24,6 +24,12 @@ def get_redis(request: Request) -> Redis:
     return redis
 
 
+SynthesisId = Annotated[
+    str,
+    Path(description="Id returned by POST /v1/syntheses.", max_length=64, pattern="^[0-9a-f]+$"),
+]
+"""The path parameter of every per-synthesis route."""
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[Redis, Depends(get_redis)]
 
@@ -41,7 +47,8 @@ def get_farm_options(settings: SettingsDep) -> FarmOptions:
         job_timeout=settings.job_timeout,
         chunk_retries=settings.chunk_retries,
         result_ttl=settings.result_ttl,
-        lease_ttl=settings.lease_ttl,
+        max_active_per_owner=settings.max_active_per_key,
+        max_seconds=settings.max_synthesis_seconds,
     )
 
 

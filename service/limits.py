@@ -1,4 +1,8 @@
-"""Per-request limits from settings, reported like any other validation error (422)."""
+"""Per-request limits from settings, reported like any other validation error (422).
+
+Every knob that scales a request's work or memory has a cap here, and a request over one is
+refused before anything is stored or computed, with the cap named in the message.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +11,17 @@ from typing import Any
 from fastapi.exceptions import RequestValidationError
 
 from service.config import Settings
+from solver.chains import CHAINS
+from solver.inner import GRID_DEFAULT, grid_points
+
+
+def grid_size(request: Any) -> int:
+    """Joint-grid points the solver searches per location for this request's options."""
+    chain = CHAINS[request.chain]
+    options = request.options
+    n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
+    points = grid_points(chain, n) ** int(chain.angles.sum())
+    return points * (2 if chain.closed else 1)  # a closed chain's grid: both branches
 
 
 def check_limits(request: Any, settings: Settings) -> None:
@@ -17,27 +32,62 @@ def check_limits(request: Any, settings: Settings) -> None:
     request : SynthesisRequest or EvaluateRequest
         A validated request; ``starts`` is checked when it has one.
     settings : Settings
-        ``max_locations`` and ``max_starts``.
+        The ``max_*`` caps and the characteristic length's range.
     """
     errors: list[dict[str, Any]] = []
-    if len(request.locations) > settings.max_locations:
-        errors.append(
-            {
-                "loc": ("body", "locations"),
-                "msg": f"at most {settings.max_locations} locations per request on this service, "
-                f"got {len(request.locations)}",
-                "type": "too_long",
-            }
+
+    def refuse(loc: tuple[str, ...], msg: str, kind: str) -> None:
+        errors.append({"loc": ("body", *loc), "msg": msg, "type": kind})
+
+    n_locations = len(request.locations)
+    if n_locations > settings.max_locations:
+        refuse(
+            ("locations",),
+            f"at most {settings.max_locations} locations per request on this service, "
+            f"got {n_locations}",
+            "too_long",
         )
     starts = getattr(request, "starts", None)
-    if starts is not None and starts > settings.max_starts:
-        errors.append(
-            {
-                "loc": ("body", "starts"),
-                "msg": f"at most {settings.max_starts} starts per request on this service, "
-                f"got {starts}",
-                "type": "less_than_equal",
-            }
+    if starts is not None:
+        if starts > settings.max_starts:
+            refuse(
+                ("starts",),
+                f"at most {settings.max_starts} starts per request on this service, got {starts}",
+                "less_than_equal",
+            )
+        total = starts + len(request.initial_guesses)
+        if total * n_locations > settings.max_start_locations:
+            refuse(
+                ("starts",),
+                f"starts (with initial guesses) times locations is {total * n_locations}, over "
+                f"this service's cap of {settings.max_start_locations}",
+                "less_than_equal",
+            )
+    options = request.options
+    if options.max_iterations > settings.max_iterations:
+        refuse(
+            ("options", "max_iterations"),
+            f"at most {settings.max_iterations} outer iterations on this service, "
+            f"got {options.max_iterations}",
+            "less_than_equal",
+        )
+    cells = grid_size(request) * n_locations
+    if cells > settings.max_grid_cells:
+        refuse(
+            ("options", "grid"),
+            f"joint-grid points times locations is {cells}, over this service's cap of "
+            f"{settings.max_grid_cells}: use a smaller grid, fewer locations or inner 'refined'",
+            "less_than_equal",
+        )
+    length = options.characteristic_length
+    if isinstance(length, float) and not (
+        settings.min_characteristic_length <= length <= settings.max_characteristic_length
+    ):
+        refuse(
+            ("options", "characteristic_length"),
+            f"must be 'auto' or between {settings.min_characteristic_length:g} and "
+            f"{settings.max_characteristic_length:g} on this service, got {length:g}",
+            "value_error",
         )
     if errors:
         raise RequestValidationError(errors)

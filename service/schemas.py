@@ -54,21 +54,22 @@ class ChunkSummary(BaseModel):
     finished: int
     failed: int
     running: int
-    workers: dict[str, int] = Field(
-        description="Chunks finished per worker name (the last worker of each chunk)."
+    workers: int = Field(
+        description="How many distinct workers finished its chunks (names are the "
+        "operator's business, not the client's: they carry host names)."
     )
 
     @classmethod
     def from_records(cls, records: list[ChunkRecord]) -> ChunkSummary:
         """Count chunk records by state and by worker."""
         states = Counter(r.state for r in records)
-        workers = Counter(r.worker for r in records if r.state == c.CHUNK_FINISHED and r.worker)
+        workers = {r.worker for r in records if r.state == c.CHUNK_FINISHED and r.worker}
         return cls(
             total=len(records),
             finished=states[c.CHUNK_FINISHED],
             failed=states[c.CHUNK_FAILED],
             running=states[c.CHUNK_RUNNING],
-            workers=dict(workers),
+            workers=len(workers),
         )
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, create_model
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, TypeAdapter, create_model
 
 from solver.chains import CHAINS, Chain
 
@@ -37,7 +37,7 @@ class Options(BaseModel):
         description="'refined': coarse grid, then Newton steps to full precision (default); "
         "'grid': the paper's fine direct search, with a finite-difference outer gradient.",
     )
-    grid: int | None = Field(
+    grid: StrictInt | None = Field(
         None, ge=8, le=4096,
         description="Grid points per joint angle; default 24 (refined) or 360 (grid) for open "
         "chains, 180 or 3600 for closed chains; capped so that a grid has at most 524288 "
@@ -56,7 +56,7 @@ class Options(BaseModel):
         "own origin; 'centred' puts the origin at the centroid of the locations' origins (and "
         "defaults the length to 'auto'). Designs are always given in the user's frame.",
     )
-    max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
+    max_iterations: StrictInt = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
 
 
 def _camel(name: str) -> str:
@@ -75,9 +75,9 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
             Field(min_length=MIN_LOCATIONS, max_length=MAX_LOCATIONS,
                   description="Desired locations of the workpiece."),
         ),
-        starts=(int, Field(DEFAULT_STARTS, ge=1, le=MAX_STARTS,
+        starts=(StrictInt, Field(DEFAULT_STARTS, ge=1, le=MAX_STARTS,
                            description="Random starts, run after the initial guesses.")),
-        seed=(int, Field(0, ge=0, le=2**63 - 1, description="Seed of the random starts.")),
+        seed=(StrictInt, Field(0, ge=0, le=2**63 - 1, description="Seed of the random starts.")),
         initial_guesses=(
             list[fam.design_model(chain.closed)],  # type: ignore[name-defined]
             Field(default_factory=list, max_length=1000,

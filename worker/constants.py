@@ -23,6 +23,9 @@ STATUS_CANCELED = "canceled"
 STATUSES = (STATUS_QUEUED, STATUS_RUNNING, STATUS_FINISHED, STATUS_FAILED, STATUS_CANCELED)
 """Every status a synthesis can have, in lifecycle order."""
 
+ACTIVE_STATUSES = frozenset({STATUS_QUEUED, STATUS_RUNNING})
+"""Statuses that count against an owner's quota of active syntheses."""
+
 TERMINAL_STATUSES = frozenset({STATUS_FINISHED, STATUS_FAILED, STATUS_CANCELED})
 """Statuses that never change again."""
 
@@ -57,22 +60,27 @@ DEFAULT_JOB_TIMEOUT = 1800
 DEFAULT_CHUNK_RETRIES = 2
 """How many times rq re-runs a chunk that raised or was abandoned, before it counts as failed."""
 
-DEFAULT_LEASE_TTL = 15
-"""Seconds a running job's lease lives without renewal; a lease that lapsed marks the job as
-abandoned by a dead worker, far sooner than rq's own heartbeat expiry (at least 60 s)."""
-
-LEASE_RENEW_FRACTION = 3
-"""A lease is renewed every ``lease_ttl / LEASE_RENEW_FRACTION`` seconds by the job's horse."""
-
 DEFAULT_MAINTENANCE_INTERVAL = 10
-"""Seconds between a worker's maintenance passes (rq's registry cleaning plus our lease reaper);
-rq's default of 600 s would leave an abandoned chunk for ten minutes."""
+"""Seconds between a worker's maintenance passes (rq's registry cleaning, which requeues the
+jobs of a dead worker); rq's default of 600 s would leave an abandoned chunk for ten minutes."""
 
 DEFAULT_JOB_MONITORING_INTERVAL = 5
 """Seconds between a worker's heartbeats while its horse runs a job (rq's default is 30 s)."""
 
-REAPER_LOCK_TTL = 30
-"""Seconds the reaper lock lives, so one worker at a time requeues abandoned jobs."""
+HEARTBEAT_GRACE = 10
+"""Seconds a started job's registry entry outlives its worker's last heartbeat (rq's is 60).
+After that, a maintenance pass of any live worker takes the worker for dead and retries the
+job; a live but starved worker that misses it only causes a repeat, and chunks are idempotent."""
+
+JOB_FUNCTIONS = frozenset({"worker.jobs.run_chunk", "worker.jobs.finalize"})
+"""The only functions a worker runs; any other job in its queue is refused (rq itself would
+import and run whatever a job names)."""
+
+RECONNECT_MIN_DELAY = 0.5
+"""Seconds a worker waits before its first attempt to start again after losing Redis."""
+
+RECONNECT_MAX_DELAY = 10.0
+"""The longest wait between a worker's attempts to start again (the backoff doubles)."""
 
 CANCEL_POLL_INTERVAL = 0.1
 """Seconds between reads of the cancel flag from inside a running start (``should_stop``)."""

@@ -22,3 +22,14 @@ class AlreadyFinal(WorkerLayerError):
         super().__init__(f"synthesis {synthesis_id!r} is already {status}")
         self.synthesis_id = synthesis_id
         self.status = status
+
+
+class QuotaExceeded(WorkerLayerError):
+    """The owner already has as many queued or running syntheses as it may."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(
+            f"this API key already has {limit} queued or running syntheses, the most allowed; "
+            "retry when one has finished"
+        )
+        self.limit = limit

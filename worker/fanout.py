@@ -4,6 +4,9 @@ A synthesis of ``total`` starts becomes ``ceil(total / chunk_size)`` chunk jobs,
 contiguous batch of start indices, and one ``finalize`` job that depends on all of them with
 ``allow_failure=True``: rq leaves a plain dependent of a failed parent DEFERRED forever, and
 the fan-in must run to mark the synthesis failed when a chunk spent its retries.
+
+The synthesis, its jobs and its place in the owner's quota are written in one MULTI/EXEC
+transaction: a Redis failure during a submission leaves either all of it or nothing.
 """
 
 from __future__ import annotations
@@ -13,14 +16,16 @@ import uuid
 from dataclasses import dataclass
 from typing import Any
 
-from redis import Redis
+from redis import Redis, WatchError
 from rq import Queue, Retry
+from rq.command import send_stop_job_command
 from rq.exceptions import InvalidJobOperation, NoSuchJobError
 from rq.job import Dependency, Job, JobStatus
 from rq.serializers import JSONSerializer
 
 from solver.multistart import prepare
 from worker import constants as c
+from worker.exceptions import QuotaExceeded
 from worker.jobs import finalize, run_chunk
 from worker.storage import SynthesisMeta, SynthesisStore
 
@@ -34,7 +39,8 @@ class FarmOptions:
     job_timeout: int = c.DEFAULT_JOB_TIMEOUT
     chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
     result_ttl: int = c.DEFAULT_RESULT_TTL
-    lease_ttl: int = c.DEFAULT_LEASE_TTL
+    max_active_per_owner: int | None = None
+    max_seconds: float | None = None
 
 
 def make_queue(connection: Redis, name: str) -> Queue:
@@ -64,8 +70,9 @@ def submit(
     body: dict[str, Any],
     request: Any,
     options: FarmOptions,
+    owner: str | None = None,
 ) -> SynthesisMeta:
-    """Store a validated request and enqueue its chunks and fan-in.
+    """Store a validated request and enqueue its chunks and fan-in, in one transaction.
 
     Parameters
     ----------
@@ -76,69 +83,93 @@ def submit(
     request : solver.schema.SynthesisRequest
         The same body, validated (a union of pydantic models, hence ``Any`` for mypy).
     options : FarmOptions
-        Queue, chunking, timeouts, retries and TTLs.
+        Queue, chunking, timeouts, retries, TTLs and the owner's quota.
+    owner : str, optional
+        Keyed hash of the caller's API key (None in open mode, which has no quota).
 
     Returns
     -------
     SynthesisMeta
         The stored synthesis, in status ``queued``.
+
+    Raises
+    ------
+    QuotaExceeded
+        When the owner already has ``options.max_active_per_owner`` active syntheses.
     """
     task = prepare(request)
     chunks = plan_chunks(int(task.total_starts), options.chunk_size)
-    synthesis_id = uuid.uuid4().hex
+    synthesis_id = uuid.uuid4().hex  # 122 random bits: ids are not guessable
     store = SynthesisStore(connection)
-    meta = store.create(
-        synthesis_id,
-        body,
-        chunks,
-        ttl=options.result_ttl,
-        lease_ttl=options.lease_ttl,
-        chunk_size=options.chunk_size,
-    )
     queue = make_queue(connection, options.queue_name)
+    retry = Retry(max=options.chunk_retries) if options.chunk_retries > 0 else None
     common: dict[str, Any] = {
         "timeout": options.job_timeout,
         "result_ttl": options.result_ttl,
         "failure_ttl": options.result_ttl,
-        "retry": Retry(max=options.chunk_retries) if options.chunk_retries > 0 else None,
+        "retry": retry,
     }
-    try:
-        queue.enqueue_many(
-            [
-                Queue.prepare_data(
-                    run_chunk,
-                    args=(synthesis_id, k, indices),
-                    job_id=chunk_job_id(synthesis_id, k),
-                    description=f"synthesis {synthesis_id} chunk {k} ({len(indices)} starts)",
-                    **common,
-                )
-                for k, indices in enumerate(chunks)
-            ]
-        )
-        queue.enqueue_call(
-            finalize,
-            args=(synthesis_id,),
-            job_id=finalize_job_id(synthesis_id),
-            description=f"synthesis {synthesis_id} fan-in",
-            depends_on=Dependency(
-                jobs=[chunk_job_id(synthesis_id, k) for k in range(len(chunks))],
-                allow_failure=True,
-            ),
+    chunk_ids = [chunk_job_id(synthesis_id, k) for k in range(len(chunks))]
+    jobs = [
+        queue.create_job(
+            run_chunk,
+            args=(synthesis_id, k, indices),
+            job_id=chunk_ids[k],
+            description=f"synthesis {synthesis_id} chunk {k} ({len(indices)} starts)",
             **common,
         )
-    except Exception:
-        # Without its jobs the synthesis would wait forever; say why, best effort (Redis is
-        # most likely gone, and the caller reports the original error).
-        with contextlib.suppress(Exception):
-            store.fail(synthesis_id, "could not enqueue the synthesis' jobs")
-        raise
-    return meta
+        for k, indices in enumerate(chunks)
+    ]
+    fan_in = queue.create_job(
+        finalize,
+        args=(synthesis_id,),
+        job_id=finalize_job_id(synthesis_id),
+        description=f"synthesis {synthesis_id} fan-in",
+        depends_on=Dependency(jobs=chunk_ids, allow_failure=True),
+        status=JobStatus.DEFERRED,
+        **common,
+    )
+    limit = options.max_active_per_owner if owner is not None else None
+    with connection.pipeline(transaction=True) as pipe:
+        while True:
+            try:
+                if limit is not None:
+                    # WATCH the owner's active set: two submissions racing for the last slot
+                    # cannot both pass the count.
+                    pipe.watch(store.active_key(owner))  # type: ignore[arg-type]
+                    if store.count_active(owner, pipeline=pipe) >= limit:  # type: ignore[arg-type]
+                        raise QuotaExceeded(limit)
+                pipe.multi()
+                pipe.sadd(queue.redis_queues_keys, queue.key)
+                meta = store.create(
+                    synthesis_id,
+                    body,
+                    chunks,
+                    ttl=options.result_ttl,
+                    chunk_size=options.chunk_size,
+                    owner=owner,
+                    max_seconds=options.max_seconds,
+                    pipeline=pipe,
+                )
+                for job in jobs:
+                    queue.enqueue_job(job, pipeline=pipe)
+                # What rq's own enqueue does for a job with unmet dependencies (its version
+                # WATCHes the parents, which a transaction in MULTI mode cannot do).
+                fan_in.register_dependency(pipeline=pipe)
+                fan_in.save(pipeline=pipe)
+                fan_in.cleanup(ttl=fan_in.ttl, pipeline=pipe)
+                pipe.execute()
+                return meta
+            except WatchError:
+                continue
 
 
 def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
-    """Cancel a synthesis: flag it, then drop its jobs that have not started.
+    """Cancel a synthesis: flag it, drop its jobs that have not started, stop the others.
 
-    Running chunks see the flag between starts and inside a start (``should_stop``).
+    A running chunk's horse is stopped by rq's stop-job command at once (a stopped job is
+    never retried); the flag, which chunks read between solver iterations, is the fallback
+    if the command does not arrive.
 
     Returns
     -------
@@ -156,10 +187,13 @@ def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
         if job is None:
             continue
         try:
-            if job.get_status(refresh=False) in droppable:
+            status = job.get_status(refresh=False)
+            if status in droppable:
                 job.cancel()
                 # A canceled rq job is kept forever by default; expire it with the synthesis.
                 job.cleanup(ttl=meta.ttl, remove_from_queue=False)
+            elif status == JobStatus.STARTED:
+                send_stop_job_command(connection, job.id, serializer=JSONSerializer)
         except (InvalidJobOperation, NoSuchJobError):
             # Started, finished or gone in the meantime: a chunk that started will see the flag.
             continue

@@ -9,65 +9,35 @@ from __future__ import annotations
 
 import logging
 import socket
-import threading
 import time
 from datetime import datetime, timezone
-from types import TracebackType
 from typing import Any
 
-from redis import RedisError
+from pydantic import ValidationError
 from rq import get_current_job
 from rq.job import Job
 
-from solver.errors import Cancelled
+from solver.errors import Cancelled, SolverError
 from solver.multistart import prepare, run_start, summarize
 from solver.schema import parse_synthesis
 from worker import constants as c
+from worker.exceptions import NoSuchSynthesis
 from worker.storage import ChunkRecord, SynthesisStore, utc_now
 
 log = logging.getLogger(__name__)
 
-
-class Lease:
-    """Keep a job's lease alive from a daemon thread while the job runs.
-
-    A thread, rather than renewals from the solver's callback, keeps the lease independent of
-    how long one solver iteration takes. If the worker dies (its horse with it), renewals stop
-    and the lease lapses after ``ttl`` seconds; :mod:`worker.reaper` then requeues the job.
-
-    The lease is deliberately not deleted on exit: rq removes the job from its started
-    registry only after the function returned, and a reaper must not see that gap as an
-    abandoned job. It simply expires.
-    """
-
-    def __init__(self, store: SynthesisStore, job_id: str, owner: str, ttl: int) -> None:
-        self._store = store
-        self._job_id = job_id
-        self._owner = owner
-        self._ttl = max(1, int(ttl))
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._renew, name=f"lease-{job_id}", daemon=True)
-
-    def __enter__(self) -> Lease:
-        self._store.touch_lease(self._job_id, self._owner, self._ttl)
-        self._thread.start()
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self._stop.set()
-        self._thread.join()
-
-    def _renew(self) -> None:
-        while not self._stop.wait(self._ttl / c.LEASE_RENEW_FRACTION):
-            try:
-                self._store.touch_lease(self._job_id, self._owner, self._ttl)
-            except RedisError as exc:  # a blip must not kill the job; the next renewal retries
-                log.warning("lease renewal of %s failed: %s", self._job_id, exc)
+DETERMINISTIC_ERRORS: tuple[type[BaseException], ...] = (
+    SolverError,
+    ValidationError,
+    ValueError,  # numpy's LinAlgError among them
+    ArithmeticError,
+    TypeError,
+    KeyError,
+    IndexError,
+)
+"""Errors that the same request raises again on any retry: the synthesis fails at once with
+the reason, rather than after every retry. Anything else (a lost Redis, a timeout, a killed
+horse, MemoryError) is a crash, and rq retries the job."""
 
 
 class CancelProbe:
@@ -77,15 +47,30 @@ class CancelProbe:
     once it saw a final status it answers True without asking again.
     """
 
-    def __init__(self, store: SynthesisStore, synthesis_id: str, interval: float) -> None:
+    def __init__(
+        self,
+        store: SynthesisStore,
+        synthesis_id: str,
+        interval: float,
+        deadline: float | None = None,
+    ) -> None:
         self._store = store
         self._synthesis_id = synthesis_id
         self._interval = interval
+        self._deadline = deadline
         self._next_check = 0.0
         self._stopped = False
 
     def check_now(self) -> bool:
-        """Read the status now; True when the synthesis is canceled, final or expired."""
+        """Read the status now; True when the synthesis is canceled, final or expired.
+
+        Past the synthesis' deadline it is failed here, by whichever chunk sees it first.
+        """
+        if self._deadline is not None and time.time() > self._deadline:
+            self._store.fail(
+                self._synthesis_id,
+                "stopped: it ran past this service's time limit for one synthesis",
+            )
         status = self._store.status(self._synthesis_id)
         self._stopped = status is None or status in c.TERMINAL_STATUSES
         self._next_check = time.monotonic() + self._interval
@@ -130,10 +115,13 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     job = _current_job()
     store = SynthesisStore(job.connection)
     worker = _worker_name(job)
-    probe = CancelProbe(store, synthesis_id, c.CANCEL_POLL_INTERVAL)
+    try:
+        meta = store.meta(synthesis_id)
+    except NoSuchSynthesis:  # expired while it waited in the queue
+        return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
+    probe = CancelProbe(store, synthesis_id, c.CANCEL_POLL_INTERVAL, meta.deadline)
     if probe.check_now():
         return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
-    meta = store.meta(synthesis_id)
     store.update_chunk(
         synthesis_id, chunk, worker=worker, state=c.CHUNK_RUNNING, started_at=utc_now(), error=None
     )
@@ -142,23 +130,30 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     state = c.CHUNK_FINISHED
     cpu_start = time.process_time()  # with the wall times, shows how much of a core it got
     try:
-        with Lease(store, job.id, worker, meta.lease_ttl):
-            task = prepare(parse_synthesis(store.request(synthesis_id)))
-            # A retry after a crash skips what the previous attempt already recorded: start i
-            # depends only on (seed, i), so its record is the same whoever computed it.
-            recorded = store.done_indices(synthesis_id)
-            todo = [i for i in indices if i not in recorded]
-            for index in todo:
-                if probe.check_now():  # between starts: always ask (one read per start)
-                    state = c.CHUNK_STOPPED
-                    break
-                try:
-                    start = run_start(task, index, should_stop=probe)
-                except Cancelled:
-                    state = c.CHUNK_STOPPED
-                    break
-                store.record_start(synthesis_id, start, meta.ttl)
-                ran += 1
+        task = prepare(parse_synthesis(store.request(synthesis_id)))
+        # A retry after a crash skips what the previous attempt already recorded: start i
+        # depends only on (seed, i), so its record is the same whoever computed it.
+        recorded = store.done_indices(synthesis_id)
+        todo = [i for i in indices if i not in recorded]
+        for index in todo:
+            if probe.check_now():  # between starts: always ask (one read per start)
+                state = c.CHUNK_STOPPED
+                break
+            try:
+                start = run_start(task, index, should_stop=probe)
+            except Cancelled:
+                state = c.CHUNK_STOPPED
+                break
+            store.record_start(synthesis_id, start, meta.ttl)
+            ran += 1
+    except DETERMINISTIC_ERRORS as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        log.error("synthesis %s chunk %d failed for good: %s", synthesis_id, chunk, reason)
+        store.update_chunk(
+            synthesis_id, chunk, state=c.CHUNK_FAILED, error=reason, finished_at=utc_now()
+        )
+        store.fail(synthesis_id, f"the solver cannot run this request: {reason}")
+        return {"chunk": chunk, "state": c.CHUNK_FAILED, "ran": ran, "worker": worker}
     except Exception as exc:
         store.update_chunk(
             synthesis_id,
@@ -214,18 +209,17 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
     if meta.is_final:
         return {"status": meta.status}
     try:
-        with Lease(store, job.id, _worker_name(job), meta.lease_ttl):
-            starts = store.start_results(synthesis_id)
-            missing = set(range(meta.total)) - {int(s["index"]) for s in starts}
-            if missing:
-                store.fail(synthesis_id, _describe_missing(store.chunks(synthesis_id), missing))
-                return {"status": c.STATUS_FAILED, "missing": len(missing)}
-            task = prepare(parse_synthesis(store.request(synthesis_id)))
-            # summarize() sorts by index, so the result does not depend on chunk order.
-            result = summarize(task, starts, _elapsed_since(meta.started_at))
-            store.finish(synthesis_id, result)
-    except Exception as exc:
-        # Deterministic failures would fail again on retry: say so now, then let rq record it.
+        starts = store.start_results(synthesis_id)
+        missing = set(range(meta.total)) - {int(s["index"]) for s in starts}
+        if missing:
+            store.fail(synthesis_id, _describe_missing(store.chunks(synthesis_id), missing))
+            return {"status": c.STATUS_FAILED, "missing": len(missing)}
+        task = prepare(parse_synthesis(store.request(synthesis_id)))
+        # summarize() sorts by index, so the result does not depend on chunk order.
+        result = summarize(task, starts, _elapsed_since(meta.started_at))
+        store.finish(synthesis_id, result)
+    except DETERMINISTIC_ERRORS as exc:
+        # It would fail again on retry: say so now, then let rq record it.
         store.fail(synthesis_id, f"fan-in failed: {type(exc).__name__}: {exc}")
         raise
     return {"status": store.status(synthesis_id)}

@@ -9,12 +9,19 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import secrets
+import signal
 import socket
 import sys
+import threading
+import time
 
 from redis import Redis, RedisError
-from rq import Worker
+from rq import Queue, Worker
+from rq.job import Job
 from rq.serializers import JSONSerializer
+from rq.utils import as_text
+from rq.worker import WorkerStatus
 
 # One BLAS thread per worker process: the parallelism is the workers (one per core), and
 # the solver's matrices are small, so BLAS threads would only contend. Set before numpy loads.
@@ -26,26 +33,83 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import worker.jobs  # noqa: E402, F401
 from worker import constants as c  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
-from worker.reaper import reap  # noqa: E402
-from worker.storage import SynthesisStore  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 
 class SynthesisWorker(Worker):
-    """rq's forking ``Worker`` whose maintenance pass also requeues lease-less jobs.
+    """rq's forking ``Worker``, hardened for a network: own jobs only, quick recovery.
 
-    Parameters
-    ----------
-    lease_grace : float
-        Seconds a started job may go without a lease before it counts as abandoned.
-    *args, **kwargs
-        As for :class:`rq.Worker`.
+    - It runs only the project's own job functions (:data:`worker.constants.JOB_FUNCTIONS`):
+      rq runs whatever importable function a job names, so anyone who can write to Redis
+      could otherwise run code here. Any other job fails with a logged error, unrun.
+    - A started job's registry entry lives :data:`worker.constants.HEARTBEAT_GRACE` seconds
+      past each heartbeat instead of rq's 60, so that a live worker's maintenance pass
+      retries the job of a SIGKILLed worker within seconds. This is rq's own mechanism
+      (``get_heartbeat_ttl``), with a shorter grace; no lease of our own is needed.
+    - A heartbeat that fails because Redis blinked is logged, not fatal: the job goes on.
+    - A worker that finds a live-looking registration of its own name (its own previous
+      run, which crashed or lost Redis) takes the name over instead of refusing to start;
+      the job that registration held is handed to rq's cleanup (retry) at once.
     """
 
-    def __init__(self, *args: object, lease_grace: float, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.lease_grace = lease_grace
+    def get_heartbeat_ttl(self, job: Job) -> int:
+        """Seconds until the next heartbeat is due, plus :data:`HEARTBEAT_GRACE`."""
+        interval = self.job_monitoring_interval
+        if job.timeout and job.timeout > 0:
+            interval = min(job.timeout - self.current_job_working_time, interval)
+        return int(interval) + c.HEARTBEAT_GRACE
+
+    def maintain_heartbeats(self, job: Job) -> None:
+        """rq's heartbeat, surviving a Redis blip (the entry expires if Redis stays away)."""
+        try:
+            super().maintain_heartbeats(job)
+        except RedisError as exc:
+            self.log.warning("Worker %s: heartbeat failed, job goes on: %s", self.name, exc)
+
+    def execute_job(self, job: Job, queue: Queue) -> None:
+        """Run one of our jobs; refuse anything else with a logged error."""
+        try:
+            func_name = job.func_name
+        except Exception:  # a job whose data does not even decode
+            func_name = "<undecodable>"
+        if func_name in c.JOB_FUNCTIONS:
+            super().execute_job(job, queue)
+            return
+        reason = f"refused: {func_name!r} is not a motionsynth job function"
+        self.log.error("Worker %s: job %s %s", self.name, job.id, reason)
+        job.retries_left = 0  # refused again on any retry
+        self.prepare_execution(job)  # rq's failure handling cleans up an execution
+        self.handle_job_failure(job, queue, exc_string=reason)
+        self.set_state(WorkerStatus.IDLE)
+
+    def register_birth(self) -> None:
+        """Register, taking over a stale registration of the same name (see class notes)."""
+        if self.connection.exists(self.key) and not self.connection.hexists(self.key, "death"):
+            self.log.warning(
+                "Worker %s: a previous worker of this name did not register its death "
+                "(it was killed or lost Redis); taking its name over",
+                self.name,
+            )
+            self._retire_previous()
+            self.connection.delete(self.key)
+        super().register_birth()
+
+    def _retire_previous(self) -> None:
+        job_id = as_text(self.connection.hget(self.key, "current_job"))
+        for queue in self.queues:
+            registry = queue.started_job_registry
+            if job_id:
+                entries = {
+                    f"{jid}:{eid}": 1
+                    for jid, eid in registry.get_job_and_execution_ids(cleanup=False)
+                    if jid == job_id
+                }
+                if entries:
+                    # Scored in the past, the entry is expired to rq: its cleanup retries the
+                    # job if retries are left, else fails it and releases its dependents.
+                    self.connection.zadd(registry.key, entries, xx=True)  # type: ignore[arg-type]
+                    registry.cleanup()
 
     def subscribe(self) -> None:
         """rq's command channel, with a 1 s instead of a 60 s poll of its pubsub thread.
@@ -63,20 +127,14 @@ class SynthesisWorker(Worker):
             exception_handler=self._pubsub_exception_handler,
         )
 
-    def run_maintenance_tasks(self) -> None:
-        """rq's maintenance, then the lease reaper on each queue."""
-        super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
-        store = SynthesisStore(self.connection)
-        for queue in self.queues:
-            try:
-                reap(queue, store, self.lease_grace, owner=self.name)
-            except RedisError as exc:  # maintenance must never take the worker down
-                self.log.warning("lease reaper on %s failed: %s", queue.name, exc)
-
 
 def default_worker_name() -> str:
-    """A readable name that is unique per live process: ``<host>-<pid>``."""
-    return f"{socket.gethostname()}-{os.getpid()}"
+    """A readable name unique per process run: ``<host>-<pid>-<random>``.
+
+    The random part matters in containers, where a restarted container has the same host
+    name and, often, the same pid as the run that crashed.
+    """
+    return f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(3)}"
 
 
 def build_worker(
@@ -84,7 +142,6 @@ def build_worker(
     *,
     queue_name: str,
     name: str | None = None,
-    lease_ttl: int,
     maintenance_interval: int,
     job_monitoring_interval: int,
 ) -> SynthesisWorker:
@@ -102,12 +159,16 @@ def build_worker(
         maintenance_interval=maintenance_interval,
         job_monitoring_interval=job_monitoring_interval,
         worker_ttl=maintenance_interval + 15,
-        lease_grace=float(lease_ttl),
     )
 
 
 def worker_command(args: argparse.Namespace) -> None:
     """Entry point of ``motionsynth worker``.
+
+    It works until stopped by a signal (or, with ``--burst``, until the queue is empty).
+    Losing Redis does not end it: rq's loop gives up on some connection errors, and then
+    this loop builds a new worker under the same name after a backoff of 0.5 s doubling to
+    :data:`worker.constants.RECONNECT_MAX_DELAY`, reset by a run that lasted a while.
 
     Parameters
     ----------
@@ -117,7 +178,7 @@ def worker_command(args: argparse.Namespace) -> None:
     Raises
     ------
     SystemExit
-        Status 2 when ``REDIS_URL`` is missing, 1 when Redis cannot be used.
+        Status 2 when ``REDIS_URL`` is missing.
     """
     # The shared settings class lives with the service (one class for both, by design); it
     # imports no FastAPI, so the worker stays light.
@@ -130,21 +191,37 @@ def worker_command(args: argparse.Namespace) -> None:
             file=sys.stderr,
         )
         raise SystemExit(2)
+    burst = bool(getattr(args, "burst", False))
+    name = getattr(args, "name", None) or default_worker_name()
+    stop = threading.Event()
     connection = Redis.from_url(settings.redis_url)
+    delay = c.RECONNECT_MIN_DELAY
     try:
-        worker = build_worker(
-            connection,
-            queue_name=settings.queue_name,
-            name=getattr(args, "name", None),
-            lease_ttl=settings.lease_ttl,
-            maintenance_interval=settings.maintenance_interval,
-            job_monitoring_interval=settings.job_monitoring_interval,
-        )
-        worker.work(burst=bool(getattr(args, "burst", False)), logging_level="INFO")
-    except RedisError as exc:
-        print(
-            f"motionsynth worker: cannot use Redis at {settings.redis_url}: {exc}", file=sys.stderr
-        )
-        raise SystemExit(1) from None
+        while not stop.is_set():
+            began = time.monotonic()
+            worker = None
+            try:
+                worker = build_worker(
+                    connection,
+                    queue_name=settings.queue_name,
+                    name=name,
+                    maintenance_interval=settings.maintenance_interval,
+                    job_monitoring_interval=settings.job_monitoring_interval,
+                )
+                worker.work(burst=burst, logging_level="INFO")
+                problem = "its loop ended"
+            except RedisError as exc:
+                # Never the URL: it may carry the Redis password.
+                problem = f"Redis failed: {type(exc).__name__}: {exc}"
+            if burst or (worker is not None and worker._shutdown_requested_date is not None):
+                return
+            # rq's handlers are still installed; until the next worker, a signal stops here.
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, lambda *_: stop.set())
+            if time.monotonic() - began > c.RECONNECT_MAX_DELAY:
+                delay = c.RECONNECT_MIN_DELAY
+            log.error("worker %s: %s; starting again in %.1f s", name, problem, delay)
+            stop.wait(delay)
+            delay = min(2 * delay, c.RECONNECT_MAX_DELAY)
     finally:
         connection.close()

@@ -3,15 +3,15 @@
 One synthesis ``<id>`` owns these keys, every one refreshed to the synthesis' TTL on each
 write so that a synthesis disappears as a whole once nobody touched it for that long:
 
-``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, lease_ttl
+``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, owner
 ``motionsynth:syn:<id>:request``    string: the request body as JSON
 ``motionsynth:syn:<id>:starts``     hash: start index -> ``run_start`` dict as JSON
 ``motionsynth:syn:<id>:objectives`` sorted set: start index scored by its objective
 ``motionsynth:syn:<id>:chunks``     hash: chunk number -> chunk record as JSON
 ``motionsynth:syn:<id>:result``     string: the merged result as JSON, once finished
 
-and, outside a synthesis, ``motionsynth:lease:<job id>`` (a running job's lease) and
-``motionsynth:reaper-lock``.
+and, outside a synthesis, ``motionsynth:owner:<owner>:active`` (a set of the owner's syntheses
+that may still be queued or running, for quotas; pruned whenever it is counted).
 
 Per-start records make progress idempotent: a chunk that is retried after a crash rewrites
 the same fields, so ``done`` never counts a start twice, and it can skip the starts that a
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -79,7 +80,9 @@ class SynthesisMeta:
     chunk_size: int
     error: str | None
     ttl: int
-    lease_ttl: int
+    owner: str | None = None
+    deadline: float | None = None
+    """Unix time by which it must be final; past it, the next check fails it (time cap)."""
 
     @property
     def is_final(self) -> bool:
@@ -155,10 +158,8 @@ class SynthesisStore:
         ]
 
     @staticmethod
-    def _lease_key(job_id: str) -> str:
-        return f"{c.KEY_PREFIX}:lease:{job_id}"
-
-    _REAPER_LOCK_KEY = f"{c.KEY_PREFIX}:reaper-lock"
+    def active_key(owner: str) -> str:
+        return f"{c.KEY_PREFIX}:owner:{owner}:active"
 
     def _refresh_ttl(self, pipe: Any, synthesis_id: str, ttl: int) -> None:
         # EXPIRE on a key that does not exist yet is a no-op, so all keys can be touched.
@@ -178,10 +179,25 @@ class SynthesisStore:
         chunks: Sequence[Sequence[int]],
         *,
         ttl: int,
-        lease_ttl: int,
         chunk_size: int,
+        owner: str | None = None,
+        max_seconds: float | None = None,
+        pipeline: Any = None,
     ) -> SynthesisMeta:
-        """Store a new synthesis in status ``queued`` with its request and chunk plan."""
+        """Store a new synthesis in status ``queued`` with its request and chunk plan.
+
+        Parameters
+        ----------
+        owner : str, optional
+            The keyed hash of the API key that created it (:mod:`service.auth`); None in
+            open mode. Stored, and the synthesis joins the owner's active set.
+        max_seconds : float, optional
+            The most seconds it may take from now (stored as ``deadline``).
+        pipeline : redis.client.Pipeline, optional
+            A transaction to add the writes to (the caller executes it, together with the
+            jobs' enqueueing, so that a synthesis is stored only with its jobs); by default
+            the writes run in a transaction of their own.
+        """
         total = sum(len(chunk) for chunk in chunks)
         created_at = utc_now()
         mapping: dict[str, str | int] = {
@@ -191,19 +207,28 @@ class SynthesisStore:
             "n_chunks": len(chunks),
             "chunk_size": chunk_size,
             "ttl": ttl,
-            "lease_ttl": lease_ttl,
         }
+        if owner is not None:
+            mapping["owner"] = owner
+        deadline = time.time() + max_seconds if max_seconds is not None else None
+        if deadline is not None:
+            mapping["deadline"] = repr(deadline)
         records: dict[str, str] = {
             str(k): ChunkRecord(chunk=k, starts=list(starts)).to_json()
             for k, starts in enumerate(chunks)
         }
-        with self.connection.pipeline(transaction=True) as pipe:
-            pipe.hset(self._key(synthesis_id), mapping=mapping)  # type: ignore[arg-type]
-            pipe.set(self._key(synthesis_id, "request"), json.dumps(request_body))
-            if records:
-                pipe.hset(self._key(synthesis_id, "chunks"), mapping=records)  # type: ignore[arg-type]
-            self._refresh_ttl(pipe, synthesis_id, ttl)
+        pipe = pipeline if pipeline is not None else self.connection.pipeline(transaction=True)
+        pipe.hset(self._key(synthesis_id), mapping=mapping)  # type: ignore[arg-type]
+        pipe.set(self._key(synthesis_id, "request"), json.dumps(request_body))
+        if records:
+            pipe.hset(self._key(synthesis_id, "chunks"), mapping=records)  # type: ignore[arg-type]
+        self._refresh_ttl(pipe, synthesis_id, ttl)
+        if owner is not None:
+            pipe.sadd(self.active_key(owner), synthesis_id)
+            pipe.expire(self.active_key(owner), ttl)
+        if pipeline is None:
             pipe.execute()
+            pipe.reset()
         return SynthesisMeta(
             id=synthesis_id,
             status=c.STATUS_QUEUED,
@@ -215,8 +240,25 @@ class SynthesisStore:
             chunk_size=chunk_size,
             error=None,
             ttl=ttl,
-            lease_ttl=lease_ttl,
+            owner=owner,
+            deadline=deadline,
         )
+
+    def count_active(self, owner: str, pipeline: Any = None) -> int:
+        """Count the owner's syntheses that are queued or running.
+
+        Members that reached a final status or expired are pruned on the way, so the set
+        needs no bookkeeping at each status change. With ``pipeline`` (a transaction in its
+        immediate, WATCH phase) the reads go through it.
+        """
+        conn = pipeline if pipeline is not None else self.connection
+        key = self.active_key(owner)
+        members = [_text(m) or "" for m in conn.smembers(key)]
+        statuses = [_text(conn.hget(self._key(m), "status")) for m in members]
+        gone = [m for m, s in zip(members, statuses) if s not in c.ACTIVE_STATUSES]
+        if gone and pipeline is None:
+            conn.srem(key, *gone)
+        return len(members) - len(gone)
 
     @staticmethod
     def _meta_from_hash(synthesis_id: str, raw: Mapping[Any, Any]) -> SynthesisMeta:
@@ -232,7 +274,8 @@ class SynthesisStore:
             chunk_size=int(h.get("chunk_size") or 0),
             error=h.get("error"),
             ttl=int(h.get("ttl") or c.DEFAULT_RESULT_TTL),
-            lease_ttl=int(h.get("lease_ttl") or c.DEFAULT_LEASE_TTL),
+            owner=h.get("owner"),
+            deadline=float(h["deadline"]) if h.get("deadline") else None,
         )
 
     def meta(self, synthesis_id: str) -> SynthesisMeta:
@@ -415,23 +458,3 @@ class SynthesisStore:
         if not changed and previous != c.STATUS_CANCELED:
             raise AlreadyFinal(synthesis_id, previous)
         return changed
-
-    # -- leases -----------------------------------------------------------------------------
-
-    def touch_lease(self, job_id: str, owner: str, ttl: int) -> None:
-        """Create or renew the lease of a running job."""
-        self.connection.set(self._lease_key(job_id), owner, ex=ttl)
-
-    def has_lease(self, job_id: str) -> bool:
-        """Whether a running job renewed its lease within its TTL."""
-        return bool(self.connection.exists(self._lease_key(job_id)))
-
-    def acquire_reaper_lock(self, owner: str) -> bool:
-        """Take the reaper lock so that one worker at a time requeues abandoned jobs."""
-        return bool(
-            self.connection.set(self._REAPER_LOCK_KEY, owner, nx=True, ex=c.REAPER_LOCK_TTL)
-        )
-
-    def release_reaper_lock(self) -> None:
-        """Give the reaper lock back."""
-        self.connection.delete(self._REAPER_LOCK_KEY)

@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Path, Response
+from fastapi import APIRouter, Depends, Response
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from redis import RedisError
 
-from service.deps import FarmOptionsDep, RedisDep, SettingsDep, StoreDep
+from service.auth import Owner, OwnedSynthesis
+from service.deps import FarmOptionsDep, RedisDep, SettingsDep, StoreDep, SynthesisId
 from service.limits import check_limits
 from service.schemas import (
     BAD_BODY_RESPONSES,
@@ -26,28 +28,41 @@ from worker import fanout
 from worker.exceptions import NoSuchSynthesis
 from worker.storage import Snapshot, SynthesisStore
 
+log = logging.getLogger(__name__)
+
 router = APIRouter(prefix="/v1/syntheses", tags=["syntheses"])
 
 EVENT_POLL_INTERVAL = 0.25
 """Seconds between two reads of a synthesis while streaming its events."""
 
-SynthesisId = Annotated[str, Path(description="Id returned by POST /v1/syntheses.", max_length=64)]
-
 _Responses = dict[int | str, dict[str, Any]]
-_NOT_FOUND: _Responses = {404: {"model": Message, "description": "No synthesis with this id."}}
+_NOT_FOUND: _Responses = {
+    404: {
+        "model": Message,
+        "description": "No synthesis with this id (or it belongs to another API key).",
+    }
+}
 _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
 
 
 @router.post(
     "",
     status_code=202,
-    responses={**BAD_BODY_RESPONSES, **_UNAVAILABLE},
+    responses={
+        **BAD_BODY_RESPONSES,
+        429: {
+            "model": Message,
+            "description": "This API key has the most queued or running syntheses allowed.",
+        },
+        **_UNAVAILABLE,
+    },
 )
 def create_synthesis(
     request: SynthesisRequest,  # type: ignore[valid-type]  # a union built at runtime
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
+    owner: Owner,
     response: Response,
 ) -> SynthesisCreated:
     """Validate, store and enqueue a synthesis; it runs on the workers.
@@ -58,22 +73,22 @@ def create_synthesis(
     check_limits(request, settings)
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
-    meta = fanout.submit(redis, request.model_dump(mode="json"), request, options)  # type: ignore[attr-defined]
+    body = request.model_dump(mode="json")  # type: ignore[attr-defined]
+    meta = fanout.submit(redis, body, request, options, owner=owner)
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
     return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
 
 
 @router.get("/{synthesis_id}", responses={**_NOT_FOUND, **_UNAVAILABLE})
-def read_synthesis(synthesis_id: SynthesisId, store: StoreDep) -> SynthesisView:
+def read_synthesis(meta: OwnedSynthesis, store: StoreDep) -> SynthesisView:
     """Status, progress, best so far, timestamps and, once finished, the result."""
-    return SynthesisView.from_snapshot(store.snapshot(synthesis_id))
+    return SynthesisView.from_snapshot(store.snapshot(meta.id))
 
 
 @router.get("/{synthesis_id}/trace", responses={**_NOT_FOUND, **_UNAVAILABLE})
-def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
+def read_trace(meta: OwnedSynthesis, store: StoreDep) -> TraceView:
     """Convergence traces (objective per outer iteration) of the starts finished so far."""
-    meta = store.meta(synthesis_id)
     starts = [
         StartTrace(
             index=s["index"],
@@ -83,9 +98,9 @@ def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
             trace=s.get("trace", []),
             error=s.get("error"),
         )
-        for s in store.start_results(synthesis_id)
+        for s in store.start_results(meta.id)
     ]
-    return TraceView(id=synthesis_id, status=meta.status, starts=starts)  # type: ignore[arg-type]
+    return TraceView(id=meta.id, status=meta.status, starts=starts)  # type: ignore[arg-type]
 
 
 @router.delete(
@@ -97,19 +112,19 @@ def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
     },
 )
 def cancel_synthesis(
-    synthesis_id: SynthesisId, redis: RedisDep, settings: SettingsDep
+    meta: OwnedSynthesis, redis: RedisDep, settings: SettingsDep
 ) -> SynthesisView:
-    """Cancel: queued chunks are dropped, running ones stop at their next check.
+    """Cancel: queued chunks are dropped, running ones are stopped.
 
     Cancelling twice is harmless; a synthesis that already finished or failed answers 409.
     """
-    fanout.cancel(redis, synthesis_id, settings.queue_name)
-    return SynthesisView.from_snapshot(SynthesisStore(redis).snapshot(synthesis_id))
+    fanout.cancel(redis, meta.id, settings.queue_name)
+    return SynthesisView.from_snapshot(SynthesisStore(redis).snapshot(meta.id))
 
 
-def _existing_snapshot(synthesis_id: SynthesisId, store: StoreDep) -> Snapshot:
+def _existing_snapshot(meta: OwnedSynthesis, store: StoreDep) -> Snapshot:
     # A dependency, so that an unknown id answers 404 before the event stream starts.
-    return store.snapshot(synthesis_id, with_result=False)
+    return store.snapshot(meta.id, with_result=False)
 
 
 def _progress_data(snapshot: Snapshot) -> dict[str, Any]:
@@ -125,7 +140,10 @@ def _progress_data(snapshot: Snapshot) -> dict[str, Any]:
 @router.get(
     "/{synthesis_id}/events",
     response_class=EventSourceResponse,
-    responses={**_NOT_FOUND, **_UNAVAILABLE},
+    responses={
+        404: {**_NOT_FOUND[404], "content": {"application/json": {}}},
+        503: {**_UNAVAILABLE[503], "content": {"application/json": {}}},
+    },
 )
 async def stream_events(
     synthesis_id: SynthesisId,
@@ -163,5 +181,7 @@ async def stream_events(
             snapshot = None
         except RedisError as exc:
             # Headers are long sent, a 503 is impossible: say it in the stream and close.
-            yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": str(exc)})
+            log.warning("event stream of %s: Redis failed: %s", synthesis_id, exc)
+            detail = "the job store (Redis) is unavailable; read the synthesis again later"
+            yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": detail})
             snapshot = None

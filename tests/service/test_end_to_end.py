@@ -71,4 +71,4 @@ def test_paper_planar_rr_end_to_end(
     # The 8 chunks were spread over both workers.
     chunks = view["chunks"]
     assert chunks["total"] == chunks["finished"] == 8
-    assert set(chunks["workers"]) == set(stack.worker_names), chunks
+    assert chunks["workers"] == len(stack.worker_names), chunks

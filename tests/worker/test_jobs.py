@@ -7,6 +7,7 @@ from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
 import pytest
 from redis import Redis
 from rq import SimpleWorker
@@ -104,7 +105,7 @@ def test_a_chunk_out_of_retries_fails_the_synthesis_with_a_reason(
 ) -> None:
     def broken(task: Any, index: int, should_stop: Any) -> None:
         if index == 3:
-            raise ValueError("start 3 is cursed")
+            raise OSError("disk on fire")  # a crash, not the request's fault: retried
 
     _wrap_run_start(monkeypatch, broken)
     sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=2, chunk_retries=1)
@@ -113,7 +114,33 @@ def test_a_chunk_out_of_retries_fails_the_synthesis_with_a_reason(
     assert meta.status == c.STATUS_FAILED
     assert meta.error is not None
     assert "chunk 1 (starts 2-3) gave up after 2 attempt(s)" in meta.error
-    assert "ValueError: start 3 is cursed" in meta.error
+    assert "OSError: disk on fire" in meta.error
+
+
+@pytest.mark.parametrize(
+    "error", [ValueError("singular"), np.linalg.LinAlgError("Singular matrix"), ZeroDivisionError()]
+)
+def test_a_deterministic_failure_fails_the_synthesis_once_without_retries(
+    redis_conn: Redis,
+    paper_body: dict[str, Any],
+    monkeypatch: pytest.MonkeyPatch,
+    error: Exception,
+) -> None:
+    calls: Counter[int] = Counter()
+
+    def broken(task: Any, index: int, should_stop: Any) -> None:
+        calls[index] += 1
+        if index == 3:
+            raise error
+
+    _wrap_run_start(monkeypatch, broken)
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=2, chunk_retries=2)
+    _drain(redis_conn)
+    store = SynthesisStore(redis_conn)
+    meta = store.meta(sid)
+    assert meta.status == c.STATUS_FAILED
+    assert meta.error is not None and type(error).__name__ in meta.error
+    assert calls[3] == 1 and store.chunks(sid)[1].attempts == 1
 
 
 def test_cancel_before_any_work_drops_the_queued_jobs(
@@ -168,7 +195,7 @@ def test_cancel_stops_a_running_chunk_inside_a_start(
 
 def test_cancel_probe_throttles_and_latches(redis_conn: Redis) -> None:
     store = SynthesisStore(redis_conn)
-    store.create("p", {}, [[0]], ttl=60, lease_ttl=5, chunk_size=1)
+    store.create("p", {}, [[0]], ttl=60, chunk_size=1)
     probe = CancelProbe(store, "p", interval=3600)
     assert probe.check_now() is False
     store.cancel("p")

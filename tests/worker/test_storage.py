@@ -25,7 +25,7 @@ def _start(index: int, objective: float | None) -> dict[str, object]:
 @pytest.fixture
 def store(redis_conn: Redis) -> SynthesisStore:
     s = SynthesisStore(redis_conn)
-    s.create("s1", {"chain": "planar_rr"}, [[0, 1], [2, 3]], ttl=600, lease_ttl=5, chunk_size=2)
+    s.create("s1", {"chain": "planar_rr"}, [[0, 1], [2, 3]], ttl=600, chunk_size=2)
     return s
 
 
@@ -109,12 +109,16 @@ def test_chunk_records_count_attempts_and_workers(store: SynthesisStore) -> None
     assert store.chunks("s1")[1] == record
 
 
-def test_leases_and_reaper_lock(store: SynthesisStore, redis_conn: Redis) -> None:
-    assert not store.has_lease("job-1")
-    store.touch_lease("job-1", "w1", ttl=5)
-    assert store.has_lease("job-1")
-    assert 0 < redis_conn.ttl("motionsynth:lease:job-1") <= 5
-    assert store.acquire_reaper_lock("w1")
-    assert not store.acquire_reaper_lock("w2")
-    store.release_reaper_lock()
-    assert store.acquire_reaper_lock("w2")
+def test_the_owner_is_stored_and_its_active_set_prunes_final_ones(
+    store: SynthesisStore, redis_conn: Redis
+) -> None:
+    store.create("o1", {}, [[0]], ttl=600, chunk_size=1, owner="abc")
+    store.create("o2", {}, [[0]], ttl=600, chunk_size=1, owner="abc")
+    store.create("o3", {}, [[0]], ttl=600, chunk_size=1, owner="other")
+    assert store.meta("o1").owner == "abc" and store.meta("s1").owner is None
+    assert store.count_active("abc") == 2
+    store.fail("o1", "boom")
+    redis_conn.delete("motionsynth:syn:o2")  # expired
+    assert store.count_active("abc") == 0
+    assert redis_conn.smembers(store.active_key("abc")) == set()
+    assert store.count_active("other") == 1

@@ -1,39 +1,80 @@
-"""Real ``motionsynth worker`` processes: a killed worker's chunk is taken over quickly."""
+"""Real ``motionsynth worker`` processes: SIGKILL, restart under the same name, foreign jobs.
+
+Recovery after a SIGKILL is rq's own: a started job's registry entry outlives the worker's
+last heartbeat by ``HEARTBEAT_GRACE`` seconds, then any live worker's maintenance retries it.
+The tests shorten the heartbeat and maintenance intervals through settings, as an operator
+could, so that they take seconds.
+"""
 
 from __future__ import annotations
 
 import os
 import signal
 import subprocess
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any
 
+import pytest
 from redis import Redis
 from worker_support import REDIS_URL
 
 from service.processes import kill_tree, motionsynth_argv, spawn, stop, wait_until
+from solver.multistart import solve
 from solver.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout
 from worker.storage import SynthesisStore
 
-# Short lease and maintenance interval, so that recovery takes seconds, not minutes.
-FAST_RECOVERY = {"MOTIONSYNTH_LEASE_TTL": "2", "MOTIONSYNTH_MAINTENANCE_INTERVAL": "1"}
+FAST_RECOVERY = {"MOTIONSYNTH_JOB_MONITORING_INTERVAL": "1", "MOTIONSYNTH_MAINTENANCE_INTERVAL": "1"}
+"""Heartbeats and maintenance every second: a dead worker's job is retried within ~12 s."""
+
+RECOVERY_LIMIT = 60.0
+"""Seconds within which a SIGKILLed worker's chunk must be running again elsewhere."""
 
 
 @contextmanager
-def worker_process(name: str, **env: str) -> Iterator[subprocess.Popen[bytes]]:
+def worker_process(
+    name: str, log: Path | None = None, **env: str
+) -> Iterator[subprocess.Popen[bytes]]:
+    out = open(log, "ab") if log is not None else subprocess.DEVNULL  # noqa: SIM115
     process = spawn(
         motionsynth_argv("worker", "--name", name),
-        env=dict(os.environ, REDIS_URL=REDIS_URL, **env),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, REDIS_URL=REDIS_URL, **FAST_RECOVERY, **env),
+        stdout=out,
+        stderr=subprocess.STDOUT,
     )
     try:
         yield process
     finally:
         stop(process, name, (signal.SIGTERM, signal.SIGTERM))
+        if log is not None:
+            out.close()  # type: ignore[union-attr]
+
+
+def _submit(redis_conn: Redis, body: dict[str, Any], chunk_size: int) -> str:
+    request = parse_synthesis(body)
+    options = fanout.FarmOptions(chunk_size=chunk_size, chunk_retries=2)
+    return fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+
+
+def _kill_mid_chunk(store: SynthesisStore, sid: str, victim: subprocess.Popen[bytes]) -> float:
+    """Wait until the victim runs chunk 0 and has recorded a start of it, then SIGKILL it
+    (worker and horse: the machine dies). Returns the time of the kill."""
+    wait_until(
+        lambda: store.chunks(sid)[0].state == c.CHUNK_RUNNING
+        and store.done_indices(sid) & set(store.chunks(sid)[0].starts),
+        timeout=120,
+        what="the victim to be in the middle of chunk 0",
+        alive=victim,
+        interval=0.01,
+    )
+    kill_tree(victim.pid)
+    killed_at = time.monotonic()
+    victim.wait()
+    return killed_at
 
 
 def test_worker_without_redis_url_exits_2() -> None:
@@ -45,39 +86,82 @@ def test_worker_without_redis_url_exits_2() -> None:
     assert "REDIS_URL" in done.stderr
 
 
-def test_a_killed_workers_chunk_is_requeued_and_finished_elsewhere(
+def test_a_sigkilled_workers_chunk_is_retried_elsewhere_within_60_s(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:
-    # Two big chunks: the victim takes chunk 0 and is SIGKILLed (with its horse) mid-chunk.
-    body = dict(paper_body, starts=40, options={"max_iterations": 60})
-    request = parse_synthesis(body)
+    # Two big chunks: the victim takes chunk 0 and dies in its middle.
+    body = dict(paper_body, starts=24, options={"max_iterations": 60})
     store = SynthesisStore(redis_conn)
-    with worker_process("victim", **FAST_RECOVERY) as victim:
-        sid = fanout.submit(
-            redis_conn,
-            request.model_dump(mode="json"),
-            request,
-            fanout.FarmOptions(chunk_size=20, lease_ttl=2, chunk_retries=2),
-        ).id
-        wait_until(
-            lambda: store.chunks(sid)[0].state == c.CHUNK_RUNNING,
-            timeout=60,
-            what="the victim to start chunk 0",
-            alive=victim,
-            interval=0.01,
-        )
-        kill_tree(victim.pid)  # the machine dies: worker and horse (in a group of its own)
-        victim.wait()
+    with worker_process("victim") as victim:
+        sid = _submit(redis_conn, body, chunk_size=12)
+        killed_at = _kill_mid_chunk(store, sid, victim)
     taken = store.chunks(sid)[0]
     assert taken.state == c.CHUNK_RUNNING and taken.workers == ["victim"]
-    with worker_process("survivor", **FAST_RECOVERY):
+    with worker_process("survivor"):
+        wait_until(
+            lambda: store.chunks(sid)[0].workers == ["victim", "survivor"],
+            timeout=RECOVERY_LIMIT,
+            what="the survivor to take over chunk 0",
+        )
+        recovered = time.monotonic() - killed_at
+        print(f"\nchunk of the SIGKILLed worker running again {recovered:.1f} s after the kill")
         wait_until(
             lambda: store.status(sid) in c.TERMINAL_STATUSES,
-            timeout=90,
+            timeout=120,
             what="the survivor to finish the synthesis",
         )
+    assert recovered < RECOVERY_LIMIT
     snap = store.snapshot(sid)
     assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
-    assert snap.done == 40
-    assert snap.chunks[0].workers == ["victim", "survivor"]
-    assert snap.chunks[0].state == c.CHUNK_FINISHED
+    result = snap.result
+    assert result is not None
+    # Every start once, and the same best as an uninterrupted run of the same request.
+    assert sorted(t["index"] for t in result["traces"]) == list(range(24))
+    assert result["starts"]["total"] == 24
+    alone = solve(parse_synthesis(body))
+    assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
+    assert result["best"]["design"] == pytest.approx(alone["best"]["design"])
+
+
+def test_a_worker_restarted_under_its_own_name_takes_over_at_once(
+    redis_conn: Redis, paper_body: dict[str, Any], tmp_path: Path
+) -> None:
+    """rq refuses a name whose registration looks alive (a crashed worker's, for about a
+    minute, or one restored with Redis' AOF); a restarted container reuses its name."""
+    body = dict(paper_body, starts=8, options={"max_iterations": 60})
+    store = SynthesisStore(redis_conn)
+    with worker_process("w1") as first:
+        sid = _submit(redis_conn, body, chunk_size=8)
+        killed_at = _kill_mid_chunk(store, sid, first)
+    log = tmp_path / "w1.log"
+    with worker_process("w1", log=log) as again:
+        wait_until(
+            lambda: store.status(sid) in c.TERMINAL_STATUSES,
+            timeout=120,
+            what="the restarted worker to finish the synthesis",
+            alive=again,
+        )
+        taken_over = time.monotonic() - killed_at
+        assert again.poll() is None
+    text = log.read_text()
+    assert "taking its name over" in text and "There exists an active worker" not in text
+    assert store.status(sid) == c.STATUS_FINISHED
+    assert store.chunks(sid)[0].workers == ["w1", "w1"]
+    # No waiting for the heartbeat to expire: the old registration's job is retried at once.
+    assert taken_over < c.HEARTBEAT_GRACE + 30
+
+
+def test_a_worker_runs_only_the_projects_job_functions(redis_conn: Redis, tmp_path: Path) -> None:
+    """Anyone who can write to Redis can enqueue any importable function; it must not run."""
+    target = tmp_path / "made-by-a-foreign-job"
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    job = queue.enqueue("os.mkdir", str(target))
+    log = tmp_path / "worker.log"
+    with worker_process("guard", log=log):
+        wait_until(
+            lambda: job.get_status(refresh=True) == "failed",
+            timeout=60,
+            what="the foreign job to be refused",
+        )
+    assert not target.exists()
+    assert "'os.mkdir' is not a motionsynth job function" in log.read_text()
