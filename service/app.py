@@ -84,6 +84,8 @@ def _state_limits(schema: dict[str, Any], settings: Settings) -> None:
             fields["locations"]["maxItems"] = settings.max_locations
         if name.endswith("SynthesisRequest") and "starts" in fields:
             fields["starts"]["maximum"] = settings.max_starts
+        if name.endswith("SynthesisRequest") and "initial_guesses" in fields:
+            fields["initial_guesses"]["maxItems"] = settings.max_starts
         if name == "Options":
             fields["max_iterations"]["maximum"] = settings.max_iterations
 
@@ -113,6 +115,22 @@ async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
 async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, StarletteHTTPException)
     headers = dict(exc.headers or {})
+    if exc.status_code == 400 and exc.detail == _FASTAPI_BODY_ERROR:
+        # FastAPI's answer to a body json.loads cannot read for another reason than bad JSON
+        # syntax: bytes that are not UTF-8, or nesting too deep for the parser.
+        return JSONResponse(
+            status_code=422,
+            content={
+                "detail": [
+                    {
+                        "loc": ["body"],
+                        "msg": "the body is not readable JSON (UTF-8, nested at most a few "
+                        "hundred levels)",
+                        "type": "json_invalid",
+                    }
+                ]
+            },
+        )
     if exc.status_code == 405:
         # Starlette's Allow names only the first route that matched the path; a path with
         # GET and DELETE routes must list both.
@@ -120,6 +138,9 @@ async def _on_http_error(request: Request, exc: Exception) -> JSONResponse:
     return JSONResponse(
         status_code=exc.status_code, content={"detail": exc.detail}, headers=headers
     )
+
+
+_FASTAPI_BODY_ERROR = "There was an error parsing the body"
 
 
 def _allowed_methods(request: Request) -> list[str]:

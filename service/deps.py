@@ -26,7 +26,7 @@ def get_redis(request: Request) -> Redis:
 
 SynthesisId = Annotated[
     str,
-    Path(description="Id returned by POST /v1/syntheses.", max_length=64, pattern="^[0-9a-f]+$"),
+    Path(description="Id returned by POST /v1/syntheses.", max_length=64),
 ]
 """The path parameter of every per-synthesis route."""
 

@@ -13,6 +13,7 @@ from fastapi.exceptions import RequestValidationError
 from service.config import Settings
 from solver.chains import CHAINS
 from solver.inner import GRID_DEFAULT, grid_points
+from solver.schema import MIN_LOCATIONS
 
 
 def grid_size(request: Any) -> int:
@@ -49,13 +50,29 @@ def check_limits(request: Any, settings: Settings) -> None:
         )
     starts = getattr(request, "starts", None)
     if starts is not None:
+        distinct = len({location.model_dump_json() for location in request.locations})
+        if distinct < MIN_LOCATIONS:
+            refuse(
+                ("locations",),
+                f"at least {MIN_LOCATIONS} distinct locations are needed (fewer leave a "
+                f"continuum of exact mechanisms, nothing to approximate), got {distinct}",
+                "too_short",
+            )
         if starts > settings.max_starts:
             refuse(
                 ("starts",),
                 f"at most {settings.max_starts} starts per request on this service, got {starts}",
                 "less_than_equal",
             )
-        total = starts + len(request.initial_guesses)
+        guesses = len(request.initial_guesses)
+        if guesses > settings.max_starts:
+            refuse(
+                ("initial_guesses",),
+                f"at most {settings.max_starts} initial guesses per request on this service, "
+                f"got {guesses}",
+                "too_long",
+            )
+        total = starts + guesses
         if total * n_locations > settings.max_start_locations:
             refuse(
                 ("starts",),

@@ -168,6 +168,7 @@ class Health(BaseModel):
 
 BAD_BODY_RESPONSES: dict[int | str, dict[str, Any]] = {
     413: {"model": Message, "description": "Body too large."},
+    415: {"model": Message, "description": "The body is not sent as JSON."},
     422: {"model": ValidationErrorBody, "description": "Invalid request."},
 }
 """The OpenAPI answers of every route that reads a request body."""

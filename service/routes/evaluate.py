@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 from fastapi.exceptions import RequestValidationError
 
+from service.bodies import strict_body
 from service.deps import SettingsDep
 from service.limits import check_limits
 from service.schemas import BAD_BODY_RESPONSES
@@ -19,6 +20,7 @@ router = APIRouter(prefix="/v1", tags=["evaluate"])
 
 @router.post(
     "/evaluate",
+    dependencies=[Depends(strict_body(EvaluateRequest))],
     responses=BAD_BODY_RESPONSES,
 )
 def evaluate_design(

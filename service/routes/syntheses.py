@@ -11,8 +11,9 @@ from fastapi import APIRouter, Depends, Response
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from redis import RedisError
 
-from service.auth import Owner, OwnedSynthesis
+from service.auth import UNAUTHORIZED, Owner, OwnedSynthesis
 from service.deps import FarmOptionsDep, RedisDep, SettingsDep, StoreDep, SynthesisId
+from service.bodies import strict_body
 from service.limits import check_limits
 from service.schemas import (
     BAD_BODY_RESPONSES,
@@ -22,6 +23,7 @@ from service.schemas import (
     SynthesisCreated,
     SynthesisView,
     TraceView,
+    ValidationErrorBody,
 )
 from solver.schema import SynthesisRequest
 from worker import fanout
@@ -48,6 +50,7 @@ _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is una
 @router.post(
     "",
     status_code=202,
+    dependencies=[Depends(strict_body(SynthesisRequest))],
     responses={
         **BAD_BODY_RESPONSES,
         429: {
@@ -140,8 +143,15 @@ def _progress_data(snapshot: Snapshot) -> dict[str, Any]:
 @router.get(
     "/{synthesis_id}/events",
     response_class=EventSourceResponse,
+    # Errors are JSON, not an event stream.
     responses={
+        401: {**UNAUTHORIZED[401], "content": {"application/json": {}}},
         404: {**_NOT_FOUND[404], "content": {"application/json": {}}},
+        422: {
+            "model": ValidationErrorBody,
+            "description": "An id longer than any id.",
+            "content": {"application/json": {}},
+        },
         503: {**_UNAVAILABLE[503], "content": {"application/json": {}}},
     },
 )
