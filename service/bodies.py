@@ -4,7 +4,7 @@ FastAPI validates a body in pydantic's lax mode, where ``"starts": "2"`` and
 ``"starts": true`` pass as the integer 2 and 1, and ``false`` passes as the number 0. A
 route that reads a body also depends on :func:`strict_body`, which validates the raw bytes in
 strict JSON mode first (a JSON number for a number, an integer for a count; JSON arrays still
-fill tuples) and answers 422 naming the field, or 415 for a body that is not JSON at all.
+fill tuples) and answers 422 naming the field, or 415 for a body not sent as JSON.
 """
 
 from __future__ import annotations
@@ -17,12 +17,12 @@ from fastapi.exceptions import RequestValidationError
 from pydantic import TypeAdapter, ValidationError
 
 JSON_TYPES = ("application/json",)
-"""Media types read as JSON (plus any ``+json`` type); a missing Content-Type is read as JSON."""
+"""Media types read as JSON (plus any ``+json`` type); without a Content-Type, 415."""
 
 
 def _is_json(content_type: str) -> bool:
     media = content_type.split(";", 1)[0].strip().lower()
-    return not media or media in JSON_TYPES or media.endswith("+json")
+    return media in JSON_TYPES or media.endswith("+json")
 
 
 def strict_body(model: Any) -> Callable[[Request], Coroutine[Any, Any, None]]:
