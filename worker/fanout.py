@@ -27,7 +27,7 @@ from solver.multistart import prepare
 from worker import constants as c
 from worker.exceptions import QuotaExceeded
 from worker.jobs import finalize, run_chunk
-from worker.storage import SynthesisMeta, SynthesisStore
+from worker.storage import SynthesisMeta, SynthesisStore, utc_now
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,8 @@ def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
     job_ids = [chunk_job_id(synthesis_id, k) for k in range(meta.n_chunks)]
     job_ids.append(finalize_job_id(synthesis_id))
     droppable = {JobStatus.QUEUED, JobStatus.DEFERRED, JobStatus.SCHEDULED}
-    for job in Job.fetch_many(job_ids, connection=connection, serializer=JSONSerializer):
+    jobs = Job.fetch_many(job_ids, connection=connection, serializer=JSONSerializer)
+    for chunk, job in enumerate(jobs):
         if job is None:
             continue
         try:
@@ -194,6 +195,10 @@ def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
                 job.cleanup(ttl=meta.ttl, remove_from_queue=False)
             elif status == JobStatus.STARTED:
                 send_stop_job_command(connection, job.id, serializer=JSONSerializer)
+                if chunk < meta.n_chunks:  # its horse dies and can no longer say so
+                    store.update_chunk(
+                        synthesis_id, chunk, state=c.CHUNK_STOPPED, finished_at=utc_now()
+                    )
         except (InvalidJobOperation, NoSuchJobError):
             # Started, finished or gone in the meantime: a chunk that started will see the flag.
             continue

@@ -55,3 +55,28 @@ def test_cancelling_a_finished_synthesis_answers_409(
     response = client.delete(f"/v1/syntheses/{sid}")
     assert response.status_code == 409
     assert "finished" in response.json()["detail"]
+
+
+def test_cancelling_a_heavy_synthesis_stops_its_running_start_at_once(
+    client: httpx.Client, stack: LocalService, paper_body: dict[str, Any]
+) -> None:
+    """One outer iteration of this request takes seconds (the paper's grid search, 2^19 grid
+    points for each of 16 locations): the cancel flag, read between iterations, would wait
+    for it; rq's stop-job command ends the running horse."""
+    locations = [dict(loc, x=loc["x"] + 0.01 * k) for k in range(2) for loc in
+                 paper_body["locations"]][:16]
+    body = dict(paper_body, locations=locations, starts=2,
+                options={"inner": "grid", "grid": 4096, "max_iterations": 50})
+    created = client.post("/v1/syntheses", json=body)
+    assert created.status_code == 202, created.text
+    url = created.headers["location"]
+    with Redis.from_url(REDIS_URL) as redis:
+        busy = lambda: [w for w in Worker.all(connection=redis) if w.get_current_job_id()]  # noqa: E731
+        wait_until(lambda: client.get(url).json()["chunks"]["running"] > 0, 60, "a chunk to run")
+        time.sleep(1.0)  # inside its first outer iteration
+        t0 = time.monotonic()
+        assert client.delete(url).json()["status"] == "canceled"
+        wait_until(lambda: not busy(), 30, "the workers to stop")
+        took = time.monotonic() - t0
+    assert took < 5.0, f"cancel took {took:.1f} s"
+    assert wait_final(client, sid := created.json()["id"])["status"] == "canceled", sid
