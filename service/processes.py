@@ -217,10 +217,12 @@ class LocalService:
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.startup_timeout = startup_timeout
         self.processes: dict[str, subprocess.Popen[bytes]] = {}
+        self._argv: dict[str, tuple[str, ...]] = {}
         self._logs: list[IO[bytes]] = []
 
     def _start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
-        log_file = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+        self._argv[name] = args
+        log_file = open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
         self._logs.append(log_file)
         process = spawn(
             motionsynth_argv(*args), env=self.env, stdout=log_file, stderr=subprocess.STDOUT
@@ -256,6 +258,16 @@ class LocalService:
                 interval=0.1,
             )
         return self
+
+    def kill(self, name: str) -> None:
+        """SIGKILL one process (``api`` or a worker name) and, for a worker, its horse."""
+        process = self.processes[name]
+        kill_tree(process.pid)
+        process.wait()
+
+    def restart(self, name: str) -> subprocess.Popen[bytes]:
+        """Start a killed process again, with the same command (its log is appended to)."""
+        return self._start(name, *self._argv[name])
 
     def stop(self) -> None:
         """Stop API and workers (a worker's second SIGTERM kills its running job)."""
