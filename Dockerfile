@@ -7,6 +7,9 @@ COPY service ./service
 COPY worker ./worker
 COPY examples ./examples
 RUN pip install --no-cache-dir .
+# The API and the workers need no privilege: they run as an unprivileged user.
+RUN useradd --system --uid 10001 --no-create-home --home-dir /app motionsynth
+USER motionsynth
 EXPOSE 8000
 # Without REDIS_URL this is the embedded mode (fakeredis store, no redis-server in the image).
 CMD ["motionsynth", "serve", "--host", "0.0.0.0"]

@@ -1,5 +1,7 @@
 # motionsynth as separate services: Redis, the API, and workers that scale out.
 #
+#   export REDIS_PASSWORD=$(openssl rand -hex 24)   # required; URL-safe characters only
+#   export MOTIONSYNTH_API_KEYS=key1,key2            # optional; unset runs the API open
 #   docker compose up -d --scale worker=4
 #   curl -s localhost:8000/readyz
 #
@@ -8,8 +10,13 @@ services:
   redis:
     image: redis:7-alpine
     # AOF: queued jobs survive a crash of Redis (RDB snapshots alone lost them in a probe);
-    # noeviction: Redis must refuse writes rather than drop queued jobs when memory is full.
-    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory-policy", "noeviction"]
+    # noeviction with a maxmemory: a full Redis refuses new work (the API answers 503) rather
+    # than drop queued jobs; without a maxmemory, noeviction never refuses anything.
+    # A password: whoever can write to this Redis can make a worker run jobs, so only the
+    # API and the workers, which get it in REDIS_URL, may.
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory", "${REDIS_MAXMEMORY:-512mb}", "--maxmemory-policy", "noeviction", "--requirepass", "${REDIS_PASSWORD:?set REDIS_PASSWORD}"]
+    environment:
+      REDISCLI_AUTH: ${REDIS_PASSWORD:?set REDIS_PASSWORD}  # for the healthcheck's redis-cli
     volumes:
       - redis-data:/data
     healthcheck:
@@ -24,8 +31,9 @@ services:
     image: motionsynth:latest
     command: ["motionsynth", "serve", "--host", "0.0.0.0", "--port", "8000"]
     environment:
-      REDIS_URL: redis://redis:6379/0
+      REDIS_URL: redis://:${REDIS_PASSWORD:?set REDIS_PASSWORD}@redis:6379/0
       MOTIONSYNTH_CORS_ORIGINS: ${MOTIONSYNTH_CORS_ORIGINS:-}
+      MOTIONSYNTH_API_KEYS: ${MOTIONSYNTH_API_KEYS:-}
     ports:
       - "8000:8000"
     depends_on:
@@ -45,7 +53,7 @@ services:
     build: .
     command: ["motionsynth", "worker"]
     environment:
-      REDIS_URL: redis://redis:6379/0
+      REDIS_URL: redis://:${REDIS_PASSWORD:?set REDIS_PASSWORD}@redis:6379/0
     depends_on:
       redis:
         condition: service_healthy

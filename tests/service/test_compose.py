@@ -12,6 +12,9 @@ from service.processes import API_COMMAND, WORKER_COMMAND
 
 ROOT = Path(__file__).resolve().parents[2]
 
+PASSWORD = "${REDIS_PASSWORD:?set REDIS_PASSWORD}"
+"""How compose passes the Redis password: from the environment, required."""
+
 
 @pytest.fixture(scope="module")
 def compose() -> dict[str, Any]:
@@ -31,9 +34,17 @@ def test_redis_is_durable_and_never_evicts(compose: dict[str, Any]) -> None:
     assert flags == {
         "--appendonly": "yes",
         "--appendfsync": "everysec",
+        "--maxmemory": "${REDIS_MAXMEMORY:-512mb}",  # noeviction refuses only with a maxmemory
         "--maxmemory-policy": "noeviction",
+        "--requirepass": PASSWORD,
     }
     assert redis["healthcheck"]["test"] == ["CMD", "redis-cli", "ping"]
+    assert redis["environment"]["REDISCLI_AUTH"] == PASSWORD
+
+
+def test_redis_is_not_published_and_its_password_is_required(compose: dict[str, Any]) -> None:
+    assert "ports" not in compose["services"]["redis"]
+    assert PASSWORD.endswith(":?set REDIS_PASSWORD}")  # compose refuses to start without one
 
 
 def test_api_and_worker_run_the_commands_the_tests_run(compose: dict[str, Any]) -> None:
@@ -41,7 +52,7 @@ def test_api_and_worker_run_the_commands_the_tests_run(compose: dict[str, Any]) 
     assert api["command"] == ["motionsynth", *API_COMMAND, "--host", "0.0.0.0", "--port", "8000"]
     assert worker["command"] == ["motionsynth", *WORKER_COMMAND]
     for service in (api, worker):
-        assert service["environment"]["REDIS_URL"] == "redis://redis:6379/0"
+        assert service["environment"]["REDIS_URL"] == f"redis://:{PASSWORD}@redis:6379/0"
         assert service["depends_on"] == {"redis": {"condition": "service_healthy"}}
     assert "/readyz" in " ".join(api["healthcheck"]["test"])
 
@@ -56,3 +67,11 @@ def test_the_image_is_buildable_from_the_repository(compose: dict[str, Any]) -> 
         assert compose["services"][name]["build"] == "."
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert "pip install" in dockerfile
+    # The last USER instruction, which the services run as, is not root.
+    users = [line.split()[1] for line in dockerfile.splitlines() if line.startswith("USER ")]
+    assert users and users[-1] not in ("root", "0")
+
+
+def test_the_api_takes_its_keys_from_the_environment(compose: dict[str, Any]) -> None:
+    api = compose["services"]["api"]
+    assert api["environment"]["MOTIONSYNTH_API_KEYS"] == "${MOTIONSYNTH_API_KEYS:-}"
