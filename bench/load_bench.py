@@ -169,28 +169,27 @@ def run(args: argparse.Namespace) -> None:
             for thread in threads:
                 thread.start()
             fault_done = args.fault == "none"
-            if not fault_done:
-                while not fault_done:
-                    time.sleep(0.5)
-                    try:
-                        with Redis.from_url(redis.url) as conn:
-                            finished = sum(
-                                1 for k in conn.scan_iter("motionsynth:syn:*", count=1000)
-                                if k.count(b":") == 2 and conn.hget(k, "status") == b"finished"
-                            )
-                    except Exception:
-                        continue
-                    if finished >= args.syntheses // 2:
-                        if args.fault == "worker":
-                            service.kill("worker-1")
-                            service.restart("worker-1")
-                        else:
-                            redis.kill()
-                            time.sleep(1.0)
-                            redis.start()
-                        print(f"fault: {args.fault} killed and restarted after {finished} "
-                              f"completions, {time.monotonic() - t0:.1f} s in", flush=True)
-                        fault_done = True
+            while not fault_done:
+                time.sleep(0.5)
+                try:
+                    with Redis.from_url(redis.url) as conn:
+                        finished = sum(
+                            1 for k in conn.scan_iter("motionsynth:syn:*", count=1000)
+                            if k.count(b":") == 2 and conn.hget(k, "status") == b"finished"
+                        )
+                except Exception:
+                    continue
+                if finished >= args.syntheses // 2:
+                    if args.fault == "worker":
+                        service.kill("worker-1")
+                        service.restart("worker-1")
+                    else:
+                        redis.kill()
+                        time.sleep(1.0)
+                        redis.start()
+                    print(f"fault: {args.fault} killed and restarted after {finished} "
+                          f"completions, {time.monotonic() - t0:.1f} s in", flush=True)
+                    fault_done = True
             for thread in threads:
                 thread.join()
             views = poll(service.base_url, records, time.monotonic() + WAIT_LIMIT)
