@@ -1,4 +1,4 @@
-"""The Redis layout: creation, per-start records, status transitions, TTLs, leases."""
+"""The Redis layout: creation, per-start records, status transitions, TTLs, owners."""
 
 from __future__ import annotations
 
