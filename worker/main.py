@@ -50,7 +50,8 @@ class SynthesisWorker(Worker):
     - A heartbeat that fails because Redis blinked is logged, not fatal: the job goes on.
     - A worker that finds a live-looking registration of its own name (its own previous
       run, which crashed or lost Redis) takes the name over instead of refusing to start;
-      the job that registration held is handed to rq's cleanup (retry) at once.
+      the job that registration held is handed to rq's cleanup (retry) at once. Two live
+      workers must therefore never share a name; the default name is unique per process.
     """
 
     def get_heartbeat_ttl(self, job: Job) -> int:
@@ -178,7 +179,7 @@ def worker_command(args: argparse.Namespace) -> None:
     Raises
     ------
     SystemExit
-        Status 2 when ``REDIS_URL`` is missing.
+        Status 2 when ``REDIS_URL`` is missing; 1 when a ``--burst`` worker cannot use Redis.
     """
     # The shared settings class lives with the service (one class for both, by design); it
     # imports no FastAPI, so the worker stays light.
@@ -213,6 +214,9 @@ def worker_command(args: argparse.Namespace) -> None:
             except RedisError as exc:
                 # Never the URL: it may carry the Redis password.
                 problem = f"Redis failed: {type(exc).__name__}: {exc}"
+                if burst:
+                    print(f"motionsynth worker: cannot use Redis: {problem}", file=sys.stderr)
+                    raise SystemExit(1) from None
             if burst or (worker is not None and worker._shutdown_requested_date is not None):
                 return
             # rq's handlers are still installed; until the next worker, a signal stops here.
