@@ -202,3 +202,14 @@ def test_cancel_probe_throttles_and_latches(redis_conn: Redis) -> None:
     assert probe() is False  # throttled: no read within the interval
     assert probe.check_now() is True
     assert probe() is True  # latched
+
+
+def test_a_synthesis_past_its_time_limit_is_failed_with_the_reason(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=2, max_seconds=1e-3)
+    time.sleep(0.01)
+    _drain(redis_conn)
+    meta = SynthesisStore(redis_conn).meta(sid)
+    assert meta.status == c.STATUS_FAILED
+    assert meta.error is not None and "time limit" in meta.error
