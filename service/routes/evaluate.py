@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 from fastapi import APIRouter, Depends
@@ -16,6 +17,12 @@ from solver.evaluate import evaluate
 from solver.schema import EvaluateRequest
 
 router = APIRouter(prefix="/v1", tags=["evaluate"])
+
+CONCURRENT_EVALUATIONS = 2
+"""Evaluations run at once in one API process; more wait their turn. The grid search of one
+can take a few hundred MB (bench/memory_bench.py), and the API's thread pool has 40 threads."""
+
+_evaluations = threading.BoundedSemaphore(CONCURRENT_EVALUATIONS)
 
 
 @router.post(
@@ -34,7 +41,8 @@ def evaluate_design(
     """
     check_limits(request, settings)
     try:
-        result: dict[str, Any] = evaluate(request)
+        with _evaluations:
+            result: dict[str, Any] = evaluate(request)
     except SolverError as exc:  # e.g. a closed chain that cannot be assembled at all
         raise RequestValidationError(
             [{"loc": ("body", "design"), "msg": str(exc), "type": "value_error"}]
