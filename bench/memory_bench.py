@@ -26,8 +26,9 @@ from typing import Any
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
-def heaviest(chain: str, inner: str, iterations: int) -> dict[str, Any]:
-    """The accepted request of ``chain`` with the most grid cells (grid 4096 per angle)."""
+def heaviest(chain: str, inner: str, iterations: int, locations: int | None) -> dict[str, Any]:
+    """The accepted request of ``chain`` with the most grid cells (grid 4096 per angle), or
+    with ``locations`` locations."""
     from service.config import Settings
     from service.limits import check_limits, grid_size
     from solver.schema import parse_synthesis
@@ -37,7 +38,7 @@ def heaviest(chain: str, inner: str, iterations: int) -> dict[str, Any]:
     body = dict(body, starts=1, options={"inner": inner, "grid": 4096, "max_iterations": iterations})
     base = body["locations"]
     points = grid_size(parse_synthesis(body))
-    n = min(settings.max_locations, settings.max_grid_cells // points)
+    n = locations or min(settings.max_locations, settings.max_grid_cells // points)
     # Distinct locations: the example's, nudged a little on each round.
     body["locations"] = [_nudged(base[i % len(base)], i // len(base)) for i in range(n)]
     check_limits(parse_synthesis(body), settings)
@@ -75,7 +76,11 @@ def child(body_json: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
-    parser.add_argument("--iterations", type=int, default=2)
+    parser.add_argument("--iterations", type=int, default=1)
+    parser.add_argument("--locations", type=int, default=None,
+                        help="this many locations instead of the most accepted")
+    parser.add_argument("--chains", default="planar_rr,planar_4r,spherical_rr,spherical_4r,"
+                        "spatial_cc,spatial_4c")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -83,18 +88,21 @@ def main() -> None:
         return
     print(f"{'chain':14} {'inner':8} {'locations':>9} {'grid cells':>11} {'peak RSS':>9} "
           f"{'s/iteration':>11}")
-    for chain in ("planar_rr", "planar_4r", "spherical_rr", "spherical_4r", "spatial_cc",
-                  "spatial_4c"):
+    for chain in args.chains.split(","):
         for inner in ("refined", "grid"):
             from service.limits import grid_size
             from solver.schema import parse_synthesis
 
-            body = heaviest(chain, inner, args.iterations)
+            body = heaviest(chain, inner, args.iterations, args.locations)
             cells = grid_size(parse_synthesis(body)) * len(body["locations"])
             done = subprocess.run(
                 [sys.executable, __file__, "--child", json.dumps(body)],
-                capture_output=True, text=True, check=True,
+                capture_output=True, text=True,
             )
+            if done.returncode != 0:
+                print(f"{chain:14} {inner:8} {len(body['locations']):9d} {cells:11d} "
+                      f"died (status {done.returncode}; SIGKILL is the kernel's OOM killer)")
+                continue
             out = json.loads(done.stdout.strip().splitlines()[-1])
             per = out["seconds"] / max(1, out["iterations"])
             print(f"{chain:14} {inner:8} {len(body['locations']):9d} {cells:11d} "

@@ -93,6 +93,11 @@ class Settings(BaseSettings):
     max_synthesis_seconds: PositiveInt = Field(
         default=3600, description="Seconds a synthesis may take before it is failed."
     )
+    worker_memory_mb: NonNegativeInt = Field(
+        default=4096,
+        description="Address space in MiB one job of a worker may use (0: no limit); a "
+        "synthesis that needs more fails with the reason.",
+    )
     min_characteristic_length: PositiveFloat = Field(
         default=1e-6, description="Smallest options.characteristic_length accepted."
     )

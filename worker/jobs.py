@@ -27,6 +27,7 @@ from worker.storage import ChunkRecord, SynthesisStore, utc_now
 log = logging.getLogger(__name__)
 
 DETERMINISTIC_ERRORS: tuple[type[BaseException], ...] = (
+    MemoryError,  # under the worker's address-space limit: the request is too big for it
     SolverError,
     ValidationError,
     ValueError,  # numpy's LinAlgError among them
@@ -37,7 +38,7 @@ DETERMINISTIC_ERRORS: tuple[type[BaseException], ...] = (
 )
 """Errors that the same request raises again on any retry: the synthesis fails at once with
 the reason, rather than after every retry. Anything else (a lost Redis, a timeout, a killed
-horse, MemoryError) is a crash, and rq retries the job."""
+horse) is a crash, and rq retries the job."""
 
 
 class CancelProbe:
@@ -148,6 +149,8 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             ran += 1
     except DETERMINISTIC_ERRORS as exc:
         reason = f"{type(exc).__name__}: {exc}"
+        if isinstance(exc, MemoryError):
+            reason = "it needs more memory than a worker may use (MOTIONSYNTH_WORKER_MEMORY_MB)"
         log.error("synthesis %s chunk %d failed for good: %s", synthesis_id, chunk, reason)
         store.update_chunk(
             synthesis_id, chunk, state=c.CHUNK_FAILED, error=reason, finished_at=utc_now()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import resource
 import secrets
 import signal
 import socket
@@ -53,6 +54,17 @@ class SynthesisWorker(Worker):
       the job that registration held is handed to rq's cleanup (retry) at once. Two live
       workers must therefore never share a name; the default name is unique per process.
     """
+
+    memory_limit: int | None = None
+    """Bytes of address space a horse may use (``RLIMIT_AS``); None: no limit. Past it, the
+    job's allocation raises MemoryError, which fails the synthesis with the reason, instead
+    of the kernel's OOM killer picking some process of the machine."""
+
+    def main_work_horse(self, job: Job, queue: Queue) -> None:
+        """rq's horse, under :attr:`memory_limit`."""
+        if self.memory_limit is not None:
+            resource.setrlimit(resource.RLIMIT_AS, (self.memory_limit, self.memory_limit))
+        super().main_work_horse(job, queue)
 
     def get_heartbeat_ttl(self, job: Job) -> int:
         """Seconds until the next heartbeat is due, plus :data:`HEARTBEAT_GRACE`."""
@@ -145,6 +157,7 @@ def build_worker(
     name: str | None = None,
     maintenance_interval: int,
     job_monitoring_interval: int,
+    memory_limit_mb: int | None = None,
 ) -> SynthesisWorker:
     """Configure a worker the way ``motionsynth worker`` runs it (tests build theirs here too).
 
@@ -152,7 +165,7 @@ def build_worker(
     ``maintenance_interval`` seconds (rq waits ``worker_ttl - 15`` s), which is what lets it
     reap jobs of a dead worker while nothing else is queued.
     """
-    return SynthesisWorker(
+    worker = SynthesisWorker(
         [make_queue(connection, queue_name)],
         connection=connection,
         name=name or default_worker_name(),
@@ -161,6 +174,8 @@ def build_worker(
         job_monitoring_interval=job_monitoring_interval,
         worker_ttl=maintenance_interval + 15,
     )
+    worker.memory_limit = memory_limit_mb * 2**20 if memory_limit_mb else None
+    return worker
 
 
 def worker_command(args: argparse.Namespace) -> None:
@@ -208,6 +223,7 @@ def worker_command(args: argparse.Namespace) -> None:
                     name=name,
                     maintenance_interval=settings.maintenance_interval,
                     job_monitoring_interval=settings.job_monitoring_interval,
+                    memory_limit_mb=settings.worker_memory_mb,
                 )
                 worker.work(burst=burst, logging_level="INFO")
                 problem = "its loop ended"

@@ -165,3 +165,24 @@ def test_a_worker_runs_only_the_projects_job_functions(redis_conn: Redis, tmp_pa
         )
     assert not target.exists()
     assert "'os.mkdir' is not a motionsynth job function" in log.read_text()
+
+
+def test_a_job_over_the_memory_limit_fails_its_synthesis_once(
+    redis_conn: Redis, paper_body: dict[str, Any], tmp_path: Path
+) -> None:
+    """Without the limit this request takes about 5 GB (a closed chain's refined search on
+    200 locations); the kernel's OOM killer would pick a process, and rq retry the job."""
+    locations = [dict(loc, x=loc["x"] + 0.01 * k) for k in range(20) for loc in
+                 paper_body["locations"]]
+    body = dict(paper_body, chain="planar_4r", locations=locations, starts=1,
+                options={"grid": 4096, "max_iterations": 1})
+    store = SynthesisStore(redis_conn)
+    log = tmp_path / "worker.log"
+    with worker_process("small", log=log, MOTIONSYNTH_WORKER_MEMORY_MB="1500") as worker:
+        sid = _submit(redis_conn, body, chunk_size=1)
+        wait_until(lambda: store.status(sid) in c.TERMINAL_STATUSES, 120, "the end", alive=worker)
+        assert worker.poll() is None
+    meta = store.meta(sid)
+    assert meta.status == c.STATUS_FAILED
+    assert meta.error is not None and "more memory than a worker may use" in meta.error
+    assert store.chunks(sid)[0].attempts == 1
