@@ -16,13 +16,23 @@ from solver.inner import GRID_DEFAULT, grid_points
 from solver.schema import MIN_LOCATIONS
 
 
+CLOSED_REFINED_WEIGHT = 16
+"""How many grid cells one cell of a closed chain's refined search counts for: it keeps far
+more per cell (about 2.8 kB, against 40 B for a planar dyad's and 160 B for a CC dyad's, by
+bench/memory_bench.py; 1000 locations on a 4096-point 4R grid took 23 GB and were killed)."""
+
+
 def grid_size(request: Any) -> int:
-    """Joint-grid points the solver searches per location for this request's options."""
+    """Joint-grid points the solver searches per location for this request's options,
+    weighted by :data:`CLOSED_REFINED_WEIGHT` for a closed chain's refined search."""
     chain = CHAINS[request.chain]
     options = request.options
     n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
     points = grid_points(chain, n) ** int(chain.angles.sum())
-    return points * (2 if chain.closed else 1)  # a closed chain's grid: both branches
+    if not chain.closed:
+        return points
+    weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1
+    return 2 * points * weight  # a closed chain's grid: both branches
 
 
 def check_limits(request: Any, settings: Settings) -> None:
