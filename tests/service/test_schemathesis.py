@@ -1,9 +1,9 @@
 """schemathesis against the live service: every check, no failure, at least 500 cases.
 
 The service runs as deployed (real Redis, two real workers, API keys on) with limits low
-enough that a generated synthesis is small; the caps that span two fields (starts times
-locations, grid points times locations) are set at the product of the per-field caps the
-schema states, so that any request the schema allows is one the service accepts.
+enough that a generated synthesis is small; the cap on starts times locations is the product
+of the per-field caps the schema states, and the one on grid cells allows every open chain's
+largest grid.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ LIMITS = {
     "max_locations": MAX_LOCATIONS,
     "max_iterations": 200,
     "max_start_locations": 2 * MAX_STARTS * MAX_LOCATIONS,  # starts plus as many guesses
-    "max_grid_cells": 2**20 * MAX_LOCATIONS,  # the solver's grid cap, both branches
+    "max_grid_cells": 2**20 * MAX_LOCATIONS,  # the solver's 2^19-point grid, twice
     "max_synthesis_seconds": 20,
     "job_timeout": 30,
     "max_body_bytes": 100_000,
