@@ -79,6 +79,7 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=1)
     parser.add_argument("--locations", type=int, default=None,
                         help="this many locations instead of the most accepted")
+    parser.add_argument("--inner", default="refined,grid")
     parser.add_argument("--chains", default="planar_rr,planar_4r,spherical_rr,spherical_4r,"
                         "spatial_cc,spatial_4c")
     parser.add_argument("--child", help=argparse.SUPPRESS)
@@ -89,7 +90,7 @@ def main() -> None:
     print(f"{'chain':14} {'inner':8} {'locations':>9} {'grid cells':>11} {'peak RSS':>9} "
           f"{'s/iteration':>11}")
     for chain in args.chains.split(","):
-        for inner in ("refined", "grid"):
+        for inner in args.inner.split(","):
             from service.limits import grid_size
             from solver.schema import parse_synthesis
 
