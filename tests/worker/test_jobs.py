@@ -15,6 +15,7 @@ from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
 import worker.jobs
+from worker.main import SynthesisWorker
 from solver.errors import Cancelled
 from solver.multistart import solve
 from solver.schema import parse_synthesis
@@ -35,9 +36,15 @@ def _submit(redis_conn: Redis, body: dict[str, Any], **options: Any) -> str:
     return meta.id
 
 
+class _Drainer(SimpleWorker):
+    # The 1 s pubsub poll of our worker: rq's 60 s one makes an idle burst worker wait a
+    # minute to quit.
+    subscribe = SynthesisWorker.subscribe
+
+
 def _drain(redis_conn: Redis) -> None:
     queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
-    SimpleWorker([queue], connection=redis_conn, serializer=JSONSerializer).work(
+    _Drainer([queue], connection=redis_conn, serializer=JSONSerializer).work(
         burst=True, logging_level="WARNING"
     )
 
