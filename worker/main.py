@@ -9,14 +9,21 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import resource
+import secrets
 import signal
 import socket
 import sys
+import threading
+import time
 from types import FrameType
 
 from redis import Redis, RedisError
-from rq import Worker
+from rq import Queue, Worker
+from rq.job import Job
 from rq.serializers import JSONSerializer
+from rq.utils import as_text
+from rq.worker import WorkerStatus
 
 # One BLAS thread per worker process: the parallelism is the workers (one per core), and
 # the solver's matrices are small, so BLAS threads would only contend. Set before numpy loads.
@@ -29,33 +36,101 @@ import worker.jobs  # noqa: E402, F401
 from worker import constants as c  # noqa: E402
 from worker import scheduler  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
-from worker.reaper import reap  # noqa: E402
-from worker.storage import SynthesisStore  # noqa: E402
 
 log = logging.getLogger(__name__)
 
 
 class SynthesisWorker(Worker):
-    """rq's forking ``Worker``: graceful stops hand work back, maintenance repairs and feeds.
+    """rq's forking ``Worker``, hardened for a network: own jobs only, quick recovery.
 
+    - It runs only the project's own job functions (:data:`worker.constants.JOB_FUNCTIONS`):
+      rq runs whatever importable function a job names, so anyone who can write to Redis
+      could otherwise run code here. Any other job fails with a logged error, unrun.
+    - A started job's registry entry lives :data:`worker.constants.HEARTBEAT_GRACE` seconds
+      past each heartbeat instead of rq's 60, so that a live worker's maintenance pass
+      retries the job of a SIGKILLed worker within seconds. This is rq's own mechanism
+      (``get_heartbeat_ttl``), with a shorter grace; no lease of our own is needed.
+    - A heartbeat that fails because Redis blinked is logged, not fatal: the job goes on.
+    - A worker that finds a live-looking registration of its own name (its own previous
+      run, which crashed or lost Redis) takes the name over instead of refusing to start;
+      the job that registration held is handed to rq's cleanup (retry) at once. Two live
+      workers must therefore never share a name; the default name is unique per process.
     - The first SIGTERM (rq's warm shutdown) also tells the running horse, by ``SIGUSR1``,
       to finish its current start and give the rest of its chunk back, instead of running
       the whole chunk first.
-    - The maintenance pass requeues jobs whose lease lapsed (:mod:`worker.reaper`), repairs
-      what a crash between two scheduler steps left (:func:`worker.scheduler.recover`) and
-      tops the chunk queue up.
-
-    Parameters
-    ----------
-    lease_grace : float
-        Seconds a started job may go without a lease before it counts as abandoned.
-    *args, **kwargs
-        As for :class:`rq.Worker`.
+    - The maintenance pass, after rq's own (which retries the jobs of dead workers), repairs
+      what a crash between two scheduler steps left (:func:`worker.scheduler.recover`: it
+      also settles a chunk that rq's cleanup failed for good) and tops the chunk queue up.
     """
 
-    def __init__(self, *args: object, lease_grace: float, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self.lease_grace = lease_grace
+    memory_limit: int | None = None
+    """Bytes of address space a horse may use (``RLIMIT_AS``); None: no limit. Past it, the
+    job's allocation raises MemoryError, which fails the synthesis with the reason, instead
+    of the kernel's OOM killer picking some process of the machine."""
+
+    def main_work_horse(self, job: Job, queue: Queue) -> None:
+        """rq's horse, under :attr:`memory_limit`."""
+        if self.memory_limit is not None:
+            resource.setrlimit(resource.RLIMIT_AS, (self.memory_limit, self.memory_limit))
+        super().main_work_horse(job, queue)
+
+    def get_heartbeat_ttl(self, job: Job) -> int:
+        """Seconds until the next heartbeat is due, plus :data:`HEARTBEAT_GRACE`."""
+        interval = self.job_monitoring_interval
+        if job.timeout and job.timeout > 0:
+            interval = min(job.timeout - self.current_job_working_time, interval)
+        return int(interval) + c.HEARTBEAT_GRACE
+
+    def maintain_heartbeats(self, job: Job) -> None:
+        """rq's heartbeat, surviving a Redis blip (the entry expires if Redis stays away)."""
+        try:
+            super().maintain_heartbeats(job)
+        except RedisError as exc:
+            self.log.warning("Worker %s: heartbeat failed, job goes on: %s", self.name, exc)
+
+    def execute_job(self, job: Job, queue: Queue) -> None:
+        """Run one of our jobs; refuse anything else with a logged error."""
+        try:
+            func_name = job.func_name
+        except Exception:  # a job whose data does not even decode
+            func_name = "<undecodable>"
+        if func_name in c.JOB_FUNCTIONS:
+            super().execute_job(job, queue)
+            return
+        reason = f"refused: {func_name!r} is not a motionsynth job function"
+        self.log.error("Worker %s: job %s %s", self.name, job.id, reason)
+        job.retries_left = 0  # refused again on any retry
+        self.prepare_execution(job)  # rq's failure handling cleans up an execution
+        self.handle_job_failure(job, queue, exc_string=reason)
+        self.set_state(WorkerStatus.IDLE)
+
+    def register_birth(self) -> None:
+        """Register, taking over a stale registration of the same name (see class notes)."""
+        if self.connection.exists(self.key) and not self.connection.hexists(self.key, "death"):
+            self.log.warning(
+                "Worker %s: a previous worker of this name did not register its death "
+                "(it was killed or lost Redis); taking its name over",
+                self.name,
+            )
+            self._retire_previous()
+            self.connection.delete(self.key)
+        super().register_birth()
+
+    def _retire_previous(self) -> None:
+        job_id = as_text(self.connection.hget(self.key, "current_job"))
+        for queue in self.queues:
+            registry = queue.started_job_registry
+            if job_id:
+                entries = {
+                    f"{jid}:{eid}": 1
+                    for jid, eid in registry.get_job_and_execution_ids(cleanup=False)
+                    if jid == job_id
+                }
+                if entries:
+                    # Scored in the past, the entry is expired to rq: its cleanup retries the
+                    # job if retries are left, else fails it and releases its dependents.
+                    self.connection.zadd(registry.key, entries, xx=True)  # type: ignore[arg-type]
+                    registry.cleanup()
 
     def _install_signal_handlers(self) -> None:
         super()._install_signal_handlers()  # type: ignore[no-untyped-call]
@@ -71,6 +146,20 @@ class SynthesisWorker(Worker):
             except ProcessLookupError:
                 pass
         super().request_stop(signum, frame)  # type: ignore[no-untyped-call]
+
+    def run_maintenance_tasks(self) -> None:
+        """rq's maintenance, then the scheduler's repairs and a top-up of the chunk queue."""
+        super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
+        try:
+            scheduler.recover(self.connection, self.chunk_queue_name)
+            scheduler.feed(self.connection, self.chunk_queue_name)
+        except RedisError as exc:  # maintenance must never take the worker down
+            self.log.warning("maintenance failed: %s", exc)
+
+    @property
+    def chunk_queue_name(self) -> str:
+        """The chunk queue (the last one listened to; the fan-in queue comes first)."""
+        return str(self.queues[-1].name)
 
     def subscribe(self) -> None:
         """rq's command channel, with a 1 s instead of a 60 s poll of its pubsub thread.
@@ -88,27 +177,14 @@ class SynthesisWorker(Worker):
             exception_handler=self._pubsub_exception_handler,
         )
 
-    def run_maintenance_tasks(self) -> None:
-        """rq's maintenance, then the lease reaper on each queue."""
-        super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
-        store = SynthesisStore(self.connection)
-        try:
-            for queue in self.queues:
-                reap(queue, store, self.lease_grace, owner=self.name)
-            scheduler.recover(self.connection, self.chunk_queue_name)
-            scheduler.feed(self.connection, self.chunk_queue_name)
-        except RedisError as exc:  # maintenance must never take the worker down
-            self.log.warning("maintenance failed: %s", exc)
-
-    @property
-    def chunk_queue_name(self) -> str:
-        """The chunk queue (the last one listened to; the fan-in queue comes first)."""
-        return str(self.queues[-1].name)
-
 
 def default_worker_name() -> str:
-    """A readable name that is unique per live process: ``<host>-<pid>``."""
-    return f"{socket.gethostname()}-{os.getpid()}"
+    """A readable name unique per process run: ``<host>-<pid>-<random>``.
+
+    The random part matters in containers, where a restarted container has the same host
+    name and, often, the same pid as the run that crashed.
+    """
+    return f"{socket.gethostname()}-{os.getpid()}-{secrets.token_hex(3)}"
 
 
 def build_worker(
@@ -116,18 +192,18 @@ def build_worker(
     *,
     queue_name: str,
     name: str | None = None,
-    lease_ttl: int,
     maintenance_interval: int,
     job_monitoring_interval: int,
+    memory_limit_mb: int | None = None,
 ) -> SynthesisWorker:
     """Configure a worker the way ``motionsynth worker`` runs it (tests build theirs here too).
 
     ``worker_ttl`` is derived so that an idle worker wakes from its blocking dequeue every
     ``maintenance_interval`` seconds (rq waits ``worker_ttl - 15`` s), which is what lets it
-    reap jobs of a dead worker while nothing else is queued. The fan-in queue is listed
+    retry jobs of a dead worker while nothing else is queued. The fan-in queue is listed
     first: rq takes from its queues in order, so a fan-in never waits behind chunks.
     """
-    return SynthesisWorker(
+    worker = SynthesisWorker(
         [
             make_queue(connection, scheduler.fanin_queue_name(queue_name)),
             make_queue(connection, queue_name),
@@ -138,12 +214,18 @@ def build_worker(
         maintenance_interval=maintenance_interval,
         job_monitoring_interval=job_monitoring_interval,
         worker_ttl=maintenance_interval + 15,
-        lease_grace=float(lease_ttl),
     )
+    worker.memory_limit = memory_limit_mb * 2**20 if memory_limit_mb else None
+    return worker
 
 
 def worker_command(args: argparse.Namespace) -> None:
     """Entry point of ``motionsynth worker``.
+
+    It works until stopped by a signal (or, with ``--burst``, until the queue is empty).
+    Losing Redis does not end it: rq's loop gives up on some connection errors, and then
+    this loop builds a new worker under the same name after a backoff of 0.5 s doubling to
+    :data:`worker.constants.RECONNECT_MAX_DELAY`, reset by a run that lasted a while.
 
     Parameters
     ----------
@@ -153,7 +235,7 @@ def worker_command(args: argparse.Namespace) -> None:
     Raises
     ------
     SystemExit
-        Status 2 when ``REDIS_URL`` is missing, 1 when Redis cannot be used.
+        Status 2 when ``REDIS_URL`` is missing; 1 when a ``--burst`` worker cannot use Redis.
     """
     # The shared settings class lives with the service (one class for both, by design); it
     # imports no FastAPI, so the worker stays light.
@@ -166,21 +248,41 @@ def worker_command(args: argparse.Namespace) -> None:
             file=sys.stderr,
         )
         raise SystemExit(2)
+    burst = bool(getattr(args, "burst", False))
+    name = getattr(args, "name", None) or default_worker_name()
+    stop = threading.Event()
     connection = Redis.from_url(settings.redis_url)
+    delay = c.RECONNECT_MIN_DELAY
     try:
-        worker = build_worker(
-            connection,
-            queue_name=settings.queue_name,
-            name=getattr(args, "name", None),
-            lease_ttl=settings.lease_ttl,
-            maintenance_interval=settings.maintenance_interval,
-            job_monitoring_interval=settings.job_monitoring_interval,
-        )
-        worker.work(burst=bool(getattr(args, "burst", False)), logging_level="INFO")
-    except RedisError as exc:
-        print(
-            f"motionsynth worker: cannot use Redis at {settings.redis_url}: {exc}", file=sys.stderr
-        )
-        raise SystemExit(1) from None
+        while not stop.is_set():
+            began = time.monotonic()
+            worker = None
+            try:
+                worker = build_worker(
+                    connection,
+                    queue_name=settings.queue_name,
+                    name=name,
+                    maintenance_interval=settings.maintenance_interval,
+                    job_monitoring_interval=settings.job_monitoring_interval,
+                    memory_limit_mb=settings.worker_memory_mb,
+                )
+                worker.work(burst=burst, logging_level="INFO")
+                problem = "its loop ended"
+            except RedisError as exc:
+                # Never the URL: it may carry the Redis password.
+                problem = f"Redis failed: {type(exc).__name__}: {exc}"
+                if burst:
+                    print(f"motionsynth worker: cannot use Redis: {problem}", file=sys.stderr)
+                    raise SystemExit(1) from None
+            if burst or (worker is not None and worker._shutdown_requested_date is not None):
+                return
+            # rq's handlers are still installed; until the next worker, a signal stops here.
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                signal.signal(sig, lambda *_: stop.set())
+            if time.monotonic() - began > c.RECONNECT_MAX_DELAY:
+                delay = c.RECONNECT_MIN_DELAY
+            log.error("worker %s: %s; starting again in %.1f s", name, problem, delay)
+            stop.wait(delay)
+            delay = min(2 * delay, c.RECONNECT_MAX_DELAY)
     finally:
         connection.close()

@@ -3,7 +3,7 @@
 One synthesis ``<id>`` owns these keys, every one refreshed to the synthesis' TTL on each
 write so that a synthesis disappears as a whole once nobody touched it for that long:
 
-``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, lease_ttl
+``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, owner, deadline
 ``motionsynth:syn:<id>:request``    string: the request body as JSON
 ``motionsynth:syn:<id>:starts``     hash: start index -> ``run_start`` dict as JSON
 ``motionsynth:syn:<id>:objectives`` sorted set: start index scored by its objective
@@ -11,8 +11,9 @@ write so that a synthesis disappears as a whole once nobody touched it for that 
 ``motionsynth:syn:<id>:result``     string: the merged result as JSON, once finished
 ``motionsynth:syn:<id>:settled``    set: chunk numbers that reached a final state
 
-and, outside a synthesis, ``motionsynth:lease:<job id>`` (a running job's lease),
-``motionsynth:reaper-lock``, ``motionsynth:index:<owner>`` (sorted set: the owner's syntheses
+and, outside a synthesis, ``motionsynth:owner:<owner>:active`` (a set of the owner's
+syntheses that may still be queued or running, for quotas; pruned whenever it is counted),
+``motionsynth:index:<owner>`` (sorted set: the owner's syntheses
 by creation time, for listing), ``motionsynth:idem:<owner>:<key>`` (an idempotency key's
 synthesis) and ``motionsynth:status-counts`` (hash: syntheses per status, for the metrics).
 The scheduler's rings (:mod:`worker.scheduler`) and the event channels (:mod:`worker.events`)
@@ -33,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -134,13 +136,14 @@ class SynthesisMeta:
     chunk_size: int
     error: str | None
     ttl: int
-    lease_ttl: int
     owner: str | None = None
     chain: str = ""
     fed: int = 0
     job_timeout: int = c.DEFAULT_JOB_TIMEOUT
     chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
     settled_at: str | None = None
+    deadline: float | None = None
+    """Unix time by which it must be final; past it, the next check fails it (time cap)."""
 
     @property
     def is_final(self) -> bool:
@@ -219,8 +222,9 @@ class SynthesisStore:
         ]
 
     @staticmethod
-    def _lease_key(job_id: str) -> str:
-        return f"{c.KEY_PREFIX}:lease:{job_id}"
+    def active_key(owner: str) -> str:
+        """Set of an owner's syntheses that may still be queued or running (quotas)."""
+        return f"{c.KEY_PREFIX}:owner:{owner}:active"
 
     @staticmethod
     def index_key(owner: str | None) -> str:
@@ -236,8 +240,6 @@ class SynthesisStore:
 
     STATUS_COUNTS_KEY = f"{c.KEY_PREFIX}:status-counts"
     """Hash: syntheses per status (every transition moves one count), for the metrics."""
-
-    _REAPER_LOCK_KEY = f"{c.KEY_PREFIX}:reaper-lock"
 
     def _refresh_ttl(self, pipe: Any, synthesis_id: str, ttl: int) -> None:
         # EXPIRE on a key that does not exist yet is a no-op, so all keys can be touched.
@@ -258,15 +260,17 @@ class SynthesisStore:
         chunks: Sequence[Sequence[int]],
         *,
         ttl: int,
-        lease_ttl: int,
         chunk_size: int,
         owner: str | None = None,
         job_timeout: int = c.DEFAULT_JOB_TIMEOUT,
         chunk_retries: int = c.DEFAULT_CHUNK_RETRIES,
+        max_seconds: float | None = None,
     ) -> tuple[list[Command], SynthesisMeta]:
         """The commands that store a new synthesis in status ``queued``, and its metadata.
 
-        The synthesis is also entered in its owner's index (listing) and counted as queued.
+        The synthesis is also entered in its owner's index (listing), in its owner's active
+        set (quotas; with an owner) and counted as queued. ``max_seconds`` is the most
+        seconds it may take from now, stored as its ``deadline``.
         """
         total = sum(len(chunk) for chunk in chunks)
         created = datetime.now(timezone.utc)
@@ -279,13 +283,15 @@ class SynthesisStore:
             "n_chunks": len(chunks),
             "chunk_size": chunk_size,
             "ttl": ttl,
-            "lease_ttl": lease_ttl,
             "owner": owner_tag(owner),
             "chain": chain,
             "fed": 0,
             "job_timeout": job_timeout,
             "chunk_retries": chunk_retries,
         }
+        deadline = time.time() + max_seconds if max_seconds is not None else None
+        if deadline is not None:
+            mapping["deadline"] = repr(deadline)
         records: dict[str, str] = {
             str(k): ChunkRecord(chunk=k, starts=list(starts)).to_json()
             for k, starts in enumerate(chunks)
@@ -306,6 +312,11 @@ class SynthesisStore:
             ("expire", (index, ttl), {}),
             ("hincrby", (cls.STATUS_COUNTS_KEY, c.STATUS_QUEUED, 1), {}),
         ]
+        if owner is not None:
+            commands += [
+                ("sadd", (cls.active_key(owner), synthesis_id), {}),
+                ("expire", (cls.active_key(owner), ttl), {}),
+            ]
         meta = SynthesisMeta(
             id=synthesis_id,
             status=c.STATUS_QUEUED,
@@ -317,11 +328,11 @@ class SynthesisStore:
             chunk_size=chunk_size,
             error=None,
             ttl=ttl,
-            lease_ttl=lease_ttl,
             owner=owner,
             chain=chain,
             job_timeout=job_timeout,
             chunk_retries=chunk_retries,
+            deadline=deadline,
         )
         return commands, meta
 
@@ -336,6 +347,22 @@ class SynthesisStore:
         commands, meta = self.create_commands(synthesis_id, request_body, chunks, **options)
         run_sync(self.connection, commands)
         return meta
+
+    def count_active(self, owner: str, pipeline: Any = None) -> int:
+        """Count the owner's syntheses that are queued or running.
+
+        Members that reached a final status or expired are pruned on the way, so the set
+        needs no bookkeeping at each status change. With ``pipeline`` (a transaction in its
+        immediate, WATCH phase) the reads go through it.
+        """
+        conn = pipeline if pipeline is not None else self.connection
+        key = self.active_key(owner)
+        members = [_text(m) or "" for m in conn.smembers(key)]
+        statuses = [_text(conn.hget(self.key(m), "status")) for m in members]
+        gone = [m for m, s in zip(members, statuses, strict=True) if s not in c.ACTIVE_STATUSES]
+        if gone and pipeline is None:
+            conn.srem(key, *gone)
+        return len(members) - len(gone)
 
     @staticmethod
     def _meta_from_hash(synthesis_id: str, raw: Mapping[Any, Any]) -> SynthesisMeta:
@@ -352,13 +379,13 @@ class SynthesisStore:
             chunk_size=int(h.get("chunk_size") or 0),
             error=h.get("error"),
             ttl=int(h.get("ttl") or c.DEFAULT_RESULT_TTL),
-            lease_ttl=int(h.get("lease_ttl") or c.DEFAULT_LEASE_TTL),
             owner=None if owner in (None, "-") else owner,
             chain=h.get("chain") or "",
             fed=int(h.get("fed") or 0),
             job_timeout=int(h.get("job_timeout") or c.DEFAULT_JOB_TIMEOUT),
             chunk_retries=int(h.get("chunk_retries") or 0),
             settled_at=h.get("settled_at"),
+            deadline=float(h["deadline"]) if h.get("deadline") else None,
         )
 
     def meta(self, synthesis_id: str) -> SynthesisMeta:
@@ -611,23 +638,3 @@ class SynthesisStore:
         """Syntheses per status (expired ones keep counting in their final status)."""
         raw = self.connection.hgetall(self.STATUS_COUNTS_KEY)
         return {(_text(k) or ""): int(v) for k, v in raw.items()}
-
-    # -- leases -----------------------------------------------------------------------------
-
-    def touch_lease(self, job_id: str, owner: str, ttl: int) -> None:
-        """Create or renew the lease of a running job."""
-        self.connection.set(self._lease_key(job_id), owner, ex=ttl)
-
-    def has_lease(self, job_id: str) -> bool:
-        """Whether a running job renewed its lease within its TTL."""
-        return bool(self.connection.exists(self._lease_key(job_id)))
-
-    def acquire_reaper_lock(self, owner: str) -> bool:
-        """Take the reaper lock so that one worker at a time requeues abandoned jobs."""
-        return bool(
-            self.connection.set(self._REAPER_LOCK_KEY, owner, nx=True, ex=c.REAPER_LOCK_TTL)
-        )
-
-    def release_reaper_lock(self) -> None:
-        """Give the reaper lock back."""
-        self.connection.delete(self._REAPER_LOCK_KEY)

@@ -6,25 +6,30 @@ import base64
 import binascii
 import hashlib
 import json
+import logging
 import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Header, HTTPException, Path, Query, Response
+from fastapi import APIRouter, Depends, Header, HTTPException, Query, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.sse import EventSourceResponse, ServerSentEvent
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
 from redis import Redis, RedisError
 
+from service.auth import UNAUTHORIZED
+from service.bodies import strict_body
 from service.config import Settings
 from service.deps import (
     AsyncRedisDep,
     FarmOptionsDep,
+    OwnedSynthesis,
     OwnerDep,
     RedisDep,
     SettingsDep,
     StoreDep,
+    SynthesisId,
 )
 from service.errors import error_item
 from service.limits import check_limits
@@ -42,6 +47,7 @@ from service.schemas import (
     SynthesisSummary,
     SynthesisView,
     TraceView,
+    ValidationErrorBody,
 )
 from solver.chains import CHAINS
 from solver.schema import SynthesisRequest, parse_synthesis
@@ -49,6 +55,8 @@ from worker import constants as c
 from worker import events, fanout
 from worker.exceptions import NoSuchSynthesis
 from worker.storage import Snapshot, SynthesisStore, run_async
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(prefix="/v1/syntheses", tags=["syntheses"])
 
@@ -63,11 +71,21 @@ LIST_SCAN_ROUNDS = 10
 """Index pages read at most per listing call when filters reject most entries; the cursor
 then points where the scan stopped."""
 
-SynthesisId = Annotated[str, Path(description="Id returned by POST /v1/syntheses.", max_length=64)]
 ChainName = Annotated[str, Query(description="Only syntheses of this chain.")]
 
 _Responses = dict[int | str, dict[str, Any]]
-_NOT_FOUND: _Responses = {404: {"model": Message, "description": "No synthesis with this id."}}
+_NOT_FOUND: _Responses = {
+    404: {
+        "model": Message,
+        "description": "No synthesis with this id (or it belongs to another API key).",
+    }
+}
+_QUOTA: _Responses = {
+    429: {
+        "model": Message,
+        "description": "This API key has the most queued or running syntheses allowed.",
+    }
+}
 _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
 
 
@@ -78,9 +96,11 @@ def _body_digest(body: dict[str, Any]) -> str:
 @router.post(
     "",
     status_code=202,
+    dependencies=[Depends(strict_body(SynthesisRequest))],
     responses={
         **BAD_BODY_RESPONSES,
         409: {"model": Message, "description": "Idempotency-Key reused with another body."},
+        **_QUOTA,
         **_UNAVAILABLE,
     },
 )
@@ -159,7 +179,7 @@ def _replay(redis: Redis, claim: str, digest: str, response: Response) -> Synthe
 
 @router.post(
     ":batch",
-    responses={**BAD_BODY_RESPONSES, **_UNAVAILABLE},
+    responses={**BAD_BODY_RESPONSES, **_QUOTA, **_UNAVAILABLE},
 )
 def create_batch(
     batch: BatchRequest,
@@ -172,7 +192,8 @@ def create_batch(
 
     Each item of the answer, in the order of `requests`, holds either the new synthesis'
     `id` (and `status`, `links`) or a 422 `error` whose `detail` names the item's fields
-    (`["body", "requests", 3, "locations", 0, "x"]`). Valid items are stored together.
+    (`["body", "requests", 3, "locations", 0, "x"]`). Valid items are stored together,
+    and only if they all fit in the API key's quota (429 otherwise, with nothing stored).
     """
     if len(batch.requests) > settings.max_batch:
         raise RequestValidationError(
@@ -206,6 +227,9 @@ def create_batch(
     return BatchResult(items=[a for a in answers if a is not None])
 
 
+_STRICT_REQUEST: TypeAdapter[Any] = TypeAdapter(SynthesisRequest)
+
+
 def _validate_item(raw: Any, settings: Settings, index: int) -> Any:
     """The validated request, or the list of its errors with paths from the batch body."""
 
@@ -215,6 +239,8 @@ def _validate_item(raw: Any, settings: Settings, index: int) -> Any:
         return item
 
     try:
+        # Strict JSON mode first, as for a single POST (service.bodies): "2" is no count.
+        _STRICT_REQUEST.validate_json(json.dumps(raw), strict=True)
         request = parse_synthesis(raw)
         check_limits(request, settings)
     except ValidationError as exc:
@@ -310,14 +336,15 @@ async def _snapshot(aredis: Any, synthesis_id: str, *, with_result: bool = True)
 
 
 @router.get("/{synthesis_id}", responses={**_NOT_FOUND, **_UNAVAILABLE})
-async def read_synthesis(synthesis_id: SynthesisId, aredis: AsyncRedisDep) -> SynthesisView:
+async def read_synthesis(owned: OwnedSynthesis, aredis: AsyncRedisDep) -> SynthesisView:
     """Status, progress, best so far, timestamps and, once finished, the result."""
-    return SynthesisView.from_snapshot(await _snapshot(aredis, synthesis_id))
+    return SynthesisView.from_snapshot(await _snapshot(aredis, owned.id))
 
 
 @router.get("/{synthesis_id}/trace", responses={**_NOT_FOUND, **_UNAVAILABLE})
-def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
+def read_trace(owned: OwnedSynthesis, store: StoreDep) -> TraceView:
     """Convergence traces (objective per outer iteration) of the starts finished so far."""
+    synthesis_id = owned.id
     meta = store.meta(synthesis_id)
     starts = [
         StartTrace(
@@ -341,20 +368,20 @@ def read_trace(synthesis_id: SynthesisId, store: StoreDep) -> TraceView:
         **_UNAVAILABLE,
     },
 )
-def cancel_synthesis(
-    synthesis_id: SynthesisId, redis: RedisDep, settings: SettingsDep
-) -> SynthesisView:
-    """Cancel: queued chunks are dropped, running ones stop at their next check.
+def cancel_synthesis(owned: OwnedSynthesis, redis: RedisDep, settings: SettingsDep) -> SynthesisView:
+    """Cancel: queued chunks are dropped, running ones are stopped.
 
     Cancelling twice is harmless; a synthesis that already finished or failed answers 409.
     """
+    synthesis_id = owned.id
     fanout.cancel(redis, synthesis_id, settings.queue_name)
     return SynthesisView.from_snapshot(SynthesisStore(redis).snapshot(synthesis_id))
 
 
-async def _existing_snapshot(synthesis_id: SynthesisId, aredis: AsyncRedisDep) -> Snapshot:
-    # A dependency, so that an unknown id answers 404 before the event stream starts.
-    return await _snapshot(aredis, synthesis_id, with_result=False)
+async def _existing_snapshot(owned: OwnedSynthesis, aredis: AsyncRedisDep) -> Snapshot:
+    # A dependency, so that an unknown (or another key's) id answers 404 before the event
+    # stream starts.
+    return await _snapshot(aredis, owned.id, with_result=False)
 
 
 def _progress_data(snapshot: Snapshot, at: float | None) -> dict[str, Any]:
@@ -371,7 +398,17 @@ def _progress_data(snapshot: Snapshot, at: float | None) -> dict[str, Any]:
 @router.get(
     "/{synthesis_id}/events",
     response_class=EventSourceResponse,
-    responses={**_NOT_FOUND, **_UNAVAILABLE},
+    # Errors are JSON, not an event stream.
+    responses={
+        401: {**UNAUTHORIZED[401], "content": {"application/json": {}}},
+        404: {**_NOT_FOUND[404], "content": {"application/json": {}}},
+        422: {
+            "model": ValidationErrorBody,
+            "description": "An id longer than any id.",
+            "content": {"application/json": {}},
+        },
+        503: {**_UNAVAILABLE[503], "content": {"application/json": {}}},
+    },
 )
 async def stream_events(
     synthesis_id: SynthesisId,
@@ -425,7 +462,9 @@ async def stream_events(
         yield ServerSentEvent(event="failed", data={"id": synthesis_id, "detail": "expired"})
     except RedisError as exc:
         # Headers are long sent, a 503 is impossible: say it in the stream and close.
-        yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": str(exc)})
+        log.warning("event stream of %s: Redis failed: %s", synthesis_id, exc)
+        detail = "the job store (Redis) is unavailable; read the synthesis again later"
+        yield ServerSentEvent(event="error", data={"id": synthesis_id, "detail": detail})
     finally:
         with anyio.CancelScope(shield=True):
             try:
