@@ -1,4 +1,5 @@
-"""Submission is one transaction: a Redis failure in its middle leaves nothing behind."""
+"""Submission is one transaction: a Redis failure in its middle leaves nothing behind, one
+after it loses nothing, and a full quota stores nothing."""
 
 from __future__ import annotations
 
@@ -7,52 +8,89 @@ from typing import Any
 
 import pytest
 from redis import Redis, RedisError
+from redis.exceptions import ConnectionError as RedisConnectionError
 from worker_support import REDIS_URL
 
 from solver.schema import parse_synthesis
 from worker import constants as c
-from worker import fanout
+from worker import fanout, scheduler
+from worker.exceptions import QuotaExceeded
+from worker.storage import SynthesisStore
+
+
+def _limited_user(redis_conn: Redis, name: str, denied: list[str]) -> Redis:
+    redis_conn.acl_setuser(
+        name, enabled=True, passwords=["+pw"], keys=["*"], channels=["*"],
+        commands=["+@all", *(f"-{command}" for command in denied)], reset=True,
+    )
+    return Redis.from_url(REDIS_URL, username=name, password="pw")
 
 
 @pytest.fixture
-def no_rpush_user(redis_conn: Redis) -> Iterator[Redis]:
-    """A client of the test's own Redis whose user may do everything but RPUSH, the command
-    that puts the chunk jobs into the queue, late in a submission."""
-    redis_conn.acl_setuser(
-        "no-rpush", enabled=True, passwords=["+pw"], keys=["*"], channels=["*"],
-        commands=["+@all", "-rpush"], reset=True,
-    )
-    limited = Redis.from_url(REDIS_URL, username="no-rpush", password="pw")
+def no_eval_user(redis_conn: Redis) -> Iterator[Redis]:
+    """A client that may not run scripts: the transaction's last commands (the scheduler's
+    enlisting and picking) fail after the synthesis' own writes were queued."""
+    limited = _limited_user(redis_conn, "no-eval", ["eval", "evalsha"])
     try:
         yield limited
     finally:
         limited.close()
-        redis_conn.acl_deluser("no-rpush")
+        redis_conn.acl_deluser("no-eval")
+
+
+def _request(paper_body: dict[str, Any]) -> Any:
+    return parse_synthesis(dict(paper_body, starts=8))
 
 
 def test_a_submission_that_fails_midway_leaves_no_trace(
-    redis_conn: Redis, no_rpush_user: Redis, paper_body: dict[str, Any]
+    redis_conn: Redis, no_eval_user: Redis, paper_body: dict[str, Any]
 ) -> None:
-    request = parse_synthesis(dict(paper_body, starts=8))
+    request = _request(paper_body)
     with pytest.raises(RedisError):
         fanout.submit(
-            no_rpush_user, request.model_dump(mode="json"), request,
+            no_eval_user, request.model_dump(mode="json"), request,
             fanout.FarmOptions(chunk_size=2), owner="someone",
         )
-    # Nothing: no synthesis, no job, no quota slot taken (the old three-step submission left
+    # Nothing: no synthesis, no job, no quota slot taken (a three-step submission once left
     # a synthesis whose chunks never ran, "running" for a week).
     assert list(redis_conn.scan_iter("motionsynth:*")) == []
     assert list(redis_conn.scan_iter("rq:job:*")) == []
     assert fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME).count == 0
 
 
-def test_a_submission_stores_the_synthesis_its_chunks_and_its_deferred_fan_in(
-    redis_conn: Redis, paper_body: dict[str, Any]
+def test_a_submission_whose_enqueue_fails_is_accepted_and_recovered(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    request = parse_synthesis(dict(paper_body, starts=8))
+    def lost(*args: Any, **kwargs: Any) -> None:
+        raise RedisConnectionError("connection lost after the transaction")
+
+    monkeypatch.setattr(scheduler, "enqueue_picks", lost)
+    request = _request(paper_body)
     meta = fanout.submit(
         redis_conn, request.model_dump(mode="json"), request, fanout.FarmOptions(chunk_size=2)
     )
+    monkeypatch.undo()
+    # Stored and enlisted, so the client's 202 is true; its chunk is not in the queue yet.
+    assert SynthesisStore(redis_conn).meta(meta.id).status == c.STATUS_QUEUED
     queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
-    assert queue.job_ids == [fanout.chunk_job_id(meta.id, k) for k in range(4)]
-    assert queue.deferred_job_registry.get_job_ids() == [fanout.finalize_job_id(meta.id)]
+    assert queue.count == 0
+    # A worker's maintenance pass enqueues the fed chunk that has no job.
+    scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
+
+
+def test_a_full_quota_stores_nothing(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
+    request = _request(paper_body)
+    body = request.model_dump(mode="json")
+    options = fanout.FarmOptions(chunk_size=2, max_active_per_owner=2)
+    first = [fanout.submit(redis_conn, body, request, options, owner="k") for _ in range(2)]
+    keys_before = set(redis_conn.scan_iter("motionsynth:syn:*"))
+    with pytest.raises(QuotaExceeded):
+        fanout.submit(redis_conn, body, request, options, owner="k")
+    with pytest.raises(QuotaExceeded):  # a batch that would overflow a quota, whole
+        fanout.submit_many(redis_conn, [(body, request)] * 3, options, owner="batch")
+    assert set(redis_conn.scan_iter("motionsynth:syn:*")) == keys_before
+    # Another owner is not affected; a final synthesis frees its slot.
+    fanout.submit(redis_conn, body, request, options, owner="someone-else")
+    SynthesisStore(redis_conn).fail(first[0].id, "test")
+    fanout.submit(redis_conn, body, request, options, owner="k")
