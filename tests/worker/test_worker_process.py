@@ -170,9 +170,10 @@ def test_a_worker_runs_only_the_projects_job_functions(redis_conn: Redis, tmp_pa
 def test_a_job_over_the_memory_limit_fails_its_synthesis_once(
     redis_conn: Redis, paper_body: dict[str, Any], tmp_path: Path
 ) -> None:
-    """Without the limit this request takes about 5 GB (a closed chain's refined search on
-    200 locations); the kernel's OOM killer would pick a process, and rq retry the job."""
-    locations = [dict(loc, x=loc["x"] + 0.01 * k) for k in range(20) for loc in
+    """A closed chain's refined search on 1000 locations needs more than 1500 MB of address
+    space (200 locations ran in 800 MB); without the limit the kernel's OOM killer would pick
+    a process on a big enough request, and rq retry the job."""
+    locations = [dict(loc, x=loc["x"] + 0.01 * k) for k in range(100) for loc in
                  paper_body["locations"]]
     body = dict(paper_body, chain="planar_4r", locations=locations, starts=1,
                 options={"grid": 4096, "max_iterations": 1})
