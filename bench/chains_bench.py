@@ -20,7 +20,9 @@ converged (not stopped by the iteration cap, a kinked objective or a runaway des
 
 Closed planar and spherical chains also run ``unpaired``: each start from two random dyads
 fitted alone for a few iterations, the closed-chain starts before the dyad pool (the pool's
-cost is in the first start's time).
+cost is in the first start's time).  Open chains without a closed form (``spatial_cc``) also
+run ``warm-grid``: the outer loop's warm inner solves search the grid for nearer basins too,
+as before the stale-basin rounds caught them at the end of each descent.
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick]
 """
@@ -44,6 +46,7 @@ from solver.chains import CHAINS
 from solver.multistart import Problem, Task, prepare, run_start, start_design
 from solver.outer import bfgs
 from solver.schema import parse_synthesis
+from solver import inner
 from solver import starts as solver_starts
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,6 +70,15 @@ def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
     finally:
         solver_starts.PAIR_FROM_POOL = True
+
+
+def warm_grid(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Open chains whose warm inner solves also search the grid (``inner.WARM_GRID``)."""
+    inner.WARM_GRID = True
+    try:
+        return default_runs(task, starts)
+    finally:
+        inner.WARM_GRID = False
 
 
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
@@ -106,6 +118,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     family = CHAINS[chain].family.name
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
+    if not CHAINS[chain].closed and chain not in ("planar_rr", "spherical_rr"):  # no closed form
+        out["warm-grid"] = warm_grid
     if quick or family == "planar":
         return out
     out["cone"] = with_fraction(0.0)

@@ -14,6 +14,7 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
+import anyio
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
@@ -31,6 +32,7 @@ from starlette.routing import Match
 
 from service.auth import UNAUTHORIZED, get_owner, is_open
 from service.config import Settings
+from solver.kernels import warm_kernels
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
@@ -206,6 +208,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.metrics.registry.register(
             FarmCollector(app.state.redis, settings.queue_name)
         )
+        # /v1/evaluate, pictures and motion run the solver in this process: its compiled
+        # kernels are loaded (or, once per install, compiled) now, never inside a request.
+        seconds = await anyio.to_thread.run_sync(warm_kernels)
+        log.info("solver kernels ready in %.1f s", seconds)
         try:
             yield
         finally:

@@ -140,6 +140,15 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     _emit(result, args.output)
 
 
+def _warm_kernels(quiet: bool) -> None:
+    from solver.kernels import cache_ready, warm_kernels
+
+    if not cache_ready() and not quiet:
+        print("motionsynth: compiling the solver's kernels, once per install (about 15 s)...",
+              file=sys.stderr, flush=True)
+    warm_kernels()
+
+
 def cmd_solve(args: argparse.Namespace) -> None:
     from solver.multistart import prepare, run_start, summarize
     from solver.schema import parse_synthesis
@@ -149,6 +158,7 @@ def cmd_solve(args: argparse.Namespace) -> None:
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
+    _warm_kernels(args.quiet)
     task = prepare(request)
     results = []
     for i in range(task.total_starts):

@@ -96,6 +96,15 @@ def grid_points(chain: Chain, n: int, most: int = GRID_MAX_POINTS) -> int:
     return max(2, min(n, int(most ** (1.0 / n_angles) + 1e-9)))
 
 
+WARM_GRID = False
+"""Whether a warm-started inner solve of an open chain also searches the grid for nearer
+basins.  Off: the outer loop follows each point's warm basin alone (a smooth objective) and
+the stale-basin rounds of :func:`solver.multistart._descend` catch a nearer basin when a
+descent ends.  On the ``spatial_cc`` example that is 1.5x faster per start, with the same
+best and success rate (``python bench/chains_bench.py --chains spatial_cc --quick``: the
+``warm-grid`` strategy is the grid on)."""
+
+
 @lru_cache(maxsize=32)
 def joint_grid(chain: Chain, n: int) -> tuple[Array, Array | None]:
     """The grid of joints, shape (G, n_joints), and each row's branch (G,) or None.
@@ -221,6 +230,8 @@ def nearest_points(
         exact = _closed_form(man, q)
         if exact is not None:
             return exact
+        if warm is not None and not chain.closed and not WARM_GRID and warm.joints.shape[0] == q.shape[0]:
+            return refine(man, q, warm.joints, warm.sign, warm.branch, 1.0)
     n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
     grid, grid_branch = joint_grid(chain, n)
     sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)

@@ -485,13 +485,35 @@ def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Arra
     return _FUN_GRADS.get(chain_name) if COMPILED and ENABLED else None
 
 
+def cache_ready() -> bool:
+    """Whether numba's on-disk cache holds every kernel, so that :func:`warm_kernels` only
+    loads them (a fraction of a second) instead of compiling them (about 15 s on one core).
+
+    True without numba: there is nothing to compile.
+    """
+    if not COMPILED:
+        return True
+    try:
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in KERNELS.values())
+    except AttributeError:  # another numba's internals: assume the worst, say it compiles
+        return False
+
+
+_warm = False
+
+
 def warm_kernels() -> float:
     """Compile every kernel, or load it from numba's cache, on tiny inputs: the seconds taken.
 
-    A worker calls this when it starts, so that no request pays for the compilation.
+    Workers and the API call this when they start, and the CLI before its first solve, so
+    that no request pays for the compilation; later calls in the process return 0 at once.
     """
+    global _warm
+    if _warm:
+        return 0.0
     t0 = time.perf_counter()
     q = np.array([[0.1, 0.2, 0.3, 0.9]])
     for fun_grad in _FUN_GRADS.values():
         fun_grad(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
+    _warm = True
     return time.perf_counter() - t0

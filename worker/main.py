@@ -219,6 +219,17 @@ def build_worker(
     return worker
 
 
+def warm_solver_kernels() -> None:
+    """Load the solver's compiled kernels before taking jobs (every horse forks with them);
+    the first worker after an install compiles them, and says so."""
+    from solver.kernels import cache_ready, warm_kernels
+
+    if not cache_ready():
+        print("motionsynth worker: compiling the solver's kernels (once per install, "
+              "about 15 s)", file=sys.stderr, flush=True)
+    log.info("solver kernels ready in %.1f s", warm_kernels())
+
+
 def worker_command(args: argparse.Namespace) -> None:
     """Entry point of ``motionsynth worker``.
 
@@ -248,6 +259,7 @@ def worker_command(args: argparse.Namespace) -> None:
             file=sys.stderr,
         )
         raise SystemExit(2)
+    warm_solver_kernels()
     burst = bool(getattr(args, "burst", False))
     name = getattr(args, "name", None) or default_worker_name()
     stop = threading.Event()

@@ -215,7 +215,11 @@ def _run(connection: Redis, commands: Sequence[Command]) -> list[Any]:
 
 
 def enqueue_finalize(connection: Redis, synthesis_id: str, queue_name: str, ttl: int, timeout: int) -> None:
-    """Put a synthesis' fan-in on the fan-in queue (idempotent: the job id is fixed)."""
+    """Put a synthesis' fan-in on the fan-in queue (idempotent: the job id is fixed).
+
+    It has retries like a chunk: a fan-in whose worker died is retried by rq's heartbeat
+    cleanup, as a chunk is, instead of failing with the synthesis left running.
+    """
     from worker.jobs import finalize
 
     make_queue(connection, fanin_queue_name(queue_name)).enqueue_call(
@@ -226,6 +230,7 @@ def enqueue_finalize(connection: Redis, synthesis_id: str, queue_name: str, ttl:
         timeout=timeout,
         result_ttl=ttl,
         failure_ttl=ttl,
+        retry=Retry(max=c.DEFAULT_CHUNK_RETRIES),
     )
 
 
@@ -303,9 +308,15 @@ def recover(connection: Redis, queue_name: str) -> list[str]:
             continue
         settled = {int(k) for k in connection.smembers(store.key(sid, "settled"))}
         if len(settled) >= meta.n_chunks:
-            if not Job.exists(finalize_job_id(sid), connection=connection):
+            fan_in = Job.fetch_many([finalize_job_id(sid)], connection=connection, serializer=JSONSerializer)[0]
+            if fan_in is None:
                 enqueue_finalize(connection, sid, queue_name, meta.ttl, meta.job_timeout)
                 done.append(f"fan-in of {sid}")
+            elif fan_in.get_status(refresh=False) == JobStatus.FAILED:
+                # Its retries spent on crashes (deterministic errors fail the synthesis
+                # themselves): say so rather than leave the synthesis running.
+                store.fail(sid, "the fan-in's workers died on every attempt; submit it again")
+                done.append(f"failed {sid}: fan-in lost")
             continue
         open_chunks = [k for k in range(meta.fed) if k not in settled]
         if not open_chunks:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -161,3 +162,21 @@ def test_demo_checks_the_file_before_it_starts_any_service(
     proc = run(["demo", str(path)])
     assert proc.returncode == 2 and message in proc.stderr
     assert "Traceback" not in proc.stderr and "submitted" not in proc.stderr
+
+
+def test_the_first_solve_after_an_install_says_it_compiles_and_the_next_does_not(
+    tmp_path: Path,
+) -> None:
+    # An empty numba cache is what a fresh install has; the second run loads what the first
+    # compiled into it.
+    body = json.loads((ROOT / "examples" / "planar_rr.json").read_text()) | {"starts": 1}
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    runs = [
+        subprocess.run([sys.executable, "-m", "service.cli", "solve", "-"], input=json.dumps(body),
+                       capture_output=True, text=True, cwd=ROOT, timeout=600, env=env)
+        for _ in range(2)
+    ]
+    assert all(proc.returncode == 0 for proc in runs), runs[0].stderr
+    assert "compiling the solver's kernels" in runs[0].stderr
+    assert "compiling" not in runs[1].stderr
+    assert json.loads(runs[0].stdout)["best"] == json.loads(runs[1].stdout)["best"]
