@@ -49,7 +49,15 @@ nearest rotation (by SVD); a farther one is rejected.  Four printed decimals giv
 HOMOGENEOUS_ROW_TOLERANCE = 1e-9
 """The last row of a 4x4 homogeneous matrix must be ``(0, 0, 0, 1)`` to within this."""
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+MAX_MAGNITUDE = 1e12
+"""The largest magnitude of any number in a location or design: squares and products of such
+numbers stay far inside a double's range, while 1e12 of any length unit (or degrees) is past
+anything a mechanism needs.  A number beyond it is a 422 naming its field, not an overflow."""
+
+Finite = Annotated[
+    float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)
+]
+"""A finite number of a location or design, at most :data:`MAX_MAGNITUDE` in magnitude."""
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
 MatrixRows = Annotated[

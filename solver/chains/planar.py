@@ -22,10 +22,10 @@ from pydantic import BaseModel, ConfigDict, Field
 from solver.algebra import PLANAR, planar_quaternion_from_pose
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.zxz import rotary_dprime
+from solver.rotations import Finite
 
 Array = NDArray[np.float64]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 
 

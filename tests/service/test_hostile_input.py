@@ -146,6 +146,23 @@ def test_huge_zero_and_degenerate_knobs_answer_422_naming_the_field(
     assert any(words in e["msg"] for e in named), errors
 
 
+def test_numbers_past_any_mechanism_answer_422_not_an_overflow(
+    client: httpx.Client, paper_body: dict[str, Any]
+) -> None:
+    # schemathesis found these: 1e204 squared overflowed the solver into a 500.
+    locations = [dict(loc) for loc in paper_body["locations"]]
+    locations[2] = dict(locations[2], x=2.8e204)
+    design = {"a": 1.0, "u": [0.0, 0.0], "v": [1e300, 0.0]}
+    for path, body, loc in (
+        ("/v1/syntheses", {**paper_body, "locations": locations}, ["body", "locations", 2, "x"]),
+        ("/v1/evaluate", {**paper_body, "locations": locations, "design": design},
+         ["body", "locations", 2, "x"]),
+        ("/v1/motion", {**paper_body, "design": design}, ["body", "design", "v", 0]),
+    ):
+        errors = _detail(client.post(path, json=body))
+        assert any(e["loc"] == loc and "1000000000000" in e["msg"] for e in errors), errors
+
+
 def test_a_4x4_that_is_not_rigid_answers_422(client: httpx.Client) -> None:
     shear = [[1, 0.5, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
     locations = [dict(loc) for loc in SPATIAL_LOCATIONS]

@@ -53,10 +53,11 @@ def test_the_page_synthesises_the_papers_task_and_shows_the_mechanism(
     page.wait_for_function("document.getElementById('status').textContent === 'finished'",
                            timeout=180_000)
     page.wait_for_function("document.querySelector('#solutions tbody tr.chosen') !== null")
-    page.wait_for_function("document.getElementById('mechanism').complete && "
-                           "document.getElementById('mechanism').naturalWidth > 0")
+    # Both pictures load after the final event; a quick synthesis ends before either has.
+    for picture in ("mechanism", "trace"):
+        page.wait_for_function(f"document.getElementById('{picture}').complete && "
+                               f"document.getElementById('{picture}').naturalWidth > 0")
     assert float(page.text_content("#best")) <= PAPER_OBJECTIVE
-    assert page.eval_on_selector("#trace", "img => img.naturalWidth") > 0
     assert 'id="desired-9"' in _svg_text(page, "#mechanism")
     assert page.locator("#solutions tbody tr").count() >= 2
     assert page.get_attribute("#download-json", "href")
