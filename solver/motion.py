@@ -196,17 +196,15 @@ def joint_points(fitted: Fitted, D: Array) -> tuple[dict[str, Array], dict[str, 
     directions: dict[str, Array] = {}
     for p, sfx in zip(_dyads(fitted), _suffixes(fitted)):
         if family.name == "planar":
-            fixed = np.broadcast_to(p[0:2] * L, t.shape)
-            moving = t + R @ (-p[2:4] * L)
+            fixed, moving = family.joint_places(p, D)  # type: ignore[attr-defined]
             if chain.closed:
                 a, b = ("O", "A") if sfx == "_1" else ("C", "B")
             else:
                 a, b = "fixed_pivot", "moving_pivot"
-            points[a], points[b] = np.array(fixed), moving
+            points[a], points[b] = fixed * L, moving * L
         elif family.name == "spherical":
-            s, w, _ = family.dyad_axes(p)  # type: ignore[attr-defined]
-            points[f"fixed_axis{sfx}"] = np.broadcast_to(s, t.shape).copy()
-            points[f"moving_axis{sfx}"] = R @ w
+            fixed, moving = family.joint_places(p, D)  # type: ignore[attr-defined]
+            points[f"fixed_axis{sfx}"], points[f"moving_axis{sfx}"] = fixed, moving
         else:
             (pf, s), (pm, w) = line_from_params(p[0:4]), line_from_params(p[4:8])
             pm_world = t + R @ (pm * L)

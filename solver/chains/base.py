@@ -346,6 +346,50 @@ class ClosedChain(Chain):
         arc = np.searchsorted(ends, theta % (2 * np.pi)) % max(ends.size, 1)
         return np.where(assembles[arc], arc, -1)
 
+    def loops(self, man: Manifold) -> list[Loop]:
+        """The design's assembly circuits as closed loops of one coordinate ``s``.
+
+        Where the crank turns fully round, each branch is a circuit of its own (two loops,
+        no dead points).  Otherwise each assembled arc of :meth:`circuit_arcs` is one
+        circuit, traced out on branch +1 and back on branch -1; the two meet at the arc's
+        ends, the crank's dead points.  Empty when the chain never assembles.
+        """
+        if "loops" in man.cache:
+            return man.cache["loops"]
+        ends, assembles = self.circuit_arcs(man)
+        out: list[Loop] = []
+        if ends.size == 0:
+            if assembles[0]:
+                out = [Loop(0, 0.0, 2 * np.pi, 1.0), Loop(1, 0.0, 2 * np.pi, -1.0)]
+        else:
+            for i in np.flatnonzero(assembles):
+                lo = ends[i - 1] - (2 * np.pi if i == 0 else 0.0)
+                width = ends[i] - lo if ends.size > 1 else 2 * np.pi
+                out.append(Loop(len(out), float(lo), float(width), None))
+        man.cache["loops"] = out
+        return out
+
+    def loop_of(self, man: Manifold, theta: Array, branch: Array, tol: float = 1e-7) -> tuple[NDArray[np.int_], Array]:
+        """The loop (:meth:`loops`) and loop coordinate of crank angles ``theta`` (N,) on
+        ``branch`` (N,); label -1 where no loop holds the point (not even within ``tol``
+        radians of an arc's end, where rounding may leave a nearest point at a dead point)."""
+        label = np.full(len(theta), -1)
+        s = np.zeros(len(theta))
+        for loop in self.loops(man):
+            if loop.branch is not None:
+                on = branch == loop.branch
+                rel = (theta - loop.lo) % (2 * np.pi)
+            else:
+                rel = (theta - loop.lo) % (2 * np.pi)
+                past = rel - loop.width  # how far beyond the upper end, where positive
+                before = 2 * np.pi - rel  # how far below the lower end
+                on = (rel <= loop.width) | (np.minimum(past, before) <= tol)
+                rel = np.where(rel <= loop.width, rel, np.where(past <= before, loop.width, 0.0))
+            take = on & (label < 0)
+            label[take] = loop.label
+            s[take] = loop.coordinate(rel[take], branch[take])
+        return label, s
+
     def open_joints(
         self, man: Manifold, theta: Array, branch: Array | None = None
     ) -> tuple[Array, NDArray[np.bool_]]:
@@ -522,6 +566,47 @@ class ClosedChain(Chain):
         G = F_x @ F_x.transpose(0, 2, 1) + 1e-300 * np.eye(m)
         lam = np.linalg.solve(G, np.einsum("nea,na->ne", F_x, g)[..., None])[..., 0]
         return 2 * np.einsum("nk,npk->np", r, D_p) - np.einsum("ne,nep->np", lam, F_p)
+
+
+@dataclass
+class Loop:
+    """One assembly circuit of a closed chain as a closed loop of coordinate ``s``.
+
+    ``s`` is measured in crank angle: a full-rotation loop (``branch`` set) has
+    ``s = theta - lo`` on its branch, period ``2 pi``, no dead point; a rocking loop
+    (``branch`` None) runs out from ``lo`` to ``lo + width`` on branch +1
+    (``s = theta - lo``) and back on branch -1 (``s = 2 width - (theta - lo)``), period
+    ``2 width``, with the crank's dead points at ``s = 0`` and ``s = width``.  Moving along
+    increasing ``s`` turns a crank one way; it turns a rocker out and back.
+    """
+
+    label: int
+    lo: float
+    width: float
+    branch: float | None
+
+    @property
+    def period(self) -> float:
+        return 2 * np.pi if self.branch is not None else 2 * self.width
+
+    @property
+    def dead_points(self) -> Array:
+        """Loop coordinates of the crank's dead points (singular positions)."""
+        return np.zeros(0) if self.branch is not None else np.array([0.0, self.width])
+
+    def coordinate(self, rel: Array, branch: Array) -> Array:
+        """``s`` of points at crank angle ``lo + rel`` (``rel`` in ``[0, width]``) on ``branch``."""
+        if self.branch is not None:
+            return rel
+        return np.where(branch > 0, rel, (2 * self.width - rel) % self.period)
+
+    def place(self, s: Array) -> tuple[Array, Array]:
+        """Crank angles (N,) and branches (N,) at loop coordinates ``s`` (N,)."""
+        s = np.asarray(s, dtype=float) % self.period
+        if self.branch is not None:
+            return self.lo + s, np.full(s.shape, self.branch)
+        out = s <= self.width
+        return self.lo + np.where(out, s, 2 * self.width - s), np.where(out, 1.0, -1.0)
 
 
 DEAD_POINT_RATE = 1e8

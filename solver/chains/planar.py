@@ -124,6 +124,16 @@ class PlanarFamily:
         origin = 2 * np.stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]], -1)
         return origin, R
 
+    def joint_places(self, p_dyad: Array, D: Array) -> tuple[Array, Array]:
+        """World places (N, 2) of a dyad's fixed and moving pivots at image points ``D``
+        (N, 4), in image units: ``u`` and ``origin + R (-v)``."""
+        origin, R = self.poses(D)
+        return np.broadcast_to(p_dyad[0:2], origin.shape).copy(), origin + R @ (-p_dyad[2:4])
+
+    def tangent(self, at: Array, toward: Array) -> Array:
+        """The direction (N, 2) from joint places ``at`` to ``toward``: the plane is flat."""
+        return toward - at
+
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random circle point: a moving-frame point near the task is picked,
         and the circle fitted to its N world positions gives the fixed pivot and crank."""

@@ -400,6 +400,18 @@ class SphericalFamily:
         return s, w, alpha
 
     # -- designs ----------------------------------------------------------------------------
+    def joint_places(self, p_dyad: Array, D: Array) -> tuple[Array, Array]:
+        """A dyad's fixed and moving axes (N, 3), unit vectors in the world, at image points
+        ``D`` (N, 4): ``s`` and ``R(D) w``."""
+        s, w, _ = self.dyad_axes(p_dyad)
+        R = matrix_from_quaternion(D / np.linalg.norm(D, axis=-1, keepdims=True))
+        return np.broadcast_to(s, (len(D), 3)).copy(), R @ w
+
+    def tangent(self, at: Array, toward: Array) -> Array:
+        """The direction (N, 3) of the great circle from axis ``at`` to axis ``toward``,
+        tangent to the sphere at ``at``: ``toward - (toward . at) at``."""
+        return toward - np.einsum("ni,ni->n", toward, at)[:, None] * at
+
     def dyad_params(self, s: Array, w: Array, alpha: float) -> Array:
         """``(lam, beta, lam', beta', alpha)`` of unit axes ``s`` (world), ``w`` (moving)."""
         return np.array([*angles_from_direction(s), *angles_from_direction(w), alpha])
