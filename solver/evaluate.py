@@ -8,7 +8,7 @@ import numpy as np
 
 from solver.errors import InfeasibleDesign
 from solver.problem import from_user, task_from
-from solver.report import design_report
+from solver.report import assess, design_report
 
 
 def evaluate(request: Any) -> dict[str, Any]:
@@ -22,8 +22,9 @@ def evaluate(request: Any) -> dict[str, Any]:
     dict
         ``chain``, ``objective`` (the paper's f: the sum of squared distances), ``design``
         (as the solver reports it, derived fields included), ``locations`` (per location:
-        ``squared_distance``, ``distance``, ``joints``), ``characteristic_length``,
-        ``options`` and ``warnings``.
+        ``squared_distance``, ``distance``, ``joints``), ``defects``, ``degeneracy`` and
+        ``degenerate`` (as a synthesis reports them: :func:`solver.report.assess`),
+        ``characteristic_length``, ``options`` and ``warnings``.
 
     Raises
     ------
@@ -36,12 +37,15 @@ def evaluate(request: Any) -> dict[str, Any]:
     rows, near = design_report(task, params, branch)
     if not np.all(np.isfinite(near.sqdist)):
         raise InfeasibleDesign("design: the linkage cannot be assembled at any crank angle")
+    design = fam.design(fam.params_from_design(request.design, chain.closed, task.length)[0],
+                        chain.closed, branch, task.length)
     return {
         "chain": chain.name,
         "objective": near.objective,
-        "design": fam.design(fam.params_from_design(request.design, chain.closed, task.length)[0],
-                             chain.closed, branch, task.length),
+        "design": design,
         "locations": rows,
+        # defects, degeneracy, degenerate: what a solution reports (solver.defects)
+        **assess(task, params, branch, near, near.sqdist, design),
         "characteristic_length": task.length,
         "options": task.options,
         "warnings": task.warnings,

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from solver import defects
 from solver.chains import ClosedChain
 from solver.inner import Nearest, global_nearest, nearest_points
 from solver.problem import Task, from_user, to_user
@@ -29,11 +30,12 @@ REACH_FLOOR = 1e-12
 SAME_POINT_TOLERANCE = 1e-5
 """Two solutions are one when their nearest image points agree to this (relative) distance."""
 
-DEGENERATE_LENGTH = 1000.0
-"""A solution with a length over this many times the task's spread is flagged degenerate."""
-
 MAX_SOLUTIONS = 20
 """Distinct local optima reported, best first."""
+
+MAX_DISTINCT = 1000
+"""Distinct motions remembered for de-duplication, those outside the requirements included
+(a start of a rejected motion must not come back as a new solution)."""
 
 
 def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
@@ -83,15 +85,21 @@ def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Ar
     return design, canonical
 
 
-def degenerate(task: Task, params: Array) -> bool:
-    """A design whose lengths run off to infinity: a pivot at infinity, i.e. the chain tends
-    to one with a prismatic joint, which a revolute design only approximates."""
-    fam = task.chain.family
-    mask = np.tile(fam.length_params, len(params) // len(fam.length_params))
-    if not mask.any():
-        return False
-    scale = task.spread if task.spread > 0 else 1.0
-    return bool(np.abs(params[mask]).max() > DEGENERATE_LENGTH * scale)
+def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
+           design: dict[str, Any]) -> dict[str, Any]:
+    """A solution's ``defects``, ``degeneracy`` and ``degenerate`` (:mod:`solver.defects`),
+    simulated on the design in the solver's frame."""
+    man = task.chain.manifold(params, branch)
+    report = defects.defects(man, task.q, near, sqdist, task.spread, design)
+    limits = getattr(getattr(task.request, "options", None), "degenerate", None)
+    degen = defects.degeneracy(task.chain, task.q, params, task.spread, design,
+                               report.get("task_travel_deg"), limits)
+    return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"]}
+
+
+def requirements(task: Task) -> list[str]:
+    """The request's ``options.require`` (none for a task built without options)."""
+    return list(getattr(getattr(task.request, "options", None), "require", None) or [])
 
 
 def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int, Nearest]) -> bool:
@@ -143,26 +151,43 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     results = sorted(start_results, key=lambda r: r["index"])
     done = [r for r in results if r["objective"] is not None]
     done.sort(key=lambda r: (r["objective"], r["index"]))
+    require = requirements(task)
     solutions: list[dict[str, Any]] = []
-    motions: list[tuple[Array, int, Nearest]] = []
+    # Every distinct motion met so far (the rejected ones too), with its solution or None.
+    motions: list[tuple[tuple[Array, int, Nearest], dict[str, Any] | None]] = []
+    outside = 0
+    accepted: list[dict[str, Any]] = []  # start results whose motion meets the requirements
     for r in done:
         params = np.asarray(r["params"])
         this = (params, r["branch"], _nearest(r["nearest"]))
-        for sol, motion in zip(solutions, motions):
+        for motion, sol in motions:
             if _same_motion(task, motion, this):
-                sol["starts"].append(r["index"])
                 break
         else:
-            if len(solutions) < MAX_SOLUTIONS:
-                solutions.append({"objective": r["objective"], "design": r["design"],
-                                  "locations": r["locations"], "starts": [r["index"]],
-                                  "degenerate": degenerate(task, params)})
-                motions.append(this)
+            if len(solutions) >= MAX_SOLUTIONS or len(motions) >= MAX_DISTINCT:
+                continue
+            sqdist = np.array([row["squared_distance"] for row in r["locations"]])
+            found = assess(task, params, r["branch"], this[2], sqdist, r["design"])
+            sol = None
+            if not defects.unmet(require, found["defects"], found["degenerate"]):
+                sol = {"objective": r["objective"], "design": r["design"],
+                       "locations": r["locations"], "starts": []} | found
+                solutions.append(sol)
+            motions.append((this, sol))
+        if sol is None:
+            outside += 1
+        else:
+            sol["starts"].append(r["index"])
+            accepted.append(r)
     best = solutions[0] if solutions else None
     reached = 0
     if best is not None:
         limit = best["objective"] * (1 + REACH_TOLERANCE) + REACH_FLOOR
-        reached = sum(1 for r in done if r["objective"] <= limit)
+        reached = sum(1 for r in accepted if r["objective"] <= limit)
+    warnings = list(task.warnings)
+    if require and best is None and done:
+        warnings.append(f"no start ended in a solution that meets {', '.join(require)} "
+                        f"({outside} of {len(done)} ended outside them): try more starts")
     return {
         "chain": task.chain.name,
         "best": best,
@@ -172,11 +197,13 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
             "converged": sum(1 for r in results if r["converged"]),
             "failed": sum(1 for r in results if r["objective"] is None),
             "reached_best": reached,
+            "outside_requirements": outside,
             "median_time_s": float(np.median([r["elapsed_s"] for r in results])) if results else 0.0,
         },
         "traces": [{"index": r["index"], "trace": r["trace"]} for r in results],
         "seed": task.seed,
         "options": task.options,
-        "warnings": list(task.warnings),
+        "require": require,
+        "warnings": warnings,
         "elapsed_s": elapsed_s,
     }

@@ -12,6 +12,7 @@ from typing import Annotated, Any, Literal, Union
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, create_model
 
 from solver.chains import CHAINS, Chain
+from solver.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
 
 MIN_LOCATIONS = 5
 """Fewer locations than five leave a continuum of exact dyads: nothing to approximate."""
@@ -26,6 +27,26 @@ DEFAULT_STARTS = 32
 """Random starts when a request names none; enough for the paper's tasks (see bench/)."""
 
 PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+Requirement = Literal[REQUIREMENTS]  # type: ignore[valid-type]
+"""What ``options.require`` may ask (:data:`solver.defects.REQUIREMENTS`)."""
+
+
+class DegenerateLimits(BaseModel):
+    """When a solution is named degenerate (solver.defects; README "Defects")."""
+
+    model_config = ConfigDict(extra="forbid")
+    min_travel_deg: float = Field(
+        MIN_TRAVEL_DEG, ge=0, le=360,
+        description="Degenerate when the input turns through less than this over the whole task.")
+    max_link_ratio: float = Field(
+        MAX_LINK_RATIO, ge=1, allow_inf_nan=False,
+        description="Degenerate when the longest link exceeds the shortest this many times "
+        "(closed planar and spherical chains; spherical link angles folded into [0, 90] deg).")
+    max_size: float = Field(
+        MAX_SIZE, gt=0, allow_inf_nan=False,
+        description="Degenerate when a pivot or link reaches farther than this many task "
+        "spreads from the locations' centroid (chains with translations).")
 
 
 class Options(BaseModel):
@@ -57,6 +78,34 @@ class Options(BaseModel):
         "defaults the length to 'auto'). Designs are always given in the user's frame.",
     )
     max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
+    require: list[Requirement] = Field(
+        default_factory=list, max_length=len(REQUIREMENTS),
+        description="Only solutions that meet all of these are returned, ranked by objective; "
+        "the result's starts.outside_requirements counts the starts that ended outside them. "
+        "'circuit', 'branch', 'order': the solution's defects report holds them; 'crank': the "
+        "input turns fully; 'grashof': a Grashof linkage; 'not_degenerate'. 'circuit', "
+        "'branch', 'crank' and 'grashof' apply to closed chains only.",
+    )
+    degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
+
+
+OpenRequirement = Literal[tuple(r for r in REQUIREMENTS if r not in CLOSED_ONLY)]  # type: ignore[valid-type]
+"""The requirements a dyad has (no circuit, branch, crank rotation or Grashof class)."""
+
+OpenChainOptions = create_model(
+    "OpenChainOptions",
+    __base__=Options,
+    __doc__="Solver options of a dyad (planar_rr, spherical_rr, spatial_cc).",
+    require=(list[OpenRequirement], Field(
+        default_factory=list, max_length=len(REQUIREMENTS) - len(CLOSED_ONLY),
+        description="Only solutions that meet all of these are returned, ranked by objective "
+        "(a dyad has no circuit, branch, crank rotation or Grashof class to require).")),
+)
+
+
+def _options_model(chain: Chain) -> type[Options]:
+    """A closed chain takes every requirement, a dyad only those it has."""
+    return Options if chain.closed else OpenChainOptions
 
 
 def _format_names(chain: Chain) -> str:
@@ -113,7 +162,7 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
             Field(default_factory=list, max_length=1000,
                   description="Designs to start from, before the random starts."),
         ),
-        options=(Options, Field(default_factory=Options)),
+        options=(_options_model(chain), Field(default_factory=_options_model(chain))),
     )
 
 

@@ -1,0 +1,368 @@
+"""Defects of a fitted design: can it be built, and driven through its locations?
+
+A fit only measures distances; a designer also needs the mechanism to reach its locations in
+one motion.  Every solution's report is computed by simulating the design along its
+assembly circuits (:meth:`solver.chains.base.ClosedChain.loops`), not read off the fit:
+
+- ``circuit``: every location's nearest point lies on one circuit, and the simulation finds
+  no location nearer to another circuit (the fit searches one circuit by construction, so a
+  design that needs two circuits shows only here);
+- ``branch``: no dead point of the input (a singular position, where the loop closure's
+  Jacobian in the passive joints vanishes: coupler and follower in line) lies between the
+  first and the last location along the motion that visits them;
+- ``order``: moving from the first location in one direction along the circuit reaches
+  the others in the order given (otherwise ``order_reached`` says in which order);
+- ``mobility``: whether the input turns fully (``crank``) or rocks, its range, and the
+  Grashof class (spatial 4C: of its spherical indicatrix);
+- ``transmission_angle_deg``: the least and greatest angle between coupler and follower at
+  the follower's moving joint, over the part of the motion used (planar and spherical);
+- ``input_travel_deg``: the input's turn from each location to the next, in the reported
+  direction; ``buildable``: circuit, branch and order all hold.
+
+Open dyads have no circuit to leave: they report ``order``, ``order_reached``,
+``direction`` and ``input_travel_deg`` of their crank angle, and ``buildable`` is ``order``.
+
+"The part of the motion used" is the stretch from the first location to the last in the
+ordered direction; where no direction orders the locations, the shortest stretch of the
+circuit that holds them all.  Its length is the solution's input travel over the task,
+which :func:`degeneracy` compares with :data:`MIN_TRAVEL_DEG`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.chains.base import Chain, ClosedChain, Loop, Manifold
+from solver.inner import Nearest, _grid_distances, design_size, refine
+
+Array = NDArray[np.float64]
+
+MIN_TRAVEL_DEG = 5.0
+"""A solution whose input turns through less than this over the whole task is degenerate:
+all its locations sit within a few degrees of input, a slider or a locked joint in disguise."""
+
+MAX_LINK_RATIO = 20.0
+"""A closed chain whose longest link is more than this many times its shortest is degenerate
+(planar lengths; spherical link angles folded into [0, 90] degrees)."""
+
+MAX_SIZE = 20.0
+"""A design reaching farther than this many task spreads from the locations' centroid (its
+largest pivot distance or link length) is degenerate: far too large for its task."""
+
+REQUIREMENTS = ("circuit", "branch", "order", "crank", "grashof", "not_degenerate")
+"""What ``options.require`` may ask of every returned solution."""
+
+CLOSED_ONLY = ("circuit", "branch", "crank", "grashof")
+"""Requirements that only a closed chain (4R, 4C) has."""
+
+GRASHOF_CLASSES = ("crank-rocker", "rocker-crank", "double-crank", "double-rocker")
+"""Classes with ``s + l < p + q`` strictly (a change point is not Grashof)."""
+
+SIMULATION_STEP_DEG = 0.5
+"""Loop coordinate step of the simulation at a design of the task's size; a larger design
+has narrower distance basins (:func:`solver.inner.design_size`) and is stepped finer."""
+
+MAX_SIMULATION_SAMPLES = 20_000
+"""Most samples of one circuit in the simulation."""
+
+NEARER_TOLERANCE = 1e-6
+"""Another circuit is nearer to a location when it lowers the squared distance by more than
+this fraction of it (and by more than :data:`NEARER_FLOOR`): ties are not a defect."""
+
+NEARER_FLOOR = 1e-14
+
+POSITION_TOLERANCE = 1e-9
+"""Loop coordinates (radians) closer than this are one place."""
+
+
+# -- order along a loop ---------------------------------------------------------------------
+def _backward_steps(rel: Array) -> int:
+    """How often a motion meets location ``i + 1`` before location ``i``."""
+    return int(np.sum(np.diff(rel) < -POSITION_TOLERANCE))
+
+
+def order_along(s: Array, period: float) -> dict[str, Any]:
+    """The order in which a motion along a loop reaches places ``s`` (N,) from ``s[0]``.
+
+    Returns
+    -------
+    dict
+        ``holds`` (bool), ``direction`` (+1 or -1 along ``s``: the ordered one, else the one
+        that meets fewer locations before their predecessors), ``reached`` (location indices
+        in the order met), ``steps`` (N - 1,) the travel from each location to the next in
+        that direction (where the order does not hold, the shorter way, negative against
+        it) and
+        ``used`` ``(start, direction, length)`` the stretch of the loop used.
+    """
+    tol = POSITION_TOLERANCE
+    best: tuple[tuple[bool, int, bool], dict[str, Any]] | None = None
+    for d in (1, -1):
+        rel = (d * (s - s[0])) % period
+        rel = np.where(rel > period - tol, 0.0, rel)
+        holds = bool(np.all(np.diff(rel) >= -tol))
+        reached = np.argsort(rel, kind="stable")
+        key = (not holds, _backward_steps(rel), d < 0)
+        if best is None or key < best[0]:
+            steps = (d * np.diff(s)) % period
+            if holds:
+                steps = np.where(steps > period - tol, 0.0, steps)
+            else:  # the motion turns back: each step the shorter way, signed
+                steps = np.where(steps > period / 2, steps - period, steps)
+            best = (key, {"holds": holds, "direction": d, "reached": reached, "steps": steps,
+                          "used": (float(s[0]), d, float(rel.max()))})
+    assert best is not None
+    out = best[1]
+    if not out["holds"]:
+        # No direction orders them: the shortest stretch that holds them all.
+        ordered = np.sort(s % period)
+        gaps = np.diff(np.r_[ordered, ordered[0] + period])
+        k = int(np.argmax(gaps))
+        out["used"] = (float(ordered[(k + 1) % len(ordered)]), 1, float(period - gaps[k]))
+    return out
+
+
+def _inside(points: Array, used: tuple[float, int, float], period: float) -> Array:
+    """Which loop coordinates ``points`` lie strictly inside the stretch ``used``."""
+    start, d, length = used
+    rel = (d * (points - start)) % period
+    return (rel > POSITION_TOLERANCE) & (rel < length - POSITION_TOLERANCE)
+
+
+# -- the simulation ---------------------------------------------------------------------------
+def _step(man: Manifold, spread: float) -> float:
+    return np.radians(SIMULATION_STEP_DEG) / design_size(man, spread)
+
+
+def _loop_joints(chain: ClosedChain, loop: Loop, s: Array) -> tuple[Array, Array]:
+    theta, branch = loop.place(s)
+    joints = np.zeros((len(s), chain.n_joints))
+    joints[:, 0] = theta
+    return joints, branch
+
+
+def nearest_on_loops(man: Manifold, q: Array, spread: float) -> Array:
+    """Squared distance (L, N) of each location to each circuit of a closed chain.
+
+    Each circuit is sampled along its loop coordinate (slides solved exactly), each
+    location's best sample is refined by Newton steps on that circuit, and the smaller of
+    the two is kept.
+    """
+    chain = man.chain
+    assert isinstance(chain, ClosedChain)
+    loops = chain.loops(man)
+    step = _step(man, spread)
+    out = np.full((len(loops), len(q)), np.inf)
+    for loop in loops:
+        n = int(min(MAX_SIMULATION_SAMPLES, max(16, np.ceil(loop.period / step))))
+        joints, branch = _loop_joints(chain, loop, np.arange(n) * loop.period / n)
+        sq, sign, slides = _grid_distances(man, joints, branch, q)
+        cell = np.argmin(sq, axis=0)
+        idx = np.arange(len(q))
+        start = joints[cell].copy()
+        if slides is not None:
+            start[:, chain.slides] = slides[cell, idx]
+        res = refine(man, q, start, sign[cell, idx], branch[cell], 3 * loop.period / n)
+        label, _ = chain.loop_of(man, res.joints[:, 0], res.branch)
+        refined = np.where(label == loop.label, res.sqdist, np.inf)
+        out[loop.label] = np.minimum(sq[cell, idx], refined)
+    return out
+
+
+def transmission_angles(man: Manifold, joints: Array, branch: Array) -> Array | None:
+    """Angles (S,) in degrees between coupler and follower at the follower's moving joint,
+    at crank joints (S, m) on ``branch`` (S,); None for a family without joint places
+    (spatial).  Planar: at pivot ``B`` between ``BA`` and ``BC``; spherical: at axis ``B``
+    between the great circles to ``A`` and to ``C``."""
+    chain, fam = man.chain, man.chain.family
+    if not hasattr(fam, "joint_places"):
+        return None
+    D, valid = man.evaluate(joints, 0, branch)
+    D = D[valid]
+    if len(D) == 0:
+        return None
+    nd = chain.n_dyad
+    _, A = fam.joint_places(man.params[:nd], D)
+    C, B = fam.joint_places(man.params[nd:], D)
+    u, v = fam.tangent(B, A), fam.tangent(B, C)
+    cos = np.einsum("ni,ni->n", u, v) / np.maximum(
+        np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def _deg(x: Array | float) -> Any:
+    return np.degrees(x).tolist() if isinstance(x, np.ndarray) else float(np.degrees(x))
+
+
+def _order_report(order: dict[str, Any], sense: float = 1.0) -> dict[str, Any]:
+    """``sense``: +1 where increasing loop coordinate turns the input's angle up at the
+    first location (a rocking loop's branch -1 turns it down)."""
+    return {"order": order["holds"], "order_reached": order["reached"].tolist(),
+            "direction": int(order["direction"] * sense), "input_travel_deg": _deg(order["steps"])}
+
+
+def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float,
+                   design: dict[str, Any]) -> dict[str, Any]:
+    """The defects report of a closed chain's design (module docstring).
+
+    Parameters
+    ----------
+    man : Manifold
+        The design, in the solver's frame.
+    q : ndarray, shape (N, k)
+        The task's image points (solver frame).
+    near : Nearest
+        The fit's nearest points (crank joints and branches).
+    sqdist : ndarray, shape (N,)
+        Their squared distances.
+    spread : float
+        The task's spread (image units), which sets the simulation's step.
+    design : dict
+        The readable design (for its Grashof class).
+    """
+    chain = man.chain
+    assert isinstance(chain, ClosedChain)
+    loops = chain.loops(man)
+    branch = near.branch if near.branch is not None else np.full(len(q), float(man.branch))
+    label, s = chain.loop_of(man, near.joints[:, 0], branch)
+    on = label[label >= 0]
+    fit_loop = int(np.bincount(on).argmax()) if on.size else -1
+    per_loop = nearest_on_loops(man, q, spread) if loops else np.zeros((0, len(q)))
+    # The circuit each location is nearest on; ties go to the fit's.
+    need = np.where(label >= 0, label, -1)
+    if fit_loop >= 0 and len(loops) > 1:
+        others = per_loop.copy()
+        others[fit_loop] = np.inf
+        nearer = others.min(0) < sqdist * (1 - NEARER_TOLERANCE) - NEARER_FLOOR
+        need = np.where(nearer, others.argmin(0), need)
+    circuit = bool(fit_loop >= 0 and np.all(need == fit_loop))
+    grashof = design.get("grashof", design.get("spherical_grashof"))
+    out: dict[str, Any] = {"circuit": circuit, "circuits": len(loops),
+                           "circuit_of_location": need.tolist()}
+    if fit_loop < 0:
+        return out | {"branch": False, "order": False, "order_reached": None, "direction": None,
+                      "input_travel_deg": None, "dead_points_passed_deg": None,
+                      "mobility": {"input": None, "grashof": grashof},
+                      "transmission_angle_deg": None, "task_travel_deg": None,
+                      "buildable": False}
+    loop = loops[fit_loop]
+    mine = label == fit_loop
+    order = order_along(s, loop.period)
+    order["holds"] = bool(order["holds"] and mine.all())
+    dead = loop.dead_points
+    passed = dead[_inside(dead, order["used"], loop.period)]
+    branch_ok = bool(mine.all() and passed.size == 0)
+    if loop.branch is not None:
+        mobility = {"input": "crank", "range_deg": [0.0, 360.0], "grashof": grashof}
+    else:
+        lo = np.degrees(loop.lo) % 360.0
+        mobility = {"input": "rocker", "range_deg": [lo, lo + np.degrees(loop.width)],
+                    "grashof": grashof}
+    start, d, length = order["used"]
+    k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
+    joints, br = _loop_joints(chain, loop, start + d * np.linspace(0.0, length, k))
+    mu = transmission_angles(man, joints, br)
+    sense = 1.0 if loop.branch is not None or branch[0] > 0 else -1.0
+    out |= _order_report(order, sense) | {
+        "branch": branch_ok,
+        "dead_points_passed_deg": [float(np.degrees(loop.place(np.array([p]))[0][0]) % 360.0)
+                                   for p in passed],
+        "mobility": mobility,
+        "transmission_angle_deg": None if mu is None else {"min": float(mu.min()),
+                                                           "max": float(mu.max())},
+        "task_travel_deg": _deg(length),
+        "buildable": bool(circuit and branch_ok and order["holds"]),
+    }
+    return out
+
+
+def open_defects(near: Nearest) -> dict[str, Any]:
+    """An open dyad's report: the order and travel of its crank angle (joint 0)."""
+    order = order_along(near.joints[:, 0], 2 * np.pi)
+    return _order_report(order) | {"task_travel_deg": _deg(order["used"][2]),
+                                   "buildable": order["holds"]}
+
+
+def defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float,
+            design: dict[str, Any]) -> dict[str, Any]:
+    """The defects report of any chain's design (:func:`closed_defects`, :func:`open_defects`)."""
+    if man.chain.closed:
+        return closed_defects(man, q, near, sqdist, spread, design)
+    return open_defects(near)
+
+
+# -- degenerate designs -------------------------------------------------------------------------
+def link_ratio(chain: Chain, design: dict[str, Any]) -> float | None:
+    """Longest over shortest link of a planar or spherical closed chain (spherical link
+    angles folded into [0, 90] degrees, which an axis reversal maps them to); None for
+    dyads and for the spatial 4C, whose links pair a twist with a distance."""
+    links = design.get("links")
+    if not chain.closed or chain.family.name not in ("planar", "spherical") or not links:
+        return None
+    v = np.abs(np.array(list(links.values()), dtype=float))
+    if chain.family.name == "spherical":
+        v = np.minimum(v, 180.0 - v)
+    return float(v.max() / v.min()) if v.min() > 0 else float("inf")
+
+
+def size(chain: Chain, q: Array, params: Array, spread: float) -> float | None:
+    """The design's reach over the task's spread: its largest length parameter (pivot
+    distance or link length) with the world origin at the locations' centroid; None for a
+    task without translations."""
+    fam = chain.family
+    origins = fam.origins(q)
+    mask = np.tile(fam.length_params, params.size // fam.length_params.size)
+    if origins is None or spread <= 0 or not mask.any():
+        return None
+    c = origins.mean(0)
+    nd = chain.n_dyad
+    shifted = np.concatenate([fam.shift_dyad(params[k : k + nd], c) for k in range(0, params.size, nd)])
+    return float(np.abs(shifted[mask]).max() / spread)
+
+
+def degeneracy(chain: Chain, q: Array, params: Array, spread: float, design: dict[str, Any],
+               task_travel_deg: float | None, limits: Any = None) -> dict[str, Any]:
+    """``input_travel_deg``, ``link_ratio``, ``size``, ``degenerate`` and its ``reasons``.
+
+    ``limits`` holds ``min_travel_deg``, ``max_link_ratio`` and ``max_size`` (the request's
+    ``options.degenerate``); None takes :data:`MIN_TRAVEL_DEG`, :data:`MAX_LINK_RATIO`,
+    :data:`MAX_SIZE`.
+    """
+    min_travel = getattr(limits, "min_travel_deg", MIN_TRAVEL_DEG)
+    max_ratio = getattr(limits, "max_link_ratio", MAX_LINK_RATIO)
+    max_size = getattr(limits, "max_size", MAX_SIZE)
+    ratio = link_ratio(chain, design)
+    reach = size(chain, q, params, spread)
+    reasons = []
+    if task_travel_deg is not None and task_travel_deg < min_travel:
+        reasons.append(f"the input turns through only {task_travel_deg:.3g} deg over the whole "
+                       f"task (under {min_travel:g}): a slider or a locked joint in disguise")
+    if ratio is not None and ratio > max_ratio:
+        reasons.append(f"its longest link is {ratio:.3g} times its shortest (over {max_ratio:g})")
+    if reach is not None and reach > max_size:
+        reasons.append(f"it reaches {reach:.3g} task spreads from the locations (over {max_size:g})")
+    return {"input_travel_deg": task_travel_deg, "link_ratio": ratio, "size": reach,
+            "degenerate": bool(reasons), "reasons": reasons}
+
+
+def unmet(require: list[str], report: dict[str, Any], degenerate: bool) -> list[str]:
+    """The requirements (:data:`REQUIREMENTS`) a solution's ``defects`` report fails.
+
+    A requirement the chain does not have (a dyad's circuit) is not checked here: requests
+    that ask one are refused when they are validated.
+    """
+    failed = []
+    for need in require:
+        if need == "not_degenerate":
+            ok = not degenerate
+        elif need == "crank":
+            ok = "mobility" not in report or report["mobility"]["input"] == "crank"
+        elif need == "grashof":
+            ok = "mobility" not in report or report["mobility"]["grashof"] in GRASHOF_CLASSES
+        else:
+            ok = bool(report.get(need, True))
+        if not ok:
+            failed.append(need)
+    return failed
