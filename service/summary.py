@@ -46,11 +46,37 @@ def describe_design(chain: str, d: dict[str, Any]) -> list[str]:
     return [str(d)]
 
 
+def describe_defects(defects: dict[str, Any]) -> str:
+    """A solution's defects report in one line: what holds, the input's motion."""
+    def mark(name: str) -> str:
+        return f"{name} {'ok' if defects.get(name) else 'FAILS'}"
+
+    checks = [mark(n) for n in ("circuit", "branch", "order") if n in defects]
+    if not defects.get("order") and defects.get("order_reached") is not None:
+        checks[-1] += " (reached " + " ".join(str(i) for i in defects["order_reached"]) + ")"
+    line = ("buildable" if defects.get("buildable") else "not buildable") + ": " + ", ".join(checks)
+    mobility = defects.get("mobility")
+    if mobility and mobility.get("input"):
+        line += f"; input {mobility['input']}"
+        if mobility["input"] == "rocker":
+            lo, hi = mobility["range_deg"]
+            line += f" {lo:.1f}-{hi:.1f} deg"
+    if defects.get("task_travel_deg") is not None:
+        line += f", turning {defects['task_travel_deg']:.1f} deg over the task"
+    mu = defects.get("transmission_angle_deg")
+    if mu:
+        line += f"; transmission angle {mu['min']:.1f}-{mu['max']:.1f} deg"
+    return line
+
+
 def summary(result: dict[str, Any]) -> str:
     """A few lines: the best objective, its design, how many starts reached it, the time."""
     best = result.get("best")
     starts = result["starts"]
     if best is None:
+        if starts.get("outside_requirements"):
+            return (f"no solution meets {', '.join(result.get('require') or [])}: "
+                    f"{starts['outside_requirements']} of {starts['total']} starts ended outside them")
         return f"no start converged to a design ({starts['failed']} of {starts['total']} failed)"
     lines = [
         f"best objective {best['objective']:.4e} (sum of squared image-space distances), "
@@ -59,6 +85,12 @@ def summary(result: dict[str, Any]) -> str:
         f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
         f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s",
     ]
+    if best.get("defects"):
+        lines.insert(1, "  " + describe_defects(best["defects"]))
     if best.get("degenerate"):
-        lines.insert(1, "  degenerate: a length runs off to infinity (a prismatic joint, nearly)")
+        reasons = (best.get("degeneracy") or {}).get("reasons") or ["a length runs off to infinity"]
+        lines.insert(1, "  degenerate: " + "; ".join(reasons))
+    if starts.get("outside_requirements"):
+        lines.append(f"{starts['outside_requirements']} start(s) ended outside the requirements "
+                     f"({', '.join(result.get('require') or [])})")
     return "\n".join(lines)
