@@ -46,12 +46,6 @@ DEFAULT_SAMPLES = 120
 MAX_SAMPLES = 5000
 """Most samples of one motion (the answer is a few hundred bytes per sample)."""
 
-ASSEMBLY_GRID = 1440
-"""Crank angles at which a closed chain's assembly is tested to find its arcs."""
-
-DEAD_POINT_BISECTIONS = 50
-"""Bisections that pin an arc's dead point between an assembled and a broken crank angle."""
-
 
 @dataclass
 class Fitted:
@@ -276,47 +270,33 @@ def _open_path(fitted: Fitted, samples: int) -> Circuit:
     return Circuit("path", joints, None, np.arange(n) * per)
 
 
-def _assembles(chain: ClosedChain, man: Manifold, theta: Array) -> NDArray[np.bool_]:
-    joints = np.zeros((len(theta), chain.n_joints))
-    joints[:, 0] = theta
-    return chain.open_joints(man, joints)[1]
-
-
 def _closed_circuit(fitted: Fitted, chain: ClosedChain, samples: int) -> Circuit:
+    """Samples along the loop (:meth:`ClosedChain.loops`) that holds the first location's
+    nearest point: a full turn from it on its branch, or its arc out and back."""
     man, near = fitted.manifold, fitted.near
     m = chain.family.m
-    theta_i = near.joints[:, 0] % (2 * np.pi)
-    branch_i = near.branch if near.branch is not None else np.full(len(theta_i), man.branch)
-    grid = np.linspace(0.0, 2 * np.pi, ASSEMBLY_GRID, endpoint=False)
-    ok = _assembles(chain, man, grid)
-    if ok.all():
-        kind, period = "full-rotation", 2 * np.pi
-        start = theta_i[0]
-        s_i = (theta_i - start) % period
-        branch_i = np.full(len(theta_i), float(man.branch))
-
-        def place(s: Array) -> tuple[Array, Array]:
-            return start + s, np.full(len(s), float(man.branch))
+    theta_i = near.joints[:, 0]
+    branch_i = near.branch if near.branch is not None else np.full(len(theta_i), float(man.branch))
+    label, s_i = chain.loop_of(man, theta_i, branch_i)
+    loops = chain.loops(man)
+    if not loops or label[0] < 0:
+        raise InfeasibleDesign("design: the linkage cannot be assembled at its nearest points")
+    loop = loops[label[0]]
+    period = loop.period
+    if loop.branch is not None:
+        kind = "full-rotation"
+        origin = s_i[0]  # the full turn starts at the first location
     else:
-        lo, hi = _arc(chain, man, grid, ok, theta_i[0])
-        width = (hi - lo) % (2 * np.pi)
-        kind, period = "rocking", 2.0
-        # s in [0, 1): out from lo to hi on branch +1; s in [1, 2): back on branch -1.
-        rel = np.clip(((theta_i - lo) % (2 * np.pi)) / width, 0.0, 1.0)
-        s_i = np.where(branch_i > 0, rel, 2.0 - rel) % period
-
-        def place(s: Array) -> tuple[Array, Array]:
-            out = s < 1.0
-            return lo + width * np.where(out, s, 2.0 - s), np.where(out, 1.0, -1.0)
-
+        kind, origin = "rocking", 0.0
+    s_i = (s_i - origin) % period
     s = np.concatenate([np.arange(samples) * period / samples, s_i])
     order = np.argsort(s, kind="stable")
     s = s[order]
     at_location = np.empty(len(theta_i), dtype=int)
     at_location[order[order >= samples] - samples] = np.nonzero(order >= samples)[0]
-    theta, branch = place(s)
+    theta, branch = loop.place(s + origin)
     # The locations' own samples keep their nearest branch and joints exactly.
-    theta[at_location] = near.joints[:, 0]
+    theta[at_location] = theta_i
     branch[at_location] = branch_i
     joints = np.zeros((len(s), chain.n_joints))
     joints[:, 0] = theta
@@ -326,35 +306,6 @@ def _closed_circuit(fitted: Fitted, chain: ClosedChain, samples: int) -> Circuit
         joints[:, 1] = np.interp(s, s_i[ks], near.joints[ks, 1], period=period)
         joints[at_location, 1] = near.joints[:, 1]
     return Circuit(kind, joints, branch, at_location)
-
-
-def _arc(chain: ClosedChain, man: Manifold, grid: Array, ok: NDArray[np.bool_], theta: float) -> tuple[float, float]:
-    """Dead points ``(lo, hi)`` of the arc of assembled crank angles that holds ``theta``."""
-    n = len(grid)
-    step = grid[1] - grid[0]
-    k = int(round(theta / step)) % n
-    if not ok[k]:  # the location sits between the grid's last assembled angle and its dead point
-        near_ok = np.nonzero(ok)[0]
-        k = int(near_ok[np.argmin(np.abs((near_ok - k + n // 2) % n - n // 2))])
-    lo_k, hi_k = k, k
-    while ok[(lo_k - 1) % n]:
-        lo_k -= 1
-    while ok[(hi_k + 1) % n]:
-        hi_k += 1
-
-    def pin(inside: float, outside: float) -> float:
-        for _ in range(DEAD_POINT_BISECTIONS):
-            mid = (inside + outside) / 2
-            if _assembles(chain, man, np.array([mid]))[0]:
-                inside = mid
-            else:
-                outside = mid
-        return inside
-
-    # Indices are unwrapped (lo_k may be negative), and grid[i] is i * step.
-    lo = pin(lo_k * step, (lo_k - 1) * step)
-    hi = pin(hi_k * step, (hi_k + 1) * step)
-    return lo, hi
 
 
 def solution_request(result: dict[str, Any], locations: list[Any], solution: int = 1) -> dict[str, Any]:
