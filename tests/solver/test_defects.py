@@ -13,11 +13,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from solver.defects import order_along
 from solver.evaluate import evaluate
 from solver.multistart import prepare, run_start, summarize
-from solver.schema import parse_evaluate, parse_synthesis
+from solver.schema import error_list, parse_evaluate, parse_synthesis
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -221,26 +222,102 @@ def defect_free(design: dict[str, Any], rows: list[dict[str, Any]], step_deg: fl
     return False
 
 
-def test_required_solutions_on_the_papers_task_are_defect_free() -> None:
+@pytest.fixture(scope="module")
+def paper_starts() -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Six starts on the paper's planar_4r task, run once (``require`` only filters them)."""
     body = json.loads((EXAMPLES / "planar_4r.json").read_text())
     body.pop("initial_guesses", None)
     body |= {"starts": 6, "seed": 1}
-    body["options"] = {"require": ["circuit", "branch", "order"]}
     task = prepare(parse_synthesis(body))
-    starts = [run_start(task, i) for i in range(task.total_starts)]
-    result = summarize(task, starts, 0.0)
+    return body, [run_start(task, i) for i in range(task.total_starts)]
+
+
+def summarized(body: dict[str, Any], starts: list[dict[str, Any]], require: list[str]) -> dict[str, Any]:
+    return summarize(prepare(parse_synthesis(body | {"options": {"require": require}})), starts, 0.0)
+
+
+def test_required_solutions_on_the_papers_task_are_defect_free(paper_starts: Any) -> None:
+    body, starts = paper_starts
+    result = summarized(body, starts, ["circuit", "branch", "order"])
     assert result["solutions"], result["warnings"]
     assert result["starts"]["outside_requirements"] > 0  # the filter did reject some
     assert result["require"] == ["circuit", "branch", "order"]
+    assert result["best"] == {k: v for k, v in result["solutions"][0].items() if k != "rank"}
     objectives = [s["objective"] for s in result["solutions"]]
     assert objectives == sorted(objectives)
+    kept = sum(len(s["starts"]) for s in result["solutions"])
+    assert kept + result["starts"]["outside_requirements"] == len(starts)
     for sol in result["solutions"]:
         assert sol["defects"]["buildable"]
         assert defect_free(sol["design"], sol["locations"]), sol["design"]
     # The independent check can fail: the same starts unfiltered give solutions it rejects,
     # and the solver's defects agree with it on every one.
-    body["options"] = {}
-    unfiltered = summarize(prepare(parse_synthesis(body)), starts, 0.0)["solutions"]
-    free = [defect_free(s["design"], s["locations"]) for s in unfiltered]
+    unfiltered = summarized(body, starts, [])
+    assert unfiltered["starts"]["outside_requirements"] == 0
+    free = [defect_free(s["design"], s["locations"]) for s in unfiltered["solutions"]]
     assert not all(free)
-    assert free == [s["defects"]["buildable"] for s in unfiltered]
+    assert free == [s["defects"]["buildable"] for s in unfiltered["solutions"]]
+
+
+def test_require_crank_grashof_and_not_degenerate(paper_starts: Any) -> None:
+    body, starts = paper_starts
+    everything = summarized(body, starts, [])["solutions"]
+    for need, holds in (
+        ("crank", lambda s: s["defects"]["mobility"]["input"] == "crank"),
+        ("grashof", lambda s: s["design"]["grashof"] != "triple-rocker"),
+        ("not_degenerate", lambda s: not s["degenerate"]),
+    ):
+        result = summarized(body, starts, [need])
+        expected = [s["objective"] for s in everything if holds(s)]
+        assert [s["objective"] for s in result["solutions"]] == expected, need
+        assert all(holds(s) for s in result["solutions"])
+    # A crank turns fully exactly where the Grashof class says so.
+    for s in everything:
+        crank = s["defects"]["mobility"]["input"] == "crank"
+        assert crank == (s["design"]["grashof"] in ("crank-rocker", "double-crank"))
+
+
+def test_a_dyad_takes_order_and_not_degenerate_only() -> None:
+    body = json.loads((EXAMPLES / "planar_rr.json").read_text())
+    body["options"] = {"require": ["order", "not_degenerate"]}
+    assert parse_synthesis(body).options.require == ["order", "not_degenerate"]
+    body["options"] = {"require": ["order", "circuit"]}
+    with pytest.raises(ValidationError) as err:
+        parse_synthesis(body)
+    assert [e["field"] for e in error_list(err.value)] == ["options.require.1"]
+    body["options"] = {"degenerate": {"max_link_ratio": 0.5}}
+    with pytest.raises(ValidationError) as err:
+        parse_synthesis(body)
+    assert [e["field"] for e in error_list(err.value)] == ["options.degenerate.max_link_ratio"]
+
+
+def test_spherical_transmission_angle_by_the_law_of_cosines() -> None:
+    from solver.chains.spherical import SPHERICAL_4R
+    from solver.defects import transmission_angles
+
+    rng = np.random.default_rng(4)
+    fam = SPHERICAL_4R.family
+    checked = 0
+    for _ in range(20):
+        params = np.concatenate([fam.dyad_params(*_axes(rng)) for _ in range(2)])
+        man = SPHERICAL_4R.manifold(params, 1)
+        theta = np.linspace(0, 2 * np.pi, 50, endpoint=False)[:, None]
+        D, valid = man.evaluate(theta, 0)
+        if valid.sum() < 5:
+            continue
+        mu = transmission_angles(man, theta[valid], np.ones(valid.sum()))
+        _, A = fam.joint_places(params[:5], D[valid])
+        C, B = fam.joint_places(params[5:], D[valid])
+        # cos AC = cos c cos f + sin c sin f cos(mu), c = angle(A, B), f = angle(B, C).
+        c = np.arccos(np.clip(np.einsum("ni,ni->n", A, B), -1, 1))
+        f = np.arccos(np.clip(np.einsum("ni,ni->n", B, C), -1, 1))
+        ac = np.einsum("ni,ni->n", A, C)
+        expected = np.degrees(np.arccos(np.clip((ac - np.cos(c) * np.cos(f)) / (np.sin(c) * np.sin(f)), -1, 1)))
+        assert mu == pytest.approx(expected, abs=1e-6)
+        checked += 1
+    assert checked >= 5
+
+
+def _axes(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
+    s, w = rng.normal(size=3), rng.normal(size=3)
+    return s / np.linalg.norm(s), w / np.linalg.norm(w), float(rng.uniform(0.3, 1.3))
