@@ -143,12 +143,12 @@ def _loop_joints(chain: ClosedChain, loop: Loop, s: Array) -> tuple[Array, Array
     return joints, branch
 
 
-def nearest_on_loops(man: Manifold, q: Array, spread: float) -> Array:
+def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> Array:
     """Squared distance (L, N) of each location to each circuit of a closed chain.
 
     Each circuit is sampled along its loop coordinate (slides solved exactly), each
     location's best sample is refined by Newton steps on that circuit, and the smaller of
-    the two is kept.
+    the two is kept.  The circuit labelled ``skip`` is left out (its row stays inf).
     """
     chain = man.chain
     assert isinstance(chain, ClosedChain)
@@ -156,6 +156,8 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float) -> Array:
     step = _step(man, spread)
     out = np.full((len(loops), len(q)), np.inf)
     for loop in loops:
+        if loop.label == skip:
+            continue
         n = int(min(MAX_SIMULATION_SAMPLES, max(16, np.ceil(loop.period / step))))
         joints, branch = _loop_joints(chain, loop, np.arange(n) * loop.period / n)
         sq, sign, slides = _grid_distances(man, joints, branch, q)
@@ -229,12 +231,10 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
     label, s = chain.loop_of(man, near.joints[:, 0], branch)
     on = label[label >= 0]
     fit_loop = int(np.bincount(on).argmax()) if on.size else -1
-    per_loop = nearest_on_loops(man, q, spread) if loops else np.zeros((0, len(q)))
     # The circuit each location is nearest on; ties go to the fit's.
     need = np.where(label >= 0, label, -1)
     if fit_loop >= 0 and len(loops) > 1:
-        others = per_loop.copy()
-        others[fit_loop] = np.inf
+        others = nearest_on_loops(man, q, spread, skip=fit_loop)
         nearer = others.min(0) < sqdist * (1 - NEARER_TOLERANCE) - NEARER_FLOOR
         need = np.where(nearer, others.argmin(0), need)
     circuit = bool(fit_loop >= 0 and np.all(need == fit_loop))
