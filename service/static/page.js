@@ -332,7 +332,9 @@ function listSolutions(run) {
     tr.dataset.rank = s.rank;
     const starts = s.starts.length + " (" + s.starts.slice(0, 6).join(", ") + (s.starts.length > 6 ? ", …" : "") + ")";
     tr.innerHTML = `<td>${s.rank}</td><td>${s.objective.toExponential(4)}</td>` +
-      `<td>${designClass(s.design)}${s.degenerate ? " (degenerate)" : ""}</td><td>${starts}</td>`;
+      `<td>${designClass(s.design)}${s.defects ? (s.defects.buildable ? ", buildable" : ", not buildable") : ""}` +
+      `${s.degenerate ? " (degenerate)" : ""}</td><td>${starts}</td>`;
+    if (s.degeneracy && s.degeneracy.reasons.length) tr.title = "degenerate: " + s.degeneracy.reasons.join("; ");
     tr.onclick = () => choose(run, s.rank);
     return tr;
   });
