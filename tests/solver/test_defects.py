@@ -8,6 +8,8 @@ below that do not go through the solver step the crank in plain geometry too.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -321,3 +323,33 @@ def test_spherical_transmission_angle_by_the_law_of_cosines() -> None:
 def _axes(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
     s, w = rng.normal(size=3), rng.normal(size=3)
     return s / np.linalg.norm(s), w / np.linalg.norm(w), float(rng.uniform(0.3, 1.3))
+
+
+# -- the command line ----------------------------------------------------------------------------
+def cli(args: list[str], body: dict[str, Any]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "service.cli", *args], input=json.dumps(body),
+                          capture_output=True, text=True, cwd=EXAMPLES.parent, timeout=300)
+
+
+def test_motionsynth_solve_filters_by_require_and_refuses_a_requirement_by_name() -> None:
+    body = json.loads((EXAMPLES / "planar_rr.json").read_text()) | {"starts": 4, "seed": 0}
+    body["options"] = {"require": ["order"]}
+    proc = cli(["solve", "-"], body)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["require"] == ["order"]
+    assert all(s["defects"]["order"] for s in result["solutions"])
+    counted = sum(len(s["starts"]) for s in result["solutions"]) + result["starts"]["outside_requirements"]
+    assert counted == 4 - result["starts"]["failed"]
+    body["options"] = {"require": ["branch"]}
+    proc = cli(["solve", "-"], body)
+    assert proc.returncode == 2 and "options.require.0" in proc.stderr
+
+
+def test_motionsynth_evaluate_reports_defects() -> None:
+    design, poses = linkage(**CRANK_ROCKER, configurations=[(t, 1) for t in (10, 120, 60, 170, 230, 290)])
+    out = min((json.loads(cli(["evaluate", "-"], {"chain": "planar_4r", "locations": poses,
+                                                  "design": design | {"branch": br}}).stdout)
+               for br in (1, -1)), key=lambda o: o["objective"])
+    assert out["defects"]["order_reached"] == [0, 2, 1, 3, 4, 5]
+    assert out["degenerate"] is False and out["degeneracy"]["reasons"] == []
