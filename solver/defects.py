@@ -12,6 +12,9 @@ assembly circuits (:meth:`solver.chains.base.ClosedChain.loops`), not read off t
   first and the last location along the motion that visits them;
 - ``order``: moving from the first location in one direction along the circuit reaches
   the others in the order given (otherwise ``order_reached`` says in which order);
+  ``direction`` is +1 where the input angle rises as the motion leaves the first location.
+  A rocker's circuit turns the input back at its dead points: ``order`` follows the
+  circuit, and ``branch`` says whether the motion passes a dead point on the way;
 - ``mobility``: whether the input turns fully (``crank``) or rocks, its range, and the
   Grashof class (spatial 4C: of its spherical indicatrix);
 - ``transmission_angle_deg``: the least and greatest angle between coupler and follower at
