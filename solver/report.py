@@ -97,6 +97,14 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"]}
 
 
+def options_of(task: Task) -> dict[str, Any]:
+    """The options a result reports: those that reproduce its objectives, and the limits
+    that named its degenerate solutions, so that ``evaluate`` of a solution with them gives
+    its report again."""
+    limits = getattr(getattr(task.request, "options", None), "degenerate", None)
+    return task.options | ({"degenerate": limits.model_dump()} if limits is not None else {})
+
+
 def requirements(task: Task) -> list[str]:
     """The request's ``options.require`` (none for a task built without options)."""
     return list(getattr(getattr(task.request, "options", None), "require", None) or [])
@@ -202,7 +210,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
         },
         "traces": [{"index": r["index"], "trace": r["trace"]} for r in results],
         "seed": task.seed,
-        "options": task.options,
+        "options": options_of(task),
         "require": require,
         "warnings": warnings,
         "elapsed_s": elapsed_s,

@@ -353,3 +353,16 @@ def test_motionsynth_evaluate_reports_defects() -> None:
                for br in (1, -1)), key=lambda o: o["objective"])
     assert out["defects"]["order_reached"] == [0, 2, 1, 3, 4, 5]
     assert out["degenerate"] is False and out["degeneracy"]["reasons"] == []
+
+
+def test_evaluate_with_a_results_options_gives_its_degeneracy_again() -> None:
+    body = json.loads((EXAMPLES / "planar_rr.json").read_text()) | {"starts": 2, "seed": 0}
+    body["options"] = {"degenerate": {"max_size": 0.5, "min_travel_deg": 360}}
+    task = prepare(parse_synthesis(body))
+    result = summarize(task, [run_start(task, i) for i in range(2)], 0.0)
+    assert result["options"]["degenerate"]["max_size"] == 0.5
+    for sol in result["solutions"]:
+        assert sol["degenerate"] and len(sol["degeneracy"]["reasons"]) == 2
+        again = evaluate(parse_evaluate({"chain": "planar_rr", "locations": body["locations"],
+                                         "design": sol["design"], "options": result["options"]}))
+        assert again["degeneracy"] == sol["degeneracy"] and again["defects"] == sol["defects"]
