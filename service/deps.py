@@ -14,11 +14,13 @@ from fastapi.exceptions import RequestValidationError
 from redis import Redis
 from redis.asyncio import Redis as AsyncRedis
 
+from service.auth import get_owner
 from service.config import Settings
 from solver.motion import solution_request
 from solver.schema import parse_evaluate
 from worker.fanout import FarmOptions
-from worker.storage import SynthesisStore
+from worker.exceptions import NoSuchSynthesis
+from worker.storage import SynthesisMeta, SynthesisStore, run_async
 
 
 async def get_settings(request: Request) -> Settings:
@@ -39,14 +41,11 @@ async def get_async_redis(request: Request) -> AsyncRedis:
     return redis
 
 
-async def get_owner() -> str | None:
-    """Who is calling: None in open mode (no API keys), which is one owner for all.
-
-    Listing, idempotency keys and the scheduler's fair share are all per owner; an API-key
-    dependency replaces this one to give each key its own.
-    """
-    return None
-
+SynthesisId = Annotated[
+    str,
+    Path(description="Id returned by POST /v1/syntheses.", max_length=64),
+]
+"""The path parameter of every per-synthesis route."""
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[Redis, Depends(get_redis)]
@@ -67,12 +66,32 @@ async def get_farm_options(settings: SettingsDep) -> FarmOptions:
         job_timeout=settings.job_timeout,
         chunk_retries=settings.chunk_retries,
         result_ttl=settings.result_ttl,
-        lease_ttl=settings.lease_ttl,
+        max_active_per_owner=settings.max_active_per_key,
+        max_seconds=settings.max_synthesis_seconds,
     )
 
 
 StoreDep = Annotated[SynthesisStore, Depends(get_store)]
 FarmOptionsDep = Annotated[FarmOptions, Depends(get_farm_options)]
+
+
+async def owned_synthesis(
+    synthesis_id: SynthesisId, owner: OwnerDep, aredis: AsyncRedisDep
+) -> SynthesisMeta:
+    """The synthesis of the path, if the caller owns it; 404 otherwise, as for no synthesis.
+
+    Every route under ``/v1/syntheses/{synthesis_id}`` takes :data:`OwnedSynthesis` to check
+    ownership before it reads anything else.
+    """
+    replies = await run_async(aredis, SynthesisStore.metas_commands([synthesis_id]))
+    (meta,) = SynthesisStore.parse_metas([synthesis_id], replies)
+    if meta is None or meta.owner != owner:
+        raise NoSuchSynthesis(synthesis_id)
+    return meta
+
+
+OwnedSynthesis = Annotated[SynthesisMeta, Depends(owned_synthesis)]
+"""The metadata of a synthesis the caller owns."""
 
 
 @dataclass(frozen=True)
@@ -95,8 +114,9 @@ class Finished:
         return parse_evaluate(body)
 
 
-def get_finished(synthesis_id: Annotated[str, Path(max_length=64)], store: StoreDep) -> Finished:
+def get_finished(owned: OwnedSynthesis, store: StoreDep) -> Finished:
     """A finished synthesis' result and request, read as ``GET /v1/syntheses/{id}`` reads it."""
+    synthesis_id = owned.id
     snapshot = store.snapshot(synthesis_id)
     if snapshot.meta.status != "finished" or snapshot.result is None:
         raise HTTPException(

@@ -1,12 +1,47 @@
-"""Per-request limits from settings, reported like any other validation error (422)."""
+"""Per-request limits from settings, reported like any other validation error (422).
+
+Every knob that scales a request's work or memory has a cap here, and a request over one is
+refused before anything is stored or computed, with the cap named in the message.
+"""
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
 from service.config import Settings
+from solver.chains import CHAINS
+from solver.inner import GRID_DEFAULT, grid_points
+from solver.schema import MIN_LOCATIONS
+
+SOLVER_SLOTS = 2
+"""Design evaluations, pictures and motions computed at once in one API process; more wait
+their turn. The grid search of one can take a few hundred MB (bench/memory_bench.py), and
+the API's thread pool has 40 threads."""
+
+solver_slot = threading.BoundedSemaphore(SOLVER_SLOTS)
+"""Held (``with solver_slot:``) by every route that runs the solver in the API process."""
+
+
+CLOSED_REFINED_WEIGHT = 16
+"""How many grid cells one cell of a closed chain's refined search counts for: it keeps far
+more per cell (about 2.8 kB, against 40 B for a planar dyad's and 160 B for a CC dyad's, by
+bench/memory_bench.py; 1000 locations on a 4096-point 4R grid took 23 GB and were killed)."""
+
+
+def grid_size(request: Any) -> int:
+    """Joint-grid points the solver searches per location for this request's options,
+    weighted by :data:`CLOSED_REFINED_WEIGHT` for a closed chain's refined search."""
+    chain = CHAINS[request.chain]
+    options = request.options
+    n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
+    points = grid_points(chain, n) ** int(chain.angles.sum())
+    if not chain.closed:
+        return points
+    weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1
+    return 2 * points * weight  # a closed chain's grid: both branches
 
 
 def check_limits(request: Any, settings: Settings) -> None:
@@ -17,27 +52,78 @@ def check_limits(request: Any, settings: Settings) -> None:
     request : SynthesisRequest or EvaluateRequest
         A validated request; ``starts`` is checked when it has one.
     settings : Settings
-        ``max_locations`` and ``max_starts``.
+        The ``max_*`` caps and the characteristic length's range.
     """
     errors: list[dict[str, Any]] = []
-    if len(request.locations) > settings.max_locations:
-        errors.append(
-            {
-                "loc": ("body", "locations"),
-                "msg": f"at most {settings.max_locations} locations per request on this service, "
-                f"got {len(request.locations)}",
-                "type": "too_long",
-            }
+
+    def refuse(loc: tuple[str, ...], msg: str, kind: str) -> None:
+        errors.append({"loc": ("body", *loc), "msg": msg, "type": kind})
+
+    n_locations = len(request.locations)
+    if n_locations > settings.max_locations:
+        refuse(
+            ("locations",),
+            f"at most {settings.max_locations} locations per request on this service, "
+            f"got {n_locations}",
+            "too_long",
         )
     starts = getattr(request, "starts", None)
-    if starts is not None and starts > settings.max_starts:
-        errors.append(
-            {
-                "loc": ("body", "starts"),
-                "msg": f"at most {settings.max_starts} starts per request on this service, "
-                f"got {starts}",
-                "type": "less_than_equal",
-            }
+    if starts is not None:
+        distinct = len({location.model_dump_json() for location in request.locations})
+        if distinct < MIN_LOCATIONS:
+            refuse(
+                ("locations",),
+                f"at least {MIN_LOCATIONS} distinct locations are needed (fewer leave a "
+                f"continuum of exact mechanisms, nothing to approximate), got {distinct}",
+                "too_short",
+            )
+        if starts > settings.max_starts:
+            refuse(
+                ("starts",),
+                f"at most {settings.max_starts} starts per request on this service, got {starts}",
+                "less_than_equal",
+            )
+        guesses = len(request.initial_guesses)
+        if guesses > settings.max_starts:
+            refuse(
+                ("initial_guesses",),
+                f"at most {settings.max_starts} initial guesses per request on this service, "
+                f"got {guesses}",
+                "too_long",
+            )
+        total = starts + guesses
+        if total * n_locations > settings.max_start_locations:
+            refuse(
+                ("starts",),
+                f"starts (with initial guesses) times locations is {total * n_locations}, over "
+                f"this service's cap of {settings.max_start_locations}",
+                "less_than_equal",
+            )
+    options = request.options
+    if options.max_iterations > settings.max_iterations:
+        refuse(
+            ("options", "max_iterations"),
+            f"at most {settings.max_iterations} outer iterations on this service, "
+            f"got {options.max_iterations}",
+            "less_than_equal",
+        )
+    cells = grid_size(request) * n_locations
+    if cells > settings.max_grid_cells:
+        refuse(
+            ("options", "grid"),
+            f"joint-grid points times locations is {cells}, over this service's cap of "
+            f"{settings.max_grid_cells}: use a smaller grid, fewer locations or inner 'refined'",
+            "less_than_equal",
+        )
+    length = options.characteristic_length
+    if isinstance(length, float) and not (
+        settings.min_characteristic_length <= length <= settings.max_characteristic_length
+    ):
+        refuse(
+            ("options", "characteristic_length"),
+            f"must be 'auto' or between {settings.min_characteristic_length:g} and "
+            f"{settings.max_characteristic_length:g} on this service, got {length:g}",
+            "value_error",
         )
     if errors:
         raise RequestValidationError(errors)

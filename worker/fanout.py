@@ -15,7 +15,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from redis import Redis, RedisError
+from redis import Redis, RedisError, WatchError
+from rq.command import send_stop_job_command
 from rq.exceptions import InvalidJobOperation, NoSuchJobError
 from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
@@ -23,7 +24,8 @@ from rq.serializers import JSONSerializer
 from worker import constants as c
 from worker import scheduler
 from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
-from worker.storage import Command, SynthesisMeta, SynthesisStore, run_sync
+from worker.exceptions import QuotaExceeded
+from worker.storage import Command, SynthesisMeta, SynthesisStore, run_sync, utc_now
 
 __all__ = [
     "FarmOptions",
@@ -48,7 +50,8 @@ class FarmOptions:
     job_timeout: int = c.DEFAULT_JOB_TIMEOUT
     chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
     result_ttl: int = c.DEFAULT_RESULT_TTL
-    lease_ttl: int = c.DEFAULT_LEASE_TTL
+    max_active_per_owner: int | None = None
+    max_seconds: float | None = None
 
 
 def plan_chunks(total: int, chunk_size: int) -> list[list[int]]:
@@ -78,11 +81,11 @@ def submission(
         body,
         chunks,
         ttl=options.result_ttl,
-        lease_ttl=options.lease_ttl,
         chunk_size=options.chunk_size,
         owner=owner,
         job_timeout=options.job_timeout,
         chunk_retries=options.chunk_retries,
+        max_seconds=options.max_seconds,
     )
     return commands + scheduler.enlist_commands(owner, synthesis_id), meta
 
@@ -103,9 +106,10 @@ def submit_many(
         Each request body as the client sent it (stored, and re-parsed by every chunk), and
         the same body validated (a union of pydantic models, hence ``Any`` for mypy).
     options : FarmOptions
-        Queue, chunking, timeouts, retries and TTLs.
+        Queue, chunking, timeouts, retries, TTLs and the owner's quota.
     owner : str, optional
-        Who submitted them (None in open mode): the scheduler shares per owner first.
+        Keyed hash of the caller's API key (None in open mode, which has no quota): the
+        scheduler shares per owner first.
 
     Returns
     -------
@@ -113,6 +117,12 @@ def submit_many(
         The stored syntheses, in status ``queued``. Once stored they cannot be lost: the
         same transaction picks the chunks that top the queue up, and should their enqueue
         fail, a worker's maintenance pass (:func:`worker.scheduler.recover`) enqueues them.
+
+    Raises
+    ------
+    QuotaExceeded
+        When the owner's active syntheses and these would exceed
+        ``options.max_active_per_owner``; then nothing is stored.
     """
     commands: list[Command] = []
     metas = []
@@ -121,11 +131,36 @@ def submit_many(
         commands += more
         metas.append(meta)
     commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
-    *_, picked = run_sync(connection, commands)
+    limit = options.max_active_per_owner if owner is not None else None
+    if limit is None:
+        *_, picked = run_sync(connection, commands)
+    else:
+        picked = _run_within_quota(connection, commands, owner, limit, len(items))  # type: ignore[arg-type]
     with contextlib.suppress(RedisError):
         # Nothing to enqueue while the workers are busy: the queue holds its window already.
         scheduler.enqueue_picks(connection, options.queue_name, picked)
     return metas
+
+
+def _run_within_quota(
+    connection: Redis, commands: Sequence[Command], owner: str, limit: int, adding: int
+) -> Any:
+    """Run the submission's transaction if the owner's quota has room; the picks' reply."""
+    store = SynthesisStore(connection)
+    with connection.pipeline(transaction=True) as pipe:
+        while True:
+            try:
+                # WATCH the owner's active set: two submissions racing for the last slot
+                # cannot both pass the count.
+                pipe.watch(store.active_key(owner))
+                if store.count_active(owner, pipeline=pipe) + adding > limit:
+                    raise QuotaExceeded(limit)
+                pipe.multi()
+                for name, args, kwargs in commands:
+                    getattr(pipe, name)(*args, **kwargs)
+                return pipe.execute()[-1]
+            except WatchError:
+                continue
 
 
 def submit(
@@ -140,9 +175,11 @@ def submit(
 
 
 def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
-    """Cancel a synthesis: flag it, then drop its jobs that have not started.
+    """Cancel a synthesis: flag it, drop its jobs that have not started, stop the others.
 
-    Running chunks see the flag between starts and inside a start (``should_stop``).
+    A running chunk's horse is stopped by rq's stop-job command at once (a stopped job is
+    never retried); the flag, which chunks read between solver iterations, is the fallback
+    if the command does not arrive.
 
     Returns
     -------
@@ -156,14 +193,20 @@ def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
     # Only fed chunks have jobs; the scheduler never feeds a canceled synthesis again.
     job_ids = [chunk_job_id(synthesis_id, k) for k in range(meta.fed)]
     droppable = {JobStatus.QUEUED, JobStatus.DEFERRED, JobStatus.SCHEDULED}
-    for job in Job.fetch_many(job_ids, connection=connection, serializer=JSONSerializer):
+    jobs = Job.fetch_many(job_ids, connection=connection, serializer=JSONSerializer)
+    for chunk, job in enumerate(jobs):
         if job is None:
             continue
         try:
-            if job.get_status(refresh=False) in droppable:
+            status = job.get_status(refresh=False)
+            if status in droppable:
                 job.cancel()
                 # A canceled rq job is kept forever by default; expire it with the synthesis.
                 job.cleanup(ttl=meta.ttl, remove_from_queue=False)
+            elif status == JobStatus.STARTED:
+                send_stop_job_command(connection, job.id, serializer=JSONSerializer)
+                # Its horse dies and can no longer say so.
+                store.update_chunk(synthesis_id, chunk, state=c.CHUNK_STOPPED, finished_at=utc_now())
         except (InvalidJobOperation, NoSuchJobError):
             # Started, finished or gone in the meantime: a chunk that started will see the flag.
             continue

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Query
+from fastapi import APIRouter, Body, Depends, Query
 from fastapi.exceptions import RequestValidationError
 
-from service.deps import FinishedDep, SettingsDep, Solution
-from service.limits import check_limits
-from service.routes.syntheses import SynthesisId
+from service.bodies import strict_body
+from service.deps import FinishedDep, SettingsDep, Solution, SynthesisId
+from service.limits import check_limits, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES, MotionView
 from solver import motion as mo
 from solver.errors import SolverError
@@ -23,7 +23,8 @@ Samples = Annotated[int, Query(ge=2, le=mo.MAX_SAMPLES,
 
 def _motion(request: Any, samples: int) -> dict[str, Any]:
     try:
-        return mo.motion(request, samples)
+        with solver_slot:
+            return mo.motion(request, samples)
     except SolverError as exc:
         raise RequestValidationError(
             [{"loc": ("body", "design"), "msg": str(exc), "type": "value_error"}]
@@ -47,7 +48,11 @@ def synthesis_motion(
         _motion(finished.solution_request(solution), samples))
 
 
-@router.post("/v1/motion", responses=BAD_BODY_RESPONSES)
+@router.post(
+    "/v1/motion",
+    dependencies=[Depends(strict_body(EvaluateRequest))],
+    responses=BAD_BODY_RESPONSES,
+)
 def design_motion(
     request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
     settings: SettingsDep,

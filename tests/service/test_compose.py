@@ -17,6 +17,9 @@ LONGEST_EXAMPLE_CHUNK_S = 75.9
 """The longest chunk the shipped examples produce (planar_4r, 8 starts, one core of a loaded
 machine, load average 5), measured with ``python bench/chunk_bench.py``."""
 
+PASSWORD = "${REDIS_PASSWORD:?set REDIS_PASSWORD}"
+"""How compose passes the Redis password: from the environment, required."""
+
 
 @pytest.fixture(scope="module")
 def compose() -> dict[str, Any]:
@@ -36,9 +39,17 @@ def test_redis_is_durable_and_never_evicts(compose: dict[str, Any]) -> None:
     assert flags == {
         "--appendonly": "yes",
         "--appendfsync": "everysec",
+        "--maxmemory": "${REDIS_MAXMEMORY:-512mb}",  # noeviction refuses only with a maxmemory
         "--maxmemory-policy": "noeviction",
+        "--requirepass": PASSWORD,
     }
     assert redis["healthcheck"]["test"] == ["CMD", "redis-cli", "ping"]
+    assert redis["environment"]["REDISCLI_AUTH"] == PASSWORD
+
+
+def test_redis_is_not_published_and_its_password_is_required(compose: dict[str, Any]) -> None:
+    assert "ports" not in compose["services"]["redis"]
+    assert PASSWORD.endswith(":?set REDIS_PASSWORD}")  # compose refuses to start without one
 
 
 def test_api_and_worker_run_the_commands_the_tests_run(compose: dict[str, Any]) -> None:
@@ -46,7 +57,7 @@ def test_api_and_worker_run_the_commands_the_tests_run(compose: dict[str, Any]) 
     assert api["command"] == ["motionsynth", *API_COMMAND, "--host", "0.0.0.0", "--port", "8000"]
     assert worker["command"] == ["motionsynth", *WORKER_COMMAND]
     for service in (api, worker):
-        assert service["environment"]["REDIS_URL"] == "redis://redis:6379/0"
+        assert service["environment"]["REDIS_URL"] == f"redis://:{PASSWORD}@redis:6379/0"
         assert service["depends_on"] == {"redis": {"condition": "service_healthy"}}
     assert "/readyz" in " ".join(api["healthcheck"]["test"])
 
@@ -61,6 +72,9 @@ def test_the_image_is_buildable_from_the_repository(compose: dict[str, Any]) -> 
         assert compose["services"][name]["build"] == "."
     dockerfile = (ROOT / "Dockerfile").read_text()
     assert "pip install" in dockerfile
+    # The last USER instruction, which the services run as, is not root.
+    users = [line.split()[1] for line in dockerfile.splitlines() if line.startswith("USER ")]
+    assert users and users[-1] not in ("root", "0")
 
 
 def _seconds(duration: str) -> float:
@@ -76,3 +90,8 @@ def test_grace_period_and_job_timeout_fit_the_longest_chunk(compose: dict[str, A
     assert 2 * LONGEST_EXAMPLE_CHUNK_S <= grace < timeout
     assert timeout >= 10 * LONGEST_EXAMPLE_CHUNK_S
     assert "MOTIONSYNTH_JOB_TIMEOUT" not in compose["services"]["worker"]["environment"]
+
+
+def test_the_api_takes_its_keys_from_the_environment(compose: dict[str, Any]) -> None:
+    api = compose["services"]["api"]
+    assert api["environment"]["MOTIONSYNTH_API_KEYS"] == "${MOTIONSYNTH_API_KEYS:-}"
