@@ -30,14 +30,16 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--chunk-size", type=int, default=c.DEFAULT_CHUNK_SIZE)
+    parser.add_argument("--chunk-size", type=int, default=None,
+                        help="starts per chunk (default: the service's per chain)")
     args = parser.parse_args(argv)
     print(f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f} at start")
     longest = ("", 0.0)
     for path in sorted(EXAMPLES.glob("*.json")):
         task = prepare(parse_synthesis(json.loads(path.read_text())))
         times = []
-        for index in range(min(args.chunk_size, task.total_starts)):
+        size = args.chunk_size or c.chunk_size_for(task.chain.name)
+        for index in range(min(size, task.total_starts)):
             t0 = time.perf_counter()
             run_start(task, index)
             times.append(time.perf_counter() - t0)

@@ -39,7 +39,10 @@ class Settings(BaseSettings):
     result_ttl: PositiveInt = Field(
         default=c.DEFAULT_RESULT_TTL, description="Seconds requests, results and traces are kept."
     )
-    chunk_size: PositiveInt = Field(default=c.DEFAULT_CHUNK_SIZE, description="Starts per chunk.")
+    chunk_size: PositiveInt | None = Field(
+        default=None,
+        description="Starts per chunk; unset: per chain (64 for the RR dyads, 8 for the others).",
+    )
     job_timeout: PositiveInt = Field(
         default=c.DEFAULT_JOB_TIMEOUT, description="Seconds one chunk or fan-in job may run."
     )

@@ -51,8 +51,18 @@ DEFAULT_RESULT_TTL = 7 * 24 * 3600
 """Seconds that a synthesis (request, progress, result, traces) is kept after its last write."""
 
 DEFAULT_CHUNK_SIZE = 8
-"""Starts per chunk job: small enough that a job spreads over every worker, big enough that
-the per-job overhead (fork, fetch, ``prepare``) stays a few percent of the work."""
+"""Starts per chunk job of a chain not in :data:`CHUNK_SIZES` (its starts take 0.1 s or more)."""
+
+CHUNK_SIZES = {"planar_rr": 64, "spherical_rr": 64}
+"""Starts per chunk of the chains whose starts are compiled and take milliseconds (about 14 ms
+a ``planar_rr`` start on the paper's task): at 8 starts a chunk took 0.1 s, and rq's fork and
+bookkeeping of each chunk (about 36 ms) held two workers to 1.28x one on a 256-start job
+(``python bench/service_bench.py --only speedup``). 64 starts keep a chunk near a second."""
+
+
+def chunk_size_for(chain: str) -> int:
+    """Starts per chunk of a ``chain``'s synthesis when the settings do not fix one."""
+    return CHUNK_SIZES.get(chain, DEFAULT_CHUNK_SIZE)
 
 DEFAULT_JOB_TIMEOUT = 1800
 """Seconds a chunk or fan-in job may run before rq kills it."""

@@ -46,7 +46,8 @@ class FarmOptions:
     """How a synthesis is farmed out (built from the service's settings)."""
 
     queue_name: str = c.DEFAULT_QUEUE_NAME
-    chunk_size: int = c.DEFAULT_CHUNK_SIZE
+    chunk_size: int | None = None
+    """Starts per chunk; None: :func:`worker.constants.chunk_size_for` the request's chain."""
     job_timeout: int = c.DEFAULT_JOB_TIMEOUT
     chunk_retries: int = c.DEFAULT_CHUNK_RETRIES
     result_ttl: int = c.DEFAULT_RESULT_TTL
@@ -74,14 +75,15 @@ def submission(
     body: dict[str, Any], request: Any, options: FarmOptions, owner: str | None = None
 ) -> tuple[list[Command], SynthesisMeta]:
     """The one transaction that stores a synthesis and enters it in the round-robin."""
-    chunks = plan_chunks(start_count(request), options.chunk_size)
+    chunk_size = options.chunk_size or c.chunk_size_for(request.chain)
+    chunks = plan_chunks(start_count(request), chunk_size)
     synthesis_id = uuid.uuid4().hex
     commands, meta = SynthesisStore.create_commands(
         synthesis_id,
         body,
         chunks,
         ttl=options.result_ttl,
-        chunk_size=options.chunk_size,
+        chunk_size=chunk_size,
         owner=owner,
         job_timeout=options.job_timeout,
         chunk_retries=options.chunk_retries,
