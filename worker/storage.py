@@ -358,7 +358,13 @@ class SynthesisStore:
         conn = pipeline if pipeline is not None else self.connection
         key = self.active_key(owner)
         members = [_text(m) or "" for m in conn.smembers(key)]
-        statuses = [_text(conn.hget(self.key(m), "status")) for m in members]
+        # One round trip for every member's status (a WATCHed set needs no watch on these:
+        # a status only ever leaves the active ones). One HGET each cost a round trip per
+        # active synthesis, inside every retry of a contended submission.
+        with self.connection.pipeline(transaction=False) as reads:
+            for m in members:
+                reads.hget(self.key(m), "status")
+            statuses = [_text(v) for v in reads.execute()]
         gone = [m for m, s in zip(members, statuses, strict=True) if s not in c.ACTIVE_STATUSES]
         if gone and pipeline is None:
             conn.srem(key, *gone)
