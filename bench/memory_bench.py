@@ -82,10 +82,10 @@ def main() -> None:
     parser.add_argument("--inner", default="refined,grid")
     parser.add_argument("--chains", default="planar_rr,planar_4r,spherical_rr,spherical_4r,"
                         "spatial_cc,spatial_4c")
-    parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
-        child(args.child)
+        child(sys.stdin.read())
         return
     print(f"{'chain':14} {'inner':8} {'locations':>9} {'grid cells':>11} {'peak RSS':>9} "
           f"{'s/iteration':>11}")
@@ -97,7 +97,8 @@ def main() -> None:
             body = heaviest(chain, inner, args.iterations, args.locations)
             cells = grid_size(parse_synthesis(body)) * len(body["locations"])
             done = subprocess.run(
-                [sys.executable, __file__, "--child", json.dumps(body)],
+                # The request on stdin: 1000 locations are past the kernel's argument limit.
+                [sys.executable, __file__, "--child"], input=json.dumps(body),
                 capture_output=True, text=True,
             )
             if done.returncode != 0:

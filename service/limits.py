@@ -34,14 +34,21 @@ bench/memory_bench.py; 1000 locations on a 4096-point 4R grid took 23 GB and wer
 def grid_size(request: Any) -> int:
     """Joint-grid points the solver searches per location for this request's options,
     weighted by :data:`CLOSED_REFINED_WEIGHT` for a closed chain's refined search."""
-    chain = CHAINS[request.chain]
-    options = request.options
+    return _grid_size(CHAINS[request.chain], request.options)
+
+
+def _grid_size(chain: Any, options: Any) -> int:
     n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
     points = grid_points(chain, n) ** int(chain.angles.sum())
     if not chain.closed:
         return points
     weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1
-    return 2 * points * weight  # a closed chain's grid: both branches
+    # A closed chain's grid has both branches; its starts fit its open dyad on the same
+    # locations and options first (solver.starts.dyad_pool), whose grid in the grid mode is
+    # the larger: a planar_4r at grid 4096 searched 724^2 dyad points per location, and 1000
+    # locations of it died of the OOM killer (bench/memory_bench.py).
+    dyad = _grid_size(chain.dyad, options) if options.inner == "grid" else 0
+    return max(2 * points * weight, dyad)
 
 
 def check_limits(request: Any, settings: Settings) -> None:
