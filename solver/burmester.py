@@ -1,0 +1,281 @@
+"""Exact five-location synthesis of RR dyads (Burmester theory), planar and spherical.
+
+One location ``i`` of the moving body is a 3x3 bilinear form ``B_i``, and a dyad is a
+circle point ``x`` (moving frame) with its centre point ``y`` (world), both homogeneous
+3-vectors, for which ``y^T B_i x`` takes one value at every location:
+
+- planar: ``x = (m, 1)`` is the moving pivot ``m``, ``y = (u, 1)`` the fixed pivot ``u``;
+  the location's moving frame has origin ``d_i`` and rotation ``R_i`` in the world, and
+  ``|d_i + R_i m - u|^2 = r^2`` expands to
+  ``y^T B_i x = r^2 - |m|^2 - |u|^2`` with ``B_i = [[-2 R_i, -2 d_i], [2 d_i^T R_i, |d_i|^2]]``;
+- spherical: ``x = w`` is the moving axis (moving frame), ``y = s`` the fixed axis (world),
+  and ``s^T R_i w = cos(alpha)``: ``B_i = R_i``.
+
+Subtracting the first location's equation gives the four circle-point / centre-point
+equations of five locations, bilinear in ``(x, y)``:
+
+    ``A(x) y = 0``,  ``A(x)[i, j] = sum_k (B_{i+1} - B_0)[j, k] x_k``,  ``i = 0 .. 3``.
+
+For a given circle point ``x`` they are four linear equations in the centre point ``y``,
+so a circle point is an ``x`` where the 4x3 matrix ``A(x)`` drops rank: the two 3x3 minors
+``det A(x)[[0, 1, 2]]`` and ``det A(x)[[0, 1, 3]]`` vanish.  Each is a cubic curve in the
+projective plane of ``x`` (the circle-point curves of locations 0123 and 0124), and they
+meet in nine points (Bezout).  Three are spurious: the points where rows 0 and 1 alone
+drop rank (the curves' common poles).  That leaves the six solutions of the bilinear
+system (its multihomogeneous Bezout number).  In the plane two of them are always the
+circular points at infinity ``x = y = (1, +-i, 0)``, so at most four real dyads remain
+(Burmester's four points); on the sphere there are at most six.
+
+The curves are intersected by a resultant (:func:`plane_curve_intersections`) and every
+candidate is polished by Newton's method on the bilinear system itself, so the dyads
+returned satisfy the five location equations to rounding error.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+CArray = NDArray[np.complex128]
+
+_CHART = np.linalg.qr(np.array([[0.83, -0.21, 0.37], [0.29, 0.91, -0.44], [-0.47, 0.33, 0.79]]))[0]
+"""A fixed, generic orthogonal change of coordinates of the projective plane, so that no
+solution lies on the affine chart's line at infinity and no coefficient vanishes by
+accident of the user's axes."""
+
+NEWTON_STEPS = 30
+"""Newton iterations at most per candidate."""
+
+REAL_TOLERANCE = 1e-6
+"""A polished solution is real when its normalised imaginary part is below this."""
+
+SAME_TOLERANCE = 1e-7
+"""Two normalised solutions closer than this are one."""
+
+INFINITY_TOLERANCE = 1e-9
+"""A planar pivot whose homogeneous weight is below this (relative) is at infinity."""
+
+
+# -- the plane-curve intersection ----------------------------------------------------------------
+def _sylvester_det(p: CArray, q: CArray) -> complex:
+    """Resultant of two polynomials of one degree ``d``, ascending coefficients (d+1,)."""
+    d = len(p) - 1
+    S = np.zeros((2 * d, 2 * d), dtype=complex)
+    for row in range(d):
+        S[row, row : row + d + 1] = p[::-1]
+        S[d + row, row : row + d + 1] = q[::-1]
+    return complex(np.linalg.det(S))
+
+
+def _coefficients_in_b(curve: Callable[[CArray], CArray], a: complex, degree: int) -> CArray:
+    """Ascending coefficients in ``b`` of ``curve`` on the chart line ``(a, b, 1)``, (d+1,).
+
+    Sampled at the ``d + 1`` roots of unity and read off by a discrete Fourier transform
+    (``p(w_j) = sum_n c_n w_j^n`` is ``d + 1`` times the inverse DFT of ``c``).
+    """
+    n = degree + 1
+    b = np.exp(2j * np.pi * np.arange(n) / n)
+    pts = np.stack([np.full(n, a), b, np.ones(n)], -1) @ _CHART.T
+    return np.fft.fft(curve(pts)) / n
+
+
+def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray], CArray],
+                              degree: int) -> CArray:
+    """Common points of two plane curves of one degree, complex and homogeneous.
+
+    In the affine chart ``x = C (a, b, 1)`` (``C`` a fixed orthogonal matrix) both curves
+    are polynomials of degree ``d`` in ``b`` whose coefficients are polynomials in ``a``;
+    their Sylvester resultant ``Res_b(f, g)(a)`` has degree at most ``d^2`` and vanishes
+    exactly at the ``a`` of common points.  It is sampled at ``M >= d^2 + 1`` roots of unity
+    and interpolated by a DFT, its roots found by :func:`numpy.roots`, and at each root the
+    ``b`` that is a root of ``f`` nearest to being a root of ``g`` is taken.
+
+    Parameters
+    ----------
+    f, g : callable
+        Homogeneous polynomials of degree ``degree`` in ``x``: ``(n, 3) complex -> (n,)``.
+    degree : int
+
+    Returns
+    -------
+    x : ndarray, shape (n, 3), complex
+        Candidate common points (up to ``d^2``), approximate: polish them.
+    """
+    d = degree
+    M = 1 << int(np.ceil(np.log2(d * d + 1)))
+    a_samples = np.exp(2j * np.pi * np.arange(M) / M)
+    res = np.array([_sylvester_det(_coefficients_in_b(f, a, d), _coefficients_in_b(g, a, d))
+                    for a in a_samples])
+    coef = (np.fft.fft(res) / M)[: d * d + 1]
+    scale = np.abs(coef).max()
+    if not np.isfinite(scale) or scale == 0:
+        return np.zeros((0, 3), dtype=complex)
+    top = np.nonzero(np.abs(coef) > 1e-13 * scale)[0].max()
+    out = []
+    for a in np.roots(coef[: top + 1][::-1]):
+        fb = _coefficients_in_b(f, a, d)
+        ftop = np.nonzero(np.abs(fb) > 1e-13 * np.abs(fb).max())[0]
+        if len(ftop) == 0 or ftop.max() == 0:
+            continue
+        bs = np.roots(fb[: ftop.max() + 1][::-1])
+        pts = np.stack([np.full(len(bs), a), bs, np.ones(len(bs))], -1) @ _CHART.T
+        out.append(pts[np.argmin(np.abs(g(pts)))])
+    return np.array(out, dtype=complex).reshape(-1, 3)
+
+
+# -- the bilinear circle-point / centre-point system ------------------------------------------------
+def _newton(D: Array, x: CArray, y: CArray, ex: Array, ey: CArray) -> tuple[CArray, CArray, float]:
+    """Newton's method on ``A(x) y = 0``, ``ex . x = 1``, ``ey . y = 1`` (6 equations).
+
+    ``d(A(x) y)/dx = sum_j D[:, j, :] y_j`` and ``d(A(x) y)/dy = A(x)``.  Returns the last
+    iterate and its residual ``|A(x) y|`` relative to ``|D| |x| |y|``.
+    """
+    norm = np.abs(D).max()
+    for _ in range(NEWTON_STEPS):
+        Ax = np.einsum("ijk,k->ij", D, x)
+        F = np.concatenate([Ax @ y, [ex @ x - 1, ey @ y - 1]])
+        J = np.zeros((6, 6), dtype=np.result_type(x, y, ey))
+        J[:4, :3] = np.einsum("ijk,j->ik", D, y)
+        J[:4, 3:] = Ax
+        J[4, :3] = ex
+        J[5, 3:] = ey
+        try:
+            step = np.linalg.solve(J, F)
+        except np.linalg.LinAlgError:
+            break
+        x, y = x - step[:3], y - step[3:]
+        if np.abs(step).max() <= 1e-15 * (1 + max(np.abs(x).max(), np.abs(y).max())):
+            break
+    r = np.einsum("ijk,k,j->i", D, x, y)
+    return x, y, float(np.abs(r).max() / (norm * np.linalg.norm(x) * np.linalg.norm(y) + 1e-300))
+
+
+def _unit_phase(v: CArray) -> CArray:
+    """``v`` scaled so that its largest component is 1 (a real vector stays real)."""
+    return v / v[np.argmax(np.abs(v))]
+
+
+def bilinear_solutions(B: Array) -> list[tuple[Array, Array]]:
+    """Real solutions ``(x, y)`` of ``y^T B_i x = y^T B_0 x``, ``i = 1 .. 4``.
+
+    Parameters
+    ----------
+    B : ndarray, shape (5, 3, 3)
+        The locations' bilinear forms (module docstring).
+
+    Returns
+    -------
+    list of (x, y)
+        Circle point and centre point, real homogeneous 3-vectors of unit length, one per
+        distinct real solution (at most six).
+    """
+    D = np.asarray(B[1:] - B[0], dtype=float)  # (4, 3, 3)
+
+    def minor(rows: list[int]) -> Callable[[CArray], CArray]:
+        return lambda x: np.linalg.det(np.einsum("ijk,nk->nij", D[rows], x))
+
+    candidates = plane_curve_intersections(minor([0, 1, 2]), minor([0, 1, 3]), 3)
+    found: list[tuple[Array, Array]] = []
+    ex = _CHART[:, 2]
+    for x in candidates:
+        if not np.all(np.isfinite(x)):
+            continue
+        x = x / (ex @ x)
+        y = np.linalg.svd(np.einsum("ijk,k->ij", D, x))[2][-1].conj()
+        x, y, residual = _newton(D, x, y, ex, y.conj() / (y.conj() @ y))
+        if residual > 1e-8 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            continue
+        x, y = _unit_phase(x), _unit_phase(y)
+        if max(np.abs(x.imag).max(), np.abs(y.imag).max()) > REAL_TOLERANCE:
+            continue
+        xr, yr, residual = _newton(D, x.real, y.real, x.real / (x.real @ x.real), y.real / (y.real @ y.real))
+        if residual > 1e-12:
+            continue
+        xr, yr = xr / np.linalg.norm(xr), yr / np.linalg.norm(yr)
+        if any(min(np.abs(xr - a).max(), np.abs(xr + a).max()) < SAME_TOLERANCE
+               and min(np.abs(yr - b).max(), np.abs(yr + b).max()) < SAME_TOLERANCE for a, b in found):
+            continue
+        found.append((xr, yr))
+    return found
+
+
+# -- the two families ------------------------------------------------------------------------------
+def planar_forms(origin: Array, R: Array) -> Array:
+    """The bilinear forms of planar locations.
+
+    Parameters
+    ----------
+    origin : ndarray, shape (N, 2)
+        Moving frame origins ``d_i`` in the world.
+    R : ndarray, shape (N, 2, 2)
+        Moving frame rotations.
+
+    Returns
+    -------
+    B : ndarray, shape (N, 3, 3)
+        ``[[-2 R_i, -2 d_i], [2 d_i^T R_i, |d_i|^2]]``: ``(u, 1)^T B_i (m, 1)`` is
+        ``|d_i + R_i m - u|^2 - |m|^2 - |u|^2``.
+    """
+    N = len(origin)
+    B = np.zeros((N, 3, 3))
+    B[:, :2, :2] = -2 * R
+    B[:, :2, 2] = -2 * origin
+    B[:, 2, :2] = 2 * np.einsum("ni,nij->nj", origin, R)
+    B[:, 2, 2] = (origin**2).sum(1)
+    return B
+
+
+def planar_rr_dyads(origin: Array, R: Array) -> list[Array]:
+    """Every real planar RR dyad through five locations exactly (at most four).
+
+    The locations are first centred on their mean origin and scaled by their spread, which
+    conditions the algebra; the dyads are returned in the input's frame and units.
+
+    Parameters
+    ----------
+    origin : ndarray, shape (5, 2)
+    R : ndarray, shape (5, 2, 2)
+
+    Returns
+    -------
+    list of ndarray, shape (5,)
+        Dyad parameters ``(ux, uy, vx, vy, a)`` of :mod:`solver.chains.planar`: fixed pivot
+        ``u`` (world), ``v`` minus the moving pivot (moving frame), crank length ``a > 0``.
+        Pivots at infinity (slider dyads) are left out.
+    """
+    centre = origin.mean(0)
+    scale = max(float(np.sqrt(((origin - centre) ** 2).sum(1).mean())), 1e-300)
+    d = (origin - centre) / scale
+    out = []
+    for x, y in bilinear_solutions(planar_forms(d, R)):
+        if abs(x[2]) < INFINITY_TOLERANCE or abs(y[2]) < INFINITY_TOLERANCE:
+            continue
+        m, u = x[:2] / x[2], y[:2] / y[2]
+        r = np.linalg.norm(d + np.einsum("nij,j->ni", R, m) - u, axis=1).mean()
+        out.append(np.array([*(centre + scale * u), *(-scale * m), scale * r]))
+    return out
+
+
+def spherical_rr_dyads(R: Array) -> list[tuple[Array, Array, float]]:
+    """Every real spherical RR dyad through five rotations exactly (at most six).
+
+    Parameters
+    ----------
+    R : ndarray, shape (5, 3, 3)
+        The locations' rotation matrices (moving frame to world).
+
+    Returns
+    -------
+    list of (s, w, alpha)
+        Unit fixed axis (world), unit moving axis (moving frame) and twist in ``[0, pi]``
+        with ``s . R_i w = cos(alpha)`` at every location.  Each axis pair is one of two
+        directions (``(-s, -w)`` is the same dyad).
+    """
+    out = []
+    for w, s in bilinear_solutions(np.asarray(R, dtype=float)):
+        cos_alpha = float(np.einsum("i,nij,j->n", s, R, w).mean())
+        out.append((s, w, float(np.arccos(np.clip(cos_alpha, -1.0, 1.0)))))
+    return out
