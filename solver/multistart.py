@@ -89,7 +89,7 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
     Returns
     -------
     dict
-        JSON-able: ``index``, ``source`` ("guess" or "random"), ``objective`` (of ``design``,
+        JSON-able: ``index``, ``source`` ("guess", "exact" or "random"), ``objective`` (of ``design``,
         by a global search: what ``evaluate`` of that design gives), ``params`` (solver
         frame, scaled), ``branch``, ``design`` (user frame and units), ``locations`` (the
         per-location report), ``nearest`` (its image points), ``iterations``,
@@ -99,7 +99,7 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
     t0 = time.perf_counter()
     source = "guess" if index < len(task.guesses) else "random"
     try:
-        params, branch = start_design(task, index)
+        params, branch, source = starts.start_with_source(task, index, run_start)
     except InfeasibleDesign as exc:
         return {"index": index, "source": source, "objective": None, "params": None, "branch": None,
                 "design": None, "iterations": 0, "evaluations": 0, "converged": False,

@@ -60,6 +60,9 @@ class Task:
         a task without translations): the task's own length scale.
     warnings : list of str
         What the result should tell the user about the task.
+    starts_from : tuple of str
+        ``options.starts_from``: where the starts after the guesses come from, in order
+        (:mod:`solver.starts`).
     """
 
     request: Any
@@ -76,6 +79,7 @@ class Task:
     centre: Array | None = None
     spread: float = 0.0
     warnings: list[str] = field(default_factory=list)
+    starts_from: tuple[str, ...] = ("random",)
 
     @property
     def total_starts(self) -> int:
@@ -124,7 +128,7 @@ def task_from(request: Any, locations: list[Any], options: Any) -> Task:
                 "origin is: consider options.frame = 'centred' (origin at the centroid, length 'auto')"
             )
     return Task(request, chain, q, length, options.inner, options.grid, [], 0, 0,
-                options.max_iterations, frame, centre, spread, warnings)
+                options.max_iterations, frame, centre, spread, warnings, tuple(options.starts_from))
 
 
 def prepare(request: Any) -> Task:

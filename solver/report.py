@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from solver.chains import ClosedChain
 from solver.inner import Nearest, global_nearest, nearest_points
 from solver.problem import Task, from_user, to_user
+from solver.starts import seeds_report
 
 Array = NDArray[np.float64]
 
@@ -178,5 +179,6 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
         "seed": task.seed,
         "options": task.options,
         "warnings": list(task.warnings),
+        "seeds": seeds_report(task, results),
         "elapsed_s": elapsed_s,
     }

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, create_model
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, create_model,
+                      field_validator)
 
 from solver.chains import CHAINS, Chain
 
@@ -26,6 +27,13 @@ DEFAULT_STARTS = 32
 """Random starts when a request names none; enough for the paper's tasks (see bench/)."""
 
 PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+START_SOURCES = ("random", "exact")
+"""Where starts may come from (``options.starts_from``), in the order a list may name them."""
+
+DEFAULT_STARTS_FROM = ["exact", "random"]
+"""Exact five-location seeds first, random starts after them: bench/seeds_bench.py measured
+this mix reaching the best more often than random starts alone (README, Seeds)."""
 
 
 class Options(BaseModel):
@@ -57,6 +65,22 @@ class Options(BaseModel):
         "defaults the length to 'auto'). Designs are always given in the user's frame.",
     )
     max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
+    starts_from: list[Literal["random", "exact"]] = Field(
+        default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
+        description="Where the starts after the initial guesses come from, in this order: "
+        "'exact': the RR dyads through five of the locations exactly (Burmester theory; "
+        "planar and spherical chains, paired into 4R starts), on a few subsets of five spread "
+        "over the task; 'random': the chain's random starts. Seeded starts come first and take "
+        "slots of 'starts'; without 'random', slots past the seeds are not run. Default: "
+        "['exact', 'random'].",
+    )
+
+    @field_validator("starts_from")
+    @classmethod
+    def _distinct_sources(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"starts_from names a source twice: {value}")
+        return value
 
 
 def _format_names(chain: Chain) -> str:

@@ -1,16 +1,22 @@
-"""Where the starts of a run begin: the user's guesses, seeded random designs, and closed
-chains paired from a pool of fitted dyads.
+"""Where the starts of a run begin: the user's guesses, exact five-location seeds, seeded
+random designs, and closed chains paired from a pool of fitted dyads.
 
-Start ``i`` depends only on the task and ``(seed, i)``: the dyad pool is itself a seeded,
-deterministic function of the task, computed once per task and process (:func:`dyad_pool`),
-so a farmed run's chunks agree on it without sharing anything.
+Start ``i`` depends only on the task and ``(seed, i)``: the exact seeds and the dyad pool
+are themselves deterministic functions of the task, computed once per task and process
+(:func:`exact_seeds`, :func:`dyad_pool`), so a farmed run's chunks agree on them without
+sharing anything.
+
+Order of the starts: the guesses; then, when ``options.starts_from`` names ``"exact"``, an
+open chain's exact seeds (best fit to the whole task first); then random starts if it names
+``"random"``.  A closed chain's starts are pairs from its dyad pool, whose first starts are
+the dyad chain's exact seeds, so exact dyads reach the 4R through the pairs.
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -42,25 +48,157 @@ PAIR_FROM_POOL = True
 """Closed-chain starts pair pool dyads (False: every start fits two random dyads alone; the
 bench compares the two)."""
 
-_POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
+POOL_SEEDED = 8
+"""Pool starts at most that begin from exact seeds (the rest stay random, for variety)."""
+
+SEED_SUBSETS = 4
+"""Subsets of five locations solved exactly per task: up to 16 planar and 24 spherical
+seeds, whose algebra costs a few milliseconds each (bench/seeds_bench.py), far below a start."""
+
+SEED_SIZE = 20.0
+"""An exact dyad with a length beyond this many task spreads is no seed: a near-slider,
+whose descent :data:`solver.multistart.RUNAWAY_SIZE` would cut short."""
+
+_POOLS: OrderedDict[str, list[tuple[float, Array, str]]] = OrderedDict()
 _POOLS_KEPT = 8
 
 RunStart = Callable[[Task, int], dict[str, Any]]
+
+
+class NoSeedLeft(InfeasibleDesign):
+    """A start slot past the seeds when ``starts_from`` has no ``"random"``."""
 
 
 def _task_key(task: Task) -> str:
     h = hashlib.sha256()
     h.update(task.chain.name.encode())
     h.update(np.ascontiguousarray(task.q).tobytes())
-    h.update(repr((task.length, task.mode, task.resolution, task.seed, task.max_iterations)).encode())
+    h.update(repr((task.length, task.mode, task.resolution, task.seed, task.max_iterations,
+                   task.starts_from)).encode())
     return h.hexdigest()
 
 
-def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
-    """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
+# -- exact seeds -------------------------------------------------------------------------------
+@dataclass
+class Seeds:
+    """A task's exact seeds and where they came from.
 
-    :data:`POOL_STARTS` seeded starts of the closed chain's dyad run on the same locations;
-    two optima are one when their nearest points coincide.  Cached per task in this process.
+    Attributes
+    ----------
+    starts : list of (params, branch, source)
+        Seeded start designs in the solver's frame, best objective on the whole task first.
+    subsets : list of dict
+        Per subset of five locations solved: ``locations`` (indices) and ``dyads`` (real
+        exact dyads it gave, before the size filter and de-duplication).
+    """
+
+    starts: list[tuple[Array, int, str]] = field(default_factory=list)
+    subsets: list[dict[str, Any]] = field(default_factory=list)
+
+
+_SEEDS: OrderedDict[str, Seeds] = OrderedDict()
+
+
+def spread_subsets(q: Array, count: int = SEED_SUBSETS) -> list[list[int]]:
+    """Up to ``count`` distinct subsets of five locations, each spread over the task.
+
+    Each subset is grown by farthest-point sampling in image space (the next location is
+    the one farthest from those chosen, distances sign-blind: ``min |q_i -+ q_j|``); the
+    subsets differ in where they begin, the locations farthest from the others first.
+
+    Parameters
+    ----------
+    q : ndarray, shape (N, k)
+        Image points, ``N >= 5``.
+
+    Returns
+    -------
+    list of list of int
+        Sorted location indices, five each.
+    """
+    dist = np.minimum(np.linalg.norm(q[:, None] - q[None], axis=-1),
+                      np.linalg.norm(q[:, None] + q[None], axis=-1))
+    out: list[list[int]] = []
+    for first in np.argsort(-dist.sum(1), kind="stable"):
+        chosen = [int(first)]
+        while len(chosen) < 5:
+            near = dist[:, chosen].min(1)
+            near[chosen] = -1.0
+            chosen.append(int(np.argmax(near)))
+        subset = sorted(chosen)
+        if subset not in out:
+            out.append(subset)
+        if len(out) == count:
+            break
+    return out
+
+
+def exact_seeds(task: Task) -> Seeds:
+    """An open chain's exact seeds: the dyads through each of :func:`spread_subsets` exactly.
+
+    Empty unless ``starts_from`` names ``"exact"`` and the family has ``exact_dyads``.
+    Seeds longer than :data:`SEED_SIZE` spreads or not assemblable are dropped, the others
+    ranked by their objective on the whole task; two are one when their nearest points on
+    the task coincide.  Cached per task in this process.
+    """
+    fam = task.chain.family
+    if isinstance(task.chain, ClosedChain) or "exact" not in task.starts_from or not hasattr(fam, "exact_dyads"):
+        return Seeds()
+    key = _task_key(task)
+    if key in _SEEDS:
+        _SEEDS.move_to_end(key)
+        return _SEEDS[key]
+    mask = fam.length_params
+    limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
+    problem = Problem(task)
+    found: list[tuple[float, Array, Array]] = []
+    subsets = []
+    for subset in spread_subsets(task.q):
+        dyads = fam.exact_dyads(task.q[subset])
+        subsets.append({"locations": subset, "dyads": len(dyads)})
+        for params in dyads:
+            if mask.any() and np.abs(params[mask]).max() > limit:
+                continue
+            problem.warm = None
+            near = problem.nearest(params)
+            if not np.isfinite(near.objective):
+                continue
+            D = near.D
+            if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-6 * (1 + np.abs(D).max())
+                   for _, _, d in found):
+                continue
+            found.append((float(near.objective), params, D))
+    found.sort(key=lambda item: item[0])
+    seeds = Seeds([(p, 1, "exact") for _, p, _ in found], subsets)
+    _SEEDS[key] = seeds
+    while len(_SEEDS) > _POOLS_KEPT:
+        _SEEDS.popitem(last=False)
+    return seeds
+
+
+def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved exactly
+    with the ``dyads`` each gave (a closed chain's are its dyad pool's), and the indices of
+    the ``seeded_starts``; None for a family without exact synthesis."""
+    chain = task.chain
+    if not hasattr(chain.family, "exact_dyads"):
+        return None
+    open_task = replace(task, chain=chain.dyad) if isinstance(chain, ClosedChain) else task
+    return {
+        "from": list(task.starts_from),
+        "subsets": exact_seeds(open_task).subsets,
+        "seeded_starts": sorted(r["index"] for r in results if r.get("source") == "exact"),
+    }
+
+
+def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array, str]]:
+    """Distinct open-chain optima of a closed chain's task, best first:
+    ``(objective, params, source)``.
+
+    :data:`POOL_STARTS` starts of the closed chain's dyad run on the same locations: up to
+    :data:`POOL_SEEDED` of the dyad chain's exact seeds (source ``"exact"``), then seeded
+    random ones (``"random"``, when ``starts_from`` names it); two optima are one when their
+    nearest points coincide.  Cached per task in this process.
     """
     key = _task_key(task)
     if key in _POOLS:
@@ -69,25 +207,30 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
     chain = task.chain
     assert isinstance(chain, ClosedChain)
     dyad_task = replace(task, chain=chain.dyad, guesses=[], random_starts=POOL_STARTS)
-    found: list[tuple[float, Array, Array]] = []
-    for j in range(POOL_STARTS):
-        r = run_start(dyad_task, POOL_SEED + j)
+    seeded = min(len(exact_seeds(dyad_task).starts), POOL_SEEDED)
+    if "random" not in task.starts_from:
+        indices = list(range(seeded))
+    else:
+        indices = list(range(seeded)) + [POOL_SEED + j for j in range(seeded, POOL_STARTS)]
+    found: list[tuple[float, Array, Array, str]] = []
+    for j in indices:
+        r = run_start(dyad_task, j)
         if r["objective"] is None:
             continue
         D = np.asarray(r["nearest"]["D"])
         if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-4 * (1 + np.abs(D).max())
-               for _, _, d in found):
+               for _, _, d, _ in found):
             continue
-        found.append((float(r["objective"]), np.asarray(r["params"], dtype=float), D))
+        found.append((float(r["objective"]), np.asarray(r["params"], dtype=float), D, r["source"]))
     found.sort(key=lambda item: item[0])
-    pool = [(f, p) for f, p, _ in found[:POOL_SIZE]]
+    pool = [(f, p, source) for f, p, _, source in found[:POOL_SIZE]]
     _POOLS[key] = pool
     while len(_POOLS) > _POOLS_KEPT:
         _POOLS.popitem(last=False)
     return pool
 
 
-def pairs(pool: list[tuple[float, Array]]) -> list[tuple[int, int]]:
+def pairs(pool: list[tuple[float, Array, str]]) -> list[tuple[int, int]]:
     """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first."""
     out = [(a, b) for a in range(len(pool)) for b in range(len(pool)) if a != b]
     out.sort(key=lambda ab: (pool[ab[0]][0] + pool[ab[1]][0], ab))
@@ -104,16 +247,34 @@ def _better_branch(task: Task, params: Array) -> tuple[float, int] | None:
 
 
 def start_design(task: Task, index: int, run_start: RunStart | None = None) -> tuple[Array, int]:
-    """The design start ``index`` begins from: a user guess, a paired dyad, or a random draw.
+    """The design start ``index`` begins from (:func:`start_with_source`, without its source)."""
+    params, branch, _ = start_with_source(task, index, run_start)
+    return params, branch
 
-    A closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad pool (a good
-    linkage is made of two good dyads, and distinct ones), on the branch where it lies nearer
-    the task; past the pairs, two random dyads are each fitted alone first.  Spatial closed
-    chains start from their spherical indicatrix instead (:func:`_start_from_indicatrix`).
+
+def start_with_source(task: Task, index: int, run_start: RunStart | None = None
+                      ) -> tuple[Array, int, str]:
+    """The design start ``index`` begins from, and its source: a user guess (``"guess"``),
+    an exact seed (``"exact"``), a paired dyad or a random draw (``"random"``).
+
+    An open chain's starts after the guesses are its exact seeds (:func:`exact_seeds`), then
+    random draws.  A closed chain's start ``r`` takes the ``r``-th pair of the task's dyad
+    pool (a good linkage is made of two good dyads, and distinct ones), on the branch where
+    it lies nearer the task, and is ``"exact"`` when either dyad descends from an exact seed;
+    past the pairs, two random dyads are each fitted alone first.  Spatial closed chains
+    start from their spherical indicatrix instead (:func:`_start_from_indicatrix`).
     ``run_start`` is the driver's, needed for the pool and the indicatrix.
+
+    Raises
+    ------
+    NoSeedLeft
+        For a slot past the seeds when ``starts_from`` has no ``"random"``.
     """
     if index < len(task.guesses):
-        return task.guesses[index]
+        return (*task.guesses[index], "guess")
+    seeded = exact_seeds(task).starts
+    if index - len(task.guesses) < len(seeded):
+        return seeded[index - len(task.guesses)]
     chain, fam = task.chain, task.chain.family
     rng = np.random.default_rng([task.seed, index])
     closed = isinstance(chain, ClosedChain)
@@ -121,7 +282,7 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
         if fam.indicatrix is not None:
             lifted = _start_from_indicatrix(task, index, fam.indicatrix, run_start)
             if lifted is not None:
-                return lifted
+                return (*lifted, "random")
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             order = pairs(pool)
@@ -131,7 +292,10 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
                 params = np.concatenate([pool[a][1], pool[b][1]])
                 found = _better_branch(task, params)
                 if found is not None:
-                    return params, found[1]
+                    source = "exact" if "exact" in (pool[a][2], pool[b][2]) else "random"
+                    return params, found[1], source
+    if "random" not in task.starts_from:
+        raise NoSeedLeft(f"start {index}: no seed left, and options.starts_from has no 'random'")
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if closed:
@@ -149,7 +313,7 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
             if np.isfinite(f):
                 best = (f, params, 1)
         if best is not None:
-            return best[1], best[2]
+            return best[1], best[2], "random"
     raise InfeasibleDesign(f"start {index}: no assemblable design in {SAMPLE_TRIES} draws")
 
 

@@ -80,6 +80,10 @@ class Family(Protocol):
         """Image points (N, k) of validated locations, translations divided by ``length``."""
         ...
 
+    # Optional: families with an exact five-location synthesis (planar, spherical) define
+    # ``exact_dyads(q) -> list[Array]``, the dyad parameters (n_dyad,) through five image
+    # points ``q`` (5, k) exactly (solver.burmester); solver.starts seeds starts from them.
+
     def auto_length(self, q: Array) -> float:
         """The ``"auto"`` characteristic length of image points (N, k) made with length 1."""
         ...

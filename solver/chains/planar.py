@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from solver.algebra import PLANAR, planar_quaternion_from_pose
+from solver.burmester import planar_rr_dyads
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.zxz import rotary_dprime
 
@@ -123,6 +124,11 @@ class PlanarFamily:
         # [q1, q2] = 1/2 R(-t/2) origin, so origin = 2 R(t/2) [q1, q2].
         origin = 2 * np.stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]], -1)
         return origin, R
+
+    def exact_dyads(self, q: Array) -> list[Array]:
+        """The real dyads through five image points ``q`` (5, 4) exactly, at most four
+        (:func:`solver.burmester.planar_rr_dyads`), as parameters (5,) in ``q``'s units."""
+        return planar_rr_dyads(*self.poses(q))
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random circle point: a moving-frame point near the task is picked,

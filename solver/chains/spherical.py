@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from solver.algebra import QUATERNION, matrix_from_quaternion
+from solver.burmester import spherical_rr_dyads
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.zxz import rotary_dprime
 from solver.rotations import (
@@ -371,6 +372,11 @@ class SphericalFamily:
 
     def shift_dyad(self, p_dyad: Array, c: Array) -> Array:
         raise NotImplementedError("spherical tasks have no translations to centre")
+
+    def exact_dyads(self, q: Array) -> list[Array]:
+        """The real dyads through five rotations ``q`` (5, 4) exactly, at most six
+        (:func:`solver.burmester.spherical_rr_dyads`), as parameters (5,)."""
+        return [self.dyad_params(s, w, alpha) for s, w, alpha in spherical_rr_dyads(matrix_from_quaternion(q[:, :4]))]
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start ``(lam, beta, lam', beta', alpha)`` (5,) by a cone fit, or at random.
