@@ -46,8 +46,11 @@ _CHART = np.linalg.qr(np.array([[0.83, -0.21, 0.37], [0.29, 0.91, -0.44], [-0.47
 solution lies on the affine chart's line at infinity and no coefficient vanishes by
 accident of the user's axes."""
 
-NEWTON_STEPS = 30
-"""Newton iterations at most per candidate."""
+COMPLEX_STEPS = 8
+"""Newton iterations on the resultant's candidates (quadratic convergence from ~1e-6)."""
+
+REAL_STEPS = 2
+"""Newton iterations in real arithmetic on the real solutions, to full precision."""
 
 REAL_TOLERANCE = 1e-6
 """A polished solution is real when its normalised imaginary part is below this."""
@@ -60,26 +63,37 @@ INFINITY_TOLERANCE = 1e-9
 
 
 # -- the plane-curve intersection ----------------------------------------------------------------
-def _sylvester_det(p: CArray, q: CArray) -> complex:
-    """Resultant of two polynomials of one degree ``d``, ascending coefficients (d+1,)."""
-    d = len(p) - 1
-    S = np.zeros((2 * d, 2 * d), dtype=complex)
+def _sylvester_det(p: CArray, q: CArray) -> CArray:
+    """Resultants of pairs of polynomials of one degree ``d``: ascending coefficients
+    ``p``, ``q`` of shape (M, d+1) -> the determinants of their Sylvester matrices, (M,)."""
+    M, n = p.shape
+    d = n - 1
+    S = np.zeros((M, 2 * d, 2 * d), dtype=complex)
     for row in range(d):
-        S[row, row : row + d + 1] = p[::-1]
-        S[d + row, row : row + d + 1] = q[::-1]
-    return complex(np.linalg.det(S))
+        S[:, row, row : row + n] = p[:, ::-1]
+        S[:, d + row, row : row + n] = q[:, ::-1]
+    return np.linalg.det(S)
 
 
-def _coefficients_in_b(curve: Callable[[CArray], CArray], a: complex, degree: int) -> CArray:
-    """Ascending coefficients in ``b`` of ``curve`` on the chart line ``(a, b, 1)``, (d+1,).
+def _coefficients_in_b(curve: Callable[[CArray], CArray], a: CArray, degree: int) -> CArray:
+    """Ascending coefficients in ``b`` of ``curve`` on the chart lines ``(a_m, b, 1)``.
 
     Sampled at the ``d + 1`` roots of unity and read off by a discrete Fourier transform
     (``p(w_j) = sum_n c_n w_j^n`` is ``d + 1`` times the inverse DFT of ``c``).
+
+    Parameters
+    ----------
+    a : ndarray, shape (M,), complex
+
+    Returns
+    -------
+    ndarray, shape (M, d+1), complex
     """
     n = degree + 1
     b = np.exp(2j * np.pi * np.arange(n) / n)
-    pts = np.stack([np.full(n, a), b, np.ones(n)], -1) @ _CHART.T
-    return np.fft.fft(curve(pts)) / n
+    A, Bs = np.broadcast_arrays(a[:, None], b[None, :])
+    pts = np.stack([A, Bs, np.ones_like(A)], -1) @ _CHART.T  # (M, n, 3)
+    return np.fft.fft(curve(pts.reshape(-1, 3)).reshape(len(a), n), axis=1) / n
 
 
 def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray], CArray],
@@ -107,16 +121,17 @@ def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray
     d = degree
     M = 1 << int(np.ceil(np.log2(d * d + 1)))
     a_samples = np.exp(2j * np.pi * np.arange(M) / M)
-    res = np.array([_sylvester_det(_coefficients_in_b(f, a, d), _coefficients_in_b(g, a, d))
-                    for a in a_samples])
+    res = _sylvester_det(_coefficients_in_b(f, a_samples, d), _coefficients_in_b(g, a_samples, d))
     coef = (np.fft.fft(res) / M)[: d * d + 1]
     scale = np.abs(coef).max()
     if not np.isfinite(scale) or scale == 0:
         return np.zeros((0, 3), dtype=complex)
     top = np.nonzero(np.abs(coef) > 1e-13 * scale)[0].max()
+    roots = np.roots(coef[: top + 1][::-1])
+    if len(roots) == 0:
+        return np.zeros((0, 3), dtype=complex)
     out = []
-    for a in np.roots(coef[: top + 1][::-1]):
-        fb = _coefficients_in_b(f, a, d)
+    for a, fb in zip(roots, _coefficients_in_b(f, roots, d)):
         ftop = np.nonzero(np.abs(fb) > 1e-13 * np.abs(fb).max())[0]
         if len(ftop) == 0 or ftop.max() == 0:
             continue
@@ -127,30 +142,41 @@ def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray
 
 
 # -- the bilinear circle-point / centre-point system ------------------------------------------------
-def _newton(D: Array, x: CArray, y: CArray, ex: Array, ey: CArray) -> tuple[CArray, CArray, float]:
-    """Newton's method on ``A(x) y = 0``, ``ex . x = 1``, ``ey . y = 1`` (6 equations).
+def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int
+            ) -> tuple[CArray, CArray, Array]:
+    """Newton's method on ``A(x) y = 0``, ``ex . x = 1``, ``ey . y = 1`` (6 equations),
+    for ``n`` candidates at once.
 
-    ``d(A(x) y)/dx = sum_j D[:, j, :] y_j`` and ``d(A(x) y)/dy = A(x)``.  Returns the last
-    iterate and its residual ``|A(x) y|`` relative to ``|D| |x| |y|``.
+    ``d(A(x) y)/dx = sum_j D[:, j, :] y_j`` and ``d(A(x) y)/dy = A(x)``.  The steps use the
+    pseudo-inverse, so a candidate at a singular Jacobian (a spurious point) stays finite.
+
+    Parameters
+    ----------
+    D : ndarray, shape (4, 3, 3)
+    x, y, ex, ey : ndarray, shape (n, 3)
+    steps : int
+
+    Returns
+    -------
+    x, y : ndarray, shape (n, 3)
+    residual : ndarray, shape (n,)
+        ``max |A(x) y|`` relative to ``max |D| |x| |y|``.
     """
-    norm = np.abs(D).max()
-    for _ in range(NEWTON_STEPS):
-        Ax = np.einsum("ijk,k->ij", D, x)
-        F = np.concatenate([Ax @ y, [ex @ x - 1, ey @ y - 1]])
-        J = np.zeros((6, 6), dtype=np.result_type(x, y, ey))
-        J[:4, :3] = np.einsum("ijk,j->ik", D, y)
-        J[:4, 3:] = Ax
-        J[4, :3] = ex
-        J[5, 3:] = ey
-        try:
-            step = np.linalg.solve(J, F)
-        except np.linalg.LinAlgError:
-            break
-        x, y = x - step[:3], y - step[3:]
-        if np.abs(step).max() <= 1e-15 * (1 + max(np.abs(x).max(), np.abs(y).max())):
-            break
-    r = np.einsum("ijk,k,j->i", D, x, y)
-    return x, y, float(np.abs(r).max() / (norm * np.linalg.norm(x) * np.linalg.norm(y) + 1e-300))
+    n = len(x)
+    for _ in range(steps):
+        Ax = np.einsum("ijk,nk->nij", D, x)
+        F = np.concatenate([np.einsum("nij,nj->ni", Ax, y),
+                            (ex * x).sum(1, keepdims=True) - 1, (ey * y).sum(1, keepdims=True) - 1], 1)
+        J = np.zeros((n, 6, 6), dtype=np.result_type(x, y, ex, ey))
+        J[:, :4, :3] = np.einsum("ijk,nj->nik", D, y)
+        J[:, :4, 3:] = Ax
+        J[:, 4, :3] = ex
+        J[:, 5, 3:] = ey
+        step = np.einsum("nij,nj->ni", np.linalg.pinv(J), F)
+        x, y = x - step[:, :3], y - step[:, 3:]
+    r = np.abs(np.einsum("ijk,nk,nj->ni", D, x, y)).max(1)
+    size = np.abs(D).max() * np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1)
+    return x, y, r / (size + 1e-300)
 
 
 def _unit_phase(v: CArray) -> CArray:
@@ -169,7 +195,8 @@ def bilinear_solutions(B: Array) -> list[tuple[Array, Array]]:
     Returns
     -------
     list of (x, y)
-        Circle point and centre point, real homogeneous 3-vectors of unit length, one per
+        Circle point and centre point, real homogeneous 3-vectors of unit length with
+        their largest component positive (one canonical form per solution), one per
         distinct real solution (at most six).
     """
     D = np.asarray(B[1:] - B[0], dtype=float)  # (4, 3, 3)
@@ -177,23 +204,23 @@ def bilinear_solutions(B: Array) -> list[tuple[Array, Array]]:
     def minor(rows: list[int]) -> Callable[[CArray], CArray]:
         return lambda x: np.linalg.det(np.einsum("ijk,nk->nij", D[rows], x))
 
-    candidates = plane_curve_intersections(minor([0, 1, 2]), minor([0, 1, 3]), 3)
+    x = plane_curve_intersections(minor([0, 1, 2]), minor([0, 1, 3]), 3)
+    x = x[np.all(np.isfinite(x), 1)]
+    if len(x) == 0:
+        return []
+    ex = np.broadcast_to(_CHART[:, 2], x.shape)
+    x = x / (ex * x).sum(1, keepdims=True)
+    y = np.linalg.svd(np.einsum("ijk,nk->nij", D, x))[2][:, -1].conj()
+    x, y, residual = _newton(D, x, y, ex, y.conj() / (y.conj() * y).sum(1, keepdims=True), COMPLEX_STEPS)
+    x = np.array([_unit_phase(v) for v in x])
+    y = np.array([_unit_phase(v) for v in y])
+    real = ((residual < 1e-8) & np.all(np.isfinite(x) & np.isfinite(y), 1)
+            & (np.maximum(np.abs(x.imag).max(1), np.abs(y.imag).max(1)) < REAL_TOLERANCE))
+    x, y = x[real].real, y[real].real
+    x, y, residual = _newton(D, x, y, x / (x * x).sum(1, keepdims=True), y / (y * y).sum(1, keepdims=True),
+                             REAL_STEPS)
     found: list[tuple[Array, Array]] = []
-    ex = _CHART[:, 2]
-    for x in candidates:
-        if not np.all(np.isfinite(x)):
-            continue
-        x = x / (ex @ x)
-        y = np.linalg.svd(np.einsum("ijk,k->ij", D, x))[2][-1].conj()
-        x, y, residual = _newton(D, x, y, ex, y.conj() / (y.conj() @ y))
-        if residual > 1e-8 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
-            continue
-        x, y = _unit_phase(x), _unit_phase(y)
-        if max(np.abs(x.imag).max(), np.abs(y.imag).max()) > REAL_TOLERANCE:
-            continue
-        xr, yr, residual = _newton(D, x.real, y.real, x.real / (x.real @ x.real), y.real / (y.real @ y.real))
-        if residual > 1e-12:
-            continue
+    for xr, yr in zip(x[residual < 1e-12], y[residual < 1e-12]):
         xr, yr = xr / np.linalg.norm(xr), yr / np.linalg.norm(yr)
         if any(min(np.abs(xr - a).max(), np.abs(xr + a).max()) < SAME_TOLERANCE
                and min(np.abs(yr - b).max(), np.abs(yr + b).max()) < SAME_TOLERANCE for a, b in found):

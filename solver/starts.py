@@ -138,8 +138,8 @@ def exact_seeds(task: Task) -> Seeds:
 
     Empty unless ``starts_from`` names ``"exact"`` and the family has ``exact_dyads``.
     Seeds longer than :data:`SEED_SIZE` spreads or not assemblable are dropped, the others
-    ranked by their objective on the whole task; two are one when their nearest points on
-    the task coincide.  Cached per task in this process.
+    ranked by their objective on the whole task; two are one when their parameters agree
+    to 1e-7.  Cached per task in this process.
     """
     fam = task.chain.family
     if isinstance(task.chain, ClosedChain) or "exact" not in task.starts_from or not hasattr(fam, "exact_dyads"):
@@ -151,7 +151,7 @@ def exact_seeds(task: Task) -> Seeds:
     mask = fam.length_params
     limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
     problem = Problem(task)
-    found: list[tuple[float, Array, Array]] = []
+    found: list[tuple[float, Array]] = []
     subsets = []
     for subset in spread_subsets(task.q):
         dyads = fam.exact_dyads(task.q[subset])
@@ -160,16 +160,15 @@ def exact_seeds(task: Task) -> Seeds:
             if mask.any() and np.abs(params[mask]).max() > limit:
                 continue
             problem.warm = None
-            near = problem.nearest(params)
-            if not np.isfinite(near.objective):
+            f = float(problem.fun_grad(params)[0])
+            # Burmester's dyads come in one canonical form (solver.burmester), so one dyad
+            # found from two subsets has one parameter vector.
+            if not np.isfinite(f) or any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max())
+                                         for _, p in found):
                 continue
-            D = near.D
-            if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-6 * (1 + np.abs(D).max())
-                   for _, _, d in found):
-                continue
-            found.append((float(near.objective), params, D))
+            found.append((f, params))
     found.sort(key=lambda item: item[0])
-    seeds = Seeds([(p, 1, "exact") for _, p, _ in found], subsets)
+    seeds = Seeds([(p, 1, "exact") for _, p in found], subsets)
     _SEEDS[key] = seeds
     while len(_SEEDS) > _POOLS_KEPT:
         _SEEDS.popitem(last=False)

@@ -1,0 +1,185 @@
+"""Exact five-location synthesis (solver.burmester) and the seeded starts built on it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pydantic
+import pytest
+
+from solver import starts
+from solver.algebra import matrix_from_quaternion, quaternion_from_axis_angle, quaternion_from_matrix
+from solver.burmester import bilinear_solutions, planar_forms, planar_rr_dyads, spherical_rr_dyads
+from solver.chains.planar import PLANAR_FAMILY
+from solver.chains.spherical import SPHERICAL_FAMILY
+from solver.multistart import prepare, solve
+from solver.schema import error_list, parse_synthesis
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def _rot2(t: float) -> np.ndarray:
+    return np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+
+
+def _rot3(axis: np.ndarray, angle: float) -> np.ndarray:
+    return matrix_from_quaternion(quaternion_from_axis_angle(axis / np.linalg.norm(axis), angle))
+
+
+def planar_task(rng: np.random.Generator, n: int = 5):
+    """``n`` planar locations guided by a random RR dyad: ``(params, origins, rotations)``.
+
+    The crank turns to ``theta_i`` about the fixed pivot ``u``, the body turns by ``phi_i``
+    about the moving pivot ``m`` at the crank's tip: origin ``u + a e(theta_i) - R_i m``.
+    """
+    u, m, a = rng.normal(size=2) * 3, rng.normal(size=2) * 2, rng.uniform(0.5, 4)
+    theta, phi = rng.uniform(0, 2 * np.pi, n), rng.uniform(-1.5, 1.5, n)
+    R = np.array([_rot2(p) for p in phi])
+    origin = u + a * np.stack([np.cos(theta), np.sin(theta)], 1) - np.einsum("nij,j->ni", R, m)
+    return np.array([*u, *(-m), a]), origin, R
+
+
+def spherical_task(rng: np.random.Generator, n: int = 5):
+    """``n`` rotations ``R_i = rot(s, theta_i) R_0 rot(w, phi_i)`` of a random spherical
+    RR dyad, ``s . R_0 w = cos(alpha)``: ``(s, w, alpha, rotations)``."""
+    s, w = (v / np.linalg.norm(v) for v in rng.normal(size=(2, 3)))
+    alpha = rng.uniform(0.2, np.pi - 0.2)
+    e = np.cross(s, rng.normal(size=3))
+    e /= np.linalg.norm(e)
+    target = np.cos(alpha) * s + np.sin(alpha) * e
+    R0 = _rot3(np.cross(w, target), np.arccos(np.clip(w @ target, -1, 1)))
+    R = np.array([_rot3(s, rng.uniform(0, 2 * np.pi)) @ R0 @ _rot3(w, rng.uniform(0, 2 * np.pi))
+                  for _ in range(n)])
+    return s, w, alpha, R
+
+
+def _spherical_error(found: tuple[np.ndarray, np.ndarray, float], s: np.ndarray, w: np.ndarray,
+                     alpha: float) -> float:
+    """Distance between two spherical dyads, blind to reversing an axis (which turns the
+    twist into its supplement)."""
+    a, b, c = found
+    out = np.inf
+    for sa in (1, -1):
+        for sb in (1, -1):
+            twist = c if sa * sb == 1 else np.pi - c
+            out = min(out, max(np.abs(sa * a - s).max(), np.abs(sb * b - w).max(), abs(twist - alpha)))
+    return out
+
+
+def test_planar_forms_expand_the_circle_equation():
+    rng = np.random.default_rng(0)
+    _, origin, R = planar_task(rng, 3)
+    m, u = rng.normal(size=2), rng.normal(size=2)
+    B = planar_forms(origin, R)
+    lhs = np.einsum("j,njk,k->n", np.r_[u, 1], B, np.r_[m, 1])
+    rhs = ((origin + np.einsum("nij,j->ni", R, m) - u) ** 2).sum(1) - m @ m - u @ u
+    np.testing.assert_allclose(lhs, rhs, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_planar_exact_dyads_reproduce_the_generating_dyad(seed):
+    params, origin, R = planar_task(np.random.default_rng(seed))
+    found = planar_rr_dyads(origin, R)
+    assert 1 <= len(found) <= 4
+    assert min(np.abs(p - params).max() for p in found) < 1e-9
+    for p in found:  # every dyad returned passes the five locations exactly
+        u, m, a = p[:2], -p[2:4], p[4]
+        radii = np.linalg.norm(origin + np.einsum("nij,j->ni", R, m) - u, axis=1)
+        np.testing.assert_allclose(radii, a, rtol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_spherical_exact_dyads_reproduce_the_generating_dyad(seed):
+    s, w, alpha, R = spherical_task(np.random.default_rng(seed))
+    found = spherical_rr_dyads(R)
+    assert 1 <= len(found) <= 6
+    assert min(_spherical_error(f, s, w, alpha) for f in found) < 1e-9
+    for a, b, c in found:
+        np.testing.assert_allclose(np.einsum("i,nij,j->n", a, R, b), np.cos(c), atol=1e-10)
+
+
+def test_spherical_reaches_six_real_dyads_and_planar_four():
+    """The counts of the algebra: six solutions of the bilinear system, of which the plane
+    loses the two circular points; some tasks have them all real."""
+    rng = np.random.default_rng(7)
+    planar = {len(planar_rr_dyads(*planar_task(rng)[1:])) for _ in range(60)}
+    spherical = {len(spherical_rr_dyads(spherical_task(rng)[3])) for _ in range(60)}
+    assert max(planar) == 4 and max(spherical) == 6
+
+
+def test_bilinear_solutions_solve_the_difference_equations():
+    R = spherical_task(np.random.default_rng(3))[3]
+    for x, y in bilinear_solutions(R):
+        values = np.einsum("i,nij,j->n", y, R, x)
+        assert np.ptp(values) < 1e-12
+
+
+def _planar_request(origin: np.ndarray, R: np.ndarray, **extra) -> dict:
+    theta = np.degrees(np.arctan2(R[:, 1, 0], R[:, 0, 0]))
+    locations = [{"x": float(x), "y": float(y), "theta_deg": float(t)} for (x, y), t in zip(origin, theta)]
+    return {"chain": "planar_rr", "locations": locations, **extra}
+
+
+def test_family_seeds_through_a_request_reproduce_the_dyad():
+    """Through the request, the image points and the family: the planar seeds are designs in
+    the solver's parameters, the spherical ones too (from quaternion locations)."""
+    params, origin, R = planar_task(np.random.default_rng(11))
+    task = prepare(parse_synthesis(_planar_request(origin, R, starts=4)))
+    seeds = starts.exact_seeds(task)
+    assert seeds.subsets == [{"locations": [0, 1, 2, 3, 4], "dyads": len(seeds.starts)}]
+    assert min(np.abs(p - params).max() for p, _, _ in seeds.starts) < 1e-9
+
+    s, w, alpha, Rs = spherical_task(np.random.default_rng(12))
+    quats = quaternion_from_matrix(Rs)
+    body = {"chain": "spherical_rr", "locations": [{"quaternion": q.tolist()} for q in quats], "starts": 4}
+    task = prepare(parse_synthesis(body))
+    found = [SPHERICAL_FAMILY.dyad_axes(p) for p, _, _ in starts.exact_seeds(task).starts]
+    assert min(_spherical_error(f, s, w, alpha) for f in found) < 1e-9
+
+
+def test_spread_subsets_are_distinct_fives():
+    q = PLANAR_FAMILY.image_points(parse_synthesis(json.loads((EXAMPLES / "planar_rr.json").read_text())).locations, 1.0)
+    subsets = starts.spread_subsets(q, 4)
+    assert len(subsets) == 4 and len({tuple(s) for s in subsets}) == 4
+    assert all(len(set(s)) == 5 and s == sorted(s) for s in subsets)
+    assert starts.spread_subsets(q[:5], 4) == [[0, 1, 2, 3, 4]]
+
+
+@pytest.mark.parametrize("value, field", [
+    (["exact", "exact"], "options.starts_from"),
+    (["bogus"], "options.starts_from.0"),
+    ([], "options.starts_from"),
+    ("exact", "options.starts_from"),
+])
+def test_bad_starts_from_names_the_field(value, field):
+    body = json.loads((EXAMPLES / "planar_rr.json").read_text())
+    with pytest.raises(pydantic.ValidationError) as exc:
+        parse_synthesis(body | {"options": {"starts_from": value}})
+    errors = error_list(exc.value)
+    assert [e["field"] for e in errors] == [field]
+    assert "starts_from" in errors[0]["field"]
+
+
+def test_seeded_run_reaches_the_best_of_random_starts():
+    body = json.loads((EXAMPLES / "planar_rr.json").read_text())
+    random = solve(parse_synthesis(body | {"starts": 32, "options": {"starts_from": ["random"]}}))
+    seeded = solve(parse_synthesis(body | {"starts": 20, "options": {"starts_from": ["exact", "random"]}}))
+    assert seeded["best"]["objective"] <= random["best"]["objective"] * (1 + 1e-6)
+    report = seeded["seeds"]
+    assert report["from"] == ["exact", "random"]
+    assert len(report["subsets"]) == starts.SEED_SUBSETS
+    n_seeds = len(starts.exact_seeds(prepare(parse_synthesis(body))).starts)
+    assert 0 < n_seeds < 20
+    assert report["seeded_starts"] == list(range(n_seeds))
+    assert random["seeds"]["seeded_starts"] == []
+
+
+def test_exact_alone_runs_no_start_past_the_seeds():
+    params, origin, R = planar_task(np.random.default_rng(5))
+    result = solve(parse_synthesis(_planar_request(origin, R, starts=8, options={"starts_from": ["exact"]})))
+    n_seeds = len(result["seeds"]["seeded_starts"])
+    assert 1 <= n_seeds <= 4
+    assert result["starts"]["failed"] == 8 - n_seeds
+    assert result["best"]["objective"] < 1e-18  # five locations: the exact dyad fits them
