@@ -46,7 +46,7 @@ _CHART = np.linalg.qr(np.array([[0.83, -0.21, 0.37], [0.29, 0.91, -0.44], [-0.47
 solution lies on the affine chart's line at infinity and no coefficient vanishes by
 accident of the user's axes."""
 
-COMPLEX_STEPS = 8
+COMPLEX_STEPS = 6
 """Newton iterations on the resultant's candidates (quadratic convergence from ~1e-6)."""
 
 REAL_STEPS = 2
@@ -147,8 +147,9 @@ def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int
     """Newton's method on ``A(x) y = 0``, ``ex . x = 1``, ``ey . y = 1`` (6 equations),
     for ``n`` candidates at once.
 
-    ``d(A(x) y)/dx = sum_j D[:, j, :] y_j`` and ``d(A(x) y)/dy = A(x)``.  The steps use the
-    pseudo-inverse, so a candidate at a singular Jacobian (a spurious point) stays finite.
+    ``d(A(x) y)/dx = sum_j D[:, j, :] y_j`` and ``d(A(x) y)/dy = A(x)``.  Should one
+    candidate's Jacobian be singular (a spurious point), the steps fall back to the
+    pseudo-inverse, so that it stays finite and is rejected by its residual.
 
     Parameters
     ----------
@@ -172,7 +173,10 @@ def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int
         J[:, :4, 3:] = Ax
         J[:, 4, :3] = ex
         J[:, 5, 3:] = ey
-        step = np.einsum("nij,nj->ni", np.linalg.pinv(J), F)
+        try:
+            step = np.linalg.solve(J, F[..., None])[..., 0]
+        except np.linalg.LinAlgError:  # a candidate at a singular Jacobian: least squares
+            step = np.einsum("nij,nj->ni", np.linalg.pinv(J), F)
         x, y = x - step[:, :3], y - step[:, 3:]
     r = np.abs(np.einsum("ijk,nk,nj->ni", D, x, y)).max(1)
     size = np.abs(D).max() * np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1)

@@ -89,7 +89,8 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
     Returns
     -------
     dict
-        JSON-able: ``index``, ``source`` ("guess", "exact" or "random"), ``objective`` (of ``design``,
+        JSON-able: ``index``, ``source`` ("guess", "exact", "random", or "none" for a slot
+        past the seeds when ``starts_from`` has no "random"), ``objective`` (of ``design``,
         by a global search: what ``evaluate`` of that design gives), ``params`` (solver
         frame, scaled), ``branch``, ``design`` (user frame and units), ``locations`` (the
         per-location report), ``nearest`` (its image points), ``iterations``,
@@ -101,6 +102,8 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
     try:
         params, branch, source = starts.start_with_source(task, index, run_start)
     except InfeasibleDesign as exc:
+        if isinstance(exc, starts.NoSeedLeft):
+            source = "none"
         return {"index": index, "source": source, "objective": None, "params": None, "branch": None,
                 "design": None, "iterations": 0, "evaluations": 0, "converged": False,
                 "trace": [], "elapsed_s": time.perf_counter() - t0, "error": str(exc)}

@@ -51,9 +51,14 @@ bench compares the two)."""
 POOL_SEEDED = 8
 """Pool starts at most that begin from exact seeds (the rest stay random, for variety)."""
 
-SEED_SUBSETS = 4
-"""Subsets of five locations solved exactly per task: up to 16 planar and 24 spherical
-seeds, whose algebra costs a few milliseconds each (bench/seeds_bench.py), far below a start."""
+SEED_SUBSETS = 6
+"""Subsets of five locations solved exactly per task (up to 24 planar and 36 spherical
+dyads); the algebra costs about 3 ms a subset (bench/seeds_bench.py)."""
+
+SEED_STARTS = 8
+"""Exact seeds kept as starts, best objective on the whole task first: a seed's fit to all
+the locations foretells its descent (the best quarter of the paper's task's seeds reached
+the best four times as often as the rest)."""
 
 SEED_SIZE = 20.0
 """An exact dyad with a length beyond this many task spreads is no seed: a near-slider,
@@ -99,25 +104,23 @@ class Seeds:
 _SEEDS: OrderedDict[str, Seeds] = OrderedDict()
 
 
-def spread_subsets(q: Array, count: int = SEED_SUBSETS) -> list[list[int]]:
-    """Up to ``count`` distinct subsets of five locations, each spread over the task.
+def spread_subsets(n: int, count: int = SEED_SUBSETS) -> list[list[int]]:
+    """Up to ``count`` distinct subsets of five of ``n`` locations, each spread over the task.
 
-    Each subset is grown by farthest-point sampling in image space (the next location is
-    the one farthest from those chosen, distances sign-blind: ``min |q_i -+ q_j|``); the
-    subsets differ in where they begin, the locations farthest from the others first.
-
-    Parameters
-    ----------
-    q : ndarray, shape (N, k)
-        Image points, ``N >= 5``.
+    Each subset is grown by farthest-point sampling in the order the locations are given
+    (the next location is the one farthest, in that order, from those chosen), which is
+    the order of the motion; the subsets differ in where they begin, the ends of the
+    motion first.  Spreading in image space instead depends on the frame and the length:
+    with the paper's length 1 the translations dominated, the subsets crowded at one end
+    of the motion, and their seeds reached the best a third as often (bench/seeds_bench.py).
 
     Returns
     -------
     list of list of int
-        Sorted location indices, five each.
+        Sorted location indices, five each (one subset when ``n == 5``).
     """
-    dist = np.minimum(np.linalg.norm(q[:, None] - q[None], axis=-1),
-                      np.linalg.norm(q[:, None] + q[None], axis=-1))
+    order = np.arange(n)
+    dist = np.abs(order[:, None] - order[None]).astype(float)
     out: list[list[int]] = []
     for first in np.argsort(-dist.sum(1), kind="stable"):
         chosen = [int(first)]
@@ -153,7 +156,7 @@ def exact_seeds(task: Task) -> Seeds:
     problem = Problem(task)
     found: list[tuple[float, Array]] = []
     subsets = []
-    for subset in spread_subsets(task.q):
+    for subset in spread_subsets(len(task.q)):
         dyads = fam.exact_dyads(task.q[subset])
         subsets.append({"locations": subset, "dyads": len(dyads)})
         for params in dyads:
@@ -168,7 +171,7 @@ def exact_seeds(task: Task) -> Seeds:
                 continue
             found.append((f, params))
     found.sort(key=lambda item: item[0])
-    seeds = Seeds([(p, 1, "exact") for _, p in found], subsets)
+    seeds = Seeds([(p, 1, "exact") for _, p in found[:SEED_STARTS]], subsets)
     _SEEDS[key] = seeds
     while len(_SEEDS) > _POOLS_KEPT:
         _SEEDS.popitem(last=False)

@@ -12,7 +12,6 @@ import pytest
 from solver import starts
 from solver.algebra import matrix_from_quaternion, quaternion_from_axis_angle, quaternion_from_matrix
 from solver.burmester import bilinear_solutions, planar_forms, planar_rr_dyads, spherical_rr_dyads
-from solver.chains.planar import PLANAR_FAMILY
 from solver.chains.spherical import SPHERICAL_FAMILY
 from solver.multistart import prepare, solve
 from solver.schema import error_list, parse_synthesis
@@ -139,12 +138,13 @@ def test_family_seeds_through_a_request_reproduce_the_dyad():
     assert min(_spherical_error(f, s, w, alpha) for f in found) < 1e-9
 
 
-def test_spread_subsets_are_distinct_fives():
-    q = PLANAR_FAMILY.image_points(parse_synthesis(json.loads((EXAMPLES / "planar_rr.json").read_text())).locations, 1.0)
-    subsets = starts.spread_subsets(q, 4)
+def test_spread_subsets_are_distinct_fives_spread_over_the_motion():
+    subsets = starts.spread_subsets(10, 4)
     assert len(subsets) == 4 and len({tuple(s) for s in subsets}) == 4
     assert all(len(set(s)) == 5 and s == sorted(s) for s in subsets)
-    assert starts.spread_subsets(q[:5], 4) == [[0, 1, 2, 3, 4]]
+    # no two chosen locations adjacent where ten leave room for gaps of two
+    assert subsets[0] == [0, 2, 4, 6, 9]
+    assert starts.spread_subsets(5, 4) == [[0, 1, 2, 3, 4]]
 
 
 @pytest.mark.parametrize("value, field", [
@@ -171,7 +171,7 @@ def test_seeded_run_reaches_the_best_of_random_starts():
     assert report["from"] == ["exact", "random"]
     assert len(report["subsets"]) == starts.SEED_SUBSETS
     n_seeds = len(starts.exact_seeds(prepare(parse_synthesis(body))).starts)
-    assert 0 < n_seeds < 20
+    assert 0 < n_seeds <= starts.SEED_STARTS
     assert report["seeded_starts"] == list(range(n_seeds))
     assert random["seeds"]["seeded_starts"] == []
 

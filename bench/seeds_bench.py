@@ -1,0 +1,107 @@
+"""Exact-seeded against random starts, on the shipped examples (examples/<chain>.json).
+
+Per chain, the same task runs under each ``options.starts_from``:
+
+- ``random``: the chain's random starts only (for a 4R: pairs from a pool of 16 random
+  dyad fits);
+- ``exact,random``: the exact five-location seeds first (solver.burmester on a few subsets
+  spread over the task; for a 4R, they begin the dyad pool that the starts pair), random
+  starts after them;
+- ``exact``: the seeds alone (the first ``--starts`` of them; for a 4R, pairs from a pool
+  of seeded dyad fits only).
+
+A start reaches the best when it ends within 1% of the best objective any strategy found
+for the chain.  Printed per chain and strategy: the seeded starts, the seeds' algebra in
+milliseconds, the median seconds per start, the fraction of starts reaching the best, the
+time to reach it with 99% probability from that fraction (``t_start * ceil(log(0.01) /
+log(1 - p))``, bench/common.py, plus the seeds' algebra), the wall time until the first start that reached it in run
+order (seeds first, so it is what a seeded run actually waits; pool and seed costs
+included), and the best objective.
+
+    python bench/seeds_bench.py [--starts 24] [--chains planar_rr spherical_rr planar_4r]
+"""
+
+from __future__ import annotations
+
+from common import time_to_best  # first: it pins one core before numpy loads
+
+import argparse
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solver import starts as solver_starts
+from solver.multistart import prepare, run_start
+from solver.schema import parse_synthesis
+
+ROOT = Path(__file__).resolve().parents[1]
+REACH = 0.01
+STRATEGIES = (("random",), ("exact", "random"), ("exact",))
+
+
+def seed_algebra_ms(task: Any) -> tuple[float, int]:
+    """Milliseconds of the exact seeds' algebra (subsets, Burmester, ranking) and their count."""
+    open_task = replace(task, chain=task.chain.dyad) if task.chain.closed else task
+    best = math.inf
+    for _ in range(3):
+        solver_starts._SEEDS.clear()
+        t0 = time.perf_counter()
+        n = len(solver_starts.exact_seeds(open_task).starts)
+        best = min(best, time.perf_counter() - t0)
+    return 1e3 * best, n
+
+
+def run(body: dict[str, Any], starts_from: tuple[str, ...], starts: int) -> dict[str, Any]:
+    task = prepare(parse_synthesis(body | {"starts": starts,
+                                           "options": body.get("options", {}) | {"starts_from": list(starts_from)}}))
+    ms, n_seeds = seed_algebra_ms(task) if "exact" in starts_from else (0.0, 0)
+    solver_starts._SEEDS.clear()
+    solver_starts._POOLS.clear()
+    out = []
+    for i in range(task.total_starts):
+        t0 = time.perf_counter()
+        r = run_start(task, i)
+        out.append({"objective": r["objective"], "source": r["source"], "wall_s": time.perf_counter() - t0})
+    # Slots past the seeds of an "exact"-only run are not run: the seeds alone are measured.
+    out = [r for r in out if r["source"] != "none"]
+    return {"runs": out, "seed_ms": ms}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--starts", type=int, default=24, help="starts per chain and strategy")
+    parser.add_argument("--chains", nargs="+", default=["planar_rr", "spherical_rr", "planar_4r"])
+    args = parser.parse_args()
+    print(f"{args.starts} starts per chain and strategy (the seeds alone: as many as there are), "
+          "10 locations (examples/), one core")
+    header = (f"{'chain':13s} {'starts_from':13s} {'seeded':>6s} {'seed ms':>8s} {'median s':>9s} "
+              f"{'reach':>6s} {'t99 s':>8s} {'first s':>8s} {'best objective':>15s}")
+    print(header)
+    print("-" * len(header))
+    for chain in args.chains:
+        body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
+        run(body, ("random",), 1)  # warm-up: compiled kernels and caches, not timed
+        results = {sf: run(body, sf, args.starts) for sf in STRATEGIES}
+        best = min(r["objective"] for res in results.values() for r in res["runs"] if r["objective"] is not None)
+        limit = best * (1 + REACH) + 1e-12
+        for sf, res in results.items():
+            rs = res["runs"]
+            objs = [r["objective"] for r in rs if r["objective"] is not None]
+            reached = [r["objective"] is not None and r["objective"] <= limit for r in rs]
+            p = sum(reached) / len(rs) if rs else 0.0
+            walls = np.array([r["wall_s"] for r in rs])
+            t = float(np.median(walls)) if rs else math.nan
+            first = float(walls[: reached.index(True) + 1].sum()) if any(reached) else math.inf
+            seeded = sum(r["source"] == "exact" for r in rs)
+            print(f"{chain:13s} {','.join(sf):13s} {seeded:6d} {res['seed_ms']:8.1f} {t:9.3f} {p:6.2f} "
+                  f"{res['seed_ms'] / 1e3 + time_to_best(t, p):8.2f} {first:8.2f} {min(objs) if objs else math.inf:15.6e}",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
