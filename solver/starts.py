@@ -6,10 +6,10 @@ are themselves deterministic functions of the task, computed once per task and p
 (:func:`exact_seeds`, :func:`dyad_pool`), so a farmed run's chunks agree on them without
 sharing anything.
 
-Order of the starts: the guesses; then, when ``options.starts_from`` names ``"exact"``, an
-open chain's exact seeds (best fit to the whole task first); then random starts if it names
-``"random"``.  A closed chain's starts are pairs from its dyad pool, whose first starts are
-the dyad chain's exact seeds, so exact dyads reach the 4R through the pairs.
+Order of the starts: the guesses; then, when ``options.starts_from`` names ``"exact"``, the
+exact seeds (best fit to the whole task first): an open chain's exact dyads, a closed
+chain's pairs of exact dyads of one subset (a 4R through those five locations exactly);
+then random starts if it names ``"random"`` (a closed chain's: pairs from its dyad pool).
 """
 
 from __future__ import annotations
@@ -48,9 +48,6 @@ PAIR_FROM_POOL = True
 """Closed-chain starts pair pool dyads (False: every start fits two random dyads alone; the
 bench compares the two)."""
 
-POOL_SEEDED = 8
-"""Pool starts at most that begin from exact seeds (the rest stay random, for variety)."""
-
 SEED_SUBSETS = 6
 """Subsets of five locations solved exactly per task (up to 24 planar and 36 spherical
 dyads); the algebra costs about 3 ms a subset (bench/seeds_bench.py)."""
@@ -64,7 +61,7 @@ SEED_SIZE = 20.0
 """An exact dyad with a length beyond this many task spreads is no seed: a near-slider,
 whose descent :data:`solver.multistart.RUNAWAY_SIZE` would cut short."""
 
-_POOLS: OrderedDict[str, list[tuple[float, Array, str]]] = OrderedDict()
+_POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
 _POOLS_KEPT = 8
 
 RunStart = Callable[[Task, int], dict[str, Any]]
@@ -137,41 +134,51 @@ def spread_subsets(n: int, count: int = SEED_SUBSETS) -> list[list[int]]:
 
 
 def exact_seeds(task: Task) -> Seeds:
-    """An open chain's exact seeds: the dyads through each of :func:`spread_subsets` exactly.
+    """A task's exact seeds, from the dyads through each of :func:`spread_subsets` exactly.
 
-    Empty unless ``starts_from`` names ``"exact"`` and the family has ``exact_dyads``.
-    Seeds longer than :data:`SEED_SIZE` spreads or not assemblable are dropped, the others
-    ranked by their objective on the whole task; two are one when their parameters agree
-    to 1e-7.  Cached per task in this process.
+    An open chain's seeds are those dyads; a closed chain's are the pairs of two dyads of
+    one subset (driving, driven), on the branch that fits the task better: a 4R that passes
+    those five locations exactly (Burmester's five-location four-bar).  Empty unless
+    ``starts_from`` names ``"exact"`` and the family has ``exact_dyads``.  Dyads longer than
+    :data:`SEED_SIZE` spreads are dropped, the seeds ranked by their objective on the whole
+    task and the :data:`SEED_STARTS` best kept; two are one when their parameters agree to
+    1e-7 (Burmester's dyads come in one canonical form, :mod:`solver.burmester`).  Cached
+    per task in this process.
     """
     fam = task.chain.family
-    if isinstance(task.chain, ClosedChain) or "exact" not in task.starts_from or not hasattr(fam, "exact_dyads"):
+    if "exact" not in task.starts_from or not hasattr(fam, "exact_dyads"):
         return Seeds()
     key = _task_key(task)
     if key in _SEEDS:
         _SEEDS.move_to_end(key)
         return _SEEDS[key]
-    mask = fam.length_params
+    closed = isinstance(task.chain, ClosedChain)
     limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
-    problem = Problem(task)
-    found: list[tuple[float, Array]] = []
+    open_problem = Problem(task)
+    found: list[tuple[float, Array, int]] = []
     subsets = []
     for subset in spread_subsets(len(task.q)):
         dyads = fam.exact_dyads(task.q[subset])
         subsets.append({"locations": subset, "dyads": len(dyads)})
-        for params in dyads:
-            if mask.any() and np.abs(params[mask]).max() > limit:
+        if fam.length_params.any():
+            dyads = [p for p in dyads if np.abs(p[fam.length_params]).max() <= limit]
+        if closed:
+            candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
+        else:
+            candidates = dyads
+        for params in candidates:
+            if any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max()) for _, p, _ in found):
                 continue
-            problem.warm = None
-            f = float(problem.fun_grad(params)[0])
-            # Burmester's dyads come in one canonical form (solver.burmester), so one dyad
-            # found from two subsets has one parameter vector.
-            if not np.isfinite(f) or any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max())
-                                         for _, p in found):
+            if closed:
+                better = _better_branch(task, params)
+                if better is not None:
+                    found.append((better[0], params, better[1]))
                 continue
-            found.append((f, params))
+            f = float(open_problem.fun_grad(params)[0])
+            if np.isfinite(f):
+                found.append((f, params, 1))
     found.sort(key=lambda item: item[0])
-    seeds = Seeds([(p, 1, "exact") for _, p in found[:SEED_STARTS]], subsets)
+    seeds = Seeds([(p, branch, "exact") for _, p, branch in found[:SEED_STARTS]], subsets)
     _SEEDS[key] = seeds
     while len(_SEEDS) > _POOLS_KEPT:
         _SEEDS.popitem(last=False)
@@ -180,27 +187,22 @@ def exact_seeds(task: Task) -> Seeds:
 
 def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
     """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved exactly
-    with the ``dyads`` each gave (a closed chain's are its dyad pool's), and the indices of
-    the ``seeded_starts``; None for a family without exact synthesis."""
-    chain = task.chain
-    if not hasattr(chain.family, "exact_dyads"):
+    with the real ``dyads`` each gave, and the indices of the ``seeded_starts``; None for a
+    family without exact synthesis."""
+    if not hasattr(task.chain.family, "exact_dyads"):
         return None
-    open_task = replace(task, chain=chain.dyad) if isinstance(chain, ClosedChain) else task
     return {
         "from": list(task.starts_from),
-        "subsets": exact_seeds(open_task).subsets,
+        "subsets": exact_seeds(task).subsets,
         "seeded_starts": sorted(r["index"] for r in results if r.get("source") == "exact"),
     }
 
 
-def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array, str]]:
-    """Distinct open-chain optima of a closed chain's task, best first:
-    ``(objective, params, source)``.
+def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
+    """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
 
-    :data:`POOL_STARTS` starts of the closed chain's dyad run on the same locations: up to
-    :data:`POOL_SEEDED` of the dyad chain's exact seeds (source ``"exact"``), then seeded
-    random ones (``"random"``, when ``starts_from`` names it); two optima are one when their
-    nearest points coincide.  Cached per task in this process.
+    :data:`POOL_STARTS` seeded starts of the closed chain's dyad run on the same locations;
+    two optima are one when their nearest points coincide.  Cached per task in this process.
     """
     key = _task_key(task)
     if key in _POOLS:
@@ -209,30 +211,25 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array, str]]
     chain = task.chain
     assert isinstance(chain, ClosedChain)
     dyad_task = replace(task, chain=chain.dyad, guesses=[], random_starts=POOL_STARTS)
-    seeded = min(len(exact_seeds(dyad_task).starts), POOL_SEEDED)
-    if "random" not in task.starts_from:
-        indices = list(range(seeded))
-    else:
-        indices = list(range(seeded)) + [POOL_SEED + j for j in range(seeded, POOL_STARTS)]
-    found: list[tuple[float, Array, Array, str]] = []
-    for j in indices:
-        r = run_start(dyad_task, j)
+    found: list[tuple[float, Array, Array]] = []
+    for j in range(POOL_STARTS):
+        r = run_start(dyad_task, POOL_SEED + j)
         if r["objective"] is None:
             continue
         D = np.asarray(r["nearest"]["D"])
         if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-4 * (1 + np.abs(D).max())
-               for _, _, d, _ in found):
+               for _, _, d in found):
             continue
-        found.append((float(r["objective"]), np.asarray(r["params"], dtype=float), D, r["source"]))
+        found.append((float(r["objective"]), np.asarray(r["params"], dtype=float), D))
     found.sort(key=lambda item: item[0])
-    pool = [(f, p, source) for f, p, _, source in found[:POOL_SIZE]]
+    pool = [(f, p) for f, p, _ in found[:POOL_SIZE]]
     _POOLS[key] = pool
     while len(_POOLS) > _POOLS_KEPT:
         _POOLS.popitem(last=False)
     return pool
 
 
-def pairs(pool: list[tuple[float, Array, str]]) -> list[tuple[int, int]]:
+def pairs(pool: list[tuple[float, Array]]) -> list[tuple[int, int]]:
     """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first."""
     out = [(a, b) for a in range(len(pool)) for b in range(len(pool)) if a != b]
     out.sort(key=lambda ab: (pool[ab[0]][0] + pool[ab[1]][0], ab))
@@ -259,11 +256,10 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
     """The design start ``index`` begins from, and its source: a user guess (``"guess"``),
     an exact seed (``"exact"``), a paired dyad or a random draw (``"random"``).
 
-    An open chain's starts after the guesses are its exact seeds (:func:`exact_seeds`), then
-    random draws.  A closed chain's start ``r`` takes the ``r``-th pair of the task's dyad
+    The starts after the guesses are the exact seeds (:func:`exact_seeds`), then random
+    ones.  A closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad
     pool (a good linkage is made of two good dyads, and distinct ones), on the branch where
-    it lies nearer the task, and is ``"exact"`` when either dyad descends from an exact seed;
-    past the pairs, two random dyads are each fitted alone first.  Spatial closed chains
+    it lies nearer the task; past the pairs, two random dyads are each fitted alone first.  Spatial closed chains
     start from their spherical indicatrix instead (:func:`_start_from_indicatrix`).
     ``run_start`` is the driver's, needed for the pool and the indicatrix.
 
@@ -288,14 +284,13 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             order = pairs(pool)
-            r = index - len(task.guesses)
+            r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
             if r < len(order):
                 a, b = order[r]
                 params = np.concatenate([pool[a][1], pool[b][1]])
                 found = _better_branch(task, params)
                 if found is not None:
-                    source = "exact" if "exact" in (pool[a][2], pool[b][2]) else "random"
-                    return params, found[1], source
+                    return params, found[1], "random"
     if "random" not in task.starts_from:
         raise NoSeedLeft(f"start {index}: no seed left, and options.starts_from has no 'random'")
     best: tuple[float, Array, int] | None = None
