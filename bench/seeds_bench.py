@@ -7,6 +7,9 @@ Per chain, the same task runs under each ``options.starts_from``:
 - ``exact,random``: the exact five-location seeds first (solver.burmester on a few subsets
   spread over the task; for a 4R, they begin the dyad pool that the starts pair), random
   starts after them;
+- ``algebraic...`` (planar chains): the dyads of the pencil of constraint quadrics fitted
+  to all locations by one SVD (Ge et al. 2017; pairs of them for a 4R), alone, before
+  random starts, and before the exact seeds;
 - ``exact``: the seeds alone (the first ``--starts`` of them; for a 4R, pairs from a pool
   of seeded dyad fits only).
 
@@ -18,7 +21,7 @@ log(1 - p))``, bench/common.py, plus the seeds' algebra), the wall time until th
 order (seeds first, so it is what a seeded run actually waits; pool and seed costs
 included), and the best objective.
 
-    python bench/seeds_bench.py [--starts 24] [--chains planar_rr spherical_rr planar_4r]
+    python bench/seeds_bench.py [--starts 24] [--closed-starts 12] [--chains planar_rr spherical_rr planar_4r spherical_4r]
 """
 
 from __future__ import annotations
@@ -42,6 +45,8 @@ from solver.schema import parse_synthesis
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01
 STRATEGIES = (("random",), ("exact", "random"), ("exact",))
+PLANAR_STRATEGIES = (("algebraic", "random"), ("algebraic",), ("algebraic", "exact", "random"))
+"""The algebraic fit (planar only) alone, before random starts, and before the exact seeds."""
 
 
 def seed_algebra_ms(task: Any) -> tuple[float, int]:
@@ -59,7 +64,7 @@ def seed_algebra_ms(task: Any) -> tuple[float, int]:
 def run(body: dict[str, Any], starts_from: tuple[str, ...], starts: int) -> dict[str, Any]:
     task = prepare(parse_synthesis(body | {"starts": starts,
                                            "options": body.get("options", {}) | {"starts_from": list(starts_from)}}))
-    ms, n_seeds = seed_algebra_ms(task) if "exact" in starts_from else (0.0, 0)
+    ms, n_seeds = seed_algebra_ms(task) if set(starts_from) - {"random"} else (0.0, 0)
     solver_starts._SEEDS.clear()
     solver_starts._POOLS.clear()
     out = []
@@ -74,19 +79,23 @@ def run(body: dict[str, Any], starts_from: tuple[str, ...], starts: int) -> dict
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--starts", type=int, default=24, help="starts per chain and strategy")
-    parser.add_argument("--chains", nargs="+", default=["planar_rr", "spherical_rr", "planar_4r"])
+    parser.add_argument("--starts", type=int, default=24, help="starts per dyad chain and strategy")
+    parser.add_argument("--closed-starts", type=int, default=12, help="starts per 4R chain and strategy")
+    parser.add_argument("--chains", nargs="+", default=["planar_rr", "spherical_rr", "planar_4r"],
+                        choices=["planar_rr", "spherical_rr", "planar_4r", "spherical_4r"])
     args = parser.parse_args()
-    print(f"{args.starts} starts per chain and strategy (the seeds alone: as many as there are), "
-          "10 locations (examples/), one core")
-    header = (f"{'chain':13s} {'starts_from':13s} {'seeded':>6s} {'seed ms':>8s} {'median s':>9s} "
+    print(f"{args.starts} starts per dyad chain and strategy, {args.closed_starts} per 4R (the seeds "
+          "alone: up to as many), 10 locations (examples/), one core")
+    header = (f"{'chain':13s} {'starts_from':22s} {'seeded':>6s} {'seed ms':>8s} {'median s':>9s} "
               f"{'reach':>6s} {'t99 s':>8s} {'first s':>8s} {'best objective':>15s}")
     print(header)
     print("-" * len(header))
     for chain in args.chains:
         body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
         run(body, ("random",), 1)  # warm-up: compiled kernels and caches, not timed
-        results = {sf: run(body, sf, args.starts) for sf in STRATEGIES}
+        n = args.closed_starts if chain.endswith("4r") else args.starts
+        strategies = STRATEGIES + (PLANAR_STRATEGIES if chain.startswith("planar") else ())
+        results = {sf: run(body, sf, n) for sf in strategies}
         best = min(r["objective"] for res in results.values() for r in res["runs"] if r["objective"] is not None)
         limit = best * (1 + REACH) + 1e-12
         for sf, res in results.items():
@@ -97,8 +106,8 @@ def main() -> None:
             walls = np.array([r["wall_s"] for r in rs])
             t = float(np.median(walls)) if rs else math.nan
             first = float(walls[: reached.index(True) + 1].sum()) if any(reached) else math.inf
-            seeded = sum(r["source"] == "exact" for r in rs)
-            print(f"{chain:13s} {','.join(sf):13s} {seeded:6d} {res['seed_ms']:8.1f} {t:9.3f} {p:6.2f} "
+            seeded = sum(r["source"] in ("exact", "algebraic") for r in rs)
+            print(f"{chain:13s} {','.join(sf):22s} {seeded:6d} {res['seed_ms']:8.1f} {t:9.3f} {p:6.2f} "
                   f"{res['seed_ms'] / 1e3 + time_to_best(t, p):8.2f} {first:8.2f} {min(objs) if objs else math.inf:15.6e}",
                   flush=True)
 

@@ -89,7 +89,7 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
     Returns
     -------
     dict
-        JSON-able: ``index``, ``source`` ("guess", "exact", "random", or "none" for a slot
+        JSON-able: ``index``, ``source`` ("guess", "exact", "algebraic", "random", or "none" for a slot
         past the seeds when ``starts_from`` has no "random"), ``objective`` (of ``design``,
         by a global search: what ``evaluate`` of that design gives), ``params`` (solver
         frame, scaled), ``branch``, ``design`` (user frame and units), ``locations`` (the

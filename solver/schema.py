@@ -28,7 +28,7 @@ DEFAULT_STARTS = 32
 
 PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
-START_SOURCES = ("random", "exact")
+START_SOURCES = ("random", "exact", "algebraic")
 """Where starts may come from (``options.starts_from``), in the order a list may name them."""
 
 DEFAULT_STARTS_FROM = ["exact", "random"]
@@ -65,12 +65,14 @@ class Options(BaseModel):
         "defaults the length to 'auto'). Designs are always given in the user's frame.",
     )
     max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
-    starts_from: list[Literal["random", "exact"]] = Field(
+    starts_from: list[Literal["random", "exact", "algebraic"]] = Field(
         default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
         description="Where the starts after the initial guesses come from, in this order: "
         "'exact': the RR dyads through five of the locations exactly (Burmester theory; "
         "planar and spherical chains, paired into 4R starts), on a few subsets of five spread "
-        "over the task; 'random': the chain's random starts. Seeded starts come first and take "
+        "over the task; 'algebraic' (planar): the dyads of the pencil of constraint quadrics "
+        "fitted to all the locations at once by one SVD (Ge et al. 2017), paired into 4R starts; "
+        "'random': the chain's random starts. Seeded starts come first, in the list's order, and take "
         "slots of 'starts'; without 'random', slots past the seeds are not run. Default: "
         "['exact', 'random'].",
     )

@@ -6,10 +6,12 @@ are themselves deterministic functions of the task, computed once per task and p
 (:func:`exact_seeds`, :func:`dyad_pool`), so a farmed run's chunks agree on them without
 sharing anything.
 
-Order of the starts: the guesses; then, when ``options.starts_from`` names ``"exact"``, the
-exact seeds (best fit to the whole task first): an open chain's exact dyads, a closed
-chain's pairs of exact dyads of one subset (a 4R through those five locations exactly);
-then random starts if it names ``"random"`` (a closed chain's: pairs from its dyad pool).
+Order of the starts: the guesses; then the seeds of each seeded source ``options.starts_from``
+names, in its order (``"exact"``: Burmester's dyads of subsets of five; ``"algebraic"``: the
+dyads of a pencil of quadrics fitted to all locations), best fit to the whole task first:
+an open chain's dyads, a closed chain's pairs of dyads of one group (from an exact subset,
+a 4R through those five locations exactly); then random starts if it names ``"random"`` (a
+closed chain's: pairs from its dyad pool).
 """
 
 from __future__ import annotations
@@ -90,8 +92,9 @@ class Seeds:
     starts : list of (params, branch, source)
         Seeded start designs in the solver's frame, best objective on the whole task first.
     subsets : list of dict
-        Per subset of five locations solved: ``locations`` (indices) and ``dyads`` (real
-        exact dyads it gave, before the size filter and de-duplication).
+        Per group of locations solved: its ``source`` (``"exact"``: a subset of five;
+        ``"algebraic"``: all), its ``locations`` (indices) and the real ``dyads`` it gave,
+        before the size filter and de-duplication.
     """
 
     starts: list[tuple[Array, int, str]] = field(default_factory=list)
@@ -133,20 +136,38 @@ def spread_subsets(n: int, count: int = SEED_SUBSETS) -> list[list[int]]:
     return out
 
 
+SEED_SOURCES = {"exact": "exact_dyads", "algebraic": "algebraic_dyads"}
+"""Seeded sources of ``starts_from`` and the family method that gives their dyads."""
+
+
+def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]:
+    """The dyads of one seeded source, by the locations they came from: for ``"exact"``
+    each of :func:`spread_subsets` with its exact dyads, for ``"algebraic"`` all locations
+    with the fitted pencil's dyads; empty where the family has no such method."""
+    method = getattr(task.chain.family, SEED_SOURCES[source], None)
+    if method is None:
+        return []
+    if source == "exact":
+        return [(subset, method(task.q[subset])) for subset in spread_subsets(len(task.q))]
+    return [(list(range(len(task.q))), method(task.q))]
+
+
 def exact_seeds(task: Task) -> Seeds:
-    """A task's exact seeds, from the dyads through each of :func:`spread_subsets` exactly.
+    """A task's seeded starts, from the dyads of each seeded source ``starts_from`` names
+    (``"exact"``, ``"algebraic"``), in its order.
 
     An open chain's seeds are those dyads; a closed chain's are the pairs of two dyads of
-    one subset (driving, driven), on the branch that fits the task better: a 4R that passes
-    those five locations exactly (Burmester's five-location four-bar).  Empty unless
-    ``starts_from`` names ``"exact"`` and the family has ``exact_dyads``.  Dyads longer than
-    :data:`SEED_SIZE` spreads are dropped, the seeds ranked by their objective on the whole
-    task and the :data:`SEED_STARTS` best kept; two are one when their parameters agree to
-    1e-7 (Burmester's dyads come in one canonical form, :mod:`solver.burmester`).  Cached
-    per task in this process.
+    one group (driving, driven; for ``"exact"`` one subset of five), on the branch that fits
+    the task better: from an exact subset, a 4R that passes those five locations exactly
+    (Burmester's five-location four-bar).  Dyads longer than :data:`SEED_SIZE` spreads are
+    dropped, each source's seeds ranked by their objective on the whole task and its
+    :data:`SEED_STARTS` best kept; two are one when their parameters agree to 1e-7
+    (Burmester's dyads come in one canonical form, :mod:`solver.burmester`).  Cached per
+    task in this process.
     """
     fam = task.chain.family
-    if "exact" not in task.starts_from or not hasattr(fam, "exact_dyads"):
+    sources = [s for s in task.starts_from if s in SEED_SOURCES and hasattr(fam, SEED_SOURCES[s])]
+    if not sources:
         return Seeds()
     key = _task_key(task)
     if key in _SEEDS:
@@ -155,30 +176,30 @@ def exact_seeds(task: Task) -> Seeds:
     closed = isinstance(task.chain, ClosedChain)
     limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
     open_problem = Problem(task)
-    found: list[tuple[float, Array, int]] = []
-    subsets = []
-    for subset in spread_subsets(len(task.q)):
-        dyads = fam.exact_dyads(task.q[subset])
-        subsets.append({"locations": subset, "dyads": len(dyads)})
-        if fam.length_params.any():
-            dyads = [p for p in dyads if np.abs(p[fam.length_params]).max() <= limit]
-        if closed:
-            candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
-        else:
-            candidates = dyads
-        for params in candidates:
-            if any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max()) for _, p, _ in found):
-                continue
+    seeds = Seeds()
+    for source in sources:
+        found: list[tuple[float, Array, int]] = []
+        for locations, dyads in _dyad_groups(task, source):
+            seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
+            if fam.length_params.any():
+                dyads = [p for p in dyads if np.abs(p[fam.length_params]).max() <= limit]
             if closed:
-                better = _better_branch(task, params)
-                if better is not None:
-                    found.append((better[0], params, better[1]))
-                continue
-            f = float(open_problem.fun_grad(params)[0])
-            if np.isfinite(f):
-                found.append((f, params, 1))
-    found.sort(key=lambda item: item[0])
-    seeds = Seeds([(p, branch, "exact") for _, p, branch in found[:SEED_STARTS]], subsets)
+                candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
+            else:
+                candidates = dyads
+            for params in candidates:
+                if any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max()) for _, p, _ in found):
+                    continue
+                if closed:
+                    better = _better_branch(task, params)
+                    if better is not None:
+                        found.append((better[0], params, better[1]))
+                    continue
+                f = float(open_problem.fun_grad(params)[0])
+                if np.isfinite(f):
+                    found.append((f, params, 1))
+        found.sort(key=lambda item: item[0])
+        seeds.starts.extend((p, branch, source) for _, p, branch in found[:SEED_STARTS])
     _SEEDS[key] = seeds
     while len(_SEEDS) > _POOLS_KEPT:
         _SEEDS.popitem(last=False)
@@ -186,15 +207,16 @@ def exact_seeds(task: Task) -> Seeds:
 
 
 def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
-    """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved exactly
-    with the real ``dyads`` each gave, and the indices of the ``seeded_starts``; None for a
-    family without exact synthesis."""
+    """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved (source,
+    locations and the real ``dyads`` each gave), and the indices of the ``seeded_starts``
+    by source; None for a family without exact synthesis."""
     if not hasattr(task.chain.family, "exact_dyads"):
         return None
     return {
         "from": list(task.starts_from),
         "subsets": exact_seeds(task).subsets,
-        "seeded_starts": sorted(r["index"] for r in results if r.get("source") == "exact"),
+        "seeded_starts": {source: sorted(r["index"] for r in results if r.get("source") == source)
+                          for source in task.starts_from if source in SEED_SOURCES},
     }
 
 
@@ -254,7 +276,7 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
 def start_with_source(task: Task, index: int, run_start: RunStart | None = None
                       ) -> tuple[Array, int, str]:
     """The design start ``index`` begins from, and its source: a user guess (``"guess"``),
-    an exact seed (``"exact"``), a paired dyad or a random draw (``"random"``).
+    a seed (``"exact"`` or ``"algebraic"``), a paired dyad or a random draw (``"random"``).
 
     The starts after the guesses are the exact seeds (:func:`exact_seeds`), then random
     ones.  A closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad

@@ -83,6 +83,8 @@ class Family(Protocol):
     # Optional: families with an exact five-location synthesis (planar, spherical) define
     # ``exact_dyads(q) -> list[Array]``, the dyad parameters (n_dyad,) through five image
     # points ``q`` (5, k) exactly (solver.burmester); solver.starts seeds starts from them.
+    # Planar also defines ``algebraic_dyads(q)``: the dyads of the quadric pencil fitted to
+    # all N image points ``q`` (N, k) at once.
 
     def auto_length(self, q: Array) -> float:
         """The ``"auto"`` characteristic length of image points (N, k) made with length 1."""

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from solver.algebra import PLANAR, planar_quaternion_from_pose
-from solver.burmester import planar_rr_dyads
+from solver.burmester import planar_algebraic_dyads, planar_rr_dyads
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.zxz import rotary_dprime
 
@@ -129,6 +129,11 @@ class PlanarFamily:
         """The real dyads through five image points ``q`` (5, 4) exactly, at most four
         (:func:`solver.burmester.planar_rr_dyads`), as parameters (5,) in ``q``'s units."""
         return planar_rr_dyads(*self.poses(q))
+
+    def algebraic_dyads(self, q: Array) -> list[Array]:
+        """The dyads of the pencil of constraint quadrics fitted to all image points ``q``
+        (N, 4), at most four (:func:`solver.burmester.planar_algebraic_dyads`)."""
+        return planar_algebraic_dyads(*self.poses(q))
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random circle point: a moving-frame point near the task is picked,

@@ -11,9 +11,11 @@ import pytest
 
 from solver import starts
 from solver.algebra import matrix_from_quaternion, quaternion_from_axis_angle, quaternion_from_matrix
-from solver.burmester import bilinear_solutions, planar_forms, planar_rr_dyads, spherical_rr_dyads
+from solver.burmester import (bilinear_solutions, planar_algebraic_dyads, planar_forms, planar_quadric_rows,
+                              planar_rr_dyads, spherical_rr_dyads)
 from solver.chains.spherical import SPHERICAL_FAMILY
 from solver.multistart import prepare, solve
+from solver.problem import Problem
 from solver.schema import error_list, parse_synthesis
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -127,7 +129,7 @@ def test_family_seeds_through_a_request_reproduce_the_dyad():
     params, origin, R = planar_task(np.random.default_rng(11))
     task = prepare(parse_synthesis(_planar_request(origin, R, starts=4)))
     seeds = starts.exact_seeds(task)
-    assert seeds.subsets == [{"locations": [0, 1, 2, 3, 4], "dyads": len(seeds.starts)}]
+    assert seeds.subsets == [{"source": "exact", "locations": [0, 1, 2, 3, 4], "dyads": len(seeds.starts)}]
     assert min(np.abs(p - params).max() for p, _, _ in seeds.starts) < 1e-9
 
     s, w, alpha, Rs = spherical_task(np.random.default_rng(12))
@@ -172,14 +174,68 @@ def test_seeded_run_reaches_the_best_of_random_starts():
     assert len(report["subsets"]) == starts.SEED_SUBSETS
     n_seeds = len(starts.exact_seeds(prepare(parse_synthesis(body))).starts)
     assert 0 < n_seeds <= starts.SEED_STARTS
-    assert report["seeded_starts"] == list(range(n_seeds))
-    assert random["seeds"]["seeded_starts"] == []
+    assert report["seeded_starts"] == {"exact": list(range(n_seeds))}
+    assert random["seeds"] == {"from": ["random"], "subsets": [], "seeded_starts": {}}
 
 
 def test_exact_alone_runs_no_start_past_the_seeds():
     params, origin, R = planar_task(np.random.default_rng(5))
     result = solve(parse_synthesis(_planar_request(origin, R, starts=8, options={"starts_from": ["exact"]})))
-    n_seeds = len(result["seeds"]["seeded_starts"])
+    n_seeds = len(result["seeds"]["seeded_starts"]["exact"])
     assert 1 <= n_seeds <= 4
     assert result["starts"]["failed"] == 8 - n_seeds
     assert result["best"]["objective"] < 1e-18  # five locations: the exact dyad fits them
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 4, 5])
+def test_planar_4r_seeds_pair_exact_dyads_into_a_five_location_four_bar(seed):
+    """Two of Burmester's dyads of one five-location task make a 4R through all five: the
+    planar_4r seeds pair them, so some seed fits those locations exactly."""
+    _, origin, R = planar_task(np.random.default_rng(seed))
+    body = _planar_request(origin, R, starts=4) | {"chain": "planar_4r"}
+    task = prepare(parse_synthesis(body))
+    seeds = starts.exact_seeds(task)
+    assert seeds.subsets == [{"source": "exact", "locations": [0, 1, 2, 3, 4], "dyads": 4}]
+    assert all(p.shape == (10,) for p, _, _ in seeds.starts)
+    objectives = [Problem(task, branch).fun(p) for p, branch, _ in seeds.starts]
+    assert objectives == sorted(objectives)
+    assert objectives[0] < 1e-18
+
+
+def test_quadric_rows_are_the_circle_equation():
+    rng = np.random.default_rng(4)
+    _, origin, R = planar_task(rng, 6)
+    m, u, r = rng.normal(size=2), rng.normal(size=2), 1.7
+    P, Q = u @ m, u[1] * m[0] - u[0] * m[1]
+    w = np.array([P, Q, *m, *u, m @ m + u @ u - r * r, 1.0])
+    circle = ((origin + np.einsum("nij,j->ni", R, m) - u) ** 2).sum(1) - r * r
+    np.testing.assert_allclose(planar_quadric_rows(origin, R) @ w, circle, atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_algebraic_fit_of_five_locations_is_burmester(seed):
+    """Five locations leave an exact pencil: its dyads are Burmester's."""
+    _, origin, R = planar_task(np.random.default_rng(seed))
+    exact, fitted = planar_rr_dyads(origin, R), planar_algebraic_dyads(origin, R)
+    assert len(fitted) == len(exact)
+    for p in exact:
+        assert min(np.abs(p - q).max() for q in fitted) < 1e-9
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_algebraic_fit_recovers_a_dyad_from_many_locations(seed):
+    params, origin, R = planar_task(np.random.default_rng(seed), 12)
+    assert min(np.abs(p - params).max() for p in planar_algebraic_dyads(origin, R)) < 1e-9
+    noisy = origin + np.random.default_rng(seed).normal(0.0, 1e-3, origin.shape)
+    assert min(np.abs(p - params).max() for p in planar_algebraic_dyads(noisy, R)) < 0.05
+
+
+def test_algebraic_and_exact_seeds_come_in_the_order_named():
+    body = json.loads((EXAMPLES / "planar_rr.json").read_text())
+    task = prepare(parse_synthesis(body | {"options": {"starts_from": ["algebraic", "exact", "random"]}}))
+    sources = [source for _, _, source in starts.exact_seeds(task).starts]
+    n_alg = sources.count("algebraic")
+    assert 1 <= n_alg <= 4 and sources == ["algebraic"] * n_alg + ["exact"] * (len(sources) - n_alg)
+    groups = starts.exact_seeds(task).subsets
+    assert groups[0] == {"source": "algebraic", "locations": list(range(10)), "dyads": groups[0]["dyads"]}
+    assert [g["source"] for g in groups[1:]] == ["exact"] * starts.SEED_SUBSETS
