@@ -5,21 +5,20 @@ Per chain, the same task runs under each ``options.starts_from``:
 - ``random``: the chain's random starts only (for a 4R: pairs from a pool of 16 random
   dyad fits);
 - ``exact,random``: the exact five-location seeds first (solver.burmester on a few subsets
-  spread over the task; for a 4R, they begin the dyad pool that the starts pair), random
-  starts after them;
+  spread over the task; for a 4R, pairs of two exact dyads of one subset), random starts
+  after them;
 - ``algebraic...`` (planar chains): the dyads of the pencil of constraint quadrics fitted
   to all locations by one SVD (Ge et al. 2017; pairs of them for a 4R), alone, before
   random starts, and before the exact seeds;
-- ``exact``: the seeds alone (the first ``--starts`` of them; for a 4R, pairs from a pool
-  of seeded dyad fits only).
+- ``exact``: the seeds alone (up to ``solver.starts.SEED_STARTS`` of them).
 
 A start reaches the best when it ends within 1% of the best objective any strategy found
 for the chain.  Printed per chain and strategy: the seeded starts, the seeds' algebra in
 milliseconds, the median seconds per start, the fraction of starts reaching the best, the
 time to reach it with 99% probability from that fraction (``t_start * ceil(log(0.01) /
-log(1 - p))``, bench/common.py, plus the seeds' algebra), the wall time until the first start that reached it in run
-order (seeds first, so it is what a seeded run actually waits; pool and seed costs
-included), and the best objective.
+log(1 - p))``, bench/common.py, plus the seeds' algebra), the wall time until the first
+start that reached it in run order (seeds first, so it is what a seeded run actually
+waits; pool and seed costs included), and the best objective.
 
     python bench/seeds_bench.py [--starts 24] [--closed-starts 12] [--chains planar_rr spherical_rr planar_4r spherical_4r]
 """
