@@ -59,6 +59,12 @@ def summary(result: dict[str, Any]) -> str:
         f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
         f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s",
     ]
+    seeds = result.get("seeds") or {}
+    seeded = {source: len(starts) for source, starts in seeds.get("seeded_starts", {}).items() if starts}
+    if seeded:
+        lines.append("seeded starts: " + ", ".join(f"{n} {source}" for source, n in seeded.items())
+                     + f" (from {len(seeds['subsets'])} group(s) of locations)"
+                     + (", then random ones" if "random" in seeds["from"] else ""))
     if best.get("degenerate"):
         lines.insert(1, "  degenerate: a length runs off to infinity (a prismatic joint, nearly)")
     return "\n".join(lines)
