@@ -175,7 +175,10 @@ def exact_seeds(task: Task) -> Seeds:
         return _SEEDS[key]
     closed = isinstance(task.chain, ClosedChain)
     limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
-    open_problem = Problem(task)
+    # Seeds are scored by the refined search whatever the task's mode: the same distances,
+    # found in milliseconds where the paper's fine grid takes a fraction of a second.
+    scoring = replace(task, mode="refined", resolution=None)
+    open_problem = Problem(scoring)
     seeds = Seeds()
     for source in sources:
         found: list[tuple[float, Array, int]] = []
@@ -191,7 +194,7 @@ def exact_seeds(task: Task) -> Seeds:
                 if any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max()) for _, p, _ in found):
                     continue
                 if closed:
-                    better = _better_branch(task, params)
+                    better = _better_branch(scoring, params)
                     if better is not None:
                         found.append((better[0], params, better[1]))
                     continue
