@@ -27,6 +27,10 @@ def test_solve_example_prints_result_json_and_progress() -> None:
     assert {"objective", "design", "locations"} <= set(result["best"])
     assert result["starts"]["total"] == 3
     assert "3/3 starts" in proc.stderr
+    # the default seeds the first starts from the exact five-location dyads
+    assert result["seeds"]["from"] == ["exact", "random"]
+    assert result["seeds"]["seeded_starts"] == {"exact": [0, 1, 2]}
+    assert "seeded starts: 3 exact" in proc.stderr
 
 
 def test_evaluate_prints_objective_and_distances() -> None:
@@ -55,6 +59,8 @@ GOOD = {"chain": "planar_rr", "locations": PAPER["locations"]}
          "initial_guesses.0.u"),
         ("solve", json.dumps(GOOD | {"starts": 0}), "starts"),
         ("solve", json.dumps(GOOD | {"options": {"inner": "fast"}}), "options.inner"),
+        ("solve", json.dumps(GOOD | {"options": {"starts_from": ["burmester"]}}), "options.starts_from.0"),
+        ("solve", json.dumps(GOOD | {"options": {"starts_from": ["exact", "exact"]}}), "options.starts_from"),
         ("solve", "{not json", "not valid JSON"),
         ("evaluate", json.dumps(GOOD | {"design": {"u": [1, 2], "a": 3}}), "design.v"),
         ("evaluate", json.dumps({"chain": "planar_4r", "locations": PAPER["locations"],
