@@ -51,6 +51,9 @@ def test_non_finite_numbers_answer_422_with_the_field(
         ({"starts": 0}, ["body", "starts"]),
         ({"seed": -1}, ["body", "seed"]),
         ({"options": {"inner": "psychic"}}, ["body", "options", "inner"]),
+        ({"options": {"starts_from": ["psychic"]}}, ["body", "options", "starts_from", 0]),
+        ({"options": {"starts_from": ["exact", "exact"]}}, ["body", "options", "starts_from"]),
+        ({"options": {"starts_from": []}}, ["body", "options", "starts_from"]),
         ({"colour": "blue"}, ["body", "colour"]),
     ],
 )
