@@ -33,7 +33,9 @@ START_SOURCES = ("random", "exact", "algebraic")
 
 DEFAULT_STARTS_FROM = ["exact", "random"]
 """Exact five-location seeds first, random starts after them: bench/seeds_bench.py measured
-this mix reaching the best more often than random starts alone (README, Seeds)."""
+this mix reaching the best more often than random starts alone on every planar and
+spherical example, and more often than the algebraic fit's seeds (README, "Exact and
+algebraic seeds")."""
 
 
 class Options(BaseModel):
