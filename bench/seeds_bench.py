@@ -55,7 +55,7 @@ def seed_algebra_ms(task: Any) -> tuple[float, int]:
     for _ in range(3):
         solver_starts._SEEDS.clear()
         t0 = time.perf_counter()
-        n = len(solver_starts.exact_seeds(open_task).starts)
+        n = len(solver_starts.task_seeds(open_task).starts)
         best = min(best, time.perf_counter() - t0)
     return 1e3 * best, n
 

@@ -3,7 +3,7 @@ random designs, and closed chains paired from a pool of fitted dyads.
 
 Start ``i`` depends only on the task and ``(seed, i)``: the exact seeds and the dyad pool
 are themselves deterministic functions of the task, computed once per task and process
-(:func:`exact_seeds`, :func:`dyad_pool`), so a farmed run's chunks agree on them without
+(:func:`task_seeds`, :func:`dyad_pool`), so a farmed run's chunks agree on them without
 sharing anything.
 
 Order of the starts: the guesses; then the seeds of each seeded source ``options.starts_from``
@@ -152,7 +152,7 @@ def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]
     return [(list(range(len(task.q))), method(task.q))]
 
 
-def exact_seeds(task: Task) -> Seeds:
+def task_seeds(task: Task) -> Seeds:
     """A task's seeded starts, from the dyads of each seeded source ``starts_from`` names
     (``"exact"``, ``"algebraic"``), in its order.
 
@@ -211,16 +211,25 @@ def exact_seeds(task: Task) -> Seeds:
 
 def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
     """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved (source,
-    locations and the real ``dyads`` each gave), and the indices of the ``seeded_starts``
-    by source; None for a family without exact synthesis."""
-    if not hasattr(task.chain.family, "exact_dyads"):
+    locations and the real ``dyads`` each gave), the indices of the ``seeded_starts`` by
+    source, and ``unavailable``: the seeded sources named that the chain has not (spatial
+    chains have none, spherical ones no ``"algebraic"``).  None for a chain with no seeded
+    source when the request left ``starts_from`` to its default."""
+    fam = task.chain.family
+    named = [s for s in task.starts_from if s in SEED_SOURCES]
+    available = [s for s in named if hasattr(fam, SEED_SOURCES[s])]
+    options = getattr(task.request, "options", None)
+    if not available and "starts_from" not in getattr(options, "model_fields_set", ()):
         return None
-    return {
+    out: dict[str, Any] = {
         "from": list(task.starts_from),
-        "subsets": exact_seeds(task).subsets,
+        "subsets": task_seeds(task).subsets,
         "seeded_starts": {source: sorted(r["index"] for r in results if r.get("source") == source)
-                          for source in task.starts_from if source in SEED_SOURCES},
+                          for source in available},
     }
+    if len(available) < len(named):
+        out["unavailable"] = [s for s in named if s not in available]
+    return out
 
 
 def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
@@ -281,12 +290,13 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
     """The design start ``index`` begins from, and its source: a user guess (``"guess"``),
     a seed (``"exact"`` or ``"algebraic"``), a paired dyad or a random draw (``"random"``).
 
-    The starts after the guesses are the exact seeds (:func:`exact_seeds`), then random
-    ones.  A closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad
-    pool (a good linkage is made of two good dyads, and distinct ones), on the branch where
-    it lies nearer the task; past the pairs, two random dyads are each fitted alone first.  Spatial closed chains
-    start from their spherical indicatrix instead (:func:`_start_from_indicatrix`).
-    ``run_start`` is the driver's, needed for the pool and the indicatrix.
+    The starts after the guesses are the seeds (:func:`task_seeds`), then random ones.  A
+    closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad pool (a
+    good linkage is made of two good dyads, and distinct ones), on the branch where it lies
+    nearer the task; past the pairs, two random dyads are each fitted alone first.  Spatial
+    closed chains start from their spherical indicatrix instead
+    (:func:`_start_from_indicatrix`).  ``run_start`` is the driver's, needed for the pool and
+    the indicatrix.
 
     Raises
     ------
@@ -295,9 +305,11 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
     """
     if index < len(task.guesses):
         return (*task.guesses[index], "guess")
-    seeded = exact_seeds(task).starts
+    seeded = task_seeds(task).starts
     if index - len(task.guesses) < len(seeded):
         return seeded[index - len(task.guesses)]
+    if "random" not in task.starts_from:
+        raise NoSeedLeft(f"start {index}: no seed left, and options.starts_from has no 'random'")
     chain, fam = task.chain, task.chain.family
     rng = np.random.default_rng([task.seed, index])
     closed = isinstance(chain, ClosedChain)
@@ -316,8 +328,6 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
                 found = _better_branch(task, params)
                 if found is not None:
                     return params, found[1], "random"
-    if "random" not in task.starts_from:
-        raise NoSeedLeft(f"start {index}: no seed left, and options.starts_from has no 'random'")
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if closed:
@@ -349,8 +359,10 @@ def _start_from_indicatrix(
     so this fixes every direction and twist before the translations are looked at; random
     4C starts reach the best far less often (bench/chains_bench.py).
     """
+    # The indicatrix's own random starts, as before seeds existed: exact spherical seeds
+    # for a 4C's directions are not benchmarked.
     sph = replace(task, chain=indicatrix, q=task.q[:, :4], guesses=[], length=1.0, centre=None,
-                  spread=0.0, warnings=[])
+                  spread=0.0, warnings=[], starts_from=("random",))
     r = run_start(sph, index)
     if r["params"] is None:
         return None

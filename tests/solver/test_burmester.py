@@ -128,7 +128,7 @@ def test_family_seeds_through_a_request_reproduce_the_dyad():
     the solver's parameters, the spherical ones too (from quaternion locations)."""
     params, origin, R = planar_task(np.random.default_rng(11))
     task = prepare(parse_synthesis(_planar_request(origin, R, starts=4)))
-    seeds = starts.exact_seeds(task)
+    seeds = starts.task_seeds(task)
     assert seeds.subsets == [{"source": "exact", "locations": [0, 1, 2, 3, 4], "dyads": len(seeds.starts)}]
     assert min(np.abs(p - params).max() for p, _, _ in seeds.starts) < 1e-9
 
@@ -136,7 +136,7 @@ def test_family_seeds_through_a_request_reproduce_the_dyad():
     quats = quaternion_from_matrix(Rs)
     body = {"chain": "spherical_rr", "locations": [{"quaternion": q.tolist()} for q in quats], "starts": 4}
     task = prepare(parse_synthesis(body))
-    found = [SPHERICAL_FAMILY.dyad_axes(p) for p, _, _ in starts.exact_seeds(task).starts]
+    found = [SPHERICAL_FAMILY.dyad_axes(p) for p, _, _ in starts.task_seeds(task).starts]
     assert min(_spherical_error(f, s, w, alpha) for f in found) < 1e-9
 
 
@@ -172,7 +172,7 @@ def test_seeded_run_reaches_the_best_of_random_starts():
     report = seeded["seeds"]
     assert report["from"] == ["exact", "random"]
     assert len(report["subsets"]) == starts.SEED_SUBSETS
-    n_seeds = len(starts.exact_seeds(prepare(parse_synthesis(body))).starts)
+    n_seeds = len(starts.task_seeds(prepare(parse_synthesis(body))).starts)
     assert 0 < n_seeds <= starts.SEED_STARTS
     assert report["seeded_starts"] == {"exact": list(range(n_seeds))}
     assert random["seeds"] == {"from": ["random"], "subsets": [], "seeded_starts": {}}
@@ -194,7 +194,7 @@ def test_planar_4r_seeds_pair_exact_dyads_into_a_five_location_four_bar(seed):
     _, origin, R = planar_task(np.random.default_rng(seed))
     body = _planar_request(origin, R, starts=4) | {"chain": "planar_4r"}
     task = prepare(parse_synthesis(body))
-    seeds = starts.exact_seeds(task)
+    seeds = starts.task_seeds(task)
     assert seeds.subsets == [{"source": "exact", "locations": [0, 1, 2, 3, 4], "dyads": 4}]
     assert all(p.shape == (10,) for p, _, _ in seeds.starts)
     objectives = [Problem(task, branch).fun(p) for p, branch, _ in seeds.starts]
@@ -230,12 +230,31 @@ def test_algebraic_fit_recovers_a_dyad_from_many_locations(seed):
     assert min(np.abs(p - params).max() for p in planar_algebraic_dyads(noisy, R)) < 0.05
 
 
-def test_algebraic_and_exact_seeds_come_in_the_order_named():
+def test_algebraic_and_task_seeds_come_in_the_order_named():
     body = json.loads((EXAMPLES / "planar_rr.json").read_text())
     task = prepare(parse_synthesis(body | {"options": {"starts_from": ["algebraic", "exact", "random"]}}))
-    sources = [source for _, _, source in starts.exact_seeds(task).starts]
+    sources = [source for _, _, source in starts.task_seeds(task).starts]
     n_alg = sources.count("algebraic")
     assert 1 <= n_alg <= 4 and sources == ["algebraic"] * n_alg + ["exact"] * (len(sources) - n_alg)
-    groups = starts.exact_seeds(task).subsets
+    groups = starts.task_seeds(task).subsets
     assert groups[0] == {"source": "algebraic", "locations": list(range(10)), "dyads": groups[0]["dyads"]}
     assert [g["source"] for g in groups[1:]] == ["exact"] * starts.SEED_SUBSETS
+
+
+def test_sources_a_chain_lacks_are_named_and_without_random_nothing_runs():
+    body = json.loads((EXAMPLES / "spherical_rr.json").read_text()) | {"starts": 3}
+    result = solve(parse_synthesis(body | {"options": {"starts_from": ["algebraic"], "max_iterations": 5}}))
+    assert result["seeds"]["unavailable"] == ["algebraic"]
+    assert result["starts"]["failed"] == 3 and result["best"] is None
+    spatial = json.loads((EXAMPLES / "spatial_cc.json").read_text())
+    task = prepare(parse_synthesis(spatial | {"starts": 1}))
+    assert starts.seeds_report(task, []) is None  # the default names "exact": no noise
+
+
+def test_closed_chain_without_random_runs_no_pool_pairs():
+    body = json.loads((EXAMPLES / "planar_4r.json").read_text())
+    task = prepare(parse_synthesis(body | {"starts": 12, "options": {"starts_from": ["exact"]}}))
+    n_seeds = len(starts.task_seeds(task).starts)
+    assert 0 < n_seeds <= starts.SEED_STARTS
+    with pytest.raises(starts.NoSeedLeft):
+        starts.start_with_source(task, n_seeds, lambda t, i: pytest.fail("the pool must not run"))
