@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, create_model,
-                      field_validator)
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StrictInt, TypeAdapter,
+                      create_model, field_validator)
 
 from solver.chains import CHAINS, Chain
+from solver.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
 
 MIN_LOCATIONS = 5
 """Fewer locations than five leave a continuum of exact dyads: nothing to approximate."""
@@ -37,6 +38,26 @@ this mix reaching the best more often than random starts alone on every planar a
 spherical example, and more often than the algebraic fit's seeds (README, "Exact and
 algebraic seeds")."""
 
+Requirement = Literal[REQUIREMENTS]  # type: ignore[valid-type]
+"""What ``options.require`` may ask (:data:`solver.defects.REQUIREMENTS`)."""
+
+
+class DegenerateLimits(BaseModel):
+    """When a solution is named degenerate (solver.defects; README "Defects")."""
+
+    model_config = ConfigDict(extra="forbid")
+    min_travel_deg: float = Field(
+        MIN_TRAVEL_DEG, ge=0, le=360,
+        description="Degenerate when the input turns through less than this over the whole task.")
+    max_link_ratio: float = Field(
+        MAX_LINK_RATIO, ge=1, allow_inf_nan=False,
+        description="Degenerate when the longest link exceeds the shortest this many times "
+        "(closed planar and spherical chains; spherical link angles folded into [0, 90] deg).")
+    max_size: float = Field(
+        MAX_SIZE, gt=0, allow_inf_nan=False,
+        description="Degenerate when a pivot or link reaches farther than this many task "
+        "spreads from the locations' centroid (chains with translations).")
+
 
 class Options(BaseModel):
     """Solver options; every field has a default that gives a good answer."""
@@ -47,7 +68,7 @@ class Options(BaseModel):
         description="'refined': coarse grid, then Newton steps to full precision (default); "
         "'grid': the paper's fine direct search, with a finite-difference outer gradient.",
     )
-    grid: int | None = Field(
+    grid: StrictInt | None = Field(
         None, ge=8, le=4096,
         description="Grid points per joint angle; default 24 (refined) or 360 (grid) for open "
         "chains, 180 or 3600 for closed chains; capped so that a grid has at most 524288 "
@@ -66,7 +87,16 @@ class Options(BaseModel):
         "own origin; 'centred' puts the origin at the centroid of the locations' origins (and "
         "defaults the length to 'auto'). Designs are always given in the user's frame.",
     )
-    max_iterations: int = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
+    max_iterations: StrictInt = Field(200, ge=1, le=10_000, description="Outer iterations per start.")
+    require: list[Requirement] = Field(
+        default_factory=list, max_length=len(REQUIREMENTS),
+        description="Only solutions that meet all of these are returned, ranked by objective; "
+        "the result's starts.outside_requirements counts the starts that ended outside them. "
+        "'circuit', 'branch', 'order': the solution's defects report holds them; 'crank': the "
+        "input turns fully; 'grashof': a Grashof linkage; 'not_degenerate'. 'circuit', "
+        "'branch', 'crank' and 'grashof' apply to closed chains only.",
+    )
+    degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
     starts_from: list[Literal["random", "exact", "algebraic"]] = Field(
         default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
         description="Where the starts after the initial guesses come from, in this order: "
@@ -85,6 +115,25 @@ class Options(BaseModel):
         if len(set(value)) != len(value):
             raise ValueError(f"starts_from names a source twice: {value}")
         return value
+
+
+OpenRequirement = Literal[tuple(r for r in REQUIREMENTS if r not in CLOSED_ONLY)]  # type: ignore[valid-type]
+"""The requirements a dyad has (no circuit, branch, crank rotation or Grashof class)."""
+
+OpenChainOptions = create_model(
+    "OpenChainOptions",
+    __base__=Options,
+    __doc__="Solver options of a dyad (planar_rr, spherical_rr, spatial_cc).",
+    require=(list[OpenRequirement], Field(
+        default_factory=list, max_length=len(REQUIREMENTS) - len(CLOSED_ONLY),
+        description="Only solutions that meet all of these are returned, ranked by objective "
+        "(a dyad has no circuit, branch, crank rotation or Grashof class to require).")),
+)
+
+
+def _options_model(chain: Chain) -> type[Options]:
+    """A closed chain takes every requirement, a dyad only those it has."""
+    return Options if chain.closed else OpenChainOptions
 
 
 def _format_names(chain: Chain) -> str:
@@ -133,15 +182,15 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
             Field(min_length=MIN_LOCATIONS, max_length=MAX_LOCATIONS,
                   description="Desired locations of the workpiece."),
         ),
-        starts=(int, Field(DEFAULT_STARTS, ge=1, le=MAX_STARTS,
+        starts=(StrictInt, Field(DEFAULT_STARTS, ge=1, le=MAX_STARTS,
                            description="Random starts, run after the initial guesses.")),
-        seed=(int, Field(0, ge=0, le=2**63 - 1, description="Seed of the random starts.")),
+        seed=(StrictInt, Field(0, ge=0, le=2**63 - 1, description="Seed of the random starts.")),
         initial_guesses=(
             list[fam.design_model(chain.closed)],  # type: ignore[name-defined]
             Field(default_factory=list, max_length=1000,
                   description="Designs to start from, before the random starts."),
         ),
-        options=(Options, Field(default_factory=Options)),
+        options=(_options_model(chain), Field(default_factory=_options_model(chain))),
     )
 
 

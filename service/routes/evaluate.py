@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 from fastapi.exceptions import RequestValidationError
 
+from service.bodies import strict_body
 from service.deps import SettingsDep
-from service.limits import check_limits
+from service.limits import check_limits, solver_slot
 from service.schemas import BAD_BODY_RESPONSES
 from solver.errors import SolverError
 from solver.evaluate import evaluate
@@ -16,9 +17,9 @@ from solver.schema import EvaluateRequest
 
 router = APIRouter(prefix="/v1", tags=["evaluate"])
 
-
 @router.post(
     "/evaluate",
+    dependencies=[Depends(strict_body(EvaluateRequest))],
     responses=BAD_BODY_RESPONSES,
 )
 def evaluate_design(
@@ -32,7 +33,8 @@ def evaluate_design(
     """
     check_limits(request, settings)
     try:
-        result: dict[str, Any] = evaluate(request)
+        with solver_slot:
+            result: dict[str, Any] = evaluate(request)
     except SolverError as exc:  # e.g. a closed chain that cannot be assembled at all
         raise RequestValidationError(
             [{"loc": ("body", "design"), "msg": str(exc), "type": "value_error"}]

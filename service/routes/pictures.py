@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Body, Query, Response
+from fastapi import APIRouter, Body, Depends, Query, Response
 from fastapi.exceptions import RequestValidationError
 
-from service.deps import FinishedDep, SettingsDep, Solution, StoreDep
-from service.limits import check_limits
-from service.routes.syntheses import SynthesisId
+from service.bodies import strict_body
+from service.deps import FinishedDep, OwnedSynthesis, SettingsDep, Solution, StoreDep, SynthesisId
+from service.limits import check_limits, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES
 from solver.errors import SolverError
 from solver.schema import EvaluateRequest
@@ -32,7 +32,8 @@ def _picture(request: Any, fmt: str) -> Response:
     from solver import plot  # matplotlib loads with the first picture, not with the app
 
     try:
-        data = plot.design_picture(request, fmt)
+        with solver_slot:
+            data = plot.design_picture(request, fmt)
     except SolverError as exc:  # a closed chain that cannot be assembled at all
         raise RequestValidationError(
             [{"loc": ("body", "design"), "msg": str(exc), "type": "value_error"}]
@@ -70,11 +71,12 @@ def synthesis_plot_png(synthesis_id: SynthesisId, finished: FinishedDep, solutio
     responses={**_picture_responses(("image/svg+xml",)),
                **{k: v for k, v in FINISHED_RESPONSES.items() if k not in (409, 422)}},
 )
-def synthesis_trace_svg(synthesis_id: SynthesisId, store: StoreDep) -> Response:
+def synthesis_trace_svg(owned: OwnedSynthesis, store: StoreDep) -> Response:
     """Objective against iteration for every start finished so far (log scale), the best start
     highlighted and, once finished, the distinct optima marked."""
     from solver import plot
 
+    synthesis_id = owned.id
     snapshot = store.snapshot(synthesis_id)
     solutions = (snapshot.result or {}).get("solutions") or []
     starts = [{"index": s["index"], "trace": s.get("trace") or []}
@@ -85,6 +87,7 @@ def synthesis_trace_svg(synthesis_id: SynthesisId, store: StoreDep) -> Response:
 @router.post(
     "/v1/plot",
     response_class=Response,
+    dependencies=[Depends(strict_body(EvaluateRequest))],
     responses={**_picture_responses(("image/svg+xml", "image/png")), **BAD_BODY_RESPONSES},
 )
 def plot_design(

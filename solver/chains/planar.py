@@ -23,10 +23,10 @@ from solver.algebra import PLANAR, planar_quaternion_from_pose
 from solver.burmester import planar_algebraic_dyads, planar_rr_dyads
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.zxz import rotary_dprime
+from solver.rotations import Finite
 
 Array = NDArray[np.float64]
 
-Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 
 
@@ -134,6 +134,16 @@ class PlanarFamily:
         """The dyads of the pencil of constraint quadrics fitted to all image points ``q``
         (N, 4), at most four (:func:`solver.burmester.planar_algebraic_dyads`)."""
         return planar_algebraic_dyads(*self.poses(q))
+
+    def joint_places(self, p_dyad: Array, D: Array) -> tuple[Array, Array]:
+        """World places (N, 2) of a dyad's fixed and moving pivots at image points ``D``
+        (N, 4), in image units: ``u`` and ``origin + R (-v)``."""
+        origin, R = self.poses(D)
+        return np.broadcast_to(p_dyad[0:2], origin.shape).copy(), origin + R @ (-p_dyad[2:4])
+
+    def tangent(self, at: Array, toward: Array) -> Array:
+        """The direction (N, 2) from joint places ``at`` to ``toward``: the plane is flat."""
+        return toward - at
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random circle point: a moving-frame point near the task is picked,
