@@ -258,3 +258,16 @@ def test_closed_chain_without_random_runs_no_pool_pairs():
     assert 0 < n_seeds <= starts.SEED_STARTS
     with pytest.raises(starts.NoSeedLeft):
         starts.start_with_source(task, n_seeds, lambda t, i: pytest.fail("the pool must not run"))
+
+
+@pytest.mark.parametrize("seed", [1, 5, 7])
+def test_spherical_4r_seeds_pair_exact_dyads_too(seed):
+    """The pairing is the families' one protocol: spherical dyads through five rotations
+    pair into a spherical 4R through them."""
+    R = spherical_task(np.random.default_rng(seed))[3]
+    body = {"chain": "spherical_4r", "starts": 4,
+            "locations": [{"quaternion": q.tolist()} for q in quaternion_from_matrix(R)]}
+    task = prepare(parse_synthesis(body))
+    seeds = starts.task_seeds(task)
+    assert seeds.subsets[0]["locations"] == [0, 1, 2, 3, 4]
+    assert min(Problem(task, branch).fun(p) for p, branch, _ in seeds.starts) < 1e-18
