@@ -159,6 +159,34 @@ def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray
 
 
 # -- the bilinear circle-point / centre-point system ------------------------------------------------
+def bilinear_system(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray) -> tuple[CArray, CArray]:
+    """The circle-point / centre-point equations with two normalisations, and their Jacobian.
+
+    Parameters
+    ----------
+    D : ndarray, shape (4, 3, 3)
+        ``B_{i+1} - B_0``.
+    x, y, ex, ey : ndarray, shape (n, 3)
+        Circle and centre points, and the fixed vectors of ``ex . x = 1``, ``ey . y = 1``.
+
+    Returns
+    -------
+    F : ndarray, shape (n, 6)
+        ``(A(x) y, ex . x - 1, ey . y - 1)``.
+    J : ndarray, shape (n, 6, 6)
+        ``dF/d(x, y)``: ``d(A(x) y)/dx = sum_j D[:, j, :] y_j``, ``d(A(x) y)/dy = A(x)``.
+    """
+    Ax = np.einsum("ijk,nk->nij", D, x)
+    F = np.concatenate([np.einsum("nij,nj->ni", Ax, y),
+                        (ex * x).sum(1, keepdims=True) - 1, (ey * y).sum(1, keepdims=True) - 1], 1)
+    J = np.zeros((len(x), 6, 6), dtype=np.result_type(x, y, ex, ey))
+    J[:, :4, :3] = np.einsum("ijk,nj->nik", D, y)
+    J[:, :4, 3:] = Ax
+    J[:, 4, :3] = ex
+    J[:, 5, 3:] = ey
+    return F, J
+
+
 def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int
             ) -> tuple[CArray, CArray, Array]:
     """Newton's method on ``A(x) y = 0``, ``ex . x = 1``, ``ey . y = 1`` (6 equations),
@@ -180,16 +208,8 @@ def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int
     residual : ndarray, shape (n,)
         ``max |A(x) y|`` relative to ``max |D| |x| |y|``.
     """
-    n = len(x)
     for _ in range(steps):
-        Ax = np.einsum("ijk,nk->nij", D, x)
-        F = np.concatenate([np.einsum("nij,nj->ni", Ax, y),
-                            (ex * x).sum(1, keepdims=True) - 1, (ey * y).sum(1, keepdims=True) - 1], 1)
-        J = np.zeros((n, 6, 6), dtype=np.result_type(x, y, ex, ey))
-        J[:, :4, :3] = np.einsum("ijk,nj->nik", D, y)
-        J[:, :4, 3:] = Ax
-        J[:, 4, :3] = ex
-        J[:, 5, 3:] = ey
+        F, J = bilinear_system(D, x, y, ex, ey)
         try:
             step = np.linalg.solve(J, F[..., None])[..., 0]
         except np.linalg.LinAlgError:  # a candidate at a singular Jacobian: least squares
@@ -363,15 +383,24 @@ def _dyad_conics() -> tuple[Array, Array]:
     return S1, S2
 
 
+def conic_system(M1: Array, M2: Array, lam: CArray, e: CArray) -> tuple[CArray, CArray]:
+    """Two conics and a normalisation at points ``lam`` (n, 3), and their Jacobian.
+
+    Returns ``F = (lam^T M1 lam, lam^T M2 lam, e . lam - 1)``, shape (n, 3), and
+    ``dF/dlam = (2 M1 lam, 2 M2 lam, e)``, shape (n, 3, 3) (``M1``, ``M2`` symmetric).
+    """
+    F = np.stack([np.einsum("ni,ij,nj->n", lam, M1, lam), np.einsum("ni,ij,nj->n", lam, M2, lam),
+                  (e * lam).sum(1) - 1], 1)
+    return F, np.stack([2 * lam @ M1, 2 * lam @ M2, e], 1)
+
+
 def _conic_newton(M1: Array, M2: Array, lam: CArray, steps: int) -> tuple[CArray, Array]:
     """Newton's method on ``lam^T M1 lam = lam^T M2 lam = 0``, ``e . lam = 1`` for ``n``
     points ``lam`` (n, 3), ``e`` each point's own starting value conjugated (fixed); returns
     the points and their residuals relative to ``max |M| |lam|^2``."""
     e = lam.conj() / (lam.conj() * lam).sum(1, keepdims=True)
     for _ in range(steps):
-        F = np.stack([np.einsum("ni,ij,nj->n", lam, M1, lam), np.einsum("ni,ij,nj->n", lam, M2, lam),
-                      (e * lam).sum(1) - 1], 1)
-        J = np.stack([2 * lam @ M1, 2 * lam @ M2, e], 1)
+        F, J = conic_system(M1, M2, lam, e)
         try:
             step = np.linalg.solve(J, F[..., None])[..., 0]
         except np.linalg.LinAlgError:

@@ -11,8 +11,9 @@ import pytest
 
 from solver import starts
 from solver.algebra import matrix_from_quaternion, quaternion_from_axis_angle, quaternion_from_matrix
-from solver.burmester import (bilinear_solutions, planar_algebraic_dyads, planar_forms, planar_quadric_rows,
-                              planar_rr_dyads, spherical_rr_dyads)
+from solver.burmester import (_dyad_conics, bilinear_solutions, bilinear_system, conic_system,
+                              planar_algebraic_dyads, planar_forms, planar_quadric_rows, planar_rr_dyads,
+                              spherical_rr_dyads)
 from solver.chains.spherical import SPHERICAL_FAMILY
 from solver.multistart import prepare, solve
 from solver.problem import Problem
@@ -271,3 +272,40 @@ def test_spherical_4r_seeds_pair_exact_dyads_too(seed):
     seeds = starts.task_seeds(task)
     assert seeds.subsets[0]["locations"] == [0, 1, 2, 3, 4]
     assert min(Problem(task, branch).fun(p) for p, branch, _ in seeds.starts) < 1e-18
+
+
+def _finite_difference(fun, z: np.ndarray, h: float = 1e-6) -> np.ndarray:
+    """Central differences of ``fun`` (m,) at ``z`` (k,): shape (m, k)."""
+    cols = [(fun(z + h * e) - fun(z - h * e)) / (2 * h) for e in np.eye(len(z))]
+    return np.stack(cols, -1)
+
+
+def test_newton_jacobians_match_finite_differences():
+    rng = np.random.default_rng(9)
+    D = rng.normal(size=(4, 3, 3))
+    ex, ey = rng.normal(size=(2, 1, 3))
+    z = rng.normal(size=6)
+
+    def bilinear(v):
+        return bilinear_system(D, v[None, :3], v[None, 3:], ex, ey)[0][0]
+
+    J = bilinear_system(D, z[None, :3], z[None, 3:], ex, ey)[1][0]
+    np.testing.assert_allclose(J, _finite_difference(bilinear, z), atol=1e-8)
+
+    V = np.linalg.qr(rng.normal(size=(8, 3)))[0]
+    S1, S2 = _dyad_conics()
+    M1, M2 = V.T @ S1 @ V, V.T @ S2 @ V
+    lam = rng.normal(size=3)
+    J = conic_system(M1, M2, lam[None], ex)[1][0]
+    np.testing.assert_allclose(J, _finite_difference(lambda v: conic_system(M1, M2, v[None], ex)[0][0], lam),
+                               atol=1e-8)
+
+
+def test_dyad_conics_vanish_exactly_on_dyad_coefficients():
+    rng = np.random.default_rng(10)
+    m, u = rng.normal(size=(2, 2))
+    w = np.array([u @ m, u[1] * m[0] - u[0] * m[1], *m, *u, rng.normal(), 1.0])
+    S1, S2 = _dyad_conics()
+    assert abs(w @ S1 @ w) < 1e-14 and abs(w @ S2 @ w) < 1e-14
+    w[0] += 0.1
+    assert abs(w @ S1 @ w) > 1e-3
