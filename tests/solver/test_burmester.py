@@ -309,3 +309,18 @@ def test_dyad_conics_vanish_exactly_on_dyad_coefficients():
     assert abs(w @ S1 @ w) < 1e-14 and abs(w @ S2 @ w) < 1e-14
     w[0] += 0.1
     assert abs(w @ S1 @ w) > 1e-3
+
+
+@pytest.mark.filterwarnings("error")
+def test_degenerate_locations_give_no_seeds_and_no_warnings():
+    """Pure translations, rotations about one point or one axis: a continuum of dyads (or
+    none), no isolated solution to seed from; the algebra says so quietly."""
+    rng = np.random.default_rng(0)
+    still = np.repeat(np.eye(2)[None], 6, 0)
+    assert planar_rr_dyads(rng.normal(size=(5, 2)), still[:5]) == []
+    assert planar_algebraic_dyads(rng.normal(size=(6, 2)), still) == []
+    turns = np.array([_rot2(t) for t in rng.uniform(0, 3, 5)])
+    assert planar_rr_dyads(np.zeros((5, 2)), turns) == []
+    about_z = np.array([_rot3(np.array([0.0, 0.0, 1.0]), t) for t in rng.uniform(0, 3, 5)])
+    assert spherical_rr_dyads(about_z) == []
+    assert spherical_rr_dyads(np.repeat(np.eye(3)[None], 5, 0)) == []
