@@ -87,6 +87,12 @@ def summary(result: dict[str, Any]) -> str:
     ]
     if best.get("defects"):
         lines.insert(1, "  " + describe_defects(best["defects"]))
+    seeds = result.get("seeds") or {}
+    seeded = {source: len(indices) for source, indices in seeds.get("seeded_starts", {}).items() if starts}
+    if seeded:
+        lines.append("seeded starts: " + ", ".join(f"{n} {source}" for source, n in seeded.items())
+                     + f" (from {len(seeds['subsets'])} group(s) of locations)"
+                     + (", then random ones" if "random" in seeds["from"] else ""))
     if best.get("degenerate"):
         reasons = (best.get("degeneracy") or {}).get("reasons") or ["a length runs off to infinity"]
         lines.insert(1, "  degenerate: " + "; ".join(reasons))

@@ -18,6 +18,7 @@ from solver import defects
 from solver.chains import ClosedChain
 from solver.inner import Nearest, global_nearest, nearest_points
 from solver.problem import Task, from_user, to_user
+from solver.starts import seeds_report
 
 Array = NDArray[np.float64]
 
@@ -213,5 +214,6 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
         "options": options_of(task),
         "require": require,
         "warnings": warnings,
+        "seeds": seeds_report(task, results),
         "elapsed_s": elapsed_s,
     }

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictInt, TypeAdapter, create_model
+from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, StrictInt, TypeAdapter,
+                      create_model, field_validator)
 
 from solver.chains import CHAINS, Chain
 from solver.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
@@ -27,6 +28,15 @@ DEFAULT_STARTS = 32
 """Random starts when a request names none; enough for the paper's tasks (see bench/)."""
 
 PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+
+START_SOURCES = ("random", "exact", "algebraic")
+"""Where starts may come from (``options.starts_from``), in the order a list may name them."""
+
+DEFAULT_STARTS_FROM = ["exact", "random"]
+"""Exact five-location seeds first, random starts after them: bench/seeds_bench.py measured
+this mix reaching the best more often than random starts alone on every planar and
+spherical example, and more often than the algebraic fit's seeds (README, "Exact and
+algebraic seeds")."""
 
 Requirement = Literal[REQUIREMENTS]  # type: ignore[valid-type]
 """What ``options.require`` may ask (:data:`solver.defects.REQUIREMENTS`)."""
@@ -87,6 +97,24 @@ class Options(BaseModel):
         "'branch', 'crank' and 'grashof' apply to closed chains only.",
     )
     degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
+    starts_from: list[Literal["random", "exact", "algebraic"]] = Field(
+        default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
+        description="Where the starts after the initial guesses come from, in this order: "
+        "'exact': the RR dyads through five of the locations exactly (Burmester theory; "
+        "planar and spherical chains, paired into 4R starts), on a few subsets of five spread "
+        "over the task; 'algebraic' (planar): the dyads of the pencil of constraint quadrics "
+        "fitted to all the locations at once by one SVD (Ge et al. 2017), paired into 4R starts; "
+        "'random': the chain's random starts. Seeded starts come first, in the list's order, and take "
+        "slots of 'starts'; without 'random', slots past the seeds are not run. Default: "
+        "['exact', 'random'].",
+    )
+
+    @field_validator("starts_from")
+    @classmethod
+    def _distinct_sources(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"starts_from names a source twice: {value}")
+        return value
 
 
 OpenRequirement = Literal[tuple(r for r in REQUIREMENTS if r not in CLOSED_ONLY)]  # type: ignore[valid-type]
