@@ -29,11 +29,14 @@ def _example(chain: str) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def finished(stack: LocalService) -> dict[str, tuple[str, dict[str, Any]]]:
-    """One finished synthesis per chain (two starts each: two distinct solutions, mostly)."""
+    """One finished synthesis per chain (two random starts each: two distinct solutions,
+    mostly; exact seeds would often give one)."""
     ids = {}
     with httpx.Client(base_url=stack.base_url, timeout=30) as client:
         for chain in CHAINS:
-            created = client.post("/v1/syntheses", json=_example(chain) | {"starts": 2})
+            body = _example(chain) | {"starts": 2}
+            body["options"] = body.get("options", {}) | {"starts_from": ["random"]}
+            created = client.post("/v1/syntheses", json=body)
             assert created.status_code == 202, created.text
             ids[chain] = created.json()["id"]
         out = {}
