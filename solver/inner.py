@@ -16,8 +16,9 @@ nearest points give the smallest sum.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import lru_cache, partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -244,25 +245,28 @@ def nearest_points(
         shape = (n,) * int(chain.angles.sum())
         periodic = tuple(range(len(shape)))
     N = q.shape[0]
-    if mode == "grid":
-        cells = np.argmin(sq, axis=0)[None, :]  # (1, N)
-    else:
-        cells = _basin_cells(sq, shape, periodic, CANDIDATES)  # (K, N)
-    idx = np.broadcast_to(np.arange(N), cells.shape)
-    joints = grid[cells].copy()  # (K, N, nj)
-    if slide_values is not None:
-        joints[..., chain.slides] = slide_values[cells, idx]
-    s = sign[cells, idx]
-    br = None if grid_branch is None else grid_branch[cells]
-    if mode == "grid" or not np.all(np.isfinite(sq[cells[0], idx[0]])):
-        b0 = None if br is None else br[0]
-        D, _ = man.evaluate(joints[0], 0, b0)
-        sq0 = np.where(np.isfinite(sq[cells[0], idx[0]]), ((D - s[0][:, None] * q) ** 2).sum(1), np.inf)
-        return Nearest(joints[0], s[0], D, sq0, b0)
-    K = joints.shape[0]
+    cols = np.arange(N)
+
+    def candidates(cells: Array, at: Array) -> tuple[Array, Array, Array | None]:
+        # Joints (K, M, nj), signs (K, M) and branches of grid cells (K, M) of points at (M,).
+        joints = grid[cells].copy()
+        if slide_values is not None:
+            joints[..., chain.slides] = slide_values[cells, at]
+        return joints, sign[cells, at], None if grid_branch is None else grid_branch[cells]
+
+    first = np.argmin(sq, axis=0)  # (N,): each point's best cell
+    if mode == "grid" or not np.all(np.isfinite(sq[first, cols])):
+        j0, s0, b0 = (a[0] if a is not None else None for a in candidates(first[None], cols[None]))
+        D, _ = man.evaluate(j0, 0, b0)
+        sq0 = np.where(np.isfinite(sq[first, cols]), ((D - s0[:, None] * q) ** 2).sum(1), np.inf)
+        return Nearest(j0, s0, D, sq0, b0)
     step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
-    if warm is not None and warm.joints.shape == joints.shape[1:]:
-        return _refine_from_warm(man, q, warm, joints, s, br, sq, kept, step)
+    basins = partial(_basin_cells, shape=shape, periodic=periodic, k=CANDIDATES)
+    if warm is not None and warm.joints.shape == (N, chain.n_joints):
+        return _refine_from_warm(man, q, warm, sq, first, candidates, basins, kept, step)
+    cells = basins(sq)  # (K, N)
+    joints, s, br = candidates(cells, np.broadcast_to(cols, cells.shape))
+    K = joints.shape[0]
     flat_b = None if br is None else br.reshape(-1)
     # A few Newton steps rank the candidates; only each point's best is taken to convergence.
     res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), flat_b,
@@ -348,38 +352,45 @@ def global_nearest(
 
 
 def _refine_from_warm(
-    man: Manifold, q: Array, warm: Nearest, joints: Array, s: Array, br: Array | None,
-    sq: Array, kept: Array | None, step: float,
+    man: Manifold, q: Array, warm: Nearest, sq: Array, first: Array,
+    candidates: Callable[[Array, Array], tuple[Array, Array, Array | None]],
+    basins: Callable[[Array], Array], kept: Array | None, step: float,
 ) -> Nearest:
     """Refine the warm points, then the grid basins only of the points that they may lose.
 
     A grid basin competes with a point's refined warm candidate only where the grid's best
     cell is already nearer: a basin's minimum lies below its cells, so elsewhere the warm
     basin is kept as the loop moves (a stale basin is caught by :func:`global_nearest`
-    when the loop ends, see :func:`solver.multistart.run_start`).
+    when the loop ends, see :func:`solver.multistart.run_start`).  The basins are found
+    only for those points: ``sq`` is (G, N), ``first`` (N,) each point's best cell,
+    ``candidates(cells, points)`` the joints, signs and branches of cells, and ``basins``
+    the grid basins' cells (K, M) of columns (G, M).
     """
-    chain = man.chain
     N = q.shape[0]
     wj, ws, wb = warm.joints, warm.sign, warm.branch
     if kept is not None:
-        # Only a warm point on the chosen circuit may compete.
+        # Only a warm point on the chosen circuit may compete; the others restart from
+        # their best grid cell.
         on = _on_kept(man, wj, wb, kept)
-        wj = np.where(on[:, None], wj, joints[0])
-        ws, wb = np.where(on, ws, s[0]), np.where(on, wb, br[0])
+        j0, s0, b0 = candidates(first, np.arange(N))
+        wj = np.where(on[:, None], wj, j0)
+        ws, wb = np.where(on, ws, s0), np.where(on, wb, b0)
     near = refine(man, q, wj, ws, wb, step)
     challenged = np.flatnonzero(sq.min(0) < near.sqdist)
     if challenged.size == 0:
         return near
+    cells = basins(sq[:, challenged])  # (K, M)
+    joints, s, br = candidates(cells, np.broadcast_to(challenged, cells.shape))
     K = joints.shape[0]
     loc = np.concatenate([np.arange(N), np.tile(challenged, K)])
-    cand = np.concatenate([near.joints, joints[:, challenged].reshape(-1, joints.shape[2])])
-    signs = np.concatenate([near.sign, s[:, challenged].reshape(-1)])
-    branch = None if br is None else np.concatenate([near.branch, br[:, challenged].reshape(-1)])
+    cand = np.concatenate([near.joints, joints.reshape(-1, joints.shape[2])])
+    signs = np.concatenate([near.sign, s.reshape(-1)])
+    branch = None if br is None else np.concatenate([near.branch, br.reshape(-1)])
     res = refine(man, q[loc], cand, signs, branch, step)
     order = np.lexsort((res.sqdist, loc))
-    first = order[np.r_[True, loc[order][1:] != loc[order][:-1]]]  # best row per location
-    return Nearest(res.joints[first], res.sign[first], res.D[first], res.sqdist[first],
-                   None if res.branch is None else res.branch[first])
+    first_row = order[np.r_[True, loc[order][1:] != loc[order][:-1]]]  # best row per location
+    return Nearest(res.joints[first_row], res.sign[first_row], res.D[first_row],
+                   res.sqdist[first_row], None if res.branch is None else res.branch[first_row])
 
 
 def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k: int) -> Array:
