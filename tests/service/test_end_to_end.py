@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from datetime import datetime
+from pathlib import Path
 from typing import Any
 
 import httpx
@@ -75,3 +77,33 @@ def test_paper_planar_rr_end_to_end(
     chunks = view["chunks"]
     assert chunks["total"] == chunks["finished"] == 8
     assert chunks["workers"] == len(stack.worker_names), chunks
+
+
+def test_defects_require_and_seeds_are_the_same_through_http_as_from_the_solver(
+    client: httpx.Client,
+) -> None:
+    """Issue 11's options and reports reach the workers and come back as `solve` gives them."""
+    example = Path(__file__).resolve().parents[2] / "examples" / "planar_4r.json"
+    body = dict(json.loads(example.read_text()), starts=4, seed=1,
+                options={"require": ["circuit", "branch"], "starts_from": ["exact", "random"]})
+    created = client.post("/v1/syntheses", json=body)
+    assert created.status_code == 202, created.text
+    view = wait_final(client, created.json()["id"], timeout=300)
+    assert view["status"] == "finished", view["error"]
+    result = view["result"]
+    cli = solve(parse_synthesis(body))
+    for key in ("require", "seeds"):
+        assert result[key] == cli[key]
+    timing = ("median_time_s",)
+    assert {k: v for k, v in result["starts"].items() if k not in timing} == {
+        k: v for k, v in cli["starts"].items() if k not in timing
+    }
+    assert len(result["solutions"]) == len(cli["solutions"])
+    for ours, theirs in zip(result["solutions"], cli["solutions"], strict=True):
+        assert ours["objective"] == pytest.approx(theirs["objective"], rel=1e-12)
+        assert ours["defects"]["buildable"] == theirs["defects"]["buildable"]
+        assert ours["defects"]["circuit"] and ours["defects"]["branch"]
+        assert "degeneracy" in ours
+    # The request schema documents both options.
+    schemas = json.dumps(client.get("/openapi.json").json()["components"]["schemas"])
+    assert '"starts_from"' in schemas and '"require"' in schemas
