@@ -25,9 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import signal
 import statistics
-import subprocess
 import sys
 import tempfile
 import threading
@@ -40,7 +38,7 @@ from typing import Any
 import httpx
 from redis import Redis
 
-from service.processes import LocalService, free_port, spawn, stop, wait_until
+from service.processes import DurableRedis, LocalService, stop
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "planar_rr.json"
 KEYS = [f"load-bench-key-{k}" for k in range(5)]
@@ -49,33 +47,6 @@ ATTEMPTS = 200
 """Most POST attempts per synthesis (each 503/429/connection error waits 0.25-1 s)."""
 WAIT_LIMIT = 900.0
 """Seconds to wait for every accepted synthesis to end before counting the rest as lost."""
-
-
-class BenchRedis:
-    """The bench's own redis-server: AOF on, killable and restartable on the same port."""
-
-    def __init__(self, workdir: str) -> None:
-        executable = shutil.which("redis-server")
-        if executable is None:
-            sys.exit("load_bench: needs redis-server on PATH")
-        self.port = free_port()
-        self.argv = [
-            executable, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", workdir,
-            "--appendonly", "yes", "--appendfsync", "everysec", "--save", "",
-            "--maxmemory", "512mb", "--maxmemory-policy", "noeviction",
-        ]
-        self.url = f"redis://127.0.0.1:{self.port}/0"
-        self.process: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        self.process = spawn(self.argv, stdout=subprocess.DEVNULL)
-        with Redis.from_url(self.url) as redis:
-            wait_until(redis.ping, 30, "redis-server", alive=self.process)
-
-    def kill(self) -> None:
-        assert self.process is not None
-        self.process.send_signal(signal.SIGKILL)
-        self.process.wait()
 
 
 def submit(
@@ -150,7 +121,10 @@ def fairness(records: list[dict[str, Any]], views: dict[str, dict[str, Any]]) ->
 def run(args: argparse.Namespace) -> None:
     body = dict(json.loads(EXAMPLE.read_text()), starts=2, options={"max_iterations": 20})
     workdir = tempfile.mkdtemp(prefix="load-bench-")
-    redis = BenchRedis(workdir)
+    try:
+        redis = DurableRedis(workdir, maxmemory="512mb")
+    except FileNotFoundError as exc:
+        sys.exit(f"load_bench: {exc}")
     redis.start()
     settings = {"api_keys": ",".join(KEYS), "max_active_per_key": 100, "chunk_size": 8}
     service = LocalService(redis.url, workers=2, log_dir=Path(workdir), settings=settings)

@@ -226,15 +226,6 @@ def submission_latency(
     return result
 
 
-def percentile(values: list[float], q: float) -> float:
-    """The q-quantile (0..1) with linear interpolation."""
-    ordered = sorted(values)
-    position = q * (len(ordered) - 1)
-    lower = int(position)
-    upper = min(lower + 1, len(ordered) - 1)
-    return ordered[lower] + (ordered[upper] - ordered[lower]) * (position - lower)
-
-
 @contextlib.contextmanager
 def bench_redis(url: str | None) -> Iterator[str]:
     """The given database, or a redis-server of the benchmark's own."""

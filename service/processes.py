@@ -10,6 +10,7 @@ import contextlib
 import ctypes
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -178,6 +179,50 @@ def service_env(redis_url: str | None, settings: Mapping[str, str] | None = None
     for name, value in (settings or {}).items():
         env[f"MOTIONSYNTH_{name.upper()}"] = str(value)
     return env
+
+
+class DurableRedis:
+    """A redis-server of its own with docker-compose.yml's durability settings (AOF synced
+    every second, ``noeviction`` under a ``maxmemory``), on a fixed port and directory, so
+    that it can be SIGKILLed and started again from its AOF (fault tests, the load bench).
+
+    Raises
+    ------
+    FileNotFoundError
+        When no ``redis-server`` is on ``PATH``.
+    """
+
+    def __init__(self, workdir: Path | str, maxmemory: str = "256mb") -> None:
+        executable = shutil.which("redis-server")
+        if executable is None:
+            raise FileNotFoundError("needs redis-server on PATH")
+        self.port = free_port()
+        self.argv = [
+            executable, "--port", str(self.port), "--bind", "127.0.0.1", "--dir", str(workdir),
+            "--appendonly", "yes", "--appendfsync", "everysec", "--save", "",
+            "--maxmemory", maxmemory, "--maxmemory-policy", "noeviction",
+        ]
+        self.url = f"redis://127.0.0.1:{self.port}/0"
+        self.process: subprocess.Popen[bytes] | None = None
+
+    def start(self) -> None:
+        """Start it (again, from its AOF) and wait until it answers."""
+        from redis import Redis  # the process helpers themselves need no Redis client
+
+        self.process = spawn(self.argv, stdout=subprocess.DEVNULL)
+        with Redis.from_url(self.url) as redis:
+            wait_until(redis.ping, 30, "redis-server", alive=self.process)
+
+    def kill(self) -> None:
+        """SIGKILL it, as a crash would."""
+        assert self.process is not None
+        self.process.send_signal(signal.SIGKILL)
+        self.process.wait()
+
+    def stop(self) -> None:
+        """Stop it gracefully, if it runs."""
+        if self.process is not None and self.process.poll() is None:
+            stop(self.process, "redis-server")
 
 
 class LocalService:

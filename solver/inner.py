@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache, partial
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -164,6 +165,32 @@ def _grid_distances(
     return sq, sign, slide_values
 
 
+class _GridSearch(NamedTuple):
+    """A grid of ``n`` points per angle searched for every point (:func:`_search_grid`)."""
+
+    grid: Array  # (G, n_joints)
+    branch: Array | None  # (G,), closed chains
+    sq: Array  # (G, N): squared distances, inf off the kept circuit
+    sign: Array  # (G, N)
+    slides: Array | None  # (G, N, n_slides)
+    kept: Array | None  # the circuit kept (closed chains, see _one_circuit)
+    shape: tuple[int, ...]  # the grid's layout: (2, n) closed, (n,) * n_angles open
+    periodic: tuple[int, ...]  # its angle axes
+
+
+def _search_grid(man: Manifold, q: Array, n: int) -> _GridSearch:
+    """Distances from every grid point to every desired point, on one circuit if closed."""
+    chain = man.chain
+    grid, grid_branch = joint_grid(chain, n)
+    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
+    if chain.closed:
+        sq, kept = _one_circuit(man, grid, sq, n)
+        return _GridSearch(grid, grid_branch, sq, sign, slide_values, kept, (2, n), (1,))
+    shape = (n,) * int(chain.angles.sum())
+    return _GridSearch(grid, grid_branch, sq, sign, slide_values, None, shape,
+                       tuple(range(len(shape))))
+
+
 def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, Array]:
     """Keep the grid rows (2n, N) of one assembly circuit of a closed chain; others -> inf.
 
@@ -234,16 +261,7 @@ def nearest_points(
         if warm is not None and not chain.closed and not WARM_GRID and warm.joints.shape[0] == q.shape[0]:
             return refine(man, q, warm.joints, warm.sign, warm.branch, 1.0)
     n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
-    grid, grid_branch = joint_grid(chain, n)
-    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
-    kept = None
-    if chain.closed:
-        sq, kept = _one_circuit(man, grid, sq, n)
-        shape: tuple[int, ...] = (2, n)
-        periodic: tuple[int, ...] = (1,)
-    else:
-        shape = (n,) * int(chain.angles.sum())
-        periodic = tuple(range(len(shape)))
+    grid, grid_branch, sq, sign, slide_values, kept, shape, periodic = _search_grid(man, q, n)
     N = q.shape[0]
     cols = np.arange(N)
 
@@ -326,15 +344,7 @@ def global_nearest(
         return exact
     base = GLOBAL_GRID_FACTOR * (resolution or GRID_DEFAULT["refined"][chain.closed])
     n = grid_points(chain, int(np.ceil(base * design_size(man, spread))), GLOBAL_MAX_POINTS)
-    grid, grid_branch = joint_grid(chain, n)
-    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
-    if chain.closed:
-        sq, _ = _one_circuit(man, grid, sq, n)
-        shape: tuple[int, ...] = (2, n)
-        periodic: tuple[int, ...] = (1,)
-    else:
-        shape = (n,) * int(chain.angles.sum())
-        periodic = tuple(range(len(shape)))
+    grid, grid_branch, sq, sign, slide_values, _, shape, periodic = _search_grid(man, q, n)
     N = q.shape[0]
     cells = _basin_cells(sq, shape, periodic, GLOBAL_BASINS)  # (K, N)
     K = cells.shape[0]

@@ -30,7 +30,7 @@ from solver.algebra import (
     pose_from_planar_quaternion,
     rotation_translation_from_dual_quaternion,
 )
-from solver.chains import CHAINS, Chain, ClosedChain
+from solver.chains import Chain, ClosedChain
 from solver.chains.base import Manifold
 from solver.chains.spatial import line_from_params
 from solver.errors import InfeasibleDesign

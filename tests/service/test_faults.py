@@ -7,7 +7,6 @@ so that recovery takes seconds.
 
 from __future__ import annotations
 
-import shutil
 import signal
 import subprocess
 import time
@@ -21,8 +20,8 @@ from redis import Redis
 from stack_support import FINAL
 
 from service.processes import (
+    DurableRedis,
     LocalService,
-    free_port,
     kill_tree,
     motionsynth_argv,
     spawn,
@@ -36,40 +35,12 @@ QUICK = 5.0
 """Seconds within which the API must answer while Redis is down."""
 
 
-class KillableRedis:
-    """A redis-server with docker-compose.yml's durability settings, on a fixed port and
-    directory, so that it can be SIGKILLed and started again from its AOF."""
-
-    def __init__(self, workdir: Path) -> None:
-        executable = shutil.which("redis-server")
-        if executable is None:
-            pytest.skip("needs redis-server on PATH")
-        self.argv = [
-            executable, "--port", str(free_port()), "--bind", "127.0.0.1", "--dir", str(workdir),
-            "--appendonly", "yes", "--appendfsync", "everysec", "--save", "",
-            "--maxmemory", "256mb", "--maxmemory-policy", "noeviction",
-        ]
-        self.url = f"redis://127.0.0.1:{self.argv[2]}/0"
-        self.process: subprocess.Popen[bytes] | None = None
-
-    def start(self) -> None:
-        self.process = spawn(self.argv, stdout=subprocess.DEVNULL)
-        with Redis.from_url(self.url) as redis:
-            wait_until(redis.ping, 30, "redis-server", alive=self.process)
-
-    def kill(self) -> None:
-        assert self.process is not None
-        self.process.send_signal(signal.SIGKILL)
-        self.process.wait()
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            stop(self.process, "redis-server")
-
-
 @pytest.fixture
-def redis_server(tmp_path: Path) -> Iterator[KillableRedis]:
-    server = KillableRedis(tmp_path)
+def redis_server(tmp_path: Path) -> Iterator[DurableRedis]:
+    try:
+        server = DurableRedis(tmp_path)
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
     server.start()
     try:
         yield server
@@ -99,7 +70,7 @@ def _busy_workers(url: str) -> int:
 
 @pytest.mark.slow
 def test_redis_sigkilled_and_restarted_every_accepted_synthesis_completes(
-    redis_server: KillableRedis, tmp_path: Path, paper_body: dict[str, Any]
+    redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
     body = dict(paper_body, starts=8, options={"max_iterations": 40})
     with LocalService(redis_server.url, workers=2, log_dir=tmp_path, settings=FAST) as stack, \
@@ -138,7 +109,7 @@ def test_redis_sigkilled_and_restarted_every_accepted_synthesis_completes(
 
 @pytest.mark.slow
 def test_the_api_killed_and_restarted_loses_nothing(
-    redis_server: KillableRedis, tmp_path: Path, paper_body: dict[str, Any]
+    redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
     body = dict(paper_body, starts=8, options={"max_iterations": 40})
     with LocalService(redis_server.url, workers=2, log_dir=tmp_path, settings=FAST) as stack, \
@@ -160,7 +131,7 @@ def test_the_api_killed_and_restarted_loses_nothing(
 
 @pytest.mark.slow
 def test_a_worker_killed_in_the_fan_in_leaves_the_merge_to_another(
-    redis_server: KillableRedis, tmp_path: Path, paper_body: dict[str, Any]
+    redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
     # 400 quick starts: the fan-in, which reports every start's locations, takes seconds.
     body = dict(paper_body, starts=400, options={"max_iterations": 2})

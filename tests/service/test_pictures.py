@@ -29,12 +29,13 @@ def _example(chain: str) -> dict[str, Any]:
 
 @pytest.fixture(scope="module")
 def finished(stack: LocalService) -> dict[str, tuple[str, dict[str, Any]]]:
-    """One finished synthesis per chain (two random starts each: two distinct solutions,
-    mostly; exact seeds would often give one)."""
+    """One finished synthesis per chain, from random starts (exact seeds often put every
+    start on one optimum); planar_4r's four give three distinct solutions, for the
+    solution=K tests."""
     ids = {}
     with httpx.Client(base_url=stack.base_url, timeout=30) as client:
         for chain in CHAINS:
-            body = _example(chain) | {"starts": 2}
+            body = _example(chain) | {"starts": 4 if chain == "planar_4r" else 2}
             body["options"] = body.get("options", {}) | {"starts_from": ["random"]}
             created = client.post("/v1/syntheses", json=body)
             assert created.status_code == 202, created.text
