@@ -68,7 +68,9 @@ class ProgressBar:
     WIDTH = 30
 
     def __init__(self) -> None:
-        self.t0 = time.perf_counter()
+        # The rate is measured from the first update on, so that whatever came before it
+        # (a kernel compile, a service starting) does not inflate the time left.
+        self.first: tuple[float, int] | None = None
         self.best: float | None = None
 
     def __call__(self, done: int, total: int, best: float | None = None) -> None:
@@ -76,8 +78,13 @@ class ProgressBar:
             self.best = best
         filled = self.WIDTH * done // max(total, 1)
         shown = "-" if self.best is None else f"{self.best:.4e}"
-        elapsed = time.perf_counter() - self.t0
-        left = f"~{elapsed / done * (total - done):.0f} s left" if 0 < done < total else ""
+        now = time.perf_counter()
+        if self.first is None:
+            self.first = (now, done)
+        t0, done0 = self.first
+        left = ""
+        if done0 < done < total:
+            left = f"~{(now - t0) / (done - done0) * (total - done):.0f} s left"
         end = "\n" if done >= total else ""
         print(f"\r[{'#' * filled}{'.' * (self.WIDTH - filled)}] {done}/{total} starts  "
               f"best {shown}  {left:<14}", end=end, file=sys.stderr, flush=True)

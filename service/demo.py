@@ -39,6 +39,9 @@ def follow(client: httpx.Client, events_path: str, progress: Progress) -> None:
 def run(body: dict[str, Any], workers: int | None, progress: Progress) -> dict[str, Any]:
     """Serve, submit ``body`` (a validated request), follow, fetch; return the synthesis as
     ``GET`` answers it."""
+    from service.embedded import compile_kernels_once
+
+    compile_kernels_once()  # here, where the user sees it, not hidden in the service's log
     port = free_port()
     argv = motionsynth_argv("serve", "--port", str(port))
     if workers:

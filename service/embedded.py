@@ -139,9 +139,25 @@ def start_workers(count: int, redis_url: str) -> list[subprocess.Popen[bytes]]:
     ]
 
 
+def compile_kernels_once() -> None:
+    """Compile the solver's kernels into numba's cache here, once, if it lacks them.
+
+    Otherwise every worker and the API would compile them at the same time on a fresh
+    install (about 15 s of a core each); after this they load the cache in a fraction of a
+    second.
+    """
+    from solver.kernels import cache_ready, warm_kernels
+
+    if not cache_ready():
+        print("motionsynth: compiling the solver's kernels, once per install (about 15 s)...",
+              file=sys.stderr, flush=True)
+        log.info("solver kernels compiled in %.1f s", warm_kernels())
+
+
 @contextlib.contextmanager
 def embedded_backend(settings: Settings, workers: int) -> Iterator[Settings]:
     """Run a store and workers for the duration of the block; yield settings pointing at it."""
+    compile_kernels_once()
     store = start_store(settings.embedded_store)
     log.info("embedded store: %s at %s", store.description, store.url)
     children: list[subprocess.Popen[bytes]] = []
