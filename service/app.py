@@ -91,7 +91,7 @@ def _state_limits(schema: dict[str, Any], settings: Settings) -> None:
             fields["starts"]["maximum"] = settings.max_starts
         if name.endswith("SynthesisRequest") and "initial_guesses" in fields:
             fields["initial_guesses"]["maxItems"] = settings.max_starts
-        if name == "Options":
+        if name.endswith("Options") and "max_iterations" in fields:  # Options, PlanarRrOptions, ...
             fields["max_iterations"]["maximum"] = settings.max_iterations
 
 

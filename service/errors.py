@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from solver.chains import CHAINS
-from solver.schema import chain_error
+from solver.schema import bound_error, chain_error
 
 
 def error_item(error: Any) -> dict[str, Any]:
@@ -17,9 +17,11 @@ def error_item(error: Any) -> dict[str, Any]:
     kind = str(error.get("type", "value_error"))
     # Requests are unions tagged by "chain": pydantic puts the tag into the path
     # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.
+    chain = None
     if len(loc) > 1 and loc[1] in CHAINS:
-        del loc[1]
+        chain = loc.pop(1)
     message = chain_error(kind, error.get("ctx"))
     if message is not None:
         loc.append("chain")
+    message = message or bound_error(chain, loc[1:], kind)
     return {"loc": loc, "msg": message or str(error["msg"]), "type": kind}

@@ -74,6 +74,9 @@ def summary(result: dict[str, Any]) -> str:
     best = result.get("best")
     starts = result["starts"]
     if best is None:
+        if starts.get("outside_bounds") and not starts.get("outside_requirements"):
+            return (f"no solution within the bounds: {starts['outside_bounds']} of "
+                    f"{starts['total']} starts ended outside them")
         if starts.get("outside_requirements"):
             return (f"no solution meets {', '.join(result.get('require') or [])}: "
                     f"{starts['outside_requirements']} of {starts['total']} starts ended outside them")
@@ -93,4 +96,7 @@ def summary(result: dict[str, Any]) -> str:
     if starts.get("outside_requirements"):
         lines.append(f"{starts['outside_requirements']} start(s) ended outside the requirements "
                      f"({', '.join(result.get('require') or [])})")
+    if starts.get("outside_bounds"):
+        lines.append(f"{starts['outside_bounds']} start(s) ended outside the bounds "
+                     f"({', '.join(result.get('bounds') or {})})")
     return "\n".join(lines)

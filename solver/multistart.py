@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from solver import starts
+from solver import bounds, starts
 from solver.errors import InfeasibleDesign
 from solver.inner import Nearest
 from solver.outer import bfgs
@@ -50,6 +50,12 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     (:func:`solver.inner.global_nearest`); the descent goes on from the nearest points
     found while they are nearer, and the last search is the design's report.
 
+    With ``options.bounds`` (:mod:`solver.bounds`) the start is first pulled inside them
+    (where that keeps the linkage assemblable) and the descent minimises ``f + P``, the
+    squared-hinge penalty; a descent that ends outside is resumed with the weight raised
+    :data:`solver.bounds.GROWTH` times, up to :data:`solver.bounds.ROUNDS` times.  The
+    trace holds ``f + P``; the report, ``f`` alone (a global search of the design).
+
     Returns
     -------
     design, canonical params, rows, near, iterations, evaluations, converged, trace
@@ -64,9 +70,20 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     def runaway(p: np.ndarray) -> bool:
         return bool(task.spread > 0 and mask.any() and np.abs(p[mask]).max() > RUNAWAY_SIZE * task.spread)
 
-    for round_ in range(STALE_ROUNDS + 1):
+    cons = bounds.constraints(task)
+    weight = 0.0
+    if cons is not None:
+        pulled = cons.pull(x)
+        if np.isfinite(problem.fun(pulled)):  # a pull that breaks the assembly is not taken
+            x = pulled
+        f0 = problem.fun(x)
+        weight = bounds.WEIGHT * (1.0 + (abs(f0) if np.isfinite(f0) else 0.0))
+    budget = task.max_iterations
+    stale_rounds = penalty_rounds = 0
+    while True:
         metric = problem.gauss_newton_inverse(x) if task.mode == "refined" else None
-        out = bfgs(problem.objective(), x, max(task.max_iterations - iterations, 1),
+        fun = problem.objective() if cons is None else bounds.penalised(problem.objective(), cons, weight)
+        out = bfgs(fun, x, max(budget - iterations, 1),
                    should_stop=should_stop, inverse_hessian=metric, runaway=runaway)
         converged = out.converged
         iterations += out.iterations
@@ -74,12 +91,21 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
         trace.extend(out.trace if not trace else out.trace[1:])
         design, x = readable(task, out.x, problem.branch)
         rows, fresh = design_report(task, x, problem.branch)
-        stale = (task.mode == "refined" and np.isfinite(out.f) and round_ < STALE_ROUNDS
-                 and iterations < task.max_iterations and fresh.objective < out.f * (1 - STALE_TOLERANCE))
-        if not stale:
+        penalty = 0.0 if cons is None else cons.penalty(x, weight)[0]
+        stale = (task.mode == "refined" and np.isfinite(out.f) and stale_rounds < STALE_ROUNDS
+                 and iterations < budget and fresh.objective + penalty < out.f * (1 - STALE_TOLERANCE))
+        outside = (cons is not None and np.isfinite(out.f) and penalty_rounds < bounds.ROUNDS
+                   and bool(cons.outside(x)))
+        if not (stale or outside):
             break
-        problem.adopt(x, fresh)
-        trace.append(fresh.objective)
+        if stale:
+            stale_rounds += 1
+            problem.adopt(x, fresh)
+            trace.append(fresh.objective + penalty)
+        if outside:  # a stiffer penalty, and iterations to descend with it
+            penalty_rounds += 1
+            weight *= bounds.GROWTH
+            budget = max(budget, iterations) + max(task.max_iterations // 2, 1)
     return design, x, rows, fresh, iterations, evaluations, converged, trace
 
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver import defects
+from solver import bounds, defects
 from solver.chains import ClosedChain
 from solver.inner import Nearest, global_nearest, nearest_points
 from solver.problem import Task, from_user, to_user
@@ -149,6 +149,11 @@ def _nearest(record: dict[str, Any]) -> Nearest:
 def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
     """Merge start results (any order) into the run's result; nothing is searched again.
 
+    Solutions outside ``options.require`` or ``options.bounds`` are dropped and counted
+    (``starts.outside_requirements``, ``starts.outside_bounds``: a start outside both counts
+    in both); each kept one carries ``bounds``: ``within`` and the ``violated`` ones
+    (:meth:`solver.bounds.Constraints.report`).
+
     The result holds ``best``, the ranked distinct ``solutions``, the ``starts`` counts,
     every start's convergence trace (``traces``: the objective per iteration), the options
     that reproduce the objectives, and ``warnings``.  Distinct solutions are told apart by
@@ -160,15 +165,17 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     done = [r for r in results if r["objective"] is not None]
     done.sort(key=lambda r: (r["objective"], r["index"]))
     require = requirements(task)
+    cons = bounds.constraints(task)
     solutions: list[dict[str, Any]] = []
-    # Every distinct motion met so far (the rejected ones too), with its solution or None.
-    motions: list[tuple[tuple[Array, int, Nearest], dict[str, Any] | None]] = []
-    outside = 0
+    # Every distinct motion met so far (the rejected ones too): its solution or None, and
+    # whether it failed the requirements and the bounds.
+    motions: list[tuple[tuple[Array, int, Nearest], dict[str, Any] | None, bool, bool]] = []
+    outside = outside_bounds = 0
     accepted: list[dict[str, Any]] = []  # start results whose motion meets the requirements
     for r in done:
         params = np.asarray(r["params"])
         this = (params, r["branch"], _nearest(r["nearest"]))
-        for motion, sol in motions:
+        for motion, sol, failed, out in motions:
             if _same_motion(task, motion, this):
                 break
         else:
@@ -176,14 +183,18 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
                 continue
             sqdist = np.array([row["squared_distance"] for row in r["locations"]])
             found = assess(task, params, r["branch"], this[2], sqdist, r["design"])
+            within = {"within": True, "violated": []} if cons is None else cons.report(params, found["defects"])
+            failed = bool(defects.unmet(require, found["defects"], found["degenerate"]))
+            out = not within["within"]
             sol = None
-            if not defects.unmet(require, found["defects"], found["degenerate"]):
+            if not (failed or out):
                 sol = {"objective": r["objective"], "design": r["design"],
-                       "locations": r["locations"], "starts": []} | found
+                       "locations": r["locations"], "starts": []} | found | {"bounds": within}
                 solutions.append(sol)
-            motions.append((this, sol))
+            motions.append((this, sol, failed, out))
         if sol is None:
-            outside += 1
+            outside += failed
+            outside_bounds += out
         else:
             sol["starts"].append(r["index"])
             accepted.append(r)
@@ -196,6 +207,10 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     if require and best is None and done:
         warnings.append(f"no start ended in a solution that meets {', '.join(require)} "
                         f"({outside} of {len(done)} ended outside them): try more starts")
+    if cons is not None and best is None and done:
+        warnings.append(f"no start ended in a solution within the bounds ({outside_bounds} of "
+                        f"{len(done)} ended outside them): try more starts or wider bounds")
+    given = bounds.bounds_of(task)
     return {
         "chain": task.chain.name,
         "best": best,
@@ -206,12 +221,14 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
             "failed": sum(1 for r in results if r["objective"] is None),
             "reached_best": reached,
             "outside_requirements": outside,
+            "outside_bounds": outside_bounds,
             "median_time_s": float(np.median([r["elapsed_s"] for r in results])) if results else 0.0,
         },
         "traces": [{"index": r["index"], "trace": r["trace"]} for r in results],
         "seed": task.seed,
         "options": options_of(task),
         "require": require,
+        "bounds": None if given is None else given.model_dump(exclude_none=True),
         "warnings": warnings,
         "elapsed_s": elapsed_s,
     }

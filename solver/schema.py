@@ -9,10 +9,22 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, StrictInt, TypeAdapter, create_model
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    StrictInt,
+    TypeAdapter,
+    create_model,
+    model_validator,
+)
 
+from solver.bounds import BOUND_FIELDS
 from solver.chains import CHAINS, Chain
 from solver.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
+from solver.rotations import Finite, Vec3, unit_vector
 
 MIN_LOCATIONS = 5
 """Fewer locations than five leave a continuum of exact dyads: nothing to approximate."""
@@ -47,6 +59,104 @@ class DegenerateLimits(BaseModel):
         MAX_SIZE, gt=0, allow_inf_nan=False,
         description="Degenerate when a pivot or link reaches farther than this many task "
         "spreads from the locations' centroid (chains with translations).")
+
+
+# -- bounds (issue 11, section 2; docs/bounds.md) ---------------------------------------------
+Vec2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
+
+
+def _ordered(pair: list[float]) -> list[float]:
+    if pair[0] > pair[1]:
+        raise ValueError(f"the minimum {pair[0]:g} is above the maximum {pair[1]:g}")
+    return pair
+
+
+def _some_length(pair: list[float]) -> list[float]:
+    if not pair[1] > 0:
+        raise ValueError("the maximum must be above 0: no link has length 0")
+    return pair
+
+
+LengthRange = Annotated[
+    list[Annotated[float, Field(ge=0, le=1e12, allow_inf_nan=False)]],
+    Field(min_length=2, max_length=2), AfterValidator(_ordered), AfterValidator(_some_length)]
+AngleRange = Annotated[
+    list[Annotated[float, Field(ge=0, le=180, allow_inf_nan=False)]],
+    Field(min_length=2, max_length=2), AfterValidator(_ordered)]
+
+
+def _box(corners: list[list[float]]) -> list[list[float]]:
+    (x0, y0), (x1, y1) = corners
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"empty region: the box [[xmin, ymin], [xmax, ymax]] needs xmin < xmax "
+                         f"and ymin < ymax, got [[{x0:g}, {y0:g}], [{x1:g}, {y1:g}]]")
+    return corners
+
+
+class Circle(BaseModel):
+    """A disc in the plane."""
+
+    model_config = ConfigDict(extra="forbid")
+    centre: Vec2 = Field(description="Centre [x, y].")
+    radius: Annotated[float, Field(gt=0, le=1e12, allow_inf_nan=False)] = Field(
+        description="Radius (> 0: a disc of radius 0 is an empty region).")
+
+
+class PlanarRegion(BaseModel):
+    """Where a pivot may lie: a ``box`` or a ``circle`` (give exactly one)."""
+
+    model_config = ConfigDict(extra="forbid")
+    box: Annotated[list[Vec2], Field(min_length=2, max_length=2), AfterValidator(_box)] | None = Field(
+        None, description="[[xmin, ymin], [xmax, ymax]], xmin < xmax and ymin < ymax.")
+    circle: Circle | None = Field(None, description="{centre: [x, y], radius: r}.")
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> PlanarRegion:
+        if (self.box is None) == (self.circle is None):
+            raise ValueError("a region is either a box or a circle: give exactly one")
+        return self
+
+
+class Cone(BaseModel):
+    """Axis directions within ``half_angle_deg`` of ``axis``, the joint axis taken as a line
+    (either sense)."""
+
+    model_config = ConfigDict(extra="forbid")
+    axis: Vec3 = Field(description="The cone's axis (any length but zero).")
+    half_angle_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = Field(
+        description="Half angle, degrees in (0, 90]: a joint axis is a line, so 90 allows all.")
+
+    @model_validator(mode="after")
+    def _nonzero(self) -> Cone:
+        unit_vector(self.axis, "axis")
+        return self
+
+
+_BOUND_SPECS: dict[str, tuple[Any, str]] = {
+    "fixed_pivot": (PlanarRegion, "Region of the fixed pivots (world frame, request units)."),
+    "moving_pivot": (PlanarRegion, "Region of the moving pivots (moving frame, request units)."),
+    "link_length": (LengthRange, "[min, max] of every link's length (crank; 4R: ground, crank, "
+                    "coupler and follower), request units."),
+    "min_transmission_angle_deg": (
+        Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)],
+        "Transmission angle kept within [min, 180 - min] degrees over the motion used."),
+    "fixed_axis": (Cone, "Cone of the fixed joint axes' directions (world frame)."),
+    "moving_axis": (Cone, "Cone of the moving joint axes' directions (moving frame)."),
+    "twist_deg": (AngleRange, "[min, max] of every link's twist (link angle), degrees in "
+                  "[0, 180] (4R, 4C: ground, crank, coupler and follower)."),
+}
+
+
+def _bounds_model(chain: Chain) -> type[BaseModel]:
+    """The bounds a chain has (:data:`solver.bounds.BOUND_FIELDS`); any other is refused by
+    name (extra fields forbidden)."""
+    fields: dict[str, Any] = {
+        name: (kind | None, Field(None, description=text))
+        for name, (kind, text) in _BOUND_SPECS.items() if name in BOUND_FIELDS[chain.name]}
+    return create_model(
+        f"{_camel(chain.name)}Bounds", __config__=ConfigDict(extra="forbid"),
+        __doc__=f"Bounds on a {chain.name} design, enforced in the optimisation (docs/bounds.md).",
+        **fields)
 
 
 class Options(BaseModel):
@@ -104,8 +214,18 @@ OpenChainOptions = create_model(
 
 
 def _options_model(chain: Chain) -> type[Options]:
-    """A closed chain takes every requirement, a dyad only those it has."""
-    return Options if chain.closed else OpenChainOptions
+    """A closed chain takes every requirement, a dyad only those it has; each chain takes
+    the bounds it has (``options.bounds``)."""
+    base = Options if chain.closed else OpenChainOptions
+    bounds = _bounds_model(chain)
+    return create_model(
+        f"{_camel(chain.name)}Options", __base__=base,
+        __doc__=f"Solver options of a {chain.name} synthesis.",
+        bounds=(bounds, Field(default_factory=bounds,
+                              description="Bounds on the design, enforced inside the "
+                              "optimisation; solutions outside them are dropped and counted "
+                              "(starts.outside_bounds). docs/bounds.md.")))
+
 
 
 def _format_names(chain: Chain) -> str:
@@ -138,6 +258,14 @@ def chain_error(kind: str, ctx: dict[str, Any] | None) -> str | None:
     return None
 
 
+def bound_error(chain: Any, loc: list[Any], kind: str) -> str | None:
+    """A person's message for a bound the chain does not have (``loc`` from ``options``)."""
+    if chain in BOUND_FIELDS and kind == "extra_forbidden" and len(loc) == 3 \
+            and list(loc[:2]) == ["options", "bounds"]:
+        return f"{chain} has no bound {loc[2]!r}; its bounds are: {', '.join(BOUND_FIELDS[chain])}"
+    return None
+
+
 def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.split("_"))
 
@@ -162,7 +290,7 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
             Field(default_factory=list, max_length=1000,
                   description="Designs to start from, before the random starts."),
         ),
-        options=(_options_model(chain), Field(default_factory=_options_model(chain))),
+        options=(OPTIONS_MODELS[chain.name], Field(default_factory=OPTIONS_MODELS[chain.name])),
     )
 
 
@@ -182,6 +310,7 @@ def _evaluate_model(chain: Chain) -> type[BaseModel]:
     )
 
 
+OPTIONS_MODELS = {name: _options_model(c) for name, c in CHAINS.items()}
 SYNTHESIS_MODELS = {name: _synthesis_model(c) for name, c in CHAINS.items()}
 EVALUATE_MODELS = {name: _evaluate_model(c) for name, c in CHAINS.items()}
 
@@ -210,16 +339,19 @@ def error_list(exc: Any) -> list[dict[str, str]]:
     """A validation error as ``[{"field": "locations.3.x", "message": ...}, ...]``.
 
     The discriminator's tag (the chain name pydantic puts first in each path) is dropped,
-    and a bad or missing chain is reported on the field ``chain``.
+    a bad or missing chain is reported on the field ``chain``, and a bound the chain does not
+    have is named with those it has.
     """
     out = []
     for err in exc.errors(include_input=False, include_url=False):
         loc = list(err["loc"])
+        chain = None
         if loc and loc[0] in CHAINS:
-            loc = loc[1:]
+            chain, loc = loc[0], loc[1:]
         message = chain_error(err["type"], err.get("ctx"))
         if message is not None:
             loc = loc + ["chain"]
+        message = message or bound_error(chain, loc, err["type"])
         out.append({"field": ".".join(str(p) for p in loc) or "(body)",
                     "message": message or err["msg"]})
     return out

@@ -16,6 +16,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from solver.bounds import bounds_of
 from solver.chains import ClosedChain
 from solver.errors import InfeasibleDesign
 from solver.outer import bfgs
@@ -53,6 +54,8 @@ def _task_key(task: Task) -> str:
     h.update(task.chain.name.encode())
     h.update(np.ascontiguousarray(task.q).tobytes())
     h.update(repr((task.length, task.mode, task.resolution, task.seed, task.max_iterations)).encode())
+    given = bounds_of(task)  # bounded pool dyads descend with the bounds' penalty
+    h.update(repr(None if given is None else given.model_dump(exclude_none=True)).encode())
     return h.hexdigest()
 
 
