@@ -79,8 +79,11 @@ TOLERANCE = 1e-9
 STEP = 1e-30
 """The complex step."""
 
-PULL_STEPS = 20
+PULL_STEPS = 30
 """Gauss-Newton steps at most that pull a start inside the bounds."""
+
+PULL_NEAR = 0.05
+"""Bounds within this (scaled) of their edge take part in a pull's step, held where they are."""
 
 WEIGHT = 10.0
 """The first penalty weight, times ``1 + f`` at the start of the descent."""
@@ -327,21 +330,38 @@ class Constraints:
                 if (names is None or name in names) and g.size and g.max() > TOLERANCE]
 
     def pull(self, params: Array) -> Array:
-        """A start moved inside the bounds where that is cheap: Gauss-Newton (minimum-norm)
-        steps on the violated ``g + 2 MARGIN`` of the geometric bounds (the transmission
+        """A start moved inside the bounds where that is cheap: damped Gauss-Newton steps on
+        the violations ``max(0, g + 2 MARGIN)`` of the geometric bounds (the transmission
         angle is left to the penalty); the last iterate, whatever it reached."""
         geometric = Constraints([t for t in self.terms if t[0] != "min_transmission_angle_deg"],
                                 self.bounds)
         x = np.asarray(params, dtype=float).copy()
-        for _ in range(PULL_STEPS if geometric.terms else 0):
+        if not geometric.terms:
+            return x
+        merit = geometric.penalty(x, 1.0)[0]
+        damping = None
+        for _ in range(PULL_STEPS):
             g, J = geometric.stacked(x)
             if (g + MARGIN <= 0).all():
                 break
-            active = g + 2 * MARGIN > 0
-            step = np.linalg.lstsq(J[active], -(g[active] + 2 * MARGIN), rcond=None)[0]
-            if not np.all(np.isfinite(step)):
+            # Levenberg-Marquardt on the violations max(0, g + 2 MARGIN): bounds near their
+            # edge join with a violation of 0, so that the step does not push them out, and
+            # the damping tames nearly dependent bounds (a coupler between two discs).
+            near = g + 2 * MARGIN > -PULL_NEAR
+            Jn, r = J[near], np.maximum(g[near] + 2 * MARGIN, 0.0)
+            H, grad = Jn.T @ Jn, Jn.T @ r
+            if damping is None:
+                damping = 1e-3 * max(float(np.diag(H).max()), 1e-300)
+            for _ in range(30):
+                step = np.linalg.solve(H + damping * np.eye(len(H)), -grad)
+                trial = geometric.penalty(x + step, 1.0)[0]
+                if trial < merit:
+                    damping /= 10
+                    break
+                damping *= 10
+            else:
                 break
-            x = x + step
+            x, merit = x + step, trial
         return x
 
     def report(self, params: Array, defects: dict[str, Any] | None) -> dict[str, Any]:

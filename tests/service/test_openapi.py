@@ -12,6 +12,13 @@ def _schema(spec: dict[str, Any], ref: str) -> dict[str, Any]:
     return schema
 
 
+def _resolve(spec: dict[str, Any], node: dict[str, Any]) -> dict[str, Any]:
+    """A property's schema through its ``$ref`` (or a one-element ``allOf``)."""
+    if "allOf" in node and len(node["allOf"]) == 1:
+        node = node["allOf"][0]
+    return _schema(spec, node["$ref"]) if "$ref" in node else node
+
+
 def test_openapi_lists_every_operation_with_its_models(client: httpx.Client) -> None:
     spec = client.get("/openapi.json").raise_for_status().json()
     paths = spec["paths"]
@@ -37,6 +44,15 @@ def test_openapi_lists_every_operation_with_its_models(client: httpx.Client) -> 
     )
     location = _schema(spec, rr["properties"]["locations"]["items"]["$ref"])
     assert set(location["required"]) == {"x", "y", "theta_deg"}
+    # Each chain's options document the bounds it has (issue 11, docs/bounds.md).
+    for chain, names in (("planar_rr", {"fixed_pivot", "moving_pivot", "link_length"}),
+                         ("spherical_4r", {"fixed_axis", "moving_axis", "twist_deg",
+                                           "min_transmission_angle_deg"})):
+        request = _schema(spec, body["discriminator"]["mapping"][chain])
+        options = _resolve(spec, request["properties"]["options"])
+        bounds = _resolve(spec, options["properties"]["bounds"])
+        assert set(bounds["properties"]) == names, chain
+        assert bounds["additionalProperties"] is False
     assert {"202", "413", "422", "503"} <= set(post["responses"])
     created = post["responses"]["202"]["content"]["application/json"]["schema"]["$ref"]
     assert set(_schema(spec, created)["properties"]) == {"id", "status", "links"}

@@ -52,6 +52,11 @@ def test_non_finite_numbers_answer_422_with_the_field(
         ({"seed": -1}, ["body", "seed"]),
         ({"options": {"inner": "psychic"}}, ["body", "options", "inner"]),
         ({"colour": "blue"}, ["body", "colour"]),
+        ({"options": {"bounds": {"link_length": [5, 2]}}}, ["body", "options", "bounds", "link_length"]),
+        ({"options": {"bounds": {"fixed_pivot": {"box": [[1, 0], [0, 1]]}}}},
+         ["body", "options", "bounds", "fixed_pivot", "box"]),
+        ({"options": {"bounds": {"min_transmission_angle_deg": 40}}},  # planar_rr has none
+         ["body", "options", "bounds", "min_transmission_angle_deg"]),
     ],
 )
 def test_wrong_shapes_answer_422_with_the_field(

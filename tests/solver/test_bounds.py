@@ -107,9 +107,13 @@ def test_pull_moves_a_start_inside_linear_bounds() -> None:
     task = prepare(parse_synthesis(body))
     cons = bounds.constraints(task)
     assert cons is not None
-    x = random_design(task, 4)
-    assert cons.outside(x)
-    assert cons.outside(cons.pull(x)) == []
+    pulled = 0
+    for seed in range(12):
+        x = random_design(task, seed)
+        if cons.outside(x):
+            assert cons.outside(cons.pull(x)) == [], seed
+            pulled += 1
+    assert pulled >= 6
 
 
 def bad(body: dict[str, Any]) -> list[dict[str, str]]:
@@ -171,3 +175,137 @@ def test_good_bounds_parse_and_default_to_none() -> None:
     request = parse_synthesis(example("planar_4r") | {"options": {"bounds": GRADIENT_CASES["planar_4r"]}})
     assert request.options.bounds.link_length == [2.0, 3.0]
     assert bounds.constraints(prepare(parse_synthesis(example("planar_4r")))) is None
+
+
+# -- bounded runs on the paper's planar tasks ----------------------------------------------------
+def inside(point: list[float], region: dict[str, Any], tol: float = 1e-9) -> bool:
+    """Plain geometry: is ``point`` in the box or circle?"""
+    p = np.asarray(point, dtype=float)
+    if "box" in region:
+        lo, hi = np.asarray(region["box"], dtype=float)
+        return bool(np.all(p >= lo - tol * (1 + np.abs(lo))) and np.all(p <= hi + tol * (1 + np.abs(hi))))
+    c, r = np.asarray(region["circle"]["centre"], dtype=float), region["circle"]["radius"]
+    return bool(np.linalg.norm(p - c) <= r * (1 + tol))
+
+
+def pivots(chain: str, design: dict[str, Any]) -> tuple[list[Any], list[Any]]:
+    """Fixed and moving pivots of a reported design, as a person reads them."""
+    if chain == "planar_rr":
+        return [design["fixed_pivot"]], [design["moving_pivot"]]
+    return [design["O"], design["C"]], [design["A"], design["B"]]
+
+
+def feasible(chain: str, design: dict[str, Any], given: dict[str, Any]) -> bool:
+    fixed, moving = pivots(chain, design)
+    return (all(inside(p, given["fixed_pivot"]) for p in fixed)
+            and all(inside(p, given["moving_pivot"]) for p in moving))
+
+
+def run(body: dict[str, Any], n: int) -> tuple[Any, list[dict[str, Any]]]:
+    task = prepare(parse_synthesis(body | {"starts": n}))
+    return task, [run_start(task, i) for i in range(n)]
+
+
+def check_bounded_against_filtered(chain: str, given: dict[str, Any], free_starts: int,
+                                   bounded_starts: int) -> dict[str, Any]:
+    """The issue's test: bounds that exclude the unconstrained optimum; the bounded run's
+    best must match or beat the best feasible one among ``free_starts`` unconstrained starts."""
+    _, free = run(example(chain), free_starts)
+    done = [r for r in free if r["objective"] is not None]
+    best_free = min(r["objective"] for r in done)
+    kept = [r["objective"] for r in done if feasible(chain, r["design"], given)]
+    assert kept, "no unconstrained start ends within the bounds: the comparison needs one"
+    filtered = min(kept)
+    assert best_free < filtered * (1 - 1e-3)  # the bounds exclude the unconstrained optimum
+
+    task, starts = run(example(chain) | {"options": {"bounds": given}}, bounded_starts)
+    result = summarize(task, starts, 0.0)
+    assert result["bounds"] == given
+    assert result["solutions"]
+    for sol in result["solutions"]:  # every returned solution's pivots lie inside them
+        assert feasible(chain, sol["design"], given), sol["design"]
+        assert sol["bounds"] == {"within": True, "violated": []}
+    counted = sum(len(s["starts"]) for s in result["solutions"]) + result["starts"]["outside_bounds"]
+    assert counted == bounded_starts - result["starts"]["failed"]
+    best = result["best"]["objective"]
+    assert best <= filtered * (1 + 1e-6), (best, filtered)
+    # The reported objective is the design's own, without the penalty.
+    again = evaluate(parse_evaluate({"chain": chain, "locations": example(chain)["locations"],
+                                     "design": result["best"]["design"], "options": result["options"]}))
+    assert abs(again["objective"] - best) <= 1e-9 * max(best, 1e-300)
+    # The same bounds as a filter on the unconstrained starts: they are what the test compared.
+    filt = summarize(prepare(parse_synthesis(example(chain) | {"starts": free_starts,
+                                                               "options": {"bounds": given}})),
+                     free, 0.0)
+    assert filt["best"]["objective"] == pytest.approx(filtered, rel=1e-12)
+    assert filt["starts"]["outside_bounds"] > 0
+    return {"best_free": best_free, "filtered": filtered, "bounded": best,
+            "outside": result["starts"]["outside_bounds"]}
+
+
+RR_BOUNDS: dict[str, Any] = {}
+R4_BOUNDS: dict[str, Any] = {}
+R4_FREE, R4_BOUNDED, R4_TRANSMISSION = 16, 8, 30.0
+SPHERICAL_BOUNDS: dict[str, Any] = {}
+
+
+def test_bounded_planar_rr_matches_or_beats_256_filtered_unconstrained_starts() -> None:
+    check_bounded_against_filtered("planar_rr", RR_BOUNDS, 256, 32)
+
+
+def test_bounded_planar_4r_matches_or_beats_filtered_unconstrained_starts() -> None:
+    """Fewer starts than the issue's 256 (a planar_4r start costs ~100 planar_rr starts)."""
+    check_bounded_against_filtered("planar_4r", R4_BOUNDS, R4_FREE, R4_BOUNDED)
+
+
+# -- the command line ----------------------------------------------------------------------------
+def cli(body: dict[str, Any] | str) -> subprocess.CompletedProcess[str]:
+    text = body if isinstance(body, str) else json.dumps(body)
+    return subprocess.run([sys.executable, "-m", "service.cli", "solve", "-"], input=text,
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def test_motionsynth_solve_keeps_to_the_bounds_and_refuses_bad_ones() -> None:
+    proc = cli(example("planar_rr") | {"starts": 4, "options": {"bounds": RR_BOUNDS}})
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    assert result["bounds"] == RR_BOUNDS and "outside_bounds" in result["starts"]
+    assert result["solutions"]
+    assert all(feasible("planar_rr", s["design"], RR_BOUNDS) for s in result["solutions"])
+    proc = cli(example("planar_rr") | {"options": {"bounds": {"link_length": [5, 2]}}})
+    assert proc.returncode == 2 and "options.bounds.link_length" in proc.stderr
+    assert "above the maximum" in proc.stderr and "Traceback" not in proc.stderr
+    proc = cli(example("planar_rr") | {"options": {"bounds": {"min_transmission_angle_deg": 40}}})
+    assert proc.returncode == 2 and "options.bounds.min_transmission_angle_deg" in proc.stderr
+
+
+# -- the other bounds, checked on what solutions report ------------------------------------------
+def angle_to_line_deg(v: list[float], axis: list[float]) -> float:
+    """Angle between the line of ``v`` and ``axis`` (either sense), degrees in [0, 90]."""
+    a, b = np.asarray(v, float), np.asarray(axis, float)
+    c = abs(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
+    return float(np.degrees(np.arccos(min(c, 1.0))))
+
+
+def test_spherical_rr_axes_and_twist_keep_to_their_bounds() -> None:
+    given = SPHERICAL_BOUNDS
+    task, starts = run(example("spherical_rr") | {"options": {"bounds": given}}, 16)
+    result = summarize(task, starts, 0.0)
+    assert result["solutions"]
+    for sol in result["solutions"]:
+        d = sol["design"]
+        assert angle_to_line_deg(d["fixed_axis"], given["fixed_axis"]["axis"]) <= given["fixed_axis"]["half_angle_deg"] + 1e-6
+        assert angle_to_line_deg(d["moving_axis"], given["moving_axis"]["axis"]) <= given["moving_axis"]["half_angle_deg"] + 1e-6
+        lo, hi = given["twist_deg"]
+        assert lo - 1e-6 <= d["link_angle_deg"] <= hi + 1e-6
+
+
+def test_planar_4r_transmission_angle_bound_holds_over_the_simulated_motion() -> None:
+    mu = R4_TRANSMISSION
+    task, starts = run(example("planar_4r") | {"options": {"bounds": {"min_transmission_angle_deg": mu}}},
+                       R4_BOUNDED)
+    result = summarize(task, starts, 0.0)
+    assert result["solutions"]
+    for sol in result["solutions"]:
+        angles = sol["defects"]["transmission_angle_deg"]
+        assert mu - 1e-9 <= angles["min"] and angles["max"] <= 180 - mu + 1e-9
