@@ -197,8 +197,8 @@ def pivots(chain: str, design: dict[str, Any]) -> tuple[list[Any], list[Any]]:
 
 def feasible(chain: str, design: dict[str, Any], given: dict[str, Any]) -> bool:
     fixed, moving = pivots(chain, design)
-    return (all(inside(p, given["fixed_pivot"]) for p in fixed)
-            and all(inside(p, given["moving_pivot"]) for p in moving))
+    return (all(inside(p, given["fixed_pivot"]) for p in fixed if "fixed_pivot" in given)
+            and all(inside(p, given["moving_pivot"]) for p in moving if "moving_pivot" in given))
 
 
 def run(body: dict[str, Any], n: int) -> tuple[Any, list[dict[str, Any]]]:
@@ -243,10 +243,18 @@ def check_bounded_against_filtered(chain: str, given: dict[str, Any], free_start
             "outside": result["starts"]["outside_bounds"]}
 
 
-RR_BOUNDS: dict[str, Any] = {}
-R4_BOUNDS: dict[str, Any] = {}
+# The unconstrained optimum of the paper's planar_rr task (0.00126) has its fixed pivot at
+# (15.3, -12.3); the box cuts it off.
+RR_BOUNDS: dict[str, Any] = {"fixed_pivot": {"box": [[0.0, -8.0], [14.0, 8.0]]},
+                             "moving_pivot": {"circle": {"centre": [0.0, 0.0], "radius": 15.0}}}
+# The paper's planar_4r task: the best of 16 unconstrained starts (0.0298, a rocker-crank) has
+# a fixed pivot at (14.7, -0.3), outside this disc; two of the 16 end inside it.
+R4_BOUNDS: dict[str, Any] = {"fixed_pivot": {"circle": {"centre": [6.0, -9.0], "radius": 9.5}}}
 R4_FREE, R4_BOUNDED, R4_TRANSMISSION = 16, 8, 30.0
-SPHERICAL_BOUNDS: dict[str, Any] = {}
+# The two best unconstrained spherical_rr solutions have fixed axes 66 and 36 deg from z.
+SPHERICAL_BOUNDS: dict[str, Any] = {"fixed_axis": {"axis": [0.0, 0.0, 2.0], "half_angle_deg": 30.0},
+                                    "moving_axis": {"axis": [1.0, 0.0, 0.0], "half_angle_deg": 60.0},
+                                    "twist_deg": [20.0, 60.0]}
 
 
 def test_bounded_planar_rr_matches_or_beats_256_filtered_unconstrained_starts() -> None:
