@@ -94,6 +94,11 @@ GROWTH = 100.0
 ROUNDS = 3
 """Penalty rounds after the first, for a descent that ended outside the bounds."""
 
+SOFT = ("order",)
+"""Terms that steer the descent at the first weight, never raised: a requirement the filter
+decides on the simulated motion, which a stiff penalty would meet by collapsing the crank's
+turns to nothing (a degenerate design of huge objective)."""
+
 SAMPLES_BETWEEN = 3
 """Crank angles between consecutive locations where the transmission angle is penalised."""
 
@@ -318,11 +323,24 @@ class Constraints:
         G = np.concatenate(self._batch(P), 1)  # (n, M)
         return G[0].real, (G.imag / STEP).T
 
-    def penalty(self, params: Array, weight: float) -> tuple[float, Array]:
-        """``P = w sum max(0, g + MARGIN)^2`` and its gradient (n,)."""
-        g, J = self.stacked(params)
-        v = np.maximum(g + MARGIN, 0.0)
-        return float(weight * v @ v), 2 * weight * (J.T @ v)
+    def penalty(self, params: Array, weight: float, soft_weight: float | None = None
+                ) -> tuple[float, Array]:
+        """``P = w sum max(0, g + MARGIN)^2`` and its gradient (n,); the :data:`SOFT`
+        terms take ``soft_weight`` instead (default ``weight``)."""
+        x = np.asarray(params, dtype=float)
+        parts = self._batch(x[None] + 1j * STEP * np.eye(x.size))
+        value, grad = 0.0, np.zeros(x.size)
+        for (name, _), G in zip(self.terms, parts):
+            w = soft_weight if soft_weight is not None and name in SOFT else weight
+            v = np.maximum(G[0].real + MARGIN, 0.0)
+            value += float(w * v @ v)
+            grad += 2 * w * ((G.imag / STEP) @ v)
+        return value, grad
+
+    @property
+    def hard(self) -> tuple[str, ...]:
+        """The bounds proper: those a descent must end within (not the :data:`SOFT` ones)."""
+        return tuple(name for name, _ in self.terms if name not in SOFT)
 
     def outside(self, params: Array, names: tuple[str, ...] | None = None) -> list[str]:
         """The bounds (of ``names``, default all) that ``params`` lies outside."""
@@ -405,15 +423,15 @@ def constraints(task: Any) -> Constraints | None:
     return Constraints(terms, bounds) if terms else None
 
 
-def penalised(fun_grad: Callable[[Array], tuple[float, Array]], cons: Constraints, weight: float
-              ) -> Callable[[Array], tuple[float, Array]]:
+def penalised(fun_grad: Callable[[Array], tuple[float, Array]], cons: Constraints, weight: float,
+              soft_weight: float | None = None) -> Callable[[Array], tuple[float, Array]]:
     """The outer loop's ``(f + P, grad f + grad P)`` (an infeasible ``f`` stays infinite)."""
 
     def fg(x: Array) -> tuple[float, Array]:
         f, g = fun_grad(x)
         if not np.isfinite(f):
             return f, g
-        p, gp = cons.penalty(x, weight)
+        p, gp = cons.penalty(x, weight, soft_weight)
         return f + p, g + gp
 
     return fg

@@ -53,7 +53,8 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     With ``options.bounds`` (:mod:`solver.bounds`) the start is first pulled inside them
     (where that keeps the linkage assemblable) and the descent minimises ``f + P``, the
     squared-hinge penalty; a descent that ends outside is resumed with the weight raised
-    :data:`solver.bounds.GROWTH` times, up to :data:`solver.bounds.ROUNDS` times.  The
+    :data:`solver.bounds.GROWTH` times, up to :data:`solver.bounds.ROUNDS` times (the
+    ``order`` term keeps its first weight: :data:`solver.bounds.SOFT`).  The
     trace holds ``f + P``; the report, ``f`` alone (a global search of the design).
 
     Returns
@@ -71,18 +72,18 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
         return bool(task.spread > 0 and mask.any() and np.abs(p[mask]).max() > RUNAWAY_SIZE * task.spread)
 
     cons = bounds.constraints(task)
-    weight = 0.0
+    weight = soft = 0.0
     if cons is not None:
         pulled = cons.pull(x)
         if np.isfinite(problem.fun(pulled)):  # a pull that breaks the assembly is not taken
             x = pulled
         f0 = problem.fun(x)
-        weight = bounds.WEIGHT * (1.0 + (abs(f0) if np.isfinite(f0) else 0.0))
+        weight = soft = bounds.WEIGHT * (1.0 + (abs(f0) if np.isfinite(f0) else 0.0))
     budget = task.max_iterations
     stale_rounds = penalty_rounds = 0
     while True:
         metric = problem.gauss_newton_inverse(x) if task.mode == "refined" else None
-        fun = problem.objective() if cons is None else bounds.penalised(problem.objective(), cons, weight)
+        fun = problem.objective() if cons is None else bounds.penalised(problem.objective(), cons, weight, soft)
         out = bfgs(fun, x, max(budget - iterations, 1),
                    should_stop=should_stop, inverse_hessian=metric, runaway=runaway)
         converged = out.converged
@@ -91,11 +92,11 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
         trace.extend(out.trace if not trace else out.trace[1:])
         design, x = readable(task, out.x, problem.branch)
         rows, fresh = design_report(task, x, problem.branch)
-        penalty = 0.0 if cons is None else cons.penalty(x, weight)[0]
+        penalty = 0.0 if cons is None else cons.penalty(x, weight, soft)[0]
         stale = (task.mode == "refined" and np.isfinite(out.f) and stale_rounds < STALE_ROUNDS
                  and iterations < budget and fresh.objective + penalty < out.f * (1 - STALE_TOLERANCE))
         outside = (cons is not None and np.isfinite(out.f) and penalty_rounds < bounds.ROUNDS
-                   and bool(cons.outside(x)))
+                   and bool(cons.hard) and bool(cons.outside(x, cons.hard)))
         if not (stale or outside):
             break
         if stale:

@@ -88,11 +88,11 @@ def test_penalty_gradient_matches_central_differences(chain: str, frame: str) ->
             e[k] = h
             fd[:, k] = (cons.stacked(x + e)[0] - cons.stacked(x - e)[0]) / (2 * h)
         assert np.allclose(J, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
-        weight = 3.0
-        p, grad = cons.penalty(x, weight)
+        weight, soft = 3.0, 0.25  # the order term (bounds.SOFT) takes its own weight
+        p, grad = cons.penalty(x, weight, soft)
         assert p > 0  # some bound is violated: the check has active terms
-        fd_grad = np.array([(cons.penalty(x + h * np.eye(x.size)[k], weight)[0]
-                             - cons.penalty(x - h * np.eye(x.size)[k], weight)[0]) / (2 * h)
+        fd_grad = np.array([(cons.penalty(x + h * np.eye(x.size)[k], weight, soft)[0]
+                             - cons.penalty(x - h * np.eye(x.size)[k], weight, soft)[0]) / (2 * h)
                             for k in range(x.size)])
         assert np.allclose(grad, fd_grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
         # The values match the names: each bound's g is positive somewhere or not at all.
@@ -317,3 +317,24 @@ def test_planar_4r_transmission_angle_bound_holds_over_the_simulated_motion() ->
     for sol in result["solutions"]:
         angles = sol["defects"]["transmission_angle_deg"]
         assert mu - 1e-9 <= angles["min"] and angles["max"] <= 180 - mu + 1e-9
+
+
+def test_order_acts_inside_the_optimisation(monkeypatch: pytest.MonkeyPatch) -> None:
+    """require order on the paper's planar_rr task: with the crank-turn penalty fewer of 64
+    starts end out of order than with the filter alone, and the best in order is as good."""
+    body = example("planar_rr") | {"starts": 64, "options": {"require": ["order"]}}
+
+    def outcome() -> tuple[int, float]:
+        task = prepare(parse_synthesis(body))
+        result = summarize(task, [run_start(task, i) for i in range(64)], 0.0)
+        assert all(s["defects"]["order"] for s in result["solutions"])
+        return result["starts"]["outside_requirements"], result["best"]["objective"]
+
+    steered = outcome()
+    original = bounds.constraints
+    monkeypatch.setattr(bounds, "constraints", lambda task: (
+        None if original(task) is None else
+        bounds.Constraints([t for t in original(task).terms if t[0] != "order"], None)))
+    filtered = outcome()
+    assert steered[0] < filtered[0], (steered, filtered)
+    assert steered[1] <= filtered[1] * (1 + 1e-9)
