@@ -20,7 +20,7 @@ square over the largest allowed square, cosines as they are):
   ``angle(s1, s2)`` and coupler ``angle(w1, w2)``);
 - ``min_transmission_angle_deg`` (planar and spherical closed chains):
   ``cos^2(mu) - cos^2(mu_min) <= 0``, i.e. ``mu`` in ``[mu_min, pi - mu_min]``, at the crank
-  angles nearest each location's pose and at three points between consecutive ones.  There
+  angles nearest each location's pose and at seven points between consecutive ones.  There
   the crank's moving pivot is the location's pose of ``A`` carried onto the crank's circle
   (cone), so ``mu`` is the mechanism's own transmission angle at that crank angle, by the law
   of cosines ``|AC|^2 = c^2 + f^2 - 2 c f cos(mu)`` (spherical: ``cos(AC) = cos(c) cos(f) +
@@ -99,8 +99,13 @@ SOFT = ("order",)
 decides on the simulated motion, which a stiff penalty would meet by collapsing the crank's
 turns to nothing (a degenerate design of huge objective)."""
 
-SAMPLES_BETWEEN = 3
-"""Crank angles between consecutive locations where the transmission angle is penalised."""
+BISECTIONS = 3
+"""The transmission angle is penalised at ``2^BISECTIONS - 1`` crank angles between
+consecutive locations."""
+
+TRANSMISSION_MARGIN_DEG = 1.0
+"""The penalty aims this much inside the transmission-angle bound: the simulated motion
+between its samples dips a little lower."""
 
 
 # -- complex-safe pieces ------------------------------------------------------------------------
@@ -119,10 +124,16 @@ def _direction(lam: CArray, beta: CArray) -> CArray:
 
 
 def _between(t: CArray) -> CArray:
-    """Unit directions (B, K, d) at location directions ``t`` and :data:`SAMPLES_BETWEEN`
-    bisection points between consecutive ones, along the shorter arc."""
-    mid = _unit(t[:, :-1] + t[:, 1:])
-    return np.concatenate([t, mid, _unit(t[:, :-1] + mid), _unit(mid + t[:, 1:])], 1)
+    """Unit directions (B, K, d) at location directions ``t`` (B, N, d) and
+    ``2^BISECTIONS - 1`` points between consecutive ones, by repeated bisection of the
+    shorter arc."""
+    ends = [t[:, :-1], t[:, 1:]]  # the arcs' ends, split in halves BISECTIONS times
+    out = [t]
+    for _ in range(BISECTIONS):
+        mids = [_unit(a + b) for a, b in zip(ends[:-1], ends[1:])]
+        out += mids
+        ends = [x for pair in zip(ends[:-1], mids) for x in pair] + [ends[-1]]
+    return np.concatenate(out, 1)
 
 
 def _region(points: CArray, region: Any, length: float, centre: Array | None) -> CArray:
@@ -211,7 +222,8 @@ def _planar_terms(task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[
         terms.append(("link_length", lengths))
     if (closed and "min_transmission_angle_deg" in names
             and getattr(bounds, "min_transmission_angle_deg", None) is not None):
-        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg))
+        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg + TRANSMISSION_MARGIN_DEG))
+
         def transmission(P: CArray) -> CArray:
             d1, d2 = _dyads(P, nd)
             O, A, a = d1[:, None, 0:2], -d1[:, 2:4], d1[:, 4]
@@ -270,7 +282,8 @@ def _axial_terms(task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[s
         terms.append(("twist_deg", twists))
     if ("min_transmission_angle_deg" in names and closed and chain.family.name == "spherical"
             and getattr(bounds, "min_transmission_angle_deg", None) is not None):
-        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg))
+        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg + TRANSMISSION_MARGIN_DEG))
+
         def transmission(P: CArray) -> CArray:
             d1, d2 = _dyads(P, nd)
             s1, a1 = _direction(d1[:, 0], d1[:, 1]), d1[:, 4]
