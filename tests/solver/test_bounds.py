@@ -338,3 +338,19 @@ def test_order_acts_inside_the_optimisation(monkeypatch: pytest.MonkeyPatch) -> 
     filtered = outcome()
     assert steered[0] < filtered[0], (steered, filtered)
     assert steered[1] <= filtered[1] * (1 + 1e-9)
+
+
+def test_spherical_4r_transmission_bound_beats_the_filter() -> None:
+    """The shipped spherical_4r task: its unconstrained best has a transmission angle down to
+    36.8 deg; with 45 required the bounded run beats the filtered unconstrained starts (8
+    each), and every solution's simulated motion keeps within [45, 135] deg."""
+    given = {"min_transmission_angle_deg": 45.0}
+    _, free = run(example("spherical_4r"), 8)
+    task, starts = run(example("spherical_4r") | {"options": {"bounds": given}}, 8)
+    filtered = summarize(task, free, 0.0)
+    result = summarize(task, starts, 0.0)
+    assert filtered["starts"]["outside_bounds"] > 0 and result["solutions"]
+    for sol in result["solutions"]:
+        angles = sol["defects"]["transmission_angle_deg"]
+        assert 45.0 - 1e-9 <= angles["min"] and angles["max"] <= 135.0 + 1e-9
+    assert filtered["best"] is None or result["best"]["objective"] <= filtered["best"]["objective"] * (1 + 1e-9)
