@@ -354,3 +354,15 @@ def test_spherical_4r_transmission_bound_beats_the_filter() -> None:
         angles = sol["defects"]["transmission_angle_deg"]
         assert 45.0 - 1e-9 <= angles["min"] and angles["max"] <= 135.0 + 1e-9
     assert filtered["best"] is None or result["best"]["objective"] <= filtered["best"]["objective"] * (1 + 1e-9)
+
+
+def test_bounds_are_in_the_users_frame_when_the_solver_centres_its_own() -> None:
+    """``frame: centred`` moves the solver's origin to the locations' centroid and divides
+    by the auto length; the bounds stay in the request's frame and units."""
+    body = example("planar_rr") | {"options": {"bounds": RR_BOUNDS, "frame": "centred"}}
+    task, starts = run(body, 12)
+    assert task.centre is not None and task.length != 1.0
+    result = summarize(task, starts, 0.0)
+    assert result["solutions"]
+    assert all(feasible("planar_rr", s["design"], RR_BOUNDS) for s in result["solutions"])
+    assert any(abs(s["design"]["fixed_pivot"][0] - 14.0) < 0.05 for s in result["solutions"])  # on the edge
