@@ -448,3 +448,23 @@ def penalised(fun_grad: Callable[[Array], tuple[float, Array]], cons: Constraint
         return f + p, g + gp
 
     return fg
+
+
+def penalised_metric(cons: Constraints, params: Array, inverse: Array, weight: float,
+                     soft_weight: float | None = None) -> Array:
+    """The outer loop's initial metric for ``f + P``: the inverse of ``H_f + H_P``, with
+    ``H_f = inverse^-1`` (the Gauss-Newton Hessian of ``f``) and the penalty's Gauss-Newton
+    Hessian ``H_P = 2 w sum_j J_j^T J_j`` over its active rows (``g_j + MARGIN > 0``).
+
+    Without ``H_P`` a stiff penalty makes the first step far too long in its directions:
+    the line search then cannot find a decrease and the descent stops at once.
+    """
+    x = np.asarray(params, dtype=float)
+    parts = cons._batch(x[None] + 1j * STEP * np.eye(x.size))
+    H = np.linalg.inv(inverse)
+    for (name, _), G in zip(cons.terms, parts):
+        w = soft_weight if soft_weight is not None and name in SOFT else weight
+        J = (G.imag / STEP).T[G[0].real + MARGIN > 0]
+        H = H + 2 * w * J.T @ J
+    out = np.linalg.inv(H)
+    return out if np.all(np.isfinite(out)) else inverse

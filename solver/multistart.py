@@ -51,7 +51,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     found while they are nearer, and the last search is the design's report.
 
     With ``options.bounds`` (:mod:`solver.bounds`) the start is first pulled inside them
-    (where that keeps the linkage assemblable) and the descent minimises ``f + P``, the
+    (where that gives a better start of ``f + P``) and the descent minimises ``f + P``, the
     squared-hinge penalty; a descent that ends outside is resumed with the weight raised
     :data:`solver.bounds.GROWTH` times, up to :data:`solver.bounds.ROUNDS` times (the
     ``order`` term keeps its first weight: :data:`solver.bounds.SOFT`).  The
@@ -74,15 +74,22 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     cons = bounds.constraints(task)
     weight = soft = 0.0
     if cons is not None:
-        pulled = cons.pull(x)
-        if np.isfinite(problem.fun(pulled)):  # a pull that breaks the assembly is not taken
-            x = pulled
         f0 = problem.fun(x)
         weight = soft = bounds.WEIGHT * (1.0 + (abs(f0) if np.isfinite(f0) else 0.0))
+        # The start pulled inside the bounds is taken where it is the better start of the
+        # penalised objective (a pull can break the fit: a spatial line's direction turned
+        # about the origin carries the line far away) or the linkage no longer assembles.
+        pulled = cons.pull(x)
+        f_pulled = problem.fun(pulled)
+        if np.isfinite(f_pulled) and (not np.isfinite(f0) or f_pulled + cons.penalty(pulled, weight, soft)[0]
+                                      < f0 + cons.penalty(x, weight, soft)[0]):
+            x = pulled
     budget = task.max_iterations
     stale_rounds = penalty_rounds = 0
     while True:
         metric = problem.gauss_newton_inverse(x) if task.mode == "refined" else None
+        if metric is not None and cons is not None:
+            metric = bounds.penalised_metric(cons, x, metric, weight, soft)
         fun = problem.objective() if cons is None else bounds.penalised(problem.objective(), cons, weight, soft)
         out = bfgs(fun, x, max(budget - iterations, 1),
                    should_stop=should_stop, inverse_hessian=metric, runaway=runaway)
