@@ -366,3 +366,17 @@ def test_bounds_are_in_the_users_frame_when_the_solver_centres_its_own() -> None
     assert result["solutions"]
     assert all(feasible("planar_rr", s["design"], RR_BOUNDS) for s in result["solutions"])
     assert any(abs(s["design"]["fixed_pivot"][0] - 14.0) < 0.05 for s in result["solutions"])  # on the edge
+
+
+def test_spatial_cc_line_directions_keep_to_their_cone() -> None:
+    """The shipped spatial_cc task (its own options kept): its unconstrained starts end with
+    fixed lines 46.5 and 27.7 deg from z; with a 20 deg cone every solution's lies in it."""
+    body = example("spatial_cc")
+    given = {"fixed_axis": {"axis": [0.0, 0.0, 1.0], "half_angle_deg": 20.0}, "twist_deg": [10.0, 80.0]}
+    body["options"] = body.get("options", {}) | {"bounds": given}
+    task, starts = run(body, 4)
+    result = summarize(task, starts, 0.0)
+    assert result["solutions"]
+    for sol in result["solutions"]:
+        assert angle_to_line_deg(sol["design"]["fixed_line"]["direction"], [0, 0, 1]) <= 20.0 + 1e-6
+        assert 10.0 - 1e-6 <= abs(sol["design"]["alpha_deg"]) <= 80.0 + 1e-6
