@@ -39,6 +39,23 @@ def start_design(task: Task, index: int) -> tuple[np.ndarray, int]:
     return starts.start_design(task, index, run_start)
 
 
+def _bounded_start(problem: Problem, cons: bounds.Constraints, x: np.ndarray) -> tuple[np.ndarray, float]:
+    """A bounded descent's start and first penalty weight (``WEIGHT (1 + f)`` of the start).
+
+    The start pulled inside the bounds (:meth:`solver.bounds.Constraints.pull`) is taken
+    where it is the better start of ``f + P``: a pull can break the fit (a spatial line's
+    direction turned about the origin carries the line far away) or the assembly.
+    """
+    f0 = problem.fun(x)
+    weight = bounds.WEIGHT * (1.0 + (abs(f0) if np.isfinite(f0) else 0.0))
+    pulled = cons.pull(x)
+    f_pulled = problem.fun(pulled)
+    if np.isfinite(f_pulled) and (not np.isfinite(f0) or f_pulled + cons.penalty(pulled, weight)[0]
+                                  < f0 + cons.penalty(x, weight)[0]):
+        return pulled, weight
+    return x, weight
+
+
 def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Callable[[], bool] | None
              ) -> tuple[dict[str, Any], np.ndarray, list[dict[str, Any]], Nearest, int, int, bool, list[float]]:
     """BFGS from ``params``, resumed while the global search finds a nearer basin.
@@ -74,16 +91,8 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     cons = bounds.constraints(task)
     weight = soft = 0.0
     if cons is not None:
-        f0 = problem.fun(x)
-        weight = soft = bounds.WEIGHT * (1.0 + (abs(f0) if np.isfinite(f0) else 0.0))
-        # The start pulled inside the bounds is taken where it is the better start of the
-        # penalised objective (a pull can break the fit: a spatial line's direction turned
-        # about the origin carries the line far away) or the linkage no longer assembles.
-        pulled = cons.pull(x)
-        f_pulled = problem.fun(pulled)
-        if np.isfinite(f_pulled) and (not np.isfinite(f0) or f_pulled + cons.penalty(pulled, weight, soft)[0]
-                                      < f0 + cons.penalty(x, weight, soft)[0]):
-            x = pulled
+        x, weight = _bounded_start(problem, cons, x)
+        soft = weight
     budget = task.max_iterations
     stale_rounds = penalty_rounds = 0
     while True:
