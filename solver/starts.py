@@ -1,16 +1,24 @@
-"""Where the starts of a run begin: the user's guesses, seeded random designs, and closed
-chains paired from a pool of fitted dyads.
+"""Where the starts of a run begin: the user's guesses, exact five-location seeds, seeded
+random designs, and closed chains paired from a pool of fitted dyads.
 
-Start ``i`` depends only on the task and ``(seed, i)``: the dyad pool is itself a seeded,
-deterministic function of the task, computed once per task and process (:func:`dyad_pool`),
-so a farmed run's chunks agree on it without sharing anything.
+Start ``i`` depends only on the task and ``(seed, i)``: the exact seeds and the dyad pool
+are themselves deterministic functions of the task, computed once per task and process
+(:func:`task_seeds`, :func:`dyad_pool`), so a farmed run's chunks agree on them without
+sharing anything.
+
+Order of the starts: the guesses; then the seeds of each seeded source ``options.starts_from``
+names, in its order (``"exact"``: Burmester's dyads of subsets of five; ``"algebraic"``: the
+dyads of a pencil of quadrics fitted to all locations), best fit to the whole task first:
+an open chain's dyads, a closed chain's pairs of dyads of one group (from an exact subset,
+a 4R through those five locations exactly); then random starts if it names ``"random"`` (a
+closed chain's: pairs from its dyad pool).
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -43,20 +51,188 @@ PAIR_FROM_POOL = True
 """Closed-chain starts pair pool dyads (False: every start fits two random dyads alone; the
 bench compares the two)."""
 
+SEED_SUBSETS = 6
+"""Subsets of five locations solved exactly per task (up to 24 planar and 36 spherical
+dyads); the algebra costs about 3 ms a subset (bench/seeds_bench.py)."""
+
+SEED_STARTS = 8
+"""Exact seeds kept as starts, best objective on the whole task first: a seed's fit to all
+the locations foretells its descent (the best quarter of the paper's task's seeds reached
+the best four times as often as the rest)."""
+
+SEED_SIZE = 20.0
+"""An exact dyad with a length beyond this many task spreads is no seed: a near-slider,
+whose descent :data:`solver.multistart.RUNAWAY_SIZE` would cut short."""
+
 _POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
 _POOLS_KEPT = 8
 
 RunStart = Callable[[Task, int], dict[str, Any]]
 
 
+class NoSeedLeft(InfeasibleDesign):
+    """A start slot past the seeds when ``starts_from`` has no ``"random"``."""
+
+
 def _task_key(task: Task) -> str:
     h = hashlib.sha256()
     h.update(task.chain.name.encode())
     h.update(np.ascontiguousarray(task.q).tobytes())
-    h.update(repr((task.length, task.mode, task.resolution, task.seed, task.max_iterations)).encode())
+    h.update(repr((task.length, task.mode, task.resolution, task.seed, task.max_iterations,
+                   task.starts_from)).encode())
     given = bounds_of(task)  # bounded pool dyads descend with the bounds' penalty
     h.update(repr(None if given is None else given.model_dump(exclude_none=True)).encode())
     return h.hexdigest()
+
+
+# -- exact seeds -------------------------------------------------------------------------------
+@dataclass
+class Seeds:
+    """A task's exact seeds and where they came from.
+
+    Attributes
+    ----------
+    starts : list of (params, branch, source)
+        Seeded start designs in the solver's frame, best objective on the whole task first.
+    subsets : list of dict
+        Per group of locations solved: its ``source`` (``"exact"``: a subset of five;
+        ``"algebraic"``: all), its ``locations`` (indices) and the real ``dyads`` it gave,
+        before the size filter and de-duplication.
+    """
+
+    starts: list[tuple[Array, int, str]] = field(default_factory=list)
+    subsets: list[dict[str, Any]] = field(default_factory=list)
+
+
+_SEEDS: OrderedDict[str, Seeds] = OrderedDict()
+
+
+def spread_subsets(n: int, count: int = SEED_SUBSETS) -> list[list[int]]:
+    """Up to ``count`` distinct subsets of five of ``n`` locations, each spread over the task.
+
+    Each subset is grown by farthest-point sampling in the order the locations are given
+    (the next location is the one farthest, in that order, from those chosen), which is
+    the order of the motion; the subsets differ in where they begin, the ends of the
+    motion first.  Spreading in image space instead depends on the frame and the length:
+    with the paper's length 1 the translations dominated, the subsets crowded at one end
+    of the motion, and their seeds reached the best a third as often (bench/seeds_bench.py).
+
+    Returns
+    -------
+    list of list of int
+        Sorted location indices, five each (one subset when ``n == 5``).
+    """
+    order = np.arange(n)
+    dist = np.abs(order[:, None] - order[None]).astype(float)
+    out: list[list[int]] = []
+    for first in np.argsort(-dist.sum(1), kind="stable"):
+        chosen = [int(first)]
+        while len(chosen) < 5:
+            near = dist[:, chosen].min(1)
+            near[chosen] = -1.0
+            chosen.append(int(np.argmax(near)))
+        subset = sorted(chosen)
+        if subset not in out:
+            out.append(subset)
+        if len(out) == count:
+            break
+    return out
+
+
+SEED_SOURCES = {"exact": "exact_dyads", "algebraic": "algebraic_dyads"}
+"""Seeded sources of ``starts_from`` and the family method that gives their dyads."""
+
+
+def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]:
+    """The dyads of one seeded source, by the locations they came from: for ``"exact"``
+    each of :func:`spread_subsets` with its exact dyads, for ``"algebraic"`` all locations
+    with the fitted pencil's dyads; empty where the family has no such method."""
+    method = getattr(task.chain.family, SEED_SOURCES[source], None)
+    if method is None:
+        return []
+    if source == "exact":
+        return [(subset, method(task.q[subset])) for subset in spread_subsets(len(task.q))]
+    return [(list(range(len(task.q))), method(task.q))]
+
+
+def task_seeds(task: Task) -> Seeds:
+    """A task's seeded starts, from the dyads of each seeded source ``starts_from`` names
+    (``"exact"``, ``"algebraic"``), in its order.
+
+    An open chain's seeds are those dyads; a closed chain's are the pairs of two dyads of
+    one group (driving, driven; for ``"exact"`` one subset of five), on the branch that fits
+    the task better: from an exact subset, a 4R that passes those five locations exactly
+    (Burmester's five-location four-bar).  Dyads longer than :data:`SEED_SIZE` spreads are
+    dropped, each source's seeds ranked by their objective on the whole task and its
+    :data:`SEED_STARTS` best kept; two are one when their parameters agree to 1e-7
+    (Burmester's dyads come in one canonical form, :mod:`solver.burmester`).  Cached per
+    task in this process.
+    """
+    fam = task.chain.family
+    sources = [s for s in task.starts_from if s in SEED_SOURCES and hasattr(fam, SEED_SOURCES[s])]
+    if not sources:
+        return Seeds()
+    key = _task_key(task)
+    if key in _SEEDS:
+        _SEEDS.move_to_end(key)
+        return _SEEDS[key]
+    closed = isinstance(task.chain, ClosedChain)
+    limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
+    # Seeds are scored by the refined search whatever the task's mode: the same distances,
+    # found in milliseconds where the paper's fine grid takes a fraction of a second.
+    scoring = replace(task, mode="refined", resolution=None)
+    open_problem = Problem(scoring)
+    seeds = Seeds()
+    for source in sources:
+        found: list[tuple[float, Array, int]] = []
+        for locations, dyads in _dyad_groups(task, source):
+            seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
+            if fam.length_params.any():
+                dyads = [p for p in dyads if np.abs(p[fam.length_params]).max() <= limit]
+            if closed:
+                candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
+            else:
+                candidates = dyads
+            for params in candidates:
+                if any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max()) for _, p, _ in found):
+                    continue
+                if closed:
+                    better = _better_branch(scoring, params)
+                    if better is not None:
+                        found.append((better[0], params, better[1]))
+                    continue
+                f = float(open_problem.fun_grad(params)[0])
+                if np.isfinite(f):
+                    found.append((f, params, 1))
+        found.sort(key=lambda item: item[0])
+        seeds.starts.extend((p, branch, source) for _, p, branch in found[:SEED_STARTS])
+    _SEEDS[key] = seeds
+    while len(_SEEDS) > _POOLS_KEPT:
+        _SEEDS.popitem(last=False)
+    return seeds
+
+
+def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved (source,
+    locations and the real ``dyads`` each gave), the indices of the ``seeded_starts`` by
+    source, and ``unavailable``: the seeded sources named that the chain has not (spatial
+    chains have none, spherical ones no ``"algebraic"``).  None for a chain with no seeded
+    source when the request left ``starts_from`` to its default."""
+    fam = task.chain.family
+    named = [s for s in task.starts_from if s in SEED_SOURCES]
+    available = [s for s in named if hasattr(fam, SEED_SOURCES[s])]
+    options = getattr(task.request, "options", None)
+    if not available and "starts_from" not in getattr(options, "model_fields_set", ()):
+        return None
+    out: dict[str, Any] = {
+        "from": list(task.starts_from),
+        "subsets": task_seeds(task).subsets,
+        "seeded_starts": {source: sorted(r["index"] for r in results if r.get("source") == source)
+                          for source in available},
+    }
+    if len(available) < len(named):
+        out["unavailable"] = [s for s in named if s not in available]
+    return out
 
 
 def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
@@ -107,16 +283,36 @@ def _better_branch(task: Task, params: Array) -> tuple[float, int] | None:
 
 
 def start_design(task: Task, index: int, run_start: RunStart | None = None) -> tuple[Array, int]:
-    """The design start ``index`` begins from: a user guess, a paired dyad, or a random draw.
+    """The design start ``index`` begins from (:func:`start_with_source`, without its source)."""
+    params, branch, _ = start_with_source(task, index, run_start)
+    return params, branch
 
-    A closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad pool (a good
-    linkage is made of two good dyads, and distinct ones), on the branch where it lies nearer
-    the task; past the pairs, two random dyads are each fitted alone first.  Spatial closed
-    chains start from their spherical indicatrix instead (:func:`_start_from_indicatrix`).
-    ``run_start`` is the driver's, needed for the pool and the indicatrix.
+
+def start_with_source(task: Task, index: int, run_start: RunStart | None = None
+                      ) -> tuple[Array, int, str]:
+    """The design start ``index`` begins from, and its source: a user guess (``"guess"``),
+    a seed (``"exact"`` or ``"algebraic"``), a paired dyad or a random draw (``"random"``).
+
+    The starts after the guesses are the seeds (:func:`task_seeds`), then random ones.  A
+    closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad pool (a
+    good linkage is made of two good dyads, and distinct ones), on the branch where it lies
+    nearer the task; past the pairs, two random dyads are each fitted alone first.  Spatial
+    closed chains start from their spherical indicatrix instead
+    (:func:`_start_from_indicatrix`).  ``run_start`` is the driver's, needed for the pool and
+    the indicatrix.
+
+    Raises
+    ------
+    NoSeedLeft
+        For a slot past the seeds when ``starts_from`` has no ``"random"``.
     """
     if index < len(task.guesses):
-        return task.guesses[index]
+        return (*task.guesses[index], "guess")
+    seeded = task_seeds(task).starts
+    if index - len(task.guesses) < len(seeded):
+        return seeded[index - len(task.guesses)]
+    if "random" not in task.starts_from:
+        raise NoSeedLeft(f"start {index}: no seed left, and options.starts_from has no 'random'")
     chain, fam = task.chain, task.chain.family
     rng = np.random.default_rng([task.seed, index])
     closed = isinstance(chain, ClosedChain)
@@ -124,17 +320,17 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
         if fam.indicatrix is not None:
             lifted = _start_from_indicatrix(task, index, fam.indicatrix, run_start)
             if lifted is not None:
-                return lifted
+                return (*lifted, "random")
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             order = pairs(pool)
-            r = index - len(task.guesses)
+            r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
             if r < len(order):
                 a, b = order[r]
                 params = np.concatenate([pool[a][1], pool[b][1]])
                 found = _better_branch(task, params)
                 if found is not None:
-                    return params, found[1]
+                    return params, found[1], "random"
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if closed:
@@ -152,7 +348,7 @@ def start_design(task: Task, index: int, run_start: RunStart | None = None) -> t
             if np.isfinite(f):
                 best = (f, params, 1)
         if best is not None:
-            return best[1], best[2]
+            return best[1], best[2], "random"
     raise InfeasibleDesign(f"start {index}: no assemblable design in {SAMPLE_TRIES} draws")
 
 
@@ -166,8 +362,10 @@ def _start_from_indicatrix(
     so this fixes every direction and twist before the translations are looked at; random
     4C starts reach the best far less often (bench/chains_bench.py).
     """
+    # The indicatrix's own random starts, as before seeds existed: exact spherical seeds
+    # for a 4C's directions are not benchmarked.
     sph = replace(task, chain=indicatrix, q=task.q[:, :4], guesses=[], length=1.0, centre=None,
-                  spread=0.0, warnings=[])
+                  spread=0.0, warnings=[], starts_from=("random",))
     r = run_start(sph, index)
     if r["params"] is None:
         return None

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
 from solver.algebra import PLANAR, planar_quaternion_from_pose
+from solver.burmester import planar_algebraic_dyads, planar_rr_dyads
 from solver.chains.base import ClosedChain, OpenChain
 from solver.chains.zxz import rotary_dprime
 from solver.rotations import Finite
@@ -123,6 +124,16 @@ class PlanarFamily:
         # [q1, q2] = 1/2 R(-t/2) origin, so origin = 2 R(t/2) [q1, q2].
         origin = 2 * np.stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]], -1)
         return origin, R
+
+    def exact_dyads(self, q: Array) -> list[Array]:
+        """The real dyads through five image points ``q`` (5, 4) exactly, at most four
+        (:func:`solver.burmester.planar_rr_dyads`), as parameters (5,) in ``q``'s units."""
+        return planar_rr_dyads(*self.poses(q))
+
+    def algebraic_dyads(self, q: Array) -> list[Array]:
+        """The dyads of the pencil of constraint quadrics fitted to all image points ``q``
+        (N, 4), at most four (:func:`solver.burmester.planar_algebraic_dyads`)."""
+        return planar_algebraic_dyads(*self.poses(q))
 
     def joint_places(self, p_dyad: Array, D: Array) -> tuple[Array, Array]:
         """World places (N, 2) of a dyad's fixed and moving pivots at image points ``D``
