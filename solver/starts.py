@@ -24,6 +24,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from solver.bounds import bounds_of
 from solver.chains import ClosedChain
 from solver.errors import InfeasibleDesign
 from solver.outer import bfgs
@@ -79,6 +80,8 @@ def _task_key(task: Task) -> str:
     h.update(np.ascontiguousarray(task.q).tobytes())
     h.update(repr((task.length, task.mode, task.resolution, task.seed, task.max_iterations,
                    task.starts_from)).encode())
+    given = bounds_of(task)  # bounded pool dyads descend with the bounds' penalty
+    h.update(repr(None if given is None else given.model_dump(exclude_none=True)).encode())
     return h.hexdigest()
 
 

@@ -55,6 +55,11 @@ def test_non_finite_numbers_answer_422_with_the_field(
         ({"options": {"starts_from": ["exact", "exact"]}}, ["body", "options", "starts_from"]),
         ({"options": {"starts_from": []}}, ["body", "options", "starts_from"]),
         ({"colour": "blue"}, ["body", "colour"]),
+        ({"options": {"bounds": {"link_length": [5, 2]}}}, ["body", "options", "bounds", "link_length"]),
+        ({"options": {"bounds": {"fixed_pivot": {"box": [[1, 0], [0, 1]]}}}},
+         ["body", "options", "bounds", "fixed_pivot", "box"]),
+        ({"options": {"bounds": {"min_transmission_angle_deg": 40}}},  # planar_rr has none
+         ["body", "options", "bounds", "min_transmission_angle_deg"]),
     ],
 )
 def test_wrong_shapes_answer_422_with_the_field(
