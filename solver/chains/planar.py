@@ -2,7 +2,7 @@
 
 A dyad's parameters are the paper's ``(ux, uy, vx, vy, a)`` of eq. (14),
 ``D = x(ux) y(uy) z(theta) x(a) z(phi) x(vx) y(vy)``, so that ``g = (ux/2, uy/2, 0, 1)`` and
-``h = (vx/2, vy/2, 0, 1)`` (CONVENTIONS.md, item 2).  The fixed pivot is ``u`` in the world,
+``h = (vx/2, vy/2, 0, 1)`` (docs/CONVENTIONS.md, item 2).  The fixed pivot is ``u`` in the world,
 the moving pivot is ``-v`` in the moving frame, and the crank length is ``|a|``.
 
 A 4R is two such dyads on one moving body, ``(u, v, a)`` the crank dyad and
