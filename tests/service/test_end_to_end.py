@@ -82,17 +82,20 @@ def test_paper_planar_rr_end_to_end(
 def test_defects_require_and_seeds_are_the_same_through_http_as_from_the_solver(
     client: httpx.Client,
 ) -> None:
-    """Issue 11's options and reports reach the workers and come back as `solve` gives them."""
+    """Issue 11's options and reports (require, starts_from, bounds; defects, degeneracy,
+    seeds) reach the workers and come back as `solve` gives them."""
     example = Path(__file__).resolve().parents[2] / "examples" / "planar_4r.json"
+    bounds = {"fixed_pivot": {"circle": {"centre": [6.0, -9.0], "radius": 9.5}}}
     body = dict(json.loads(example.read_text()), starts=4, seed=1,
-                options={"require": ["circuit", "branch"], "starts_from": ["exact", "random"]})
+                options={"require": ["circuit", "branch"], "starts_from": ["exact", "random"],
+                         "bounds": bounds})
     created = client.post("/v1/syntheses", json=body)
     assert created.status_code == 202, created.text
     view = wait_final(client, created.json()["id"], timeout=300)
     assert view["status"] == "finished", view["error"]
     result = view["result"]
     cli = solve(parse_synthesis(body))
-    for key in ("require", "seeds"):
+    for key in ("require", "seeds", "bounds"):
         assert result[key] == cli[key]
     timing = ("median_time_s",)
     assert {k: v for k, v in result["starts"].items() if k not in timing} == {
@@ -104,6 +107,7 @@ def test_defects_require_and_seeds_are_the_same_through_http_as_from_the_solver(
         assert ours["defects"]["buildable"] == theirs["defects"]["buildable"]
         assert ours["defects"]["circuit"] and ours["defects"]["branch"]
         assert "degeneracy" in ours
+        assert ours["bounds"] == theirs["bounds"] and ours["bounds"]["within"]
     # The request schema documents both options.
     schemas = json.dumps(client.get("/openapi.json").json()["components"]["schemas"])
-    assert '"starts_from"' in schemas and '"require"' in schemas
+    assert all(f'"{name}"' in schemas for name in ("starts_from", "require", "bounds"))
