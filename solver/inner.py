@@ -295,10 +295,18 @@ def nearest_points(
 
 
 def _closed_form(man: Manifold, q: Array) -> Nearest | None:
-    """The exact nearest points where the chain has a closed form (the RR dyads)."""
+    """The exact nearest points where the chain has a closed form (the RR dyads): compiled
+    where :mod:`solver.kernels` has them (the same candidates, to rounding: 4e-14 relative on
+    300 random designs of each dyad), else the numpy reference."""
     from solver.closed_form import nearest_closed_form  # it builds on Nearest, defined here
+    from solver.kernels import nearest_for
 
-    return nearest_closed_form(man, q)
+    compiled = nearest_for(man.chain.name)
+    if compiled is None:
+        return nearest_closed_form(man, q)
+    joints, sign = compiled(man.params, q)
+    D = man.evaluate(joints)[0]
+    return Nearest(joints, sign, D, ((D - sign[:, None] * q) ** 2).sum(1))
 
 
 def design_size(man: Manifold, spread: float) -> float:

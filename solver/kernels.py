@@ -478,6 +478,21 @@ def _fun_grad(kernel: Kernel) -> Callable[[Array, Array], tuple[float, Array]]:
 _FUN_GRADS = {name: _fun_grad(kernel) for name, kernel in KERNELS.items()}
 
 
+def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array]] | None:
+    """``(params, q) -> (joints (N, 2), sign (N,))``: a chain's exact nearest joints, compiled
+    (the kernel's own, as :func:`objective_for` uses them), or None as for that function."""
+    kernel = KERNELS.get(chain_name) if COMPILED and ENABLED else None
+    if kernel is None:
+        return None
+
+    def nearest(params: Array, q: Array) -> tuple[Array, Array]:
+        _, _, joints, sign = kernel(np.ascontiguousarray(params, dtype=np.float64),
+                                    np.ascontiguousarray(q, dtype=np.float64))
+        return joints, sign
+
+    return nearest
+
+
 def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Array]] | None:
     """``(params, q) -> (f, grad)`` of a chain's refined-mode objective, or None where the
     chain has no kernel, the kernels are not compiled (as plain Python they are slower than
