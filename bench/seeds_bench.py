@@ -18,7 +18,9 @@ milliseconds, the median seconds per start, the fraction of starts reaching the 
 time to reach it with 99% probability from that fraction (``t_start * ceil(log(0.01) /
 log(1 - p))``, bench/common.py, plus the seeds' algebra), the wall time until the first
 start that reached it in run order (seeds first, so it is what a seeded run actually
-waits; pool and seed costs included), and the best objective.
+waits; pool and seed costs included), and the best objective.  With planar_4r among the
+chains, it then solves the paper's task requiring a buildable, non-degenerate linkage and
+prints the best one's objective, design, defects and degeneracy.
 
     python bench/seeds_bench.py [--starts 24] [--closed-starts 12] [--chains planar_rr spherical_rr planar_4r spherical_4r]
 """
@@ -38,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from solver import starts as solver_starts
-from solver.multistart import prepare, run_start
+from solver.multistart import prepare, run_start, solve
 from solver.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,6 +111,30 @@ def main() -> None:
             print(f"{chain:13s} {','.join(sf):22s} {seeded:6d} {res['seed_ms']:8.1f} {t:9.3f} {p:6.2f} "
                   f"{res['seed_ms'] / 1e3 + time_to_best(t, p):8.2f} {first:8.2f} {min(objs) if objs else math.inf:15.6e}",
                   flush=True)
+    if "planar_4r" in args.chains:
+        buildable(args.closed_starts)
+
+
+BUILDABLE = ["circuit", "branch", "order", "not_degenerate"]
+
+
+def buildable(starts: int) -> None:
+    """The best defect-free, non-degenerate planar_4r of the paper's task, with its defects."""
+    body = json.loads((ROOT / "examples" / "planar_4r.json").read_text())
+    body = body | {"starts": starts, "options": {"require": BUILDABLE}}
+    t0 = time.perf_counter()
+    result = solve(parse_synthesis(body))
+    took = time.perf_counter() - t0
+    print(f"\nplanar_4r, paper's task, {starts} starts (default starts_from), require {BUILDABLE}: "
+          f"{took:.1f} s, {result['starts']['outside_requirements']} starts outside")
+    best = result["best"]
+    if best is None:
+        print("  no start ended in a buildable, non-degenerate design")
+        return
+    print(f"  best objective {best['objective']:.6e}")
+    print("  design " + json.dumps(best["design"]))
+    print("  defects " + json.dumps(best["defects"]))
+    print("  degeneracy " + json.dumps(best["degeneracy"]))
 
 
 if __name__ == "__main__":
