@@ -102,5 +102,8 @@ def test_docs_render_every_operation_offline(page: Any, stack: LocalService, tmp
     page.wait_for_selector(".opblock-summary-path", timeout=30_000)
     paths = page.locator(".opblock-summary-path").all_text_contents()
     assert "/v1/syntheses" in [p.strip() for p in paths] and "/v1/motion" in [p.strip() for p in paths]
-    assert all(url.startswith(stack.base_url) for url in requests), requests
+    # blob: and data: URLs are the page's own memory (the previous test's pictures may still
+    # be settling in this shared page); anything else must come from the service itself.
+    local = (stack.base_url, "blob:", "data:")
+    assert all(url.startswith(local) for url in requests), requests
     page.screenshot(path=str(tmp_path / "docs.png"))
