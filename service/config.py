@@ -20,6 +20,7 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from solver.defects import MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG
 from worker import constants as c
 
 
@@ -114,6 +115,20 @@ class Settings(BaseSettings):
     )
     max_characteristic_length: PositiveFloat = Field(
         default=1e6, description="Largest options.characteristic_length accepted."
+    )
+
+    # -- the service's defaults for what a request leaves unset (issue 11) ------------------
+    degenerate_min_travel_deg: float = Field(
+        default=MIN_TRAVEL_DEG, ge=0, le=360,
+        description="options.degenerate.min_travel_deg when a request does not set it.",
+    )
+    degenerate_max_link_ratio: float = Field(
+        default=MAX_LINK_RATIO, ge=1,
+        description="options.degenerate.max_link_ratio when a request does not set it.",
+    )
+    degenerate_max_size: PositiveFloat = Field(
+        default=MAX_SIZE,
+        description="options.degenerate.max_size when a request does not set it.",
     )
 
     @field_validator("api_keys", mode="before")

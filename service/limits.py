@@ -14,7 +14,7 @@ from fastapi.exceptions import RequestValidationError
 from service.config import Settings
 from solver.chains import CHAINS
 from solver.inner import GRID_DEFAULT, grid_points
-from solver.schema import MIN_LOCATIONS
+from solver.schema import MIN_LOCATIONS, DegenerateLimits
 
 SOLVER_SLOTS = 2
 """Design evaluations, pictures and motions computed at once in one API process; more wait
@@ -49,6 +49,29 @@ def _grid_size(chain: Any, options: Any) -> int:
     # locations of it died of the OOM killer (bench/memory_bench.py).
     dyad = _grid_size(chain.dyad, options) if options.inner == "grid" else 0
     return max(2 * points * weight, dyad)
+
+
+def admit(request: Any, settings: Settings) -> None:
+    """Check a request against this service's caps (:func:`check_limits`), then fill what it
+    leaves unset with this service's defaults (:func:`apply_defaults`): every route that
+    takes a request calls this before it stores or computes anything."""
+    check_limits(request, settings)
+    apply_defaults(request, settings)
+
+
+def apply_defaults(request: Any, settings: Settings) -> None:
+    """Set ``options.degenerate`` from the settings where the request did not give it.
+
+    In place: the request is dumped and stored after this, so the workers (and the result's
+    options, and so ``evaluate`` of a solution) see the limits the service applied.
+    """
+    options = request.options
+    if "degenerate" not in options.model_fields_set:
+        options.degenerate = DegenerateLimits(
+            min_travel_deg=settings.degenerate_min_travel_deg,
+            max_link_ratio=settings.degenerate_max_link_ratio,
+            max_size=settings.degenerate_max_size,
+        )
 
 
 def check_limits(request: Any, settings: Settings) -> None:

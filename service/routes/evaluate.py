@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 
 from service.bodies import strict_body
 from service.deps import SettingsDep
-from service.limits import check_limits, solver_slot
+from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES
 from solver.errors import SolverError
 from solver.evaluate import evaluate
@@ -31,7 +31,7 @@ def evaluate_design(
     It runs in the API process (one inner problem per location: milliseconds), so it needs
     no worker.
     """
-    check_limits(request, settings)
+    admit(request, settings)
     try:
         with solver_slot:
             result: dict[str, Any] = evaluate(request)

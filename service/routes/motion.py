@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 
 from service.bodies import strict_body
 from service.deps import FinishedDep, SettingsDep, Solution, SynthesisId
-from service.limits import check_limits, solver_slot
+from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES, MotionView
 from solver import motion as mo
 from solver.errors import SolverError
@@ -59,5 +59,5 @@ def design_motion(
     samples: Samples = mo.DEFAULT_SAMPLES,
 ) -> MotionView:
     """The motion of a given design: the body `POST /v1/evaluate` takes."""
-    check_limits(request, settings)
+    admit(request, settings)
     return MotionView.model_validate(_motion(request, samples))

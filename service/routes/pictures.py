@@ -9,7 +9,7 @@ from fastapi.exceptions import RequestValidationError
 
 from service.bodies import strict_body
 from service.deps import FinishedDep, OwnedSynthesis, SettingsDep, Solution, StoreDep, SynthesisId
-from service.limits import check_limits, solver_slot
+from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES
 from solver.errors import SolverError
 from solver.schema import EvaluateRequest
@@ -99,5 +99,5 @@ def plot_design(
 
     A front end can draw a design that it edited itself.
     """
-    check_limits(request, settings)
+    admit(request, settings)
     return _picture(request, format)

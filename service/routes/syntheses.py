@@ -32,7 +32,7 @@ from service.deps import (
     SynthesisId,
 )
 from service.errors import error_item
-from service.limits import check_limits
+from service.limits import admit
 from service.schemas import (
     BAD_BODY_RESPONSES,
     BatchItem,
@@ -128,7 +128,7 @@ def create_synthesis(
     """
     # A plain def, run in the thread pool with the sync client: measured faster here than
     # the same transaction through redis.asyncio (bench/service_bench.py, README).
-    check_limits(request, settings)
+    admit(request, settings)
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
     body = request.model_dump(mode="json")  # type: ignore[attr-defined]
@@ -242,7 +242,7 @@ def _validate_item(raw: Any, settings: Settings, index: int) -> Any:
         # Strict JSON mode first, as for a single POST (service.bodies): "2" is no count.
         _STRICT_REQUEST.validate_json(json.dumps(raw), strict=True)
         request = parse_synthesis(raw)
-        check_limits(request, settings)
+        admit(request, settings)
     except ValidationError as exc:
         return [located(e) for e in exc.errors(include_url=False)]
     except RequestValidationError as exc:
