@@ -51,28 +51,23 @@ def make_redis(settings: Settings) -> Redis:
     Timeouts are short and retries few, so that an unreachable Redis turns into a 503 within
     a few seconds instead of a hang (redis-py's default retries 10 times with backoff).
     """
-    if not settings.redis_url:
-        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
-    return Redis.from_url(
-        settings.redis_url,
-        socket_connect_timeout=settings.redis_timeout,
-        socket_timeout=settings.redis_timeout,
-        retry=Retry(ExponentialBackoff(cap=0.2, base=0.05), 1),
-        health_check_interval=30,
-    )
+    return Redis.from_url(settings.redis_url, **_client_options(settings, Retry))
 
 
 def make_async_redis(settings: Settings) -> AsyncRedis:
     """The ``redis.asyncio`` twin of :func:`make_redis`, for the async routes."""
+    return AsyncRedis.from_url(settings.redis_url, **_client_options(settings, AsyncRetry))
+
+
+def _client_options(settings: Settings, retry: Any) -> dict[str, Any]:
     if not settings.redis_url:
         raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
-    return AsyncRedis.from_url(
-        settings.redis_url,
-        socket_connect_timeout=settings.redis_timeout,
-        socket_timeout=settings.redis_timeout,
-        retry=AsyncRetry(ExponentialBackoff(cap=0.2, base=0.05), 1),
-        health_check_interval=30,
-    )
+    return {
+        "socket_connect_timeout": settings.redis_timeout,
+        "socket_timeout": settings.redis_timeout,
+        "retry": retry(ExponentialBackoff(cap=0.2, base=0.05), 1),
+        "health_check_interval": 30,
+    }
 
 
 async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse:

@@ -147,13 +147,8 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     _emit(result, args.output)
 
 
-def _warm_kernels(quiet: bool) -> None:
-    from solver.kernels import cache_ready, warm_kernels
-
-    if not cache_ready() and not quiet:
-        print("motionsynth: compiling the solver's kernels, once per install (about 15 s)...",
-              file=sys.stderr, flush=True)
-    warm_kernels()
+def _say(message: str) -> None:
+    print(f"motionsynth: {message}", file=sys.stderr, flush=True)
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
@@ -165,7 +160,9 @@ def cmd_solve(args: argparse.Namespace) -> None:
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
-    _warm_kernels(args.quiet)
+    from solver.kernels import warm_kernels
+
+    warm_kernels(None if args.quiet else _say)
     task = prepare(request)
     results = []
     for i in range(task.total_starts):

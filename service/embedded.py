@@ -146,12 +146,12 @@ def compile_kernels_once() -> None:
     install (about 15 s of a core each); after this they load the cache in a fraction of a
     second.
     """
-    from solver.kernels import cache_ready, warm_kernels
+    from solver.kernels import warm_kernels
 
-    if not cache_ready():
-        print("motionsynth: compiling the solver's kernels, once per install (about 15 s)...",
-              file=sys.stderr, flush=True)
-        log.info("solver kernels compiled in %.1f s", warm_kernels())
+    def say(message: str) -> None:
+        print(f"motionsynth: {message}", file=sys.stderr, flush=True)
+
+    log.info("solver kernels ready in %.1f s", warm_kernels(say))
 
 
 @contextlib.contextmanager

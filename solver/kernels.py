@@ -516,16 +516,23 @@ def cache_ready() -> bool:
 
 _warm = False
 
+COMPILING = "compiling the solver's kernels, once per install (about 15 s)..."
+"""What a program tells its user before a compile (see :func:`warm_kernels`)."""
 
-def warm_kernels() -> float:
+
+def warm_kernels(on_compile: Callable[[str], None] | None = None) -> float:
     """Compile every kernel, or load it from numba's cache, on tiny inputs: the seconds taken.
 
-    Workers and the API call this when they start, and the CLI before its first solve, so
-    that no request pays for the compilation; later calls in the process return 0 at once.
+    Workers and the API call this when they start, and the CLI and the embedded mode before
+    their first solve, so that no request pays for the compilation; later calls in the
+    process return 0 at once. ``on_compile(COMPILING)`` is called first when the cache lacks
+    the kernels (:func:`cache_ready`), so that the caller can say why it pauses.
     """
     global _warm
     if _warm:
         return 0.0
+    if on_compile is not None and not cache_ready():
+        on_compile(COMPILING)
     t0 = time.perf_counter()
     q = np.array([[0.1, 0.2, 0.3, 0.9]])
     for fun_grad in _FUN_GRADS.values():

@@ -222,12 +222,12 @@ def build_worker(
 def warm_solver_kernels() -> None:
     """Load the solver's compiled kernels before taking jobs (every horse forks with them);
     the first worker after an install compiles them, and says so."""
-    from solver.kernels import cache_ready, warm_kernels
+    from solver.kernels import warm_kernels
 
-    if not cache_ready():
-        print("motionsynth worker: compiling the solver's kernels (once per install, "
-              "about 15 s)", file=sys.stderr, flush=True)
-    log.info("solver kernels ready in %.1f s", warm_kernels())
+    def say(message: str) -> None:
+        print(f"motionsynth worker: {message}", file=sys.stderr, flush=True)
+
+    log.info("solver kernels ready in %.1f s", warm_kernels(say))
 
 
 def worker_command(args: argparse.Namespace) -> None:
