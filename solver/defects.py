@@ -314,15 +314,29 @@ def size(chain: Chain, q: Array, params: Array, spread: float) -> float | None:
     """The design's reach over the task's spread: its largest length parameter (pivot
     distance or link length) with the world origin at the locations' centroid; None for a
     task without translations."""
-    fam = chain.family
-    origins = fam.origins(q)
-    mask = np.tile(fam.length_params, params.size // fam.length_params.size)
-    if origins is None or spread <= 0 or not mask.any():
+    centre = centroid(chain, q)
+    if centre is None or spread <= 0 or not chain.family.length_params.any():
         return None
-    c = origins.mean(0)
+    return reach(chain, centre, params) / spread
+
+
+def centroid(chain: Chain, q: Array) -> Array | None:
+    """The centroid of the locations' origins (None for a chain without translations)."""
+    origins = chain.family.origins(q)
+    return None if origins is None else origins.mean(0)
+
+
+def reach(chain: Chain, centre: Array, params: Array) -> float:
+    """The largest length parameter of a design (``params`` of the chain or of one of its
+    dyads) with the world origin moved to ``centre``: how far it reaches from the task,
+    whatever the user's origin (0 for a chain without lengths)."""
+    fam = chain.family
+    mask = np.tile(fam.length_params, params.size // fam.length_params.size)
+    if not mask.any():
+        return 0.0
     nd = chain.n_dyad
-    shifted = np.concatenate([fam.shift_dyad(params[k : k + nd], c) for k in range(0, params.size, nd)])
-    return float(np.abs(shifted[mask]).max() / spread)
+    shifted = np.concatenate([fam.shift_dyad(params[k : k + nd], centre) for k in range(0, params.size, nd)])
+    return float(np.abs(shifted[mask]).max())
 
 
 def degeneracy(chain: Chain, q: Array, params: Array, spread: float, design: dict[str, Any],

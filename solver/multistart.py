@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from solver import bounds, starts
+from solver import bounds, defects, starts
 from solver.errors import InfeasibleDesign
 from solver.inner import Nearest
 from solver.outer import bfgs
@@ -82,11 +82,12 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     iterations = evaluations = 0
     trace: list[float] = []
     converged = False
-    fam = task.chain.family
-    mask = np.tile(fam.length_params, x.size // fam.length_params.size)
+    centre = defects.centroid(task.chain, task.q)
 
     def runaway(p: np.ndarray) -> bool:
-        return bool(task.spread > 0 and mask.any() and np.abs(p[mask]).max() > RUNAWAY_SIZE * task.spread)
+        # Measured from the task, not from the user's origin: a task far from it is no slider.
+        return bool(task.spread > 0 and centre is not None
+                    and defects.reach(task.chain, centre, p) > RUNAWAY_SIZE * task.spread)
 
     cons = bounds.constraints(task)
     weight = soft = 0.0

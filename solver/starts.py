@@ -24,6 +24,7 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from solver import defects
 from solver.bounds import bounds_of
 from solver.chains import ClosedChain
 from solver.errors import InfeasibleDesign
@@ -177,7 +178,8 @@ def task_seeds(task: Task) -> Seeds:
         _SEEDS.move_to_end(key)
         return _SEEDS[key]
     closed = isinstance(task.chain, ClosedChain)
-    limit = SEED_SIZE * task.spread if task.spread > 0 else np.inf
+    centre = defects.centroid(task.chain, task.q)
+    limit = SEED_SIZE * task.spread if task.spread > 0 and centre is not None else np.inf
     # Seeds are scored by the refined search whatever the task's mode: the same distances,
     # found in milliseconds where the paper's fine grid takes a fraction of a second.
     scoring = replace(task, mode="refined", resolution=None)
@@ -187,8 +189,8 @@ def task_seeds(task: Task) -> Seeds:
         found: list[tuple[float, Array, int]] = []
         for locations, dyads in _dyad_groups(task, source):
             seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
-            if fam.length_params.any():
-                dyads = [p for p in dyads if np.abs(p[fam.length_params]).max() <= limit]
+            if np.isfinite(limit):  # measured from the task, not from the user's origin
+                dyads = [p for p in dyads if defects.reach(task.chain, centre, p) <= limit]
             if closed:
                 candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
             else:
