@@ -387,6 +387,93 @@ def _planar_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
     return delta, sigma
 
 
+SCAN_SAMPLES = 32
+"""Samples of ``f(sigma)`` per location in the outer loop's scan (:func:`_planar_scan_half_angles`)."""
+
+SCAN_STEPS = 40
+"""Safeguarded Newton steps per scanned minimum at most (quadratic convergence takes ~6)."""
+
+_SCAN = SIGMA_OFFSET + 2 * np.pi * np.arange(SCAN_SAMPLES) / SCAN_SAMPLES
+_SCAN_SIN, _SCAN_COS = np.sin(_SCAN), np.cos(_SCAN)
+_SCAN_STEP = np.pi / SCAN_SAMPLES  # half a sample spacing: a Newton step never leaves its basin's cell
+
+
+@_jit
+def _scan_minimum(sigma: float, state: Array, b: Array, qr: Array, h: float, L2: float) -> float:
+    """The local minimum of ``f(sigma)`` downhill of a sample: Newton steps where ``f'' > 0``,
+    steepest steps elsewhere, each at most half a sample spacing and halved until ``f``
+    falls; ``state`` (5,) holds ``_reduced`` there and is updated in place."""
+    for _ in range(SCAN_STEPS):
+        f, df, ddf = state[0], state[1], state[2]
+        step = -df / ddf if ddf > 0 else -_SCAN_STEP * np.sign(df)
+        step = min(max(step, -_SCAN_STEP), _SCAN_STEP)
+        if abs(step) < 1e-15:
+            break
+        for _ in range(30):
+            t = _reduced(sigma + step, b, qr, h, L2)
+            if t[0] < f or (abs(step) < POLISH_SHORT_STEP and abs(t[1]) < abs(df)):
+                break
+            step *= 0.5
+        else:
+            break
+        sigma = sigma + step
+        for i in range(5):
+            state[i] = t[i]
+        if abs(step) < 1e-13:
+            break
+    return sigma
+
+
+@_jit
+def _planar_scan_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
+    """``(delta, sigma)`` (N,) of the outer loop: :func:`_planar_half_angles` with the
+    degree-12 root isolation replaced by a scan of ``f`` at :data:`SCAN_SAMPLES` angles,
+    every sampled local minimum taken downhill to convergence (:func:`_scan_minimum`).
+
+    About eleven times cheaper (8 against 92 microseconds at ten locations), and the same
+    point wherever no basin of ``f(sigma)`` is narrower than about two samples: it missed the
+    nearest point at 58 of 30000 random locations (scales 1e-3 to 1e3, designs of
+    ``sample_dyad``), and it can never find a nearer point than the exact search.  So the outer
+    loop uses it, and every reported objective the exact search (:func:`planar_rr_objective`),
+    whose challenge at the end of each descent resumes it where the scan missed a basin.
+    """
+    N = q.shape[0]
+    L1, L2 = link[0], link[1]
+    h = abs(L1)
+    flip = -np.sign(L1)
+    b = np.empty(4)
+    for i in range(2):
+        for j in range(2):
+            b[2 * i + j] = L2 * (M[0, i] * M[0, 2 + j] + M[1, i] * M[1, 2 + j])
+    delta, sigma = np.empty(N), np.empty(N)
+    qr = np.empty(4)
+    fs = np.empty(SCAN_SAMPLES)
+    state = np.empty(5)
+    for n in range(N):
+        for j in range(2):
+            qr[j] = q[n, 0] * M[0, j] + q[n, 1] * M[1, j]
+            qr[2 + j] = q[n, 2] * M[2, 2 + j] + q[n, 3] * M[3, 2 + j]
+        for j in range(SCAN_SAMPLES):
+            s, co = _SCAN_SIN[j], _SCAN_COS[j]
+            c1 = b[0] * s + b[1] * co - qr[0]
+            c2 = b[2] * s + b[3] * co - qr[1]
+            gap = h - np.sqrt(c1 * c1 + c2 * c2)
+            r3, r4 = L2 * s - qr[2], L2 * co - qr[3]
+            fs[j] = gap * gap + r3 * r3 + r4 * r4
+        best_f, best, best_c1, best_c2 = np.inf, np.nan, 0.0, 0.0
+        for j in range(SCAN_SAMPLES):
+            if fs[j] <= fs[j - 1] and fs[j] <= fs[(j + 1) % SCAN_SAMPLES]:
+                t = _reduced(_SCAN[j], b, qr, h, L2)
+                for i in range(5):
+                    state[i] = t[i]
+                x = _scan_minimum(_SCAN[j], state, b, qr, h, L2)
+                if state[0] < best_f:
+                    best_f, best, best_c1, best_c2 = state[0], x, state[3], state[4]
+        sigma[n] = best
+        delta[n] = np.arctan2(flip * best_c2, flip * best_c1)
+    return delta, sigma
+
+
 @_jit
 def _spherical_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
     """``(delta, sigma)`` (N,) of :func:`solver.closed_form.spherical_rr_nearest`."""
@@ -454,6 +541,14 @@ def planar_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, A
 
 
 @_jit
+def planar_rr_scan_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
+    """:func:`planar_rr_objective` with the outer loop's scan (:func:`_planar_scan_half_angles`)."""
+    M, dM, link = _planar_frames(params)
+    delta, sigma = _planar_scan_half_angles(M, link, q)
+    return _objective(M, dM, link, q, delta, sigma)
+
+
+@_jit
 def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
     """``(f, grad (5,), joints (N, 2), sign (N,))`` of a spherical RR dyad at the task ``q`` (N, 4)."""
     M, dM, link = _spherical_frames(params)
@@ -462,7 +557,11 @@ def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array
 
 
 KERNELS: dict[str, Kernel] = {"planar_rr": planar_rr_objective, "spherical_rr": spherical_rr_objective}
-"""Chain name -> its nested objective in the refined mode."""
+"""Chain name -> its nested objective in the refined mode, with exact nearest points: what
+every report and ``evaluate`` use (:func:`nearest_for`)."""
+
+LOOP_KERNELS: dict[str, Kernel] = {**KERNELS, "planar_rr": planar_rr_scan_objective}
+"""Chain name -> the objective the outer loop descends (:func:`objective_for`)."""
 
 
 def _fun_grad(kernel: Kernel) -> Callable[[Array, Array], tuple[float, Array]]:
@@ -475,7 +574,7 @@ def _fun_grad(kernel: Kernel) -> Callable[[Array, Array], tuple[float, Array]]:
     return fun_grad
 
 
-_FUN_GRADS = {name: _fun_grad(kernel) for name, kernel in KERNELS.items()}
+_FUN_GRADS = {name: _fun_grad(kernel) for name, kernel in LOOP_KERNELS.items()}
 
 
 def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array]] | None:
@@ -509,7 +608,7 @@ def cache_ready() -> bool:
     if not COMPILED:
         return True
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in KERNELS.values())
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in (*KERNELS.values(), *LOOP_KERNELS.values()))
     except AttributeError:  # another numba's internals: assume the worst, say it compiles
         return False
 
@@ -535,7 +634,7 @@ def warm_kernels(on_compile: Callable[[str], None] | None = None) -> float:
         on_compile(COMPILING)
     t0 = time.perf_counter()
     q = np.array([[0.1, 0.2, 0.3, 0.9]])
-    for fun_grad in _FUN_GRADS.values():
-        fun_grad(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
+    for kernel in (*KERNELS.values(), *LOOP_KERNELS.values()):
+        kernel(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
     _warm = True
     return time.perf_counter() - t0

@@ -84,10 +84,16 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     converged = False
     centre = defects.centroid(task.chain, task.q)
 
+    limit = RUNAWAY_SIZE * task.spread
+    offset = 0.0 if centre is None else float(np.linalg.norm(centre))
+
     def runaway(p: np.ndarray) -> bool:
         # Measured from the task, not from the user's origin: a task far from it is no slider.
-        return bool(task.spread > 0 and centre is not None
-                    and defects.reach(task.chain, centre, p) > RUNAWAY_SIZE * task.spread)
+        # Every length's shift from the centre is at most 2 max|p| + |centre| (a line's nearest
+        # point has two coordinates), which settles almost every iterate without the shift.
+        if task.spread <= 0 or centre is None or 2 * float(np.abs(p).max()) + offset <= limit:
+            return False
+        return defects.reach(task.chain, centre, p) > limit
 
     cons = bounds.constraints(task)
     weight = soft = 0.0

@@ -135,7 +135,7 @@ def bfgs(
             if np.isfinite(f_new):
                 # Minimum of the quadratic through f, slope and f_new, kept within [t/10, t/2].
                 t_q = -slope * t * t / (2 * (f_new - f - slope * t))
-                t = float(np.clip(t_q, t / 10, t / 2))
+                t = min(max(float(t_q), t / 10), t / 2)
             else:
                 t /= 10
         if not (np.isfinite(f_new) and f_new <= f):
@@ -149,7 +149,9 @@ def bfgs(
                 H = np.eye(n) * (sy / float(y @ y))  # Nocedal and Wright, eq. 6.20
             rho = 1.0 / sy
             Hy = H @ y
-            H = H - rho * (np.outer(s, Hy) + np.outer(Hy, s)) + (rho * rho * float(y @ Hy) + rho) * np.outer(s, s)
+            # The update as one rank-2 sum: s (c s - rho Hy)^T - rho Hy s^T.
+            sc = s[:, None]
+            H = H + sc * ((rho * rho * float(y @ Hy) + rho) * s - rho * Hy) - rho * Hy[:, None] * s
         decrease = f - f_new
         x, f, g = x_new, f_new, g_new
         rough = rough + 1 if backtracks > ROUGH_BACKTRACKS else 0

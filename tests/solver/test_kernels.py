@@ -78,15 +78,34 @@ def test_kernel_matches_the_reference(chain_name: str, monkeypatch: pytest.Monke
 def test_problem_uses_the_kernel(chain_name: str) -> None:
     task, params = next(_cases(chain_name))
     f, g = Problem(task).fun_grad(params)
-    fk, gk, _, _ = kernels.KERNELS[chain_name](params, task.q)
+    fk, gk, _, _ = kernels.LOOP_KERNELS[chain_name](params, task.q)
     assert f == fk and np.array_equal(g, gk)
     assert kernels.objective_for("planar_4r") is None
     assert kernels.objective_for("spatial_cc") is None
 
 
-@pytest.mark.parametrize("chain_name", ["planar_rr", "spherical_rr"])
-def test_gradient_matches_finite_differences(chain_name: str) -> None:
-    kernel = kernels.KERNELS[chain_name]
+def test_the_loop_scan_finds_the_exact_nearest_points_but_where_a_basin_is_narrow() -> None:
+    """The outer loop's scan (planar_rr_scan_objective) is never below the exact search, and
+    equal to it on almost every random design."""
+    equal = total = 0
+    for task, params in _cases("planar_rr", designs=40):
+        f, g, joints, sign = kernels.planar_rr_objective(params, task.q)
+        fs, gs, js, ss = kernels.planar_rr_scan_objective(params, task.q)
+        assert fs >= f * (1 - 1e-12)
+        total += 1
+        if abs(fs - f) <= 1e-10 * f:
+            equal += 1
+            assert np.linalg.norm(gs - g) <= 1e-8 * np.linalg.norm(g)
+            assert np.abs(np.angle(np.exp(1j * (js - joints)))).max() < 1e-6
+    assert equal >= 0.95 * total, (equal, total)
+
+
+LOOP = [("planar_rr", kernels.planar_rr_objective), ("planar_rr", kernels.planar_rr_scan_objective),
+        ("spherical_rr", kernels.spherical_rr_objective)]
+
+
+@pytest.mark.parametrize("chain_name, kernel", LOOP, ids=["planar_rr", "planar_rr-scan", "spherical_rr"])
+def test_gradient_matches_finite_differences(chain_name: str, kernel) -> None:
     rng = np.random.default_rng(3)
     for scale in SCALES if chain_name == "planar_rr" else (1.0,):
         task = _random_task(chain_name, rng, scale)
@@ -111,8 +130,9 @@ assert not kernels.COMPILED
 cases = json.load(sys.stdin)
 out = []
 for name, params, q in cases:
-    f, g, joints, sign = kernels.KERNELS[name](np.array(params), np.array(q))
-    out.append([f, g.tolist(), joints.tolist(), sign.tolist()])
+    for kernel in (kernels.KERNELS[name], kernels.LOOP_KERNELS[name]):
+        f, g, joints, sign = kernel(np.array(params), np.array(q))
+        out.append([f, g.tolist(), joints.tolist(), sign.tolist()])
 print(json.dumps(out))
 """
 
@@ -129,8 +149,11 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
                          capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert run.returncode == 0, run.stderr
     plain = json.loads(run.stdout)
-    for (name, params, q), (f0, g0, j0, s0) in zip(cases, plain):
-        f, g, joints, sign = kernels.KERNELS[name](np.array(params), np.array(q))
+    compiled = [(name, kernel, params, q) for name, params, q in cases
+                for kernel in (kernels.KERNELS[name], kernels.LOOP_KERNELS[name])]
+    assert len(compiled) == len(plain)
+    for (name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
+        f, g, joints, sign = kernel(np.array(params), np.array(q))
         # Equal but for libm's and LLVM's last bits, which the rounding of a small
         # residual r in 2 sum r . dD/dp magnifies in the gradient: the reference's bounds.
         assert abs(f - f0) <= 1e-12 * f0
