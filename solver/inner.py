@@ -132,7 +132,12 @@ def _grid_distances(
     man: Manifold, grid: Array, branch: Array | None, q: Array
 ) -> tuple[Array, Array, Array | None]:
     """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides)."""
+    from solver.kernels import grid_distances_for
+
     chain = man.chain
+    compiled = grid_distances_for(chain.name) if branch is None else None
+    if compiled is not None:  # the same numbers, compiled (solver.kernels)
+        return compiled(man.params, grid, q)
     D0, valid = man.evaluate(grid, 0, branch)
     qq = (q**2).sum(1)
     Dq = D0 @ q.T  # (G, N)
@@ -420,17 +425,24 @@ def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k
     single best cell is not always in the nearest point's basin; every basin's best cell is
     a local minimum.
     """
-    shaped = sq.reshape(shape + (sq.shape[1],))
+    from solver import kernels
+
+    k = min(k, sq.shape[0])
+    if len(shape) == 2 and periodic == (0, 1) and shape[0] == shape[1] and kernels.COMPILED and kernels.ENABLED:
+        return kernels.torus_basin_cells(np.ascontiguousarray(sq), shape[0], k)
+    # Point-major (N, G): every pass below runs along contiguous rows.
+    N = sq.shape[1]
+    rows = np.ascontiguousarray(sq.T)
+    shaped = rows.reshape((N,) + shape)
     is_min = np.ones(shaped.shape, dtype=bool)
     for axis in periodic:
         for shift in (1, -1):
-            is_min &= shaped <= np.roll(shaped, shift, axis=axis)
-    ranked = np.where(is_min.reshape(sq.shape), sq, np.inf)
-    k = min(k, sq.shape[0])
-    cells = np.argpartition(ranked, k - 1, axis=0)[:k]
+            is_min &= shaped <= np.roll(shaped, shift, axis=axis + 1)
+    ranked = np.where(is_min.reshape(rows.shape), rows, np.inf)
+    cells = np.argpartition(ranked, k - 1, axis=1)[:, :k]  # (N, k)
     # Fill cells that are not minima (fewer than k basins) with the overall best cell.
-    filler = np.argmin(sq, axis=0)
-    return np.where(np.isfinite(ranked[cells, np.arange(sq.shape[1])]), cells, filler)
+    filler = np.argmin(rows, axis=1)[:, None]
+    return np.where(np.isfinite(np.take_along_axis(ranked, cells, 1)), cells, filler).T
 
 
 def refine(
@@ -447,6 +459,11 @@ def refine(
     derivatives, so an accepted step costs one evaluation; a step that does not decrease the
     distance (or leaves a closed chain's assembly region) is halved.
     """
+    from solver.kernels import refine_for
+
+    compiled = refine_for(man.chain.name) if branch is None and max_angle_step == 1.0 else None
+    if compiled is not None:  # the same steps, compiled (solver.kernels)
+        return compiled(man.params, q, joints, sign, max_steps)
     target = sign[:, None] * q
     angles = man.chain.angles
     nj = joints.shape[1]

@@ -34,6 +34,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from solver.inner import MAX_HALVINGS, NEWTON_MAX_STEPS, NEWTON_RTOL, NEWTON_TOL, Nearest
 from solver.closed_form import (LEADING_FLOOR, P_SAMPLES, POLISH_SHORT_STEP, POLISH_STEPS,
                                 SIGMA_OFFSET, _SAMPLE_COS, _SAMPLE_SIN, _SAMPLES_TO_TAN_HALF)
 
@@ -556,6 +557,426 @@ def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array
     return _objective(M, dM, link, q, delta, sigma)
 
 
+# -- the spatial CC dyad: the outer loop's warm refinement -----------------------------------------
+_DQ_CONJ = np.array([-1.0, -1.0, -1.0, 1.0, -1.0, -1.0, -1.0, 1.0])
+_PHI_SIGN = np.array([-1.0, -1.0, 1.0, 1.0])
+
+
+@_jit
+def _dq_matrix(g: Array, signs: Array) -> Array:
+    """``G+(g)`` or ``H-(g)`` (8, 8) of a dual quaternion: ``[[P(g_r), 0], [P(g_d), P(g_r)]]``."""
+    out = np.zeros((8, 8))
+    r = _product_matrix(g[:4], signs, False)
+    d = _product_matrix(g[4:], signs, False)
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = out[4 + i, 4 + j] = r[i, j]
+            out[4 + i, j] = d[i, j]
+    return out
+
+
+@_jit
+def _matmul(a: Array, b: Array) -> Array:
+    n = a.shape[0]
+    out = np.zeros((n, n))
+    for i in range(n):
+        for k in range(n):
+            if a[i, k] != 0.0:
+                for j in range(n):
+                    out[i, j] += a[i, k] * b[k, j]
+    return out
+
+
+@_jit
+def _line_frame(p: Array) -> tuple[Array, Array]:
+    """``g = R(lam, beta) T(px, py, 0)`` (8,) and ``dg`` (4, 8) of
+    :meth:`solver.chains.spatial.SpatialFamily.frame_fixed`."""
+    r, dr = _zy_rotation(p[0], p[1])
+    R = np.zeros(8)
+    R[:4] = r
+    T = np.zeros(8)
+    T[3], T[4], T[5] = 1.0, p[2] / 2, p[3] / 2
+    dg = np.zeros((4, 8))
+    dT = np.zeros((2, 8))
+    dT[0, 4] = dT[1, 5] = 0.5
+    RG = _dq_matrix(R, _GPLUS_SIGN)
+    g = RG @ T
+    for k in range(2):
+        dR = np.zeros(8)
+        dR[:4] = dr[k]
+        dg[k] = _dq_matrix(dR, _GPLUS_SIGN) @ T
+        dg[2 + k] = RG @ dT[k]
+    return g, dg
+
+
+@_jit
+def _cc_frames(p: Array) -> tuple[Array, Array]:
+    """``M = G+(g) H-(h)`` (8, 8) and ``dM`` (8, 8, 8) by the eight frame parameters
+    (:func:`solver.chains.base.frame_matrices`; ``h`` is the conjugate line frame)."""
+    g, dg = _line_frame(p[0:4])
+    h, dh = _line_frame(p[4:8])
+    h, dh = h * _DQ_CONJ, dh * _DQ_CONJ
+    Gp, Hm = _dq_matrix(g, _GPLUS_SIGN), _dq_matrix(h, _HMINUS_SIGN)
+    dM = np.empty((8, 8, 8))
+    for k in range(4):
+        dM[k] = _matmul(_dq_matrix(dg[k], _GPLUS_SIGN), Hm)
+        dM[4 + k] = _matmul(Gp, _dq_matrix(dh[k], _HMINUS_SIGN))
+    return _matmul(Gp, Hm), dM
+
+
+@_jit
+def _cc_dprime(x: Array, alpha: float, a: float, d: Array, d_x: Array, d_xx: Array, d_link: Array,
+               S: Array) -> None:
+    """:func:`solver.chains.zxz.spatial_dprime` of order 2 at joints ``x`` (4,), written into
+    ``d`` (8,), ``d_x`` (4, 8), ``d_xx`` (4, 4, 8) and ``d_link`` (2, 8).
+
+    ``S(i, j, l)`` is the spherical ``d'`` differentiated ``i`` times by theta, ``j`` by phi and
+    ``l`` by alpha: ``angle[i + j] * link[l] * PHI_SIGN^j``; the dual part of a derivative is
+    ``d1 S(i+1, j, l) + c1 S(i, j+1, l) + a S(i, j, l+1)``.  ``S`` (4, 4, 3, 4) is scratch.
+    """
+    de, si = (x[0] - x[2]) / 2, (x[0] + x[2]) / 2
+    cd, sd, cs, ss = np.cos(de), np.sin(de), np.cos(si), np.sin(si)
+    angle = np.empty((4, 4))  # by theta^n: base, turn, -base/4, -turn/4
+    angle[0, 0], angle[0, 1], angle[0, 2], angle[0, 3] = cd, sd, ss, cs
+    angle[1, 0], angle[1, 1], angle[1, 2], angle[1, 3] = -sd / 2, cd / 2, cs / 2, -ss / 2
+    for k in range(4):
+        angle[2, k] = -angle[0, k] / 4
+        angle[3, k] = -angle[1, k] / 4
+    sa, ca = np.sin(alpha / 2), np.cos(alpha / 2)
+    link = np.empty((3, 4))
+    link[0, 0], link[0, 1], link[0, 2], link[0, 3] = sa, sa, ca, ca
+    link[1, 0], link[1, 1], link[1, 2], link[1, 3] = ca / 2, ca / 2, -sa / 2, -sa / 2
+    for k in range(4):
+        link[2, k] = -link[0, k] / 4
+    for i in range(4):
+        for j in range(4 - i):
+            for l in range(3):
+                for k in range(4):
+                    S[i, j, l, k] = angle[i + j, k] * link[l, k] * (_PHI_SIGN[k] if j % 2 else 1.0)
+    d1, c1 = x[1], x[3]
+    d_x[:] = 0.0
+    d_xx[:] = 0.0
+    d_link[:] = 0.0
+    for k in range(4):
+        d[k] = S[0, 0, 0, k]
+        d[4 + k] = d1 * S[1, 0, 0, k] + c1 * S[0, 1, 0, k] + a * S[0, 0, 1, k]
+        # theta (0) and phi (2) raise an index; d1 (1) and c1 (3) pick a dual term
+        d_x[0, k], d_x[2, k] = S[1, 0, 0, k], S[0, 1, 0, k]
+        d_x[0, 4 + k] = d1 * S[2, 0, 0, k] + c1 * S[1, 1, 0, k] + a * S[1, 0, 1, k]
+        d_x[2, 4 + k] = d1 * S[1, 1, 0, k] + c1 * S[0, 2, 0, k] + a * S[0, 1, 1, k]
+        d_x[1, 4 + k], d_x[3, 4 + k] = S[1, 0, 0, k], S[0, 1, 0, k]
+        d_link[0, k] = S[0, 0, 1, k]
+        d_link[0, 4 + k] = d1 * S[1, 0, 1, k] + c1 * S[0, 1, 1, k] + a * S[0, 0, 2, k]
+        d_link[1, 4 + k] = S[0, 0, 1, k]
+        for p in range(2):
+            for q in range(2):
+                i, j = 2 - p - q, p + q  # theta^(2-p-q) phi^(p+q) of (theta, phi)[p], [q]
+                d_xx[2 * p, 2 * q, k] = S[i, j, 0, k]
+                d_xx[2 * p, 2 * q, 4 + k] = d1 * S[i + 1, j, 0, k] + c1 * S[i, j + 1, 0, k] + a * S[i, j, 1, k]
+            # an angle then a slide: the slide's term raised by the angle
+            for q in range(2):
+                i, j = (1 - p) + (1 - q), p + q
+                d_xx[2 * p, 2 * q + 1, 4 + k] = d_xx[2 * q + 1, 2 * p, 4 + k] = S[i, j, 0, k]
+
+
+@_jit
+def spatial_dprime_rows(x: Array, alpha: float, a: float) -> tuple[Array, Array, Array, Array]:
+    """:func:`solver.chains.zxz.spatial_dprime` of order 2 at joints ``x`` (M, 4), row by row:
+    ``d`` (M, 8), ``d_x`` (M, 4, 8), ``d_link`` (M, 2, 8), ``d_xx`` (M, 4, 4, 8)."""
+    M = x.shape[0]
+    d, d_x = np.empty((M, 8)), np.empty((M, 4, 8))
+    d_link, d_xx = np.empty((M, 2, 8)), np.empty((M, 4, 4, 8))
+    S = np.empty((4, 4, 3, 4))
+    for m in range(M):
+        _cc_dprime(x[m], alpha, a, d[m], d_x[m], d_xx[m], d_link[m], S)
+    return d, d_x, d_link, d_xx
+
+
+@_jit
+def _cc_point(M: Array, x: Array, alpha: float, a: float, target: Array, d: Array, d_x: Array,
+              d_xx: Array, d_link: Array, D: Array, r: Array, J: Array, S: Array) -> float:
+    """``|D - target|^2`` at joints ``x``, with ``d'`` and its derivatives, ``D = M d'``, the
+    residual ``r`` and ``J = M d'_x^T`` (4, 8) written in place."""
+    _cc_dprime(x, alpha, a, d, d_x, d_xx, d_link, S)
+    f = 0.0
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc += M[i, j] * d[j]
+        D[i] = acc
+        r[i] = acc - target[i]
+        f += r[i] * r[i]
+    for k in range(4):
+        for i in range(8):
+            acc = 0.0
+            for j in range(8):
+                acc += M[i, j] * d_x[k, j]
+            J[k, i] = acc
+    return f
+
+
+@_jit
+def _cholesky_solve(H: Array, g: Array, shift: float) -> Array | None:
+    """``(H - shift I)^-1 g`` by Cholesky, or None where ``H - shift I`` is not positive
+    definite (a pivot is not positive)."""
+    n = H.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        acc = H[j, j] - shift
+        for k in range(j):
+            acc -= L[j, k] * L[j, k]
+        if not acc > 0.0:
+            return None
+        L[j, j] = np.sqrt(acc)
+        for i in range(j + 1, n):
+            acc = H[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        acc = g[i]
+        for k in range(i):
+            acc -= L[i, k] * y[k]
+        y[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc -= L[k, i] * y[k]
+        y[i] = acc / L[i, i]
+    return y
+
+
+@_jit
+def _newton_step(H: Array, g: Array) -> Array:
+    """``-(H + mu I)^-1 g`` with :func:`solver.inner.refine`'s ``mu``: 0 where the smallest
+    eigenvalue of ``H`` is at least ``t = 1e-10 max|H|``, else ``1e-8 max|H| - lambda_min``.
+    ``H - t I`` has a Cholesky factor exactly when ``lambda_min > t``, so the eigenvalues are
+    computed only where it has none."""
+    scale = np.abs(H).max() + 1e-300
+    if _cholesky_solve(H, g, 1e-10 * scale) is not None:
+        x = _cholesky_solve(H, g, 0.0)  # H's pivots are above those of H - t I
+        if x is not None:
+            return -x
+    lo = np.linalg.eigvalsh(H)[0]
+    Hm = H.copy()
+    if lo < 1e-10 * scale:
+        for k in range(H.shape[0]):
+            Hm[k, k] += 1e-8 * scale - lo
+    return -np.linalg.solve(Hm, g)
+
+
+@_jit
+def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Array,
+                              max_steps: int = NEWTON_MAX_STEPS) -> tuple[float, Array, Array, Array, Array]:
+    """``(f, grad (10,), joints (N, 4), D (N, 8), sqdist (N,))`` of a CC dyad with each
+    location's nearest point refined from the warm ``joints`` (N, 4) at the warm ``sign`` (N,).
+
+    The refinement is :func:`solver.inner.refine` of an open chain, row by row: damped Newton
+    ``(H + mu I) dx = -g`` with ``g = 2 J r``, ``H = 2 (J J^T + sum_k r_k D_k'')``, ``mu``
+    lifting ``H`` to positive definite, angle steps capped at 1 rad and halved until ``f``
+    does not rise; the same stopping tests.  The gradient is the envelope theorem's
+    ``2 sum_i r_i . dD_i/dp`` (frames through ``dM``, the dual link angle through ``d'``).
+    """
+    N = q.shape[0]
+    M, dM = _cc_frames(params)
+    alpha, a = params[8], params[9]
+    d, d_x, d_xx, d_link = np.empty(8), np.empty((4, 8)), np.empty((4, 4, 8)), np.empty((2, 8))
+    D, r, J = np.empty(8), np.empty(8), np.empty((4, 8))
+    Dt, rt, Jt = np.empty(8), np.empty(8), np.empty((4, 8))
+    dt, dt_x, dt_xx = np.empty(8), np.empty((4, 8)), np.empty((4, 4, 8))
+    target = np.empty(8)
+    rm = np.empty(8)
+    S = np.empty((4, 4, 3, 4))  # S[i, j, l]: i + j <= 3
+    g, H = np.empty(4), np.empty((4, 4))
+    out_joints, out_D, sq = np.empty((N, 4)), np.empty((N, 8)), np.empty(N)
+    grad = np.zeros(10)
+    f_total = 0.0
+    for n in range(N):
+        for i in range(8):
+            target[i] = sign[n] * q[n, i]
+        x = joints[n].copy()
+        f = _cc_point(M, x, alpha, a, target, d, d_x, d_xx, d_link, D, r, J, S)
+        for _ in range(max_steps):
+            for i in range(8):
+                acc = 0.0
+                for j in range(8):
+                    acc += M[j, i] * r[j]
+                rm[i] = acc  # M^T r: r . (M v) = rm . v
+            for k in range(4):
+                acc = 0.0
+                for i in range(8):
+                    acc += J[k, i] * r[i]
+                g[k] = 2 * acc
+                for l in range(k + 1):
+                    acc = 0.0
+                    for i in range(8):
+                        acc += J[k, i] * J[l, i] + rm[i] * d_xx[k, l, i]
+                    H[k, l] = H[l, k] = 2 * acc
+            new = _newton_step(H, g)
+            big = max(abs(new[0]), abs(new[2]))
+            if big > 1.0:
+                new /= big
+            tol = NEWTON_TOL * (1 + np.abs(x).max())
+            predicted = -(g @ new)
+            floor = NEWTON_RTOL * f + (1e-15 * (1 + np.abs(D).max())) ** 2
+            if not (np.abs(new).max() > tol and predicted > floor):
+                break
+            moved = False
+            for _ in range(MAX_HALVINGS):
+                trial = x + new
+                ft = _cc_point(M, trial, alpha, a, target, dt, dt_x, dt_xx, d_link, Dt, rt, Jt, S)
+                if ft <= f * (1 + 1e-14) + 1e-300:
+                    x, f, moved = trial, ft, True
+                    d[:] = dt
+                    d_x[:] = dt_x
+                    d_xx[:] = dt_xx
+                    D[:] = Dt
+                    r[:] = rt
+                    J[:] = Jt
+                    break
+                new = new / 2
+                if np.abs(new).max() <= tol:
+                    break
+            if not moved:
+                break
+        _cc_dprime(x, alpha, a, d, d_x, d_xx, d_link, S)  # d_link at the point kept
+        out_joints[n] = x
+        out_D[n] = D
+        sq[n] = f
+        f_total += f
+        for p in range(8):
+            acc = 0.0
+            for i in range(8):
+                for j in range(8):
+                    acc += r[i] * dM[p, i, j] * d[j]
+            grad[p] += 2 * acc
+        for l in range(2):
+            acc = 0.0
+            for i in range(8):
+                for j in range(8):
+                    acc += r[i] * M[i, j] * d_link[l, j]
+            grad[8 + l] += 2 * acc
+    return f_total, grad, out_joints, out_D, sq
+
+
+@_jit
+def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Array, Array, Array]:
+    """:func:`solver.inner._grid_distances` of a CC dyad: squared distances (G, N) from the
+    grid's joints (G, 4) (slides zero) to the task ``q`` (N, 8), at the best signs (G, N) and
+    the best slides (G, N, 2).
+
+    ``D`` is affine in the slides: ``D = D0 + d1 b1 + c1 b2`` with ``b1 = M (0, S_theta)`` and
+    ``b2 = M (0, S_phi)``, so for a sign ``s`` the best slides solve the normal equations
+    ``Gram (d1, c1) = s (b . q) - b . D0`` and leave ``|D0 - s q|^2 - rhs . sol``.  The Gram
+    matrix is singular only for parallel lines (twist 0 or pi), where the slides add up and
+    its pseudo-inverse ``Gram / trace^2`` takes their least-norm split.
+    """
+    M, _ = _cc_frames(params)
+    alpha, a = params[8], params[9]
+    sa, ca = np.sin(alpha / 2), np.cos(alpha / 2)
+    G, N = grid.shape[0], q.shape[0]
+    sq, sign, slides = np.empty((G, N)), np.empty((G, N)), np.empty((G, N, 2))
+    qq = np.empty(N)
+    Q = np.zeros((N, 8))  # M^T q: D0 . q = d . Q, b1 . q = (0, S_theta) . Q, ...
+    for n in range(N):
+        acc = 0.0
+        for i in range(8):
+            acc += q[n, i] * q[n, i]
+            for j in range(8):
+                Q[n, j] += M[i, j] * q[n, i]
+        qq[n] = acc
+    d, vt, vp = np.empty(8), np.empty(4), np.empty(4)
+    D0, b1, b2 = np.empty(8), np.empty(8), np.empty(8)
+    for g in range(G):
+        de, si = (grid[g, 0] - grid[g, 2]) / 2, (grid[g, 0] + grid[g, 2]) / 2
+        cd, sd, cs, ss = np.cos(de), np.sin(de), np.cos(si), np.sin(si)
+        d[0], d[1], d[2], d[3] = sa * cd, sa * sd, ca * ss, ca * cs
+        d[4], d[5], d[6], d[7] = a * ca / 2 * cd, a * ca / 2 * sd, -a * sa / 2 * ss, -a * sa / 2 * cs
+        vt[0], vt[1], vt[2], vt[3] = -sa * sd / 2, sa * cd / 2, ca * cs / 2, -ca * ss / 2
+        for k in range(4):
+            vp[k] = vt[k] * _PHI_SIGN[k]
+        for i in range(8):
+            acc = acc1 = acc2 = 0.0
+            for j in range(8):
+                acc += M[i, j] * d[j]
+            for j in range(4):
+                acc1 += M[i, 4 + j] * vt[j]
+                acc2 += M[i, 4 + j] * vp[j]
+            D0[i], b1[i], b2[i] = acc, acc1, acc2
+        g11 = g12 = g22 = base = bd1 = bd2 = 0.0
+        for i in range(8):
+            g11 += b1[i] * b1[i]
+            g12 += b1[i] * b2[i]
+            g22 += b2[i] * b2[i]
+            base += D0[i] * D0[i]
+            bd1 += b1[i] * D0[i]
+            bd2 += b2[i] * D0[i]
+        det = g11 * g22 - g12 * g12
+        trace = g11 + g22
+        if det > 1e-14 * trace * trace:
+            i11, i12, i22 = g22 / det, -g12 / det, g11 / det
+        else:
+            i11, i12, i22 = g11 / (trace * trace), g12 / (trace * trace), g22 / (trace * trace)
+        for n in range(N):
+            Dq = bq1 = bq2 = 0.0
+            for i in range(8):
+                Dq += d[i] * Q[n, i]
+            for i in range(4):
+                bq1 += vt[i] * Q[n, 4 + i]
+                bq2 += vp[i] * Q[n, 4 + i]
+            best = np.inf
+            for s in (1.0, -1.0):
+                r1, r2 = s * bq1 - bd1, s * bq2 - bd2
+                x1, x2 = i11 * r1 + i12 * r2, i12 * r1 + i22 * r2
+                f = base + qq[n] - 2 * s * Dq - (r1 * x1 + r2 * x2)
+                if f < best:
+                    best = f
+                    sign[g, n], slides[g, n, 0], slides[g, n, 1] = s, x1, x2
+            sq[g, n] = max(best, 0.0)
+    return sq, sign, slides
+
+
+@_jit
+def torus_basin_cells(sq: Array, n: int, k: int) -> Array:
+    """:func:`solver.inner._basin_cells` of an ``n x n`` grid periodic in both angles: for
+    each point (column of ``sq`` (n*n, N)) its ``k`` least cells that are no larger than
+    their four neighbours, least first (ties in grid order), padded with the least cell;
+    shape (k, N).  Cells are visited in grid order with every point at once, so each step
+    reads contiguous rows."""
+    N = sq.shape[1]
+    out = np.empty((k, N), dtype=np.int64)
+    best_v = np.empty((k, N))
+    count = np.zeros(N, dtype=np.int64)
+    least = np.zeros(N, dtype=np.int64)
+    least_v = np.full(N, np.inf)
+    for i in range(n):
+        up, down = ((i + 1) % n) * n, ((i + n - 1) % n) * n
+        for j in range(n):
+            c = i * n + j
+            right, left = i * n + (j + 1) % n, i * n + (j + n - 1) % n
+            for m in range(N):
+                v = sq[c, m]
+                if v < least_v[m]:
+                    least[m], least_v[m] = c, v
+                cm = count[m]
+                if not (v < np.inf and (cm < k or v < best_v[k - 1, m])):
+                    continue
+                if v <= sq[up + j, m] and v <= sq[down + j, m] and v <= sq[right, m] and v <= sq[left, m]:
+                    pos = cm if cm < k else k - 1
+                    while pos > 0 and best_v[pos - 1, m] > v:  # insertion: ties keep grid order
+                        best_v[pos, m] = best_v[pos - 1, m]
+                        out[pos, m] = out[pos - 1, m]
+                        pos -= 1
+                    best_v[pos, m] = v
+                    out[pos, m] = c
+                    count[m] = min(cm + 1, k)
+    for m in range(N):
+        for pos in range(count[m], k):
+            out[pos, m] = least[m]
+    return out
+
+
 KERNELS: dict[str, Kernel] = {"planar_rr": planar_rr_objective, "spherical_rr": spherical_rr_objective}
 """Chain name -> its nested objective in the refined mode, with exact nearest points: what
 every report and ``evaluate`` use (:func:`nearest_for`)."""
@@ -592,6 +1013,62 @@ def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array]
     return nearest
 
 
+WARM_KERNELS = {"spatial_cc": spatial_cc_warm_objective}
+"""Chain name -> its outer loop's objective refined from warm nearest points (the chains
+without a closed form whose warm inner solve follows each point's basin alone)."""
+
+
+def warm_objective_for(chain_name: str) -> Callable[[Array, Array, Nearest], tuple[float, Array, Nearest]] | None:
+    """``(params, q, warm) -> (f, grad, nearest)``: the outer loop's objective of an open
+    chain with nearest points refined from ``warm`` (:func:`solver.inner.refine` at the warm
+    signs, compiled), or None as for :func:`objective_for`."""
+    kernel = WARM_KERNELS.get(chain_name) if COMPILED and ENABLED else None
+    if kernel is None:
+        return None
+
+    def objective(params: Array, q: Array, warm: Nearest) -> tuple[float, Array, Nearest]:
+        f, grad, joints, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
+                                        np.ascontiguousarray(q, dtype=np.float64),
+                                        np.ascontiguousarray(warm.joints, dtype=np.float64),
+                                        np.ascontiguousarray(warm.sign, dtype=np.float64),
+                                        NEWTON_MAX_STEPS)
+        return float(f), grad, Nearest(joints, warm.sign.copy(), D, sq)
+
+    return objective
+
+
+def refine_for(chain_name: str) -> Callable[[Array, Array, Array, Array, int], Nearest] | None:
+    """``(params, q, joints, sign, max_steps) -> Nearest``: :func:`solver.inner.refine` of an
+    open chain's rows (N,) at unit angle steps, compiled, or None as for :func:`objective_for`."""
+    kernel = WARM_KERNELS.get(chain_name) if COMPILED and ENABLED else None
+    if kernel is None:
+        return None
+
+    def refine(params: Array, q: Array, joints: Array, sign: Array, max_steps: int) -> Nearest:
+        sign = np.array(sign, dtype=np.float64)
+        _, _, out, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
+                                  np.ascontiguousarray(q, dtype=np.float64),
+                                  np.ascontiguousarray(joints, dtype=np.float64), sign, max_steps)
+        return Nearest(out, sign, D, sq)
+
+    return refine
+
+
+GRID_KERNELS = {"spatial_cc": spatial_cc_grid_distances}
+"""Chain name -> its grid search's distances, compiled (:func:`grid_distances_for`)."""
+
+
+def grid_distances_for(chain_name: str) -> Callable[[Array, Array, Array], tuple[Array, Array, Array]] | None:
+    """``(params, grid, q) -> (sq, sign, slides)`` of :func:`solver.inner._grid_distances`
+    for an open chain with slides, compiled, or None as for :func:`objective_for`."""
+    kernel = GRID_KERNELS.get(chain_name) if COMPILED and ENABLED else None
+    if kernel is None:
+        return None
+    return lambda params, grid, q: kernel(np.ascontiguousarray(params, dtype=np.float64),
+                                          np.ascontiguousarray(grid, dtype=np.float64),
+                                          np.ascontiguousarray(q, dtype=np.float64))
+
+
 def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Array]] | None:
     """``(params, q) -> (f, grad)`` of a chain's refined-mode objective, or None where the
     chain has no kernel, the kernels are not compiled (as plain Python they are slower than
@@ -608,7 +1085,7 @@ def cache_ready() -> bool:
     if not COMPILED:
         return True
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in (*KERNELS.values(), *LOOP_KERNELS.values()))
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in (*KERNELS.values(), *LOOP_KERNELS.values(), *WARM_KERNELS.values(), *GRID_KERNELS.values(), torus_basin_cells, spatial_dprime_rows))
     except AttributeError:  # another numba's internals: assume the worst, say it compiles
         return False
 
@@ -636,5 +1113,12 @@ def warm_kernels(on_compile: Callable[[str], None] | None = None) -> float:
     q = np.array([[0.1, 0.2, 0.3, 0.9]])
     for kernel in (*KERNELS.values(), *LOOP_KERNELS.values()):
         kernel(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
+    q8 = np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
+    for kernel in WARM_KERNELS.values():
+        kernel(np.linspace(0.1, 1.0, 10), q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)
+    for kernel in GRID_KERNELS.values():
+        kernel(np.linspace(0.1, 1.0, 10), np.zeros((2, 4)), q8)
+    torus_basin_cells(np.ones((4, 1)), 2, 1)
+    spatial_dprime_rows(np.zeros((1, 4)), 0.5, 0.1)
     _warm = True
     return time.perf_counter() - t0

@@ -22,8 +22,9 @@ from numpy.typing import NDArray
 
 from solver.chains import CHAINS, Chain
 from solver.chains.base import Manifold
+from solver import inner
 from solver.inner import Nearest, nearest_points
-from solver.kernels import objective_for
+from solver.kernels import objective_for, warm_objective_for
 from solver.outer import finite_difference_gradient
 
 Array = NDArray[np.float64]
@@ -197,9 +198,19 @@ class Problem:
 
     def fun_grad(self, params: Array) -> tuple[float, Array]:
         """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
-        kernel = objective_for(self.task.chain.name) if self.task.mode == "refined" else None
+        t = self.task
+        kernel = objective_for(t.chain.name) if t.mode == "refined" else None
         if kernel is not None:  # the same f and gradient, compiled (solver.kernels)
-            return kernel(params, self.task.q)
+            return kernel(params, t.q)
+        warm_kernel = warm_objective_for(t.chain.name) if t.mode == "refined" and not inner.WARM_GRID else None
+        if warm_kernel is not None and self.warm is not None and self.warm.joints.shape[0] == t.q.shape[0]:
+            # nearest_points' warm refinement and this gradient, compiled
+            f, grad, near = warm_kernel(params, t.q, self.warm)
+            if not np.isfinite(f):
+                return np.inf, np.zeros_like(params)
+            self.warm = near
+            self._last = (np.array(params, dtype=float), near, t.chain.manifold(params, self.branch))
+            return f, grad
         near, man = self._solve(params)
         if not np.isfinite(near.objective):
             return np.inf, np.zeros_like(params)

@@ -20,7 +20,7 @@ Its link angles are the angles between consecutive (directed) joint axes: ground
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,6 +121,35 @@ def cone_fit(v: Array) -> tuple[Array, float]:
     return s, alpha
 
 
+def cone_problem(s: Array, w: Array, R: Array) -> tuple[Callable, Callable, Callable]:
+    """The least squares of :func:`refine_cone` in ``u`` (5,): each axis moved in its tangent
+    plane, ``s + E_s^T u[0:2]`` and ``w + E_w^T u[2:4]`` normalised, and the twist ``u[4]``.
+
+    Returns ``axes(u) -> (s', w')``, ``residual(u) -> (N,)``, ``r_n = s' . R_n w' - cos(u4)``,
+    and its Jacobian ``jacobian(u) -> (N, 5)``: with ``d(a/|a|) = (I - a' a'^T) da / |a|``,
+    ``dr_n/du[0:2] = ((I - s' s'^T) E_s^T / |.|)^T R_n w'``, likewise for ``w'``, and
+    ``dr_n/du4 = sin(u4)``.
+    """
+    Es, Ew = tangent_basis(s), tangent_basis(w)
+
+    def axes(u: Array) -> tuple[Array, Array]:
+        a, b = s + u[0:2] @ Es, w + u[2:4] @ Ew
+        return a / np.linalg.norm(a), b / np.linalg.norm(b)
+
+    def residual(u: Array) -> Array:
+        a, b = axes(u)
+        return np.einsum("i,nij,j->n", a, R, b) - np.cos(u[4])
+
+    def jacobian(u: Array) -> Array:
+        a, b = axes(u)
+        da = (Es - np.outer(Es @ a, a)) / np.linalg.norm(s + u[0:2] @ Es)  # (2, 3)
+        db = (Ew - np.outer(Ew @ b, b)) / np.linalg.norm(w + u[2:4] @ Ew)
+        Rb, aR = R @ b, np.einsum("i,nij->nj", a, R)  # (N, 3) each
+        return np.column_stack([Rb @ da.T, aR @ db.T, np.full(len(R), np.sin(u[4]))])
+
+    return axes, residual, jacobian
+
+
 def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int = 60) -> tuple[Array, Array, float]:
     """Least-squares refinement of an RR dyad's axes on the rotations alone.
 
@@ -144,17 +173,9 @@ def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int
     """
     from scipy.optimize import least_squares  # type: ignore[import-untyped]  # spatial starts only
 
-    Es, Ew = tangent_basis(s), tangent_basis(w)
-
-    def axes(u: Array) -> tuple[Array, Array]:
-        a, b = s + u[0:2] @ Es, w + u[2:4] @ Ew
-        return a / np.linalg.norm(a), b / np.linalg.norm(b)
-
-    def residual(u: Array) -> Array:
-        a, b = axes(u)
-        return np.einsum("i,nij,j->n", a, R, b) - np.cos(u[4])
-
-    fit = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, alpha]), max_nfev=max_evaluations)
+    axes, residual, jacobian = cone_problem(s, w, R)
+    fit = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, alpha]), jac=jacobian,
+                        max_nfev=max_evaluations)
     a, b = axes(fit.x)
     return a, b, float(np.arccos(np.clip(np.cos(fit.x[4]), -1.0, 1.0)))
 

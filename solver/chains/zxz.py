@@ -98,6 +98,14 @@ def spatial_dprime(x: Array, link: Array, order: int) -> tuple[Array, ...]:
     corresponding index of every term, a derivative by ``d1`` (``c1``, ``a``) picks the term
     ``S(1,0,0)`` (``S(0,1,0)``, ``S(0,0,1)``), and second slide derivatives vanish.
     """
+    from solver import kernels  # here: the kernels module imports the chains
+
+    if kernels.COMPILED and kernels.ENABLED and x.ndim >= 1:
+        # The same terms, compiled row by row (solver.kernels): 10x fewer numpy calls.
+        rows = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 4)
+        parts = kernels.spatial_dprime_rows(rows, float(link[0]), float(link[1]))
+        lead = x.shape[:-1]
+        return tuple(p.reshape(lead + p.shape[1:]) for p in parts[: (1, 3, 4)[order]])
     theta, d1, phi, c1 = (x[..., i] for i in range(4))
     alpha, a = link[0], link[1]
     base, turn = half_angle_factors(theta, phi)

@@ -180,3 +180,81 @@ def test_narrow_basins_at_a_large_scale(monkeypatch: pytest.MonkeyPatch) -> None
             params = task.chain.family.sample_dyad(rng, task.q) * rng.uniform(0.1, 10)
             f0, _, _ = _reference(task, params, monkeypatch)
             assert abs(kernel(params, task.q)[0] - f0) <= 1e-10 * f0
+
+
+# -- spatial_cc: the compiled warm refinement, grid search and basins -----------------------------
+def _cc_cases(count: int = 12):
+    """(task, design, warm nearest points at a nearby design) on the CC example and on a
+    random task ten times its size."""
+    from solver.multistart import prepare
+    from solver.schema import parse_synthesis
+
+    rng = np.random.default_rng(11)
+    task = prepare(parse_synthesis(json.loads((ROOT / "examples/spatial_cc.json").read_text())))
+    chain = task.chain
+    for k in range(count):
+        q = task.q.copy()
+        if k % 2:
+            q[:, 4:] *= 10.0  # translations ten times larger
+        t = _task("spatial_cc", np.ascontiguousarray(q))
+        p = chain.family.sample_dyad(rng, t.q)
+        with pytest.MonkeyPatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            from solver.inner import nearest_points
+
+            warm = nearest_points(chain.manifold(p), t.q, "refined")
+        yield t, p + 1e-2 * rng.normal(size=p.size), warm
+
+
+def test_cc_warm_refinement_matches_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solver.inner import refine
+
+    for task, p, warm in _cc_cases():
+        man = task.chain.manifold(p)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            ref = refine(man, task.q, warm.joints, warm.sign, None, 1.0)
+            r = ref.D - ref.sign[:, None] * task.q
+            g_ref = man.sqdist_gradient(ref.joints, None, r).sum(0)
+        f, g, near = kernels.warm_objective_for("spatial_cc")(p, task.q, warm)
+        assert abs(f - ref.objective) <= 1e-10 * ref.objective
+        np.testing.assert_allclose(near.sqdist, ref.sqdist, rtol=1e-9, atol=1e-18)
+        assert np.abs(near.joints - ref.joints).max() < 1e-6
+        assert np.linalg.norm(g - g_ref) <= 1e-8 * np.linalg.norm(g_ref)
+        # and inner.refine dispatches to the same kernel
+        fast = refine(man, task.q, warm.joints, warm.sign, None, 1.0)
+        np.testing.assert_array_equal(fast.sqdist, near.sqdist)
+
+
+def test_cc_warm_gradient_matches_finite_differences() -> None:
+    for task, p, warm in list(_cc_cases(6)):
+        objective = kernels.warm_objective_for("spatial_cc")
+        f, g, near = objective(p, task.q, warm)
+        fd = np.empty(p.size)
+        for i in range(p.size):
+            h = 1e-6 * max(abs(p[i]), 1.0)
+            e = np.zeros(p.size)
+            e[i] = h
+            # from the converged points: the envelope theorem's f, not another basin's
+            fd[i] = (objective(p + e, task.q, near)[0] - objective(p - e, task.q, near)[0]) / (2 * h)
+        assert np.linalg.norm(fd - g) <= 1e-5 * np.linalg.norm(g)
+
+
+def test_cc_grid_distances_and_basins_match_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    from solver.inner import _basin_cells, _grid_distances, joint_grid
+
+    for n in (24, 61):
+        grid, _ = joint_grid(CHAINS["spatial_cc"], n)
+        for task, p, _ in list(_cc_cases(4)):
+            man = task.chain.manifold(p)
+            with monkeypatch.context() as m:
+                m.setattr(kernels, "ENABLED", False)
+                sq0, s0, x0 = _grid_distances(man, grid, None, task.q)
+                cells0 = _basin_cells(sq0, (n, n), (0, 1), 8)
+            sq, s, x = _grid_distances(man, grid, None, task.q)
+            np.testing.assert_allclose(sq, sq0, rtol=1e-9, atol=1e-12 * sq0.max())
+            assert (s == s0).mean() > 0.999  # a tie of the two signs may round either way
+            cells = _basin_cells(sq0, (n, n), (0, 1), 8)
+            # the same minima; argpartition leaves its k in any order
+            np.testing.assert_array_equal(np.sort(sq0[cells, np.arange(sq0.shape[1])], 0),
+                                          np.sort(sq0[cells0, np.arange(sq0.shape[1])], 0))

@@ -17,6 +17,7 @@ from solver.algebra import (
 from solver.chains import CHAINS, catalog
 from solver.chains.planar import grashof_class
 from solver.chains.spherical import (
+    cone_problem,
     SPHERICAL_4R,
     SPHERICAL_FAMILY,
     SPHERICAL_RR,
@@ -105,6 +106,20 @@ def test_manifold_is_the_structure_equation_and_keeps_the_twist() -> None:
 
 
 # -- derivatives ------------------------------------------------------------------------------------
+def test_cone_fit_jacobian_matches_finite_differences() -> None:
+    """refine_cone's least squares takes an analytic Jacobian (not scipy's differences)."""
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(9, 4))
+    R = matrix_from_quaternion(q / np.linalg.norm(q, axis=1, keepdims=True))
+    for _ in range(5):
+        s, w = (v / np.linalg.norm(v) for v in rng.normal(size=(2, 3)))
+        _, residual, jacobian = cone_problem(s, w, R)
+        u = rng.normal(0.0, 0.3, 5)
+        h = 1e-6
+        fd = np.column_stack([(residual(u + h * e) - residual(u - h * e)) / (2 * h) for e in np.eye(5)])
+        assert np.abs(jacobian(u) - fd).max() < 1e-8
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_rr_derivatives_match_finite_differences(seed: int) -> None:
     rng = np.random.default_rng(seed)
