@@ -680,6 +680,32 @@ def _cc_dprime(x: Array, alpha: float, a: float, d: Array, d_x: Array, d_xx: Arr
 
 
 @_jit
+def rotary_dprime_rows(x: Array, L1: float, L2: float, dL1: float,
+                       dL2: float) -> tuple[Array, Array, Array, Array]:
+    """:func:`solver.chains.zxz.rotary_dprime` of order 2 at joints ``x`` (M, 2), row by row:
+    ``d`` (M, 4), ``d_x`` (M, 2, 4), ``d_link`` (M, 1, 4), ``d_xx`` (M, 2, 2, 4).
+
+    ``d = (L1 cos(delta), L1 sin(delta), L2 sin(sigma), L2 cos(sigma))``; by theta each
+    half-angle pair turns a quarter and halves, by phi too with delta's pair negated."""
+    M = x.shape[0]
+    d, d_x = np.empty((M, 4)), np.empty((M, 2, 4))
+    d_link, d_xx = np.empty((M, 1, 4)), np.empty((M, 2, 2, 4))
+    for m in range(M):
+        de, si = (x[m, 0] - x[m, 1]) / 2, (x[m, 0] + x[m, 1]) / 2
+        cd, sd, cs, ss = np.cos(de), np.sin(de), np.cos(si), np.sin(si)
+        d[m, 0], d[m, 1], d[m, 2], d[m, 3] = L1 * cd, L1 * sd, L2 * ss, L2 * cs
+        t0, t1, t2, t3 = -L1 * sd / 2, L1 * cd / 2, L2 * cs / 2, -L2 * ss / 2
+        d_x[m, 0, 0], d_x[m, 0, 1], d_x[m, 0, 2], d_x[m, 0, 3] = t0, t1, t2, t3
+        d_x[m, 1, 0], d_x[m, 1, 1], d_x[m, 1, 2], d_x[m, 1, 3] = -t0, -t1, t2, t3
+        d_link[m, 0, 0], d_link[m, 0, 1], d_link[m, 0, 2], d_link[m, 0, 3] = dL1 * cd, dL1 * sd, dL2 * ss, dL2 * cs
+        for k in range(4):
+            v = -0.25 * d[m, k]
+            d_xx[m, 0, 0, k] = d_xx[m, 1, 1, k] = v
+            d_xx[m, 0, 1, k] = d_xx[m, 1, 0, k] = v * _PHI_SIGN[k]
+    return d, d_x, d_link, d_xx
+
+
+@_jit
 def spatial_dprime_rows(x: Array, alpha: float, a: float) -> tuple[Array, Array, Array, Array]:
     """:func:`solver.chains.zxz.spatial_dprime` of order 2 at joints ``x`` (M, 4), row by row:
     ``d`` (M, 8), ``d_x`` (M, 4, 8), ``d_link`` (M, 2, 8), ``d_xx`` (M, 4, 4, 8)."""
@@ -1085,7 +1111,7 @@ def cache_ready() -> bool:
     if not COMPILED:
         return True
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in (*KERNELS.values(), *LOOP_KERNELS.values(), *WARM_KERNELS.values(), *GRID_KERNELS.values(), torus_basin_cells, spatial_dprime_rows))
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in (*KERNELS.values(), *LOOP_KERNELS.values(), *WARM_KERNELS.values(), *GRID_KERNELS.values(), torus_basin_cells, spatial_dprime_rows, rotary_dprime_rows))
     except AttributeError:  # another numba's internals: assume the worst, say it compiles
         return False
 
@@ -1120,5 +1146,6 @@ def warm_kernels(on_compile: Callable[[str], None] | None = None) -> float:
         kernel(np.linspace(0.1, 1.0, 10), np.zeros((2, 4)), q8)
     torus_basin_cells(np.ones((4, 1)), 2, 1)
     spatial_dprime_rows(np.zeros((1, 4)), 0.5, 0.1)
+    rotary_dprime_rows(np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)
     _warm = True
     return time.perf_counter() - t0

@@ -56,6 +56,15 @@ def rotary_dprime(x: Array, link: tuple[Array, Array, Array, Array], order: int)
     d : (..., 4); for ``order >= 1`` also ``d_x`` (..., 2, 4) and ``d_link`` (..., 1, 4);
     for ``order >= 2`` also ``d_xx`` (..., 2, 2, 4).
     """
+    from solver import kernels  # here: the kernels module imports the chains
+
+    if kernels.COMPILED and kernels.ENABLED and x.ndim >= 1:
+        # The same terms, compiled row by row (solver.kernels): a closed chain calls this
+        # tens of thousands of times a start, on a few rows each.
+        rows = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+        parts = kernels.rotary_dprime_rows(rows, *(float(v) for v in link))
+        lead = x.shape[:-1]
+        return tuple(p.reshape(lead + p.shape[1:]) for p in parts[: (1, 3, 4)[order]])
     base, turn = half_angle_factors(x[..., 0], x[..., 1])
     L = np.array([link[0], link[0], link[1], link[1]])
     d = base * L

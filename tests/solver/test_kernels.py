@@ -258,3 +258,28 @@ def test_cc_grid_distances_and_basins_match_the_reference(monkeypatch: pytest.Mo
             # the same minima; argpartition leaves its k in any order
             np.testing.assert_array_equal(np.sort(sq0[cells, np.arange(sq0.shape[1])], 0),
                                           np.sort(sq0[cells0, np.arange(sq0.shape[1])], 0))
+
+
+@pytest.mark.parametrize("family", ["planar", "spherical", "spatial"])
+def test_compiled_dprime_is_the_numpy_one(family: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """zxz's d' and its derivatives, compiled row by row, against the numpy terms."""
+    from solver.chains.zxz import rotary_dprime, spatial_dprime
+
+    rng = np.random.default_rng(5)
+    for shape in [(), (7,), (3, 5)]:
+        if family == "spatial":
+            x, link = rng.normal(size=shape + (4,)), rng.normal(size=2)
+            fast = [spatial_dprime(x, link, order) for order in range(3)]
+        else:
+            x = rng.normal(size=shape + (2,))
+            link = (0.3, 1.0, 0.5, 0.0) if family == "planar" else tuple(rng.normal(size=4))
+            fast = [rotary_dprime(x, link, order) for order in range(3)]
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            f = spatial_dprime if family == "spatial" else rotary_dprime
+            slow = [f(x, link, order) for order in range(3)]
+        for a, b in zip(fast, slow):
+            assert len(a) == len(b)
+            for u, v in zip(a, b):
+                assert u.shape == v.shape
+                np.testing.assert_allclose(u, v, rtol=1e-14, atol=1e-15)
