@@ -151,7 +151,7 @@ def main() -> None:
             objs = [r["objective"] for r in rs if r["objective"] is not None]
             p = sum(o <= best * (1 + REACH) + 1e-300 for o in objs) / len(rs)
             t = float(np.median(walls))
-            print(f"{chain:13s} {name:16s} {t:9.3f} {np.mean(walls):8.3f} {p:8.2f} "
+            print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
                   f"{time_to_best(t, p):8.1f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)

@@ -5,9 +5,10 @@ It runs the real processes (``motionsynth serve`` with ``REDIS_URL`` and ``motio
 worker``) on a redis-server of its own (started on a free port in a temporary directory,
 unless ``--redis-url`` names a database it may flush), and prints:
 
-1. the wall time of one 256-start ``planar_rr`` job on the paper's task, from POST to
-   ``finished``, with 1 and with 2 workers, and the speed-up between them (plus the same
-   starts in one process with ``solver.multistart.solve`` for reference);
+1. the wall time of one 256-start job (``planar_rr`` on the paper's task, or the example of
+   ``--chain``), from POST to ``finished``, with 1 and with 2 workers, and the speed-up
+   between them (plus the same starts in one process with ``solver.multistart.solve`` for
+   reference);
 2. the mixed load: the six shipped examples submitted at once to two workers; per
    synthesis its wall time from submission to result, its own compute (``elapsed_s``) and
    its fan-in latency (last chunk settled to result written);
@@ -20,7 +21,7 @@ unless ``--redis-url`` names a database it may flush), and prints:
 Usage::
 
     python bench/service_bench.py [--redis-url redis://host:port/db] [--starts 256]
-        [--only speedup,mixed,latency] [--clients 50] [--posts 2000]
+        [--only speedup,mixed,latency] [--clients 50] [--posts 2000] [--chain spatial_cc]
 """
 
 from __future__ import annotations
@@ -49,7 +50,6 @@ from solver.schema import parse_synthesis
 from worker.storage import SynthesisStore
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-EXAMPLE = EXAMPLES / "planar_rr.json"
 FINAL = ("finished", "failed", "canceled")
 
 
@@ -249,6 +249,8 @@ def main(argv: list[str] | None = None) -> int:
         "(default: a redis-server of its own)"
     )
     parser.add_argument("--starts", type=int, default=256)
+    parser.add_argument("--chain", default="planar_rr",
+                        help="the shipped example of the speed-up job (examples/<chain>.json)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", default="speedup,mixed,latency")
     parser.add_argument("--clients", type=int, default=50)
@@ -256,7 +258,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     parts = set(args.only.split(","))
 
-    body = dict(json.loads(EXAMPLE.read_text()), starts=args.starts, seed=args.seed)
+    example = EXAMPLES / f"{args.chain}.json"
+    if not example.is_file():
+        parser.error(f"--chain: no example {example.name} in {EXAMPLES}")
+    body = dict(json.loads(example.read_text()), starts=args.starts, seed=args.seed)
     log_dir = Path(tempfile.mkdtemp(prefix="motionsynth-bench-"))
     print(f"process logs in {log_dir}")
     # Other work on the machine skews every figure; say how busy it was.
@@ -298,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.Namespace) -> None:
     """Part 1: one job with 1 and 2 workers, and in one process."""
-    print(f"planar_rr, paper's 10 locations, {args.starts} starts, seed {args.seed}")
+    print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
     t0 = time.perf_counter()
     local = solve(parse_synthesis(body))
     in_process = time.perf_counter() - t0

@@ -426,7 +426,7 @@ def _scan_minimum(sigma: float, state: Array, b: Array, qr: Array, h: float, L2:
 
 
 @_jit
-def _planar_scan_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
+def _planar_scan_half_angles(M: Array, link: Array, q: Array, warm: Array) -> tuple[Array, Array]:
     """``(delta, sigma)`` (N,) of the outer loop: :func:`_planar_half_angles` with the
     degree-12 root isolation replaced by a scan of ``f`` at :data:`SCAN_SAMPLES` angles,
     every sampled local minimum taken downhill to convergence (:func:`_scan_minimum`).
@@ -437,6 +437,13 @@ def _planar_scan_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Ar
     ``sample_dyad``), and it can never find a nearer point than the exact search.  So the outer
     loop uses it, and every reported objective the exact search (:func:`planar_rr_objective`),
     whose challenge at the end of each descent resumes it where the scan missed a basin.
+
+    ``warm`` (N, 2 k) holds ``k`` joints of each location at earlier designs (NaN: none), each
+    taken downhill too from the ``sigma`` it stands for (``(theta + phi)/2`` or that plus pi,
+    as wrapping the joints shifts it by pi: the nearer of the two), so the loop keeps
+    following a basin that the samples no longer resolve.  Without that a basin narrower than two samples comes and goes
+    as the design moves, ``f`` jumps, and line searches fail: 6 of 16 pool descents of the
+    paper's planar_4r task stopped unconverged.
     """
     N = q.shape[0]
     L1, L2 = link[0], link[1]
@@ -462,14 +469,27 @@ def _planar_scan_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Ar
             r3, r4 = L2 * s - qr[2], L2 * co - qr[3]
             fs[j] = gap * gap + r3 * r3 + r4 * r4
         best_f, best, best_c1, best_c2 = np.inf, np.nan, 0.0, 0.0
-        for j in range(SCAN_SAMPLES):
-            if fs[j] <= fs[j - 1] and fs[j] <= fs[(j + 1) % SCAN_SAMPLES]:
-                t = _reduced(_SCAN[j], b, qr, h, L2)
-                for i in range(5):
-                    state[i] = t[i]
-                x = _scan_minimum(_SCAN[j], state, b, qr, h, L2)
-                if state[0] < best_f:
-                    best_f, best, best_c1, best_c2 = state[0], x, state[3], state[4]
+        for j in range(SCAN_SAMPLES + warm.shape[1] // 2):
+            if j < SCAN_SAMPLES:
+                if not (fs[j] <= fs[j - 1] and fs[j] <= fs[(j + 1) % SCAN_SAMPLES]):
+                    continue
+                x0 = _SCAN[j]
+            else:
+                c = 2 * (j - SCAN_SAMPLES)
+                if c > 0 and warm[n, c] == warm[n, c - 2] and warm[n, c + 1] == warm[n, c - 1]:
+                    continue  # the same warm point twice
+                x0 = 0.5 * (warm[n, c] + warm[n, c + 1])
+                if not np.isfinite(x0):
+                    continue
+                # sigma is (theta + phi)/2 or that plus pi; the point's own is the nearer one
+                if _reduced(x0 + np.pi, b, qr, h, L2)[0] < _reduced(x0, b, qr, h, L2)[0]:
+                    x0 += np.pi
+            t = _reduced(x0, b, qr, h, L2)
+            for i in range(5):
+                state[i] = t[i]
+            x = _scan_minimum(x0, state, b, qr, h, L2)
+            if state[0] < best_f:
+                best_f, best, best_c1, best_c2 = state[0], x, state[3], state[4]
         sigma[n] = best
         delta[n] = np.arctan2(flip * best_c2, flip * best_c1)
     return delta, sigma
@@ -494,12 +514,14 @@ def _spherical_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Arra
 # -- the objective --------------------------------------------------------------------------------
 @_jit
 def _objective(M: Array, dM: Array, link: Array, q: Array, delta: Array,
-               sigma: Array) -> tuple[float, Array, Array, Array]:
-    """``f``, the envelope gradient, joints and signs at half angles (N,)
-    (:func:`solver.closed_form._finish`, then :meth:`solver.problem.Problem.fun_grad`)."""
+               sigma: Array) -> tuple[float, Array, Array, Array, Array, Array]:
+    """``f``, the envelope gradient, joints, signs, ``D`` (N, 4) and squared distances (N,) at
+    half angles (N,) (:func:`solver.closed_form._finish`, then
+    :meth:`solver.problem.Problem.fun_grad`)."""
     N = q.shape[0]
     joints = np.empty((N, 2))
     sign = np.empty(N)
+    out_D, sq = np.empty((N, 4)), np.zeros(N)
     grad = np.zeros(5)
     f = 0.0
     two_pi = 2 * np.pi
@@ -520,7 +542,9 @@ def _objective(M: Array, dM: Array, link: Array, q: Array, delta: Array,
         sign[n] = s
         for i in range(4):
             r[i] = D[i] - s * q[n, i]
-            f += r[i] * r[i]
+            sq[n] += r[i] * r[i]
+            out_D[n, i] = D[i]
+        f += sq[n]
         for p in range(4):
             acc = 0.0
             for i in range(4):
@@ -530,7 +554,7 @@ def _objective(M: Array, dM: Array, link: Array, q: Array, delta: Array,
         for i in range(4):
             acc += r[i] * (M[i, 0] * dl[0] + M[i, 1] * dl[1] + M[i, 2] * dl[2] + M[i, 3] * dl[3])
         grad[4] += 2 * acc
-    return f, grad, joints, sign
+    return f, grad, joints, sign, out_D, sq
 
 
 @_jit
@@ -538,14 +562,20 @@ def planar_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, A
     """``(f, grad (5,), joints (N, 2), sign (N,))`` of a planar RR dyad at the task ``q`` (N, 4)."""
     M, dM, link = _planar_frames(params)
     delta, sigma = _planar_half_angles(M, link, q)
-    return _objective(M, dM, link, q, delta, sigma)
+    f, grad, joints, sign, _, _ = _objective(M, dM, link, q, delta, sigma)
+    return f, grad, joints, sign
 
 
 @_jit
-def planar_rr_scan_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
-    """:func:`planar_rr_objective` with the outer loop's scan (:func:`_planar_scan_half_angles`)."""
+def planar_rr_warm_objective(params: Array, q: Array, joints: Array, sign: Array,
+                             max_steps: int = 0) -> tuple[float, Array, Array, Array, Array, Array]:
+    """``(f, grad (5,), joints (N, 2), sign (N,), D (N, 4), sqdist (N,))`` of the outer loop:
+    :func:`planar_rr_objective` with the scan of :func:`_planar_scan_half_angles`, which also
+    takes each location's warm joints downhill, ``joints`` (N, 2 k) holding ``k`` of them
+    (``sign`` and ``max_steps`` are the warm interface's, unused: the sign follows the
+    point)."""
     M, dM, link = _planar_frames(params)
-    delta, sigma = _planar_scan_half_angles(M, link, q)
+    delta, sigma = _planar_scan_half_angles(M, link, q, joints)
     return _objective(M, dM, link, q, delta, sigma)
 
 
@@ -554,7 +584,8 @@ def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array
     """``(f, grad (5,), joints (N, 2), sign (N,))`` of a spherical RR dyad at the task ``q`` (N, 4)."""
     M, dM, link = _spherical_frames(params)
     delta, sigma = _spherical_half_angles(M, link, q)
-    return _objective(M, dM, link, q, delta, sigma)
+    f, grad, joints, sign, _, _ = _objective(M, dM, link, q, delta, sigma)
+    return f, grad, joints, sign
 
 
 # -- the spatial CC dyad: the outer loop's warm refinement -----------------------------------------
@@ -794,9 +825,10 @@ def _newton_step(H: Array, g: Array) -> Array:
 
 @_jit
 def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Array,
-                              max_steps: int = NEWTON_MAX_STEPS) -> tuple[float, Array, Array, Array, Array]:
-    """``(f, grad (10,), joints (N, 4), D (N, 8), sqdist (N,))`` of a CC dyad with each
-    location's nearest point refined from the warm ``joints`` (N, 4) at the warm ``sign`` (N,).
+                              max_steps: int = NEWTON_MAX_STEPS) -> tuple[float, Array, Array, Array, Array, Array]:
+    """``(f, grad (10,), joints (N, 4), sign (N,), D (N, 8), sqdist (N,))`` of a CC dyad with
+    each location's nearest point refined from the warm ``joints`` (N, 4) at the warm ``sign``
+    (N,), which it keeps.
 
     The refinement is :func:`solver.inner.refine` of an open chain, row by row: damped Newton
     ``(H + mu I) dx = -g`` with ``g = 2 J r``, ``H = 2 (J J^T + sum_k r_k D_k'')``, ``mu``
@@ -883,7 +915,7 @@ def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Arra
                 for j in range(8):
                     acc += r[i] * M[i, j] * d_link[l, j]
             grad[8 + l] += 2 * acc
-    return f_total, grad, out_joints, out_D, sq
+    return f_total, grad, out_joints, sign.copy(), out_D, sq
 
 
 @_jit
@@ -894,9 +926,13 @@ def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Arr
 
     ``D`` is affine in the slides: ``D = D0 + d1 b1 + c1 b2`` with ``b1 = M (0, S_theta)`` and
     ``b2 = M (0, S_phi)``, so for a sign ``s`` the best slides solve the normal equations
-    ``Gram (d1, c1) = s (b . q) - b . D0`` and leave ``|D0 - s q|^2 - rhs . sol``.  The Gram
-    matrix is singular only for parallel lines (twist 0 or pi), where the slides add up and
-    its pseudo-inverse ``Gram / trace^2`` takes their least-norm split.
+    ``Gram (d1, c1) = s (b . q) - b . D0`` and leave ``|D0 - s q|^2 - rhs . sol``.
+
+    By transference ``M = [[A, 0], [B, A]]`` with ``A`` orthogonal, so with ``Q = M^T q``,
+    ``W = A^T B`` and ``e = W d_r + d_d`` (``D0 = (A d_r, A e)``): ``D0 . q = d' . Q``,
+    ``|D0|^2 = |d_r|^2 + |e|^2``, ``b_k . q = S_k . Q_dual``, ``b_k . D0 = S_k . e`` and ``Gram = [[1, cos(alpha)], [cos(alpha), 1]] / 4`` whatever the joints.  It is singular
+    only for parallel lines (twist 0 or pi), where the slides add up and its pseudo-inverse
+    ``Gram / trace^2`` takes their least-norm split.
     """
     M, _ = _cc_frames(params)
     alpha, a = params[8], params[9]
@@ -904,7 +940,7 @@ def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Arr
     G, N = grid.shape[0], q.shape[0]
     sq, sign, slides = np.empty((G, N)), np.empty((G, N)), np.empty((G, N, 2))
     qq = np.empty(N)
-    Q = np.zeros((N, 8))  # M^T q: D0 . q = d . Q, b1 . q = (0, S_theta) . Q, ...
+    Q = np.zeros((N, 8))  # M^T q
     for n in range(N):
         acc = 0.0
         for i in range(8):
@@ -912,53 +948,51 @@ def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Arr
             for j in range(8):
                 Q[n, j] += M[i, j] * q[n, i]
         qq[n] = acc
-    d, vt, vp = np.empty(8), np.empty(4), np.empty(4)
-    D0, b1, b2 = np.empty(8), np.empty(8), np.empty(8)
+    W = np.zeros((4, 4))  # A^T B
+    for i in range(4):
+        for j in range(4):
+            for k in range(4):
+                W[i, j] += M[k, i] * M[4 + k, j]
+    g11 = g22 = 0.25
+    g12 = 0.25 * (ca * ca - sa * sa)
+    det = g11 * g22 - g12 * g12
+    trace = g11 + g22
+    if det > 1e-14 * trace * trace:
+        i11, i12, i22 = g22 / det, -g12 / det, g11 / det
+    else:
+        i11, i12, i22 = g11 / (trace * trace), g12 / (trace * trace), g22 / (trace * trace)
+    dr, dd, e = np.empty(4), np.empty(4), np.empty(4)
     for g in range(G):
         de, si = (grid[g, 0] - grid[g, 2]) / 2, (grid[g, 0] + grid[g, 2]) / 2
         cd, sd, cs, ss = np.cos(de), np.sin(de), np.cos(si), np.sin(si)
-        d[0], d[1], d[2], d[3] = sa * cd, sa * sd, ca * ss, ca * cs
-        d[4], d[5], d[6], d[7] = a * ca / 2 * cd, a * ca / 2 * sd, -a * sa / 2 * ss, -a * sa / 2 * cs
-        vt[0], vt[1], vt[2], vt[3] = -sa * sd / 2, sa * cd / 2, ca * cs / 2, -ca * ss / 2
-        for k in range(4):
-            vp[k] = vt[k] * _PHI_SIGN[k]
-        for i in range(8):
-            acc = acc1 = acc2 = 0.0
-            for j in range(8):
-                acc += M[i, j] * d[j]
+        dr[0], dr[1], dr[2], dr[3] = sa * cd, sa * sd, ca * ss, ca * cs
+        dd[0], dd[1], dd[2], dd[3] = a * ca / 2 * cd, a * ca / 2 * sd, -a * sa / 2 * ss, -a * sa / 2 * cs
+        # S_theta = (t0, t1, t2, t3), S_phi = (-t0, -t1, t2, t3)
+        t0, t1, t2, t3 = -sa * sd / 2, sa * cd / 2, ca * cs / 2, -ca * ss / 2
+        base = 0.0
+        for i in range(4):  # e = W d_r + d_d: the dual part of A^T D0
+            acc = dd[i]
             for j in range(4):
-                acc1 += M[i, 4 + j] * vt[j]
-                acc2 += M[i, 4 + j] * vp[j]
-            D0[i], b1[i], b2[i] = acc, acc1, acc2
-        g11 = g12 = g22 = base = bd1 = bd2 = 0.0
-        for i in range(8):
-            g11 += b1[i] * b1[i]
-            g12 += b1[i] * b2[i]
-            g22 += b2[i] * b2[i]
-            base += D0[i] * D0[i]
-            bd1 += b1[i] * D0[i]
-            bd2 += b2[i] * D0[i]
-        det = g11 * g22 - g12 * g12
-        trace = g11 + g22
-        if det > 1e-14 * trace * trace:
-            i11, i12, i22 = g22 / det, -g12 / det, g11 / det
-        else:
-            i11, i12, i22 = g11 / (trace * trace), g12 / (trace * trace), g22 / (trace * trace)
+                acc += W[i, j] * dr[j]
+            e[i] = acc
+            base += dr[i] * dr[i] + acc * acc  # |D0|^2 = |d_r|^2 + |A e|^2
+        lo, hi = t0 * e[0] + t1 * e[1], t2 * e[2] + t3 * e[3]
+        bd1, bd2 = lo + hi, hi - lo
+        y1, y2 = i11 * bd1 + i12 * bd2, i12 * bd1 + i22 * bd2  # Gram^-1 (b . D0)
+        fixed = base - (bd1 * y1 + bd2 * y2)
         for n in range(N):
-            Dq = bq1 = bq2 = 0.0
-            for i in range(8):
-                Dq += d[i] * Q[n, i]
-            for i in range(4):
-                bq1 += vt[i] * Q[n, 4 + i]
-                bq2 += vp[i] * Q[n, 4 + i]
-            best = np.inf
-            for s in (1.0, -1.0):
-                r1, r2 = s * bq1 - bd1, s * bq2 - bd2
-                x1, x2 = i11 * r1 + i12 * r2, i12 * r1 + i22 * r2
-                f = base + qq[n] - 2 * s * Dq - (r1 * x1 + r2 * x2)
-                if f < best:
-                    best = f
-                    sign[g, n], slides[g, n, 0], slides[g, n, 1] = s, x1, x2
+            Dq = (dr[0] * Q[n, 0] + dr[1] * Q[n, 1] + dr[2] * Q[n, 2] + dr[3] * Q[n, 3]
+                  + dd[0] * Q[n, 4] + dd[1] * Q[n, 5] + dd[2] * Q[n, 6] + dd[3] * Q[n, 7])
+            lo, hi = t0 * Q[n, 4] + t1 * Q[n, 5], t2 * Q[n, 6] + t3 * Q[n, 7]
+            bq1, bq2 = lo + hi, hi - lo
+            z1, z2 = i11 * bq1 + i12 * bq2, i12 * bq1 + i22 * bq2  # Gram^-1 (b . q)
+            # rhs = s (b . q) - b . D0: its form splits into a part even and a part odd in s
+            even = qq[n] + fixed - (bq1 * z1 + bq2 * z2)
+            odd = 2 * Dq - 2 * (bq1 * y1 + bq2 * y2)
+            plus = odd >= 0.0  # f(+1) = even - odd <= f(-1) = even + odd: +1 on a tie
+            s = 1.0 if plus else -1.0
+            best = even - abs(odd)
+            sign[g, n], slides[g, n, 0], slides[g, n, 1] = s, s * z1 - y1, s * z2 - y2
             sq[g, n] = max(best, 0.0)
     return sq, sign, slides
 
@@ -1007,8 +1041,9 @@ KERNELS: dict[str, Kernel] = {"planar_rr": planar_rr_objective, "spherical_rr": 
 """Chain name -> its nested objective in the refined mode, with exact nearest points: what
 every report and ``evaluate`` use (:func:`nearest_for`)."""
 
-LOOP_KERNELS: dict[str, Kernel] = {**KERNELS, "planar_rr": planar_rr_scan_objective}
-"""Chain name -> the objective the outer loop descends (:func:`objective_for`)."""
+LOOP_KERNELS: dict[str, Kernel] = {"spherical_rr": spherical_rr_objective}
+"""Chain name -> the objective the outer loop descends, a function of the design alone
+(:func:`objective_for`); the chains in :data:`WARM_KERNELS` follow warm points instead."""
 
 
 def _fun_grad(kernel: Kernel) -> Callable[[Array, Array], tuple[float, Array]]:
@@ -1039,26 +1074,37 @@ def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array]
     return nearest
 
 
-WARM_KERNELS = {"spatial_cc": spatial_cc_warm_objective}
-"""Chain name -> its outer loop's objective refined from warm nearest points (the chains
-without a closed form whose warm inner solve follows each point's basin alone)."""
+WARM_KERNELS = {"planar_rr": planar_rr_warm_objective, "spatial_cc": spatial_cc_warm_objective}
+WARM_POINTS = {"planar_rr": 2, "spatial_cc": 1}
+"""How many sets of warm points each warm kernel takes: the planar scan both the last
+evaluation's and the best one's (a line search's rejected trial must not make it lose the
+iterate's basin), the CC refinement the last evaluation's."""
+"""Chain name -> its outer loop's objective from warm nearest points, ``(params, q, joints,
+sign, max_steps) -> (f, grad, joints, sign, D, sqdist)``: the planar scan with the warm
+points as candidates, the CC dyad's refinement of the warm points alone."""
+
+REFINE_KERNELS = {"spatial_cc": spatial_cc_warm_objective}
+"""Chain name -> :func:`solver.inner.refine` of its rows, compiled (:func:`refine_for`)."""
 
 
-def warm_objective_for(chain_name: str) -> Callable[[Array, Array, Nearest], tuple[float, Array, Nearest]] | None:
-    """``(params, q, warm) -> (f, grad, nearest)``: the outer loop's objective of an open
-    chain with nearest points refined from ``warm`` (:func:`solver.inner.refine` at the warm
-    signs, compiled), or None as for :func:`objective_for`."""
+def warm_objective_for(chain_name: str) -> Callable[[Array, Array, Nearest, Nearest], tuple[float, Array, Nearest]] | None:
+    """``(params, q, warm, best) -> (f, grad, nearest)``: the outer loop's objective of an
+    open chain from warm nearest points, those of the last evaluation (``warm``) and of the
+    least one so far (``best``), as :data:`WARM_POINTS` says (:data:`WARM_KERNELS`), or None as
+    for :func:`objective_for`."""
     kernel = WARM_KERNELS.get(chain_name) if COMPILED and ENABLED else None
     if kernel is None:
         return None
+    both = WARM_POINTS[chain_name] == 2
 
-    def objective(params: Array, q: Array, warm: Nearest) -> tuple[float, Array, Nearest]:
-        f, grad, joints, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
-                                        np.ascontiguousarray(q, dtype=np.float64),
-                                        np.ascontiguousarray(warm.joints, dtype=np.float64),
-                                        np.ascontiguousarray(warm.sign, dtype=np.float64),
-                                        NEWTON_MAX_STEPS)
-        return float(f), grad, Nearest(joints, warm.sign.copy(), D, sq)
+    def objective(params: Array, q: Array, warm: Nearest, best: Nearest) -> tuple[float, Array, Nearest]:
+        joints = np.hstack([warm.joints, best.joints]) if both else warm.joints
+        f, grad, joints, sign, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
+                                              np.ascontiguousarray(q, dtype=np.float64),
+                                              np.ascontiguousarray(joints, dtype=np.float64),
+                                              np.ascontiguousarray(warm.sign, dtype=np.float64),
+                                              NEWTON_MAX_STEPS)
+        return float(f), grad, Nearest(joints, sign, D, sq)
 
     return objective
 
@@ -1066,13 +1112,13 @@ def warm_objective_for(chain_name: str) -> Callable[[Array, Array, Nearest], tup
 def refine_for(chain_name: str) -> Callable[[Array, Array, Array, Array, int], Nearest] | None:
     """``(params, q, joints, sign, max_steps) -> Nearest``: :func:`solver.inner.refine` of an
     open chain's rows (N,) at unit angle steps, compiled, or None as for :func:`objective_for`."""
-    kernel = WARM_KERNELS.get(chain_name) if COMPILED and ENABLED else None
+    kernel = REFINE_KERNELS.get(chain_name) if COMPILED and ENABLED else None
     if kernel is None:
         return None
 
     def refine(params: Array, q: Array, joints: Array, sign: Array, max_steps: int) -> Nearest:
         sign = np.array(sign, dtype=np.float64)
-        _, _, out, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
+        _, _, out, _, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
                                   np.ascontiguousarray(q, dtype=np.float64),
                                   np.ascontiguousarray(joints, dtype=np.float64), sign, max_steps)
         return Nearest(out, sign, D, sq)
@@ -1139,9 +1185,9 @@ def warm_kernels(on_compile: Callable[[str], None] | None = None) -> float:
     q = np.array([[0.1, 0.2, 0.3, 0.9]])
     for kernel in (*KERNELS.values(), *LOOP_KERNELS.values()):
         kernel(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
+    planar_rr_warm_objective(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q, np.zeros((1, 2)), np.ones(1), 0)
     q8 = np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
-    for kernel in WARM_KERNELS.values():
-        kernel(np.linspace(0.1, 1.0, 10), q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)
+    spatial_cc_warm_objective(np.linspace(0.1, 1.0, 10), q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)
     for kernel in GRID_KERNELS.values():
         kernel(np.linspace(0.1, 1.0, 10), np.zeros((2, 4)), q8)
     torus_basin_cells(np.ones((4, 1)), 2, 1)

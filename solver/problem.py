@@ -171,6 +171,7 @@ class Problem:
         self.task = task
         self.branch = branch
         self.warm: Nearest | None = None
+        self.best: Nearest | None = None  # the least evaluation's points: a warm kernel's anchor
         self._last: tuple[Array, Nearest, Manifold] | None = None
 
     def _solve(self, params: Array) -> tuple[Nearest, Manifold]:
@@ -182,13 +183,18 @@ class Problem:
         near = nearest_points(man, t.q, t.mode, t.resolution, self.warm if t.mode == "refined" else None)
         if np.all(np.isfinite(near.sqdist)):
             self.warm = near
+            self._keep_best(near)
         self._last = (np.array(params, dtype=float), near, man)
         return near, man
 
     def adopt(self, params: Array, near: Nearest) -> None:
         """Take ``near`` (a global search's nearest points at ``params``) as the warm basin."""
-        self.warm = near
+        self.warm = self.best = near
         self._last = None
+
+    def _keep_best(self, near: Nearest) -> None:
+        if self.best is None or near.objective < self.best.objective:
+            self.best = near
 
     def nearest(self, params: Array) -> Nearest:
         return self._solve(params)[0]
@@ -205,10 +211,11 @@ class Problem:
         warm_kernel = warm_objective_for(t.chain.name) if t.mode == "refined" and not inner.WARM_GRID else None
         if warm_kernel is not None and self.warm is not None and self.warm.joints.shape[0] == t.q.shape[0]:
             # nearest_points' warm refinement and this gradient, compiled
-            f, grad, near = warm_kernel(params, t.q, self.warm)
+            f, grad, near = warm_kernel(params, t.q, self.warm, self.best or self.warm)
             if not np.isfinite(f):
                 return np.inf, np.zeros_like(params)
             self.warm = near
+            self._keep_best(near)
             self._last = (np.array(params, dtype=float), near, t.chain.manifold(params, self.branch))
             return f, grad
         near, man = self._solve(params)

@@ -74,33 +74,56 @@ def test_kernel_matches_the_reference(chain_name: str, monkeypatch: pytest.Monke
         np.testing.assert_array_equal(sign, near.sign)
 
 
-@pytest.mark.parametrize("chain_name", ["planar_rr", "spherical_rr"])
-def test_problem_uses_the_kernel(chain_name: str) -> None:
-    task, params = next(_cases(chain_name))
+def _scan(params: np.ndarray, q: np.ndarray, warm: np.ndarray | None = None):
+    """The planar loop's scan, ``(f, grad, joints, sign)``, without warm points (or with them)."""
+    if warm is None:
+        warm = np.full((q.shape[0], 2), np.nan)
+    return kernels.planar_rr_warm_objective(params, q, warm, np.ones(q.shape[0]), 0)[:4]
+
+
+def test_problem_uses_the_kernel() -> None:
+    task, params = next(_cases("spherical_rr"))
     f, g = Problem(task).fun_grad(params)
-    fk, gk, _, _ = kernels.LOOP_KERNELS[chain_name](params, task.q)
+    fk, gk, _, _ = kernels.LOOP_KERNELS["spherical_rr"](params, task.q)
     assert f == fk and np.array_equal(g, gk)
     assert kernels.objective_for("planar_4r") is None
     assert kernels.objective_for("spatial_cc") is None
 
 
+def test_problem_follows_the_planar_scan_from_warm_points() -> None:
+    """The first evaluation of a planar_rr descent is the exact search; the next ones the
+    scan with the last points as warm candidates."""
+    task, params = next(_cases("planar_rr"))
+    problem = Problem(task)
+    f0, _ = problem.fun_grad(params)
+    fe, _, joints, _ = kernels.planar_rr_objective(params, task.q)
+    assert f0 == pytest.approx(fe, rel=1e-12)
+    moved = params + 1e-3
+    f1, g1 = problem.fun_grad(moved)
+    fk, gk, _, _ = _scan(moved, task.q, np.hstack([joints, joints]))
+    assert f1 == fk and np.array_equal(g1, gk)
+
+
 def test_the_loop_scan_finds_the_exact_nearest_points_but_where_a_basin_is_narrow() -> None:
-    """The outer loop's scan (planar_rr_scan_objective) is never below the exact search, and
-    equal to it on almost every random design."""
+    """The outer loop's scan is never below the exact search, and equal to it on almost every
+    random design; with the exact points as its warm points, on every one."""
     equal = total = 0
     for task, params in _cases("planar_rr", designs=40):
         f, g, joints, sign = kernels.planar_rr_objective(params, task.q)
-        fs, gs, js, ss = kernels.planar_rr_scan_objective(params, task.q)
+        fs, gs, js, ss = _scan(params, task.q)
         assert fs >= f * (1 - 1e-12)
         total += 1
         if abs(fs - f) <= 1e-10 * f:
             equal += 1
             assert np.linalg.norm(gs - g) <= 1e-8 * np.linalg.norm(g)
             assert np.abs(np.angle(np.exp(1j * (js - joints)))).max() < 1e-6
+        fw, gw, jw, sw = _scan(params, task.q, joints)
+        assert abs(fw - f) <= 1e-10 * f
+        assert np.abs(np.angle(np.exp(1j * (jw - joints)))).max() < 1e-6
     assert equal >= 0.95 * total, (equal, total)
 
 
-LOOP = [("planar_rr", kernels.planar_rr_objective), ("planar_rr", kernels.planar_rr_scan_objective),
+LOOP = [("planar_rr", kernels.planar_rr_objective), ("planar_rr", _scan),
         ("spherical_rr", kernels.spherical_rr_objective)]
 
 
@@ -130,8 +153,11 @@ assert not kernels.COMPILED
 cases = json.load(sys.stdin)
 out = []
 for name, params, q in cases:
-    for kernel in (kernels.KERNELS[name], kernels.LOOP_KERNELS[name]):
-        f, g, joints, sign = kernel(np.array(params), np.array(q))
+    params, q = np.array(params), np.array(q)
+    warm = np.full((len(q), 2), np.nan)
+    loop = (kernels.planar_rr_warm_objective(params, q, warm, np.ones(len(q)), 0)[:4]
+            if name == "planar_rr" else kernels.LOOP_KERNELS[name](params, q))
+    for f, g, joints, sign in (kernels.KERNELS[name](params, q), loop):
         out.append([f, g.tolist(), joints.tolist(), sign.tolist()])
 print(json.dumps(out))
 """
@@ -150,7 +176,8 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
     assert run.returncode == 0, run.stderr
     plain = json.loads(run.stdout)
     compiled = [(name, kernel, params, q) for name, params, q in cases
-                for kernel in (kernels.KERNELS[name], kernels.LOOP_KERNELS[name])]
+                for kernel in (kernels.KERNELS[name],
+                               _scan if name == "planar_rr" else kernels.LOOP_KERNELS[name])]
     assert len(compiled) == len(plain)
     for (name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
         f, g, joints, sign = kernel(np.array(params), np.array(q))
@@ -216,7 +243,7 @@ def test_cc_warm_refinement_matches_the_reference(monkeypatch: pytest.MonkeyPatc
             ref = refine(man, task.q, warm.joints, warm.sign, None, 1.0)
             r = ref.D - ref.sign[:, None] * task.q
             g_ref = man.sqdist_gradient(ref.joints, None, r).sum(0)
-        f, g, near = kernels.warm_objective_for("spatial_cc")(p, task.q, warm)
+        f, g, near = kernels.warm_objective_for("spatial_cc")(p, task.q, warm, warm)
         assert abs(f - ref.objective) <= 1e-10 * ref.objective
         np.testing.assert_allclose(near.sqdist, ref.sqdist, rtol=1e-9, atol=1e-18)
         assert np.abs(near.joints - ref.joints).max() < 1e-6
@@ -229,14 +256,14 @@ def test_cc_warm_refinement_matches_the_reference(monkeypatch: pytest.MonkeyPatc
 def test_cc_warm_gradient_matches_finite_differences() -> None:
     for task, p, warm in list(_cc_cases(6)):
         objective = kernels.warm_objective_for("spatial_cc")
-        f, g, near = objective(p, task.q, warm)
+        f, g, near = objective(p, task.q, warm, warm)
         fd = np.empty(p.size)
         for i in range(p.size):
             h = 1e-6 * max(abs(p[i]), 1.0)
             e = np.zeros(p.size)
             e[i] = h
             # from the converged points: the envelope theorem's f, not another basin's
-            fd[i] = (objective(p + e, task.q, near)[0] - objective(p - e, task.q, near)[0]) / (2 * h)
+            fd[i] = (objective(p + e, task.q, near, near)[0] - objective(p - e, task.q, near, near)[0]) / (2 * h)
         assert np.linalg.norm(fd - g) <= 1e-5 * np.linalg.norm(g)
 
 
