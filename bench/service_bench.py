@@ -76,7 +76,24 @@ def farm_wall_time(
         "chunks": view["chunks"]["total"],
         "workers": view["chunks"]["workers"],
         "busy": busy_seconds(redis_url, sid),
+        "phases": phases(redis_url, sid),
     }
+
+
+def phases(redis_url: str, synthesis_id: str) -> dict[str, float]:
+    """Seconds from creation to the first chunk's start, in the chunks (first start to the
+    last chunk settled), and from there to the result (the fan-in), from the records."""
+    with Redis.from_url(redis_url) as redis:
+        store = SynthesisStore(redis)
+        meta, chunks = store.meta(synthesis_id), store.chunks(synthesis_id)
+    at = datetime.fromisoformat
+    starts = [at(r.started_at) for r in chunks if r.started_at]
+    if not (meta.created_at and meta.settled_at and meta.finished_at and starts):
+        return {}
+    created, settled, finished = at(meta.created_at), at(meta.settled_at), at(meta.finished_at)
+    return {"to first chunk": (min(starts) - created).total_seconds(),
+            "chunks": (settled - min(starts)).total_seconds(),
+            "fan-in": (finished - settled).total_seconds()}
 
 
 def busy_seconds(redis_url: str, synthesis_id: str) -> dict[str, tuple[float, float]]:
@@ -318,6 +335,8 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
             f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
             f"   {r['chunks']} chunks {r['workers']}"
         )
+        if r["phases"]:
+            print("    " + ", ".join(f"{k} {v:.2f} s" for k, v in r["phases"].items()))
         for name, (wall, cpu) in sorted(r["busy"].items()):
             share = cpu / wall if wall else 0.0
             print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")

@@ -172,6 +172,9 @@ class Problem:
         self.branch = branch
         self.warm: Nearest | None = None
         self.best: Nearest | None = None  # the least evaluation's points: a warm kernel's anchor
+        refined = task.mode == "refined"
+        self._kernel = objective_for(task.chain.name) if refined else None
+        self._warm_kernel = warm_objective_for(task.chain.name) if refined and not inner.WARM_GRID else None
         self._last: tuple[Array, Nearest, Manifold] | None = None
 
     def _solve(self, params: Array) -> tuple[Nearest, Manifold]:
@@ -205,18 +208,16 @@ class Problem:
     def fun_grad(self, params: Array) -> tuple[float, Array]:
         """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
         t = self.task
-        kernel = objective_for(t.chain.name) if t.mode == "refined" else None
-        if kernel is not None:  # the same f and gradient, compiled (solver.kernels)
-            return kernel(params, t.q)
-        warm_kernel = warm_objective_for(t.chain.name) if t.mode == "refined" and not inner.WARM_GRID else None
-        if warm_kernel is not None and self.warm is not None and self.warm.joints.shape[0] == t.q.shape[0]:
+        if self._kernel is not None:  # the same f and gradient, compiled (solver.kernels)
+            return self._kernel(params, t.q)
+        if self._warm_kernel is not None and self.warm is not None and self.warm.joints.shape[0] == t.q.shape[0]:
             # nearest_points' warm refinement and this gradient, compiled
-            f, grad, near = warm_kernel(params, t.q, self.warm, self.best or self.warm)
+            f, grad, near = self._warm_kernel(params, t.q, self.warm, self.best or self.warm)
             if not np.isfinite(f):
                 return np.inf, np.zeros_like(params)
             self.warm = near
             self._keep_best(near)
-            self._last = (np.array(params, dtype=float), near, t.chain.manifold(params, self.branch))
+            self._last = None  # nothing reads these points back at this design
             return f, grad
         near, man = self._solve(params)
         if not np.isfinite(near.objective):

@@ -31,6 +31,13 @@ REACH_FLOOR = 1e-12
 SAME_POINT_TOLERANCE = 1e-5
 """Two solutions are one when their nearest image points agree to this (relative) distance."""
 
+SAME_DESIGN_TOLERANCE = 1e-6
+"""Two solutions whose canonical parameters agree to this (relative) difference are one
+without the test of their manifolds away from the task (a tenth of
+:data:`SAME_POINT_TOLERANCE`, with ``D`` of unit slope in the parameters): a hundredth of a
+millisecond instead of two, for each of the duplicates that most starts of a large run are
+(a 256-start spatial_cc fan-in spent 0.43 s in that test)."""
+
 MAX_SOLUTIONS = 20
 """Distinct local optima reported, best first."""
 
@@ -123,6 +130,8 @@ def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int,
     scale = 1.0 + np.abs(na.D).max()
     if diff.max() > SAME_POINT_TOLERANCE * scale:
         return False
+    if ba == bb and np.abs(pa - pb).max() <= SAME_DESIGN_TOLERANCE * (1.0 + np.abs(pa).max()):
+        return True  # one canonical design (readable() canonicalises every start's)
     chain = task.chain
     shift = np.where(chain.angles, 0.5, 0.0)
     joints = np.concatenate([na.joints + shift, na.joints - shift])

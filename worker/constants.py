@@ -53,11 +53,11 @@ DEFAULT_RESULT_TTL = 7 * 24 * 3600
 DEFAULT_CHUNK_SIZE = 8
 """Starts per chunk job of a chain not in :data:`CHUNK_SIZES` (its starts take 0.1 s or more)."""
 
-CHUNK_SIZES = {"planar_rr": 64, "spherical_rr": 64}
-"""Starts per chunk of the chains whose starts are compiled and take milliseconds (about 14 ms
-a ``planar_rr`` start on the paper's task): at 8 starts a chunk took 0.1 s, and rq's fork and
-bookkeeping of each chunk (about 36 ms) held two workers to 1.28x one on a 256-start job
-(``python bench/service_bench.py --only speedup``). 64 starts keep a chunk near a second."""
+CHUNK_SIZES = {"planar_rr": 64, "spherical_rr": 64, "spatial_cc": 16}
+"""Starts per chunk of the chains whose starts are compiled and take milliseconds (3 ms a
+``planar_rr`` start on the paper's task, 20 to 30 ms a ``spatial_cc`` one): at 8 starts a
+chunk took 0.1 s, and rq's fork and bookkeeping of each chunk (about 36 ms) held two workers
+to 1.28x one on a 256-start job (``python bench/service_bench.py --only speedup``)."""
 
 
 def chunk_size_for(chain: str) -> int:

@@ -220,8 +220,15 @@ def build_worker(
 
 
 def warm_solver_kernels() -> None:
-    """Load the solver's compiled kernels before taking jobs (every horse forks with them);
-    the first worker after an install compiles them, and says so."""
+    """Load the solver's compiled kernels and its lazy imports before taking jobs (every
+    horse forks with them); the first worker after an install compiles them, and says so.
+
+    scipy.optimize (the spatial starts' cone fit) costs 0.3 s to import: in a horse it was
+    paid by every chunk, and a 256-start spatial_cc job on one worker took 18.1 s against
+    6.5 s in one process (``python bench/service_bench.py --only speedup --chain spatial_cc``).
+    """
+    import scipy.optimize  # noqa: F401  # type: ignore[import-untyped]
+
     from solver.kernels import warm_kernels
 
     def say(message: str) -> None:
