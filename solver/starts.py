@@ -268,6 +268,43 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
     return pool
 
 
+def shared_state(task: Task) -> dict[str, Any] | None:
+    """What every start of a task shares and this process has computed, as JSON: its exact
+    seeds (:func:`task_seeds`) and its dyad pool (:func:`dyad_pool`), each None until
+    computed; None when neither is.  A farmed run's chunks each run in a fresh process, so
+    one computes them and the others adopt them (:func:`adopt_shared_state`): the same
+    numbers (JSON keeps a float's every bit), so the same starts."""
+    key = _task_key(task)
+    seeds, pool = _SEEDS.get(key), _POOLS.get(key)
+    if seeds is None and pool is None:
+        return None
+    return {
+        "key": key,
+        "seeds": None if seeds is None else {
+            "starts": [[p.tolist(), int(branch), source] for p, branch, source in seeds.starts],
+            "subsets": seeds.subsets},
+        "pool": None if pool is None else [[float(f), p.tolist()] for f, p in pool],
+    }
+
+
+def shared_parts(state: dict[str, Any] | None) -> tuple[bool, bool]:
+    """Which parts of a shared state are there: ``(seeds, pool)``."""
+    return (False, False) if state is None else (state["seeds"] is not None, state["pool"] is not None)
+
+
+def adopt_shared_state(task: Task, state: dict[str, Any]) -> None:
+    """Take a :func:`shared_state` of the same task into this process' caches (a state of
+    another task, by its key, is ignored)."""
+    key = _task_key(task)
+    if state.get("key") != key:
+        return
+    if state["seeds"] is not None and key not in _SEEDS:
+        _SEEDS[key] = Seeds([(np.asarray(p, dtype=float), int(b), str(src)) for p, b, src in state["seeds"]["starts"]],
+                            list(state["seeds"]["subsets"]))
+    if state["pool"] is not None and key not in _POOLS:
+        _POOLS[key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
+
+
 def pairs(pool: list[tuple[float, Array]]) -> list[tuple[int, int]]:
     """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first."""
     out = [(a, b) for a in range(len(pool)) for b in range(len(pool)) if a != b]

@@ -22,6 +22,7 @@ from rq import get_current_job
 from rq.job import Job
 
 from solver.errors import Cancelled, SolverError
+from solver import starts
 from solver.multistart import prepare, run_start, summarize
 from solver.schema import parse_synthesis
 from worker import constants as c
@@ -162,6 +163,11 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     wall_start = time.perf_counter()
     try:
         task = prepare(parse_synthesis(store.request(synthesis_id)))
+        # Every horse is a fresh fork: what an earlier chunk computed for all the starts
+        # (the exact seeds, a closed chain's dyad pool) is read back instead of recomputed.
+        shared = store.shared_state(synthesis_id)
+        if shared is not None:
+            starts.adopt_shared_state(task, shared)
         # A retry after a crash skips what the previous attempt already recorded: start i
         # depends only on (seed, i), so its record is the same whoever computed it.
         recorded = store.done_indices(synthesis_id)
@@ -180,6 +186,10 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                 break
             store.record_start(synthesis_id, start, meta.ttl)
             ran += 1
+            computed = starts.shared_state(task)
+            if computed is not None and starts.shared_parts(computed) != starts.shared_parts(shared):
+                store.save_shared_state(synthesis_id, computed, meta.ttl)
+                shared = computed
     except DETERMINISTIC_ERRORS as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if isinstance(exc, MemoryError):

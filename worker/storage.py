@@ -218,7 +218,7 @@ class SynthesisStore:
     def _keys(self, synthesis_id: str) -> list[str]:
         return [self._key(synthesis_id)] + [
             self._key(synthesis_id, part)
-            for part in ("request", "starts", "objectives", "chunks", "result", "settled")
+            for part in ("request", "starts", "objectives", "chunks", "result", "settled", "shared")
         ]
 
     @staticmethod
@@ -476,6 +476,17 @@ class SynthesisStore:
         """Return every recorded ``run_start`` dict, sorted by start index."""
         raw = self.connection.hvals(self._key(synthesis_id, "starts"))
         return sorted((json.loads(v) for v in raw), key=lambda s: int(s["index"]))
+
+    def shared_state(self, synthesis_id: str) -> dict[str, Any] | None:
+        """What the starts of a synthesis compute once and share (its exact seeds and dyad
+        pool, :func:`solver.starts.shared_state`), as the first chunk to compute it left it."""
+        raw = self.connection.get(self._key(synthesis_id, "shared"))
+        return None if raw is None else json.loads(raw)
+
+    def save_shared_state(self, synthesis_id: str, state: dict[str, Any], ttl: int) -> None:
+        """Keep the shared state for the chunks to come (any writer's is the same: it
+        depends on the task alone)."""
+        self.connection.set(self._key(synthesis_id, "shared"), json.dumps(state), ex=ttl)
 
     def done_indices(self, synthesis_id: str) -> set[int]:
         """Return the indices of the starts already recorded."""

@@ -122,3 +122,11 @@ def test_the_owner_is_stored_and_its_active_set_prunes_final_ones(
     assert store.count_active("abc") == 0
     assert redis_conn.smembers(store.active_key("abc")) == set()
     assert store.count_active("other") == 1
+
+
+def test_shared_state_round_trips_and_expires_with_the_synthesis(store: SynthesisStore, redis_conn: Redis) -> None:
+    assert store.shared_state("s1") is None
+    state = {"key": "k", "seeds": {"starts": [[[0.1, 0.2], 1, "exact"]], "subsets": []}, "pool": None}
+    store.save_shared_state("s1", state, ttl=600)
+    assert store.shared_state("s1") == state
+    assert 0 < redis_conn.ttl(SynthesisStore.key("s1", "shared")) <= 600

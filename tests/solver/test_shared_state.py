@@ -1,0 +1,43 @@
+"""What the starts of a task compute once (exact seeds, a closed chain's dyad pool), carried
+between processes as JSON (solver.starts.shared_state): a farmed chunk runs in a fresh fork."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from solver import starts
+from solver.multistart import prepare, run_start
+from solver.schema import parse_synthesis
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("chain_name", ["planar_rr", "planar_4r"])
+def test_an_adopted_state_gives_the_same_starts(chain_name: str) -> None:
+    body = json.loads((ROOT / f"examples/{chain_name}.json").read_text())
+    task = prepare(parse_synthesis(body))
+    indices = (0, 12)  # a seeded start and a random (closed: paired from the pool) one
+    first = [run_start(task, i) for i in indices]
+    state = json.loads(json.dumps(starts.shared_state(task)))
+    assert starts.shared_parts(state) == (True, chain_name == "planar_4r")
+    starts._SEEDS.clear()
+    starts._POOLS.clear()
+    starts.adopt_shared_state(task, state)
+    assert starts.shared_parts(starts.shared_state(task)) == starts.shared_parts(state)
+    again = [run_start(task, i) for i in indices]
+    for a, b in zip(first, again):
+        assert (a["objective"], a["params"], a["source"]) == (b["objective"], b["params"], b["source"])
+
+
+def test_a_state_of_another_task_is_ignored() -> None:
+    body = json.loads((ROOT / "examples/planar_rr.json").read_text())
+    task = prepare(parse_synthesis(body))
+    run_start(task, 0)
+    state = starts.shared_state(task)
+    other = prepare(parse_synthesis(dict(body, seed=body.get("seed", 0) + 1)))
+    starts._SEEDS.clear()
+    starts.adopt_shared_state(other, state)
+    assert starts.shared_state(other) is None
