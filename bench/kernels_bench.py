@@ -4,9 +4,10 @@ For each RR dyad's example task (``examples/<chain>.json``, through ``parse_synt
 ``prepare``), in this process:
 
 - per evaluation: ``Problem.fun_grad`` with the kernel and without it
-  (:data:`solver.kernels.ENABLED`), median over ``--designs`` designs from ``sample_dyad``
-  of the best of ``--repeat`` timings, and the largest relative differences of ``f`` and
-  ``grad`` between the two;
+  (:data:`solver.kernels.ENABLED`) at a design just moved from the one evaluated before (as
+  in the outer loop, whose last points planar_rr's scan follows), median over ``--designs``
+  designs from ``sample_dyad`` of the best of ``--repeat`` timings, and the largest relative
+  differences of ``f`` and ``grad`` between the two;
 - per start: :func:`solver.multistart.run_start` of starts ``0 .. --starts - 1`` with the
   kernel and without, the median wall time and their ratio, the best objective of each
   and how many starts reach within 1e-6 of the best;
@@ -60,10 +61,15 @@ def per_evaluation(task: Task, designs: int, repeat: int) -> None:
         kernels.ENABLED = on
         for p in params:
             best = np.inf
+            moved = p + 1e-9 * (1 + np.abs(p))
             for _ in range(repeat):
-                problem = Problem(task)  # fresh: the reference path caches its last design
+                # An evaluation of the outer loop: the design before it is the warm one
+                # (planar_rr's scan follows its points), and a fresh problem each time, as
+                # the reference path caches its last design.
+                problem = Problem(task)
+                problem.fun_grad(p)
                 t0 = time.perf_counter()
-                out = problem.fun_grad(p)
+                out = problem.fun_grad(moved)
                 best = min(best, time.perf_counter() - t0)
             times[on].append(best)
             values[on].append(out)
