@@ -175,9 +175,10 @@ def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int
 
     axes, residual, jacobian = cone_problem(s, w, R)
     # MINPACK's Levenberg-Marquardt: on 40 cone fits of the CC example it reached the same
-    # or a lower cost than the trust-region default every time, in a third of the time.
+    # or a lower cost than the trust-region default every time, in a third of the time.  It
+    # needs as many residuals as unknowns (a synthesis has five locations at least).
     fit = least_squares(residual, np.array([0.0, 0.0, 0.0, 0.0, alpha]), jac=jacobian,
-                        max_nfev=max_evaluations, method="lm")
+                        max_nfev=max_evaluations, method="lm" if len(R) >= 5 else "trf")
     a, b = axes(fit.x)
     return a, b, float(np.arccos(np.clip(np.cos(fit.x[4]), -1.0, 1.0)))
 
