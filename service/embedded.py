@@ -143,7 +143,7 @@ def compile_kernels_once() -> None:
     """Compile the solver's kernels into numba's cache here, once, if it lacks them.
 
     Otherwise every worker and the API would compile them at the same time on a fresh
-    install (about 15 s of a core each); after this they load the cache in a fraction of a
+    install (about 25 s of a core each); after this they load the cache in a fraction of a
     second.
     """
     from solver.kernels import warm_kernels

@@ -1150,7 +1150,7 @@ def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Arra
 
 def cache_ready() -> bool:
     """Whether numba's on-disk cache holds every kernel, so that :func:`warm_kernels` only
-    loads them (a fraction of a second) instead of compiling them (about 15 s on one core).
+    loads them (a fraction of a second) instead of compiling them (about 25 s on one core).
 
     True without numba: there is nothing to compile.
     """
@@ -1164,7 +1164,7 @@ def cache_ready() -> bool:
 
 _warm = False
 
-COMPILING = "compiling the solver's kernels, once per install (about 15 s)..."
+COMPILING = "compiling the solver's kernels, once per install (about 25 s)..."
 """What a program tells its user before a compile (see :func:`warm_kernels`)."""
 
 
