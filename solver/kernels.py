@@ -842,7 +842,7 @@ def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Arra
     d, d_x, d_xx, d_link = np.empty(8), np.empty((4, 8)), np.empty((4, 4, 8)), np.empty((2, 8))
     D, r, J = np.empty(8), np.empty(8), np.empty((4, 8))
     Dt, rt, Jt = np.empty(8), np.empty(8), np.empty((4, 8))
-    dt, dt_x, dt_xx = np.empty(8), np.empty((4, 8)), np.empty((4, 4, 8))
+    dt, dt_x, dt_xx, dt_link = np.empty(8), np.empty((4, 8)), np.empty((4, 4, 8)), np.empty((2, 8))
     target = np.empty(8)
     rm = np.empty(8)
     S = np.empty((4, 4, 3, 4))  # S[i, j, l]: i + j <= 3
@@ -883,12 +883,13 @@ def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Arra
             moved = False
             for _ in range(MAX_HALVINGS):
                 trial = x + new
-                ft = _cc_point(M, trial, alpha, a, target, dt, dt_x, dt_xx, d_link, Dt, rt, Jt, S)
+                ft = _cc_point(M, trial, alpha, a, target, dt, dt_x, dt_xx, dt_link, Dt, rt, Jt, S)
                 if ft <= f * (1 + 1e-14) + 1e-300:
                     x, f, moved = trial, ft, True
                     d[:] = dt
                     d_x[:] = dt_x
                     d_xx[:] = dt_xx
+                    d_link[:] = dt_link
                     D[:] = Dt
                     r[:] = rt
                     J[:] = Jt
@@ -898,7 +899,6 @@ def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Arra
                     break
             if not moved:
                 break
-        _cc_dprime(x, alpha, a, d, d_x, d_xx, d_link, S)  # d_link at the point kept
         out_joints[n] = x
         out_D[n] = D
         sq[n] = f
@@ -1075,13 +1075,14 @@ def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array]
 
 
 WARM_KERNELS = {"planar_rr": planar_rr_warm_objective, "spatial_cc": spatial_cc_warm_objective}
+"""Chain name -> its outer loop's objective from warm nearest points, ``(params, q, joints,
+sign, max_steps) -> (f, grad, joints, sign, D, sqdist)``: the planar scan with the warm
+points as candidates, the CC dyad's refinement of the warm points alone."""
+
 WARM_POINTS = {"planar_rr": 2, "spatial_cc": 1}
 """How many sets of warm points each warm kernel takes: the planar scan both the last
 evaluation's and the best one's (a line search's rejected trial must not make it lose the
 iterate's basin), the CC refinement the last evaluation's."""
-"""Chain name -> its outer loop's objective from warm nearest points, ``(params, q, joints,
-sign, max_steps) -> (f, grad, joints, sign, D, sqdist)``: the planar scan with the warm
-points as candidates, the CC dyad's refinement of the warm points alone."""
 
 REFINE_KERNELS = {"spatial_cc": spatial_cc_warm_objective}
 """Chain name -> :func:`solver.inner.refine` of its rows, compiled (:func:`refine_for`)."""
@@ -1099,14 +1100,20 @@ def warm_objective_for(chain_name: str) -> Callable[[Array, Array, Nearest, Near
 
     def objective(params: Array, q: Array, warm: Nearest, best: Nearest) -> tuple[float, Array, Nearest]:
         joints = np.hstack([warm.joints, best.joints]) if both else warm.joints
-        f, grad, joints, sign, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
-                                              np.ascontiguousarray(q, dtype=np.float64),
-                                              np.ascontiguousarray(joints, dtype=np.float64),
-                                              np.ascontiguousarray(warm.sign, dtype=np.float64),
-                                              NEWTON_MAX_STEPS)
-        return float(f), grad, Nearest(joints, sign, D, sq)
+        return _from_warm(kernel, params, q, joints, warm.sign, NEWTON_MAX_STEPS)
 
     return objective
+
+
+def _from_warm(kernel: Callable, params: Array, q: Array, joints: Array, sign: Array,
+               max_steps: int) -> tuple[float, Array, Nearest]:
+    """One call of a warm kernel: ``(f, grad, nearest points)``."""
+    # Contiguous float64 always: another layout would compile another specialisation.
+    f, grad, out, out_sign, D, sq = kernel(
+        np.ascontiguousarray(params, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64),
+        np.ascontiguousarray(joints, dtype=np.float64), np.ascontiguousarray(sign, dtype=np.float64),
+        max_steps)
+    return float(f), grad, Nearest(out, out_sign, D, sq)
 
 
 def refine_for(chain_name: str) -> Callable[[Array, Array, Array, Array, int], Nearest] | None:
@@ -1116,14 +1123,7 @@ def refine_for(chain_name: str) -> Callable[[Array, Array, Array, Array, int], N
     if kernel is None:
         return None
 
-    def refine(params: Array, q: Array, joints: Array, sign: Array, max_steps: int) -> Nearest:
-        sign = np.array(sign, dtype=np.float64)
-        _, _, out, _, D, sq = kernel(np.ascontiguousarray(params, dtype=np.float64),
-                                  np.ascontiguousarray(q, dtype=np.float64),
-                                  np.ascontiguousarray(joints, dtype=np.float64), sign, max_steps)
-        return Nearest(out, sign, D, sq)
-
-    return refine
+    return lambda params, q, joints, sign, max_steps: _from_warm(kernel, params, q, joints, sign, max_steps)[2]
 
 
 GRID_KERNELS = {"spatial_cc": spatial_cc_grid_distances}
@@ -1157,12 +1157,28 @@ def cache_ready() -> bool:
     if not COMPILED:
         return True
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in (*KERNELS.values(), *LOOP_KERNELS.values(), *WARM_KERNELS.values(), *GRID_KERNELS.values(), torus_basin_cells, spatial_dprime_rows, rotary_dprime_rows))
+        return all(os.path.exists(k._cache._cache_file._index_path) for k, _ in _warm_up_calls())
     except AttributeError:  # another numba's internals: assume the worst, say it compiles
         return False
 
 
 _warm = False
+
+
+def _warm_up_calls() -> list[tuple[Callable, tuple]]:
+    """Every compiled kernel with tiny arguments of the types the solver passes it."""
+    p5, q4 = np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]])
+    p10, q8 = np.linspace(0.1, 1.0, 10), np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
+    calls: list[tuple[Callable, tuple]] = [(k, (p5, q4)) for k in {*KERNELS.values(), *LOOP_KERNELS.values()}]
+    calls += [
+        (planar_rr_warm_objective, (p5, q4, np.zeros((1, 2)), np.ones(1), 0)),
+        (spatial_cc_warm_objective, (p10, q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)),
+        (spatial_cc_grid_distances, (p10, np.zeros((2, 4)), q8)),
+        (torus_basin_cells, (np.ones((4, 1)), 2, 1)),
+        (spatial_dprime_rows, (np.zeros((1, 4)), 0.5, 0.1)),
+        (rotary_dprime_rows, (np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)),
+    ]
+    return calls
 
 COMPILING = "compiling the solver's kernels, once per install (about 25 s)..."
 """What a program tells its user before a compile (see :func:`warm_kernels`)."""
@@ -1182,16 +1198,7 @@ def warm_kernels(on_compile: Callable[[str], None] | None = None) -> float:
     if on_compile is not None and not cache_ready():
         on_compile(COMPILING)
     t0 = time.perf_counter()
-    q = np.array([[0.1, 0.2, 0.3, 0.9]])
-    for kernel in (*KERNELS.values(), *LOOP_KERNELS.values()):
-        kernel(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q)
-    planar_rr_warm_objective(np.array([0.1, 0.2, 0.3, 0.4, 0.5]), q, np.zeros((1, 2)), np.ones(1), 0)
-    q8 = np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
-    spatial_cc_warm_objective(np.linspace(0.1, 1.0, 10), q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)
-    for kernel in GRID_KERNELS.values():
-        kernel(np.linspace(0.1, 1.0, 10), np.zeros((2, 4)), q8)
-    torus_basin_cells(np.ones((4, 1)), 2, 1)
-    spatial_dprime_rows(np.zeros((1, 4)), 0.5, 0.1)
-    rotary_dprime_rows(np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)
+    for kernel, args in _warm_up_calls():
+        kernel(*args)
     _warm = True
     return time.perf_counter() - t0

@@ -287,9 +287,11 @@ def shared_state(task: Task) -> dict[str, Any] | None:
     }
 
 
-def shared_parts(state: dict[str, Any] | None) -> tuple[bool, bool]:
-    """Which parts of a shared state are there: ``(seeds, pool)``."""
-    return (False, False) if state is None else (state["seeds"] is not None, state["pool"] is not None)
+def shared_parts(task: Task) -> tuple[bool, bool]:
+    """Which parts of :func:`shared_state` this process has computed: ``(seeds, pool)``
+    (two cache lookups, where the state itself copies them into lists)."""
+    key = _task_key(task)
+    return key in _SEEDS, key in _POOLS
 
 
 def adopt_shared_state(task: Task, state: dict[str, Any]) -> None:

@@ -168,6 +168,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         shared = store.shared_state(synthesis_id)
         if shared is not None:
             starts.adopt_shared_state(task, shared)
+        saved = starts.shared_parts(task)
         # A retry after a crash skips what the previous attempt already recorded: start i
         # depends only on (seed, i), so its record is the same whoever computed it.
         recorded = store.done_indices(synthesis_id)
@@ -186,10 +187,9 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                 break
             store.record_start(synthesis_id, start, meta.ttl)
             ran += 1
-            computed = starts.shared_state(task)
-            if computed is not None and starts.shared_parts(computed) != starts.shared_parts(shared):
-                store.save_shared_state(synthesis_id, computed, meta.ttl)
-                shared = computed
+            if starts.shared_parts(task) != saved:  # this start computed seeds or a pool
+                saved = starts.shared_parts(task)
+                store.save_shared_state(synthesis_id, starts.shared_state(task), meta.ttl)
     except DETERMINISTIC_ERRORS as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if isinstance(exc, MemoryError):

@@ -22,11 +22,12 @@ def test_an_adopted_state_gives_the_same_starts(chain_name: str) -> None:
     indices = (0, 12)  # a seeded start and a random (closed: paired from the pool) one
     first = [run_start(task, i) for i in indices]
     state = json.loads(json.dumps(starts.shared_state(task)))
-    assert starts.shared_parts(state) == (True, chain_name == "planar_4r")
+    assert starts.shared_parts(task) == (True, chain_name == "planar_4r")
     starts._SEEDS.clear()
     starts._POOLS.clear()
+    assert starts.shared_parts(task) == (False, False)
     starts.adopt_shared_state(task, state)
-    assert starts.shared_parts(starts.shared_state(task)) == starts.shared_parts(state)
+    assert starts.shared_parts(task) == (True, chain_name == "planar_4r")
     again = [run_start(task, i) for i in indices]
     for a, b in zip(first, again):
         assert (a["objective"], a["params"], a["source"]) == (b["objective"], b["params"], b["source"])
