@@ -459,8 +459,13 @@ def refine(
     derivatives, so an accepted step costs one evaluation; a step that does not decrease the
     distance (or leaves a closed chain's assembly region) is halved.
     """
+    from solver.closed_kernels import closed_refine
     from solver.kernels import refine_for
 
+    if branch is not None:  # the same steps, compiled (solver.closed_kernels)
+        done = closed_refine(man, q, joints, sign, branch, max_angle_step, max_steps)
+        if done is not None:
+            return done
     compiled = refine_for(man.chain.name) if branch is None and max_angle_step == 1.0 else None
     if compiled is not None:  # the same steps, compiled (solver.kernels)
         return compiled(man.params, q, joints, sign, max_steps)
@@ -519,7 +524,8 @@ def refine(
                 break
         if not moved:
             break
-    near = Nearest(x, sign, D, f, branch)
+    # Copies: the walk below must not write into the caller's signs and branches.
+    near = Nearest(x, sign.copy(), D, f, None if branch is None else branch.copy())
     stuck = np.flatnonzero(edge & np.isfinite(f))
     if man.chain.closed and stuck.size:
         # Points that met a dead point walk on along the circuit, where it is smooth.

@@ -1178,6 +1178,13 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
         (spatial_dprime_rows, (np.zeros((1, 4)), 0.5, 0.1)),
         (rotary_dprime_rows, (np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)),
     ]
+    from solver import closed_kernels  # it builds on this module's _jit
+
+    eye, one = np.eye(4), np.ones(1)
+    calls += [
+        (closed_kernels.rotary_closed_refine, (eye, eye, 0.1, 0.5, 1.0, q4, np.zeros((1, 1)), one, one, 1.0, 1)),
+        (closed_kernels.rotary_closure_abc, (eye, 0.1, 0.5, 1.0, np.zeros(1))),
+    ]
     return calls
 
 COMPILING = "compiling the solver's kernels, once per install (about 25 s)..."

@@ -299,6 +299,15 @@ class ClosedChain(Chain):
         """``A, B, C`` (N,) of the real closure ``A cos(phi) + B sin(phi) + C`` at the crank
         joints of ``x`` (N, 2m); three values of phi fix them."""
         m, N = self.family.m, x.shape[0]
+        from solver import kernels  # here: the kernels import the chains
+
+        if m == 1 and kernels.COMPILED and kernels.ENABLED:
+            from solver.closed_kernels import rotary_closure_abc
+
+            c = self._mats(man)
+            L1, L2, _, _ = self.family.link_factors(man.params[self.n_dyad - 1 : self.n_dyad])
+            return rotary_closure_abc(np.ascontiguousarray(c["K"][0]), float(c["c"][0]), L1, L2,
+                                      np.ascontiguousarray(x[:, 0], dtype=np.float64))
         xs = np.tile(x, (3, 1))
         xs[:, m] = np.repeat([0.0, np.pi / 2, np.pi], N)
         f0, f90, f180 = self._closure_residual(man, xs)[:, 0].reshape(3, N)
@@ -468,23 +477,32 @@ class ClosedChain(Chain):
         return {"D": P["d"] @ M1.T, "D_x": P["d_x"] @ M1.T, "D_xx": P["d_xx"] @ M1.T,
                 "F": P["F"], "F_x": P["F_x"], "F_xx": P["F_xx"]}
 
+    def closure_scale(self, man: Manifold, d: Array) -> Array:
+        """The magnitude (N, m) of the terms that cancel in ``F = d'^T K d' - c`` at ``d'``
+        (N, k), ``|d'|^T |K| |d'| + |c|``: the scale of ``F``'s rounding, which grows with
+        the square of the design's size."""
+        c = self._mats(man)
+        return np.einsum("ni,eij,nj->ne", np.abs(d), np.abs(c["K"]), np.abs(d)) + np.abs(c["c"])
+
     def project(self, man: Manifold, x: Array, steps: int = 4) -> tuple[Array, NDArray[np.bool_]]:
         """Open joints (N, 2m) moved onto the circuit by minimum-norm Newton steps
-        ``x <- x - F_x^T (F_x F_x^T)^-1 F``; and whether each row closed (``|F| < 1e-13``)."""
+        ``x <- x - F_x^T (F_x F_x^T)^-1 F``; and whether each row closed, ``|F|`` below
+        ``1e-13`` of :meth:`closure_scale`."""
         m = self.family.m
         x = x.copy()
         rows = np.arange(len(x))
         for _ in range(steps):
             P = self._closure_partials(man, x[rows], 1)
             F, F_x = P["F"], P["F_x"]
-            open_ = ~np.all(np.abs(F) < 1e-14, axis=1)
+            open_ = ~np.all(np.abs(F) < 1e-14 * self.closure_scale(man, P["d"]), axis=1)
             rows, F, F_x = rows[open_], F[open_], F_x[open_]
             if rows.size == 0:
                 break
             G = F_x @ F_x.transpose(0, 2, 1) + 1e-300 * np.eye(m)
             x[rows] -= np.einsum("nea,ne->na", F_x, np.linalg.solve(G, F[..., None])[..., 0])
-        F = self._closure_residual(man, x)
-        return x, np.all(np.abs(F) < 1e-13, axis=1) & np.all(np.isfinite(x), axis=1)
+        P = self._closure_partials(man, x, 1)
+        closes = np.all(np.abs(P["F"]) < 1e-13 * self.closure_scale(man, P["d"]), axis=1)
+        return x, closes & np.all(np.isfinite(x), axis=1)
 
     def closed_joints(self, man: Manifold, x: Array) -> tuple[Array, Array]:
         """The crank joints (N, m) and the branch (N,) of open joints ``x`` on the circuit."""

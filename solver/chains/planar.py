@@ -87,8 +87,12 @@ class PlanarFamily:
 
     frame_moving = frame_fixed
 
+    def link_factors(self, link: Array) -> tuple[float, float, float, float]:
+        """``(L1, L2, dL1, dL2)`` of :func:`solver.chains.zxz.rotary_dprime`: ``(a/2, 1)``."""
+        return float(link[0]) / 2, 1.0, 0.5, 0.0
+
     def dprime(self, x: Array, link: Array, order: int) -> tuple[Array, ...]:
-        return rotary_dprime(x, (link[0] / 2, 1.0, 0.5, 0.0), order)
+        return rotary_dprime(x, self.link_factors(link), order)
 
     def link_value(self, link: Array) -> tuple[Array, Array]:
         return np.array([link[0] ** 2 / 4]), np.array([[link[0] / 2]])

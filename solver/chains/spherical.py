@@ -370,10 +370,15 @@ class SphericalFamily:
         q, dq = zy_rotation(p[0], p[1])
         return QUATERNION.conj(q), QUATERNION.conj(dq)
 
+    def link_factors(self, link: Array) -> tuple[float, float, float, float]:
+        """``(L1, L2, dL1, dL2)`` of :func:`solver.chains.zxz.rotary_dprime`:
+        ``(sin(alpha/2), cos(alpha/2))``."""
+        s, c = float(np.sin(link[0] / 2)), float(np.cos(link[0] / 2))
+        return s, c, c / 2, -s / 2
+
     def dprime(self, x: Array, link: Array, order: int) -> tuple[Array, ...]:
-        """``d' = z(theta) x(alpha) z(phi)``: ``(L1, L2) = (sin(alpha/2), cos(alpha/2))``."""
-        s, c = np.sin(link[0] / 2), np.cos(link[0] / 2)
-        return rotary_dprime(x, (s, c, c / 2, -s / 2), order)
+        """``d' = z(theta) x(alpha) z(phi)``."""
+        return rotary_dprime(x, self.link_factors(link), order)
 
     def link_value(self, link: Array) -> tuple[Array, Array]:
         """``c = sin^2(alpha/2)`` and ``dc/dalpha = sin(alpha)/2``."""

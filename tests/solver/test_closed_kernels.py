@@ -1,0 +1,90 @@
+"""The compiled refinement of the rotary closed chains (solver.closed_kernels) against the
+numpy reference of :func:`solver.inner.refine`, the crank Newton and the circuit walk."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver import inner, kernels
+from solver.chains import CHAINS
+from solver.multistart import prepare
+from solver.schema import parse_synthesis
+from solver.starts import start_design
+
+ROOT = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.skipif(not kernels.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
+
+
+def _task(chain_name: str):
+    return prepare(parse_synthesis(json.loads((ROOT / "examples" / f"{chain_name}.json").read_text())))
+
+
+def _rows(task, rng: np.random.Generator, trials: int = 12, per_location: int = 4):
+    """Perturbed starts of the example, each with random crank angles, signs and branches."""
+    N = len(task.q)
+    for trial in range(trials):
+        params, branch = start_design(task, trial)
+        params = params * (1 + 0.3 * rng.normal(size=params.size))
+        M = per_location * N
+        yield (task.chain.manifold(params, branch), np.tile(task.q, (per_location, 1)),
+               rng.uniform(0, 2 * np.pi, (M, 1)), rng.choice([-1.0, 1.0], M), rng.choice([-1.0, 1.0], M),
+               float(rng.choice([1.0, 3 * 2 * np.pi / 180])))
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+def test_compiled_refinement_is_the_reference(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    task = _task(chain_name)
+    rng = np.random.default_rng(3)
+    walked = 0
+    for man, q, joints, sign, branch, step in _rows(task, rng):
+        given = (joints.copy(), sign.copy(), branch.copy())
+        fast = inner.refine(man, q, joints, sign, branch, step)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            ref = inner.refine(task.chain.manifold(man.params, man.branch), q, joints, sign, branch, step)
+        for a, b in zip(given, (joints, sign, branch)):
+            assert np.array_equal(a, b), "refine wrote into its arguments"
+        both_inf = np.isinf(fast.sqdist) & np.isinf(ref.sqdist)
+        assert np.all(both_inf | np.isclose(fast.sqdist, ref.sqdist, rtol=1e-9, atol=1e-300))
+        live = ~both_inf
+        assert np.allclose(fast.joints[live], ref.joints[live], rtol=0, atol=1e-6)
+        assert np.array_equal(fast.branch[live], ref.branch[live])
+        assert np.array_equal(fast.sign[live], ref.sign[live])
+        assert np.allclose(fast.D[live], ref.D[live], rtol=0, atol=1e-9)
+        walked += int((fast.branch != branch)[live].sum())  # only the walk changes a branch
+    assert walked > 0, "no row walked past a dead point: the circuit walk went untested"
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+def test_compiled_closure_coefficients(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    task = _task(chain_name)
+    params, branch = start_design(task, 0)
+    theta = np.zeros((37, 2))  # open joints; only the crank angle counts
+    theta[:, 0] = np.linspace(0, 2 * np.pi, 37)
+    fast = task.chain._closure_abc(task.chain.manifold(params, branch), theta)
+    monkeypatch.setattr(kernels, "ENABLED", False)
+    ref = task.chain._closure_abc(task.chain.manifold(params, branch), theta)
+    for a, b in zip(fast, ref):
+        assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("enabled", [True, False])
+def test_projection_closes_at_any_scale(enabled: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The closure's tolerance follows the size of its terms, which grows with the square of
+    the design's: a design 1000 times larger closes where the small one does."""
+    monkeypatch.setattr(kernels, "ENABLED", enabled)
+    chain = CHAINS["planar_4r"]
+    params = np.array([0.0, 0.0, -0.3, 0.1, 1.0, 2.0, 0.2, 0.4, -0.2, 1.8])
+    for scale in (1.0, 1e3):
+        man = chain.manifold(params * scale, 1)
+        x, ok = chain.open_joints(man, np.linspace(0.1, 6.0, 25)[:, None])
+        assert ok.sum() >= 5
+        near = x[ok] + 1e-3 * np.array([1.0, -1.0])
+        projected, closes = chain.project(man, near)
+        assert closes.all(), scale
+        assert np.abs(projected - near).max() < 1e-2
