@@ -132,9 +132,14 @@ def _grid_distances(
     man: Manifold, grid: Array, branch: Array | None, q: Array
 ) -> tuple[Array, Array, Array | None]:
     """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides)."""
+    from solver.closed_kernels import closed_grid_distances
     from solver.kernels import grid_distances_for
 
     chain = man.chain
+    if branch is not None:  # the same numbers, compiled (solver.closed_kernels)
+        done = closed_grid_distances(man, grid, branch, q)
+        if done is not None:
+            return done
     compiled = grid_distances_for(chain.name) if branch is None else None
     if compiled is not None:  # the same numbers, compiled (solver.kernels)
         return compiled(man.params, grid, q)
@@ -524,18 +529,26 @@ def refine(
                 break
         if not moved:
             break
-    # Copies: the walk below must not write into the caller's signs and branches.
+    # Copies: the walk must not write into the caller's signs and branches.
     near = Nearest(x, sign.copy(), D, f, None if branch is None else branch.copy())
-    stuck = np.flatnonzero(edge & np.isfinite(f))
-    if man.chain.closed and stuck.size:
-        # Points that met a dead point walk on along the circuit, where it is smooth.
-        walked = _refine_circuit(man, q[stuck], x[stuck], sign[stuck], branch[stuck],
-                                 max_angle_step, max_steps)
-        better = walked.sqdist < f[stuck]
-        rows = stuck[better]
-        near.joints[rows], near.sign[rows] = walked.joints[better], walked.sign[better]
-        near.D[rows], near.sqdist[rows] = walked.D[better], walked.sqdist[better]
-        near.branch[rows] = walked.branch[better]
+    return walk_on(man, q, near, edge, max_angle_step, max_steps) if man.chain.closed else near
+
+
+def walk_on(man: Manifold, q: Array, near: Nearest, edge: NDArray[np.bool_], max_angle_step: float,
+            max_steps: int) -> Nearest:
+    """The points of a closed chain's refinement that met a dead point (``edge`` (N,)) walk on
+    along the circuit, where it is smooth (:func:`_refine_circuit`); ``near`` takes each walk
+    that ends nearer, in place."""
+    stuck = np.flatnonzero(edge & np.isfinite(near.sqdist))
+    if stuck.size == 0:
+        return near
+    walked = _refine_circuit(man, q[stuck], near.joints[stuck], near.sign[stuck], near.branch[stuck],
+                             max_angle_step, max_steps)
+    better = walked.sqdist < near.sqdist[stuck]
+    rows = stuck[better]
+    near.joints[rows], near.sign[rows] = walked.joints[better], walked.sign[better]
+    near.D[rows], near.sqdist[rows] = walked.D[better], walked.sqdist[better]
+    near.branch[rows] = walked.branch[better]
     return near
 
 

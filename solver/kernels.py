@@ -1184,6 +1184,14 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
     calls += [
         (closed_kernels.rotary_closed_refine, (eye, eye, 0.1, 0.5, 1.0, q4, np.zeros((1, 1)), one, one, 1.0, 1)),
         (closed_kernels.rotary_closure_abc, (eye, 0.1, 0.5, 1.0, np.zeros(1))),
+        (closed_kernels.rotary_closed_grid, (eye, eye, 0.1, 0.5, 1.0, np.zeros((1, 1)), one, q4)),
+        (closed_kernels.rotary_circuit_arcs, (eye, 0.1, 0.5, 1.0)),
+        (closed_kernels.spatial_closed_refine, (np.eye(8), np.stack([np.eye(8)] * 2), np.ones(2), 0.5, 0.1, q8,
+                                                np.zeros((1, 2)), one, 1.0, 1, one)),
+        (closed_kernels.spatial_closed_grid, (np.eye(8), np.stack([np.eye(8)] * 2), np.ones(2), 0.5, 0.1,
+                                              np.zeros((1, 2)), one, q8)),
+        (closed_kernels.rotary_closed_gradient, (eye, np.zeros((5, 4, 4)), eye, 0.1, 0.5, 1.0, 0.5, 0.0, eye, eye,
+                                                 np.zeros((5, 4, 4)), eye, 0.1, np.zeros((1, 1)), one, q4)),
     ]
     return calls
 

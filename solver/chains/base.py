@@ -289,6 +289,20 @@ class ClosedChain(Chain):
         c["c"], c["dc"] = fam.link_value(p2[-fam.n_link :])
         return c
 
+    @staticmethod
+    def _rotary_compiled() -> bool:
+        """Whether a rotary chain's closure runs compiled (:mod:`solver.closed_kernels`)."""
+        from solver import kernels  # here: the kernels import the chains
+
+        return kernels.COMPILED and kernels.ENABLED
+
+    def _rotary_closure(self, man: Manifold) -> tuple[Array, float, float, float]:
+        """``(K, c, L1, L2)`` of a rotary chain's closure ``d'^T K d' - c``, as the compiled
+        kernels take them."""
+        mats = self._mats(man)
+        L1, L2, _, _ = self.family.link_factors(man.params[self.n_dyad - 1 : self.n_dyad])
+        return np.ascontiguousarray(mats["K"][0]), float(mats["c"][0]), L1, L2
+
     def _closure_residual(self, man: Manifold, x: Array) -> Array:
         """``F_i(x) = d'^T K_i d' - c_i`` at open-chain joints x of shape (..., 2m)."""
         c = self._mats(man)
@@ -299,15 +313,10 @@ class ClosedChain(Chain):
         """``A, B, C`` (N,) of the real closure ``A cos(phi) + B sin(phi) + C`` at the crank
         joints of ``x`` (N, 2m); three values of phi fix them."""
         m, N = self.family.m, x.shape[0]
-        from solver import kernels  # here: the kernels import the chains
-
-        if m == 1 and kernels.COMPILED and kernels.ENABLED:
+        if m == 1 and self._rotary_compiled():
             from solver.closed_kernels import rotary_closure_abc
 
-            c = self._mats(man)
-            L1, L2, _, _ = self.family.link_factors(man.params[self.n_dyad - 1 : self.n_dyad])
-            return rotary_closure_abc(np.ascontiguousarray(c["K"][0]), float(c["c"][0]), L1, L2,
-                                      np.ascontiguousarray(x[:, 0], dtype=np.float64))
+            return rotary_closure_abc(*self._rotary_closure(man), np.ascontiguousarray(x[:, 0], dtype=np.float64))
         xs = np.tile(x, (3, 1))
         xs[:, m] = np.repeat([0.0, np.pi / 2, np.pi], N)
         f0, f90, f180 = self._closure_residual(man, xs)[:, 0].reshape(3, N)
@@ -336,6 +345,11 @@ class ClosedChain(Chain):
         if "arcs" in man.cache:
             return man.cache["arcs"]
         m = self.family.m
+        if m == 1 and self._rotary_compiled():
+            from solver.closed_kernels import rotary_circuit_arcs
+
+            man.cache["arcs"] = rotary_circuit_arcs(*self._rotary_closure(man))
+            return man.cache["arcs"]
 
         def disc(theta: Array) -> Array:
             x = np.zeros((theta.size, 2 * m))
@@ -582,6 +596,11 @@ class ClosedChain(Chain):
         """Lagrange's form of the envelope theorem, smooth through dead points: at a nearest
         point on the circuit ``2 D_x r = F_x^T lam``, and
         ``d|D - q|^2/dp = 2 r^T dD/dp - lam^T dF/dp`` at fixed open joints."""
+        from solver.closed_kernels import closed_gradient
+
+        done = closed_gradient(man, joints, man.branch * np.ones(len(joints)) if branch is None else branch, r)
+        if done is not None:  # the same terms, compiled
+            return done
         m = self.family.m
         x, _ = self.open_joints(man, joints, branch)
         D_p, F_p, P = self._param_partials(man, x)

@@ -1,5 +1,6 @@
-"""The compiled refinement of the rotary closed chains (solver.closed_kernels) against the
-numpy reference of :func:`solver.inner.refine`, the crank Newton and the circuit walk."""
+"""The compiled kernels of the closed chains (solver.closed_kernels) against the numpy
+reference: :func:`solver.inner.refine` (the crank Newton and the circuit walk), the grid's
+distances, and for the 4R the closure, its circuits and the gradient."""
 
 from __future__ import annotations
 
@@ -31,12 +32,15 @@ def _rows(task, rng: np.random.Generator, trials: int = 12, per_location: int = 
         params, branch = start_design(task, trial)
         params = params * (1 + 0.3 * rng.normal(size=params.size))
         M = per_location * N
+        joints = rng.uniform(0, 2 * np.pi, (M, 1))
+        if task.chain.n_joints == 2:  # a 4C's slide d1
+            joints = np.column_stack([joints, rng.normal(0.0, 0.3, M)])
         yield (task.chain.manifold(params, branch), np.tile(task.q, (per_location, 1)),
-               rng.uniform(0, 2 * np.pi, (M, 1)), rng.choice([-1.0, 1.0], M), rng.choice([-1.0, 1.0], M),
+               joints, rng.choice([-1.0, 1.0], M), rng.choice([-1.0, 1.0], M),
                float(rng.choice([1.0, 3 * 2 * np.pi / 180])))
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
 def test_compiled_refinement_is_the_reference(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     task = _task(chain_name)
     rng = np.random.default_rng(3)
@@ -88,3 +92,65 @@ def test_projection_closes_at_any_scale(enabled: bool, monkeypatch: pytest.Monke
         projected, closes = chain.project(man, near)
         assert closes.all(), scale
         assert np.abs(projected - near).max() < 1e-2
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
+def test_compiled_grid_distances(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    task = _task(chain_name)
+    grid, branch = inner.joint_grid(task.chain, 90)
+    rng = np.random.default_rng(11)
+    for trial in range(6):
+        params, br = start_design(task, trial)
+        # Perturbed: a seed of two equal dyads has a closure that vanishes identically, whose
+        # phi is rounding noise in either path.
+        params = params * (1 + 0.1 * rng.normal(size=params.size))
+        fast = inner._grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            ref = inner._grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
+        assert np.array_equal(np.isinf(fast[0]), np.isinf(ref[0]))
+        live = np.isfinite(ref[0])
+        assert live.any()
+        assert np.allclose(fast[0][live], ref[0][live], rtol=1e-10, atol=1e-13)
+        assert np.array_equal(fast[1][live], ref[1][live])
+        if ref[2] is not None:  # the slides solved on the grid
+            assert np.allclose(fast[2][live], ref[2][live], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+def test_compiled_circuit_arcs(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Dead points and assembled arcs of random designs, rocking ones among them."""
+    task = _task(chain_name)
+    rng = np.random.default_rng(5)
+    ends_seen = set()
+    for trial in range(40):
+        params, branch = start_design(task, trial % 8)
+        params = params * (1 + 0.4 * rng.normal(size=params.size))
+        ends, assembles = task.chain.circuit_arcs(task.chain.manifold(params, branch))
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            ref_ends, ref_assembles = task.chain.circuit_arcs(task.chain.manifold(params, branch))
+        assert ends.shape == ref_ends.shape
+        assert np.allclose(ends, ref_ends, rtol=0, atol=1e-10)
+        assert np.array_equal(assembles, ref_assembles)
+        ends_seen.add(ends.size)
+    assert {0, 2} <= ends_seen
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+def test_compiled_gradient(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled Lagrange-form gradient is the reference's, which matches finite
+    differences of the objective (``test_outer_gradient_matches_finite_differences`` in
+    tests/solver/test_planar.py and test_spherical.py, which run it compiled)."""
+    task = _task(chain_name)
+    for trial in range(6):
+        params, br = start_design(task, trial)
+        man = task.chain.manifold(params, br)
+        near = inner.global_nearest(man, task.q)
+        r = near.D - near.sign[:, None] * task.q
+        fast = man.sqdist_gradient(near.joints, near.branch, r)
+        with monkeypatch.context() as m:
+            m.setattr(kernels, "ENABLED", False)
+            ref = task.chain.manifold(params, br).sqdist_gradient(near.joints, near.branch, r)
+        assert fast.shape == ref.shape
+        assert np.allclose(fast, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
