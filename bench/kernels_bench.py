@@ -11,13 +11,17 @@ For each RR dyad's example task (``examples/<chain>.json``, through ``parse_synt
 - per start: :func:`solver.multistart.run_start` of starts ``0 .. --starts - 1`` with the
   kernel and without, the median wall time and their ratio, the best objective of each
   and how many starts reach within 1e-6 of the best;
-- a profile of ``--profile`` kernel starts: where a start's time goes once the kernel is in.
+- a profile of ``--profile`` kernel starts: where a start's time goes once the kernel is in;
+- for each closed chain (``planar_4r``, ``spherical_4r``, ``spatial_4c``) the same per-start
+  comparison over ``--closed-starts`` starts: the compiled inner solve
+  (:mod:`solver.closed_kernels`) against the numpy reference, which takes seconds a start.
 
 Then the compile time: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` runs
 :func:`solver.kernels.warm_kernels` (it compiles), and a second one with the same directory
 (it loads the cache); each prints its import and warm times.
 
     python bench/kernels_bench.py [--designs 50] [--repeat 5] [--starts 32] [--profile 16]
+                                  [--closed-starts 6]
 """
 
 from __future__ import annotations
@@ -156,6 +160,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--starts", type=int, default=32)
     ap.add_argument("--profile", type=int, default=16)
+    ap.add_argument("--closed-starts", type=int, default=6)
     args = ap.parse_args()
     if not kernels.COMPILED:
         sys.exit("numba is missing or MOTIONSYNTH_NO_JIT is set: nothing compiled to bench")
@@ -167,6 +172,11 @@ def main() -> None:
         per_start(task, args.starts)
         if args.profile:
             profile(task, args.profile)
+    for name in ("planar_4r", "spherical_4r", "spatial_4c"):
+        if args.closed_starts:
+            task = example_task(name, args.closed_starts)
+            print(f"{name} example, {len(task.q)} locations:")
+            per_start(task, args.closed_starts)
     print("compile time, fresh interpreters:")
     compile_times()
 

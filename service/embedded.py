@@ -143,8 +143,8 @@ def compile_kernels_once() -> None:
     """Compile the solver's kernels into numba's cache here, once, if it lacks them.
 
     Otherwise every worker and the API would compile them at the same time on a fresh
-    install (about 25 s of a core each); after this they load the cache in a fraction of a
-    second.
+    install (minutes of a core each: 148 s on one core of a slow 2-core machine); after this
+    they load the cache in a second or two.
     """
     from solver.kernels import warm_kernels
 

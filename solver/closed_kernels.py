@@ -1,17 +1,22 @@
-"""Compiled inner refinement of the rotary closed chains (planar and spherical 4R).
+"""Compiled inner problem of the closed chains: the 4R (planar, spherical) and the 4C.
 
-:func:`rotary_closed_refine` is :func:`solver.inner.refine` of a 4R's rows, written as scalar
-loops for numba: the crank-angle Newton with its halvings, and for the rows that meet a
-dead point the walk along the circuit (:func:`solver.inner._refine_circuit`), with the loop
-closure of :class:`solver.chains.base.ClosedChain` solved per point.  In numpy each Newton
-step of a few rows costs some two hundred small array calls; here it costs microseconds.
+:func:`rotary_closed_refine` and :func:`spatial_closed_refine` are :func:`solver.inner.refine`
+of a closed chain's rows, written as scalar loops for numba: the crank Newton with its
+halvings, and for the rows that meet a dead point the walk along the circuit
+(:func:`solver.inner._refine_circuit`), with the loop closure of
+:class:`solver.chains.base.ClosedChain` solved per point.  In numpy each Newton step of a few
+rows costs some two hundred small array calls; here it costs microseconds.  The grid's
+distances are compiled for both kinds; the 4R's closure coefficients, circuit arcs and
+gradient too.
 
-The algebra is the reference's, with ``m = 1``: open joints ``x = (theta, phi)``, the
+The algebra is the reference's.  A 4R (``m = 1``) has open joints ``x = (theta, phi)``, the
 driving dyad's ``d'(x) = (L1 cos(delta), L1 sin(delta), L2 sin(sigma), L2 cos(sigma))``,
 ``D = M1 d'`` and the closure ``F(x) = d'^T K d' - c``, which is
 ``A cos(phi) + B sin(phi) + C`` in phi (three samples fix it), so that
-``phi = atan2(B, A) + branch acos(-C / rho)``.  The crank derivatives follow from the
-implicit function theorem, ``phi_theta = -F_theta / F_phi``.
+``phi = atan2(B, A) + branch acos(-C / rho)``; the crank derivatives follow from the implicit
+function theorem, ``phi_theta = -F_theta / F_phi``.  A 4C (``m = 2``) has crank joints
+``(theta, d1)`` and open joints ``(theta, d1, phi, c1)``: the real closure fixes phi as above,
+the dual one (affine in ``c1``) the slide, and ``F_x`` is (2, 4).
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from numpy.typing import NDArray
 
 from solver.chains.base import DEAD_POINT_RATE, Manifold
 from solver.inner import CIRCUIT_HALVINGS, MAX_HALVINGS, NEWTON_RTOL, NEWTON_TOL, Nearest
-from solver.kernels import _cc_dprime, _jit
+from solver.kernels import _cc_dprime, _image, _jit
 
 Array = NDArray[np.float64]
 
@@ -58,11 +63,23 @@ def _residual(x0: float, x1: float, K: Array, c: float, L1: float, L2: float) ->
 def _solve_phi(theta: float, branch: float, K: Array, c: float, L1: float, L2: float) -> tuple[float, bool, float]:
     """``phi`` of :meth:`ClosedChain.open_joints` at crank ``theta`` on ``branch``: ``(phi,
     assembles, rho)``."""
+    A, B, C = _abc(theta, K, c, L1, L2)
+    return _phi_of(A, B, C, branch)
+
+
+@_jit
+def _abc(theta: float, K: Array, c: float, L1: float, L2: float) -> tuple[float, float, float]:
+    """The closure ``A cos(phi) + B sin(phi) + C`` at crank ``theta``, from phi = 0, pi/2, pi."""
     f0 = _residual(theta, 0.0, K, c, L1, L2)
     f90 = _residual(theta, np.pi / 2, K, c, L1, L2)
     f180 = _residual(theta, np.pi, K, c, L1, L2)
     C = (f0 + f180) / 2
-    A, B = (f0 - f180) / 2, f90 - C
+    return (f0 - f180) / 2, f90 - C, C
+
+
+@_jit
+def _phi_of(A: float, B: float, C: float, branch: float) -> tuple[float, bool, float]:
+    """``phi = atan2(B, A) + branch acos(-C / rho)``: ``(phi, assembles, rho)``."""
     rho = np.hypot(A, B)
     ratio = -C / (rho if rho > 1e-300 else 1e-300)
     valid = abs(ratio) <= 1.0 and rho > 1e-14
@@ -154,14 +171,8 @@ def _circuit_point(x0: float, x1: float, M1: Array, K: Array, c: float, L1: floa
     d, d_x, d_xx = w[0], w[1], w[2]
     _rotary_d(x0, x1, L1, L2, d, d_x, d_xx)
     _closure_partials(K, c, d, d_x, d_xx, F_x, F_xx)
-    f = 0.0
+    f = _image(M1, d, target, D, r)
     for i in range(4):
-        acc = 0.0
-        for j in range(4):
-            acc += M1[i, j] * d[j]
-        D[i] = acc
-        r[i] = acc - target[i]
-        f += r[i] * r[i]
         for a in range(2):
             acc = 0.0
             for j in range(4):
@@ -353,30 +364,35 @@ COMPILED_CLOSED = (*ROTARY_CLOSED, "spatial_4c")
 """Every closed chain whose refinement and grid are compiled."""
 
 
-def closed_refine(man: Manifold, q: Array, joints: Array, sign: Array, branch: Array,
-                  max_angle_step: float, max_steps: int) -> Nearest | None:
-    """:func:`solver.inner.refine` of a rotary closed chain, compiled; None for other chains,
-    or where the kernels are not compiled or :data:`solver.kernels.ENABLED` is off."""
+def _design_args(man: Manifold) -> tuple | None:
+    """The arguments a closed chain's kernels take first: ``(M1, K, c)`` and the driving
+    link, ``(L1, L2)`` (:meth:`PlanarFamily.link_factors`) for a 4R, ``(alpha, a)`` for a
+    4C; None where the chain has no kernels, they are not compiled, or
+    :data:`solver.kernels.ENABLED` is off."""
     from solver import kernels
 
     chain = man.chain
     if not (kernels.COMPILED and kernels.ENABLED) or chain.name not in COMPILED_CLOSED:
         return None
+    M1 = np.ascontiguousarray(chain._mats(man)["M1"])
+    if chain.name in ROTARY_CLOSED:
+        return (M1, *chain._rotary_closure(man))
+    mats = chain._mats(man)
+    alpha, a = (float(v) for v in man.params[chain.n_dyad - 2 : chain.n_dyad])
+    return M1, np.ascontiguousarray(mats["K"]), np.ascontiguousarray(mats["c"], dtype=np.float64), alpha, a
+
+
+def closed_refine(man: Manifold, q: Array, joints: Array, sign: Array, branch: Array,
+                  max_angle_step: float, max_steps: int) -> Nearest | None:
+    """:func:`solver.inner.refine` of a closed chain, compiled; None as for :func:`_design_args`."""
+    args = _design_args(man)
+    if args is None:
+        return None
+    kernel = rotary_closed_refine if man.chain.name in ROTARY_CLOSED else spatial_closed_refine
     C = np.ascontiguousarray
-    if chain.name == "spatial_4c":
-        mats = chain._mats(man)
-        alpha, a = (float(v) for v in man.params[chain.n_dyad - 2 : chain.n_dyad])
-        return Nearest(*spatial_closed_refine(
-            C(mats["M1"]), C(mats["K"]), C(mats["c"], dtype=np.float64), alpha, a, C(q, dtype=np.float64),
-            C(joints, dtype=np.float64), C(sign, dtype=np.float64), float(max_angle_step),
-            int(max_steps), C(branch, dtype=np.float64)))
-    out = rotary_closed_refine(
-        np.ascontiguousarray(chain._mats(man)["M1"]), *chain._rotary_closure(man),
-        np.ascontiguousarray(q, dtype=np.float64),
-        np.ascontiguousarray(joints, dtype=np.float64).reshape(-1, 1),
-        np.ascontiguousarray(sign, dtype=np.float64), np.ascontiguousarray(branch, dtype=np.float64),
-        float(max_angle_step), int(max_steps))
-    return Nearest(*out)
+    return Nearest(*kernel(*args, C(q, dtype=np.float64), C(joints, dtype=np.float64),
+                           C(sign, dtype=np.float64), C(branch, dtype=np.float64),
+                           float(max_angle_step), int(max_steps)))
 
 
 @_jit
@@ -386,11 +402,7 @@ def rotary_closure_abc(K: Array, c: float, L1: float, L2: float, theta: Array) -
     N = theta.shape[0]
     A, B, C = np.empty(N), np.empty(N), np.empty(N)
     for n in range(N):
-        f0 = _residual(theta[n], 0.0, K, c, L1, L2)
-        f90 = _residual(theta[n], np.pi / 2, K, c, L1, L2)
-        f180 = _residual(theta[n], np.pi, K, c, L1, L2)
-        C[n] = (f0 + f180) / 2
-        A[n], B[n] = (f0 - f180) / 2, f90 - C[n]
+        A[n], B[n], C[n] = _abc(theta[n], K, c, L1, L2)
     return A, B, C
 
 
@@ -407,9 +419,20 @@ def rotary_closed_grid(M1: Array, K: Array, c: float, L1: float, L2: float, grid
     for n in range(N):
         qq[n] = _dot4(q[n], q[n])
     d, D = np.empty(4), np.empty(4)
+    # The usual grid is one crank circle on each branch: the closure at each angle serves both.
+    half = G // 2
+    twice = G % 2 == 0
+    for g in range(half):
+        twice = twice and grid[g, 0] == grid[half + g, 0]
+    abc = np.empty((G, 3))
+    for g in range(G):
+        if twice and g >= half:
+            abc[g] = abc[g - half]
+        else:
+            abc[g, 0], abc[g, 1], abc[g, 2] = _abc(grid[g, 0], K, c, L1, L2)
     for g in range(G):
         theta = grid[g, 0]
-        phi, valid, _ = _solve_phi(theta, branch[g], K, c, L1, L2)
+        phi, valid, _ = _phi_of(abc[g, 0], abc[g, 1], abc[g, 2], branch[g])
         de, si = (theta - phi) / 2, (theta + phi) / 2
         d[0], d[1], d[2], d[3] = L1 * np.cos(de), L1 * np.sin(de), L2 * np.sin(si), L2 * np.cos(si)
         for i in range(4):
@@ -425,33 +448,21 @@ def rotary_closed_grid(M1: Array, K: Array, c: float, L1: float, L2: float, grid
 def closed_grid_distances(man: Manifold, grid: Array, branch: Array,
                           q: Array) -> tuple[Array, Array, Array | None] | None:
     """:func:`solver.inner._grid_distances` of a closed chain, compiled, ``(sq, sign,
-    slides)``; None as for :func:`closed_refine`."""
-    from solver import kernels
-
-    chain = man.chain
-    if not (kernels.COMPILED and kernels.ENABLED) or chain.name not in COMPILED_CLOSED:
+    slides)``; None as for :func:`_design_args`."""
+    args = _design_args(man)
+    if args is None:
         return None
     C = np.ascontiguousarray
-    if chain.name == "spatial_4c":
-        mats = chain._mats(man)
-        alpha, a = (float(v) for v in man.params[chain.n_dyad - 2 : chain.n_dyad])
-        return spatial_closed_grid(C(mats["M1"]), C(mats["K"]), C(mats["c"], dtype=np.float64), alpha, a,
-                                   C(grid, dtype=np.float64), C(branch, dtype=np.float64),
-                                   C(q, dtype=np.float64))
-    return (*rotary_closed_grid(np.ascontiguousarray(chain._mats(man)["M1"]), *chain._rotary_closure(man),
-                              np.ascontiguousarray(grid, dtype=np.float64),
-                              np.ascontiguousarray(branch, dtype=np.float64),
-                              np.ascontiguousarray(q, dtype=np.float64)), None)
+    rows = (C(grid, dtype=np.float64), C(branch, dtype=np.float64), C(q, dtype=np.float64))
+    if man.chain.name in ROTARY_CLOSED:
+        return (*rotary_closed_grid(*args, *rows), None)
+    return spatial_closed_grid(*args, *rows)
 
 
 @_jit
 def _disc(theta: float, K: Array, c: float, L1: float, L2: float) -> float:
     """``A^2 + B^2 - C^2`` at crank ``theta``: positive where the loop closes."""
-    f0 = _residual(theta, 0.0, K, c, L1, L2)
-    f90 = _residual(theta, np.pi / 2, K, c, L1, L2)
-    f180 = _residual(theta, np.pi, K, c, L1, L2)
-    C = (f0 + f180) / 2
-    A, B = (f0 - f180) / 2, f90 - C
+    A, B, C = _abc(theta, K, c, L1, L2)
     return A * A + B * B - C * C
 
 
@@ -690,15 +701,8 @@ def _cc_crank_point(theta: float, d1: float, branch: float, M1: Array, K: Array,
         for k in range(2):
             X[2 + cc, k] = -(inv[cc, 0] * Fth[0, k] + inv[cc, 1] * Fth[1, k])
             big = max(big, abs(X[2 + cc, k]))
-    f = 0.0
+    f = _image(M1, d, target, D, r)
     finite = True
-    for i in range(8):
-        acc = 0.0
-        for j in range(8):
-            acc += M1[i, j] * d[j]
-        D[i] = acc
-        r[i] = acc - target[i]
-        f += r[i] * r[i]
     for k in range(2):  # D_j = M1 (X^T d'_x)
         for j in range(8):
             dd[j] = X[0, k] * d_x[0, j] + X[1, k] * d_x[1, j] + X[2, k] * d_x[2, j] + X[3, k] * d_x[3, j]
@@ -779,11 +783,8 @@ def _cc_circuit_point(x: Array, M1: Array, K: Array, c: Array, alpha: float, a: 
     F, scale = np.empty(2), np.empty(2)
     _cc_partials(x, K, c, alpha, a, F, F_x, F_xx, scale, w)
     _, d, d_x, d_xx, _, _, _, _, _, _, _ = w
-    f = 0.0
+    f = _image(M1, d, target, D, r)
     for i in range(8):
-        D[i] = M1[i] @ d
-        r[i] = D[i] - target[i]
-        f += r[i] * r[i]
         for p in range(4):
             D_x[p, i] = M1[i] @ d_x[p]
             for q in range(p + 1):
@@ -917,8 +918,8 @@ def _cc_walk(theta: float, d1: float, branch: float, sign: float, q: Array, M1: 
 
 @_jit
 def spatial_closed_refine(M1: Array, K: Array, c: Array, alpha: float, a: float, q: Array,
-                          joints: Array, sign: Array, max_angle_step: float, max_steps: int,
-                          branch: Array) -> tuple[Array, Array, Array, Array, Array]:
+                          joints: Array, sign: Array, branch: Array, max_angle_step: float,
+                          max_steps: int) -> tuple[Array, Array, Array, Array, Array]:
     """:func:`solver.inner.refine` of a 4C's rows: ``(joints (N, 2), sign (N,), D (N, 8),
     sqdist (N,), branch (N,))`` from crank ``joints`` (N, 2) = ``(theta, d1)`` at ``sign``
     and ``branch`` (N,).
@@ -1036,3 +1037,31 @@ def spatial_closed_grid(M1: Array, K: Array, c: Array, alpha: float, a: float, g
             sign[gi, n], slides[gi, n, 0] = best_s, best_sol
             sq[gi, n] = max(best, 0.0) if valid else np.inf
     return sq, sign, slides
+
+
+@_jit
+def best_circuit(sq: Array, labels: Array, n_labels: int) -> int:
+    """:func:`solver.inner._one_circuit`'s choice: of the circuits ``0 .. n_labels - 1`` that
+    label some grid rows (``labels`` (G,), -1 for none), the one whose rows' least distances
+    (over rows that assemble, columns of ``sq`` (G, N)) sum smallest; the first on a tie, -1
+    where no row is labelled."""
+    G, N = sq.shape
+    mins = np.full((n_labels, N), np.inf)
+    present = np.zeros(n_labels, dtype=np.bool_)
+    for g in range(G):
+        label = labels[g]
+        if label < 0:
+            continue
+        present[label] = True
+        if not np.isfinite(sq[g, 0]):
+            continue
+        for n in range(N):
+            if sq[g, n] < mins[label, n]:
+                mins[label, n] = sq[g, n]
+    best, best_sum = -1, np.inf
+    for label in range(n_labels):
+        if present[label]:
+            total = mins[label].sum()
+            if best < 0 or total < best_sum:
+                best, best_sum = label, total
+    return best

@@ -221,11 +221,17 @@ def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, 
         keep_rows = np.repeat([man.branch == 1, man.branch != 1], n)
         kept = np.array([man.branch, -2])
     else:
+        from solver import kernels
+        from solver.closed_kernels import best_circuit
+
         labels = np.tile(arc, 2)
         valid = np.isfinite(sq[:, 0]) & (labels >= 0)
-        sums = {c: np.where((valid & (labels == c))[:, None], sq, np.inf).min(0).sum()
-                for c in np.unique(labels[labels >= 0])}
-        best = min(sums, key=sums.__getitem__) if sums else -1
+        if kernels.COMPILED and kernels.ENABLED:  # the same choice, compiled
+            best = best_circuit(np.ascontiguousarray(sq), labels.astype(np.int64), int(labels.max()) + 1)
+        else:
+            sums = {c: np.where((valid & (labels == c))[:, None], sq, np.inf).min(0).sum()
+                    for c in np.unique(labels[labels >= 0])}
+            best = min(sums, key=sums.__getitem__) if sums else -1
         keep_rows = valid & (labels == best)
         kept = np.array([0, best])
     return np.where(keep_rows[:, None], sq, np.inf), kept

@@ -750,19 +750,26 @@ def spatial_dprime_rows(x: Array, alpha: float, a: float) -> tuple[Array, Array,
 
 
 @_jit
+def _image(M: Array, d: Array, target: Array, D: Array, r: Array) -> float:
+    """``D = M d`` and ``r = D - target`` in place; returns ``|r|^2``."""
+    f = 0.0
+    for i in range(M.shape[0]):
+        acc = 0.0
+        for j in range(M.shape[1]):
+            acc += M[i, j] * d[j]
+        D[i] = acc
+        r[i] = acc - target[i]
+        f += r[i] * r[i]
+    return f
+
+
+@_jit
 def _cc_point(M: Array, x: Array, alpha: float, a: float, target: Array, d: Array, d_x: Array,
               d_xx: Array, d_link: Array, D: Array, r: Array, J: Array, S: Array) -> float:
     """``|D - target|^2`` at joints ``x``, with ``d'`` and its derivatives, ``D = M d'``, the
     residual ``r`` and ``J = M d'_x^T`` (4, 8) written in place."""
     _cc_dprime(x, alpha, a, d, d_x, d_xx, d_link, S)
-    f = 0.0
-    for i in range(8):
-        acc = 0.0
-        for j in range(8):
-            acc += M[i, j] * d[j]
-        D[i] = acc
-        r[i] = acc - target[i]
-        f += r[i] * r[i]
+    f = _image(M, d, target, D, r)
     for k in range(4):
         for i in range(8):
             acc = 0.0
@@ -1150,7 +1157,7 @@ def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Arra
 
 def cache_ready() -> bool:
     """Whether numba's on-disk cache holds every kernel, so that :func:`warm_kernels` only
-    loads them (a fraction of a second) instead of compiling them (about 25 s on one core).
+    loads them (a second or two) instead of compiling them (2.5 minutes on one slow core).
 
     True without numba: there is nothing to compile.
     """
@@ -1186,8 +1193,9 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
         (closed_kernels.rotary_closure_abc, (eye, 0.1, 0.5, 1.0, np.zeros(1))),
         (closed_kernels.rotary_closed_grid, (eye, eye, 0.1, 0.5, 1.0, np.zeros((1, 1)), one, q4)),
         (closed_kernels.rotary_circuit_arcs, (eye, 0.1, 0.5, 1.0)),
+        (closed_kernels.best_circuit, (np.ones((2, 1)), np.zeros(2, dtype=np.int64), 1)),
         (closed_kernels.spatial_closed_refine, (np.eye(8), np.stack([np.eye(8)] * 2), np.ones(2), 0.5, 0.1, q8,
-                                                np.zeros((1, 2)), one, 1.0, 1, one)),
+                                                np.zeros((1, 2)), one, one, 1.0, 1)),
         (closed_kernels.spatial_closed_grid, (np.eye(8), np.stack([np.eye(8)] * 2), np.ones(2), 0.5, 0.1,
                                               np.zeros((1, 2)), one, q8)),
         (closed_kernels.rotary_closed_gradient, (eye, np.zeros((5, 4, 4)), eye, 0.1, 0.5, 1.0, 0.5, 0.0, eye, eye,
@@ -1195,7 +1203,7 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
     ]
     return calls
 
-COMPILING = "compiling the solver's kernels, once per install (about 25 s)..."
+COMPILING = "compiling the solver's kernels, once per install (up to a few minutes)..."
 """What a program tells its user before a compile (see :func:`warm_kernels`)."""
 
 

@@ -39,3 +39,12 @@ def pytest_unconfigure(config: pytest.Config) -> None:
         _store.stop()
         _store = None
     os.environ.pop(URL_VARIABLE, None)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    # Compile the solver's kernels (or load numba's cache) once, before any test starts a
+    # worker or a CLI process: on a fresh clone those would otherwise each compile them,
+    # minutes of a core, under their tests' timeouts.
+    from solver import kernels
+
+    kernels.warm_kernels()

@@ -154,3 +154,20 @@ def test_compiled_gradient(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> 
             ref = task.chain.manifold(params, br).sqdist_gradient(near.joints, near.branch, r)
         assert fast.shape == ref.shape
         assert np.allclose(fast, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+
+
+def test_compiled_circuit_choice_is_the_reference() -> None:
+    """:func:`best_circuit` against the reference's sums over labelled rows, ties included."""
+    from solver.closed_kernels import best_circuit
+
+    rng = np.random.default_rng(2)
+    for trial in range(300):
+        G, N, n_labels = 2 * int(rng.integers(2, 8)), int(rng.integers(1, 5)), int(rng.integers(1, 4))
+        sq = rng.choice([0.5, 1.0, 2.0], (G, N)) if trial % 3 == 0 else rng.random((G, N))
+        sq[rng.random(G) < 0.3] = np.inf
+        labels = rng.integers(-1, n_labels, G)
+        valid = np.isfinite(sq[:, 0]) & (labels >= 0)
+        sums = {c: np.where((valid & (labels == c))[:, None], sq, np.inf).min(0).sum()
+                for c in np.unique(labels[labels >= 0])}
+        expected = min(sums, key=sums.__getitem__) if sums else -1
+        assert best_circuit(sq, labels.astype(np.int64), int(labels.max()) + 1) == expected
