@@ -48,7 +48,10 @@ def _running_chunk_of(store: SynthesisStore, sid: str, worker: str) -> ChunkReco
 def test_a_worker_added_takes_chunks_and_one_stopped_gives_the_rest_back(
     service: LocalService, tmp_path: Path
 ) -> None:
-    body = dict(json.loads(EXAMPLE.with_name("spherical_4r.json").read_text()), starts=4 * CHUNK)
+    # spatial_4c: its starts are the slowest (0.8 s each on a slow core), so worker-1 is still
+    # busy with the first chunks when the added worker has started; since the closed chains
+    # were compiled, a spherical_4r job could end before that.
+    body = dict(json.loads(EXAMPLE.with_name("spatial_4c.json").read_text()), starts=4 * CHUNK)
     redis = Redis.from_url(REDIS_URL)
     store = SynthesisStore(redis)
     added: subprocess.Popen[bytes] | None = None
