@@ -82,6 +82,10 @@ HEARTBEAT_GRACE = 10
 After that, a maintenance pass of any live worker takes the worker for dead and retries the
 job; a live but starved worker that misses it only causes a repeat, and chunks are idempotent."""
 
+UNCLAIMED_GRACE = 10.0
+"""Seconds a job may be queued by its status yet in no queue and not started before a
+maintenance pass pushes it back (a dequeue lost with Redis; see :mod:`worker.scheduler`)."""
+
 JOB_FUNCTIONS = frozenset({"worker.jobs.run_chunk", "worker.jobs.finalize"})
 """The only functions a worker runs; any other job in its queue is refused (rq itself would
 import and run whatever a job names)."""

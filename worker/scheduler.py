@@ -14,16 +14,25 @@ Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
 ``motionsynth:sched:owners``          list: owners with chunks left to feed (ties go in order)
 ``motionsynth:sched:owner:<owner>``   list: that owner's syntheses with chunks left
 ``motionsynth:sched:active``          set: syntheses not yet final, for :func:`recover`
+``motionsynth:sched:unclaimed``       hash: job id -> when :func:`recover` first saw it unclaimed
 
 A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
 twice. A crash between a pick and its enqueue leaves a fed chunk without a job, and a crash
 between a chunk's end and its settling leaves a chunk unsettled: :func:`recover`, run on
 every worker's maintenance pass, finds and repairs both, so nothing accepted is lost.
+
+A third gap is rq's own: a worker on two queues (fan-in and chunks) dequeues by ``LPOP``,
+and a job is in no list from then until its horse registers it as started. Redis lost in
+between leaves the job queued by its status, yet in no queue and run by no worker. Such an
+*unclaimed* job is pushed back onto its queue once :func:`recover` has seen it unclaimed for
+:data:`worker.constants.UNCLAIMED_GRACE` seconds (a live dequeue registers in milliseconds;
+a repeat would cost only time, since chunks and fan-ins are idempotent).
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -39,6 +48,7 @@ log = logging.getLogger(__name__)
 
 OWNERS_KEY = f"{c.KEY_PREFIX}:sched:owners"
 ACTIVE_KEY = f"{c.KEY_PREFIX}:sched:active"
+UNCLAIMED_KEY = f"{c.KEY_PREFIX}:sched:unclaimed"
 
 
 def owner_ring_key(owner: str | None) -> str:
@@ -286,16 +296,56 @@ def settle(
     return None
 
 
-def recover(connection: Redis, queue_name: str) -> list[str]:
+def _requeue_unclaimed(connection: Redis, jobs: Sequence[Job], grace: float) -> list[str]:
+    """Push back the jobs unclaimed for ``grace`` seconds; return their ids.
+
+    A job is unclaimed when its status says queued, yet neither its queue holds it nor rq's
+    started registry (see the module notes). Seen so, it is noted in :data:`UNCLAIMED_KEY`;
+    a later pass pushes it back, the one pass whose ``HDEL`` removes the note (passes of
+    several workers may overlap).
+    """
+    now = time.time()
+    started: dict[str, list[str]] = {}  # per queue: rq registers a job before its horse runs
+    lost = []
+    for job in jobs:
+        queue = make_queue(connection, job.origin)
+        if job.get_status(refresh=False) != JobStatus.QUEUED:
+            continue
+        if connection.lpos(queue.key, job.id) is not None:
+            continue
+        if job.origin not in started:
+            started[job.origin] = queue.started_job_registry.get_job_ids(cleanup=False)
+        if job.id not in started[job.origin]:
+            lost.append(job)
+    claimed = [job.id for job in jobs if job not in lost]
+    if claimed:
+        connection.hdel(UNCLAIMED_KEY, *claimed)
+    requeued = []
+    for job in lost:
+        if connection.hsetnx(UNCLAIMED_KEY, job.id, repr(now)):
+            connection.expire(UNCLAIMED_KEY, c.DEFAULT_RESULT_TTL)  # notes of jobs gone
+        first_seen = float(connection.hget(UNCLAIMED_KEY, job.id) or now)
+        if now - first_seen < grace or not connection.hdel(UNCLAIMED_KEY, job.id):
+            continue
+        make_queue(connection, job.origin).push_job_id(job.id)
+        requeued.append(job.id)
+    return requeued
+
+
+def recover(
+    connection: Redis, queue_name: str, unclaimed_grace: float = c.UNCLAIMED_GRACE
+) -> list[str]:
     """Repair what a crash between two steps left behind; return what was done.
 
     For every synthesis not yet final: a fed chunk without a job is enqueued again, a chunk
-    whose job finished or failed for good but was not settled is settled, and a synthesis
-    whose chunks are all settled but that has no fan-in job gets one. Final syntheses leave
-    the active set. Cheap: only fed, unsettled chunks are looked at.
+    whose job finished or failed for good but was not settled is settled, a synthesis whose
+    chunks are all settled but that has no fan-in job gets one, and a chunk or fan-in job
+    left unclaimed for ``unclaimed_grace`` seconds goes back on its queue. Final syntheses
+    leave the active set. Cheap: only fed, unsettled chunks are looked at.
     """
     store = SynthesisStore(connection)
     done: list[str] = []
+    waiting: list[Job] = []  # jobs that should be in a queue or running
     for raw in connection.smembers(ACTIVE_KEY):
         sid = raw.decode() if isinstance(raw, bytes) else str(raw)
         try:
@@ -317,6 +367,8 @@ def recover(connection: Redis, queue_name: str) -> list[str]:
                 # themselves): say so rather than leave the synthesis running.
                 store.fail(sid, "the fan-in's workers died on every attempt; submit it again")
                 done.append(f"failed {sid}: fan-in lost")
+            else:
+                waiting.append(fan_in)
             continue
         open_chunks = [k for k in range(meta.fed) if k not in settled]
         if not open_chunks:
@@ -339,6 +391,10 @@ def recover(connection: Redis, queue_name: str) -> list[str]:
             ):
                 settle(connection, sid, k, queue_name)
                 done.append(f"settled {chunk_job_id(sid, k)}")
+            elif job is not None:
+                waiting.append(job)
+    requeued = _requeue_unclaimed(connection, waiting, unclaimed_grace)
+    done += [f"requeued unclaimed {job_id}" for job_id in requeued]
     if done:
         log.warning("scheduler recovery: %s", "; ".join(done))
     return done

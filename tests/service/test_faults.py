@@ -130,6 +130,36 @@ def test_the_api_killed_and_restarted_loses_nothing(
 
 
 @pytest.mark.slow
+def test_a_job_dequeued_and_lost_with_redis_is_run_after_all(
+    redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
+) -> None:
+    # What a Redis kill -9 between a worker's LPOP and its registering the job leaves (the
+    # fault test above hits it now and then): the first chunk's job, queued by its status,
+    # in no queue, run by no worker. A worker started afterwards must run it all the same.
+    body = dict(paper_body, starts=8, options={"max_iterations": 40})
+    with LocalService(redis_server.url, workers=0, log_dir=tmp_path, settings=FAST) as stack, \
+            httpx.Client(base_url=stack.base_url, timeout=30) as client, \
+            Redis.from_url(redis_server.url) as redis:
+        sid = _submit_all(client, body, 1)[0]
+        lost = fanout.chunk_job_id(sid, 0)
+        assert redis.lpop(f"rq:queue:{stack.queue_name}") == lost.encode()
+        late = spawn(
+            motionsynth_argv("worker", "--name", "late"), env=stack.env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )
+        try:
+            view = wait_until(
+                lambda: (v := client.get(f"/v1/syntheses/{sid}").json())["status"] in FINAL and v,
+                120,
+                "the synthesis with a lost job to end",
+            )
+        finally:
+            stop(late, "late", (signal.SIGTERM, signal.SIGTERM))
+    assert view["status"] == "finished", view["error"]
+    assert view["result"]["starts"]["total"] == 8
+
+
+@pytest.mark.slow
 def test_a_worker_killed_in_the_fan_in_leaves_the_merge_to_another(
     redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:

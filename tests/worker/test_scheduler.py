@@ -120,3 +120,36 @@ def test_recovery_feeds_a_stored_synthesis_and_requeues_a_lost_job(
         f"requeued {fanout.chunk_job_id(meta.id, 0)}"
     ]
     assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
+
+
+def test_recovery_requeues_a_job_dequeued_by_a_worker_that_lost_redis(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    # A worker on two queues dequeues by LPOP (rq keeps no intermediate list then): when
+    # Redis dies before the horse registers the job, the job is queued by its status, yet no
+    # queue holds it and no worker runs it.
+    sid = _submit(redis_conn, paper_body, starts=2)
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    lost = fanout.chunk_job_id(sid, 0)
+    assert redis_conn.lpop(queue.key) == lost.encode()
+    # The first pass only notes it: a live worker's dequeue registers within milliseconds.
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=60) == []
+    assert queue.job_ids == []
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [
+        f"requeued unclaimed {lost}"
+    ]
+    assert queue.job_ids == [lost]
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == []
+    assert queue.job_ids == [lost]
+
+
+def test_recovery_requeues_an_unclaimed_fan_in(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
+    sid = _submit(redis_conn, paper_body, starts=1)
+    assert _take(redis_conn) == (sid, 0)
+    _finish(redis_conn, sid, 0)
+    fanin = fanout.make_queue(redis_conn, scheduler.fanin_queue_name(c.DEFAULT_QUEUE_NAME))
+    assert redis_conn.lpop(fanin.key) == fanout.finalize_job_id(sid).encode()
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [
+        f"requeued unclaimed {fanout.finalize_job_id(sid)}"
+    ]
+    assert fanin.job_ids == [fanout.finalize_job_id(sid)]
