@@ -117,20 +117,21 @@ class SynthesisWorker(Worker):
         super().register_birth()
 
     def _retire_previous(self) -> None:
-        job_id = as_text(self.connection.hget(self.key, "current_job"))
+        job_id = as_text(self.connection.hget(self.key, "current_job") or b"")
+        if not job_id:  # it died between two jobs: nothing to hand over
+            return
         for queue in self.queues:
             registry = queue.started_job_registry
-            if job_id:
-                entries = {
-                    f"{jid}:{eid}": 1
-                    for jid, eid in registry.get_job_and_execution_ids(cleanup=False)
-                    if jid == job_id
-                }
-                if entries:
-                    # Scored in the past, the entry is expired to rq: its cleanup retries the
-                    # job if retries are left, else fails it and releases its dependents.
-                    self.connection.zadd(registry.key, entries, xx=True)  # type: ignore[arg-type]
-                    registry.cleanup()
+            entries = {
+                f"{jid}:{eid}": 1
+                for jid, eid in registry.get_job_and_execution_ids(cleanup=False)
+                if jid == job_id
+            }
+            if entries:
+                # Scored in the past, the entry is expired to rq: its cleanup retries the
+                # job if retries are left, else fails it and releases its dependents.
+                self.connection.zadd(registry.key, entries, xx=True)  # type: ignore[arg-type]
+                registry.cleanup()
 
     def _install_signal_handlers(self) -> None:
         super()._install_signal_handlers()  # type: ignore[no-untyped-call]

@@ -151,6 +151,34 @@ def test_a_worker_restarted_under_its_own_name_takes_over_at_once(
     assert taken_over < c.HEARTBEAT_GRACE + 30
 
 
+def test_an_idle_worker_restarted_under_its_own_name_takes_over_and_works(
+    redis_conn: Redis, paper_body: dict[str, Any], tmp_path: Path
+) -> None:
+    """The stale registration of a worker that died between jobs names no current job."""
+    from rq import Worker
+
+    def registered() -> bool:
+        return "idle" in {w.name for w in Worker.all(connection=redis_conn)}
+
+    with worker_process("idle") as first:
+        wait_until(registered, 60, "the worker to register", alive=first)
+        kill_tree(first.pid)
+        first.wait()
+    assert not redis_conn.hexists("rq:worker:idle", "current_job")
+    log = tmp_path / "idle.log"
+    store = SynthesisStore(redis_conn)
+    with worker_process("idle", log=log) as again:
+        sid = _submit(redis_conn, dict(paper_body, starts=4), chunk_size=4)
+        wait_until(
+            lambda: store.status(sid) in c.TERMINAL_STATUSES,
+            timeout=120,
+            what="the restarted worker to finish the synthesis",
+            alive=again,
+        )
+    assert "taking its name over" in log.read_text()
+    assert store.status(sid) == c.STATUS_FINISHED
+
+
 def test_a_worker_runs_only_the_projects_job_functions(redis_conn: Redis, tmp_path: Path) -> None:
     """Anyone who can write to Redis can enqueue any importable function; it must not run."""
     target = tmp_path / "made-by-a-foreign-job"
