@@ -1172,15 +1172,27 @@ def cache_ready() -> bool:
 _warm = False
 
 
+def _read_only(a: Array) -> Array:
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
 def _warm_up_calls() -> list[tuple[Callable, tuple]]:
-    """Every compiled kernel with tiny arguments of the types the solver passes it."""
+    """Every compiled kernel with tiny arguments of the types the solver passes it.
+
+    The types include numpy's read-only flag, which numba compiles for separately: the
+    grids (:func:`solver.inner.joint_grid`) are read-only. A kernel warmed on a writable
+    grid was loaded again from the disk cache by every forked horse, which made a
+    ``planar_4r`` start in a worker about 1.4x as long as in one process.
+    """
     p5, q4 = np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]])
     p10, q8 = np.linspace(0.1, 1.0, 10), np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
     calls: list[tuple[Callable, tuple]] = [(k, (p5, q4)) for k in {*KERNELS.values(), *LOOP_KERNELS.values()}]
     calls += [
         (planar_rr_warm_objective, (p5, q4, np.zeros((1, 2)), np.ones(1), 0)),
         (spatial_cc_warm_objective, (p10, q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)),
-        (spatial_cc_grid_distances, (p10, np.zeros((2, 4)), q8)),
+        (spatial_cc_grid_distances, (p10, _read_only(np.zeros((2, 4))), q8)),
         (torus_basin_cells, (np.ones((4, 1)), 2, 1)),
         (spatial_dprime_rows, (np.zeros((1, 4)), 0.5, 0.1)),
         (rotary_dprime_rows, (np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)),
@@ -1188,16 +1200,17 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
     from solver import closed_kernels  # it builds on this module's _jit
 
     eye, one = np.eye(4), np.ones(1)
+    branch = _read_only(one)
     calls += [
         (closed_kernels.rotary_closed_refine, (eye, eye, 0.1, 0.5, 1.0, q4, np.zeros((1, 1)), one, one, 1.0, 1)),
         (closed_kernels.rotary_closure_abc, (eye, 0.1, 0.5, 1.0, np.zeros(1))),
-        (closed_kernels.rotary_closed_grid, (eye, eye, 0.1, 0.5, 1.0, np.zeros((1, 1)), one, q4)),
+        (closed_kernels.rotary_closed_grid, (eye, eye, 0.1, 0.5, 1.0, _read_only(np.zeros((1, 1))), branch, q4)),
         (closed_kernels.rotary_circuit_arcs, (eye, 0.1, 0.5, 1.0)),
         (closed_kernels.best_circuit, (np.ones((2, 1)), np.zeros(2, dtype=np.int64), 1)),
         (closed_kernels.spatial_closed_refine, (np.eye(8), np.stack([np.eye(8)] * 2), np.ones(2), 0.5, 0.1, q8,
                                                 np.zeros((1, 2)), one, one, 1.0, 1)),
         (closed_kernels.spatial_closed_grid, (np.eye(8), np.stack([np.eye(8)] * 2), np.ones(2), 0.5, 0.1,
-                                              np.zeros((1, 2)), one, q8)),
+                                              _read_only(np.zeros((1, 2))), branch, q8)),
         (closed_kernels.rotary_closed_gradient, (eye, np.zeros((5, 4, 4)), eye, 0.1, 0.5, 1.0, 0.5, 0.0, eye, eye,
                                                  np.zeros((5, 4, 4)), eye, 0.1, np.zeros((1, 1)), one, q4)),
     ]

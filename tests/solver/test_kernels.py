@@ -193,6 +193,40 @@ def test_warm_kernels_reports_its_time() -> None:
     assert 0.0 <= kernels.warm_kernels() < 60.0
 
 
+WARM_THEN_SOLVE = """
+import json, sys
+from pathlib import Path
+from solver import closed_kernels, kernels
+from solver.multistart import prepare, run_start
+from solver.schema import parse_synthesis
+
+def signatures():
+    return {(m.__name__, n): list(getattr(m, n).signatures) for m in (kernels, closed_kernels)
+            for n in dir(m) if hasattr(getattr(m, n), "signatures")}
+
+kernels.warm_kernels()
+before = signatures()
+for path in sorted(Path(sys.argv[1]).glob("*.json")):
+    body = json.loads(path.read_text())
+    if "chain" in body:
+        task = prepare(parse_synthesis(dict(body, starts=2, seed=0)))
+        run_start(task, 0)
+        run_start(task, 1)
+print(json.dumps(sorted(f"{m}.{n}" for (m, n), sigs in signatures().items() if sigs != before[m, n])))
+"""
+
+
+def test_the_warm_up_covers_every_type_a_solve_passes() -> None:
+    """A kernel type first met in a request is compiled, or loaded from the disk cache, by
+    every forked horse again: the warm-up must have met every type the six chains pass
+    (numpy's read-only flag counts as a type)."""
+    done = subprocess.run(
+        [sys.executable, "-c", WARM_THEN_SOLVE, str(ROOT / "examples")],
+        capture_output=True, text=True, check=True, cwd=ROOT, timeout=1200,
+    )
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == []
+
+
 def test_narrow_basins_at_a_large_scale(monkeypatch: pytest.MonkeyPatch) -> None:
     """Designs 0.1 to 10 times the task's size, translations of 1e3: pairs of roots of
     ``P`` closer than its rounding resolves, which only the double-root candidates find
