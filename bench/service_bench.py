@@ -22,6 +22,7 @@ Usage::
 
     python bench/service_bench.py [--redis-url redis://host:port/db] [--starts 256]
         [--only speedup,mixed,latency] [--clients 50] [--posts 2000] [--chain spatial_cc]
+        [--wait events|poll|poll,events]
 """
 
 from __future__ import annotations
@@ -53,21 +54,37 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 FINAL = ("finished", "failed", "canceled")
 
 
+def await_final(client: httpx.Client, synthesis_id: str, wait: str) -> None:
+    """Return once the synthesis is final: by polling its view every 50 ms (``poll``), or
+    by its event stream (``events``), as a web page would."""
+    if wait == "poll":
+        while client.get(f"/v1/syntheses/{synthesis_id}").raise_for_status().json()["status"] not in FINAL:
+            time.sleep(0.05)
+        return
+    url = f"/v1/syntheses/{synthesis_id}/events"
+    with client.stream("GET", url, timeout=None) as stream:
+        for line in stream.iter_lines():
+            if line.startswith("event:") and line.partition(":")[2].strip() in FINAL:
+                return
+    raise RuntimeError(f"the event stream of {synthesis_id} closed before a final event")
+
+
 def farm_wall_time(
-    redis_url: str, workers: int, body: dict[str, Any], log_dir: Path
+    redis_url: str, workers: int, body: dict[str, Any], log_dir: Path, wait: str = "events"
 ) -> dict[str, Any]:
-    """Seconds from POST to ``finished`` for one job, with ``workers`` workers."""
+    """Seconds from POST to ``finished`` for one job, with ``workers`` workers.
+
+    The client's own load counts: polling every 50 ms costs the API about a tenth of a
+    core on a slow machine, which the workers then lack (see ``--wait``).
+    """
     flush(redis_url)
-    service = LocalService(redis_url, workers=workers, log_dir=log_dir / f"w{workers}")
+    service = LocalService(redis_url, workers=workers, log_dir=log_dir / f"w{workers}-{wait}")
     with service, httpx.Client(base_url=service.base_url, timeout=30) as client:
         t0 = time.perf_counter()
         sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
-        while True:
-            view = client.get(f"/v1/syntheses/{sid}").raise_for_status().json()
-            if view["status"] in FINAL:
-                break
-            time.sleep(0.05)
+        await_final(client, sid, wait)
         wall = time.perf_counter() - t0
+        view = client.get(f"/v1/syntheses/{sid}").raise_for_status().json()
     if view["status"] != "finished":
         raise RuntimeError(f"the job ended {view['status']}: {view['error']}")
     return {
@@ -270,6 +287,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="the shipped example of the speed-up job (examples/<chain>.json)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", default="speedup,mixed,latency")
+    parser.add_argument("--wait", default="events", choices=["events", "poll", "poll,events"],
+                        help="how the speed-up's client waits for the result")
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--posts", type=int, default=2000)
     args = parser.parse_args(argv)
@@ -327,22 +346,24 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     print(
         f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}"
     )
-    runs = {}
-    for workers in (1, 2):
-        runs[workers] = farm_wall_time(redis_url, workers, body, log_dir)
-        r = runs[workers]
-        print(
-            f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
-            f"   {r['chunks']} chunks {r['workers']}"
-        )
-        if r["phases"]:
-            print("    " + ", ".join(f"{k} {v:.2f} s" for k, v in r["phases"].items()))
-        for name, (wall, cpu) in sorted(r["busy"].items()):
-            share = cpu / wall if wall else 0.0
-            print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
-    print(f"  speed-up 1 -> 2 workers:  {runs[1]['wall_s'] / runs[2]['wall_s']:7.2f} x")
-    same = runs[1]["best"] == runs[2]["best"] == local["best"]["objective"]
-    print(f"  same best objective in all three runs: {same}")
+    bests = {local["best"]["objective"]}
+    for wait in args.wait.split(","):
+        print(f"  the client waits by {'its event stream' if wait == 'events' else 'polling every 50 ms'}:")
+        runs = {}
+        for workers in (1, 2):
+            runs[workers] = r = farm_wall_time(redis_url, workers, body, log_dir, wait)
+            bests.add(r["best"])
+            print(
+                f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
+                f"   {r['chunks']} chunks {r['workers']}"
+            )
+            if r["phases"]:
+                print("    " + ", ".join(f"{k} {v:.2f} s" for k, v in r["phases"].items()))
+            for name, (wall, cpu) in sorted(r["busy"].items()):
+                share = cpu / wall if wall else 0.0
+                print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
+        print(f"  speed-up 1 -> 2 workers:  {runs[1]['wall_s'] / runs[2]['wall_s']:7.2f} x")
+    print(f"  same best objective in all runs: {len(bests) == 1}")
 
 
 if __name__ == "__main__":
