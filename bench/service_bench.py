@@ -8,7 +8,8 @@ unless ``--redis-url`` names a database it may flush), and prints:
 1. the wall time of one 256-start job (``planar_rr`` on the paper's task, or the example of
    ``--chain``), from POST to ``finished``, with 1 and with 2 workers, and the speed-up
    between them (plus the same starts in one process with ``solver.multistart.solve`` for
-   reference);
+   reference); the client waits on the synthesis' event stream (``--wait poll`` polls its
+   view every 50 ms instead, ``--wait poll,events`` runs both);
 2. the mixed load: the six shipped examples submitted at once to two workers; per
    synthesis its wall time from submission to result, its own compute (``elapsed_s``) and
    its fan-in latency (last chunk settled to result written);
