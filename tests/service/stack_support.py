@@ -13,6 +13,11 @@ REDIS_URL = os.environ["MOTIONSYNTH_TEST_REDIS_URL"] + "/12"
 """Database 12 of the test run's own redis-server (tests/conftest.py): flushed when the stack
 starts and when it stops."""
 
+OWN_REDIS_URL = os.environ["MOTIONSYNTH_TEST_REDIS_URL"] + "/11"
+"""Database 11: for a test that starts a service with workers of its own, flushed before and
+after. Never the stack's database: its workers would share the queue with the stack's, and
+a ``worker-1`` of its own takes the name of the stack's over."""
+
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "planar_rr.json"
 
 # Settings of the stack under test: small chunks (so that 32 starts make 8 chunks and both

@@ -9,7 +9,8 @@ from typing import Any
 
 import httpx
 import pytest
-from stack_support import REDIS_URL, wait_final
+from redis import Redis
+from stack_support import OWN_REDIS_URL, wait_final
 
 from service.processes import LocalService
 from solver.multistart import solve
@@ -117,13 +118,18 @@ def test_the_services_degeneracy_limits_fill_what_a_request_leaves_unset(
     tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
     settings = {"degenerate_max_size": 15.0, "degenerate_min_travel_deg": 2.5}
-    with LocalService(REDIS_URL, workers=1, log_dir=tmp_path, settings=settings) as service, \
-            httpx.Client(base_url=service.base_url, timeout=30) as client:
-        given = {"min_travel_deg": 1.0, "max_link_ratio": 30.0, "max_size": 40.0}
-        ids = [
-            client.post("/v1/syntheses", json=dict(paper_body, starts=1, **extra)).json()["id"]
-            for extra in ({}, {"options": {"degenerate": given}})
-        ]
-        unset, set_ = (wait_final(client, sid)["result"]["options"]["degenerate"] for sid in ids)
+    with Redis.from_url(OWN_REDIS_URL) as redis:
+        redis.flushdb()
+        try:
+            with LocalService(OWN_REDIS_URL, workers=1, log_dir=tmp_path, settings=settings) as service, \
+                    httpx.Client(base_url=service.base_url, timeout=30) as client:
+                given = {"min_travel_deg": 1.0, "max_link_ratio": 30.0, "max_size": 40.0}
+                ids = [
+                    client.post("/v1/syntheses", json=dict(paper_body, starts=1, **extra)).json()["id"]
+                    for extra in ({}, {"options": {"degenerate": given}})
+                ]
+                unset, set_ = (wait_final(client, sid)["result"]["options"]["degenerate"] for sid in ids)
+        finally:
+            redis.flushdb()
     assert unset == {"min_travel_deg": 2.5, "max_link_ratio": 20.0, "max_size": 15.0}
     assert set_ == given

@@ -1,11 +1,14 @@
 """The designer's page in a real browser against the live service and its real workers.
 
 Debian's ``chromium`` (``.ci/run`` installs it), driven by the python ``playwright`` package
-through ``executable_path``: no browser build is ever downloaded.
+through ``executable_path``: no browser build is ever downloaded. Without chromium the tests
+are skipped, with the reason, unless ``MOTIONSYNTH_REQUIRE_BROWSER`` is set, as ``.ci/run``
+sets it: there they fail.
 """
 
 from __future__ import annotations
 
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -24,7 +27,10 @@ def page(stack: LocalService) -> Iterator[Any]:
     from playwright.sync_api import sync_playwright
 
     if not Path(CHROMIUM).exists():
-        pytest.fail("the browser test needs Debian's chromium (apt-get install chromium)")
+        reason = "the browser test needs Debian's chromium (apt-get install chromium)"
+        if os.environ.get("MOTIONSYNTH_REQUIRE_BROWSER"):  # .ci/run: it installed chromium
+            pytest.fail(reason)
+        pytest.skip(reason)
     with sync_playwright() as p:
         # --no-sandbox: CI runs as root, where chromium's sandbox refuses to start.
         browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])

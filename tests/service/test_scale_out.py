@@ -6,7 +6,6 @@ nothing is counted twice."""
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 from collections.abc import Iterator
@@ -15,14 +14,13 @@ from pathlib import Path
 import httpx
 import pytest
 from redis import Redis
-from stack_support import EXAMPLE, wait_final
+from stack_support import EXAMPLE, OWN_REDIS_URL, wait_final
 
 from service.processes import LocalService, motionsynth_argv, spawn, stop, wait_until
 from worker import constants as c
 from worker.storage import ChunkRecord, SynthesisStore
 
-REDIS_URL = os.environ["MOTIONSYNTH_TEST_REDIS_URL"] + "/11"
-"""Database 11 of the test run's own redis-server: this test's service alone."""
+REDIS_URL = OWN_REDIS_URL
 
 CHUNK = 6
 
