@@ -308,9 +308,9 @@ def _requeue_unclaimed(connection: Redis, jobs: Sequence[Job], grace: float) -> 
     started: dict[str, list[str]] = {}  # per queue: rq registers a job before its horse runs
     lost = []
     for job in jobs:
-        queue = make_queue(connection, job.origin)
         if job.get_status(refresh=False) != JobStatus.QUEUED:
             continue
+        queue = make_queue(connection, job.origin)
         if connection.lpos(queue.key, job.id) is not None:
             continue
         if job.origin not in started:
