@@ -1,6 +1,6 @@
 """Compiled nested objectives (solver.kernels) against the numpy reference, on one core.
 
-For each RR dyad's example task (``examples/<chain>.json``, through ``parse_synthesis`` and
+For each open chain's example task (``examples/<chain>.json``, through ``parse_synthesis`` and
 ``prepare``), in this process:
 
 - per evaluation: ``Problem.fun_grad`` with the kernel and without it
@@ -9,8 +9,10 @@ For each RR dyad's example task (``examples/<chain>.json``, through ``parse_synt
   designs from ``sample_dyad`` of the best of ``--repeat`` timings, and the largest relative
   differences of ``f`` and ``grad`` between the two;
 - per start: :func:`solver.multistart.run_start` of starts ``0 .. --starts - 1`` with the
-  kernel and without, the median wall time and their ratio, the best objective of each
-  and how many starts reach within 1e-6 of the best;
+  whole outer loop compiled (``compiled loop``, :meth:`solver.problem.Problem.descend`),
+  with the compiled objective driven by the Python loop (``python loop``) and with the
+  numpy reference (``reference``): the median wall time and the ratios, the best
+  objective of each and how many starts reach within 1e-6 of the best;
 - a profile of ``--profile`` kernel starts: where a start's time goes once the kernel is in;
 - for each closed chain (``planar_4r``, ``spherical_4r``, ``spatial_4c``) the same per-start
   comparison over ``--closed-starts`` starts: the compiled inner solve
@@ -87,31 +89,44 @@ def per_evaluation(task: Task, designs: int, repeat: int) -> None:
           f"max rel diff f {df:.1e}, grad {dg:.1e}")
 
 
+def _configure(label: str) -> None:
+    """``compiled loop``: the open chains' whole outer loop compiled (Problem.descend);
+    ``python loop``: the same objective, compiled, driven by solver.outer.bfgs;
+    ``reference``: the numpy reference objective (no kernel)."""
+    kernels.ENABLED = label != "reference"
+    kernels.descent_for = _DESCENT_FOR if label == "compiled loop" else (lambda name: None)
+
+
+_DESCENT_FOR = kernels.descent_for
+
+
 def per_start(task: Task, starts: int) -> None:
-    runs: dict[bool, list[dict]] = {}
-    for on in (True, False):
-        kernels.ENABLED = on
-        runs[on] = []
+    labels = (["compiled loop"] if task.chain.name in kernels.DESCENT_CHAINS else []) + ["python loop", "reference"]
+    runs: dict[str, list[dict]] = {}
+    for label in labels:
+        _configure(label)
+        runs[label] = []
         for i in range(starts):
             t0 = time.perf_counter()
             r = run_start(task, i)
             r["wall_s"] = time.perf_counter() - t0
-            runs[on].append(r)
-    kernels.ENABLED = True
+            runs[label].append(r)
+    _configure("compiled loop")
     best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
-    med = {on: float(np.median([r["wall_s"] for r in rs])) for on, rs in runs.items()}
-    for on, label in ((True, "kernel"), (False, "reference")):
-        rs = runs[on]
+    med = {label: float(np.median([r["wall_s"] for r in rs])) for label, rs in runs.items()}
+    for label, rs in runs.items():
         obj = [r["objective"] for r in rs if r["objective"] is not None]
         reach = sum(o <= best * (1 + REACH) for o in obj)
         evals = float(np.median([r["evaluations"] for r in rs]))
-        print(f"  per start ({starts} starts) {label:9s}: median {med[on] * 1e3:7.2f} ms, "
+        print(f"  per start ({starts} starts) {label:13s}: median {med[label] * 1e3:7.2f} ms, "
               f"median evaluations {evals:4.0f}, best {min(obj):.9e}, reach best {reach}/{starts}")
-    same = sum(a["objective"] is not None and b["objective"] is not None
-               and abs(a["objective"] - b["objective"]) <= 1e-9 * abs(b["objective"])
-               for a, b in zip(runs[True], runs[False]))
-    print(f"  per start ratio reference / kernel: {med[False] / med[True]:5.1f}x; "
-          f"starts with the same objective (1e-9 rel): {same}/{starts}")
+    fast = labels[0]
+    for other in labels[1:]:
+        same = sum(a["objective"] is not None and b["objective"] is not None
+                   and abs(a["objective"] - b["objective"]) <= 1e-9 * abs(b["objective"])
+                   for a, b in zip(runs[fast], runs[other]))
+        print(f"  per start ratio {other} / {fast}: {med[other] / med[fast]:5.1f}x; "
+              f"starts with the same objective (1e-9 rel): {same}/{starts}")
 
 
 def profile(task: Task, starts: int) -> None:
@@ -124,7 +139,7 @@ def profile(task: Task, starts: int) -> None:
     total = stats.total_tt  # type: ignore[attr-defined]
     print(f"  profile of {starts} kernel starts (cumulative, {total / starts * 1e3:.2f} ms per start "
           "under the profiler):")
-    wanted = {("outer.py", "bfgs"), ("problem.py", "fun_grad"), ("kernels.py", "fun_grad"),
+    wanted = {("problem.py", "descend"), ("outer.py", "bfgs"), ("problem.py", "fun_grad"), ("kernels.py", "fun_grad"),
               ("problem.py", "gauss_newton_inverse"), ("report.py", "design_report"),
               ("report.py", "readable"), ("multistart.py", "start_design"),
               ("inner.py", "global_nearest"), ("report.py", "nearest_record")}
@@ -165,7 +180,7 @@ def main() -> None:
     if not kernels.COMPILED:
         sys.exit("numba is missing or MOTIONSYNTH_NO_JIT is set: nothing compiled to bench")
     print(f"warm_kernels in this process: {kernels.warm_kernels():.2f} s")
-    for name in ("planar_rr", "spherical_rr"):
+    for name in ("planar_rr", "spherical_rr", "spatial_cc"):
         task = example_task(name, args.starts)
         print(f"{name} example, {len(task.q)} locations:")
         per_evaluation(task, args.designs, args.repeat)

@@ -18,7 +18,7 @@ polynomial is monotone and taken by safeguarded Newton to full precision), once 
 ``f(sigma)`` is a sign change of ``f'`` and so of ``P`` (its square's factor), so it is a
 real root; a complex root only adds a candidate that is not stationary.
 
-Compilation: every kernel is ``numba.njit(cache=True)``, so a process compiles it once per
+Compilation (:mod:`solver.jit`): every kernel is ``numba.njit(cache=True)``, so a process compiles it once per
 install and later processes load it from the cache; :func:`warm_kernels` does either on tiny
 inputs and says how long it took.  Without numba, or with ``MOTIONSYNTH_NO_JIT=1``, the same
 functions run as plain Python (slower than the numpy reference: :func:`objective_for` then
@@ -35,27 +35,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver.inner import MAX_HALVINGS, NEWTON_MAX_STEPS, NEWTON_RTOL, NEWTON_TOL, Nearest
+from solver.jit import COMPILED, jit as _jit
+from solver.outer import DONE, EVALUATE, F, ITERATED, ITERATION, LAST, bfgs_begin, bfgs_tell
 from solver.closed_form import (LEADING_FLOOR, P_SAMPLES, POLISH_SHORT_STEP, POLISH_STEPS,
                                 SIGMA_OFFSET, _SAMPLE_COS, _SAMPLE_SIN, _SAMPLES_TO_TAN_HALF)
 
 Array = NDArray[np.float64]
 Kernel = Callable[[Array, Array], tuple[float, Array, Array, Array]]
-
-try:
-    if os.environ.get("MOTIONSYNTH_NO_JIT", "") not in ("", "0"):
-        raise ImportError("MOTIONSYNTH_NO_JIT is set")
-    import numba
-
-    def _jit(fn: Callable) -> Callable:
-        return numba.njit(cache=True, fastmath=False)(fn)
-
-    COMPILED = True
-except ImportError:
-
-    def _jit(fn: Callable) -> Callable:
-        return fn
-
-    COMPILED = False
 
 ENABLED = True
 """Whether :func:`objective_for` offers the kernels (a switch for benches and tests)."""
@@ -1044,6 +1030,84 @@ def torus_basin_cells(sq: Array, n: int, k: int) -> Array:
     return out
 
 
+# -- the outer loop of the open chains, compiled ----------------------------------------------------
+DESCENT_CHAINS = {"planar_rr": 0, "spherical_rr": 1, "spatial_cc": 2}
+"""Chain name -> its code in :func:`compiled_descent`: the chains whose whole outer loop
+runs compiled (:meth:`solver.problem.Problem.descend`)."""
+
+
+@_jit
+def _loop_objective(chain: int, params: Array, q: Array, warm_joints: Array, warm_sign: Array,
+                    best_joints: Array) -> tuple[float, Array, Array, Array, Array, Array]:
+    """``(f, grad, joints, sign, D, sqdist)`` of :meth:`solver.problem.Problem.fun_grad` in the
+    outer loop: planar_rr's scan from the last and the least evaluation's points (N, 2) each,
+    spatial_cc's refinement of the last one's, spherical_rr's exact nearest points."""
+    if chain == 0:
+        N, k = warm_joints.shape
+        both = np.empty((N, 2 * k))
+        both[:, :k] = warm_joints
+        both[:, k:] = best_joints
+        return planar_rr_warm_objective(params, q, both, warm_sign, NEWTON_MAX_STEPS)
+    if chain == 2:
+        return spatial_cc_warm_objective(params, q, warm_joints, warm_sign, NEWTON_MAX_STEPS)
+    M, dM, link = _spherical_frames(params)
+    delta, sigma = _spherical_half_angles(M, link, q)
+    return _objective(M, dM, link, q, delta, sigma)
+
+
+@_jit
+def compiled_descent(chain: int, q: Array, state: Array, x: Array, g: Array, H: Array, d: Array,
+                     trial: Array, trace: Array, warm: tuple, best: tuple, runaway_bound: float
+                     ) -> tuple[int, tuple, tuple]:
+    """Run an open chain's outer loop (:func:`solver.outer.bfgs_begin` and
+    :func:`~solver.outer.bfgs_tell`) on its objective, :func:`_loop_objective`, in place.
+
+    Parameters
+    ----------
+    chain : int
+        :data:`DESCENT_CHAINS`' code.
+    q : ndarray, shape (N, k)
+    state, x, g, H, d, trial
+        A descent from :func:`solver.outer.new_state`, advanced in place.
+    trace : ndarray, shape (max_iterations + 1,)
+        ``trace[i]`` is set to f after iteration ``i``.
+    warm, best : tuple of ndarray
+        ``(joints, sign, D, sqdist)`` of the last finite evaluation and of the least one,
+        as :class:`solver.problem.Problem` keeps them; an infinite ``f`` changes neither.
+    runaway_bound : float
+        Return after an iteration whose ``max |x_i|`` exceeds it, for the caller's test
+        of a runaway design.
+
+    Returns
+    -------
+    status, warm, best
+        The last step's status (:data:`solver.outer.ITERATED` when returning for the
+        runaway test), and the points as they are now.
+    """
+    wj, ws, wD, wsq = warm
+    bj, bs, bD, bsq = best
+    best_f = bsq.sum()
+    status = ITERATED
+    while True:
+        status = bfgs_begin(state, x, g, H, d, trial)
+        while status == EVALUATE:
+            f, grad, j, s, D, sq = _loop_objective(chain, trial, q, wj, ws, bj)
+            if np.isfinite(f):
+                wj, ws, wD, wsq = j, s, D, sq
+                objective = sq.sum()
+                if objective < best_f:
+                    bj, bs, bD, bsq, best_f = j, s, D, sq, objective
+            else:
+                f, grad = np.inf, np.zeros(x.size)
+            status = bfgs_tell(state, x, g, H, d, trial, f, grad)
+        if status == DONE:
+            break
+        trace[int(state[ITERATION])] = state[F]
+        if status == LAST or np.abs(x).max() > runaway_bound:
+            break
+    return status, (wj, ws, wD, wsq), (bj, bs, bD, bsq)
+
+
 KERNELS: dict[str, Kernel] = {"planar_rr": planar_rr_objective, "spherical_rr": spherical_rr_objective}
 """Chain name -> its nested objective in the refined mode, with exact nearest points: what
 every report and ``evaluate`` use (:func:`nearest_for`)."""
@@ -1155,6 +1219,11 @@ def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Arra
     return _FUN_GRADS.get(chain_name) if COMPILED and ENABLED else None
 
 
+def descent_for(chain_name: str) -> int | None:
+    """A chain's code for :func:`compiled_descent`, or None as for :func:`objective_for`."""
+    return DESCENT_CHAINS.get(chain_name) if COMPILED and ENABLED else None
+
+
 def cache_ready() -> bool:
     """Whether numba's on-disk cache holds every kernel, so that :func:`warm_kernels` only
     loads them (a second or two) instead of compiling them (2.5 minutes on one slow core).
@@ -1197,6 +1266,14 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
         (spatial_dprime_rows, (np.zeros((1, 4)), 0.5, 0.1)),
         (rotary_dprime_rows, (np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)),
     ]
+    from solver.outer import new_state
+
+    points = (np.zeros((1, 2)), np.ones(1), np.zeros((1, 4)), np.zeros(1))
+    calls.append((compiled_descent, (DESCENT_CHAINS["planar_rr"], q4, *new_state(p5, 0.0, np.zeros(5), 1),
+                                     np.zeros(2), points, points, np.inf)))
+    # the Python driver's steps (solver.outer.bfgs), for the closed chains
+    calls += [(bfgs_begin, new_state(p5, 0.0, np.zeros(5), 1)),
+              (bfgs_tell, (*new_state(p5, 0.0, np.zeros(5), 1), 0.0, np.zeros(5)))]
     from solver import closed_kernels  # it builds on this module's _jit
 
     eye, one = np.eye(4), np.ones(1)

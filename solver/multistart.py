@@ -87,13 +87,13 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     limit = RUNAWAY_SIZE * task.spread
     offset = 0.0 if centre is None else float(np.linalg.norm(centre))
 
+    # Measured from the task, not from the user's origin: a task far from it is no slider.
+    # Every length's shift from the centre is at most 2 max|p| + |centre| (a line's nearest
+    # point has two coordinates), which settles almost every iterate without the shift.
+    reach_bound = (limit - offset) / 2 if task.spread > 0 and centre is not None else np.inf
+
     def runaway(p: np.ndarray) -> bool:
-        # Measured from the task, not from the user's origin: a task far from it is no slider.
-        # Every length's shift from the centre is at most 2 max|p| + |centre| (a line's nearest
-        # point has two coordinates), which settles almost every iterate without the shift.
-        if task.spread <= 0 or centre is None or 2 * float(np.abs(p).max()) + offset <= limit:
-            return False
-        return defects.reach(task.chain, centre, p) > limit
+        return float(np.abs(p).max()) > reach_bound and defects.reach(task.chain, centre, p) > limit
 
     cons = bounds.constraints(task)
     weight = soft = 0.0
@@ -106,9 +106,11 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
         metric = problem.gauss_newton_inverse(x) if task.mode == "refined" else None
         if metric is not None and cons is not None:
             metric = bounds.penalised_metric(cons, x, metric, weight, soft)
-        fun = problem.objective() if cons is None else bounds.penalised(problem.objective(), cons, weight, soft)
-        out = bfgs(fun, x, max(budget - iterations, 1),
-                   should_stop=should_stop, inverse_hessian=metric, runaway=runaway)
+        if cons is None:
+            out = problem.descend(x, max(budget - iterations, 1), metric, should_stop, runaway, reach_bound)
+        else:
+            out = bfgs(bounds.penalised(problem.objective(), cons, weight, soft), x, max(budget - iterations, 1),
+                       should_stop=should_stop, inverse_hessian=metric, runaway=runaway, runaway_bound=reach_bound)
         converged = out.converged
         iterations += out.iterations
         evaluations += out.evaluations

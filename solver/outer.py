@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver.errors import Cancelled
+from solver.jit import jit
 
 Array = NDArray[np.float64]
 FunGrad = Callable[[Array], tuple[float, Array]]
@@ -58,6 +59,171 @@ class OuterResult:
     trace: list[float] = field(default_factory=list)
 
 
+# The state of one descent is a few arrays, so that the Python driver (:func:`bfgs`) and a
+# compiled one (:func:`solver.kernels.compiled_descent`) run the same steps (:func:`bfgs_begin`,
+# :func:`bfgs_tell`): one optimiser, whichever language calls the objective.
+F, SLOPE, T, BACKTRACKS, STALLS, ROUGH, ITERATION, EVALUATIONS, CONVERGED, HAS_METRIC, LIMIT = range(11)
+"""Slots of a descent's ``state`` array (float64, shape (11,))."""
+
+EVALUATE, ITERATED, LAST, DONE = 0, 1, 2, 3
+"""What a step asks of its driver: evaluate ``(f, grad)`` at ``trial``; an iteration was taken
+(record it, and go on); an iteration was taken and the descent ends; the descent ended
+without one."""
+
+
+def new_state(x0: Array, f0: float, g0: Array, max_iterations: int,
+              inverse_hessian: Array | None = None) -> tuple[Array, Array, Array, Array, Array, Array]:
+    """A descent at ``x0`` with ``(f0, g0)`` evaluated there.
+
+    Returns
+    -------
+    state : ndarray, shape (11,)
+        The scalars, at the slots :data:`F` ... :data:`LIMIT`.
+    x, g : ndarray, shape (n,)
+        The iterate and its gradient.
+    H : ndarray, shape (n, n)
+        The inverse Hessian (meaningful once ``state[HAS_METRIC]`` is 1).
+    d, trial : ndarray, shape (n,)
+        The search direction and the point a line search tries.
+    """
+    x = np.array(x0, dtype=np.float64)
+    n = x.size
+    state = np.zeros(11)
+    state[F], state[LIMIT], state[EVALUATIONS] = f0, max_iterations, 1.0
+    H = np.zeros((n, n))
+    if inverse_hessian is not None:
+        H[:] = inverse_hessian
+        state[HAS_METRIC] = 1.0
+    return state, x, np.array(g0, dtype=np.float64), H, np.zeros(n), x.copy()
+
+
+@jit
+def _steepest(x: Array, g: Array, d: Array) -> float:
+    """``d = -g`` scaled to a move of about 1% of the parameters' scale; the slope ``g.d``."""
+    scale = 0.01 * (1.0 + np.abs(x).max()) / np.abs(g).max()
+    slope = 0.0
+    for i in range(x.size):
+        d[i] = -g[i] * scale
+        slope += g[i] * d[i]
+    return slope
+
+
+@jit
+def bfgs_begin(state: Array, x: Array, g: Array, H: Array, d: Array, trial: Array) -> int:
+    """Begin an iteration: test convergence, choose the direction, and set the first trial.
+
+    Returns :data:`EVALUATE` (evaluate at ``trial``, then :func:`bfgs_tell`) or :data:`DONE`.
+    The direction is ``-H g``, or the scaled steepest descent before the first update and
+    wherever ``-H g`` is no descent direction (the metric is then dropped).
+    """
+    if state[ITERATION] >= state[LIMIT]:
+        return DONE
+    state[ITERATION] += 1
+    f = state[F]
+    if not np.isfinite(f) or np.abs(g).max() <= GTOL * (1 + abs(f)):
+        state[CONVERGED] = 1.0 if np.isfinite(f) else 0.0
+        state[ITERATION] -= 1
+        return DONE
+    slope = 0.0
+    if state[HAS_METRIC] == 0:
+        slope = _steepest(x, g, d)
+    else:
+        n = x.size
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += H[i, j] * g[j]
+            d[i] = -acc
+            slope += g[i] * d[i]
+        if slope >= 0:  # lost the descent direction: restart from steepest descent
+            state[HAS_METRIC] = 0.0
+            slope = _steepest(x, g, d)
+    state[SLOPE], state[T], state[BACKTRACKS] = slope, 1.0, 0.0
+    for i in range(x.size):
+        trial[i] = x[i] + d[i]
+    return EVALUATE
+
+
+@jit
+def bfgs_tell(state: Array, x: Array, g: Array, H: Array, d: Array, trial: Array,
+              f_new: float, g_new: Array) -> int:
+    """Take ``(f_new, g_new)`` at ``trial``: backtrack, or end the iteration.
+
+    The line search accepts the sufficient decrease ``f_new <= f + 1e-4 t slope``; otherwise
+    ``t`` goes to the minimum of the quadratic through ``f``, the slope and ``f_new``, kept
+    within ``[t/10, t/2]`` (``t/10`` where ``f_new`` is not finite), down to ``t = 1e-12``.
+    An accepted step takes the BFGS update of the inverse Hessian,
+    ``H+ = (I - rho s y^T) H (I - rho y s^T) + rho s s^T`` with ``rho = 1 / y^T s``, skipped
+    when the curvature ``y^T s`` is not positive; before the first update ``H`` starts as
+    ``(s^T y / y^T y) I`` (Nocedal and Wright, eq. 6.20).
+
+    Returns :data:`EVALUATE` (a shorter trial), :data:`ITERATED`, :data:`LAST` (progress
+    stalled twice, or the line search kept failing) or :data:`DONE` (no descent at all).
+    """
+    state[EVALUATIONS] += 1
+    f, slope, t = state[F], state[SLOPE], state[T]
+    n = x.size
+    finite = np.isfinite(f_new)
+    if not (finite and f_new <= f + 1e-4 * t * slope) and t >= 1e-12:
+        if finite:
+            t_q = -slope * t * t / (2 * (f_new - f - slope * t))
+            t = min(max(t_q, t / 10), t / 2)
+        else:
+            t /= 10
+        state[T] = t
+        state[BACKTRACKS] += 1
+        for i in range(n):
+            trial[i] = x[i] + t * d[i]
+        return EVALUATE
+    if not (finite and f_new <= f):
+        state[CONVERGED] = 1.0  # no descent along a descent direction: at the floor of precision
+        state[ITERATION] -= 1
+        return DONE
+    s = trial - x
+    y = g_new - g
+    sy = 0.0
+    for i in range(n):
+        sy += s[i] * y[i]
+    if sy > 1e-300:
+        if state[HAS_METRIC] == 0:
+            yy = 0.0
+            for i in range(n):
+                yy += y[i] * y[i]
+            H[:] = 0.0
+            for i in range(n):
+                H[i, i] = sy / yy
+            state[HAS_METRIC] = 1.0
+        rho = 1.0 / sy
+        Hy = np.zeros(n)
+        yHy = 0.0
+        for i in range(n):
+            for j in range(n):
+                Hy[i] += H[i, j] * y[j]
+            yHy += y[i] * Hy[i]
+        c = rho * rho * yHy + rho
+        for i in range(n):  # the update as one rank-2 sum: s (c s - rho Hy)^T - rho Hy s^T
+            for j in range(n):
+                H[i, j] = H[i, j] + s[i] * (c * s[j] - rho * Hy[j]) - rho * Hy[i] * s[j]
+    decrease = f - f_new
+    x[:] = trial
+    g[:] = g_new
+    state[F] = f_new
+    state[ROUGH] = state[ROUGH] + 1 if state[BACKTRACKS] > ROUGH_BACKTRACKS else 0.0
+    state[STALLS] = state[STALLS] + 1 if decrease <= FTOL * abs(f_new) else 0.0
+    if state[STALLS] >= 2:
+        state[CONVERGED] = 1.0
+        return LAST
+    if state[ROUGH] >= ROUGH_ITERATIONS:
+        return LAST  # the model keeps failing: a kinked objective, not worth more evaluations
+    return ITERATED
+
+
+def result(state: Array, x: Array, trace: list[float]) -> OuterResult:
+    """The :class:`OuterResult` of a descent's final state."""
+    return OuterResult(x.copy(), float(state[F]), int(state[ITERATION]), int(state[EVALUATIONS]),
+                       bool(state[CONVERGED]), trace)
+
+
 def bfgs(
     fun_grad: FunGrad,
     x0: Array,
@@ -66,8 +232,12 @@ def bfgs(
     should_stop: Callable[[], bool] | None = None,
     inverse_hessian: Array | None = None,
     runaway: Callable[[Array], bool] | None = None,
+    runaway_bound: float = 0.0,
 ) -> OuterResult:
     """Minimise with BFGS updates of the inverse Hessian and a backtracking line search.
+
+    The steps are :func:`bfgs_begin` and :func:`bfgs_tell`; this is their driver for an
+    objective written in Python.
 
     Parameters
     ----------
@@ -82,91 +252,35 @@ def bfgs(
         Polled every iteration; when it returns True, :class:`~solver.errors.Cancelled` is
         raised.
     inverse_hessian : ndarray, shape (n, n), optional
-        The initial metric; by default a scaled identity.
+        The initial metric; by default a scaled identity after the first step.
     runaway : callable, optional
         ``runaway(x) -> bool``: stop (not converged) once it is True of an iterate, for a
         descent that heads off to a limit the parameters cannot reach (a pivot at infinity).
-
-    Notes
-    -----
-    The inverse Hessian starts as ``(s^T y / y^T y) I`` after the first step (Nocedal and
-    Wright, eq. 6.20) and takes the update
-    ``H+ = (I - rho s y^T) H (I - rho y s^T) + rho s s^T`` with ``rho = 1 / y^T s``, skipped
-    when the curvature ``y^T s`` is not positive.
+    runaway_bound : float
+        ``runaway`` is known to be False while ``max |x_i| <= runaway_bound``, and is only
+        called beyond it.
     """
-    x = np.asarray(x0, dtype=float).copy()
-    f, g = fun_grad(x)
-    evaluations = 1
+    x = np.array(x0, dtype=np.float64)
+    f, g = fun_grad(x.copy())
+    state, x, g, H, d, trial = new_state(x, f, g, max_iterations, inverse_hessian)
     trace = [float(f)]
-    n = x.size
-    H: Array | None = None if inverse_hessian is None else np.array(inverse_hessian, dtype=float)
-    stalls = 0
-    rough = 0
-    converged = False
-    iteration = 0
-    for iteration in range(1, max_iterations + 1):
+    while True:
         if should_stop is not None and should_stop():
             raise Cancelled("stopped by request")
-        if not np.isfinite(f) or np.abs(g).max() <= GTOL * (1 + abs(f)):
-            converged = bool(np.isfinite(f))
-            iteration -= 1
+        status = bfgs_begin(state, x, g, H, d, trial)
+        while status == EVALUATE:
+            f_new, g_new = fun_grad(trial.copy())
+            status = bfgs_tell(state, x, g, H, d, trial, float(f_new), np.ascontiguousarray(g_new, dtype=np.float64))
+        if status == DONE:
             break
-        if H is None:
-            # First step: a move of about 1% of the parameters' scale along -g.
-            direction = -g * (0.01 * (1 + np.abs(x).max()) / np.abs(g).max())
-        else:
-            direction = -H @ g
-        slope = float(g @ direction)
-        if slope >= 0:  # lost the descent direction: restart from steepest descent
-            H = None
-            direction = -g * (0.01 * (1 + np.abs(x).max()) / np.abs(g).max())
-            slope = float(g @ direction)
-        t = 1.0
-        backtracks = -1
-        while True:
-            backtracks += 1
-            x_new = x + t * direction
-            f_new, g_new = fun_grad(x_new)
-            evaluations += 1
-            if np.isfinite(f_new) and f_new <= f + 1e-4 * t * slope:
-                break
-            if t < 1e-12:
-                break
-            if np.isfinite(f_new):
-                # Minimum of the quadratic through f, slope and f_new, kept within [t/10, t/2].
-                t_q = -slope * t * t / (2 * (f_new - f - slope * t))
-                t = min(max(float(t_q), t / 10), t / 2)
-            else:
-                t /= 10
-        if not (np.isfinite(f_new) and f_new <= f):
-            converged = True  # no descent along a descent direction: at the floor of precision
-            iteration -= 1
-            break
-        s, y = x_new - x, g_new - g
-        sy = float(s @ y)
-        if sy > 1e-300:
-            if H is None:
-                H = np.eye(n) * (sy / float(y @ y))  # Nocedal and Wright, eq. 6.20
-            rho = 1.0 / sy
-            Hy = H @ y
-            # The update as one rank-2 sum: s (c s - rho Hy)^T - rho Hy s^T.
-            sc = s[:, None]
-            H = H + sc * ((rho * rho * float(y @ Hy) + rho) * s - rho * Hy) - rho * Hy[:, None] * s
-        decrease = f - f_new
-        x, f, g = x_new, f_new, g_new
-        rough = rough + 1 if backtracks > ROUGH_BACKTRACKS else 0
-        trace.append(float(f))
+        trace.append(float(state[F]))
         if callback is not None:
-            callback(iteration, float(f))
-        stalls = stalls + 1 if decrease <= FTOL * abs(f) else 0
-        if stalls >= 2:
-            converged = True
+            callback(int(state[ITERATION]), float(state[F]))
+        if status == LAST:
             break
-        if rough >= ROUGH_ITERATIONS:
-            break  # the model keeps failing: a kinked objective, not worth more evaluations
-        if runaway is not None and runaway(x):
+        if runaway is not None and np.abs(x).max() > runaway_bound and runaway(x):
             break
-    return OuterResult(x, float(f), iteration, evaluations, converged, trace)
+    return result(state, x, trace)
 
 
 def finite_difference_gradient(fun: Callable[[Array], float]) -> FunGrad:

@@ -24,8 +24,10 @@ from solver.chains import CHAINS, Chain
 from solver.chains.base import Manifold
 from solver import inner
 from solver.inner import Nearest, nearest_points
+from solver import kernels
+from solver.errors import Cancelled
 from solver.kernels import objective_for, warm_objective_for
-from solver.outer import finite_difference_gradient
+from solver.outer import ITERATED, ITERATION, OuterResult, bfgs, finite_difference_gradient, new_state, result
 
 Array = NDArray[np.float64]
 
@@ -175,7 +177,10 @@ class Problem:
         refined = task.mode == "refined"
         self._kernel = objective_for(task.chain.name) if refined else None
         self._warm_kernel = warm_objective_for(task.chain.name) if refined and not inner.WARM_GRID else None
+        compiled = self._kernel is not None or self._warm_kernel is not None
+        self._descent = kernels.descent_for(task.chain.name) if compiled else None
         self._last: tuple[Array, Nearest, Manifold] | None = None
+        self._q = np.array(task.q, dtype=np.float64)  # the compiled loop's own: C order, writable
 
     def _solve(self, params: Array) -> tuple[Nearest, Manifold]:
         """Nearest points and the manifold they lie on (whose frame matrices it caches)."""
@@ -224,6 +229,42 @@ class Problem:
             return np.inf, np.zeros_like(params)
         r = near.D - near.sign[:, None] * self.task.q
         return near.objective, man.sqdist_gradient(near.joints, near.branch, r).sum(0)
+
+    def descend(self, x0: Array, max_iterations: int, inverse_hessian: Array | None = None,
+                should_stop: Callable[[], bool] | None = None, runaway: Callable[[Array], bool] | None = None,
+                runaway_bound: float = 0.0) -> OuterResult:
+        """BFGS on ``f`` from ``x0``: :func:`solver.outer.bfgs` with this problem's
+        :meth:`objective` and the same arguments.
+
+        An open chain with a compiled objective runs the whole loop compiled
+        (:func:`solver.kernels.compiled_descent`, the same steps), which spares the Python
+        calls around each evaluation; ``should_stop`` is then polled before the loop and
+        after each iteration whose design passes ``runaway_bound``, where ``runaway`` is
+        asked.  Either way the warm and the least evaluation's points are this problem's
+        after it, as :meth:`fun_grad` leaves them.
+        """
+        if self._descent is None:
+            return bfgs(self.objective(), x0, max_iterations, should_stop=should_stop,
+                        inverse_hessian=inverse_hessian, runaway=runaway, runaway_bound=runaway_bound)
+        if should_stop is not None and should_stop():
+            raise Cancelled("stopped by request")
+        f, g = self.fun_grad(np.array(x0, dtype=np.float64))
+        state, x, g, H, d, trial = new_state(x0, f, g, max_iterations, inverse_hessian)
+        if not np.isfinite(f) or self.warm is None:
+            return result(state, x, [float(f)])
+        trace = np.empty(max_iterations + 1)
+        trace[0] = f
+        warm, best = (tuple(np.array(a, dtype=np.float64) for a in (near.joints, near.sign, near.D, near.sqdist))
+                      for near in (self.warm, self.best or self.warm))
+        while True:
+            status, warm, best = kernels.compiled_descent(self._descent, self._q, state, x, g, H, d, trial,
+                                                          trace, warm, best, runaway_bound)
+            if status != ITERATED or (runaway is not None and runaway(x)):
+                break
+            if should_stop is not None and should_stop():
+                raise Cancelled("stopped by request")
+        self.warm, self.best, self._last = Nearest(*warm), Nearest(*best), None
+        return result(state, x, trace[: int(state[ITERATION]) + 1].tolist())
 
     def gauss_newton_inverse(self, params: Array) -> Array | None:
         """An initial metric for the outer loop: the inverse Gauss-Newton Hessian of f.
