@@ -320,9 +320,7 @@ def _closed_form(man: Manifold, q: Array) -> Nearest | None:
     compiled = nearest_for(man.chain.name)
     if compiled is None:
         return nearest_closed_form(man, q)
-    joints, sign = compiled(man.params, q)
-    D = man.evaluate(joints)[0]
-    return Nearest(joints, sign, D, ((D - sign[:, None] * q) ** 2).sum(1))
+    return Nearest(*compiled(man.params, q))
 
 
 def design_size(man: Manifold, spread: float) -> float:

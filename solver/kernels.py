@@ -574,6 +574,20 @@ def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array
     return f, grad, joints, sign
 
 
+@_jit
+def rr_nearest(spherical: bool, params: Array, q: Array) -> tuple[Array, Array, Array, Array]:
+    """The exact nearest points of an RR dyad (planar, or spherical where ``spherical``):
+    ``(joints (N, 2), sign (N,), D (N, 4), sqdist (N,))``, as the objectives find them."""
+    if spherical:
+        M, dM, link = _spherical_frames(params)
+        delta, sigma = _spherical_half_angles(M, link, q)
+    else:
+        M, dM, link = _planar_frames(params)
+        delta, sigma = _planar_half_angles(M, link, q)
+    _, _, joints, sign, D, sq = _objective(M, dM, link, q, delta, sigma)
+    return joints, sign, D, sq
+
+
 # -- the spatial CC dyad: the outer loop's warm refinement -----------------------------------------
 _DQ_CONJ = np.array([-1.0, -1.0, -1.0, 1.0, -1.0, -1.0, -1.0, 1.0])
 _PHI_SIGN = np.array([-1.0, -1.0, 1.0, 1.0])
@@ -1130,17 +1144,17 @@ def _fun_grad(kernel: Kernel) -> Callable[[Array, Array], tuple[float, Array]]:
 _FUN_GRADS = {name: _fun_grad(kernel) for name, kernel in LOOP_KERNELS.items()}
 
 
-def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array]] | None:
-    """``(params, q) -> (joints (N, 2), sign (N,))``: a chain's exact nearest joints, compiled
-    (the kernel's own, as :func:`objective_for` uses them), or None as for that function."""
-    kernel = KERNELS.get(chain_name) if COMPILED and ENABLED else None
-    if kernel is None:
+def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array, Array, Array]] | None:
+    """``(params, q) -> (joints (N, 2), sign (N,), D (N, 4), sqdist (N,))``: a chain's exact
+    nearest points, compiled (:func:`rr_nearest`, the objectives' own), or None as for
+    :func:`objective_for`."""
+    if chain_name not in KERNELS or not (COMPILED and ENABLED):
         return None
+    spherical = chain_name == "spherical_rr"
 
-    def nearest(params: Array, q: Array) -> tuple[Array, Array]:
-        _, _, joints, sign = kernel(np.ascontiguousarray(params, dtype=np.float64),
-                                    np.ascontiguousarray(q, dtype=np.float64))
-        return joints, sign
+    def nearest(params: Array, q: Array) -> tuple[Array, Array, Array, Array]:
+        return rr_nearest(spherical, np.ascontiguousarray(params, dtype=np.float64),
+                          np.ascontiguousarray(q, dtype=np.float64))
 
     return nearest
 
@@ -1259,6 +1273,7 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
     p10, q8 = np.linspace(0.1, 1.0, 10), np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
     calls: list[tuple[Callable, tuple]] = [(k, (p5, q4)) for k in {*KERNELS.values(), *LOOP_KERNELS.values()}]
     calls += [
+        (rr_nearest, (False, p5, q4)),
         (planar_rr_warm_objective, (p5, q4, np.zeros((1, 2)), np.ones(1), 0)),
         (spatial_cc_warm_objective, (p10, q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)),
         (spatial_cc_grid_distances, (p10, _read_only(np.zeros((2, 4))), q8)),
