@@ -129,9 +129,12 @@ def joint_grid(chain: Chain, n: int) -> tuple[Array, Array | None]:
 
 
 def _grid_distances(
-    man: Manifold, grid: Array, branch: Array | None, q: Array
-) -> tuple[Array, Array, Array | None]:
-    """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides)."""
+    man: Manifold, grid: Array, branch: Array | None, q: Array, full: bool = True
+) -> tuple[Array, Array | None, Array | None]:
+    """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides).
+
+    Without ``full`` a path may leave the signs and slides None (the compiled CC dyad's
+    does): :func:`_search_grid` reads them at the cells it picks."""
     from solver.closed_kernels import closed_grid_distances
     from solver.kernels import grid_distances_for
 
@@ -142,7 +145,7 @@ def _grid_distances(
             return done
     compiled = grid_distances_for(chain.name) if branch is None else None
     if compiled is not None:  # the same numbers, compiled (solver.kernels)
-        return compiled(man.params, grid, q)
+        return compiled(man.params, grid, q, full)
     D0, valid = man.evaluate(grid, 0, branch)
     qq = (q**2).sum(1)
     Dq = D0 @ q.T  # (G, N)
@@ -181,24 +184,46 @@ class _GridSearch(NamedTuple):
     grid: Array  # (G, n_joints)
     branch: Array | None  # (G,), closed chains
     sq: Array  # (G, N): squared distances, inf off the kept circuit
-    sign: Array  # (G, N)
-    slides: Array | None  # (G, N, n_slides)
+    candidates: Callable[[Array, Array], tuple[Array, Array, Array | None]]  # see _candidates
     kept: Array | None  # the circuit kept (closed chains, see _one_circuit)
     shape: tuple[int, ...]  # the grid's layout: (2, n) closed, (n,) * n_angles open
     periodic: tuple[int, ...]  # its angle axes
+
+
+def _candidates(man: Manifold, q: Array, grid: Array, branch: Array | None, sign: Array | None,
+                slides: Array | None) -> Callable[[Array, Array], tuple[Array, Array, Array | None]]:
+    """``candidates(cells (K, M), at (K, M))``: the joints (K, M, n_joints), signs (K, M) and
+    branches (K, M) of grid cells for the points ``at``, slides set to each point's best.
+
+    Where the grid's distances left the signs and slides None, they are computed for the
+    cells' rows alone (the same arithmetic, so the same numbers)."""
+    chain = man.chain
+
+    def candidates(cells: Array, at: Array) -> tuple[Array, Array, Array | None]:
+        rows, s, sl = cells, sign, slides
+        if s is None:
+            picked, rows = np.unique(cells, return_inverse=True)
+            rows = rows.reshape(cells.shape)
+            _, s, sl = _grid_distances(man, grid[picked], None if branch is None else branch[picked], q)
+        joints = grid[cells].copy()
+        if sl is not None:
+            joints[..., chain.slides] = sl[rows, at]
+        return joints, s[rows, at], None if branch is None else branch[cells]
+
+    return candidates
 
 
 def _search_grid(man: Manifold, q: Array, n: int) -> _GridSearch:
     """Distances from every grid point to every desired point, on one circuit if closed."""
     chain = man.chain
     grid, grid_branch = joint_grid(chain, n)
-    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q)
+    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q, full=False)
+    candidates = _candidates(man, q, grid, grid_branch, sign, slide_values)
     if chain.closed:
         sq, kept = _one_circuit(man, grid, sq, n)
-        return _GridSearch(grid, grid_branch, sq, sign, slide_values, kept, (2, n), (1,))
+        return _GridSearch(grid, grid_branch, sq, candidates, kept, (2, n), (1,))
     shape = (n,) * int(chain.angles.sum())
-    return _GridSearch(grid, grid_branch, sq, sign, slide_values, None, shape,
-                       tuple(range(len(shape))))
+    return _GridSearch(grid, grid_branch, sq, candidates, None, shape, tuple(range(len(shape))))
 
 
 def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, Array]:
@@ -277,17 +302,9 @@ def nearest_points(
         if warm is not None and not chain.closed and not WARM_GRID and warm.joints.shape[0] == q.shape[0]:
             return refine(man, q, warm.joints, warm.sign, warm.branch, 1.0)
     n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
-    grid, grid_branch, sq, sign, slide_values, kept, shape, periodic = _search_grid(man, q, n)
+    grid, grid_branch, sq, candidates, kept, shape, periodic = _search_grid(man, q, n)
     N = q.shape[0]
     cols = np.arange(N)
-
-    def candidates(cells: Array, at: Array) -> tuple[Array, Array, Array | None]:
-        # Joints (K, M, nj), signs (K, M) and branches of grid cells (K, M) of points at (M,).
-        joints = grid[cells].copy()
-        if slide_values is not None:
-            joints[..., chain.slides] = slide_values[cells, at]
-        return joints, sign[cells, at], None if grid_branch is None else grid_branch[cells]
-
     first = np.argmin(sq, axis=0)  # (N,): each point's best cell
     if mode == "grid" or not np.all(np.isfinite(sq[first, cols])):
         j0, s0, b0 = (a[0] if a is not None else None for a in candidates(first[None], cols[None]))
@@ -366,16 +383,12 @@ def global_nearest(
         return exact
     base = GLOBAL_GRID_FACTOR * (resolution or GRID_DEFAULT["refined"][chain.closed])
     n = grid_points(chain, int(np.ceil(base * design_size(man, spread))), GLOBAL_MAX_POINTS)
-    grid, grid_branch, sq, sign, slide_values, _, shape, periodic = _search_grid(man, q, n)
+    _, _, sq, candidates, _, shape, periodic = _search_grid(man, q, n)
     N = q.shape[0]
     cells = _basin_cells(sq, shape, periodic, GLOBAL_BASINS)  # (K, N)
     K = cells.shape[0]
-    idx = np.broadcast_to(np.arange(N), cells.shape)
-    joints = grid[cells].copy()
-    if slide_values is not None:
-        joints[..., chain.slides] = slide_values[cells, idx]
-    s = sign[cells, idx]
-    br = None if grid_branch is None else grid_branch[cells].reshape(-1)
+    joints, s, br = candidates(cells, np.broadcast_to(np.arange(N), cells.shape))
+    br = None if br is None else br.reshape(-1)
     step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
     res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), br, step)
     best = np.argmin(res.sqdist.reshape(K, N), axis=0) * N + np.arange(N)

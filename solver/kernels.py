@@ -926,10 +926,13 @@ def spatial_cc_warm_objective(params: Array, q: Array, joints: Array, sign: Arra
 
 
 @_jit
-def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Array, Array, Array]:
+def spatial_cc_grid_distances(params: Array, grid: Array, q: Array,
+                              full: bool = True) -> tuple[Array, Array, Array]:
     """:func:`solver.inner._grid_distances` of a CC dyad: squared distances (G, N) from the
     grid's joints (G, 4) (slides zero) to the task ``q`` (N, 8), at the best signs (G, N) and
-    the best slides (G, N, 2).
+    the best slides (G, N, 2); without ``full`` the signs and slides come back empty, (0, N)
+    and (0, N, 2): storing them took more than half the time of a global search's grid,
+    which needs them at a few cells only.
 
     ``D`` is affine in the slides: ``D = D0 + d1 b1 + c1 b2`` with ``b1 = M (0, S_theta)`` and
     ``b2 = M (0, S_phi)``, so for a sign ``s`` the best slides solve the normal equations
@@ -945,7 +948,8 @@ def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Arr
     alpha, a = params[8], params[9]
     sa, ca = np.sin(alpha / 2), np.cos(alpha / 2)
     G, N = grid.shape[0], q.shape[0]
-    sq, sign, slides = np.empty((G, N)), np.empty((G, N)), np.empty((G, N, 2))
+    kept = G if full else 0
+    sq, sign, slides = np.empty((G, N)), np.empty((kept, N)), np.empty((kept, N, 2))
     qq = np.empty(N)
     Q = np.zeros((N, 8))  # M^T q
     for n in range(N):
@@ -999,7 +1003,8 @@ def spatial_cc_grid_distances(params: Array, grid: Array, q: Array) -> tuple[Arr
             plus = odd >= 0.0  # f(+1) = even - odd <= f(-1) = even + odd: +1 on a tie
             s = 1.0 if plus else -1.0
             best = even - abs(odd)
-            sign[g, n], slides[g, n, 0], slides[g, n, 1] = s, s * z1 - y1, s * z2 - y2
+            if full:
+                sign[g, n], slides[g, n, 0], slides[g, n, 1] = s, s * z1 - y1, s * z2 - y2
             sq[g, n] = max(best, 0.0)
     return sq, sign, slides
 
@@ -1216,14 +1221,20 @@ GRID_KERNELS = {"spatial_cc": spatial_cc_grid_distances}
 
 
 def grid_distances_for(chain_name: str) -> Callable[[Array, Array, Array], tuple[Array, Array, Array]] | None:
-    """``(params, grid, q) -> (sq, sign, slides)`` of :func:`solver.inner._grid_distances`
-    for an open chain with slides, compiled, or None as for :func:`objective_for`."""
+    """``(params, grid, q, full) -> (sq, sign, slides)`` of :func:`solver.inner._grid_distances`
+    for an open chain with slides, compiled, or None as for :func:`objective_for`; without
+    ``full``, ``sign`` and ``slides`` are None."""
     kernel = GRID_KERNELS.get(chain_name) if COMPILED and ENABLED else None
     if kernel is None:
         return None
-    return lambda params, grid, q: kernel(np.ascontiguousarray(params, dtype=np.float64),
-                                          np.ascontiguousarray(grid, dtype=np.float64),
-                                          np.ascontiguousarray(q, dtype=np.float64))
+
+    def distances(params: Array, grid: Array, q: Array, full: bool) -> tuple[Array, Array | None, Array | None]:
+        sq, sign, slides = kernel(np.ascontiguousarray(params, dtype=np.float64),
+                                  np.ascontiguousarray(grid, dtype=np.float64),
+                                  np.ascontiguousarray(q, dtype=np.float64), full)
+        return (sq, sign, slides) if full else (sq, None, None)
+
+    return distances
 
 
 def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Array]] | None:
@@ -1276,7 +1287,8 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
         (rr_nearest, (False, p5, q4)),
         (planar_rr_warm_objective, (p5, q4, np.zeros((1, 2)), np.ones(1), 0)),
         (spatial_cc_warm_objective, (p10, q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)),
-        (spatial_cc_grid_distances, (p10, _read_only(np.zeros((2, 4))), q8)),
+        (spatial_cc_grid_distances, (p10, _read_only(np.zeros((2, 4))), q8, False)),
+        (spatial_cc_grid_distances, (p10, np.zeros((2, 4)), q8, True)),  # at chosen cells
         (torus_basin_cells, (np.ones((4, 1)), 2, 1)),
         (spatial_dprime_rows, (np.zeros((1, 4)), 0.5, 0.1)),
         (rotary_dprime_rows, (np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)),
