@@ -1049,6 +1049,41 @@ def torus_basin_cells(sq: Array, n: int, k: int) -> Array:
     return out
 
 
+@_jit
+def gauss_newton_metric(T: Array, D_p: Array) -> Array:
+    """The inverse Gauss-Newton Hessian of ``f`` from each nearest point's Jacobians, for
+    :meth:`solver.problem.Problem.gauss_newton_inverse`.
+
+    Parameters
+    ----------
+    T : ndarray, shape (N, n_joints, k)
+        ``dD_i/djoints``.
+    D_p : ndarray, shape (N, n_params, k)
+        ``dD_i/dparams`` at fixed joints.
+
+    Returns
+    -------
+    ndarray, shape (n_params, n_params)
+        ``(2 sum_i J_i^T J_i + eps I)^-1`` with ``J_i = (I - T_i T_i^+) D_p,i^T`` (the part of
+        ``dD/dparams`` normal to the manifold, which alone moves the distance) and
+        ``eps = 1e-9 trace / n_params``; not finite where it cannot be formed.
+    """
+    N, p = D_p.shape[0], D_p.shape[1]
+    H = np.zeros((p, p))
+    for n in range(N):
+        Tn = np.ascontiguousarray(T[n].T)  # (k, nj)
+        A = np.ascontiguousarray(D_p[n].T)  # (k, p)
+        J = A - Tn @ (np.linalg.pinv(Tn) @ A)
+        H += J.T @ J
+    H *= 2.0
+    shift = 1e-9 * np.trace(H) / p
+    for i in range(p):
+        H[i, i] += shift
+    if not np.all(np.isfinite(H)):
+        return np.full((p, p), np.nan)
+    return np.linalg.inv(H)
+
+
 # -- the outer loop of the open chains, compiled ----------------------------------------------------
 DESCENT_CHAINS = {"planar_rr": 0, "spherical_rr": 1, "spatial_cc": 2}
 """Chain name -> its code in :func:`compiled_descent`: the chains whose whole outer loop
@@ -1296,6 +1331,7 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
     from solver.outer import new_state
 
     points = (np.zeros((1, 2)), np.ones(1), np.zeros((1, 4)), np.zeros(1))
+    calls.append((gauss_newton_metric, (np.ones((1, 2, 4)), np.ones((1, 5, 4)))))
     calls.append((compiled_descent, (DESCENT_CHAINS["planar_rr"], q4, *new_state(p5, 0.0, np.zeros(5), 1),
                                      np.zeros(2), points, points, np.inf)))
     # the Python driver's steps (solver.outer.bfgs), for the closed chains

@@ -82,7 +82,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     iterations = evaluations = 0
     trace: list[float] = []
     converged = False
-    centre = defects.centroid(task.chain, task.q)
+    centre = task.centroid
 
     limit = RUNAWAY_SIZE * task.spread
     offset = 0.0 if centre is None else float(np.linalg.norm(centre))
@@ -95,7 +95,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     def runaway(p: np.ndarray) -> bool:
         return float(np.abs(p).max()) > reach_bound and defects.reach(task.chain, centre, p) > limit
 
-    cons = bounds.constraints(task)
+    cons = task.constraints
     weight = soft = 0.0
     if cons is not None:
         x, weight = _bounded_start(problem, cons, x)

@@ -15,6 +15,7 @@ design a user reads or gives is in the user's frame.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Callable
 
 import numpy as np
@@ -83,6 +84,21 @@ class Task:
     spread: float = 0.0
     warnings: list[str] = field(default_factory=list)
     starts_from: tuple[str, ...] = ("random",)
+
+    @cached_property
+    def constraints(self) -> Any:
+        """The task's bounds as penalty terms (:func:`solver.bounds.constraints`), or None:
+        the same for every start, so formed once."""
+        from solver import bounds  # it reads the task's request; the task module stays below it
+
+        return bounds.constraints(self)
+
+    @cached_property
+    def centroid(self) -> Array | None:
+        """The centroid of the locations' origins, in the solver's frame and units (None for
+        a chain without translations)."""
+        origins = self.chain.family.origins(self.q)
+        return None if origins is None else origins.mean(0)
 
     @property
     def total_starts(self) -> int:
@@ -278,15 +294,12 @@ class Problem:
         if not np.isfinite(near.objective):
             return None
         _, valid, T = man.evaluate(near.joints, 1, near.branch)
-        D_p = man.param_jacobian(near.joints, near.branch)  # (N, p, k)
-        T = T.transpose(0, 2, 1)  # (N, k, nj)
-        coef = np.linalg.pinv(T) @ D_p.transpose(0, 2, 1)  # (N, nj, p)
-        J = D_p.transpose(0, 2, 1) - T @ coef  # (N, k, p)
-        H = 2 * np.einsum("nkp,nkq->pq", J, J)
-        H += 1e-9 * np.trace(H) / len(H) * np.eye(len(H))
-        if not (np.all(valid) and np.all(np.isfinite(H))):
+        if not np.all(valid):
             return None
-        return np.linalg.inv(H)
+        D_p = man.param_jacobian(near.joints, near.branch)  # (N, p, k)
+        H_inv = kernels.gauss_newton_metric(np.ascontiguousarray(T, dtype=np.float64),
+                                            np.ascontiguousarray(D_p, dtype=np.float64))
+        return H_inv if np.all(np.isfinite(H_inv)) else None
 
     def objective(self) -> Callable[[Array], tuple[float, Array]]:
         """The outer loop's ``(f, grad)``: analytic, or finite differences in grid mode."""

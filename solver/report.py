@@ -175,7 +175,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     done = [r for r in results if r["objective"] is not None]
     done.sort(key=lambda r: (r["objective"], r["index"]))
     require = requirements(task)
-    cons = bounds.constraints(task)
+    cons = task.constraints
     solutions: list[dict[str, Any]] = []
     # Every distinct motion met so far (the rejected ones too): its solution or None, and
     # whether it failed the requirements and the bounds.

@@ -178,7 +178,7 @@ def task_seeds(task: Task) -> Seeds:
         _SEEDS.move_to_end(key)
         return _SEEDS[key]
     closed = isinstance(task.chain, ClosedChain)
-    centre = defects.centroid(task.chain, task.q)
+    centre = task.centroid
     limit = SEED_SIZE * task.spread if task.spread > 0 and centre is not None else np.inf
     # Seeds are scored by the refined search whatever the task's mode: the same distances,
     # found in milliseconds where the paper's fine grid takes a fraction of a second.
