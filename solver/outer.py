@@ -5,6 +5,10 @@ are stationary, so ``grad f = sum_i 2 (D_i - s_i q_i)^T dD/dr`` at fixed joints:
 parameter Jacobian per location, no differentiation through the inner search.  The paper's
 ADS used the same Davidon-Fletcher-Powell family of methods with finite differences, which
 :func:`finite_difference_gradient` provides for the paper-faithful grid mode.
+
+The method is written once, as two steps on a descent's state arrays (:func:`bfgs_begin`,
+:func:`bfgs_tell`), compiled by :mod:`solver.jit`: :func:`bfgs` drives them for an objective
+in Python, :func:`solver.kernels.compiled_descent` for a compiled one, with the same result.
 """
 
 from __future__ import annotations
