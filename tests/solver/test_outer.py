@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import kernels
+from solver import defects, kernels
 from solver.errors import Cancelled
-from solver.multistart import run_start
+from solver.multistart import RUNAWAY_SIZE, run_start
 from solver.outer import bfgs
 from solver.problem import Problem, prepare
 from solver.schema import parse_synthesis
@@ -106,3 +106,22 @@ def test_a_compiled_descent_can_be_cancelled() -> None:
     params, branch, _ = start_with_source(task, 0, run_start)
     with pytest.raises(Cancelled):
         Problem(task, branch).descend(params, 50, should_stop=lambda: True)
+
+
+@pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed")
+def test_a_compiled_descent_towards_a_slider_stops_as_the_python_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Locations along a straight line: the best RR dyad's pivot lies at infinity, descents
+    run away, and the compiled loop hands every iterate past the bound to the runaway test,
+    as the Python driver does."""
+    rng = np.random.default_rng(0)
+    locations = [{"x": float(i), "y": float(1e-3 * rng.normal()), "theta_deg": 0.0} for i in range(8)]
+    task = prepare(parse_synthesis({"chain": "planar_rr", "locations": locations, "starts": 8}))
+    compiled = [run_start(task, i) for i in range(8)]
+    monkeypatch.setattr(kernels, "descent_for", lambda name: None)
+    python = [run_start(task, i) for i in range(8)]
+    keys = ("objective", "params", "trace", "iterations", "evaluations", "converged")
+    assert [{k: r[k] for k in keys} for r in compiled] == [{k: r[k] for k in keys} for r in python]
+    limit = RUNAWAY_SIZE * task.spread
+    ran_away = [r for r in compiled if not r["converged"] and r["iterations"] < task.max_iterations
+                and defects.reach(task.chain, task.centroid, np.array(r["params"])) > limit]
+    assert ran_away
