@@ -94,10 +94,7 @@ def _configure(label: str) -> None:
     ``python loop``: the same objective, compiled, driven by solver.outer.bfgs;
     ``reference``: the numpy reference objective (no kernel)."""
     kernels.ENABLED = label != "reference"
-    kernels.descent_for = _DESCENT_FOR if label == "compiled loop" else (lambda name: None)
-
-
-_DESCENT_FOR = kernels.descent_for
+    kernels.LOOP_ENABLED = label == "compiled loop"
 
 
 def per_start(task: Task, starts: int) -> None:

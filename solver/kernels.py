@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from solver.inner import MAX_HALVINGS, NEWTON_MAX_STEPS, NEWTON_RTOL, NEWTON_TOL, Nearest
 from solver.jit import COMPILED, jit as _jit
-from solver.outer import DONE, EVALUATE, F, ITERATED, ITERATION, LAST, bfgs_begin, bfgs_tell
+from solver.outer import DONE, EVALUATE, F, ITERATED, ITERATION, LAST, bfgs_begin, bfgs_tell, new_state
 from solver.closed_form import (LEADING_FLOOR, P_SAMPLES, POLISH_SHORT_STEP, POLISH_STEPS,
                                 SIGMA_OFFSET, _SAMPLE_COS, _SAMPLE_SIN, _SAMPLES_TO_TAN_HALF)
 
@@ -45,6 +45,10 @@ Kernel = Callable[[Array, Array], tuple[float, Array, Array, Array]]
 
 ENABLED = True
 """Whether :func:`objective_for` offers the kernels (a switch for benches and tests)."""
+
+LOOP_ENABLED = True
+"""Whether :func:`descent_for` offers the compiled outer loop (a switch for benches and
+tests: off, the compiled objectives are driven by :func:`solver.outer.bfgs`)."""
 
 DEGREE = 12
 """Degree of ``P``'s polynomial in ``t = tan((sigma - SIGMA_OFFSET)/2)``."""
@@ -544,11 +548,23 @@ def _objective(M: Array, dM: Array, link: Array, q: Array, delta: Array,
 
 
 @_jit
+def rr_exact(spherical: bool, params: Array, q: Array) -> tuple[float, Array, Array, Array, Array, Array]:
+    """``(f, grad (5,), joints (N, 2), sign (N,), D (N, 4), sqdist (N,))`` of an RR dyad,
+    planar or (``spherical``) spherical, at the task ``q`` (N, 4), from the exact nearest
+    points."""
+    if spherical:
+        M, dM, link = _spherical_frames(params)
+        delta, sigma = _spherical_half_angles(M, link, q)
+    else:
+        M, dM, link = _planar_frames(params)
+        delta, sigma = _planar_half_angles(M, link, q)
+    return _objective(M, dM, link, q, delta, sigma)
+
+
+@_jit
 def planar_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
     """``(f, grad (5,), joints (N, 2), sign (N,))`` of a planar RR dyad at the task ``q`` (N, 4)."""
-    M, dM, link = _planar_frames(params)
-    delta, sigma = _planar_half_angles(M, link, q)
-    f, grad, joints, sign, _, _ = _objective(M, dM, link, q, delta, sigma)
+    f, grad, joints, sign, _, _ = rr_exact(False, params, q)
     return f, grad, joints, sign
 
 
@@ -568,24 +584,8 @@ def planar_rr_warm_objective(params: Array, q: Array, joints: Array, sign: Array
 @_jit
 def spherical_rr_objective(params: Array, q: Array) -> tuple[float, Array, Array, Array]:
     """``(f, grad (5,), joints (N, 2), sign (N,))`` of a spherical RR dyad at the task ``q`` (N, 4)."""
-    M, dM, link = _spherical_frames(params)
-    delta, sigma = _spherical_half_angles(M, link, q)
-    f, grad, joints, sign, _, _ = _objective(M, dM, link, q, delta, sigma)
+    f, grad, joints, sign, _, _ = rr_exact(True, params, q)
     return f, grad, joints, sign
-
-
-@_jit
-def rr_nearest(spherical: bool, params: Array, q: Array) -> tuple[Array, Array, Array, Array]:
-    """The exact nearest points of an RR dyad (planar, or spherical where ``spherical``):
-    ``(joints (N, 2), sign (N,), D (N, 4), sqdist (N,))``, as the objectives find them."""
-    if spherical:
-        M, dM, link = _spherical_frames(params)
-        delta, sigma = _spherical_half_angles(M, link, q)
-    else:
-        M, dM, link = _planar_frames(params)
-        delta, sigma = _planar_half_angles(M, link, q)
-    _, _, joints, sign, D, sq = _objective(M, dM, link, q, delta, sigma)
-    return joints, sign, D, sq
 
 
 # -- the spatial CC dyad: the outer loop's warm refinement -----------------------------------------
@@ -1104,9 +1104,7 @@ def _loop_objective(chain: int, params: Array, q: Array, warm_joints: Array, war
         return planar_rr_warm_objective(params, q, both, warm_sign, NEWTON_MAX_STEPS)
     if chain == 2:
         return spatial_cc_warm_objective(params, q, warm_joints, warm_sign, NEWTON_MAX_STEPS)
-    M, dM, link = _spherical_frames(params)
-    delta, sigma = _spherical_half_angles(M, link, q)
-    return _objective(M, dM, link, q, delta, sigma)
+    return rr_exact(True, params, q)
 
 
 @_jit
@@ -1186,15 +1184,15 @@ _FUN_GRADS = {name: _fun_grad(kernel) for name, kernel in LOOP_KERNELS.items()}
 
 def nearest_for(chain_name: str) -> Callable[[Array, Array], tuple[Array, Array, Array, Array]] | None:
     """``(params, q) -> (joints (N, 2), sign (N,), D (N, 4), sqdist (N,))``: a chain's exact
-    nearest points, compiled (:func:`rr_nearest`, the objectives' own), or None as for
+    nearest points, compiled (:func:`rr_exact`, the objectives' own), or None as for
     :func:`objective_for`."""
     if chain_name not in KERNELS or not (COMPILED and ENABLED):
         return None
     spherical = chain_name == "spherical_rr"
 
     def nearest(params: Array, q: Array) -> tuple[Array, Array, Array, Array]:
-        return rr_nearest(spherical, np.ascontiguousarray(params, dtype=np.float64),
-                          np.ascontiguousarray(q, dtype=np.float64))
+        return rr_exact(spherical, np.ascontiguousarray(params, dtype=np.float64),
+                        np.ascontiguousarray(q, dtype=np.float64))[2:]
 
     return nearest
 
@@ -1281,7 +1279,7 @@ def objective_for(chain_name: str) -> Callable[[Array, Array], tuple[float, Arra
 
 def descent_for(chain_name: str) -> int | None:
     """A chain's code for :func:`compiled_descent`, or None as for :func:`objective_for`."""
-    return DESCENT_CHAINS.get(chain_name) if COMPILED and ENABLED else None
+    return DESCENT_CHAINS.get(chain_name) if COMPILED and ENABLED and LOOP_ENABLED else None
 
 
 def cache_ready() -> bool:
@@ -1319,7 +1317,8 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
     p10, q8 = np.linspace(0.1, 1.0, 10), np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
     calls: list[tuple[Callable, tuple]] = [(k, (p5, q4)) for k in {*KERNELS.values(), *LOOP_KERNELS.values()}]
     calls += [
-        (rr_nearest, (False, p5, q4)),
+        (rr_exact, (False, p5, q4)),
+        (rr_exact, (True, p5, q4)),
         (planar_rr_warm_objective, (p5, q4, np.zeros((1, 2)), np.ones(1), 0)),
         (spatial_cc_warm_objective, (p10, q8, np.zeros((1, 4)), np.ones(1), NEWTON_MAX_STEPS)),
         (spatial_cc_grid_distances, (p10, _read_only(np.zeros((2, 4))), q8, False)),
@@ -1328,8 +1327,6 @@ def _warm_up_calls() -> list[tuple[Callable, tuple]]:
         (spatial_dprime_rows, (np.zeros((1, 4)), 0.5, 0.1)),
         (rotary_dprime_rows, (np.zeros((1, 2)), 0.5, 1.0, 0.5, 0.0)),
     ]
-    from solver.outer import new_state
-
     points = (np.zeros((1, 2)), np.ones(1), np.zeros((1, 4)), np.zeros(1))
     calls.append((gauss_newton_metric, (np.ones((1, 2, 4)), np.ones((1, 5, 4)))))
     calls.append((compiled_descent, (DESCENT_CHAINS["planar_rr"], q4, *new_state(p5, 0.0, np.zeros(5), 1),

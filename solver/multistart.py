@@ -92,8 +92,8 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     # point has two coordinates), which settles almost every iterate without the shift.
     reach_bound = (limit - offset) / 2 if task.spread > 0 and centre is not None else np.inf
 
-    def runaway(p: np.ndarray) -> bool:
-        return float(np.abs(p).max()) > reach_bound and defects.reach(task.chain, centre, p) > limit
+    def runaway(p: np.ndarray) -> bool:  # asked only past reach_bound (solver.outer.bfgs)
+        return defects.reach(task.chain, centre, p) > limit
 
     cons = task.constraints
     weight = soft = 0.0

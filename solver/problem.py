@@ -95,10 +95,10 @@ class Task:
 
     @cached_property
     def centroid(self) -> Array | None:
-        """The centroid of the locations' origins, in the solver's frame and units (None for
-        a chain without translations)."""
-        origins = self.chain.family.origins(self.q)
-        return None if origins is None else origins.mean(0)
+        """:func:`solver.defects.centroid` of the task's locations, formed once."""
+        from solver import defects  # as for constraints
+
+        return defects.centroid(self.chain, self.q)
 
     @property
     def total_starts(self) -> int:
@@ -259,14 +259,14 @@ class Problem:
         asked.  Either way the warm and the least evaluation's points are this problem's
         after it, as :meth:`fun_grad` leaves them.
         """
-        if self._descent is None:
+        if self._descent is None or self.warm is None:  # no compiled loop, or no points to follow yet
             return bfgs(self.objective(), x0, max_iterations, should_stop=should_stop,
                         inverse_hessian=inverse_hessian, runaway=runaway, runaway_bound=runaway_bound)
         if should_stop is not None and should_stop():
             raise Cancelled("stopped by request")
         f, g = self.fun_grad(np.array(x0, dtype=np.float64))
         state, x, g, H, d, trial = new_state(x0, f, g, max_iterations, inverse_hessian)
-        if not np.isfinite(f) or self.warm is None:
+        if not np.isfinite(f):  # as bfgs: no iteration from an infeasible start
             return result(state, x, [float(f)])
         trace = np.empty(max_iterations + 1)
         trace[0] = f

@@ -77,7 +77,7 @@ def test_the_compiled_loop_takes_the_python_drivers_steps(chain_name: str, monke
     those of :func:`solver.outer.bfgs` driving the same objective, bit for bit."""
     task = _example(chain_name, 12)
     compiled = [run_start(task, i) for i in range(task.total_starts)]
-    monkeypatch.setattr(kernels, "descent_for", lambda name: None)
+    monkeypatch.setattr(kernels, "LOOP_ENABLED", False)
     python = [run_start(task, i) for i in range(task.total_starts)]
     keys = ("objective", "params", "trace", "iterations", "evaluations", "converged", "nearest")
     for a, b in zip(compiled, python):
@@ -117,7 +117,7 @@ def test_a_compiled_descent_towards_a_slider_stops_as_the_python_one(monkeypatch
     locations = [{"x": float(i), "y": float(1e-3 * rng.normal()), "theta_deg": 0.0} for i in range(8)]
     task = prepare(parse_synthesis({"chain": "planar_rr", "locations": locations, "starts": 8}))
     compiled = [run_start(task, i) for i in range(8)]
-    monkeypatch.setattr(kernels, "descent_for", lambda name: None)
+    monkeypatch.setattr(kernels, "LOOP_ENABLED", False)
     python = [run_start(task, i) for i in range(8)]
     keys = ("objective", "params", "trace", "iterations", "evaluations", "converged")
     assert [{k: r[k] for k in keys} for r in compiled] == [{k: r[k] for k in keys} for r in python]
