@@ -58,6 +58,8 @@ class SynthesisWorker(Worker):
     - The first SIGTERM (rq's warm shutdown) also tells the running horse, by ``SIGUSR1``,
       to finish its current start and give the rest of its chunk back, instead of running
       the whole chunk first.
+    - rq's registry cleaning of a queue is locked for two maintenance intervals, not 15
+      minutes, when a pass is cut short (:meth:`clean_registries`).
     - The maintenance pass, after rq's own (which retries the jobs of dead workers), repairs
       what a crash between two scheduler steps left (:func:`worker.scheduler.recover`: it
       also settles a chunk that rq's cleanup failed for good) and tops the chunk queue up.
@@ -147,6 +149,21 @@ class SynthesisWorker(Worker):
             except ProcessLookupError:
                 pass
         super().request_stop(signum, frame)  # type: ignore[no-untyped-call]
+
+    def clean_registries(self) -> None:
+        """rq's registry cleaning, with its per-queue lock cut to two maintenance intervals.
+
+        rq takes the lock for 899 s and deletes it after the pass; a pass cut short (Redis
+        lost or killed mid-pass, the worker killed) left it for 15 minutes, and rq's cleanup
+        of that queue's abandoned jobs with it: a chunk whose dequeue was lost with Redis then
+        waited 15 minutes for its retry. A pass takes milliseconds, so a lock older than two
+        intervals belongs to a pass that will never release it.
+        """
+        limit = 2 * self.maintenance_interval
+        for queue in self.queues:
+            if self.connection.ttl(queue.registry_cleaning_key) > limit:
+                self.connection.expire(queue.registry_cleaning_key, limit)
+        super().clean_registries()
 
     def run_maintenance_tasks(self) -> None:
         """rq's maintenance, then the scheduler's repairs and a top-up of the chunk queue."""

@@ -86,8 +86,9 @@ def test_worker_without_redis_url_exits_2() -> None:
     assert "REDIS_URL" in done.stderr
 
 
+@pytest.mark.parametrize("cut_short_pass", [False, True], ids=["", "cleaning-lock-left"])
 def test_a_sigkilled_workers_chunk_is_retried_elsewhere_within_60_s(
-    redis_conn: Redis, paper_body: dict[str, Any]
+    redis_conn: Redis, paper_body: dict[str, Any], cut_short_pass: bool
 ) -> None:
     # Two big chunks: the victim takes chunk 0 and dies in its middle.
     body = dict(paper_body, starts=24, options={"max_iterations": 60})
@@ -97,6 +98,14 @@ def test_a_sigkilled_workers_chunk_is_retried_elsewhere_within_60_s(
         killed_at = _kill_mid_chunk(store, sid, victim)
     taken = store.chunks(sid)[0]
     assert taken.state == c.CHUNK_RUNNING and taken.workers == ["victim"]
+    if cut_short_pass:
+        # The victim also died inside a registry-cleaning pass of the chunk queue, as rq
+        # takes its lock (for 899 s), so the lock was never released. A Redis kill -9 in
+        # mid-pass leaves the same; the fault test of tests/service hit it now and then.
+        from rq import Queue
+
+        lock = Queue(c.DEFAULT_QUEUE_NAME, connection=redis_conn).registry_cleaning_key
+        assert redis_conn.set(lock, 1, nx=True, ex=899)
     with worker_process("survivor"):
         wait_until(
             lambda: store.chunks(sid)[0].workers == ["victim", "survivor"],
@@ -215,3 +224,4 @@ def test_a_job_over_the_memory_limit_fails_its_synthesis_once(
     assert meta.status == c.STATUS_FAILED
     assert meta.error is not None and "more memory than a worker may use" in meta.error
     assert store.chunks(sid)[0].attempts == 1
+
