@@ -96,6 +96,15 @@ RECONNECT_MIN_DELAY = 0.5
 RECONNECT_MAX_DELAY = 10.0
 """The longest wait between a worker's attempts to start again (the backoff doubles)."""
 
+HUNGRY_KEEP = 60.0
+"""Seconds an idle worker's hungry note is kept (:func:`worker.scheduler.note_idle`); each
+maintenance pass of a waiting worker renews it, and taking a job removes it. A note left by
+a worker that died idle costs one needless split at most."""
+
+SPLIT_POLL_INTERVAL = 0.05
+"""Least seconds between a running chunk's asks whether a worker is hungry (one Redis
+script each: asked before every compiled start of 2 ms, it would cost a few per cent)."""
+
 CANCEL_POLL_INTERVAL = 0.1
 """Seconds between reads of the cancel flag from inside a running start (``should_stop``)."""
 

@@ -120,6 +120,28 @@ def _feed(job: Job) -> None:
         log.warning("feeding the queue failed: %s", exc)
 
 
+class SplitProbe:
+    """Callable: whether an idle worker waits for some of this chunk's starts.
+
+    It asks Redis (:func:`worker.scheduler.serve_hungry`, which takes the idle worker's
+    note) at most every ``interval`` seconds; the first call asks at once.
+    """
+
+    def __init__(self, connection: Any, worker: str, queue_name: str, interval: float) -> None:
+        self._connection = connection
+        self._worker = worker
+        self._queue_name = queue_name
+        self._interval = interval
+        self._next_ask = 0.0
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if now < self._next_ask:
+            return False
+        self._next_ask = now + self._interval
+        return scheduler.serve_hungry(self._connection, self._worker, self._queue_name) is not None
+
+
 def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, Any]:
     """Run a batch of starts of a synthesis and record each one as it finishes.
 
@@ -152,13 +174,18 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         with contextlib.suppress(NoSuchSynthesis):  # expired: nothing is left to settle
             scheduler.settle(connection, synthesis_id, chunk, job.origin)
         return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
-    store.update_chunk(
+    record = store.update_chunk(
         synthesis_id, chunk, worker=worker, state=c.CHUNK_RUNNING, started_at=utc_now(), error=None
     )
+    if record.starts:  # a split since the job was enqueued gave some starts to another chunk
+        mine = set(record.starts)
+        indices = [i for i in indices if i in mine]
     store.mark_running(synthesis_id)
     ran = 0
     state = c.CHUNK_FINISHED
     given_back: list[int] = []
+    given_away: list[int] = []  # split off for idle workers while this chunk ran
+    hungry = SplitProbe(connection, worker, job.origin, c.SPLIT_POLL_INTERVAL)
     cpu_start = time.process_time()  # with the wall times, shows how much of a core it got
     wall_start = time.perf_counter()
     try:
@@ -173,13 +200,23 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         # depends only on (seed, i), so its record is the same whoever computed it.
         recorded = store.done_indices(synthesis_id)
         todo = [i for i in indices if i not in recorded]
-        for position, index in enumerate(todo):
+        position = 0
+        while position < len(todo):
             if HAND_BACK.is_set():  # the worker is stopping: the rest goes elsewhere
                 given_back = todo[position:]
                 break
             if probe.check_now():  # between starts: always ask (one read per start)
                 state = c.CHUNK_STOPPED
                 break
+            if len(todo) - position >= 2 and hungry():
+                half = position + (len(todo) - position + 1) // 2
+                give = todo[half:]
+                keep = [i for i in indices if i not in given_away and i not in give]
+                if scheduler.split(connection, synthesis_id, chunk, keep, give, job.origin) is not None:
+                    given_away += give
+                    todo = todo[:half]
+            index = todo[position]
+            position += 1
             try:
                 start = run_start(task, index, should_stop=probe)
             except Cancelled:
@@ -212,7 +249,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         if not job.should_retry:  # the last attempt: the fan-in must run to report it
             scheduler.settle(connection, synthesis_id, chunk, job.origin)
         raise
-    kept = [i for i in indices if i not in given_back]
+    kept = [i for i in indices if i not in given_back and i not in given_away]
     done = len(set(kept) & store.done_indices(synthesis_id))
     store.update_chunk(
         synthesis_id,

@@ -7,6 +7,7 @@ synthesis is split into chunk jobs, so one big job spreads over all of them.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import resource
@@ -60,6 +61,8 @@ class SynthesisWorker(Worker):
       the whole chunk first.
     - rq's registry cleaning of a queue is locked for two maintenance intervals, not 15
       minutes, when a pass is cut short (:meth:`clean_registries`).
+    - While it waits for a job with nothing queued, it is noted hungry, and running chunks
+      split their remaining starts for it (:func:`worker.scheduler.note_idle`).
     - The maintenance pass, after rq's own (which retries the jobs of dead workers), repairs
       what a crash between two scheduler steps left (:func:`worker.scheduler.recover`: it
       also settles a chunk that rq's cleanup failed for good) and tops the chunk queue up.
@@ -90,8 +93,23 @@ class SynthesisWorker(Worker):
         except RedisError as exc:
             self.log.warning("Worker %s: heartbeat failed, job goes on: %s", self.name, exc)
 
+    def dequeue_job_and_maintain_ttl(
+        self, timeout: int | None, max_idle_time: int | None = None
+    ) -> tuple[Job, Queue] | None:
+        """rq's wait for a job, the worker noted hungry first if nothing is queued."""
+        self._note_idle()
+        return super().dequeue_job_and_maintain_ttl(timeout, max_idle_time)
+
+    def _note_idle(self) -> None:
+        try:
+            scheduler.note_idle(self.connection, self.name, self.chunk_queue_name)
+        except RedisError as exc:  # a missed note costs only a split
+            self.log.warning("Worker %s: noting it idle failed: %s", self.name, exc)
+
     def execute_job(self, job: Job, queue: Queue) -> None:
         """Run one of our jobs; refuse anything else with a logged error."""
+        with contextlib.suppress(RedisError):  # the note expires anyway
+            scheduler.no_longer_idle(self.connection, self.name)
         try:
             func_name = job.func_name
         except Exception:  # a job whose data does not even decode
@@ -168,6 +186,7 @@ class SynthesisWorker(Worker):
     def run_maintenance_tasks(self) -> None:
         """rq's maintenance, then the scheduler's repairs and a top-up of the chunk queue."""
         super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
+        self._note_idle()  # rq runs it only while the worker waits for a job
         try:
             scheduler.recover(self.connection, self.chunk_queue_name)
             scheduler.feed(self.connection, self.chunk_queue_name)

@@ -15,6 +15,14 @@ Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
 ``motionsynth:sched:owner:<owner>``   list: that owner's syntheses with chunks left
 ``motionsynth:sched:active``          set: syntheses not yet final, for :func:`recover`
 ``motionsynth:sched:unclaimed``       hash: job id -> when :func:`recover` first saw it unclaimed
+``motionsynth:sched:hungry``          sorted set: idle worker -> when it went idle
+
+A worker that settles a chunk and finds both queues empty goes idle: it is noted *hungry*
+(:func:`note_idle`). A running chunk of any synthesis that still has two starts or more to
+run then gives the second half of them back as a new chunk (:func:`split`), which the hungry
+worker takes. So the last chunks of a run end together instead of one worker finishing a
+whole chunk while the others wait, and a long start (a closed chain's can take a second)
+holds up at most itself.
 
 A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
 twice. A crash between a pick and its enqueue leaves a fed chunk without a job, and a crash
@@ -42,13 +50,14 @@ from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
 from worker import constants as c
-from worker.storage import ChunkRecord, Command, SynthesisStore, owner_tag, utc_now
+from worker.storage import ChunkRecord, Command, SynthesisMeta, SynthesisStore, owner_tag, utc_now
 
 log = logging.getLogger(__name__)
 
 OWNERS_KEY = f"{c.KEY_PREFIX}:sched:owners"
 ACTIVE_KEY = f"{c.KEY_PREFIX}:sched:active"
 UNCLAIMED_KEY = f"{c.KEY_PREFIX}:sched:unclaimed"
+HUNGRY_KEY = f"{c.KEY_PREFIX}:sched:hungry"
 
 
 def owner_ring_key(owner: str | None) -> str:
@@ -146,30 +155,55 @@ end
 return out
 """
 
-# Settle a chunk once (a set of settled chunk numbers); optionally split off the chunk's
-# unfinished starts as a new chunk, fed again later (a worker that stops gracefully gives
-# them back). KEYS: meta, settled set, chunks hash, owners ring, owner ring, active set.
-# ARGV: chunk, new record JSON for the given-back starts ("" for none), owner tag, id, now,
-# seconds the chunk ran (added to the synthesis' busy_s, which the pick's tie-break uses).
-# Returns {newly settled (0/1), settled count, n_chunks, status, new chunk number or -1}.
+# Make the starts of ARGV[1] (a chunk record JSON with "chunk": -1) a new chunk of the
+# synthesis, fed after those before it. KEYS: meta, chunks hash, owners ring, owner ring.
+# ARGV: record, owner tag, synthesis id. Returns the new chunk's number, or -1 when the
+# synthesis is gone or final (its starts would never run).
+_SPLIT_LUA = """
+local status = redis.call('HGET', KEYS[1], 'status')
+if status ~= 'queued' and status ~= 'running' then return -1 end
+local new_chunk = redis.call('HINCRBY', KEYS[1], 'n_chunks', 1) - 1
+local record = string.gsub(ARGV[1], '"chunk": %-1,', '"chunk": ' .. new_chunk .. ',', 1)
+redis.call('HSET', KEYS[2], tostring(new_chunk), record)
+if not redis.call('LPOS', KEYS[4], ARGV[3]) then redis.call('RPUSH', KEYS[4], ARGV[3]) end
+if not redis.call('LPOS', KEYS[3], ARGV[2]) then redis.call('RPUSH', KEYS[3], ARGV[2]) end
+return new_chunk
+"""
+
+# Settle a chunk once (a set of settled chunk numbers). KEYS: meta, settled set.
+# ARGV: chunk, now, seconds the chunk ran (added to the synthesis' busy_s, which the pick's
+# tie-break uses). Returns {newly settled (0/1), settled count, n_chunks, status}.
 _SETTLE_LUA = """
 local status = redis.call('HGET', KEYS[1], 'status')
 if not status then return nil end
-local new_chunk = -1
-if ARGV[2] ~= '' then
-  new_chunk = redis.call('HINCRBY', KEYS[1], 'n_chunks', 1) - 1
-  local record = string.gsub(ARGV[2], '"chunk": %-1,', '"chunk": ' .. new_chunk .. ',', 1)
-  redis.call('HSET', KEYS[3], tostring(new_chunk), record)
-  if not redis.call('LPOS', KEYS[5], ARGV[4]) then redis.call('RPUSH', KEYS[5], ARGV[4]) end
-  if not redis.call('LPOS', KEYS[4], ARGV[3]) then redis.call('RPUSH', KEYS[4], ARGV[3]) end
-end
 local added = redis.call('SADD', KEYS[2], ARGV[1])
-if added == 1 then redis.call('HINCRBYFLOAT', KEYS[1], 'busy_s', ARGV[6]) end
+if added == 1 then redis.call('HINCRBYFLOAT', KEYS[1], 'busy_s', ARGV[3]) end
 local settled = redis.call('SCARD', KEYS[2])
 local total = tonumber(redis.call('HGET', KEYS[1], 'n_chunks'))
 redis.call('EXPIRE', KEYS[2], tonumber(redis.call('HGET', KEYS[1], 'ttl') or '604800'))
-if added == 1 and settled >= total then redis.call('HSET', KEYS[1], 'settled_at', ARGV[5]) end
-return {added, settled, total, status, new_chunk}
+if added == 1 and settled >= total then redis.call('HSET', KEYS[1], 'settled_at', ARGV[2]) end
+return {added, settled, total, status}
+"""
+
+# Note a worker idle if both of its queues are empty. KEYS: hungry set, chunk queue list,
+# fan-in queue list. ARGV: worker, now, seconds the note is kept. Returns 1 if noted.
+_IDLE_LUA = """
+if redis.call('LLEN', KEYS[2]) > 0 or redis.call('LLEN', KEYS[3]) > 0 then return 0 end
+redis.call('ZADD', KEYS[1], ARGV[2], ARGV[1])
+redis.call('EXPIRE', KEYS[1], ARGV[3])
+return 1
+"""
+
+# Serve the longest-idle hungry worker but the asking one, forgetting notes older than
+# ARGV[3] seconds; none while the chunk queue holds a job (a hungry worker is about to take
+# it). KEYS: hungry set, chunk queue list. ARGV: asking worker, now, keep. Returns the
+# worker's name, or false.
+_SERVE_LUA = """
+if redis.call('LLEN', KEYS[2]) > 0 then return false end
+redis.call('ZREMRANGEBYSCORE', KEYS[1], '-inf', tonumber(ARGV[2]) - tonumber(ARGV[3]))
+redis.call('ZREM', KEYS[1], ARGV[1])
+local first = redis.call('ZPOPMIN', KEYS[1])
+return first[1] or false
 """
 
 
@@ -244,6 +278,47 @@ def enqueue_finalize(connection: Redis, synthesis_id: str, queue_name: str, ttl:
     )
 
 
+def _split_command(meta: SynthesisMeta, synthesis_id: str, starts: Sequence[int]) -> Command:
+    store_keys = (
+        SynthesisStore.key(synthesis_id),
+        SynthesisStore.key(synthesis_id, "chunks"),
+        OWNERS_KEY,
+        owner_ring_key(meta.owner),
+    )
+    record = ChunkRecord(chunk=-1, starts=list(starts)).to_json()
+    args = (_SPLIT_LUA, len(store_keys), *store_keys, record, owner_tag(meta.owner), synthesis_id)
+    return ("eval", args, {})
+
+
+def split(connection: Redis, synthesis_id: str, chunk: int, keep: Sequence[int],
+          give: Sequence[int], queue_name: str) -> int | None:
+    """Give starts of a running chunk to a new chunk, fed at once; return its number.
+
+    Parameters
+    ----------
+    chunk : int
+        The running chunk; its record keeps only ``keep`` (what its job still runs or ran).
+    keep, give : sequence of int
+        The chunk's starts that stay, and those that become the new chunk.
+
+    Returns
+    -------
+    int or None
+        None when the synthesis is gone or final: nothing was split.
+    """
+    store = SynthesisStore(connection)
+    meta = store.meta(synthesis_id)
+    name, args, kwargs = _split_command(meta, synthesis_id, give)
+    new_chunk = int(getattr(connection, name)(*args, **kwargs))
+    if new_chunk < 0:
+        return None
+    # Only now: a retry of this chunk runs what its record holds, and a crash in between
+    # must leave the given starts in two chunks (run twice), never in none.
+    store.update_chunk(synthesis_id, chunk, starts=list(keep))
+    feed(connection, queue_name)
+    return new_chunk
+
+
 def settle(
     connection: Redis,
     synthesis_id: str,
@@ -258,7 +333,7 @@ def settle(
     ----------
     give_back : sequence of int
         Starts of the chunk that did not run (a worker stopping gracefully): they become a
-        new chunk of the same synthesis, fed again.
+        new chunk of the same synthesis, fed again, in the same transaction.
     seconds : float
         How long the chunk ran (the scheduler favours syntheses with short chunks on ties).
 
@@ -271,29 +346,47 @@ def settle(
     """
     store = SynthesisStore(connection)
     meta = store.meta(synthesis_id)
-    record = ChunkRecord(chunk=-1, starts=list(give_back)).to_json() if give_back else ""
-    keys = (
-        store.key(synthesis_id),
-        store.key(synthesis_id, "settled"),
-        store.key(synthesis_id, "chunks"),
-        OWNERS_KEY,
-        owner_ring_key(meta.owner),
-        ACTIVE_KEY,
-    )
-    answer = connection.eval(
-        _SETTLE_LUA, len(keys), *keys, chunk, record, owner_tag(meta.owner), synthesis_id, utc_now(),
-        repr(float(seconds)),
-    )
+    keys = (store.key(synthesis_id), store.key(synthesis_id, "settled"))
+    with connection.pipeline(transaction=True) as pipe:
+        if give_back:
+            name, args, kwargs = _split_command(meta, synthesis_id, give_back)
+            getattr(pipe, name)(*args, **kwargs)
+        pipe.eval(_SETTLE_LUA, len(keys), *keys, chunk, utc_now(), repr(float(seconds)))
+        *split_answer, answer = pipe.execute()
+    new_chunk = int(split_answer[0]) if split_answer else -1
     if answer is None:
         return None
-    added, settled, total, status, new_chunk = answer
+    added, settled, total, status = answer
     status = status.decode() if isinstance(status, bytes) else status
     if int(added) and int(settled) >= int(total) and status not in c.TERMINAL_STATUSES:
         enqueue_finalize(connection, synthesis_id, queue_name, meta.ttl, meta.job_timeout)
-    if int(new_chunk) >= 0:
+    if new_chunk >= 0:
         feed(connection, queue_name)
-        return int(new_chunk)
+        return new_chunk
     return None
+
+
+def note_idle(connection: Redis, worker: str, queue_name: str) -> bool:
+    """Note ``worker`` hungry if both its queues are empty (it is about to wait for work);
+    running chunks then split for it (:func:`serve_hungry`). Returns whether it was noted."""
+    keys = (HUNGRY_KEY, Queue.redis_queue_namespace_prefix + queue_name,
+            Queue.redis_queue_namespace_prefix + fanin_queue_name(queue_name))
+    ttl = int(c.HUNGRY_KEEP) + 1
+    return bool(connection.eval(_IDLE_LUA, len(keys), *keys, worker, repr(time.time()), ttl))
+
+
+def no_longer_idle(connection: Redis, worker: str) -> None:
+    """Forget that ``worker`` was hungry: it has a job."""
+    connection.zrem(HUNGRY_KEY, worker)
+
+
+def serve_hungry(connection: Redis, worker: str, queue_name: str) -> str | None:
+    """Take the longest-idle hungry worker other than ``worker`` (noted within
+    :data:`worker.constants.HUNGRY_KEEP` seconds); its name, or None if none is hungry or
+    the chunk queue holds a job for it."""
+    keys = (HUNGRY_KEY, Queue.redis_queue_namespace_prefix + queue_name)
+    answer = connection.eval(_SERVE_LUA, len(keys), *keys, worker, repr(time.time()), c.HUNGRY_KEEP)
+    return answer.decode() if isinstance(answer, bytes) else answer or None
 
 
 def _requeue_unclaimed(connection: Redis, jobs: Sequence[Job], grace: float) -> list[str]:

@@ -74,9 +74,9 @@ def test_paper_planar_rr_end_to_end(
         assert len(start["trace"]) >= 1
         assert start["trace"][-1] == pytest.approx(start["objective"])
 
-    # The 8 chunks were spread over both workers.
+    # The 8 chunks (and any split off for a waiting worker) were spread over both workers.
     chunks = view["chunks"]
-    assert chunks["total"] == chunks["finished"] == 8
+    assert chunks["total"] == chunks["finished"] >= 8
     assert chunks["workers"] == len(stack.worker_names), chunks
 
 

@@ -85,13 +85,16 @@ def test_a_worker_added_takes_chunks_and_one_stopped_gives_the_rest_back(
     handed = next(r for r in records if r.chunk == record.chunk)
     assert handed.workers == ["added"] and handed.state == c.CHUNK_FINISHED
     assert 1 <= len(handed.starts) < CHUNK  # its current start finished, the rest went back
-    rest = records[-1]
-    assert rest.chunk == 4 and rest.starts == [i for i in record.starts if i not in handed.starts]
-    assert rest.worker == "worker-1" and rest.state == c.CHUNK_FINISHED
+    # The rest went to new chunks (the given-back one, and any split off it since), which
+    # worker-1, alone again, ran.
+    given_back = {i for i in record.starts if i not in handed.starts}
+    later = [r for r in records if r.chunk >= 4]
+    assert given_back <= {i for r in later for i in r.starts}
+    assert all(r.worker == "worker-1" and r.state == c.CHUNK_FINISHED for r in later)
     # Every start exactly once, in exactly one chunk; progress and result agree.
     covered = sorted(i for r in records for i in r.starts)
     assert covered == list(range(4 * CHUNK))
     assert sum(r.done for r in records) == 4 * CHUNK
     assert view["progress"] == {"done": 4 * CHUNK, "total": 4 * CHUNK}
     assert view["result"]["starts"]["total"] == 4 * CHUNK
-    assert view["chunks"]["total"] == 5 and view["chunks"]["finished"] == 5
+    assert view["chunks"]["total"] == view["chunks"]["finished"] == len(records) >= 5

@@ -95,6 +95,26 @@ def test_chunked_run_equals_the_cli(redis_conn: Redis, paper_body: dict[str, Any
     assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
 
 
+def test_a_chunk_splits_for_an_idle_worker_and_every_start_runs_once(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls: Counter[int] = Counter()
+    _wrap_run_start(monkeypatch, lambda task, index, stop: calls.update([index]))
+    body = dict(paper_body, **FAST)
+    sid = _submit(redis_conn, body, chunk_size=4)
+    assert scheduler.note_idle(redis_conn, "idle", c.DEFAULT_QUEUE_NAME) is False  # chunk 0 queued
+    redis_conn.zadd(scheduler.HUNGRY_KEY, {"idle": time.time()})  # it waits for the next job
+    _drain(redis_conn)
+    snap = SynthesisStore(redis_conn).snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    # Chunk 0 gave its second half to a new chunk before its first start, for "idle".
+    assert [r.starts for r in snap.chunks] == [[0, 1], [2, 3]]
+    assert [r.state for r in snap.chunks] == [c.CHUNK_FINISHED] * 2
+    assert calls == Counter({0: 1, 1: 1, 2: 1, 3: 1})
+    assert snap.result is not None
+    assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
+
+
 def test_a_failing_chunk_is_retried(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:

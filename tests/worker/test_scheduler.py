@@ -6,6 +6,7 @@ worker's dequeue does) and feeds, as the chunk's first step does.
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from redis import Redis
@@ -100,6 +101,64 @@ def test_a_given_back_rest_becomes_a_new_chunk_and_the_fan_in_waits_for_it(
     assert fanin.job_ids == [fanout.finalize_job_id(sid)]
     _finish(redis_conn, sid, 1)  # settling twice enqueues nothing more
     assert fanin.count == 1
+
+
+def test_a_split_gives_part_of_a_running_chunk_to_a_new_chunk_fed_at_once(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    request = parse_synthesis(dict(paper_body, starts=4))
+    options = fanout.FarmOptions(chunk_size=4)
+    sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+    assert _take(redis_conn) == (sid, 0)
+    assert scheduler.split(redis_conn, sid, 0, [0, 1], [2, 3], c.DEFAULT_QUEUE_NAME) == 1
+    store = SynthesisStore(redis_conn)
+    assert store.meta(sid).n_chunks == 2
+    assert [r.starts for r in store.chunks(sid)] == [[0, 1], [2, 3]]
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.job_ids == [fanout.chunk_job_id(sid, 1)]  # for the idle worker, now
+    fanin = fanout.make_queue(redis_conn, scheduler.fanin_queue_name(c.DEFAULT_QUEUE_NAME))
+    _finish(redis_conn, sid, 0)
+    assert fanin.count == 0  # the split-off chunk is still to run
+    assert _take(redis_conn) == (sid, 1)
+    _finish(redis_conn, sid, 1)
+    assert fanin.job_ids == [fanout.finalize_job_id(sid)]
+
+
+def test_a_canceled_synthesis_splits_nothing(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
+    request = parse_synthesis(dict(paper_body, starts=4))
+    options = fanout.FarmOptions(chunk_size=4)
+    sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+    assert _take(redis_conn) == (sid, 0)
+    store = SynthesisStore(redis_conn)
+    assert store.cancel(sid)
+    assert scheduler.split(redis_conn, sid, 0, [0, 1], [2, 3], c.DEFAULT_QUEUE_NAME) is None
+    assert store.meta(sid).n_chunks == 1 and store.chunks(sid)[0].starts == [0, 1, 2, 3]
+
+
+def test_a_worker_waiting_with_nothing_queued_is_served_once_by_another(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    q = c.DEFAULT_QUEUE_NAME
+    assert scheduler.note_idle(redis_conn, "idle", q)
+    # Never for itself: a worker that asks runs a chunk, so its own note is stale.
+    assert scheduler.serve_hungry(redis_conn, "idle", q) is None
+    assert scheduler.serve_hungry(redis_conn, "busy", q) is None
+    assert scheduler.note_idle(redis_conn, "idle", q)
+    assert scheduler.serve_hungry(redis_conn, "busy", q) == "idle"
+    assert scheduler.serve_hungry(redis_conn, "busy", q) is None  # once
+    # A job in the queue is the idle worker's next: nothing splits for it meanwhile.
+    assert scheduler.note_idle(redis_conn, "idle", q)
+    sid = _submit(redis_conn, paper_body, starts=1)
+    assert not scheduler.note_idle(redis_conn, "late", q)  # it will take that job
+    assert scheduler.serve_hungry(redis_conn, "busy", q) is None
+    assert _take(redis_conn) == (sid, 0)
+    assert scheduler.serve_hungry(redis_conn, "busy", q) == "idle"
+    # A worker that took a job, and an old note, are no longer hungry.
+    assert scheduler.note_idle(redis_conn, "idle", q)
+    scheduler.no_longer_idle(redis_conn, "idle")
+    assert scheduler.serve_hungry(redis_conn, "busy", q) is None
+    redis_conn.zadd(scheduler.HUNGRY_KEY, {"gone": time.time() - c.HUNGRY_KEEP - 1})
+    assert scheduler.serve_hungry(redis_conn, "busy", q) is None
 
 
 def test_recovery_feeds_a_stored_synthesis_and_requeues_a_lost_job(

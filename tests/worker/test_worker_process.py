@@ -225,3 +225,33 @@ def test_a_job_over_the_memory_limit_fails_its_synthesis_once(
     assert meta.error is not None and "more memory than a worker may use" in meta.error
     assert store.chunks(sid)[0].attempts == 1
 
+
+def test_an_idle_worker_gets_half_of_a_running_chunk(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    """One chunk of eight closed-chain starts and two workers: the running chunk splits for
+    the waiting worker (and splits again as workers run dry), so both work on it."""
+    from rq import Worker
+
+    body = dict(paper_body, chain="planar_4r", starts=8, options={"max_iterations": 60})
+    store = SynthesisStore(redis_conn)
+    with worker_process("w1"), worker_process("w2"):
+        wait_until(
+            lambda: {w.name for w in Worker.all(connection=redis_conn)} >= {"w1", "w2"},
+            60,
+            "both workers to register",
+        )
+        sid = _submit(redis_conn, body, chunk_size=8)
+        wait_until(lambda: store.status(sid) in c.TERMINAL_STATUSES, 180, "the synthesis to end")
+    snap = store.snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    assert len(snap.chunks) >= 2
+    assert {r.worker for r in snap.chunks} == {"w1", "w2"}
+    # The chunks partition the starts, and the result is the one process' result.
+    held = sorted(i for r in snap.chunks for i in r.starts)
+    assert held == list(range(8))
+    result = snap.result
+    assert result is not None
+    assert sorted(t["index"] for t in result["traces"]) == list(range(8))
+    alone = solve(parse_synthesis(body))
+    assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
