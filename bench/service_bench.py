@@ -8,12 +8,16 @@ unless ``--redis-url`` names a database it may flush), and prints:
 1. the wall time of one 256-start job (``planar_rr`` on the paper's task, or the example of
    ``--chain``), from POST to ``finished``, with 1 and with 2 workers, and the speed-up
    between them (plus the same starts in one process with ``solver.multistart.solve`` for
-   reference); the client waits on the synthesis' event stream (``--wait poll`` polls its
-   view every 50 ms instead, ``--wait poll,events`` runs both);
+   reference, and in two forked processes of half the starts each, without the service:
+   the machine's own ceiling for two cores); the client waits on the synthesis' event
+   stream (``--wait poll`` polls its view every 50 ms instead, ``--wait poll,events`` runs
+   both);
 2. the mixed load: the six shipped examples submitted at once to two workers; per
    synthesis its wall time from submission to result, its own compute (``elapsed_s``) and
    its fan-in latency (last chunk settled to result written);
-3. submission latency: 50 clients, each on its own keep-alive connection, POSTing back to
+3. a status read's CPU in this process with redis-py's pure-Python reply parser and with
+   hiredis (``--only reads``);
+4. submission latency: 50 clients, each on its own keep-alive connection, POSTing back to
    back (closed loop), then each POSTing every 0.5 s (open loop, 100 POST/s in all), for
    one API process and for ``MOTIONSYNTH_API_WORKERS=2``; p50, p99, max and throughput.
    No workers run, so the figures are the API's and Redis', not CPU contention with the
@@ -22,7 +26,7 @@ unless ``--redis-url`` names a database it may flush), and prints:
 Usage::
 
     python bench/service_bench.py [--redis-url redis://host:port/db] [--starts 256]
-        [--only speedup,mixed,latency] [--clients 50] [--posts 2000] [--chain spatial_cc]
+        [--only speedup,mixed,reads,latency] [--clients 50] [--posts 2000] [--chain spatial_cc]
         [--wait events|poll|poll,events]
 """
 
@@ -32,6 +36,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import multiprocessing
 import os
 import shutil
 import sys
@@ -47,7 +52,7 @@ from redis import Redis
 
 from service.embedded import start_redis_server
 from service.processes import LocalService
-from solver.multistart import solve
+from solver.multistart import prepare, run_start, solve
 from solver.schema import parse_synthesis
 from worker.storage import SynthesisStore
 
@@ -277,6 +282,35 @@ def bench_redis(url: str | None) -> Iterator[str]:
         store.stop()
 
 
+def status_reads(redis_url: str, body: dict[str, Any], reads: int = 500) -> dict[str, float]:
+    """Milliseconds of this process' time per status read (the snapshot that ``GET
+    /v1/syntheses/{id}`` and every progress event take: one transaction and its parse), with
+    redis-py's pure-Python reply parser and with hiredis', on one synthesis of the job with
+    8 starts recorded."""
+    from redis._parsers import _HiredisParser, _RESP3Parser
+
+    from worker import fanout
+    from worker.storage import run_sync
+
+    flush(redis_url)
+    request = parse_synthesis(body)
+    with Redis.from_url(redis_url) as redis:
+        meta = fanout.submit(redis, request.model_dump(mode="json"), request, fanout.FarmOptions())
+        task = prepare(request)
+        for index in range(8):
+            SynthesisStore(redis).record_start(meta.id, run_start(task, index), meta.ttl)
+    commands = SynthesisStore.snapshot_commands(meta.id)
+    times = {}
+    for name, parser_class in (("pure Python", _RESP3Parser), ("hiredis", _HiredisParser)):
+        with Redis.from_url(redis_url, parser_class=parser_class) as redis:
+            SynthesisStore.parse_snapshot(meta.id, run_sync(redis, commands))
+            t0 = time.process_time()
+            for _ in range(reads):
+                SynthesisStore.parse_snapshot(meta.id, run_sync(redis, commands))
+            times[name] = (time.process_time() - t0) / reads * 1e3
+    return times
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -287,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chain", default="planar_rr",
                         help="the shipped example of the speed-up job (examples/<chain>.json)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--only", default="speedup,mixed,latency")
+    parser.add_argument("--only", default="speedup,mixed,reads,latency")
     parser.add_argument("--wait", default="events", choices=["events", "poll", "poll,events"],
                         help="how the speed-up's client waits for the result")
     parser.add_argument("--clients", type=int, default=50)
@@ -315,6 +349,11 @@ def main(argv: list[str] | None = None) -> int:
                     f"   fan-in {row['fanin_s']:5.2f} s"
                 )
             print(f"  load average {os.getloadavg()[0]:.2f} at the end")
+        if "reads" in parts:
+            times = status_reads(redis_url, body)
+            print(f"status read of a {args.starts}-start {args.chain} synthesis, CPU per read:")
+            for name, ms in times.items():
+                print(f"  {name:12s} reply parser: {ms:6.3f} ms")
         if "latency" in parts:
             latency_body = dict(body, starts=32)
             for api_workers in (1, 2):
@@ -338,8 +377,32 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _run_half(request: Any, half: int) -> None:
+    task = prepare(request)
+    for index in range(half, task.total_starts, 2):
+        run_start(task, index)
+
+
+def two_processes(body: dict[str, Any]) -> float:
+    """Seconds for the job's starts in two forked processes, the even and the odd ones,
+    without the service: what two cores of this machine give the job at best.
+
+    On a virtual machine two busy cores are often slower than one: this ceiling, not 2,
+    is what the service's speed-up is to be read against.
+    """
+    context = multiprocessing.get_context("fork")
+    request = parse_synthesis(body)
+    t0 = time.perf_counter()
+    processes = [context.Process(target=_run_half, args=(request, half)) for half in (0, 1)]
+    for process in processes:
+        process.start()
+    for process in processes:
+        process.join()
+    return time.perf_counter() - t0
+
+
 def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.Namespace) -> None:
-    """Part 1: one job with 1 and 2 workers, and in one process."""
+    """Part 1: one job with 1 and 2 workers, in one process, and in two without the service."""
     print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
     t0 = time.perf_counter()
     local = solve(parse_synthesis(body))
@@ -347,6 +410,9 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     print(
         f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}"
     )
+    in_two = two_processes(body)
+    ceiling = in_process / in_two
+    print(f"  in two processes, no service: {in_two:5.2f} s   (this machine's ceiling: {ceiling:.2f} x)")
     bests = {local["best"]["objective"]}
     for wait in args.wait.split(","):
         print(f"  the client waits by {'its event stream' if wait == 'events' else 'polling every 50 ms'}:")
@@ -363,7 +429,8 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
             for name, (wall, cpu) in sorted(r["busy"].items()):
                 share = cpu / wall if wall else 0.0
                 print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
-        print(f"  speed-up 1 -> 2 workers:  {runs[1]['wall_s'] / runs[2]['wall_s']:7.2f} x")
+        ratio = runs[1]["wall_s"] / runs[2]["wall_s"]
+        print(f"  speed-up 1 -> 2 workers:  {ratio:7.2f} x   ({ratio / ceiling:.0%} of the ceiling)")
     print(f"  same best objective in all runs: {len(bests) == 1}")
 
 
