@@ -118,18 +118,36 @@ def requirements(task: Task) -> list[str]:
     return list(getattr(getattr(task.request, "options", None), "require", None) or [])
 
 
-def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int, Nearest]) -> bool:
-    """Whether two designs ``(params, branch, nearest points)`` guide the body alike.
+def _near_points(motions_D: Array, D: Array) -> Array:
+    """Which known motions put the same nearest points on the task as ``D`` (sign-blind).
 
-    First they must put the same nearest points on the task (sign-blind).  Exact tasks
-    (five locations) pass that test for every exact solution, so then points of ``a``'s
-    manifold away from the task (its nearest joints shifted) must lie on ``b``'s manifold.
+    Parameters
+    ----------
+    motions_D : ndarray, shape (M, N, k)
+        The nearest image points of the M motions met so far.
+    D : ndarray, shape (N, k)
+        Those of the design being placed.
+
+    Returns
+    -------
+    ndarray of bool, shape (M,)
+        ``max_i min(|Dm_i - D_i|_inf, |Dm_i + D_i|_inf) <= SAME_POINT_TOLERANCE (1 + |Dm|_inf)``:
+        one array operation for all M instead of M small ones (a 256-start fan-in made 4228).
+    """
+    diff = np.minimum(np.abs(motions_D - D).max(2), np.abs(motions_D + D).max(2)).max(1)
+    return diff <= SAME_POINT_TOLERANCE * (1.0 + np.abs(motions_D).max((1, 2)))
+
+
+def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int, Nearest]) -> bool:
+    """Whether two designs ``(params, branch, nearest points)`` that put the same nearest
+    points on the task (:func:`_near_points`) guide the body alike.
+
+    Exact tasks (five locations) pass that test for every exact solution, so then points of
+    ``a``'s manifold away from the task (its nearest joints shifted) must lie on ``b``'s
+    manifold.
     """
     (pa, ba, na), (pb, bb, nb) = a, b
-    diff = np.minimum(np.abs(na.D - nb.D).max(1), np.abs(na.D + nb.D).max(1))
     scale = 1.0 + np.abs(na.D).max()
-    if diff.max() > SAME_POINT_TOLERANCE * scale:
-        return False
     if ba == bb and np.abs(pa - pb).max() <= SAME_DESIGN_TOLERANCE * (1.0 + np.abs(pa).max()):
         return True  # one canonical design (readable() canonicalises every start's)
     chain = task.chain
@@ -182,10 +200,12 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     motions: list[tuple[tuple[Array, int, Nearest], dict[str, Any] | None, bool, bool]] = []
     outside = outside_bounds = 0
     accepted: list[dict[str, Any]] = []  # start results whose motion meets the requirements
+    motions_D: Array | None = None  # the nearest points of every motion, (M, N, k)
     for r in done:
         params = np.asarray(r["params"])
         this = (params, r["branch"], _nearest(r["nearest"]))
-        for motion, sol, failed, out in motions:
+        near = [] if motions_D is None else np.flatnonzero(_near_points(motions_D, this[2].D))
+        for motion, sol, failed, out in (motions[k] for k in near):
             if _same_motion(task, motion, this):
                 break
         else:
@@ -202,6 +222,8 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
                        "locations": r["locations"], "starts": []} | found | {"bounds": within}
                 solutions.append(sol)
             motions.append((this, sol, failed, out))
+            D = this[2].D[None]
+            motions_D = D if motions_D is None else np.concatenate([motions_D, D])
         if sol is None:
             outside += failed
             outside_bounds += out
