@@ -19,9 +19,11 @@ from worker import fanout, scheduler
 from worker.storage import SynthesisStore, run_sync
 
 
-def _submit(redis_conn: Redis, body: dict[str, Any], starts: int, owner: str | None = None) -> str:
+def _submit(
+    redis_conn: Redis, body: dict[str, Any], starts: int, owner: str | None = None, chunk_size: int = 1
+) -> str:
     request = parse_synthesis(dict(body, starts=starts))
-    options = fanout.FarmOptions(chunk_size=1)
+    options = fanout.FarmOptions(chunk_size=chunk_size)
     return fanout.submit(redis_conn, request.model_dump(mode="json"), request, options, owner).id
 
 
@@ -85,9 +87,7 @@ def test_owners_share_first_then_their_syntheses(
 def test_a_given_back_rest_becomes_a_new_chunk_and_the_fan_in_waits_for_it(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:
-    request = parse_synthesis(dict(paper_body, starts=4))
-    options = fanout.FarmOptions(chunk_size=4)
-    sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+    sid = _submit(redis_conn, paper_body, starts=4, chunk_size=4)
     assert _take(redis_conn) == (sid, 0)
     new = scheduler.settle(redis_conn, sid, 0, c.DEFAULT_QUEUE_NAME, give_back=[2, 3])
     assert new == 1
@@ -106,9 +106,7 @@ def test_a_given_back_rest_becomes_a_new_chunk_and_the_fan_in_waits_for_it(
 def test_a_split_gives_part_of_a_running_chunk_to_a_new_chunk_fed_at_once(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:
-    request = parse_synthesis(dict(paper_body, starts=4))
-    options = fanout.FarmOptions(chunk_size=4)
-    sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+    sid = _submit(redis_conn, paper_body, starts=4, chunk_size=4)
     assert _take(redis_conn) == (sid, 0)
     assert scheduler.split(redis_conn, sid, 0, [0, 1], [2, 3], c.DEFAULT_QUEUE_NAME) == 1
     store = SynthesisStore(redis_conn)
@@ -125,9 +123,7 @@ def test_a_split_gives_part_of_a_running_chunk_to_a_new_chunk_fed_at_once(
 
 
 def test_a_canceled_synthesis_splits_nothing(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
-    request = parse_synthesis(dict(paper_body, starts=4))
-    options = fanout.FarmOptions(chunk_size=4)
-    sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+    sid = _submit(redis_conn, paper_body, starts=4, chunk_size=4)
     assert _take(redis_conn) == (sid, 0)
     store = SynthesisStore(redis_conn)
     assert store.cancel(sid)
