@@ -17,8 +17,7 @@ Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
 ``motionsynth:sched:unclaimed``       hash: job id -> when :func:`recover` first saw it unclaimed
 ``motionsynth:sched:hungry``          sorted set: idle worker -> when it went idle
 
-A worker that settles a chunk and finds both queues empty goes idle: it is noted *hungry*
-(:func:`note_idle`). A running chunk of any synthesis that still has two starts or more to
+A worker that waits for a job with both queues empty is noted *hungry* (:func:`note_idle`). A running chunk of any synthesis that still has two starts or more to
 run then gives the second half of them back as a new chunk (:func:`split`), which the hungry
 worker takes. So the last chunks of a run end together instead of one worker finishing a
 whole chunk while the others wait, and a long start (a closed chain's can take a second)
@@ -308,15 +307,14 @@ def split(connection: Redis, synthesis_id: str, chunk: int, keep: Sequence[int],
     """
     store = SynthesisStore(connection)
     meta = store.meta(synthesis_id)
-    name, args, kwargs = _split_command(meta, synthesis_id, give)
-    new_chunk = int(getattr(connection, name)(*args, **kwargs))
-    if new_chunk < 0:
+    (new_chunk,) = _run(connection, [_split_command(meta, synthesis_id, give)])
+    if int(new_chunk) < 0:
         return None
     # Only now: a retry of this chunk runs what its record holds, and a crash in between
     # must leave the given starts in two chunks (run twice), never in none.
     store.update_chunk(synthesis_id, chunk, starts=list(keep))
     feed(connection, queue_name)
-    return new_chunk
+    return int(new_chunk)
 
 
 def settle(
@@ -349,8 +347,7 @@ def settle(
     keys = (store.key(synthesis_id), store.key(synthesis_id, "settled"))
     with connection.pipeline(transaction=True) as pipe:
         if give_back:
-            name, args, kwargs = _split_command(meta, synthesis_id, give_back)
-            getattr(pipe, name)(*args, **kwargs)
+            _run(pipe, [_split_command(meta, synthesis_id, give_back)])
         pipe.eval(_SETTLE_LUA, len(keys), *keys, chunk, utc_now(), repr(float(seconds)))
         *split_answer, answer = pipe.execute()
     new_chunk = int(split_answer[0]) if split_answer else -1
