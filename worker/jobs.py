@@ -142,6 +142,20 @@ class SplitProbe:
         return scheduler.serve_hungry(self._connection, self._worker, self._queue_name) is not None
 
 
+def _prepared_task(store: SynthesisStore, synthesis_id: str) -> Any:
+    """The synthesis' solver task, with what its chunks computed for all the starts.
+
+    Every horse is a fresh fork: the exact seeds and a closed chain's dyad pool that an
+    earlier chunk computed are read back, not computed again (the fan-in's report lists
+    the seeds: recomputing them was a third of a planar_4r fan-in).
+    """
+    task = prepare(parse_synthesis(store.request(synthesis_id)))
+    shared = store.shared_state(synthesis_id)
+    if shared is not None:
+        starts.adopt_shared_state(task, shared)
+    return task
+
+
 def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, Any]:
     """Run a batch of starts of a synthesis and record each one as it finishes.
 
@@ -189,12 +203,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     cpu_start = time.process_time()  # with the wall times, shows how much of a core it got
     wall_start = time.perf_counter()
     try:
-        task = prepare(parse_synthesis(store.request(synthesis_id)))
-        # Every horse is a fresh fork: what an earlier chunk computed for all the starts
-        # (the exact seeds, a closed chain's dyad pool) is read back instead of recomputed.
-        shared = store.shared_state(synthesis_id)
-        if shared is not None:
-            starts.adopt_shared_state(task, shared)
+        task = _prepared_task(store, synthesis_id)
         saved = starts.shared_parts(task)
         # A retry after a crash skips what the previous attempt already recorded: start i
         # depends only on (seed, i), so its record is the same whoever computed it.
@@ -309,18 +318,18 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
     if meta.is_final:
         return {"status": meta.status}
     try:
-        starts = store.start_results(synthesis_id)
-        missing = set(range(meta.total)) - {int(s["index"]) for s in starts}
+        results = store.start_results(synthesis_id)
+        missing = set(range(meta.total)) - {int(r["index"]) for r in results}
         if missing:
             store.fail(synthesis_id, _describe_missing(store.chunks(synthesis_id), missing))
             return {"status": c.STATUS_FAILED, "missing": len(missing)}
-        task = prepare(parse_synthesis(store.request(synthesis_id)))
+        task = _prepared_task(store, synthesis_id)
         # summarize() sorts by index, so the result does not depend on chunk order.
         # elapsed_s is the synthesis' own compute, the sum over its starts (what one
         # process would take, as `motionsynth solve` reports it); wall_s, beside it, is
         # the time from submission to this result, queueing included.
-        compute = sum(float(s.get("elapsed_s") or 0.0) for s in starts)
-        result = summarize(task, starts, compute)
+        compute = sum(float(r.get("elapsed_s") or 0.0) for r in results)
+        result = summarize(task, results, compute)
         result["wall_s"] = _elapsed_since(meta.created_at)
         store.finish(synthesis_id, result)
         if meta.settled_at:

@@ -15,6 +15,7 @@ from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
 import worker.jobs
+from solver import starts
 from solver.errors import Cancelled
 from solver.multistart import solve
 from solver.schema import parse_synthesis
@@ -92,6 +93,32 @@ def test_chunked_run_equals_the_cli(redis_conn: Redis, paper_body: dict[str, Any
     assert snap.meta.started_at and snap.meta.finished_at
     assert [r.state for r in snap.chunks] == [c.CHUNK_FINISHED] * 4
     assert snap.result is not None
+    assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
+
+
+def test_the_fan_in_reads_the_chunks_seeds_back_instead_of_recomputing_them(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    body = dict(paper_body, **FAST)
+    sid = _submit(redis_conn, body, chunk_size=2)
+    chunks = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    _Drainer([chunks], connection=redis_conn, serializer=JSONSerializer).work(
+        burst=True, logging_level="WARNING"
+    )
+    assert SynthesisStore(redis_conn).shared_state(sid) is not None
+    # The fan-in runs in a fresh fork of a worker: nothing of the chunks' in its caches.
+    monkeypatch.setattr(starts, "_SEEDS", type(starts._SEEDS)())
+    monkeypatch.setattr(starts, "_POOLS", type(starts._POOLS)())
+    solved: list[str] = []
+    real = starts._dyad_groups
+    monkeypatch.setattr(
+        starts, "_dyad_groups", lambda task, source: solved.append(source) or real(task, source)
+    )
+    _drain(redis_conn)
+    snap = SynthesisStore(redis_conn).snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    assert solved == []
+    assert snap.result is not None and snap.result["seeds"]["subsets"]
     assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
 
 
