@@ -414,11 +414,14 @@ class SynthesisStore:
         return body
 
     @classmethod
-    def snapshot_commands(cls, synthesis_id: str, *, with_result: bool = True) -> list[Command]:
+    def snapshot_commands(
+        cls, synthesis_id: str, *, with_result: bool = True, with_chunks: bool = True
+    ) -> list[Command]:
         """Commands whose replies :meth:`parse_snapshot` turns into a :class:`Snapshot`.
 
         The best start's record is read by a small script in the same transaction, so that
-        a status read is one round trip.
+        a status read is one round trip. Without ``with_chunks`` the chunk records are left
+        out (a progress event needs none, and parsing them was a fifth of its cost).
         """
         commands: list[Command] = [
             ("hgetall", (cls.key(synthesis_id),), {}),
@@ -433,16 +436,21 @@ class SynthesisStore:
                 ),
                 {},
             ),
-            ("hvals", (cls.key(synthesis_id, "chunks"),), {}),
         ]
+        if with_chunks:
+            commands.append(("hvals", (cls.key(synthesis_id, "chunks"),), {}))
         if with_result:
             commands.append(("get", (cls.key(synthesis_id, "result"),), {}))
         return commands
 
     @classmethod
-    def parse_snapshot(cls, synthesis_id: str, replies: Sequence[Any]) -> Snapshot:
-        """The :class:`Snapshot` from the replies to :meth:`snapshot_commands`."""
-        raw_meta, done, raw_start, raw_chunks, *rest = replies
+    def parse_snapshot(
+        cls, synthesis_id: str, replies: Sequence[Any], *, with_chunks: bool = True
+    ) -> Snapshot:
+        """The :class:`Snapshot` from the replies to :meth:`snapshot_commands` (called with
+        the same ``with_chunks``; without, the snapshot's ``chunks`` are empty)."""
+        raw_meta, done, raw_start, *rest = replies
+        raw_chunks = rest.pop(0) if with_chunks else []
         if not raw_meta:
             raise NoSuchSynthesis(synthesis_id)
         meta = cls._meta_from_hash(synthesis_id, raw_meta)

@@ -64,6 +64,11 @@ EVENT_IDLE_CHECK = 15.0
 """Seconds without a pushed event after which a stream re-reads the synthesis anyway: a
 safety net should a message be lost with a dropped pub/sub connection."""
 
+EVENT_MIN_GAP = 0.05
+"""Seconds at least between two progress events of one stream: changes that come faster
+are answered by one read and one event. Each event costs the API about 2 ms of CPU, and
+256 planar_4r starts on two workers finish 23 a second, on the cores the workers need."""
+
 EVENT_WAIT = 1.0
 """Seconds one wait for a pub/sub message lasts (below the Redis client's socket timeout)."""
 
@@ -330,9 +335,19 @@ async def list_syntheses(
     return SynthesisList(items=items, next_cursor=next_cursor)
 
 
-async def _snapshot(aredis: Any, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
-    commands = SynthesisStore.snapshot_commands(synthesis_id, with_result=with_result)
-    return SynthesisStore.parse_snapshot(synthesis_id, await run_async(aredis, commands))
+async def _snapshot(
+    aredis: Any, synthesis_id: str, *, with_result: bool = True, with_chunks: bool = True
+) -> Snapshot:
+    commands = SynthesisStore.snapshot_commands(
+        synthesis_id, with_result=with_result, with_chunks=with_chunks
+    )
+    replies = await run_async(aredis, commands)
+    return SynthesisStore.parse_snapshot(synthesis_id, replies, with_chunks=with_chunks)
+
+
+async def _progress(aredis: Any, synthesis_id: str) -> Snapshot:
+    """What a progress event reports: status, done and best, without chunks or result."""
+    return await _snapshot(aredis, synthesis_id, with_result=False, with_chunks=False)
 
 
 @router.get("/{synthesis_id}", responses={**_NOT_FOUND, **_UNAVAILABLE})
@@ -381,7 +396,7 @@ def cancel_synthesis(owned: OwnedSynthesis, redis: RedisDep, settings: SettingsD
 async def _existing_snapshot(owned: OwnedSynthesis, aredis: AsyncRedisDep) -> Snapshot:
     # A dependency, so that an unknown (or another key's) id answers 404 before the event
     # stream starts.
-    return await _snapshot(aredis, owned.id, with_result=False)
+    return await _progress(aredis, owned.id)
 
 
 def _progress_data(snapshot: Snapshot, at: float | None) -> dict[str, Any]:
@@ -417,7 +432,8 @@ async def stream_events(
 ) -> AsyncIterator[ServerSentEvent]:
     """Server-sent events: `progress` whenever starts finish, then one final event.
 
-    Workers push their progress over Redis pub/sub and the stream forwards it as it comes.
+    Workers push their progress over Redis pub/sub and the stream forwards it as it comes,
+    at most one `progress` event every 50 ms (faster changes are reported together).
     A client that connects, or reconnects (with `Last-Event-ID` or not), first gets the
     current state. A `progress` event's `id` is the number of starts done, and `at` the
     time (Unix seconds) the worker recorded the change it reports (null for the first,
@@ -430,17 +446,21 @@ async def stream_events(
         await pubsub.subscribe(events.channel(synthesis_id))
         # Read after subscribing: a change between the dependency's read and the
         # subscription would otherwise be missed.
-        snapshot = await _snapshot(aredis, synthesis_id, with_result=False)
+        snapshot = await _progress(aredis, synthesis_id)
         at: float | None = None
         last: tuple[int, str] | None = None
+        sent = -EVENT_MIN_GAP
         idle = 0.0
         while True:
+            if snapshot.meta.is_final:  # the final view shows the chunk records too
+                snapshot = await _snapshot(aredis, synthesis_id, with_result=False)
             meta = snapshot.meta
             if (snapshot.done, meta.status) != last:
                 last = (snapshot.done, meta.status)
                 yield ServerSentEvent(
                     event="progress", data=_progress_data(snapshot, at), id=str(snapshot.done)
                 )
+                sent = time.monotonic()
             if meta.is_final:
                 view = SynthesisView.from_snapshot(snapshot)
                 yield ServerSentEvent(
@@ -453,11 +473,14 @@ async def stream_events(
                 if idle < EVENT_IDLE_CHECK:
                     continue
             idle = 0.0
+            wait = sent + EVENT_MIN_GAP - time.monotonic()
+            if message is not None and wait > 0 and events.parse(message["data"]).get("kind") != events.STATUS:
+                await anyio.sleep(wait)  # starts faster than the gap: one event for them all
             # Several starts may finish at once: one read answers every message queued now.
             while message is not None:
                 at = events.parse(message["data"]).get("at") or at
                 message = await pubsub.get_message(ignore_subscribe_messages=True, timeout=0)
-            snapshot = await _snapshot(aredis, synthesis_id, with_result=False)
+            snapshot = await _progress(aredis, synthesis_id)
     except NoSuchSynthesis:
         yield ServerSentEvent(event="failed", data={"id": synthesis_id, "detail": "expired"})
     except RedisError as exc:

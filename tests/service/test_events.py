@@ -9,6 +9,8 @@ from typing import Any
 import httpx
 from stack_support import wait_final
 
+from service.routes.syntheses import EVENT_MIN_GAP
+
 
 def _read_events(response: httpx.Response) -> list[tuple[str, dict[str, Any]]]:
     events = []
@@ -87,6 +89,22 @@ def test_progress_is_pushed_within_100_ms_of_a_start_finishing(
     assert len(delays) >= 5, events
     assert all(d >= 0 for d in delays)
     assert max(delays) <= 0.100, sorted(round(d * 1000, 1) for d in delays)
+
+
+def test_progress_faster_than_the_gap_is_reported_together(
+    client: httpx.Client, paper_body: dict[str, Any]
+) -> None:
+    # planar_rr starts take milliseconds: hundreds finish faster than one per 50 ms.
+    body = dict(paper_body, starts=256, seed=5)
+    sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
+    with client.stream("GET", f"/v1/syntheses/{sid}/events", timeout=120) as response:
+        events = _timed_events(response)
+    progress = [(received, data) for received, name, data in events if name == "progress"]
+    assert events[-1][1] == "finished" and progress[-1][1]["done"] == 256
+    span = progress[-1][0] - progress[0][0]
+    # Sent at least EVENT_MIN_GAP apart; three more for the client's own jitter.
+    assert len(progress) <= span / EVENT_MIN_GAP + 1 + 3, (len(progress), span)
+    assert len(progress) < 256
 
 
 def test_a_late_or_reconnecting_client_first_gets_the_current_state(
