@@ -11,7 +11,7 @@ unless ``--redis-url`` names a database it may flush), and prints:
    reference, and in two forked processes of half the starts each, without the service:
    the machine's own ceiling for two cores); the client waits on the synthesis' event
    stream (``--wait poll`` polls its view every 50 ms instead, ``--wait poll,events`` runs
-   both);
+   both); ``--rounds N`` repeats it all and ends with the medians of the rounds' ratios;
 2. the mixed load: the six shipped examples submitted at once to two workers; per
    synthesis its wall time from submission to result, its own compute (``elapsed_s``) and
    its fan-in latency (last chunk settled to result written);
@@ -27,7 +27,7 @@ Usage::
 
     python bench/service_bench.py [--redis-url redis://host:port/db] [--starts 256]
         [--only speedup,mixed,reads,latency] [--clients 50] [--posts 2000] [--chain spatial_cc]
-        [--wait events|poll|poll,events]
+        [--wait events|poll|poll,events] [--rounds 5]
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import json
 import multiprocessing
 import os
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -322,8 +323,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="the shipped example of the speed-up job (examples/<chain>.json)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", default="speedup,mixed,reads,latency")
-    parser.add_argument("--wait", default="events", choices=["events", "poll", "poll,events"],
+    parser.add_argument("--wait", default="events", choices=["events", "poll", "poll,events", "events,poll"],
                         help="how the speed-up's client waits for the result")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="rounds of the speed-up's runs (the summary gives their medians)")
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--posts", type=int, default=2000)
     args = parser.parse_args(argv)
@@ -402,35 +405,53 @@ def two_processes(body: dict[str, Any]) -> float:
 
 
 def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.Namespace) -> None:
-    """Part 1: one job with 1 and 2 workers, in one process, and in two without the service."""
+    """Part 1: one job with 1 and 2 workers, in one process, and in two without the service.
+
+    The machine's speed drifts by 10% and more within a minute on a shared virtual machine,
+    so each of ``--rounds`` rounds measures everything once, back to back, and the summary
+    gives the medians of the rounds' ratios (each a ratio of neighbouring runs).
+    """
     print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
-    t0 = time.perf_counter()
-    local = solve(parse_synthesis(body))
-    in_process = time.perf_counter() - t0
-    print(
-        f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}"
-    )
-    in_two = two_processes(body)
-    ceiling = in_process / in_two
-    print(f"  in two processes, no service: {in_two:5.2f} s   (this machine's ceiling: {ceiling:.2f} x)")
-    bests = {local["best"]["objective"]}
-    for wait in args.wait.split(","):
-        print(f"  the client waits by {'its event stream' if wait == 'events' else 'polling every 50 ms'}:")
-        runs = {}
-        for workers in (1, 2):
-            runs[workers] = r = farm_wall_time(redis_url, workers, body, log_dir, wait)
-            bests.add(r["best"])
-            print(
-                f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
-                f"   {r['chunks']} chunks {r['workers']}"
-            )
-            if r["phases"]:
-                print("    " + ", ".join(f"{k} {v:.2f} s" for k, v in r["phases"].items()))
-            for name, (wall, cpu) in sorted(r["busy"].items()):
-                share = cpu / wall if wall else 0.0
-                print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
-        ratio = runs[1]["wall_s"] / runs[2]["wall_s"]
-        print(f"  speed-up 1 -> 2 workers:  {ratio:7.2f} x   ({ratio / ceiling:.0%} of the ceiling)")
+    waits = args.wait.split(",")
+    bests: set[float] = set()
+    ceilings: list[float] = []
+    ratios: dict[str, list[float]] = {wait: [] for wait in waits}
+    for round_ in range(1, args.rounds + 1):
+        print(f" round {round_} of {args.rounds}")
+        t0 = time.perf_counter()
+        local = solve(parse_synthesis(body))
+        in_process = time.perf_counter() - t0
+        bests.add(local["best"]["objective"])
+        print(f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}")
+        in_two = two_processes(body)
+        ceilings.append(in_process / in_two)
+        print(f"  in two processes, no service: {in_two:5.2f} s   (this machine's ceiling: {ceilings[-1]:.2f} x)")
+        for wait in waits:
+            print(f"  the client waits by {'its event stream' if wait == 'events' else 'polling every 50 ms'}:")
+            runs = {}
+            for workers in (1, 2):
+                runs[workers] = r = farm_wall_time(redis_url, workers, body, log_dir, wait)
+                bests.add(r["best"])
+                print(
+                    f"  service, {workers} worker(s):      {r['wall_s']:7.2f} s   best {r['best']:.6e}"
+                    f"   {r['chunks']} chunks {r['workers']}"
+                )
+                if r["phases"]:
+                    print("    " + ", ".join(f"{k} {v:.2f} s" for k, v in r["phases"].items()))
+                for name, (wall, cpu) in sorted(r["busy"].items()):
+                    share = cpu / wall if wall else 0.0
+                    print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
+            ratios[wait].append(runs[1]["wall_s"] / runs[2]["wall_s"])
+            print(f"  speed-up 1 -> 2 workers:  {ratios[wait][-1]:7.2f} x   "
+                  f"({ratios[wait][-1] / ceilings[-1]:.0%} of the ceiling)")
+    print(f" over {args.rounds} round(s), medians:")
+    print(f"  the machine's ceiling (two processes, no service): {statistics.median(ceilings):.2f} x"
+          f"   (rounds: {', '.join(f'{x:.2f}' for x in ceilings)})")
+    for wait, values in ratios.items():
+        shares = [r / ceiling for r, ceiling in zip(values, ceilings)]
+        print(f"  speed-up 1 -> 2 workers, {wait:6s}: {statistics.median(values):.2f} x"
+              f"   (rounds: {', '.join(f'{x:.2f}' for x in values)};"
+              f" {statistics.median(shares):.0%} of the ceiling)")
     print(f"  same best objective in all runs: {len(bests) == 1}")
 
 
