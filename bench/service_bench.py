@@ -82,16 +82,25 @@ def farm_wall_time(
     """Seconds from POST to ``finished`` for one job, with ``workers`` workers.
 
     The client's own load counts: polling every 50 ms costs the API about a tenth of a
-    core on a slow machine, which the workers then lack (see ``--wait``).
+    core on a slow machine, which the workers then lack (see ``--wait``). ``cpu`` gives the
+    CPU seconds that the API, Redis, the workers' main processes and their horses spent
+    during the job: on two cores, what the others spend the two horses lack.
     """
     flush(redis_url)
     service = LocalService(redis_url, workers=workers, log_dir=log_dir / f"w{workers}-{wait}")
     with service, httpx.Client(base_url=service.base_url, timeout=30) as client:
+        pids = {name: process.pid for name, process in service.processes.items()}
+        if _REDIS_PID:
+            pids["redis"] = _REDIS_PID
+        before = {name: process_cpu(pid) for name, pid in pids.items()}
         t0 = time.perf_counter()
         sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
         await_final(client, sid, wait)
         wall = time.perf_counter() - t0
         view = client.get(f"/v1/syntheses/{sid}").raise_for_status().json()
+        time.sleep(0.2)  # the fan-in's horse exits after writing the result: let it be reaped
+        spent = {name: tuple(b - a for a, b in zip(before[name], process_cpu(pid)))
+                 for name, pid in pids.items()}
     if view["status"] != "finished":
         raise RuntimeError(f"the job ended {view['status']}: {view['error']}")
     return {
@@ -101,7 +110,29 @@ def farm_wall_time(
         "workers": view["chunks"]["workers"],
         "busy": busy_seconds(redis_url, sid),
         "phases": phases(redis_url, sid),
+        "cpu": {
+            "API": spent["api"][0],
+            "Redis": spent["redis"][0] if "redis" in spent else float("nan"),
+            "worker main processes": sum(v[0] for k, v in spent.items() if k.startswith("worker")),
+            "horses": sum(v[1] for k, v in spent.items() if k.startswith("worker")),
+        },
     }
+
+
+_REDIS_PID: int | None = None
+"""The redis-server the benchmark started (its CPU is shown), if it started one."""
+
+
+def process_cpu(pid: int) -> tuple[float, float]:
+    """CPU seconds ``(own, reaped children's)`` of a process, from ``/proc`` (nan elsewhere):
+    a worker's children are its horses."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            fields = stat.read().rpartition(")")[2].split()
+    except OSError:
+        return float("nan"), float("nan")
+    tick = os.sysconf("SC_CLK_TCK")
+    return (int(fields[11]) + int(fields[12])) / tick, (int(fields[13]) + int(fields[14])) / tick
 
 
 def phases(redis_url: str, synthesis_id: str) -> dict[str, float]:
@@ -276,10 +307,13 @@ def bench_redis(url: str | None) -> Iterator[str]:
     executable = shutil.which("redis-server")
     if executable is None:
         raise SystemExit("no redis-server on PATH; pass --redis-url of a database to flush")
+    global _REDIS_PID
     store = start_redis_server(executable)
+    _REDIS_PID = store.process.pid
     try:
         yield store.url
     finally:
+        _REDIS_PID = None
         store.stop()
 
 
@@ -441,6 +475,7 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
                 for name, (wall, cpu) in sorted(r["busy"].items()):
                     share = cpu / wall if wall else 0.0
                     print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
+                print("    CPU: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["cpu"].items()))
             ratios[wait].append(runs[1]["wall_s"] / runs[2]["wall_s"])
             print(f"  speed-up 1 -> 2 workers:  {ratios[wait][-1]:7.2f} x   "
                   f"({ratios[wait][-1] / ceilings[-1]:.0%} of the ceiling)")
