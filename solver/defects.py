@@ -71,6 +71,10 @@ has narrower distance basins (:func:`solver.inner.design_size`) and is stepped f
 MAX_SIMULATION_SAMPLES = 20_000
 """Most samples of one circuit in the simulation."""
 
+CLOSURE_SLACK = 1e-12
+"""How far past +-1 the cosine of a transmission angle may round where the loop just closes
+(at a dead point, the triangle of coupler, follower and diagonal is flat)."""
+
 NEARER_TOLERANCE = 1e-6
 """Another circuit is nearer to a location when it lowers the squared distance by more than
 this fraction of it (and by more than :data:`NEARER_FLOOR`): ties are not a defect."""
@@ -176,25 +180,38 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> 
     return out
 
 
-def transmission_angles(man: Manifold, joints: Array, branch: Array) -> Array | None:
+def transmission_angles(man: Manifold, joints: Array) -> Array | None:
     """Angles (S,) in degrees between coupler and follower at the follower's moving joint,
-    at crank joints (S, m) on ``branch`` (S,); None for a family without joint places
-    (spatial).  Planar: at pivot ``B`` between ``BA`` and ``BC``; spherical: at axis ``B``
-    between the great circles to ``A`` and to ``C``."""
+    at crank joints (S, m); None for a family without joint places (spatial).  Planar: at
+    pivot ``B`` between ``BA`` and ``BC``; spherical: at axis ``B`` between the great
+    circles to ``A`` and to ``C``.  Samples where the loop does not close are left out.
+
+    It is the corner at ``B`` of the triangle ``ABC`` (:meth:`corner_cos`), whose sides
+    ``BA`` (the coupler) and ``BC`` (the follower) are rigid, and whose third side runs from
+    the crank's moving joint ``A`` to the follower's fixed one ``C``.  So the loop closure
+    is not solved at each sample: ``A`` moves with the crank angle alone (the driving dyad
+    at ``phi = 0``), and the two assembly branches, mirror images, have the same corner.
+    A design's report samples up to 20,000 crank angles: this took 0.1 s of a 256-start
+    planar_4r fan-in's 0.23 s.
+    """
     chain, fam = man.chain, man.chain.family
     if not hasattr(fam, "joint_places"):
         return None
-    D, valid = man.evaluate(joints, 0, branch)
-    D = D[valid]
-    if len(D) == 0:
+    nd, m = chain.n_dyad, fam.m
+    p1, p2 = man.params[:nd], man.params[nd:]
+    x = np.zeros((len(joints) + 1, 2 * m))
+    x[1:, :m] = joints[:, :m]
+    D1, _ = chain.dyad.manifold(p1).evaluate(x)  # row 0: a reference pose of the coupler
+    D2, _ = chain.dyad.manifold(p2).evaluate(x[:1])  # one pose of the follower
+    _, A = fam.joint_places(p1, D1)
+    _, B = fam.joint_places(p2, D1[:1])
+    C, B2 = fam.joint_places(p2, D2)
+    coupler, follower = fam.side(A[:1], B), fam.side(C, B2)
+    cos = fam.corner_cos(coupler, follower, fam.side(A[1:], C[:1]))
+    closes = np.abs(cos) <= 1.0 + CLOSURE_SLACK
+    if not closes.any():
         return None
-    nd = chain.n_dyad
-    _, A = fam.joint_places(man.params[:nd], D)
-    C, B = fam.joint_places(man.params[nd:], D)
-    u, v = fam.tangent(B, A), fam.tangent(B, C)
-    cos = np.einsum("ni,ni->n", u, v) / np.maximum(
-        np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-300)
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return np.degrees(np.arccos(np.clip(cos[closes], -1.0, 1.0)))
 
 
 def _deg(x: Array | float) -> Any:
@@ -265,8 +282,8 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
                     "grashof": grashof}
     start, d, length = order["used"]
     k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
-    joints, br = _loop_joints(chain, loop, start + d * np.linspace(0.0, length, k))
-    mu = transmission_angles(man, joints, br)
+    joints, _ = _loop_joints(chain, loop, start + d * np.linspace(0.0, length, k))
+    mu = transmission_angles(man, joints)
     sense = 1.0 if loop.branch is not None or branch[0] > 0 else -1.0
     out |= _order_report(order, sense) | {
         "branch": branch_ok,

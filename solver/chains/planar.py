@@ -145,9 +145,14 @@ class PlanarFamily:
         origin, R = self.poses(D)
         return np.broadcast_to(p_dyad[0:2], origin.shape).copy(), origin + R @ (-p_dyad[2:4])
 
-    def tangent(self, at: Array, toward: Array) -> Array:
-        """The direction (N, 2) from joint places ``at`` to ``toward``: the plane is flat."""
-        return toward - at
+    def side(self, a: Array, b: Array) -> Array:
+        """The distance (N,) between joint places ``a`` and ``b`` (N, 2)."""
+        return np.linalg.norm(a - b, axis=-1)
+
+    def corner_cos(self, b: Array, c: Array, d: Array) -> Array:
+        """The cosine of a triangle's corner between sides ``b`` and ``c``, opposite side
+        ``d`` (the law of cosines): ``(b^2 + c^2 - d^2) / (2 b c)``."""
+        return (b * b + c * c - d * d) / np.maximum(2 * b * c, 1e-300)
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random circle point: a moving-frame point near the task is picked,

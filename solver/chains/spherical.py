@@ -442,10 +442,16 @@ class SphericalFamily:
         R = matrix_from_quaternion(D / np.linalg.norm(D, axis=-1, keepdims=True))
         return np.broadcast_to(s, (len(D), 3)).copy(), R @ w
 
-    def tangent(self, at: Array, toward: Array) -> Array:
-        """The direction (N, 3) of the great circle from axis ``at`` to axis ``toward``,
-        tangent to the sphere at ``at``: ``toward - (toward . at) at``."""
-        return toward - np.einsum("ni,ni->n", toward, at)[:, None] * at
+    def side(self, a: Array, b: Array) -> Array:
+        """The great-circle arc (N,) between axes ``a`` and ``b`` (N, 3), unit vectors
+        (``atan2(|a x b|, a . b)``: accurate for short arcs too, where ``acos`` is not)."""
+        a, b = np.broadcast_arrays(a, b)
+        return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.einsum("ni,ni->n", a, b))
+
+    def corner_cos(self, b: Array, c: Array, d: Array) -> Array:
+        """The cosine of a spherical triangle's corner between arcs ``b`` and ``c``, opposite
+        arc ``d`` (the law of cosines for sides): ``(cos d - cos b cos c) / (sin b sin c)``."""
+        return (np.cos(d) - np.cos(b) * np.cos(c)) / np.maximum(np.sin(b) * np.sin(c), 1e-300)
 
     def dyad_params(self, s: Array, w: Array, alpha: float) -> Array:
         """``(lam, beta, lam', beta', alpha)`` of unit axes ``s`` (world), ``w`` (moving)."""

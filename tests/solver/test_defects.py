@@ -307,7 +307,7 @@ def test_spherical_transmission_angle_by_the_law_of_cosines() -> None:
         D, valid = man.evaluate(theta, 0)
         if valid.sum() < 5:
             continue
-        mu = transmission_angles(man, theta[valid], np.ones(valid.sum()))
+        mu = transmission_angles(man, theta[valid])
         _, A = fam.joint_places(params[:5], D[valid])
         C, B = fam.joint_places(params[5:], D[valid])
         # cos AC = cos c cos f + sin c sin f cos(mu), c = angle(A, B), f = angle(B, C).
@@ -316,6 +316,33 @@ def test_spherical_transmission_angle_by_the_law_of_cosines() -> None:
         ac = np.einsum("ni,ni->n", A, C)
         expected = np.degrees(np.arccos(np.clip((ac - np.cos(c) * np.cos(f)) / (np.sin(c) * np.sin(f)), -1, 1)))
         assert mu == pytest.approx(expected, abs=1e-6)
+        checked += 1
+    assert checked >= 5
+
+
+@pytest.mark.parametrize("branch", [1, -1])
+def test_planar_transmission_angle_is_the_angle_between_coupler_and_follower(branch: int) -> None:
+    from solver.chains.planar import PLANAR_4R
+    from solver.defects import transmission_angles
+
+    rng = np.random.default_rng(7)
+    fam = PLANAR_4R.family
+    checked = 0
+    for _ in range(30):
+        params = np.concatenate([rng.normal(0.0, 1.0, 4).tolist() + [rng.uniform(0.3, 2.0)]
+                                 for _ in range(2)])
+        man = PLANAR_4R.manifold(params, branch)
+        theta = np.linspace(0, 2 * np.pi, 200, endpoint=False)[:, None]
+        D, valid = man.evaluate(theta, 0)
+        if valid.sum() < 5:
+            continue
+        mu = transmission_angles(man, theta[valid])
+        # At the assembled pivots: the angle at B between BA and BC.
+        _, A = fam.joint_places(params[:5], D[valid])
+        C, B = fam.joint_places(params[5:], D[valid])
+        u, v = A - B, C - B
+        cos = np.einsum("ni,ni->n", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+        assert mu == pytest.approx(np.degrees(np.arccos(np.clip(cos, -1, 1))), abs=1e-6)
         checked += 1
     assert checked >= 5
 
