@@ -293,56 +293,56 @@ def test_a_dyad_takes_order_and_not_degenerate_only() -> None:
     assert [e["field"] for e in error_list(err.value)] == ["options.degenerate.max_link_ratio"]
 
 
-def test_spherical_transmission_angle_by_the_law_of_cosines() -> None:
-    from solver.chains.spherical import SPHERICAL_4R
-    from solver.defects import transmission_angles
+def _planar_corner(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """The angle at B between BA and BC, from the pivots' places."""
+    u, v = A - B, C - B
+    cos = np.einsum("ni,ni->n", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
 
-    rng = np.random.default_rng(4)
-    fam = SPHERICAL_4R.family
-    checked = 0
-    for _ in range(20):
-        params = np.concatenate([fam.dyad_params(*_axes(rng)) for _ in range(2)])
-        man = SPHERICAL_4R.manifold(params, 1)
-        theta = np.linspace(0, 2 * np.pi, 50, endpoint=False)[:, None]
-        D, valid = man.evaluate(theta, 0)
-        if valid.sum() < 5:
-            continue
-        mu = transmission_angles(man, theta[valid])
-        _, A = fam.joint_places(params[:5], D[valid])
-        C, B = fam.joint_places(params[5:], D[valid])
-        # cos AC = cos c cos f + sin c sin f cos(mu), c = angle(A, B), f = angle(B, C).
-        c = np.arccos(np.clip(np.einsum("ni,ni->n", A, B), -1, 1))
-        f = np.arccos(np.clip(np.einsum("ni,ni->n", B, C), -1, 1))
-        ac = np.einsum("ni,ni->n", A, C)
-        expected = np.degrees(np.arccos(np.clip((ac - np.cos(c) * np.cos(f)) / (np.sin(c) * np.sin(f)), -1, 1)))
-        assert mu == pytest.approx(expected, abs=1e-6)
-        checked += 1
-    assert checked >= 5
+
+def _spherical_corner(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """cos AC = cos c cos f + sin c sin f cos(mu), c = angle(A, B), f = angle(B, C)."""
+    c = np.arccos(np.clip(np.einsum("ni,ni->n", A, B), -1, 1))
+    f = np.arccos(np.clip(np.einsum("ni,ni->n", B, C), -1, 1))
+    ac = np.einsum("ni,ni->n", A, C)
+    return np.degrees(np.arccos(np.clip((ac - np.cos(c) * np.cos(f)) / (np.sin(c) * np.sin(f)), -1, 1)))
+
+
+def _planar_dyad(rng: np.random.Generator) -> np.ndarray:
+    return np.array([*rng.normal(0.0, 1.0, 4), rng.uniform(0.3, 2.0)])
+
+
+def _spherical_dyad(rng: np.random.Generator) -> np.ndarray:
+    from solver.chains.spherical import SPHERICAL_FAMILY
+
+    return SPHERICAL_FAMILY.dyad_params(*_axes(rng))
 
 
 @pytest.mark.parametrize("branch", [1, -1])
-def test_planar_transmission_angle_is_the_angle_between_coupler_and_follower(branch: int) -> None:
-    from solver.chains.planar import PLANAR_4R
+@pytest.mark.parametrize(("name", "dyad", "corner"), [
+    ("planar_4r", _planar_dyad, _planar_corner),
+    ("spherical_4r", _spherical_dyad, _spherical_corner),
+])
+def test_the_transmission_angle_is_the_corner_at_the_followers_moving_joint(
+        name: str, dyad: Any, corner: Any, branch: int) -> None:
+    # transmission_angles closes no loop: it is checked here at assembled configurations.
+    from solver.chains import CHAINS
     from solver.defects import transmission_angles
 
-    rng = np.random.default_rng(7)
-    fam = PLANAR_4R.family
+    chain = CHAINS[name]
+    rng = np.random.default_rng(4)
     checked = 0
     for _ in range(30):
-        params = np.concatenate([rng.normal(0.0, 1.0, 4).tolist() + [rng.uniform(0.3, 2.0)]
-                                 for _ in range(2)])
-        man = PLANAR_4R.manifold(params, branch)
+        params = np.concatenate([dyad(rng), dyad(rng)])
+        man = chain.manifold(params, branch)
         theta = np.linspace(0, 2 * np.pi, 200, endpoint=False)[:, None]
         D, valid = man.evaluate(theta, 0)
         if valid.sum() < 5:
             continue
         mu = transmission_angles(man, theta[valid])
-        # At the assembled pivots: the angle at B between BA and BC.
-        _, A = fam.joint_places(params[:5], D[valid])
-        C, B = fam.joint_places(params[5:], D[valid])
-        u, v = A - B, C - B
-        cos = np.einsum("ni,ni->n", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
-        assert mu == pytest.approx(np.degrees(np.arccos(np.clip(cos, -1, 1))), abs=1e-6)
+        _, A = chain.family.joint_places(params[:5], D[valid])
+        C, B = chain.family.joint_places(params[5:], D[valid])
+        assert mu == pytest.approx(corner(A, B, C), abs=1e-6)
         checked += 1
     assert checked >= 5
 
