@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import json
 import time
+from pathlib import Path
 from typing import Any
 
 import httpx
 from stack_support import wait_final
 
 from service.routes.syntheses import EVENT_MIN_GAP
+
+PLANAR_4R = Path(__file__).resolve().parents[2] / "examples" / "planar_4r.json"
 
 
 def _read_events(response: httpx.Response) -> list[tuple[str, dict[str, Any]]]:
@@ -74,14 +77,18 @@ def _timed_events(response: httpx.Response) -> list[tuple[float, str, dict[str, 
     return events
 
 
-def test_progress_is_pushed_within_100_ms_of_a_start_finishing(
-    client: httpx.Client, paper_body: dict[str, Any]
-) -> None:
-    # Starts of ~0.1 s each, so that each progress event reports one worker's new start.
-    body = dict(paper_body, starts=24, seed=3)
+def _submit_and_follow(client: httpx.Client, body: dict[str, Any]) -> list[tuple[float, str, dict[str, Any]]]:
+    """Submit, then follow the synthesis' event stream to its end (:func:`_timed_events`)."""
     sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
     with client.stream("GET", f"/v1/syntheses/{sid}/events", timeout=120) as response:
-        events = _timed_events(response)
+        return _timed_events(response)
+
+
+def test_progress_is_pushed_within_100_ms_of_a_start_finishing(client: httpx.Client) -> None:
+    # planar_4r starts take about 0.1 s each, wider than the 50 ms gap between events:
+    # each progress event reports one worker's new start.
+    body = json.loads(PLANAR_4R.read_text())
+    events = _submit_and_follow(client, dict(body, starts=24, seed=3))
     # `at` is when the worker recorded the start (and published it): the delay is the push
     # through Redis pub/sub, the stream's read and the HTTP write, clocks of one machine.
     delays = [received - data["at"] for received, name, data in events if data.get("at")]
@@ -95,10 +102,7 @@ def test_progress_faster_than_the_gap_is_reported_together(
     client: httpx.Client, paper_body: dict[str, Any]
 ) -> None:
     # planar_rr starts take milliseconds: hundreds finish faster than one per 50 ms.
-    body = dict(paper_body, starts=256, seed=5)
-    sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
-    with client.stream("GET", f"/v1/syntheses/{sid}/events", timeout=120) as response:
-        events = _timed_events(response)
+    events = _submit_and_follow(client, dict(paper_body, starts=256, seed=5))
     progress = [(received, data) for received, name, data in events if name == "progress"]
     assert events[-1][1] == "finished" and progress[-1][1]["done"] == 256
     span = progress[-1][0] - progress[0][0]
