@@ -96,19 +96,25 @@ def test_chunked_run_equals_the_cli(redis_conn: Redis, paper_body: dict[str, Any
     assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
 
 
+def _forget_shared_state(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Empty this process' caches of seeds and dyad pools, as a fresh fork finds them."""
+    monkeypatch.setattr(starts, "_SEEDS", type(starts._SEEDS)())
+    monkeypatch.setattr(starts, "_POOLS", type(starts._POOLS)())
+
+
 def test_the_fan_in_reads_the_chunks_seeds_back_instead_of_recomputing_them(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     body = dict(paper_body, **FAST)
     sid = _submit(redis_conn, body, chunk_size=2)
+    # Each horse is a fresh fork: no earlier test's seeds of this task in its caches.
+    _forget_shared_state(monkeypatch)
     chunks = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
     _Drainer([chunks], connection=redis_conn, serializer=JSONSerializer).work(
         burst=True, logging_level="WARNING"
     )
     assert SynthesisStore(redis_conn).shared_state(sid) is not None
-    # The fan-in runs in a fresh fork of a worker: nothing of the chunks' in its caches.
-    monkeypatch.setattr(starts, "_SEEDS", type(starts._SEEDS)())
-    monkeypatch.setattr(starts, "_POOLS", type(starts._POOLS)())
+    _forget_shared_state(monkeypatch)  # nor the chunks' in the fan-in's
     solved: list[str] = []
     real = starts._dyad_groups
     monkeypatch.setattr(
