@@ -147,7 +147,7 @@ def _prepared_task(store: SynthesisStore, synthesis_id: str) -> Any:
 
     Every horse is a fresh fork: the exact seeds and a closed chain's dyad pool that an
     earlier chunk computed are read back, not computed again (the fan-in's report lists
-    the seeds: recomputing them was a third of a planar_4r fan-in).
+    the seeds: recomputing them was a quarter of a planar_4r fan-in).
     """
     task = prepare(parse_synthesis(store.request(synthesis_id)))
     shared = store.shared_state(synthesis_id)

@@ -421,7 +421,7 @@ class SynthesisStore:
 
         The best start's record is read by a small script in the same transaction, so that
         a status read is one round trip. Without ``with_chunks`` the chunk records are left
-        out (a progress event needs none, and parsing them was a fifth of its cost).
+        out (a progress event needs none, and parsing them was a seventh of its CPU).
         """
         commands: list[Command] = [
             ("hgetall", (cls.key(synthesis_id),), {}),
