@@ -84,7 +84,9 @@ job; a live but starved worker that misses it only causes a repeat, and chunks a
 
 UNCLAIMED_GRACE = 10.0
 """Seconds a job may be queued by its status yet in no queue and not started before a
-maintenance pass pushes it back (a dequeue lost with Redis; see :mod:`worker.scheduler`)."""
+maintenance pass pushes it back (a dequeue lost with Redis), and a fed chunk may be without
+a job before a pass enqueues it (a feed cut off between pick and enqueue); see
+:mod:`worker.scheduler`."""
 
 JOB_FUNCTIONS = frozenset({"worker.jobs.run_chunk", "worker.jobs.finalize"})
 """The only functions a worker runs; any other job in its queue is refused (rq itself would

@@ -26,7 +26,11 @@ holds up at most itself.
 A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
 twice. A crash between a pick and its enqueue leaves a fed chunk without a job, and a crash
 between a chunk's end and its settling leaves a chunk unsettled: :func:`recover`, run on
-every worker's maintenance pass, finds and repairs both, so nothing accepted is lost.
+every worker's maintenance pass, finds and repairs both, so nothing accepted is lost. A
+fed chunk without a job is enqueued only once a pass has seen it so for
+:data:`worker.constants.UNCLAIMED_GRACE` seconds: a live feed is between its pick and its
+enqueue for milliseconds, and a pass in that moment enqueued the chunk a second time, which
+two workers then ran side by side.
 
 A third gap is rq's own: a worker on two queues (fan-in and chunks) dequeues by ``LPOP``,
 and a job is in no list from then until its horse registers it as started. Redis lost in
@@ -394,7 +398,6 @@ def _requeue_unclaimed(connection: Redis, jobs: Sequence[Job], grace: float) -> 
     a later pass pushes it back, the one pass whose ``HDEL`` removes the note (passes of
     several workers may overlap).
     """
-    now = time.time()
     started: dict[str, list[str]] = {}  # per queue: rq registers a job before its horse runs
     lost = []
     for job in jobs:
@@ -412,14 +415,20 @@ def _requeue_unclaimed(connection: Redis, jobs: Sequence[Job], grace: float) -> 
         connection.hdel(UNCLAIMED_KEY, *claimed)
     requeued = []
     for job in lost:
-        if connection.hsetnx(UNCLAIMED_KEY, job.id, repr(now)):
-            connection.expire(UNCLAIMED_KEY, c.DEFAULT_RESULT_TTL)  # notes of jobs gone
-        first_seen = float(connection.hget(UNCLAIMED_KEY, job.id) or now)
-        if now - first_seen < grace or not connection.hdel(UNCLAIMED_KEY, job.id):
-            continue
-        make_queue(connection, job.origin).push_job_id(job.id)
-        requeued.append(job.id)
+        if _missing_past_grace(connection, job.id, grace):
+            make_queue(connection, job.origin).push_job_id(job.id)
+            requeued.append(job.id)
     return requeued
+
+
+def _missing_past_grace(connection: Redis, job_id: str, grace: float) -> bool:
+    """Note a job missing from where it should be; True for the one pass that finds it
+    missing ``grace`` seconds after it was first noted (its ``HDEL`` removes the note)."""
+    now = time.time()
+    if connection.hsetnx(UNCLAIMED_KEY, job_id, repr(now)):
+        connection.expire(UNCLAIMED_KEY, c.DEFAULT_RESULT_TTL)  # notes of jobs gone
+    first_seen = float(connection.hget(UNCLAIMED_KEY, job_id) or now)
+    return now - first_seen >= grace and bool(connection.hdel(UNCLAIMED_KEY, job_id))
 
 
 def recover(
@@ -472,6 +481,10 @@ def recover(
             state = record.state if record else c.CHUNK_QUEUED
             status = job.get_status(refresh=False) if job is not None else None
             if job is None and state not in (c.CHUNK_FINISHED, c.CHUNK_STOPPED):
+                # A feed between its pick and its enqueue looks the same for milliseconds:
+                # enqueued now, the chunk would be queued twice and run by two workers.
+                if not _missing_past_grace(connection, chunk_job_id(sid, k), unclaimed_grace):
+                    continue
                 starts = record.starts if record else []
                 picked = [sid, k, ChunkRecord(k, starts).to_json(), meta.job_timeout, meta.chunk_retries, meta.ttl]
                 enqueue_picks(connection, queue_name, [str(v) for v in picked])

@@ -171,9 +171,30 @@ def test_recovery_feeds_a_stored_synthesis_and_requeues_a_lost_job(
     # A pick whose enqueue never happened: the chunk is fed, its job missing.
     queue.remove(fanout.chunk_job_id(meta.id, 0))
     Job.fetch(fanout.chunk_job_id(meta.id, 0), connection=redis_conn).delete()
-    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME) == [
+    # The first pass only notes it: a live feed enqueues within milliseconds of its pick.
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=60) == []
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [
         f"requeued {fanout.chunk_job_id(meta.id, 0)}"
     ]
+    assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
+
+
+def test_a_recovery_pass_between_a_pick_and_its_enqueue_queues_the_chunk_once(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    request = parse_synthesis(dict(paper_body, starts=2))
+    commands, meta = fanout.submission(
+        request.model_dump(mode="json"), request, fanout.FarmOptions(chunk_size=2)
+    )
+    run_sync(redis_conn, commands)
+    (picked,) = scheduler._run(redis_conn, scheduler.pick_commands(c.DEFAULT_QUEUE_NAME, 1))
+    # Another worker's maintenance pass, in the moment between this feed's pick and enqueue.
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME) == []
+    scheduler.enqueue_picks(redis_conn, c.DEFAULT_QUEUE_NAME, picked)
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
+    # The job is there now: later passes leave it alone, whatever the grace.
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == []
     assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
 
 

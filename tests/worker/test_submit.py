@@ -74,8 +74,11 @@ def test_a_submission_whose_enqueue_fails_is_accepted_and_recovered(
     assert SynthesisStore(redis_conn).meta(meta.id).status == c.STATUS_QUEUED
     queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
     assert queue.count == 0
-    # A worker's maintenance pass enqueues the fed chunk that has no job.
+    # A worker's maintenance pass notes the fed chunk that has no job, and a pass after the
+    # grace enqueues it.
     scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.count == 0
+    scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0)
     assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
 
 
