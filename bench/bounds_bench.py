@@ -26,8 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from solver.multistart import prepare, run_start, summarize  # noqa: E402
-from solver.schema import parse_synthesis  # noqa: E402
+from solver.synthesis.multistart import prepare, run_start, summarize  # noqa: E402
+from solver.synthesis.schema import parse_synthesis  # noqa: E402
 from tests.solver.test_bounds import R4_BOUNDS, RR_BOUNDS, feasible  # noqa: E402
 
 BOUNDS = {"planar_rr": RR_BOUNDS, "planar_4r": R4_BOUNDS}

@@ -43,11 +43,11 @@ import numpy as np
 
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
-from solver.multistart import Problem, Task, prepare, run_start, start_design
-from solver.outer import bfgs
-from solver.schema import parse_synthesis
-from solver import inner
-from solver import starts as solver_starts
+from solver.synthesis.multistart import Problem, Task, prepare, run_start, start_design
+from solver.descent.bfgs import bfgs
+from solver.synthesis.schema import parse_synthesis
+from solver.nearest import points
+from solver.synthesis import starts as solver_starts
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01
@@ -73,12 +73,12 @@ def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
 
 
 def warm_grid(task: Task, starts: int) -> list[dict[str, Any]]:
-    """Open chains whose warm inner solves also search the grid (``inner.WARM_GRID``)."""
-    inner.WARM_GRID = True
+    """Open chains whose warm inner solves also search the grid (``solver.nearest.points.WARM_GRID``)."""
+    points.WARM_GRID = True
     try:
         return default_runs(task, starts)
     finally:
-        inner.WARM_GRID = False
+        points.WARM_GRID = False
 
 
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import common  # noqa: F401  (one BLAS thread, before numpy loads)
 
-from solver.multistart import prepare, run_start
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import prepare, run_start
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -5,9 +5,9 @@ Cases: for each RR dyad, the example task's 10 locations (``examples/<chain>.jso
 ``sample_dyad``; then planar random tasks of 10 locations with translations of size 1e-3, 1
 and 1e3 (image points made with length 1), each with a design from ``sample_dyad``.
 
-Paths: the closed form (:func:`solver.closed_form.nearest_closed_form`), the outer loop's
-refined search (:func:`solver.inner.nearest_points`, no warm start) and the reported
-design's global search (:func:`solver.inner.global_nearest`, with the task's spread).  Each
+Paths: the closed form (the chain's ``exact``: :mod:`solver.chains.rotary.exact`), the outer loop's
+refined search (:func:`solver.nearest.nearest_points`, no warm start) and the reported
+design's global search (:func:`solver.nearest.global_nearest`, with the task's spread).  Each
 call gets a fresh manifold (so every path pays for ``M``) and the best of ``--repeat``
 timings.  Prints the median and mean time per call, the ratios to the closed form, and how
 many locations each search put farther than the closed form, or the closed form farther
@@ -32,11 +32,10 @@ from numpy.typing import NDArray
 
 from solver.algebra import planar_quaternion_from_pose
 from solver.chains import Chain
-from solver.chains.planar import PLANAR_RR
-from solver.closed_form import nearest_closed_form
-from solver.inner import Nearest, global_nearest, nearest_points
-from solver.problem import prepare
-from solver.schema import parse_synthesis
+from solver.chains.planar.family import PLANAR_RR
+from solver.nearest import Nearest, global_nearest, nearest_points
+from solver.synthesis.task import prepare
+from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 Array = NDArray[np.float64]
@@ -90,7 +89,7 @@ def farther(a: Array, b: Array, q: Array) -> int:
 def bench(label: str, chain: Chain, cases: list[Case], repeat: int) -> None:
     """Print the figures of one set of cases (module docstring)."""
     paths: dict[str, Callable[[Array, Array, float], Nearest | None]] = {
-        "closed form": lambda p, q, spread: nearest_closed_form(chain.manifold(p), q),
+        "closed form": lambda p, q, spread: chain.exact(chain.manifold(p), q),
         "refined": lambda p, q, spread: nearest_points(chain.manifold(p), q),
         "global": lambda p, q, spread: global_nearest(chain.manifold(p), q, spread=spread),
     }

@@ -4,22 +4,22 @@ For each open chain's example task (``examples/<chain>.json``, through ``parse_s
 ``prepare``), in this process:
 
 - per evaluation: ``Problem.fun_grad`` with the kernel and without it
-  (:data:`solver.kernels.ENABLED`) at a design just moved from the one evaluated before (as
+  (:data:`solver.jit.ENABLED`) at a design just moved from the one evaluated before (as
   in the outer loop, whose last points planar_rr's scan follows), median over ``--designs``
   designs from ``sample_dyad`` of the best of ``--repeat`` timings, and the largest relative
   differences of ``f`` and ``grad`` between the two;
-- per start: :func:`solver.multistart.run_start` of starts ``0 .. --starts - 1`` with the
-  whole outer loop compiled (``compiled loop``, :meth:`solver.problem.Problem.descend`),
+- per start: :func:`solver.synthesis.multistart.run_start` of starts ``0 .. --starts - 1`` with the
+  whole outer loop compiled (``compiled loop``, :meth:`solver.synthesis.task.Problem.descend`),
   with the compiled objective driven by the Python loop (``python loop``) and with the
   numpy reference (``reference``): the median wall time and the ratios, the best
   objective of each and how many starts reach within 1e-6 of the best;
 - a profile of ``--profile`` kernel starts: where a start's time goes once the kernel is in;
 - for each closed chain (``planar_4r``, ``spherical_4r``, ``spatial_4c``) the same per-start
   comparison over ``--closed-starts`` starts: the compiled inner solve
-  (:mod:`solver.closed_kernels`) against the numpy reference, which takes seconds a start.
+  (the chains' :class:`~solver.chains.protocol.LoopKernels`) against the numpy reference, which takes seconds a start.
 
 Then the compile time: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` runs
-:func:`solver.kernels.warm_kernels` (it compiles), and a second one with the same directory
+:func:`solver.warm_kernels` (it compiles), and a second one with the same directory
 (it loads the cache); each prints its import and warm times.
 
     python bench/kernels_bench.py [--designs 50] [--repeat 5] [--starts 32] [--profile 16]
@@ -43,10 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from solver import kernels
-from solver.multistart import run_start
-from solver.problem import Problem, Task, prepare
-from solver.schema import parse_synthesis
+from solver import jit, warm_kernels
+from solver.chains import OpenChain
+from solver.synthesis.multistart import run_start
+from solver.synthesis.task import Problem, Task, prepare
+from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 1e-6
@@ -64,7 +65,7 @@ def per_evaluation(task: Task, designs: int, repeat: int) -> None:
     times: dict[bool, list[float]] = {True: [], False: []}
     values: dict[bool, list[tuple[float, np.ndarray]]] = {True: [], False: []}
     for on in (True, False):
-        kernels.ENABLED = on
+        jit.ENABLED = on
         for p in params:
             best = np.inf
             moved = p + 1e-9 * (1 + np.abs(p))
@@ -79,7 +80,7 @@ def per_evaluation(task: Task, designs: int, repeat: int) -> None:
                 best = min(best, time.perf_counter() - t0)
             times[on].append(best)
             values[on].append(out)
-    kernels.ENABLED = True
+    jit.ENABLED = True
     df = max(abs(a[0] - b[0]) / abs(b[0]) for a, b in zip(values[True], values[False]))
     dg = max(float(np.abs(a[1] - b[1]).max() / np.abs(b[1]).max())
              for a, b in zip(values[True], values[False]))
@@ -91,14 +92,15 @@ def per_evaluation(task: Task, designs: int, repeat: int) -> None:
 
 def _configure(label: str) -> None:
     """``compiled loop``: the open chains' whole outer loop compiled (Problem.descend);
-    ``python loop``: the same objective, compiled, driven by solver.outer.bfgs;
+    ``python loop``: the same objective, compiled, driven by solver.descent.bfgs.bfgs;
     ``reference``: the numpy reference objective (no kernel)."""
-    kernels.ENABLED = label != "reference"
-    kernels.LOOP_ENABLED = label == "compiled loop"
+    jit.ENABLED = label != "reference"
+    jit.LOOP_ENABLED = label == "compiled loop"
 
 
 def per_start(task: Task, starts: int) -> None:
-    labels = (["compiled loop"] if task.chain.name in kernels.DESCENT_CHAINS else []) + ["python loop", "reference"]
+    loop = isinstance(task.chain, OpenChain) and task.chain.kernels.descent is not None
+    labels = (["compiled loop"] if loop else []) + ["python loop", "reference"]
     runs: dict[str, list[dict]] = {}
     for label in labels:
         _configure(label)
@@ -136,10 +138,10 @@ def profile(task: Task, starts: int) -> None:
     total = stats.total_tt  # type: ignore[attr-defined]
     print(f"  profile of {starts} kernel starts (cumulative, {total / starts * 1e3:.2f} ms per start "
           "under the profiler):")
-    wanted = {("problem.py", "descend"), ("outer.py", "bfgs"), ("problem.py", "fun_grad"), ("kernels.py", "fun_grad"),
-              ("problem.py", "gauss_newton_inverse"), ("report.py", "design_report"),
+    wanted = {("task.py", "descend"), ("bfgs.py", "bfgs"), ("task.py", "fun_grad"), ("kernels.py", "fun_grad"),
+              ("task.py", "gauss_newton_inverse"), ("report.py", "design_report"),
               ("report.py", "readable"), ("multistart.py", "start_design"),
-              ("inner.py", "global_nearest"), ("report.py", "nearest_record")}
+              ("points.py", "global_nearest"), ("report.py", "nearest_record")}
     rows = []
     for (path, _, name), (_, _, _, ct, _) in stats.stats.items():  # type: ignore[attr-defined]
         if (Path(path).name, name) in wanted:
@@ -151,9 +153,10 @@ def profile(task: Task, starts: int) -> None:
 COMPILE_SCRIPT = """
 import time
 t0 = time.perf_counter()
-from solver import kernels
+from solver import warm_kernels
+import solver.warmup
 t1 = time.perf_counter()
-print(f"import {t1 - t0:.2f} s, warm_kernels {kernels.warm_kernels():.2f} s")
+print(f"import {t1 - t0:.2f} s, warm_kernels {warm_kernels():.2f} s")
 """
 
 
@@ -174,9 +177,9 @@ def main() -> None:
     ap.add_argument("--profile", type=int, default=16)
     ap.add_argument("--closed-starts", type=int, default=6)
     args = ap.parse_args()
-    if not kernels.COMPILED:
+    if not jit.COMPILED:
         sys.exit("numba is missing or MOTIONSYNTH_NO_JIT is set: nothing compiled to bench")
-    print(f"warm_kernels in this process: {kernels.warm_kernels():.2f} s")
+    print(f"warm_kernels in this process: {warm_kernels():.2f} s")
     for name in ("planar_rr", "spherical_rr", "spatial_cc"):
         task = example_task(name, args.starts)
         print(f"{name} example, {len(task.q)} locations:")

@@ -31,7 +31,7 @@ def heaviest(chain: str, inner: str, iterations: int, locations: int | None) -> 
     with ``locations`` locations."""
     from service.config import Settings
     from service.limits import check_limits, grid_size
-    from solver.schema import parse_synthesis
+    from solver.synthesis.schema import parse_synthesis
 
     settings = Settings()
     body = json.loads((EXAMPLES / f"{chain}.json").read_text())
@@ -63,8 +63,8 @@ def _nudged(location: dict[str, Any], k: int) -> dict[str, Any]:
 
 
 def child(body_json: str) -> None:
-    from solver.multistart import prepare, run_start
-    from solver.schema import parse_synthesis
+    from solver.synthesis.multistart import prepare, run_start
+    from solver.synthesis.schema import parse_synthesis
 
     task = prepare(parse_synthesis(json.loads(body_json)))
     t0 = time.perf_counter()
@@ -92,7 +92,7 @@ def main() -> None:
     for chain in args.chains.split(","):
         for inner in args.inner.split(","):
             from service.limits import grid_size
-            from solver.schema import parse_synthesis
+            from solver.synthesis.schema import parse_synthesis
 
             body = heaviest(chain, inner, args.iterations, args.locations)
             cells = grid_size(parse_synthesis(body)) * len(body["locations"])

@@ -2,7 +2,7 @@
 
 Each chain's example (``examples/<chain>.json``) is solved with a few seeded starts; then the
 best design is drawn as SVG and as PNG (:func:`solver.plot.design_picture`) and sampled along
-its circuit (:func:`solver.motion.motion`, 120 samples), each ``--repeat`` times.  Printed per
+its circuit (:func:`solver.synthesis.motion.motion`, 120 samples), each ``--repeat`` times.  Printed per
 chain: the median seconds of each and the SVG's size.  These are the costs of the API's
 ``plot.svg``, ``plot.png`` and ``motion`` routes, which run in the API process.
 
@@ -20,10 +20,10 @@ import time
 from pathlib import Path
 from typing import Any, Callable
 
-from solver.motion import motion, solution_request
-from solver.multistart import solve
+from solver.synthesis.motion import motion, solution_request
+from solver.synthesis.multistart import solve
 from solver.plot import design_picture
-from solver.schema import parse_evaluate, parse_synthesis
+from solver.synthesis.schema import parse_evaluate, parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 CHAINS = ["planar_rr", "planar_4r", "spherical_rr", "spherical_4r", "spatial_cc", "spatial_4c"]

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from solver.multistart import prepare, run_start
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import prepare, run_start
+from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -25,7 +25,7 @@ from pathlib import Path
 from redis import Redis
 
 from service.processes import free_port, kill_tree, motionsynth_argv, spawn, stop, wait_until
-from solver.schema import parse_synthesis
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout
 from worker.storage import SynthesisStore

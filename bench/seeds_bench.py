@@ -4,13 +4,13 @@ Per chain, the same task runs under each ``options.starts_from``:
 
 - ``random``: the chain's random starts only (for a 4R: pairs from a pool of 16 random
   dyad fits);
-- ``exact,random``: the exact five-location seeds first (solver.burmester on a few subsets
+- ``exact,random``: the exact five-location seeds first (solver.chains.rotary.burmester on a few subsets
   spread over the task; for a 4R, pairs of two exact dyads of one subset), random starts
   after them;
 - ``algebraic...`` (planar chains): the dyads of the pencil of constraint quadrics fitted
   to all locations by one SVD (Ge et al. 2017; pairs of them for a 4R), alone, before
   random starts, and before the exact seeds;
-- ``exact``: the seeds alone (up to ``solver.starts.SEED_STARTS`` of them).
+- ``exact``: the seeds alone (up to ``solver.synthesis.starts.SEED_STARTS`` of them).
 
 A start reaches the best when it ends within 1% of the best objective any strategy found
 for the chain.  Printed per chain and strategy: the seeded starts, the seeds' algebra in
@@ -39,9 +39,9 @@ from typing import Any
 
 import numpy as np
 
-from solver import starts as solver_starts
-from solver.multistart import prepare, run_start, solve
-from solver.schema import parse_synthesis
+from solver.synthesis import starts as solver_starts
+from solver.synthesis.multistart import prepare, run_start, solve
+from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01

@@ -7,7 +7,7 @@ unless ``--redis-url`` names a database it may flush), and prints:
 
 1. the wall time of one 256-start job (``planar_rr`` on the paper's task, or the example of
    ``--chain``), from POST to ``finished``, with 1 and with 2 workers, and the speed-up
-   between them (plus the same starts in one process with ``solver.multistart.solve`` for
+   between them (plus the same starts in one process with ``solver.synthesis.multistart.solve`` for
    reference, and in two forked processes of half the starts each, without the service:
    the machine's own ceiling for two cores); the client waits on the synthesis' event
    stream (``--wait poll`` polls its view every 50 ms instead, ``--wait poll,events`` runs
@@ -53,8 +53,8 @@ from redis import Redis
 
 from service.embedded import start_redis_server
 from service.processes import LocalService
-from solver.multistart import prepare, run_start, solve
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import prepare, run_start, solve
+from solver.synthesis.schema import parse_synthesis
 from worker.storage import SynthesisStore
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"

@@ -32,7 +32,7 @@ from starlette.routing import Match
 
 from service.auth import UNAUTHORIZED, get_owner, is_open
 from service.config import Settings
-from solver.kernels import warm_kernels
+from solver import warm_kernels
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware

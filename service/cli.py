@@ -27,7 +27,7 @@ def _fail(message: str) -> NoReturn:
 
 def format_validation_error(exc: ValidationError) -> str:
     """One line per problem: ``field.path: message``."""
-    from solver.schema import error_list
+    from solver.synthesis.schema import error_list
 
     lines: list[str] = []
     merged: dict[str, int] = {}  # message -> its line, for locations that share one
@@ -136,9 +136,9 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     if not args.traces:
         result.pop("traces", None)
     if args.plot and result.get("best"):
-        from solver.motion import solution_request
+        from solver.synthesis.motion import solution_request
         from solver.plot import design_picture
-        from solver.schema import parse_evaluate
+        from solver.synthesis.schema import parse_evaluate
 
         body = parse_evaluate(solution_request(result, result["locations"], 1))
         _write_picture(args.plot, lambda fmt: design_picture(body, fmt))
@@ -152,15 +152,15 @@ def _say(message: str) -> None:
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
-    from solver.multistart import prepare, run_start, summarize
-    from solver.schema import parse_synthesis
+    from solver.synthesis.multistart import prepare, run_start, summarize
+    from solver.synthesis.schema import parse_synthesis
 
     _check_picture_name(args.plot)
     request = _parse(args.file, parse_synthesis)
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
-    from solver.kernels import warm_kernels
+    from solver import warm_kernels
 
     warm_kernels(None if args.quiet else _say)
     task = prepare(request)
@@ -174,8 +174,8 @@ def cmd_solve(args: argparse.Namespace) -> None:
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from solver.errors import SolverError
-    from solver.evaluate import evaluate
-    from solver.schema import parse_evaluate
+    from solver.synthesis.evaluate import evaluate
+    from solver.synthesis.schema import parse_evaluate
 
     request = _parse(args.file, parse_evaluate)
     try:
@@ -187,9 +187,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 def cmd_plot(args: argparse.Namespace) -> None:
     from solver.errors import SolverError
-    from solver.motion import solution_request
+    from solver.synthesis.motion import solution_request
     from solver.plot import design_picture, trace_picture
-    from solver.schema import parse_evaluate, parse_synthesis
+    from solver.synthesis.schema import parse_evaluate, parse_synthesis
 
     result = _read_json(args.file)
     if not isinstance(result, dict) or not {"chain", "solutions", "options"} <= set(result):
@@ -220,7 +220,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 
 def cmd_demo(args: argparse.Namespace) -> None:
     from service.demo import run
-    from solver.schema import parse_synthesis
+    from solver.synthesis.schema import parse_synthesis
 
     _check_picture_name(args.plot)
     # The file is checked before any service starts.

@@ -20,7 +20,7 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from solver.defects import MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG
+from solver.synthesis.defects import MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG
 from worker import constants as c
 
 

@@ -16,8 +16,8 @@ from redis.asyncio import Redis as AsyncRedis
 
 from service.auth import get_owner
 from service.config import Settings
-from solver.motion import solution_request
-from solver.schema import parse_evaluate
+from solver.synthesis.motion import solution_request
+from solver.synthesis.schema import parse_evaluate
 from worker.fanout import FarmOptions
 from worker.exceptions import NoSuchSynthesis
 from worker.storage import SynthesisMeta, SynthesisStore, run_async

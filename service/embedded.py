@@ -146,7 +146,7 @@ def compile_kernels_once() -> None:
     install (minutes of a core each: 148 s on one core of a slow 2-core machine); after this
     they load the cache in a second or two.
     """
-    from solver.kernels import warm_kernels
+    from solver import warm_kernels
 
     def say(message: str) -> None:
         print(f"motionsynth: {message}", file=sys.stderr, flush=True)

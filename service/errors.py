@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from solver.chains import CHAINS
-from solver.schema import bound_error, chain_error
+from solver.synthesis.schema import bound_error, chain_error
 
 
 def error_item(error: Any) -> dict[str, Any]:

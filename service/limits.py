@@ -13,8 +13,8 @@ from fastapi.exceptions import RequestValidationError
 
 from service.config import Settings
 from solver.chains import CHAINS
-from solver.inner import GRID_DEFAULT, grid_points
-from solver.schema import MIN_LOCATIONS, DegenerateLimits
+from solver.nearest import GRID_DEFAULT, grid_points
+from solver.synthesis.schema import MIN_LOCATIONS, DegenerateLimits
 
 SOLVER_SLOTS = 2
 """Design evaluations, pictures and motions computed at once in one API process; more wait
@@ -44,7 +44,7 @@ def _grid_size(chain: Any, options: Any) -> int:
         return points
     weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1
     # A closed chain's grid has both branches; its starts fit its open dyad on the same
-    # locations and options first (solver.starts.dyad_pool), whose grid in the grid mode is
+    # locations and options first (solver.synthesis.starts.dyad_pool), whose grid in the grid mode is
     # the larger: a planar_4r at grid 4096 searched 724^2 dyad points per location, and 1000
     # locations of it died of the OOM killer (bench/memory_bench.py).
     dyad = _grid_size(chain.dyad, options) if options.inner == "grid" else 0

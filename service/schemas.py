@@ -1,4 +1,4 @@
-"""Response models of the HTTP API (request models are the solver's, in :mod:`solver.schema`)."""
+"""Response models of the HTTP API (request models are the solver's, in :mod:`solver.synthesis.schema`)."""
 
 from __future__ import annotations
 

@@ -4,46 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-
-def _vec(v: list[float]) -> str:
-    return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
-
-
-def _line(line: dict[str, list[float]]) -> str:
-    return f"through {_vec(line['point'])} along {_vec(line['direction'])}"
+from solver.chains import CHAINS
 
 
 def describe_design(chain: str, d: dict[str, Any]) -> list[str]:
     """The design's pivots (axes, lines), link lengths (angles) and class, one fact a line."""
-    if chain == "planar_rr":
-        return [f"fixed pivot {_vec(d['fixed_pivot'])} (world), moving pivot "
-                f"{_vec(d['moving_pivot'])} (moving frame), crank length {d['crank_length']:.4g}"]
-    if chain == "planar_4r":
-        links = d["links"]
-        return [f"fixed pivots O {_vec(d['O'])}, C {_vec(d['C'])} (world); moving pivots "
-                f"A {_vec(d['A'])}, B {_vec(d['B'])} (moving frame)",
-                "links: " + ", ".join(f"{k} {v:.4g}" for k, v in links.items())
-                + f"; {d['grashof']}, branch {d['branch']:+d}"]
-    if chain == "spherical_rr":
-        return [f"fixed axis {_vec(d['fixed_axis'])} (world), moving axis "
-                f"{_vec(d['moving_axis'])} (moving frame), link angle {d['link_angle_deg']:.4g} deg"]
-    if chain == "spherical_4r":
-        return [f"fixed axes {_vec(d['fixed_axis_1'])}, {_vec(d['fixed_axis_2'])} (world); moving "
-                f"axes {_vec(d['moving_axis_1'])}, {_vec(d['moving_axis_2'])} (moving frame)",
-                "link angles: " + ", ".join(f"{k.removesuffix('_deg')} {v:.4g} deg"
-                                            for k, v in d["links"].items())
-                + f"; {d['grashof']}, branch {d['branch']:+d}"]
-    if chain == "spatial_cc":
-        return [f"fixed line {_line(d['fixed_line'])} (world)",
-                f"moving line {_line(d['moving_line'])} (moving frame)",
-                f"link: twist {d['alpha_deg']:.4g} deg, distance {d['a']:.4g}"]
-    if chain == "spatial_4c":
-        return [f"fixed lines {_line(d['fixed_line_1'])}; {_line(d['fixed_line_2'])} (world)",
-                f"moving lines {_line(d['moving_line_1'])}; {_line(d['moving_line_2'])} (moving frame)",
-                "links (twist, distance): " + ", ".join(
-                    f"{k} {v['alpha_deg']:.4g} deg {v['a']:.4g}" for k, v in d["links"].items())
-                + f"; indicatrix {d['spherical_grashof']}, branch {d['branch']:+d}"]
-    return [str(d)]
+    known = CHAINS.get(chain)
+    return known.family.summary_lines(known.closed, d) if known is not None else [str(d)]
 
 
 def describe_defects(defects: dict[str, Any]) -> str:

@@ -22,7 +22,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
-from solver import motion as mo
+from solver.synthesis import motion as mo
 
 Array = NDArray[np.float64]
 
@@ -72,14 +72,14 @@ def mechanism_figure(request: Any, title: str | None = None) -> Figure:
     D_path = D[valid]
     f = sum(r["squared_distance"] for r in fitted.rows)
     label = title or f"{fitted.chain.name}: f = {f:.4e}"
-    family = fitted.chain.family.name
+    drawing = fitted.chain.family.drawing
     fig = Figure(figsize=(7.0, 6.0))
-    if family == "planar":
+    if drawing == "plane":
         ax = fig.add_subplot()
         _planar(ax, fitted, D_path)
     else:
         ax = fig.add_subplot(projection="3d", proj_type="ortho")
-        _spatial(ax, fitted, D_path, sphere=family == "spherical")
+        _spatial(ax, fitted, D_path, sphere=drawing == "sphere")
     ax.set_title(label, fontsize=11)
     return fig
 

@@ -45,6 +45,6 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     # Compile the solver's kernels (or load numba's cache) once, before any test starts a
     # worker or a CLI process: on a fresh clone those would otherwise each compile them,
     # minutes of a core, under their tests' timeouts.
-    from solver import kernels
+    from solver import warm_kernels
 
-    kernels.warm_kernels()
+    warm_kernels()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 KEY_PREFIX = "motionsynth"
 """Prefix of every Redis key this package writes (rq's own keys start with ``rq:``)."""
 
@@ -50,19 +52,29 @@ DEFAULT_QUEUE_NAME = "motionsynth"
 DEFAULT_RESULT_TTL = 7 * 24 * 3600
 """Seconds that a synthesis (request, progress, result, traces) is kept after its last write."""
 
-DEFAULT_CHUNK_SIZE = 8
-"""Starts per chunk job of a chain not in :data:`CHUNK_SIZES` (its starts take 0.1 s or more)."""
+MIN_CHUNK_SIZE = 8
+"""Starts per chunk job at least (a chain whose starts take tens of milliseconds or more)."""
 
-CHUNK_SIZES = {"planar_rr": 64, "spherical_rr": 64, "spatial_cc": 16}
-"""Starts per chunk of the chains whose starts are compiled and take milliseconds (3 ms a
-``planar_rr`` start on the paper's task, 20 to 30 ms a ``spatial_cc`` one): at 8 starts a
-chunk took 0.1 s, and rq's fork and bookkeeping of each chunk (about 36 ms) held two workers
-to 1.28x one on a 256-start job (``python bench/service_bench.py --only speedup``)."""
+MAX_CHUNK_SIZE = 64
+"""Starts per chunk job at most: the starts a worker takes at once, which an idle worker can
+split but not take back once they are done."""
+
+CHUNK_SECONDS = 0.3
+"""What one chunk should compute, at its chain's hint of a start's time: rq's fork and
+bookkeeping of each chunk cost about 36 ms, and at 8 starts a chunk of 3 ms starts
+(``planar_rr``) that held two workers to 1.28x one on a 256-start job
+(``python bench/service_bench.py --only speedup``)."""
 
 
 def chunk_size_for(chain: str) -> int:
-    """Starts per chunk of a ``chain``'s synthesis when the settings do not fix one."""
-    return CHUNK_SIZES.get(chain, DEFAULT_CHUNK_SIZE)
+    """Starts per chunk of a ``chain``'s synthesis when the settings do not fix one: the
+    power of two of starts that computes about :data:`CHUNK_SECONDS` at the chain's hint
+    (:attr:`solver.chains.protocol.Chain.start_seconds`), within the bounds above (64 for
+    the RR dyads, 16 for the CC dyad, 8 for the closed chains)."""
+    from solver.chains import CHAINS  # the worker's light modules load no chain until a job does
+
+    fits = max(1.0, CHUNK_SECONDS / CHAINS[chain].start_seconds)
+    return int(min(MAX_CHUNK_SIZE, max(MIN_CHUNK_SIZE, 2 ** math.floor(math.log2(fits)))))
 
 DEFAULT_JOB_TIMEOUT = 1800
 """Seconds a chunk or fan-in job may run before rq kills it."""

@@ -66,7 +66,7 @@ def start_count(request: Any) -> int:
     """Starts of a validated request: its initial guesses, then its random starts.
 
     Counted from the request itself, so that submission needs no solver set-up (the order
-    is :func:`solver.multistart.prepare`'s).
+    is :func:`solver.synthesis.multistart.prepare`'s).
     """
     return len(request.initial_guesses) + int(request.starts)
 

@@ -22,9 +22,9 @@ from rq import get_current_job
 from rq.job import Job
 
 from solver.errors import Cancelled, SolverError
-from solver import starts
-from solver.multistart import prepare, run_start, summarize
-from solver.schema import parse_synthesis
+from solver.synthesis import starts
+from solver.synthesis.multistart import prepare, run_start, summarize
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import scheduler, stats
 from worker.exceptions import NoSuchSynthesis

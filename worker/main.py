@@ -266,7 +266,7 @@ def warm_solver_kernels() -> None:
     """
     import scipy.optimize  # noqa: F401  # type: ignore[import-untyped]
 
-    from solver.kernels import warm_kernels
+    from solver import warm_kernels
 
     def say(message: str) -> None:
         print(f"motionsynth worker: {message}", file=sys.stderr, flush=True)

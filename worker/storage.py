@@ -487,7 +487,7 @@ class SynthesisStore:
 
     def shared_state(self, synthesis_id: str) -> dict[str, Any] | None:
         """What the starts of a synthesis compute once and share (its exact seeds and dyad
-        pool, :func:`solver.starts.shared_state`), as the first chunk to compute it left it."""
+        pool, :func:`solver.synthesis.starts.shared_state`), as the first chunk to compute it left it."""
         raw = self.connection.get(self._key(synthesis_id, "shared"))
         return None if raw is None else json.loads(raw)
 

@@ -12,8 +12,8 @@ from service.deps import SettingsDep
 from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES
 from solver.errors import SolverError
-from solver.evaluate import evaluate
-from solver.schema import EvaluateRequest
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.schema import EvaluateRequest
 
 router = APIRouter(prefix="/v1", tags=["evaluate"])
 

@@ -11,9 +11,9 @@ from service.bodies import strict_body
 from service.deps import FinishedDep, SettingsDep, Solution, SynthesisId
 from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES, MotionView
-from solver import motion as mo
+from solver.synthesis import motion as mo
 from solver.errors import SolverError
-from solver.schema import EvaluateRequest
+from solver.synthesis.schema import EvaluateRequest
 
 router = APIRouter(tags=["motion"])
 

@@ -12,7 +12,7 @@ from service.deps import FinishedDep, OwnedSynthesis, SettingsDep, Solution, Sto
 from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES
 from solver.errors import SolverError
-from solver.schema import EvaluateRequest
+from solver.synthesis.schema import EvaluateRequest
 
 router = APIRouter(tags=["pictures"])
 

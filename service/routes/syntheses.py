@@ -50,7 +50,7 @@ from service.schemas import (
     ValidationErrorBody,
 )
 from solver.chains import CHAINS
-from solver.schema import SynthesisRequest, parse_synthesis
+from solver.synthesis.schema import SynthesisRequest, parse_synthesis
 from worker import constants as c
 from worker import events, fanout
 from worker.exceptions import NoSuchSynthesis

@@ -22,8 +22,8 @@ from service.processes import (
     stop,
     wait_until,
 )
-from solver.multistart import solve
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import solve
+from solver.synthesis.schema import parse_synthesis
 
 
 @contextmanager

@@ -13,8 +13,8 @@ from redis import Redis
 from stack_support import OWN_REDIS_URL, wait_final
 
 from service.processes import LocalService
-from solver.multistart import solve
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import solve
+from solver.synthesis.schema import parse_synthesis
 
 PAPER_OBJECTIVE = 3.62e-3
 

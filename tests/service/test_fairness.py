@@ -13,8 +13,8 @@ import pytest
 from stack_support import EXAMPLE, wait_final
 
 from service.processes import LocalService, wait_until
-from solver.multistart import prepare, run_start, solve
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import prepare, run_start, solve
+from solver.synthesis.schema import parse_synthesis
 
 BIG = EXAMPLE.with_name("planar_4r.json")
 

@@ -10,9 +10,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from solver.algebra import rotation_translation_from_dual_quaternion
-from solver.chains.base import Chain, ClosedChain
-from solver.multistart import Problem, Task, prepare, run_start
-from solver.schema import parse_synthesis
+from solver.chains.protocol import Chain, ClosedChain
+from solver.synthesis.multistart import Problem, Task, prepare, run_start
+from solver.synthesis.schema import parse_synthesis
 
 Array = NDArray[np.float64]
 

@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from solver import bounds
-from solver.chains.base import ClosedChain
-from solver.evaluate import evaluate
-from solver.multistart import prepare, run_start, summarize
-from solver.schema import error_list, parse_evaluate, parse_synthesis
+from solver.synthesis import bounds
+from solver.chains.protocol import ClosedChain
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import prepare, run_start, summarize
+from solver.synthesis.schema import error_list, parse_evaluate, parse_synthesis
 from service.errors import error_item
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -1,4 +1,4 @@
-"""Exact five-location synthesis (solver.burmester) and the seeded starts built on it."""
+"""Exact five-location synthesis (solver.chains.rotary.burmester) and the seeded starts built on it."""
 
 from __future__ import annotations
 
@@ -9,15 +9,15 @@ import numpy as np
 import pydantic
 import pytest
 
-from solver import starts
+from solver.synthesis import starts
 from solver.algebra import matrix_from_quaternion, quaternion_from_axis_angle, quaternion_from_matrix
-from solver.burmester import (_dyad_conics, bilinear_solutions, bilinear_system, conic_system,
+from solver.chains.rotary.burmester import (_dyad_conics, bilinear_solutions, bilinear_system, conic_system,
                               planar_algebraic_dyads, planar_forms, planar_quadric_rows, planar_rr_dyads,
                               spherical_rr_dyads)
-from solver.chains.spherical import SPHERICAL_FAMILY
-from solver.multistart import prepare, solve
-from solver.problem import Problem
-from solver.schema import error_list, parse_synthesis
+from solver.chains.spherical.family import SPHERICAL_FAMILY
+from solver.synthesis.multistart import prepare, solve
+from solver.synthesis.task import Problem
+from solver.synthesis.schema import error_list, parse_synthesis
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 

@@ -14,9 +14,9 @@ import pytest
 
 from solver.algebra import planar_quaternion_from_pose
 from solver.chains import CHAINS
-from solver.chains.base import Manifold, frame_matrices
-from solver.closed_form import nearest_closed_form, planar_rr_nearest, spherical_rr_nearest
-from solver.inner import Nearest, nearest_points, refine
+from solver.chains.protocol import Manifold, frame_matrices
+from solver.chains.rotary.exact import planar_rr_nearest, spherical_rr_nearest
+from solver.nearest import Nearest, nearest_points, refine
 
 DESIGNS = 200
 LOCATIONS = 5
@@ -138,7 +138,7 @@ def brute_force_sigma(man: Manifold, q: np.ndarray) -> Nearest:
     For fixed ``sigma`` the points ``U(delta) + V(sigma)`` are a circle in the translation
     components (``U`` does not move the rotation components), whose nearest point to a
     target is on the ray from its centre.  The circle is found from three manifold points,
-    independently of :mod:`solver.closed_form`; the grid resolves the narrow basins of
+    independently of :mod:`solver.chains.rotary.exact`; the grid resolves the narrow basins of
     large tasks that a 2D grid misses.
     """
     t = np.linspace(0.0, 2 * np.pi, SIGMA_GRID, endpoint=False)
@@ -227,17 +227,15 @@ def test_joints_are_stationary_minima(name: str) -> None:
         assert np.all(lowest >= -1e-8 * np.abs(hess).max(axis=(1, 2))), (man.params, q, lowest)
 
 
-def test_dispatcher_covers_the_rr_dyads_only() -> None:
+def test_the_rr_dyads_alone_carry_a_closed_form() -> None:
     rng = np.random.default_rng(5)
     for name, solve in CLOSED_FORMS.items():
-        man, q = CASES[name](rng, 1)
-        got = nearest_closed_form(man, q)
-        assert got is not None
-        np.testing.assert_array_equal(got.joints, solve(man, q).joints)
-    for name in ("planar_4r", "spherical_4r", "spatial_cc", "spatial_4c"):
         chain = CHAINS[name]
-        man = chain.manifold(rng.normal(size=chain.n_params))
-        assert nearest_closed_form(man, np.zeros((3, chain.family.algebra.dim))) is None
+        assert chain.exact is solve
+        man, q = CASES[name](rng, 1)
+        np.testing.assert_array_equal(chain.exact(man, q).joints, solve(man, q).joints)
+    for name in ("planar_4r", "spherical_4r", "spatial_cc", "spatial_4c"):
+        assert getattr(CHAINS[name], "exact", None) is None
 
 
 def test_spatial_cc_couples_its_half_angles() -> None:

@@ -1,5 +1,5 @@
-"""The compiled kernels of the closed chains (solver.closed_kernels) against the numpy
-reference: :func:`solver.inner.refine` (the crank Newton and the circuit walk), the grid's
+"""The compiled kernels of the closed chains (their LoopKernels records) against the numpy
+reference: :func:`solver.nearest.refine` (the crank Newton and the circuit walk), the grid's
 distances, and for the 4R the closure, its circuits and the gradient."""
 
 from __future__ import annotations
@@ -10,15 +10,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import inner, kernels
+from solver import jit
+from solver.nearest import points as inner
 from solver.chains import CHAINS
-from solver.multistart import prepare
-from solver.schema import parse_synthesis
-from solver.starts import start_design
+from solver.synthesis.multistart import prepare
+from solver.synthesis.schema import parse_synthesis
+from solver.synthesis.starts import start_design
 
 ROOT = Path(__file__).resolve().parents[2]
 
-pytestmark = pytest.mark.skipif(not kernels.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
+pytestmark = pytest.mark.skipif(not jit.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
 
 
 def _task(chain_name: str):
@@ -49,7 +50,7 @@ def test_compiled_refinement_is_the_reference(chain_name: str, monkeypatch: pyte
         given = (joints.copy(), sign.copy(), branch.copy())
         fast = inner.refine(man, q, joints, sign, branch, step)
         with monkeypatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
+            m.setattr(jit, "ENABLED", False)
             ref = inner.refine(task.chain.manifold(man.params, man.branch), q, joints, sign, branch, step)
         for a, b in zip(given, (joints, sign, branch)):
             assert np.array_equal(a, b), "refine wrote into its arguments"
@@ -71,7 +72,7 @@ def test_compiled_closure_coefficients(chain_name: str, monkeypatch: pytest.Monk
     theta = np.zeros((37, 2))  # open joints; only the crank angle counts
     theta[:, 0] = np.linspace(0, 2 * np.pi, 37)
     fast = task.chain._closure_abc(task.chain.manifold(params, branch), theta)
-    monkeypatch.setattr(kernels, "ENABLED", False)
+    monkeypatch.setattr(jit, "ENABLED", False)
     ref = task.chain._closure_abc(task.chain.manifold(params, branch), theta)
     for a, b in zip(fast, ref):
         assert np.allclose(a, b, rtol=1e-12, atol=1e-14)
@@ -81,7 +82,7 @@ def test_compiled_closure_coefficients(chain_name: str, monkeypatch: pytest.Monk
 def test_projection_closes_at_any_scale(enabled: bool, monkeypatch: pytest.MonkeyPatch) -> None:
     """The closure's tolerance follows the size of its terms, which grows with the square of
     the design's: a design 1000 times larger closes where the small one does."""
-    monkeypatch.setattr(kernels, "ENABLED", enabled)
+    monkeypatch.setattr(jit, "ENABLED", enabled)
     chain = CHAINS["planar_4r"]
     params = np.array([0.0, 0.0, -0.3, 0.1, 1.0, 2.0, 0.2, 0.4, -0.2, 1.8])
     for scale in (1.0, 1e3):
@@ -104,10 +105,10 @@ def test_compiled_grid_distances(chain_name: str, monkeypatch: pytest.MonkeyPatc
         # Perturbed: a seed of two equal dyads has a closure that vanishes identically, whose
         # phi is rounding noise in either path.
         params = params * (1 + 0.1 * rng.normal(size=params.size))
-        fast = inner._grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
+        fast = inner.grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
         with monkeypatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
-            ref = inner._grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
+            m.setattr(jit, "ENABLED", False)
+            ref = inner.grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
         assert np.array_equal(np.isinf(fast[0]), np.isinf(ref[0]))
         live = np.isfinite(ref[0])
         assert live.any()
@@ -128,7 +129,7 @@ def test_compiled_circuit_arcs(chain_name: str, monkeypatch: pytest.MonkeyPatch)
         params = params * (1 + 0.4 * rng.normal(size=params.size))
         ends, assembles = task.chain.circuit_arcs(task.chain.manifold(params, branch))
         with monkeypatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
+            m.setattr(jit, "ENABLED", False)
             ref_ends, ref_assembles = task.chain.circuit_arcs(task.chain.manifold(params, branch))
         assert ends.shape == ref_ends.shape
         assert np.allclose(ends, ref_ends, rtol=0, atol=1e-10)
@@ -150,7 +151,7 @@ def test_compiled_gradient(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> 
         r = near.D - near.sign[:, None] * task.q
         fast = man.sqdist_gradient(near.joints, near.branch, r)
         with monkeypatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
+            m.setattr(jit, "ENABLED", False)
             ref = task.chain.manifold(params, br).sqdist_gradient(near.joints, near.branch, r)
         assert fast.shape == ref.shape
         assert np.allclose(fast, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
@@ -158,7 +159,7 @@ def test_compiled_gradient(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> 
 
 def test_compiled_circuit_choice_is_the_reference() -> None:
     """:func:`best_circuit` against the reference's sums over labelled rows, ties included."""
-    from solver.closed_kernels import best_circuit
+    from solver.nearest.grid_kernels import best_circuit
 
     rng = np.random.default_rng(2)
     for trial in range(300):

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from solver.defects import order_along
-from solver.evaluate import evaluate
-from solver.multistart import prepare, run_start, summarize
-from solver.schema import error_list, parse_evaluate, parse_synthesis
+from solver.synthesis.defects import order_along
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import prepare, run_start, summarize
+from solver.synthesis.schema import error_list, parse_evaluate, parse_synthesis
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -313,7 +313,7 @@ def _planar_dyad(rng: np.random.Generator) -> np.ndarray:
 
 
 def _spherical_dyad(rng: np.random.Generator) -> np.ndarray:
-    from solver.chains.spherical import SPHERICAL_FAMILY
+    from solver.chains.spherical.family import SPHERICAL_FAMILY
 
     return SPHERICAL_FAMILY.dyad_params(*_axes(rng))
 
@@ -327,7 +327,7 @@ def test_the_transmission_angle_is_the_corner_at_the_followers_moving_joint(
         name: str, dyad: Any, corner: Any, branch: int) -> None:
     # transmission_angles closes no loop: it is checked here at assembled configurations.
     from solver.chains import CHAINS
-    from solver.defects import transmission_angles
+    from solver.synthesis.defects import transmission_angles
 
     chain = CHAINS[name]
     rng = np.random.default_rng(4)

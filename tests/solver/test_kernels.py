@@ -1,7 +1,8 @@
-"""The compiled RR objectives (solver.kernels) against the numpy reference path.
+"""The compiled open-chain kernels (solver.chains.rotary.exact_kernels, solver.chains.spatial.dyad_kernels)
+against the numpy reference path.
 
 The reference is ``Problem.fun_grad`` with the kernels switched off: the closed-form
-nearest points of :mod:`solver.closed_form` and the envelope gradient of the chain.
+nearest points of :mod:`solver.chains.rotary.exact` and the envelope gradient of the chain.
 """
 
 from __future__ import annotations
@@ -15,15 +16,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import kernels
+from solver import jit, warm_kernels
 from solver.algebra import planar_quaternion_from_pose
 from solver.chains import CHAINS
-from solver.problem import Problem, Task
+from solver.chains.rotary import exact_kernels
+from solver.synthesis.task import Problem, Task
 
 ROOT = Path(__file__).resolve().parents[2]
 SCALES = (1e-3, 1.0, 1e3)
 
-pytestmark = pytest.mark.skipif(not kernels.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
+pytestmark = pytest.mark.skipif(not jit.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
+
+
+def _exact(chain_name: str):
+    """``(params, q) -> (f, grad, joints, sign)`` of a chain's exact kernel."""
+    kernel = CHAINS[chain_name].kernels.exact
+    return lambda params, q: kernel(params, q)[:4]
 
 
 def _task(chain_name: str, q: np.ndarray) -> Task:
@@ -54,7 +62,7 @@ def _cases(chain_name: str, designs: int = 15):
 
 def _reference(task: Task, params: np.ndarray, monkeypatch: pytest.MonkeyPatch):
     with monkeypatch.context() as m:
-        m.setattr(kernels, "ENABLED", False)
+        m.setattr(jit, "ENABLED", False)
         problem = Problem(task)
         f, grad = problem.fun_grad(params)
         return f, grad, problem.nearest(params)
@@ -62,7 +70,7 @@ def _reference(task: Task, params: np.ndarray, monkeypatch: pytest.MonkeyPatch):
 
 @pytest.mark.parametrize("chain_name", ["planar_rr", "spherical_rr"])
 def test_kernel_matches_the_reference(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    kernel = kernels.KERNELS[chain_name]
+    kernel = _exact(chain_name)
     for task, params in _cases(chain_name):
         f0, g0, near = _reference(task, params, monkeypatch)
         f, g, joints, sign = kernel(params, task.q)
@@ -78,16 +86,16 @@ def _scan(params: np.ndarray, q: np.ndarray, warm: np.ndarray | None = None):
     """The planar loop's scan, ``(f, grad, joints, sign)``, without warm points (or with them)."""
     if warm is None:
         warm = np.full((q.shape[0], 2), np.nan)
-    return kernels.planar_rr_warm_objective(params, q, warm, np.ones(q.shape[0]), 0)[:4]
+    return exact_kernels.planar_rr_warm_objective(params, q, warm, np.ones(q.shape[0]), 0)[:4]
 
 
 def test_problem_uses_the_kernel() -> None:
     task, params = next(_cases("spherical_rr"))
     f, g = Problem(task).fun_grad(params)
-    fk, gk, _, _ = kernels.LOOP_KERNELS["spherical_rr"](params, task.q)
+    fk, gk, _, _ = _exact("spherical_rr")(params, task.q)
     assert f == fk and np.array_equal(g, gk)
-    assert kernels.objective_for("planar_4r") is None
-    assert kernels.objective_for("spatial_cc") is None
+    assert CHAINS["planar_rr"].kernels.objective() is None  # it follows warm points
+    assert CHAINS["spatial_cc"].kernels.objective() is None
 
 
 def test_problem_follows_the_planar_scan_from_warm_points() -> None:
@@ -96,7 +104,7 @@ def test_problem_follows_the_planar_scan_from_warm_points() -> None:
     task, params = next(_cases("planar_rr"))
     problem = Problem(task)
     f0, _ = problem.fun_grad(params)
-    fe, _, joints, _ = kernels.planar_rr_objective(params, task.q)
+    fe, _, joints, _ = _exact("planar_rr")(params, task.q)
     assert f0 == pytest.approx(fe, rel=1e-12)
     moved = params + 1e-3
     f1, g1 = problem.fun_grad(moved)
@@ -109,7 +117,7 @@ def test_the_loop_scan_finds_the_exact_nearest_points_but_where_a_basin_is_narro
     random design; with the exact points as its warm points, on every one."""
     equal = total = 0
     for task, params in _cases("planar_rr", designs=40):
-        f, g, joints, sign = kernels.planar_rr_objective(params, task.q)
+        f, g, joints, sign = _exact("planar_rr")(params, task.q)
         fs, gs, js, ss = _scan(params, task.q)
         assert fs >= f * (1 - 1e-12)
         total += 1
@@ -123,8 +131,8 @@ def test_the_loop_scan_finds_the_exact_nearest_points_but_where_a_basin_is_narro
     assert equal >= 0.95 * total, (equal, total)
 
 
-LOOP = [("planar_rr", kernels.planar_rr_objective), ("planar_rr", _scan),
-        ("spherical_rr", kernels.spherical_rr_objective)]
+LOOP = [("planar_rr", _exact("planar_rr")), ("planar_rr", _scan),
+        ("spherical_rr", _exact("spherical_rr"))]
 
 
 @pytest.mark.parametrize("chain_name, kernel", LOOP, ids=["planar_rr", "planar_rr-scan", "spherical_rr"])
@@ -148,16 +156,19 @@ def test_gradient_matches_finite_differences(chain_name: str, kernel) -> None:
 FALLBACK = """
 import json, sys
 import numpy as np
-from solver import kernels
-assert not kernels.COMPILED
+from solver import jit
+from solver.chains import CHAINS
+from solver.chains.rotary import exact_kernels
+assert not jit.COMPILED
 cases = json.load(sys.stdin)
 out = []
 for name, params, q in cases:
     params, q = np.array(params), np.array(q)
     warm = np.full((len(q), 2), np.nan)
-    loop = (kernels.planar_rr_warm_objective(params, q, warm, np.ones(len(q)), 0)[:4]
-            if name == "planar_rr" else kernels.LOOP_KERNELS[name](params, q))
-    for f, g, joints, sign in (kernels.KERNELS[name](params, q), loop):
+    exact = CHAINS[name].kernels.exact(params, q)[:4]
+    loop = (exact_kernels.planar_rr_warm_objective(params, q, warm, np.ones(len(q)), 0)[:4]
+            if name == "planar_rr" else exact)
+    for f, g, joints, sign in (exact, loop):
         out.append([f, g.tolist(), joints.tolist(), sign.tolist()])
 print(json.dumps(out))
 """
@@ -176,8 +187,7 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
     assert run.returncode == 0, run.stderr
     plain = json.loads(run.stdout)
     compiled = [(name, kernel, params, q) for name, params, q in cases
-                for kernel in (kernels.KERNELS[name],
-                               _scan if name == "planar_rr" else kernels.LOOP_KERNELS[name])]
+                for kernel in (_exact(name), _scan if name == "planar_rr" else _exact(name))]
     assert len(compiled) == len(plain)
     for (name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
         f, g, joints, sign = kernel(np.array(params), np.array(q))
@@ -190,21 +200,30 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
 
 
 def test_warm_kernels_reports_its_time() -> None:
-    assert 0.0 <= kernels.warm_kernels() < 60.0
+    assert 0.0 <= warm_kernels() < 60.0
 
 
 WARM_THEN_SOLVE = """
 import json, sys
 from pathlib import Path
-from solver import closed_kernels, kernels
-from solver.multistart import prepare, run_start
-from solver.schema import parse_synthesis
+from solver import compiled_algebra, warm_kernels
+from solver.chains.planar import family as planar
+from solver.chains.rotary import dprime as rotary_dprime, exact_kernels, loop_kernels as rotary_loop
+from solver.chains.spatial import dprime as spatial_dprime, dyad_kernels, family as spatial, loop_kernels as spatial_loop
+from solver.chains.spherical import family as spherical
+from solver.descent import bfgs, compiled
+from solver.nearest import grid_kernels
+from solver.synthesis.multistart import prepare, run_start
+from solver.synthesis.schema import parse_synthesis
+
+MODULES = (compiled_algebra, rotary_dprime, exact_kernels, rotary_loop, spatial_dprime, dyad_kernels, spatial_loop,
+           grid_kernels, bfgs, compiled, planar, spherical, spatial)
 
 def signatures():
-    return {(m.__name__, n): list(getattr(m, n).signatures) for m in (kernels, closed_kernels)
+    return {(m.__name__, n): list(getattr(m, n).signatures) for m in MODULES
             for n in dir(m) if hasattr(getattr(m, n), "signatures")}
 
-kernels.warm_kernels()
+warm_kernels()
 before = signatures()
 for path in sorted(Path(sys.argv[1]).glob("*.json")):
     body = json.loads(path.read_text())
@@ -234,7 +253,7 @@ def test_narrow_basins_at_a_large_scale(monkeypatch: pytest.MonkeyPatch) -> None
     compared: there the reference's own gradient moves by 1e-7 when the design moves by
     4e-16, so no path's gradient is known to 1e-8."""
     rng = np.random.default_rng(11)
-    kernel = kernels.KERNELS["planar_rr"]
+    kernel = _exact("planar_rr")
     for _ in range(8):
         task = _random_task("planar_rr", rng, 1e3, 12)
         for _ in range(10):
@@ -247,8 +266,8 @@ def test_narrow_basins_at_a_large_scale(monkeypatch: pytest.MonkeyPatch) -> None
 def _cc_cases(count: int = 12):
     """(task, design, warm nearest points at a nearby design) on the CC example and on a
     random task ten times its size."""
-    from solver.multistart import prepare
-    from solver.schema import parse_synthesis
+    from solver.synthesis.multistart import prepare
+    from solver.synthesis.schema import parse_synthesis
 
     rng = np.random.default_rng(11)
     task = prepare(parse_synthesis(json.loads((ROOT / "examples/spatial_cc.json").read_text())))
@@ -260,36 +279,36 @@ def _cc_cases(count: int = 12):
         t = _task("spatial_cc", np.ascontiguousarray(q))
         p = chain.family.sample_dyad(rng, t.q)
         with pytest.MonkeyPatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
-            from solver.inner import nearest_points
+            m.setattr(jit, "ENABLED", False)
+            from solver.nearest import nearest_points
 
             warm = nearest_points(chain.manifold(p), t.q, "refined")
         yield t, p + 1e-2 * rng.normal(size=p.size), warm
 
 
 def test_cc_warm_refinement_matches_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
-    from solver.inner import refine
+    from solver.nearest import refine
 
     for task, p, warm in _cc_cases():
         man = task.chain.manifold(p)
         with monkeypatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
+            m.setattr(jit, "ENABLED", False)
             ref = refine(man, task.q, warm.joints, warm.sign, None, 1.0)
             r = ref.D - ref.sign[:, None] * task.q
             g_ref = man.sqdist_gradient(ref.joints, None, r).sum(0)
-        f, g, near = kernels.warm_objective_for("spatial_cc")(p, task.q, warm, warm)
+        f, g, near = CHAINS["spatial_cc"].kernels.warm_objective()(p, task.q, warm, warm)
         assert abs(f - ref.objective) <= 1e-10 * ref.objective
         np.testing.assert_allclose(near.sqdist, ref.sqdist, rtol=1e-9, atol=1e-18)
         assert np.abs(near.joints - ref.joints).max() < 1e-6
         assert np.linalg.norm(g - g_ref) <= 1e-8 * np.linalg.norm(g_ref)
-        # and inner.refine dispatches to the same kernel
+        # and solver.nearest.refine dispatches to the same kernel
         fast = refine(man, task.q, warm.joints, warm.sign, None, 1.0)
         np.testing.assert_array_equal(fast.sqdist, near.sqdist)
 
 
 def test_cc_warm_gradient_matches_finite_differences() -> None:
     for task, p, warm in list(_cc_cases(6)):
-        objective = kernels.warm_objective_for("spatial_cc")
+        objective = CHAINS["spatial_cc"].kernels.warm_objective()
         f, g, near = objective(p, task.q, warm, warm)
         fd = np.empty(p.size)
         for i in range(p.size):
@@ -302,17 +321,17 @@ def test_cc_warm_gradient_matches_finite_differences() -> None:
 
 
 def test_cc_grid_distances_and_basins_match_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
-    from solver.inner import _basin_cells, _grid_distances, joint_grid
+    from solver.nearest.points import _basin_cells, grid_distances, joint_grid
 
     for n in (24, 61):
         grid, _ = joint_grid(CHAINS["spatial_cc"], n)
         for task, p, _ in list(_cc_cases(4)):
             man = task.chain.manifold(p)
             with monkeypatch.context() as m:
-                m.setattr(kernels, "ENABLED", False)
-                sq0, s0, x0 = _grid_distances(man, grid, None, task.q)
+                m.setattr(jit, "ENABLED", False)
+                sq0, s0, x0 = grid_distances(man, grid, None, task.q)
                 cells0 = _basin_cells(sq0, (n, n), (0, 1), 8)
-            sq, s, x = _grid_distances(man, grid, None, task.q)
+            sq, s, x = grid_distances(man, grid, None, task.q)
             np.testing.assert_allclose(sq, sq0, rtol=1e-9, atol=1e-12 * sq0.max())
             assert (s == s0).mean() > 0.999  # a tie of the two signs may round either way
             cells = _basin_cells(sq0, (n, n), (0, 1), 8)
@@ -323,8 +342,9 @@ def test_cc_grid_distances_and_basins_match_the_reference(monkeypatch: pytest.Mo
 
 @pytest.mark.parametrize("family", ["planar", "spherical", "spatial"])
 def test_compiled_dprime_is_the_numpy_one(family: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """zxz's d' and its derivatives, compiled row by row, against the numpy terms."""
-    from solver.chains.zxz import rotary_dprime, spatial_dprime
+    """d' and its derivatives, compiled row by row, against the numpy terms."""
+    from solver.chains.rotary.dprime import rotary_dprime
+    from solver.chains.spatial.dprime import spatial_dprime
 
     rng = np.random.default_rng(5)
     for shape in [(), (7,), (3, 5)]:
@@ -336,7 +356,7 @@ def test_compiled_dprime_is_the_numpy_one(family: str, monkeypatch: pytest.Monke
             link = (0.3, 1.0, 0.5, 0.0) if family == "planar" else tuple(rng.normal(size=4))
             fast = [rotary_dprime(x, link, order) for order in range(3)]
         with monkeypatch.context() as m:
-            m.setattr(kernels, "ENABLED", False)
+            m.setattr(jit, "ENABLED", False)
             f = spatial_dprime if family == "spatial" else rotary_dprime
             slow = [f(x, link, order) for order in range(3)]
         for a, b in zip(fast, slow):

@@ -1,4 +1,4 @@
-"""The motion of a given design: circuits, joint places and frames (solver.motion, pure)."""
+"""The motion of a given design: circuits, joint places and frames (solver.synthesis.motion, pure)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.evaluate import evaluate
-from solver.motion import motion
-from solver.schema import parse_evaluate
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.motion import motion
+from solver.synthesis.schema import parse_evaluate
 
 ROOT = Path(__file__).resolve().parents[2]
 LOCATIONS = json.loads((ROOT / "examples" / "planar_rr.json").read_text())["locations"]

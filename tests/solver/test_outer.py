@@ -8,13 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import defects, kernels
+from solver import jit
+from solver.chains import CHAINS
+from solver.synthesis import defects
 from solver.errors import Cancelled
-from solver.multistart import RUNAWAY_SIZE, run_start
-from solver.outer import bfgs
-from solver.problem import Problem, prepare
-from solver.schema import parse_synthesis
-from solver.starts import start_with_source
+from solver.synthesis.multistart import RUNAWAY_SIZE, run_start
+from solver.descent.bfgs import bfgs
+from solver.synthesis.task import Problem, prepare
+from solver.synthesis.schema import parse_synthesis
+from solver.synthesis.starts import start_with_source
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -70,21 +72,21 @@ def _example(chain_name: str, starts: int):
     return prepare(parse_synthesis(body | {"starts": starts}))
 
 
-@pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed")
-@pytest.mark.parametrize("chain_name", sorted(kernels.DESCENT_CHAINS))
+@pytest.mark.skipif(not jit.COMPILED, reason="numba is not installed")
+@pytest.mark.parametrize("chain_name", sorted(n for n, c in CHAINS.items() if not c.closed and c.kernels.descent))
 def test_the_compiled_loop_takes_the_python_drivers_steps(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """An open chain's whole outer loop runs compiled (``Problem.descend``); its starts are
-    those of :func:`solver.outer.bfgs` driving the same objective, bit for bit."""
+    those of :func:`solver.descent.bfgs.bfgs` driving the same objective, bit for bit."""
     task = _example(chain_name, 12)
     compiled = [run_start(task, i) for i in range(task.total_starts)]
-    monkeypatch.setattr(kernels, "LOOP_ENABLED", False)
+    monkeypatch.setattr(jit, "LOOP_ENABLED", False)
     python = [run_start(task, i) for i in range(task.total_starts)]
     keys = ("objective", "params", "trace", "iterations", "evaluations", "converged", "nearest")
     for a, b in zip(compiled, python):
         assert {k: a[k] for k in keys} == {k: b[k] for k in keys}
 
 
-@pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed")
+@pytest.mark.skipif(not jit.COMPILED, reason="numba is not installed")
 def test_the_compiled_loop_leaves_the_problems_points_as_fun_grad_would() -> None:
     """After a compiled descent, the problem's warm points are its last evaluation's and
     its best ones the least evaluation's: the next round's warm start is unchanged."""
@@ -100,7 +102,7 @@ def test_the_compiled_loop_leaves_the_problems_points_as_fun_grad_would() -> Non
     assert f_next == pytest.approx(out.f, rel=1e-9)
 
 
-@pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed")
+@pytest.mark.skipif(not jit.COMPILED, reason="numba is not installed")
 def test_a_compiled_descent_can_be_cancelled() -> None:
     task = _example("spatial_cc", 2)
     params, branch, _ = start_with_source(task, 0, run_start)
@@ -108,7 +110,7 @@ def test_a_compiled_descent_can_be_cancelled() -> None:
         Problem(task, branch).descend(params, 50, should_stop=lambda: True)
 
 
-@pytest.mark.skipif(not kernels.COMPILED, reason="numba is not installed")
+@pytest.mark.skipif(not jit.COMPILED, reason="numba is not installed")
 def test_a_compiled_descent_towards_a_slider_stops_as_the_python_one(monkeypatch: pytest.MonkeyPatch) -> None:
     """Locations along a straight line: the best RR dyad's pivot lies at infinity, descents
     run away, and the compiled loop hands every iterate past the bound to the runaway test,
@@ -117,7 +119,7 @@ def test_a_compiled_descent_towards_a_slider_stops_as_the_python_one(monkeypatch
     locations = [{"x": float(i), "y": float(1e-3 * rng.normal()), "theta_deg": 0.0} for i in range(8)]
     task = prepare(parse_synthesis({"chain": "planar_rr", "locations": locations, "starts": 8}))
     compiled = [run_start(task, i) for i in range(8)]
-    monkeypatch.setattr(kernels, "LOOP_ENABLED", False)
+    monkeypatch.setattr(jit, "LOOP_ENABLED", False)
     python = [run_start(task, i) for i in range(8)]
     keys = ("objective", "params", "trace", "iterations", "evaluations", "converged")
     assert [{k: r[k] for k in keys} for r in compiled] == [{k: r[k] for k in keys} for r in python]

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from solver.algebra import pose_from_planar_quaternion
-from solver.chains.planar import PLANAR_4R, PLANAR_RR
-from solver.evaluate import evaluate
-from solver.inner import joint_grid, nearest_points
-from solver.multistart import Problem, prepare, solve
-from solver.schema import parse_evaluate, parse_synthesis
+from solver.chains.planar.family import PLANAR_4R, PLANAR_RR
+from solver.synthesis.evaluate import evaluate
+from solver.nearest import joint_grid, nearest_points
+from solver.synthesis.multistart import Problem, prepare, solve
+from solver.synthesis.schema import parse_evaluate, parse_synthesis
 
 
 def evaluate_design(paper: dict, design: dict, chain: str = "planar_rr") -> dict:
@@ -142,7 +142,7 @@ def central_difference(fun, x: np.ndarray, h: float = 1e-6) -> np.ndarray:
 @pytest.mark.parametrize("chain_name", ["planar_rr", "planar_4r"])
 def test_outer_gradient_matches_finite_differences(paper: dict, chain_name: str) -> None:
     task = prepare(parse_synthesis({"chain": chain_name, "locations": paper["locations"]}))
-    from solver.multistart import start_design
+    from solver.synthesis.multistart import start_design
 
     for index in range(3):
         params, branch = start_design(task, index)
@@ -155,7 +155,7 @@ def test_outer_gradient_matches_finite_differences(paper: dict, chain_name: str)
 @pytest.mark.parametrize("chain", [PLANAR_RR, PLANAR_4R])
 def test_joint_and_parameter_derivatives_match_finite_differences(paper: dict, chain) -> None:
     task = prepare(parse_synthesis({"chain": chain.name, "locations": paper["locations"]}))
-    from solver.multistart import start_design
+    from solver.synthesis.multistart import start_design
 
     params, branch = start_design(task, 0)
     man = chain.manifold(params, branch)

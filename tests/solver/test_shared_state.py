@@ -1,5 +1,5 @@
 """What the starts of a task compute once (exact seeds, a closed chain's dyad pool), carried
-between processes as JSON (solver.starts.shared_state): a farmed chunk runs in a fresh fork."""
+between processes as JSON (solver.synthesis.starts.shared_state): a farmed chunk runs in a fresh fork."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from solver import starts
-from solver.multistart import prepare, run_start
-from solver.schema import parse_synthesis
+from solver.synthesis import starts
+from solver.synthesis.multistart import prepare, run_start
+from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -18,7 +18,7 @@ from solver.algebra import (
     rotation_translation_from_dual_quaternion,
 )
 from solver.chains import CHAINS, catalog
-from solver.chains.spatial import (
+from solver.chains.spatial.family import (
     SPATIAL_4C,
     SPATIAL_CC,
     SPATIAL_FAMILY,
@@ -27,15 +27,15 @@ from solver.chains.spatial import (
     line_from_params,
     line_params,
 )
-from solver.chains.spherical import (
+from solver.chains.spherical.family import (
     SPHERICAL_FAMILY,
     random_direction,
     rotate,
     zy_rotation,
 )
-from solver.evaluate import evaluate
-from solver.multistart import Problem, solve
-from solver.schema import error_list, parse_evaluate, parse_synthesis
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import Problem, solve
+from solver.synthesis.schema import error_list, parse_evaluate, parse_synthesis
 from tests.solver.chain_checks import (
     central_difference,
     check_derivatives,

@@ -15,8 +15,8 @@ from solver.algebra import (
     quaternion_from_axis_angle,
 )
 from solver.chains import CHAINS, catalog
-from solver.chains.planar import grashof_class
-from solver.chains.spherical import (
+from solver.chains.planar.family import grashof_class
+from solver.chains.spherical.family import (
     cone_problem,
     SPHERICAL_4R,
     SPHERICAL_FAMILY,
@@ -28,10 +28,10 @@ from solver.chains.spherical import (
     spherical_grashof_class,
     zy_rotation,
 )
-from solver.evaluate import evaluate
-from solver.multistart import Problem, solve
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import Problem, solve
 from solver.rotations import MATRIX_TOLERANCE, QUATERNION_NORM_TOLERANCE
-from solver.schema import error_list, parse_evaluate, parse_synthesis
+from solver.synthesis.schema import error_list, parse_evaluate, parse_synthesis
 from tests.solver.chain_checks import (
     central_difference,
     check_derivatives,

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from solver.chains import CHAINS
-from solver.evaluate import evaluate
-from solver.multistart import solve
-from solver.schema import parse_evaluate, parse_synthesis
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import solve
+from solver.synthesis.schema import parse_evaluate, parse_synthesis
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -144,7 +144,7 @@ def test_assembly_arcs_are_exact(chain_name: str) -> None:
     """Arc ends are where a fine crank sweep changes assemblability, however narrow a gap."""
     chain = CHAINS[chain_name]
     body = example(chain_name) | {"starts": 1}
-    from solver.multistart import prepare
+    from solver.synthesis.multistart import prepare
 
     task = prepare(parse_synthesis(body))
     rng = np.random.default_rng(3)

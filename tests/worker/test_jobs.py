@@ -15,10 +15,10 @@ from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
 import worker.jobs
-from solver import starts
+from solver.synthesis import starts
 from solver.errors import Cancelled
-from solver.multistart import solve
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import solve
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout, scheduler
 from worker.jobs import CancelProbe

@@ -13,7 +13,7 @@ from redis import Redis
 from rq.job import Job
 from rq.serializers import JSONSerializer
 
-from solver.schema import parse_synthesis
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout, scheduler
 from worker.storage import SynthesisStore, run_sync

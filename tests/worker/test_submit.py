@@ -11,7 +11,7 @@ from redis import Redis, RedisError
 from redis.exceptions import ConnectionError as RedisConnectionError
 from worker_support import REDIS_URL
 
-from solver.schema import parse_synthesis
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout, scheduler
 from worker.exceptions import QuotaExceeded

@@ -22,8 +22,8 @@ from redis import Redis
 from worker_support import REDIS_URL
 
 from service.processes import kill_tree, motionsynth_argv, spawn, stop, wait_until
-from solver.multistart import solve
-from solver.schema import parse_synthesis
+from solver.synthesis.multistart import solve
+from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout
 from worker.storage import SynthesisStore

@@ -24,7 +24,6 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from solver.algebra import (
@@ -33,23 +32,32 @@ from solver.algebra import (
     matrix_from_quaternion,
     rotation_translation_from_dual_quaternion,
 )
-from solver.chains.base import ClosedChain, OpenChain
-from solver.chains.spherical import (
+from solver.chains.bound_terms import Term
+from solver.chains.kernels import DyadKernels
+from solver.chains.protocol import ClosedChain, OpenChain, vector_text
+from solver.chains.spatial import dprime, dyad_kernels
+from solver.chains.spatial.dprime import spatial_dprime
+from solver.chains.spatial.loop_kernels import SpatialLoopKernels
+from solver.chains.spherical.bounds import axial_bound_terms
+from solver.chains.spherical.family import (
     SPHERICAL_4R,
     SPHERICAL_FAMILY,
     angles_from_direction,
+    axial_joint_labels,
     axis_angle_deg,
     direction_from_angles,
+    dyad_suffixes,
     random_direction,
+    scalar_positive,
     spherical_grashof_class,
     tangent_basis,
     twist_deg,
+    unit_quaternions,
     zy_rotation,
 )
-from solver.chains.zxz import spatial_dprime
+from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.rotations import SPATIAL_FORMATS, Finite, SpatialLocation, Vec3, unit_vector
-
-Array = NDArray[np.float64]
+from solver.shared import Array
 
 FAR_START = 20.0
 """A fitted start line farther than this many task spreads from the task is redrawn at random."""
@@ -228,6 +236,17 @@ class SpatialFamily:
         out[0:4] = line_params(point - c, s)
         return out
 
+    def bound_fields(self, closed: bool) -> tuple[str, ...]:
+        return ("fixed_axis", "moving_axis", "twist_deg")
+
+    def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
+        return axial_bound_terms(task, bounds, names, crank=False)
+
+    seed_sources: tuple[str, ...] = ()  # no five-location synthesis of CC dyads yet
+
+    def seed_dyads(self, source: str, q: Array) -> list[Array]:
+        return []
+
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start (10,): a cone fit for the directions, then both lines placed by least squares.
 
@@ -302,6 +321,54 @@ class SpatialFamily:
         return np.concatenate(out)
 
     # -- designs ----------------------------------------------------------------------------
+    # -- motion and pictures (solver.synthesis.motion, solver.plot) ---------------------------
+    drawing = "space"
+
+    def as_rotary(self) -> None:
+        return None  # its joints slide too
+
+    def frames(self, D: Array, length: float) -> tuple[Array, Array]:
+        """Rotations (N, 3, 3) and translations (N, 3) of image points ``D`` (N, 8), in the task's units."""
+        real, t = rotation_translation_from_dual_quaternion(D)
+        return matrix_from_quaternion(unit_quaternions(real)), t * length
+
+    def locations(self, D: Array, length: float) -> list[dict[str, Any]]:
+        """Image points ``D`` (N, 8) as ``{quaternion, translation}`` locations."""
+        _, t = rotation_translation_from_dual_quaternion(D)
+        return [{"quaternion": r.tolist(), "translation": (v * length).tolist()}
+                for r, v in zip(scalar_positive(unit_quaternions(D)), t)]
+
+    def joint_labels(self, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
+        return axial_joint_labels("line", closed)
+
+    def joint_points(self, p_dyad: Array, D: Array, frames: tuple[Array, Array], length: float,
+                     dyad: int, closed: bool) -> tuple[dict[str, Array], dict[str, Array]]:
+        """The feet of the dyad's common normal on its fixed and moving lines, and the lines'
+        directions, at the body's ``frames`` (:meth:`frames` of ``D``)."""
+        R, t = frames
+        sfx = dyad_suffixes(closed)[dyad]
+        (pf, s), (pm, w) = line_from_params(p_dyad[0:4]), line_from_params(p_dyad[4:8])
+        pm_world = t + R @ (pm * length)
+        w_world = R @ w
+        foot_f, foot_m = common_normal(np.broadcast_to(pf * length, t.shape), s, pm_world, w_world)
+        points = {f"fixed_line{sfx}": foot_f, f"moving_line{sfx}": foot_m}
+        directions = {f"fixed_line{sfx}": np.broadcast_to(s, t.shape).copy(), f"moving_line{sfx}": w_world}
+        return points, directions
+
+    def comparable_links(self, links: dict[str, Any]) -> None:
+        return None  # its links pair a twist with a distance
+
+    def summary_lines(self, closed: bool, d: dict[str, Any]) -> list[str]:
+        if not closed:
+            return [f"fixed line {_line_text(d['fixed_line'])} (world)",
+                    f"moving line {_line_text(d['moving_line'])} (moving frame)",
+                    f"link: twist {d['alpha_deg']:.4g} deg, distance {d['a']:.4g}"]
+        return [f"fixed lines {_line_text(d['fixed_line_1'])}; {_line_text(d['fixed_line_2'])} (world)",
+                f"moving lines {_line_text(d['moving_line_1'])}; {_line_text(d['moving_line_2'])} (moving frame)",
+                "links (twist, distance): " + ", ".join(
+                    f"{k} {v['alpha_deg']:.4g} deg {v['a']:.4g}" for k, v in d["links"].items())
+                + f"; indicatrix {d['spherical_grashof']}, branch {d['branch']:+d}"]
+
     def design_model(self, closed: bool) -> type[BaseModel]:
         return Spatial4CDesign if closed else SpatialCCDesign
 
@@ -354,6 +421,25 @@ class SpatialFamily:
             # The rotations of a 4C are those of the spherical 4R of its line directions.
             "spherical_grashof": spherical_grashof_class(*(np.radians(v[0]) for v in links.values())),
         }
+
+
+def common_normal(p1: Array, s1: Array, p2: Array, s2: Array) -> tuple[Array, Array]:
+    """Feet (N, 3) of the common normal of lines ``p1 + u s1`` and ``p2 + v s2`` (rows)."""
+    s1 = np.broadcast_to(s1, p1.shape)
+    s2 = np.broadcast_to(s2, p2.shape)
+    b = np.einsum("ni,ni->n", s1, s2)
+    r = p2 - p1
+    e, f = np.einsum("ni,ni->n", s1, r), np.einsum("ni,ni->n", s2, r)
+    den = 1.0 - b * b
+    parallel = den < 1e-12
+    # Parallel lines have a normal at every height: take the one through p1.
+    u = np.where(parallel, 0.0, (e - b * f) / np.where(parallel, 1.0, den))
+    v = np.where(parallel, -f, (b * e - f) / np.where(parallel, 1.0, den))
+    return p1 + u[:, None] * s1, p2 + v[:, None] * s2
+
+
+def _line_text(line: dict[str, list[float]]) -> str:
+    return f"through {vector_text(line['point'])} along {vector_text(line['direction'])}"
 
 
 def _centre_and_spread(t: Array) -> tuple[Array, float]:
@@ -411,5 +497,16 @@ def fit_lines(s: Array, w: Array, R: Array, t: Array) -> tuple[Array, Array, flo
 
 
 SPATIAL_FAMILY = SpatialFamily()
-SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY)
-SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC)
+
+_DESCENT = descent_kernel(dyad_kernels.spatial_cc_loop_objective, "spatial_cc")
+
+SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY, 0.0175, kernels=DyadKernels(
+    warm=dyad_kernels.spatial_cc_warm_objective,
+    refines=True,
+    grid=dyad_kernels.spatial_cc_grid_distances,
+    descent=_DESCENT,
+    warm_up=(*dyad_kernels.WARM_UP, *dprime.WARM_UP,
+             descent_warm_up(_DESCENT, np.linspace(0.1, 1.0, 10),
+                             np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]]), 4)),
+))
+SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC, 0.37, kernels=SpatialLoopKernels())

@@ -2,7 +2,7 @@
 
 A fit only measures distances; a designer also needs the mechanism to reach its locations in
 one motion.  Every solution's report is computed by simulating the design along its
-assembly circuits (:meth:`solver.chains.base.ClosedChain.loops`), not read off the fit:
+assembly circuits (:meth:`solver.chains.protocol.ClosedChain.loops`), not read off the fit:
 
 - ``circuit``: every location's nearest point lies on one circuit, and the simulation finds
   no location nearer to another circuit (the fit searches one circuit by construction, so a
@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.chains.base import Chain, ClosedChain, Loop, Manifold
-from solver.inner import Nearest, _grid_distances, design_size, refine
+from solver.chains.protocol import Chain, ClosedChain, Loop, Manifold
+from solver.nearest import Nearest, grid_distances, design_size, refine
 
 Array = NDArray[np.float64]
 
@@ -66,7 +66,7 @@ GRASHOF_CLASSES = ("crank-rocker", "rocker-crank", "double-crank", "double-rocke
 
 SIMULATION_STEP_DEG = 0.5
 """Loop coordinate step of the simulation at a design of the task's size; a larger design
-has narrower distance basins (:func:`solver.inner.design_size`) and is stepped finer."""
+has narrower distance basins (:func:`solver.nearest.design_size`) and is stepped finer."""
 
 MAX_SIMULATION_SAMPLES = 20_000
 """Most samples of one circuit in the simulation."""
@@ -167,7 +167,7 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> 
             continue
         n = int(min(MAX_SIMULATION_SAMPLES, max(16, np.ceil(loop.period / step))))
         joints, branch = _loop_joints(chain, loop, np.arange(n) * loop.period / n)
-        sq, sign, slides = _grid_distances(man, joints, branch, q)
+        sq, sign, slides = grid_distances(man, joints, branch, q)
         cell = np.argmin(sq, axis=0)
         idx = np.arange(len(q))
         start = joints[cell].copy()
@@ -194,8 +194,9 @@ def transmission_angles(man: Manifold, joints: Array) -> Array | None:
     A design's report samples up to 20,000 crank angles: this took 0.1 s of a 256-start
     planar_4r fan-in's 0.23 s.
     """
-    chain, fam = man.chain, man.chain.family
-    if not hasattr(fam, "joint_places"):
+    chain = man.chain
+    fam = chain.family.as_rotary()
+    if fam is None:
         return None
     nd, m = chain.n_dyad, fam.m
     p1, p2 = man.params[:nd], man.params[nd:]
@@ -319,11 +320,11 @@ def link_ratio(chain: Chain, design: dict[str, Any]) -> float | None:
     angles folded into [0, 90] degrees, which an axis reversal maps them to); None for
     dyads and for the spatial 4C, whose links pair a twist with a distance."""
     links = design.get("links")
-    if not chain.closed or chain.family.name not in ("planar", "spherical") or not links:
+    if not chain.closed or not links:
         return None
-    v = np.abs(np.array(list(links.values()), dtype=float))
-    if chain.family.name == "spherical":
-        v = np.minimum(v, 180.0 - v)
+    v = chain.family.comparable_links(links)
+    if v is None:
+        return None
     return float(v.max() / v.min()) if v.min() > 0 else float("inf")
 
 

@@ -23,13 +23,19 @@ from __future__ import annotations
 from typing import Any, Callable, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from solver.algebra import QUATERNION, matrix_from_quaternion
-from solver.burmester import spherical_rr_dyads
-from solver.chains.base import ClosedChain, OpenChain
-from solver.chains.zxz import rotary_dprime
+from solver.chains.bound_terms import Term
+from solver.chains.kernels import DyadKernels
+from solver.chains.protocol import ClosedChain, OpenChain, vector_text
+from solver.chains.rotary import dprime, exact_kernels
+from solver.chains.rotary.burmester import spherical_rr_dyads
+from solver.chains.rotary.dprime import rotary_dprime
+from solver.chains.rotary.exact import spherical_rr_nearest
+from solver.chains.rotary.loop_kernels import RotaryLoopKernels
+from solver.chains.spherical.bounds import axial_bound_terms
+from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.rotations import (
     SPHERICAL_FORMATS,
     Finite,
@@ -39,8 +45,7 @@ from solver.rotations import (
     check_quaternion,
     unit_vector,
 )
-
-Array = NDArray[np.float64]
+from solver.shared import Array
 
 RANDOM_START_FRACTION = 0.1
 """Share of spherical starts drawn uniformly at random instead of by the cone fit (the
@@ -188,6 +193,34 @@ def tangent_basis(s: Array) -> Array:
     e1 = np.cross(s, [1.0, 0.0, 0.0] if abs(s[0]) < 0.9 else [0.0, 1.0, 0.0])
     e1 /= np.linalg.norm(e1)
     return np.array([e1, np.cross(s, e1)])
+
+
+def unit_quaternions(D: Array) -> Array:
+    """The rotation parts (N, 4) of image points ``D`` (N, >= 4), normalised."""
+    q = D[:, :4]
+    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+
+
+def scalar_positive(q: Array) -> Array:
+    """Unit quaternions (N, 4) with the sign that makes their scalar part non-negative."""
+    return q * np.where(q[:, 3:4] < 0, -1.0, 1.0)
+
+
+def axial_joint_labels(kind: str, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
+    """Names of the joints of axial chains (``kind`` "axis" or "line") and the links between them."""
+    names: list[str] = []
+    links: list[tuple[str, str]] = []
+    for sfx in dyad_suffixes(closed):
+        names += [f"fixed_{kind}{sfx}", f"moving_{kind}{sfx}"]
+        links.append((f"fixed_{kind}{sfx}", f"moving_{kind}{sfx}"))
+    if closed:
+        links += [(f"moving_{kind}_1", f"moving_{kind}_2"), (f"fixed_{kind}_2", f"fixed_{kind}_1")]
+    return names, links
+
+
+def dyad_suffixes(closed: bool) -> list[str]:
+    """What a closed chain's joint names end with per dyad (``_1``, ``_2``); nothing for a dyad."""
+    return ["_1", "_2"] if closed else [""]
 
 
 def twist_deg(alpha: float) -> float:
@@ -371,7 +404,7 @@ class SphericalFamily:
         return QUATERNION.conj(q), QUATERNION.conj(dq)
 
     def link_factors(self, link: Array) -> tuple[float, float, float, float]:
-        """``(L1, L2, dL1, dL2)`` of :func:`solver.chains.zxz.rotary_dprime`:
+        """``(L1, L2, dL1, dL2)`` of :func:`solver.chains.rotary.dprime.rotary_dprime`:
         ``(sin(alpha/2), cos(alpha/2))``."""
         s, c = float(np.sin(link[0] / 2)), float(np.cos(link[0] / 2))
         return s, c, c / 2, -s / 2
@@ -402,10 +435,21 @@ class SphericalFamily:
     def shift_dyad(self, p_dyad: Array, c: Array) -> Array:
         raise NotImplementedError("spherical tasks have no translations to centre")
 
+    seed_sources = ("exact",)
+
+    def seed_dyads(self, source: str, q: Array) -> list[Array]:
+        return self.exact_dyads(q)
+
     def exact_dyads(self, q: Array) -> list[Array]:
         """The real dyads through five rotations ``q`` (5, 4) exactly, at most six
-        (:func:`solver.burmester.spherical_rr_dyads`), as parameters (5,)."""
+        (:func:`solver.chains.rotary.burmester.spherical_rr_dyads`), as parameters (5,)."""
         return [self.dyad_params(s, w, alpha) for s, w, alpha in spherical_rr_dyads(matrix_from_quaternion(q[:, :4]))]
+
+    def bound_fields(self, closed: bool) -> tuple[str, ...]:
+        return ("fixed_axis", "moving_axis", "twist_deg") + (("min_transmission_angle_deg",) if closed else ())
+
+    def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
+        return axial_bound_terms(task, bounds, names, crank=True)
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start ``(lam, beta, lam', beta', alpha)`` (5,) by a cone fit, or at random.
@@ -461,6 +505,43 @@ class SphericalFamily:
         """Unit fixed axis (world), unit moving axis (moving frame) and twist of one dyad."""
         return direction_from_angles(p[0], p[1]), direction_from_angles(p[2], p[3]), float(p[4])
 
+    # -- motion and pictures (solver.synthesis.motion, solver.plot) ---------------------------
+    drawing = "sphere"
+
+    def as_rotary(self) -> SphericalFamily:
+        return self
+
+    def frames(self, D: Array, length: float) -> tuple[Array, Array]:
+        """Rotations (N, 3, 3) of image points ``D`` (N, 4), and zero translations (N, 3)."""
+        return matrix_from_quaternion(unit_quaternions(D)), np.zeros((len(D), 3))
+
+    def locations(self, D: Array, length: float) -> list[dict[str, Any]]:
+        """Image points ``D`` (N, 4) as ``{quaternion}`` locations (scalar last, non-negative)."""
+        return [{"quaternion": r.tolist()} for r in scalar_positive(unit_quaternions(D))]
+
+    def joint_labels(self, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
+        return axial_joint_labels("axis", closed)
+
+    def joint_points(self, p_dyad: Array, D: Array, frames: tuple[Array, Array], length: float,
+                     dyad: int, closed: bool) -> tuple[dict[str, Array], dict[str, Array]]:
+        fixed, moving = self.joint_places(p_dyad, D)
+        sfx = dyad_suffixes(closed)[dyad]
+        return {f"fixed_axis{sfx}": fixed, f"moving_axis{sfx}": moving}, {}
+
+    def comparable_links(self, links: dict[str, Any]) -> Array:
+        """Link angles folded into [0, 90] degrees, which an axis reversal maps them to."""
+        v = np.abs(np.array(list(links.values()), dtype=float))
+        return np.minimum(v, 180.0 - v)
+
+    def summary_lines(self, closed: bool, d: dict[str, Any]) -> list[str]:
+        if not closed:
+            return [f"fixed axis {vector_text(d['fixed_axis'])} (world), moving axis "
+                    f"{vector_text(d['moving_axis'])} (moving frame), link angle {d['link_angle_deg']:.4g} deg"]
+        return [f"fixed axes {vector_text(d['fixed_axis_1'])}, {vector_text(d['fixed_axis_2'])} (world); "
+                f"moving axes {vector_text(d['moving_axis_1'])}, {vector_text(d['moving_axis_2'])} (moving frame)",
+                "link angles: " + ", ".join(f"{k.removesuffix('_deg')} {v:.4g} deg" for k, v in d["links"].items())
+                + f"; {d['grashof']}, branch {d['branch']:+d}"]
+
     def design_model(self, closed: bool) -> type[BaseModel]:
         return Spherical4RDesign if closed else SphericalRRDesign
 
@@ -494,5 +575,15 @@ class SphericalFamily:
 
 
 SPHERICAL_FAMILY = SphericalFamily()
-SPHERICAL_RR = OpenChain("spherical_rr", SPHERICAL_FAMILY)
-SPHERICAL_4R = ClosedChain("spherical_4r", SPHERICAL_FAMILY, SPHERICAL_RR)
+
+_DESCENT = descent_kernel(exact_kernels.spherical_rr_loop_objective, "spherical_rr")
+
+SPHERICAL_RR = OpenChain("spherical_rr", SPHERICAL_FAMILY, 0.002, exact=spherical_rr_nearest, kernels=DyadKernels(
+    exact=exact_kernels.spherical_rr_exact,
+    exact_in_loop=True,
+    descent=_DESCENT,
+    warm_up=(*exact_kernels.WARM_UP, *dprime.WARM_UP,
+             descent_warm_up(_DESCENT, np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]]), 2)),
+))
+SPHERICAL_4R = ClosedChain("spherical_4r", SPHERICAL_FAMILY, SPHERICAL_RR, 0.045,
+                           kernels=RotaryLoopKernels(SPHERICAL_FAMILY))

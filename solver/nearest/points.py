@@ -17,16 +17,17 @@ nearest points give the smallest sum.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import lru_cache, partial
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.chains.base import Chain, Manifold
-
-Array = NDArray[np.float64]
+from solver import jit as switch
+from solver.chains.kernels import DyadKernels
+from solver.chains.protocol import Chain, ClosedChain, LoopKernels, Manifold, OpenChain
+from solver.nearest.grid_kernels import best_circuit, torus_basin_cells
+from solver.shared import CIRCUIT_HALVINGS, MAX_HALVINGS, NEWTON_MAX_STEPS, NEWTON_RTOL, NEWTON_TOL, Array, Nearest
 
 GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 3600}}
 """Joint grid points per angle: by mode, then by closed chain (one angle) or not (two)."""
@@ -44,47 +45,9 @@ a usual grid; the cap bounds a pathological one)."""
 GLOBAL_GRID_FACTOR = 4
 """The global search's grid is this much finer than the outer loop's."""
 
-MAX_HALVINGS = 6
-"""Step halvings per Newton step before a point is left where it is (blocked or converged)."""
-
-CIRCUIT_HALVINGS = 4
-"""Step halvings on a closed chain's circuit (each trial is projected, which costs more)."""
-
 SCREEN_STEPS = 3
 """Newton steps that every candidate gets before the best one per point is refined on."""
 
-NEWTON_MAX_STEPS = 25
-NEWTON_TOL = 1e-13
-NEWTON_RTOL = 1e-12
-"""Newton stops when a step would lower a distance by less than this fraction of it."""
-
-
-@dataclass
-class Nearest:
-    """Nearest manifold points, one per desired location.
-
-    Attributes
-    ----------
-    joints : ndarray, shape (N, n_joints)
-    sign : ndarray, shape (N,)
-        +1 or -1: the nearest of ``q`` and ``-q``.
-    D : ndarray, shape (N, k)
-    sqdist : ndarray, shape (N,)
-        ``|D - sign q|^2``; ``inf`` where a closed chain cannot be assembled at all.
-    branch : ndarray, shape (N,), or None
-        A closed chain's closure branch at each point (a circuit that does not turn fully
-        round passes through both branches); None for open chains.
-    """
-
-    joints: Array
-    sign: Array
-    D: Array
-    sqdist: Array
-    branch: Array | None = None
-
-    @property
-    def objective(self) -> float:
-        return float(self.sqdist.sum())
 
 
 GLOBAL_MAX_POINTS = 2**15
@@ -101,7 +64,7 @@ def grid_points(chain: Chain, n: int, most: int = GRID_MAX_POINTS) -> int:
 WARM_GRID = False
 """Whether a warm-started inner solve of an open chain also searches the grid for nearer
 basins.  Off: the outer loop follows each point's warm basin alone (a smooth objective) and
-the stale-basin rounds of :func:`solver.multistart._descend` catch a nearer basin when a
+the stale-basin rounds of :func:`solver.synthesis.multistart._descend` catch a nearer basin when a
 descent ends.  On the ``spatial_cc`` example that is 1.5x faster per start, with the same
 best and success rate (``python bench/chains_bench.py --chains spatial_cc --quick``: the
 ``warm-grid`` strategy is the grid on)."""
@@ -128,23 +91,20 @@ def joint_grid(chain: Chain, n: int) -> tuple[Array, Array | None]:
     return grid, branch
 
 
-def _grid_distances(
+def grid_distances(
     man: Manifold, grid: Array, branch: Array | None, q: Array, full: bool = True
 ) -> tuple[Array, Array | None, Array | None]:
     """Squared distances (G, N) at best signs (G, N), and slide values (G, N, n_slides).
 
     Without ``full`` a path may leave the signs and slides None (the compiled CC dyad's
     does): :func:`_search_grid` reads them at the cells it picks."""
-    from solver.closed_kernels import closed_grid_distances
-    from solver.kernels import grid_distances_for
-
     chain = man.chain
-    if branch is not None:  # the same numbers, compiled (solver.closed_kernels)
-        done = closed_grid_distances(man, grid, branch, q)
-        if done is not None:
-            return done
-    compiled = grid_distances_for(chain.name) if branch is None else None
-    if compiled is not None:  # the same numbers, compiled (solver.kernels)
+    loop = _loop_kernels(man)
+    if branch is not None and loop is not None:  # the same numbers, compiled
+        return loop.grid_distances(man, grid, branch, q)
+    dyad = _dyad_kernels(man)
+    compiled = dyad.grid_distances() if dyad is not None and branch is None else None
+    if compiled is not None:  # the same numbers, compiled
         return compiled(man.params, grid, q, full)
     D0, valid = man.evaluate(grid, 0, branch)
     qq = (q**2).sum(1)
@@ -204,7 +164,7 @@ def _candidates(man: Manifold, q: Array, grid: Array, branch: Array | None, sign
         if s is None:
             picked, rows = np.unique(cells, return_inverse=True)
             rows = rows.reshape(cells.shape)
-            _, s, sl = _grid_distances(man, grid[picked], None if branch is None else branch[picked], q)
+            _, s, sl = grid_distances(man, grid[picked], None if branch is None else branch[picked], q)
         joints = grid[cells].copy()
         if sl is not None:
             joints[..., chain.slides] = sl[rows, at]
@@ -217,7 +177,7 @@ def _search_grid(man: Manifold, q: Array, n: int) -> _GridSearch:
     """Distances from every grid point to every desired point, on one circuit if closed."""
     chain = man.chain
     grid, grid_branch = joint_grid(chain, n)
-    sq, sign, slide_values = _grid_distances(man, grid, grid_branch, q, full=False)
+    sq, sign, slide_values = grid_distances(man, grid, grid_branch, q, full=False)
     candidates = _candidates(man, q, grid, grid_branch, sign, slide_values)
     if chain.closed:
         sq, kept = _one_circuit(man, grid, sq, n)
@@ -246,12 +206,9 @@ def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, 
         keep_rows = np.repeat([man.branch == 1, man.branch != 1], n)
         kept = np.array([man.branch, -2])
     else:
-        from solver import kernels
-        from solver.closed_kernels import best_circuit
-
         labels = np.tile(arc, 2)
         valid = np.isfinite(sq[:, 0]) & (labels >= 0)
-        if kernels.COMPILED and kernels.ENABLED:  # the same choice, compiled
+        if switch.on():  # the same choice, compiled
             best = best_circuit(np.ascontiguousarray(sq), labels.astype(np.int64), int(labels.max()) + 1)
         else:
             sums = {c: np.where((valid & (labels == c))[:, None], sq, np.inf).min(0).sum()
@@ -292,7 +249,7 @@ def nearest_points(
     -------
     Nearest
         In the refined mode, the exact nearest points of chains with a closed form
-        (:mod:`solver.closed_form`: planar and spherical RR dyads), with no grid.
+        (:mod:`solver.chains.rotary.exact`: planar and spherical RR dyads), with no grid.
     """
     chain = man.chain
     if mode == "refined":
@@ -329,15 +286,25 @@ def nearest_points(
 
 def _closed_form(man: Manifold, q: Array) -> Nearest | None:
     """The exact nearest points where the chain has a closed form (the RR dyads): compiled
-    where :mod:`solver.kernels` has them (the same candidates, to rounding: 4e-14 relative on
-    300 random designs of each dyad), else the numpy reference."""
-    from solver.closed_form import nearest_closed_form  # it builds on Nearest, defined here
-    from solver.kernels import nearest_for
-
-    compiled = nearest_for(man.chain.name)
+    where its kernels have them (the same candidates, to rounding: 4e-14 relative on 300
+    random designs of each dyad), else the numpy reference; None without a closed form."""
+    chain = man.chain
+    if not isinstance(chain, OpenChain) or chain.exact is None:
+        return None
+    compiled = chain.kernels.nearest()
     if compiled is None:
-        return nearest_closed_form(man, q)
+        return chain.exact(man, q)
     return Nearest(*compiled(man.params, q))
+
+
+def _loop_kernels(man: Manifold) -> LoopKernels | None:
+    """A closed chain's compiled kernels, where they are on."""
+    return man.chain.compiled() if isinstance(man.chain, ClosedChain) else None
+
+
+def _dyad_kernels(man: Manifold) -> DyadKernels | None:
+    """An open chain's kernel record."""
+    return man.chain.kernels if isinstance(man.chain, OpenChain) else None
 
 
 def design_size(man: Manifold, spread: float) -> float:
@@ -406,7 +373,7 @@ def _refine_from_warm(
     A grid basin competes with a point's refined warm candidate only where the grid's best
     cell is already nearer: a basin's minimum lies below its cells, so elsewhere the warm
     basin is kept as the loop moves (a stale basin is caught by :func:`global_nearest`
-    when the loop ends, see :func:`solver.multistart.run_start`).  The basins are found
+    when the loop ends, see :func:`solver.synthesis.multistart.run_start`).  The basins are found
     only for those points: ``sq`` is (G, N), ``first`` (N,) each point's best cell,
     ``candidates(cells, points)`` the joints, signs and branches of cells, and ``basins``
     the grid basins' cells (K, M) of columns (G, M).
@@ -447,11 +414,9 @@ def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k
     single best cell is not always in the nearest point's basin; every basin's best cell is
     a local minimum.
     """
-    from solver import kernels
-
     k = min(k, sq.shape[0])
-    if len(shape) == 2 and periodic == (0, 1) and shape[0] == shape[1] and kernels.COMPILED and kernels.ENABLED:
-        return kernels.torus_basin_cells(np.ascontiguousarray(sq), shape[0], k)
+    if len(shape) == 2 and periodic == (0, 1) and shape[0] == shape[1] and switch.on():
+        return torus_basin_cells(np.ascontiguousarray(sq), shape[0], k)
     # Point-major (N, G): every pass below runs along contiguous rows.
     N = sq.shape[1]
     rows = np.ascontiguousarray(sq.T)
@@ -481,15 +446,12 @@ def refine(
     derivatives, so an accepted step costs one evaluation; a step that does not decrease the
     distance (or leaves a closed chain's assembly region) is halved.
     """
-    from solver.closed_kernels import closed_refine
-    from solver.kernels import refine_for
-
-    if branch is not None:  # the same steps, compiled (solver.closed_kernels)
-        done = closed_refine(man, q, joints, sign, branch, max_angle_step, max_steps)
-        if done is not None:
-            return done
-    compiled = refine_for(man.chain.name) if branch is None and max_angle_step == 1.0 else None
-    if compiled is not None:  # the same steps, compiled (solver.kernels)
+    loop = _loop_kernels(man)
+    if branch is not None and loop is not None:  # the same steps, compiled
+        return loop.refine(man, q, joints, sign, branch, max_angle_step, max_steps)
+    dyad = _dyad_kernels(man)
+    compiled = dyad.refine() if dyad is not None and branch is None and max_angle_step == 1.0 else None
+    if compiled is not None:  # the same steps, compiled
         return compiled(man.params, q, joints, sign, max_steps)
     target = sign[:, None] * q
     angles = man.chain.angles

@@ -5,7 +5,7 @@ A design on a task (the body ``POST /v1/evaluate`` takes) moves its body along o
 - a closed chain (4R, 4C) on the crank angles where it can be assembled: all of them on the
   design's branch when the crank turns fully round, otherwise one arc traced out on one branch
   and back on the other (they meet at the arc's dead points), which is the circuit that the
-  inner problem fits (:func:`solver.inner.nearest_points`); a 4C's crank slide, which the
+  inner problem fits (:func:`solver.nearest.nearest_points`); a 4C's crank slide, which the
   closure leaves free, follows the nearest slides of the locations along the circuit;
 - an open chain (RR, CC) has two (four) free joints, so its motion is the path through the
   nearest joints of the locations, in the task's order, each joint turning the short way.
@@ -25,20 +25,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.algebra import (
-    matrix_from_quaternion,
-    pose_from_planar_quaternion,
-    rotation_translation_from_dual_quaternion,
-)
 from solver.chains import Chain, ClosedChain
-from solver.chains.base import Manifold
-from solver.chains.spatial import line_from_params
+from solver.chains.protocol import Manifold
 from solver.errors import InfeasibleDesign
-from solver.inner import Nearest
-from solver.problem import from_user, task_from
-from solver.report import design_report
-
-Array = NDArray[np.float64]
+from solver.nearest import Nearest
+from solver.shared import Array
+from solver.synthesis.report import design_report
+from solver.synthesis.task import from_user, task_from
 
 DEFAULT_SAMPLES = 120
 """Samples along the circuit when a request names no number."""
@@ -106,43 +99,16 @@ def frames(chain: Chain, D: Array, length: float) -> tuple[Array, Array]:
     """Rotations and translations of image points ``D`` (N, k), in the task's units.
 
     Returns ``R`` (N, 2, 2) and ``t`` (N, 2) for planar chains, ``R`` (N, 3, 3) and ``t``
-    (N, 3) otherwise (spherical: ``t = 0``).
+    (N, 3) otherwise (spherical: ``t = 0``): the family's :meth:`frames`.
     """
-    family = chain.family.name
-    if family == "planar":
-        x, y, theta = pose_from_planar_quaternion(D)
-        c, s = np.cos(theta), np.sin(theta)
-        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-        return R, np.stack([x, y], -1) * length
-    if family == "spherical":
-        return matrix_from_quaternion(_unit(D)), np.zeros((len(D), 3))
-    real, t = rotation_translation_from_dual_quaternion(D)
-    return matrix_from_quaternion(_unit(real)), t * length
-
-
-def _unit(q: Array) -> Array:
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return chain.family.frames(D, length)
 
 
 def poses(chain: Chain, D: Array, length: float) -> list[dict[str, Any]]:
-    """Image points ``D`` (N, k) as locations in the request's format.
-
-    Planar ``{x, y, theta_deg}``; spherical ``{quaternion}`` (scalar last); spatial
-    ``{quaternion, translation}``.  A quaternion's sign is chosen with a non-negative scalar.
-    """
-    family = chain.family.name
-    if family == "planar":
-        x, y, theta = pose_from_planar_quaternion(D)
-        deg = (np.degrees(theta) + 180.0) % 360.0 - 180.0
-        return [{"x": float(a * length), "y": float(b * length), "theta_deg": float(c)}
-                for a, b, c in zip(x, y, deg)]
-    rot = _unit(D[:, :4])
-    rot = rot * np.where(rot[:, 3:4] < 0, -1.0, 1.0)
-    if family == "spherical":
-        return [{"quaternion": r.tolist()} for r in rot]
-    _, t = rotation_translation_from_dual_quaternion(D)
-    return [{"quaternion": r.tolist(), "translation": (v * length).tolist()} for r, v in zip(rot, t)]
-
+    """Image points ``D`` (N, k) as locations in the request's format (the family's
+    :meth:`locations`: planar ``{x, y, theta_deg}``; spherical ``{quaternion}``, scalar last;
+    spatial ``{quaternion, translation}``; a quaternion's sign with a non-negative scalar)."""
+    return chain.family.locations(D, length)
 
 # -- joint places ---------------------------------------------------------------------------------
 def _dyads(fitted: Fitted) -> list[Array]:
@@ -150,27 +116,10 @@ def _dyads(fitted: Fitted) -> list[Array]:
     return [p[i * nd : (i + 1) * nd] for i in range(2 if fitted.chain.closed else 1)]
 
 
-def _suffixes(fitted: Fitted) -> list[str]:
-    return ["_1", "_2"] if fitted.chain.closed else [""]
-
 
 def joint_names(fitted: Fitted) -> tuple[list[str], list[tuple[str, str]]]:
     """Names of the joint points, and the links between them (pairs of names)."""
-    chain = fitted.chain
-    if chain.family.name == "planar":
-        if chain.closed:
-            return ["O", "A", "B", "C"], [("O", "A"), ("A", "B"), ("B", "C"), ("C", "O")]
-        return ["fixed_pivot", "moving_pivot"], [("fixed_pivot", "moving_pivot")]
-    kind = "axis" if chain.family.name == "spherical" else "line"
-    names = []
-    links = []
-    for sfx in _suffixes(fitted):
-        names += [f"fixed_{kind}{sfx}", f"moving_{kind}{sfx}"]
-        links.append((f"fixed_{kind}{sfx}", f"moving_{kind}{sfx}"))
-    if chain.closed:
-        links += [(f"moving_{kind}_1", f"moving_{kind}_2"), (f"fixed_{kind}_2", f"fixed_{kind}_1")]
-    return names, links
-
+    return fitted.chain.family.joint_labels(fitted.chain.closed)
 
 def joint_points(fitted: Fitted, D: Array) -> tuple[dict[str, Array], dict[str, Array]]:
     """World places of the joints at image points ``D`` (N, k), in the task's units.
@@ -184,45 +133,15 @@ def joint_points(fitted: Fitted, D: Array) -> tuple[dict[str, Array], dict[str, 
         Spatial only: the joint lines' unit directions (empty for the other families).
     """
     chain, L = fitted.chain, fitted.length
-    R, t = frames(chain, D, L)
-    family = chain.family
+    at = frames(chain, D, L)
     points: dict[str, Array] = {}
     directions: dict[str, Array] = {}
-    for p, sfx in zip(_dyads(fitted), _suffixes(fitted)):
-        if family.name == "planar":
-            fixed, moving = family.joint_places(p, D)  # type: ignore[attr-defined]
-            if chain.closed:
-                a, b = ("O", "A") if sfx == "_1" else ("C", "B")
-            else:
-                a, b = "fixed_pivot", "moving_pivot"
-            points[a], points[b] = fixed * L, moving * L
-        elif family.name == "spherical":
-            fixed, moving = family.joint_places(p, D)  # type: ignore[attr-defined]
-            points[f"fixed_axis{sfx}"], points[f"moving_axis{sfx}"] = fixed, moving
-        else:
-            (pf, s), (pm, w) = line_from_params(p[0:4]), line_from_params(p[4:8])
-            pm_world = t + R @ (pm * L)
-            w_world = R @ w
-            foot_f, foot_m = _common_normal(np.broadcast_to(pf * L, t.shape), s, pm_world, w_world)
-            points[f"fixed_line{sfx}"], points[f"moving_line{sfx}"] = foot_f, foot_m
-            directions[f"fixed_line{sfx}"] = np.broadcast_to(s, t.shape).copy()
-            directions[f"moving_line{sfx}"] = w_world
+    for i, p in enumerate(_dyads(fitted)):
+        pts, dirs = chain.family.joint_points(p, D, at, L, i, chain.closed)
+        points.update(pts)
+        directions.update(dirs)
     return points, directions
 
-
-def _common_normal(p1: Array, s1: Array, p2: Array, s2: Array) -> tuple[Array, Array]:
-    """Feet (N, 3) of the common normal of lines ``p1 + u s1`` and ``p2 + v s2`` (rows)."""
-    s1 = np.broadcast_to(s1, p1.shape)
-    s2 = np.broadcast_to(s2, p2.shape)
-    b = np.einsum("ni,ni->n", s1, s2)
-    r = p2 - p1
-    e, f = np.einsum("ni,ni->n", s1, r), np.einsum("ni,ni->n", s2, r)
-    den = 1.0 - b * b
-    parallel = den < 1e-12
-    # Parallel lines have a normal at every height: take the one through p1.
-    u = np.where(parallel, 0.0, (e - b * f) / np.where(parallel, 1.0, den))
-    v = np.where(parallel, -f, (b * e - f) / np.where(parallel, 1.0, den))
-    return p1 + u[:, None] * s1, p2 + v[:, None] * s2
 
 
 # -- the circuit ----------------------------------------------------------------------------------

@@ -23,16 +23,19 @@ chain's are ``theta^``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel
 
+from solver import jit as switch
 from solver.algebra import Algebra
-
-Array = NDArray[np.float64]
+from solver.chains.bound_terms import Term
+from solver.chains.kernels import DyadKernels, WarmUp
+from solver.shared import DEAD_POINT_RATE, Array, Nearest
 
 
 class Family(Protocol):
@@ -80,11 +83,14 @@ class Family(Protocol):
         """Image points (N, k) of validated locations, translations divided by ``length``."""
         ...
 
-    # Optional: families with an exact five-location synthesis (planar, spherical) define
-    # ``exact_dyads(q) -> list[Array]``, the dyad parameters (n_dyad,) through five image
-    # points ``q`` (5, k) exactly (solver.burmester); solver.starts seeds starts from them.
-    # Planar also defines ``algebraic_dyads(q)``: the dyads of the quadric pencil fitted to
-    # all N image points ``q`` (N, k) at once.
+    # -- seeds (solver.synthesis.starts) ------------------------------------------------------
+    seed_sources: tuple[str, ...]  # the seeded sources the family has: "exact", "algebraic"
+
+    def seed_dyads(self, source: str, q: Array) -> list[Array]:
+        """Dyad parameters (n_dyad,) of a seeded source: for ``"exact"`` the dyads through five
+        image points ``q`` (5, k) exactly (:mod:`solver.chains.rotary.burmester`), for
+        ``"algebraic"`` those of the quadric pencil fitted to all image points ``q`` (N, k)."""
+        ...
 
     def auto_length(self, q: Array) -> float:
         """The ``"auto"`` characteristic length of image points (N, k) made with length 1."""
@@ -120,6 +126,80 @@ class Family(Protocol):
         """The readable design, derived fields included, in the task's units."""
         ...
 
+    # -- motion and pictures (solver.synthesis.motion, solver.plot) ----------------------------
+    drawing: str  # how solver.plot draws the family: "plane", "sphere" or "space"
+
+    def as_rotary(self) -> RotaryFamily | None:
+        """The family as a :class:`RotaryFamily` where every joint turns, else None."""
+        ...
+
+    def frames(self, D: Array, length: float) -> tuple[Array, Array]:
+        """Rotations ``R`` (N, d, d) and translations ``t`` (N, d) of image points ``D``
+        (N, k), in the task's units (d = 2 planar, 3 otherwise)."""
+        ...
+
+    def locations(self, D: Array, length: float) -> list[dict[str, Any]]:
+        """Image points ``D`` (N, k) as locations in the request's format."""
+        ...
+
+    def joint_labels(self, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
+        """Names of a chain's joints as drawn and animated, and the links between them."""
+        ...
+
+    def joint_points(self, p_dyad: Array, D: Array, frames: tuple[Array, Array], length: float,
+                     dyad: int, closed: bool) -> tuple[dict[str, Array], dict[str, Array]]:
+        """World places (N, d) of dyad ``dyad``'s joints at image points ``D`` (N, k) whose
+        :meth:`frames` are ``frames``, by :meth:`joint_labels`' names, and the joint lines'
+        directions (N, 3) where the joints are lines."""
+        ...
+
+    def comparable_links(self, links: dict[str, Any]) -> Array | None:
+        """A closed chain's design ``links`` as magnitudes (L,) comparable by ratio (a
+        degenerate design's longest over shortest), or None where they are not of one kind."""
+        ...
+
+    def summary_lines(self, closed: bool, design: dict[str, Any]) -> list[str]:
+        """A readable design (:meth:`design`) in a person's words, one fact a line."""
+        ...
+
+    # -- bounds (solver.synthesis.bounds) -------------------------------------------------------
+    def bound_fields(self, closed: bool) -> tuple[str, ...]:
+        """The bounds an open (dyad) or closed chain of the family has."""
+        ...
+
+    def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
+        """The smooth terms ``g(P) <= 0`` of the bounds ``names`` that a task's request sets."""
+        ...
+
+
+class RotaryFamily(Family, Protocol):
+    """A family whose joints are turns alone (planar, spherical): ``d'`` is eq. (16)'s
+    ``(L1 cos(delta), L1 sin(delta), L2 sin(sigma), L2 cos(sigma))`` and a joint is a point
+    (a pivot, or an axis's point on the unit sphere)."""
+
+    def link_factors(self, link: Array) -> tuple[float, float, float, float]:
+        """``(L1, L2, dL1, dL2)`` of the one link parameter ``link`` (1,)."""
+        ...
+
+    def joint_places(self, p_dyad: Array, D: Array) -> tuple[Array, Array]:
+        """World places (N, 2 or 3) of a dyad's fixed and moving joint at image points ``D`` (N, k)."""
+        ...
+
+    def side(self, a: Array, b: Array) -> Array:
+        """Lengths (N,) of the sides from joint places ``a`` to ``b`` (N, 2 or 3): distances
+        in the plane, arcs on the sphere."""
+        ...
+
+    def corner_cos(self, b: Array, c: Array, d: Array) -> Array:
+        """Cosines (N,) of the corner between sides ``b`` and ``c`` opposite side ``d``: the
+        law of cosines of the plane, or of the sphere."""
+        ...
+
+
+def vector_text(v: list[float]) -> str:
+    """A vector as a person reads it, four digits a component (the families' summary lines)."""
+    return "(" + ", ".join(f"{x:.4g}" for x in v) + ")"
+
 
 def frame_matrices(family: Family, p_dyad: Array) -> tuple[Array, Array]:
     """``M = G+(g) H-(h)`` of one dyad and its derivative.
@@ -145,15 +225,21 @@ def frame_matrices(family: Family, p_dyad: Array) -> tuple[Array, Array]:
     return Gp @ Hm, dM
 
 
+ChainT = TypeVar("ChainT", bound="Chain")
+
+ExactNearest = Callable[["Manifold[OpenChain]", Array], Nearest]
+"""``(manifold, q (N, k)) -> Nearest``: an open chain's exact nearest points, with no grid."""
+
+
 @dataclass
-class Manifold:
+class Manifold(Generic[ChainT]):
     """A chain's constraint manifold for one design: ``D(joints)`` and its derivatives.
 
-    Built by :meth:`OpenChain.manifold` or :meth:`ClosedChain.manifold`; the inner problem
-    only calls :meth:`evaluate` and :meth:`param_jacobian`.
+    Built by :meth:`Chain.manifold`; the inner problem only calls :meth:`evaluate` and
+    :meth:`param_jacobian`.  ``Manifold[ClosedChain]`` is one whose chain is closed.
     """
 
-    chain: Chain
+    chain: ChainT
     params: Array
     branch: int
     cache: dict[str, Any] = field(default_factory=dict)
@@ -188,9 +274,14 @@ class Chain:
     n_joints: int
     n_params: int
 
-    def __init__(self, name: str, family: Family) -> None:
+    start_seconds: float
+    """A start's compute time, roughly, on one core (the paper's-size task): the hint from
+    which the worker sizes its chunks (:func:`worker.constants.chunk_size_for`)."""
+
+    def __init__(self, name: str, family: Family, start_seconds: float) -> None:
         self.name = name
         self.family = family
+        self.start_seconds = start_seconds
         self.n_dyad = 2 * family.n_frame + family.n_link
 
     @property
@@ -203,7 +294,12 @@ class Chain:
     def angles(self) -> Array:
         return ~self.slides
 
-    def manifold(self, params: Array, branch: int = 1) -> Manifold:
+    @property
+    def bound_fields(self) -> tuple[str, ...]:
+        """The bounds a request may set on this chain (:mod:`solver.synthesis.bounds`)."""
+        return self.family.bound_fields(self.closed)
+
+    def manifold(self: ChainT, params: Array, branch: int = 1) -> Manifold[ChainT]:
         return Manifold(self, np.asarray(params, dtype=float), branch)
 
     def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
@@ -221,18 +317,26 @@ class OpenChain(Chain):
 
     closed = False
 
-    def __init__(self, name: str, family: Family) -> None:
-        super().__init__(name, family)
+    def __init__(self, name: str, family: Family, start_seconds: float, exact: ExactNearest | None = None,
+                 kernels: DyadKernels | None = None) -> None:
+        super().__init__(name, family, start_seconds)
         self.n_joints = 2 * family.m
         self.n_params = self.n_dyad
+        self.exact = exact  # the exact nearest points, in numpy, where a closed form exists
+        self.kernels = kernels if kernels is not None else DyadKernels()
 
-    def _mats(self, man: Manifold) -> tuple[Array, Array]:
+    @property
+    def warm_up(self) -> tuple[WarmUp, ...]:
+        return self.kernels.warm_up
+
+    def matrices(self, man: Manifold) -> tuple[Array, Array]:
+        """``M = G+(g) H-(h)`` (k, k) and ``dM`` (n_params, k, k) of the design, cached."""
         if "M" not in man.cache:
             man.cache["M"], man.cache["dM"] = frame_matrices(self.family, man.params)
         return man.cache["M"], man.cache["dM"]
 
     def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
-        M, _ = self._mats(man)
+        M, _ = self.matrices(man)
         link = man.params[-self.family.n_link :]
         parts = self.family.dprime(joints, link, order)
         D = parts[0] @ M.T
@@ -244,7 +348,7 @@ class OpenChain(Chain):
         return D, valid, parts[1] @ M.T, parts[3] @ M.T
 
     def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
-        M, dM = self._mats(man)
+        M, dM = self.matrices(man)
         fam = self.family
         d, _, d_link = fam.dprime(joints, man.params[-fam.n_link :], 1)[:3]
         J = np.einsum("pij,nj->npi", dM, d)
@@ -261,13 +365,24 @@ class ClosedChain(Chain):
 
     closed = True
 
-    def __init__(self, name: str, family: Family, dyad: OpenChain) -> None:
-        super().__init__(name, family)
+    def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
+                 kernels: LoopKernels | None = None) -> None:
+        super().__init__(name, family, start_seconds)
         self.dyad = dyad  # the open chain each of its two dyads is
         self.n_joints = family.m
         self.n_params = 2 * self.n_dyad
+        self.kernels = kernels
 
-    def _mats(self, man: Manifold) -> dict[str, Any]:
+    def compiled(self) -> LoopKernels | None:
+        """The chain's compiled kernels, or None where it has none or they are off
+        (:func:`solver.jit.on`)."""
+        return self.kernels if switch.on() else None
+
+    @property
+    def warm_up(self) -> tuple[WarmUp, ...]:
+        return self.kernels.warm_up if self.kernels is not None else ()
+
+    def matrices(self, man: Manifold) -> dict[str, Any]:
         c = man.cache
         if "M1" in c:
             return c
@@ -289,23 +404,9 @@ class ClosedChain(Chain):
         c["c"], c["dc"] = fam.link_value(p2[-fam.n_link :])
         return c
 
-    @staticmethod
-    def _rotary_compiled() -> bool:
-        """Whether a rotary chain's closure runs compiled (:mod:`solver.closed_kernels`)."""
-        from solver import kernels  # here: the kernels import the chains
-
-        return kernels.COMPILED and kernels.ENABLED
-
-    def _rotary_closure(self, man: Manifold) -> tuple[Array, float, float, float]:
-        """``(K, c, L1, L2)`` of a rotary chain's closure ``d'^T K d' - c``, as the compiled
-        kernels take them."""
-        mats = self._mats(man)
-        L1, L2, _, _ = self.family.link_factors(man.params[self.n_dyad - 1 : self.n_dyad])
-        return np.ascontiguousarray(mats["K"][0]), float(mats["c"][0]), L1, L2
-
     def _closure_residual(self, man: Manifold, x: Array) -> Array:
         """``F_i(x) = d'^T K_i d' - c_i`` at open-chain joints x of shape (..., 2m)."""
-        c = self._mats(man)
+        c = self.matrices(man)
         d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
         return np.einsum("...i,eij,...j->...e", d, c["K"], d) - c["c"]
 
@@ -313,10 +414,10 @@ class ClosedChain(Chain):
         """``A, B, C`` (N,) of the real closure ``A cos(phi) + B sin(phi) + C`` at the crank
         joints of ``x`` (N, 2m); three values of phi fix them."""
         m, N = self.family.m, x.shape[0]
-        if m == 1 and self._rotary_compiled():
-            from solver.closed_kernels import rotary_closure_abc
-
-            return rotary_closure_abc(*self._rotary_closure(man), np.ascontiguousarray(x[:, 0], dtype=np.float64))
+        kernels = self.compiled()
+        done = kernels.closure_abc(man, x) if kernels is not None else None
+        if done is not None:  # the same numbers, compiled
+            return done
         xs = np.tile(x, (3, 1))
         xs[:, m] = np.repeat([0.0, np.pi / 2, np.pi], N)
         f0, f90, f180 = self._closure_residual(man, xs)[:, 0].reshape(3, N)
@@ -345,11 +446,11 @@ class ClosedChain(Chain):
         if "arcs" in man.cache:
             return man.cache["arcs"]
         m = self.family.m
-        if m == 1 and self._rotary_compiled():
-            from solver.closed_kernels import rotary_circuit_arcs
-
-            man.cache["arcs"] = rotary_circuit_arcs(*self._rotary_closure(man))
-            return man.cache["arcs"]
+        kernels = self.compiled()
+        done = kernels.circuit_arcs(man) if kernels is not None else None
+        if done is not None:  # the same numbers, compiled
+            man.cache["arcs"] = done
+            return done
 
         def disc(theta: Array) -> Array:
             x = np.zeros((theta.size, 2 * m))
@@ -441,8 +542,8 @@ class ClosedChain(Chain):
             fam = self.family
             link1 = man.params[self.n_dyad - fam.n_link : self.n_dyad]
             d, d_x = fam.dprime(x, link1, 1)[:2]
-            K = self._mats(man)["K"][1]
-            F1 = np.einsum("ni,ij,nj->n", d, K, d) - self._mats(man)["c"][1]
+            K = self.matrices(man)["K"][1]
+            F1 = np.einsum("ni,ij,nj->n", d, K, d) - self.matrices(man)["c"][1]
             slope = 2 * np.einsum("ni,ij,nj->n", d, K, d_x[:, 3])
             # By transference the slope in c1 is the real closure's slope in phi, which
             # vanishes at dead points and where the loop does not close: no slide there.
@@ -458,10 +559,10 @@ class ClosedChain(Chain):
         link1 = man.params[nd - fam.n_link : nd]
         parts = fam.dprime(x, link1, max(order, 1))
         d, d_x, d_link = parts[:3]
-        K = self._mats(man)["K"]
+        K = self.matrices(man)["K"]
         Kd = np.einsum("eij,nj->nei", K, d)  # (N, m, k)
         out = {"d": d, "d_x": d_x, "d_link": d_link, "Kd": Kd}
-        out["F"] = np.einsum("nei,ni->ne", Kd, d) - self._mats(man)["c"]  # (N, m)
+        out["F"] = np.einsum("nei,ni->ne", Kd, d) - self.matrices(man)["c"]  # (N, m)
         out["F_x"] = 2 * np.einsum("nei,nai->nea", Kd, d_x)  # (N, m, 2m)
         if order >= 2:
             d_xx = parts[3]
@@ -486,7 +587,7 @@ class ClosedChain(Chain):
             ``D`` (N, k), ``D_x`` (N, 2m, k), ``D_xx`` (N, 2m, 2m, k) of the driving dyad,
             and ``F`` (N, m), ``F_x`` (N, m, 2m), ``F_xx`` (N, m, 2m, 2m) of the closure.
         """
-        M1 = self._mats(man)["M1"]
+        M1 = self.matrices(man)["M1"]
         P = self._closure_partials(man, x, 2)
         return {"D": P["d"] @ M1.T, "D_x": P["d_x"] @ M1.T, "D_xx": P["d_xx"] @ M1.T,
                 "F": P["F"], "F_x": P["F_x"], "F_xx": P["F_xx"]}
@@ -495,7 +596,7 @@ class ClosedChain(Chain):
         """The magnitude (N, m) of the terms that cancel in ``F = d'^T K d' - c`` at ``d'``
         (N, k), ``|d'|^T |K| |d'| + |c|``: the scale of ``F``'s rounding, which grows with
         the square of the design's size."""
-        c = self._mats(man)
+        c = self.matrices(man)
         return np.einsum("ni,eij,nj->ne", np.abs(d), np.abs(c["K"]), np.abs(d)) + np.abs(c["c"])
 
     def project(self, man: Manifold, x: Array, steps: int = 4) -> tuple[Array, NDArray[np.bool_]]:
@@ -532,7 +633,7 @@ class ClosedChain(Chain):
 
     def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
         m = self.family.m
-        M1 = self._mats(man)["M1"]
+        M1 = self.matrices(man)["M1"]
         x, valid = self.open_joints(man, joints, branch)
         if order == 0:
             d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
@@ -561,7 +662,7 @@ class ClosedChain(Chain):
         """``dD/dp`` (N, n_params, k) and ``dF/dp`` (N, m, n_params) at fixed open joints
         ``x`` (N, 2m), and ``d'``'s joint derivatives ``D_x`` (N, 2m, k)."""
         fam, m, nd = self.family, self.family.m, self.n_dyad
-        c = self._mats(man)
+        c = self.matrices(man)
         P = self._closure_partials(man, x, 1)
         M1, N2 = c["M1"], c["N2"]
         d = P["d"]
@@ -589,22 +690,22 @@ class ClosedChain(Chain):
         F_phi = _regularised(np.where(closes[:, None, None], P["F_x"][..., m:], np.eye(m)))
         with np.errstate(all="ignore"):
             phi_p = -np.linalg.solve(F_phi, F_p)  # (N, m, n_params)
-        D_phi = P["d_x"][:, m:] @ self._mats(man)["M1"].T  # (N, m, k)
+        D_phi = P["d_x"][:, m:] @ self.matrices(man)["M1"].T  # (N, m, k)
         return D_p + np.einsum("ncp,nci->npi", phi_p, D_phi)
 
     def _sqdist_gradient(self, man: Manifold, joints: Array, branch: Array | None, r: Array) -> Array:
         """Lagrange's form of the envelope theorem, smooth through dead points: at a nearest
         point on the circuit ``2 D_x r = F_x^T lam``, and
         ``d|D - q|^2/dp = 2 r^T dD/dp - lam^T dF/dp`` at fixed open joints."""
-        from solver.closed_kernels import closed_gradient
-
-        done = closed_gradient(man, joints, man.branch * np.ones(len(joints)) if branch is None else branch, r)
+        kernels = self.compiled()
+        rows = man.branch * np.ones(len(joints)) if branch is None else branch
+        done = kernels.sqdist_gradient(man, joints, rows, r) if kernels is not None else None
         if done is not None:  # the same terms, compiled
             return done
         m = self.family.m
         x, _ = self.open_joints(man, joints, branch)
         D_p, F_p, P = self._param_partials(man, x)
-        g = 2 * np.einsum("nak,nk->na", P["d_x"] @ self._mats(man)["M1"].T, r)
+        g = 2 * np.einsum("nak,nk->na", P["d_x"] @ self.matrices(man)["M1"].T, r)
         F_x = P["F_x"]
         G = F_x @ F_x.transpose(0, 2, 1) + 1e-300 * np.eye(m)
         lam = np.linalg.solve(G, np.einsum("nea,na->ne", F_x, g)[..., None])[..., 0]
@@ -652,10 +753,6 @@ class Loop:
         return self.lo + np.where(out, s, 2 * self.width - s), np.where(out, 1.0, -1.0)
 
 
-DEAD_POINT_RATE = 1e8
-"""Joints where ``|dphi/dtheta|`` exceeds this are treated as dead points (not usable)."""
-
-
 def _regularised(F_phi: Array) -> Array:
     """Keep the closure Jacobian invertible at dead points, where ``dF/dphi`` vanishes."""
     m = F_phi.shape[-1]
@@ -665,3 +762,38 @@ def _regularised(F_phi: Array) -> Array:
         F_phi = F_phi.copy()
         F_phi[tiny] += 1e-150 * np.eye(m)
     return F_phi
+
+
+class LoopKernels:
+    """The compiled kernels of a closed chain (a 4R or a 4C), for its manifolds.
+
+    Each method computes what the chain's numpy reference does (named in its docstring)
+    and answers None where the chain lacks that kernel; :meth:`ClosedChain.compiled
+    <solver.chains.protocol.ClosedChain.compiled>` gives no record at all where the kernels
+    are off.  Subclasses sit beside their kernels: :mod:`solver.chains.rotary.loop_kernels`,
+    :mod:`solver.chains.spatial.loop_kernels`.
+    """
+
+    warm_up: tuple[WarmUp, ...] = ()
+
+    def refine(self, man: Manifold, q: Array, joints: Array, sign: Array, branch: Array,
+               max_angle_step: float, max_steps: int) -> Nearest:
+        """:func:`solver.nearest.refine` of a closed chain's rows."""
+        raise NotImplementedError
+
+    def grid_distances(self, man: Manifold, grid: Array, branch: Array,
+                       q: Array) -> tuple[Array, Array, Array | None]:
+        """``(sq, sign, slides)`` of the grid search (:func:`solver.nearest.points.grid_distances`)."""
+        raise NotImplementedError
+
+    def closure_abc(self, man: Manifold, x: Array) -> tuple[Array, Array, Array] | None:
+        """:meth:`ClosedChain._closure_abc <solver.chains.protocol.ClosedChain._closure_abc>`."""
+        return None
+
+    def circuit_arcs(self, man: Manifold) -> tuple[Array, Array] | None:
+        """:meth:`ClosedChain.circuit_arcs <solver.chains.protocol.ClosedChain.circuit_arcs>`."""
+        return None
+
+    def sqdist_gradient(self, man: Manifold, joints: Array, branch: Array, r: Array) -> Array | None:
+        """:meth:`ClosedChain._sqdist_gradient <solver.chains.protocol.ClosedChain._sqdist_gradient>`."""
+        return None

@@ -1,8 +1,8 @@
 """Multi-start synthesis: one start's nested optimisation, and the run of all of them.
 
 A run is split into independent starts so that workers can farm them: start ``i`` depends
-only on the task and ``(seed, i)`` (:mod:`solver.starts`), each start reports itself fully
-(:func:`run_start`), and :func:`solver.report.summarize` merges the reports in index order, so a
+only on the task and ``(seed, i)`` (:mod:`solver.synthesis.starts`), each start reports itself fully
+(:func:`run_start`), and :func:`solver.synthesis.report.summarize` merges the reports in index order, so a
 run gives the same result in one process or spread over many.
 """
 
@@ -13,12 +13,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from solver import bounds, defects, starts
+from solver.synthesis import bounds, defects, starts
 from solver.errors import InfeasibleDesign
-from solver.inner import Nearest
-from solver.outer import bfgs
-from solver.problem import Problem, Task, prepare
-from solver.report import design_report, nearest_record, readable, summarize
+from solver.nearest import Nearest
+from solver.descent.bfgs import bfgs
+from solver.synthesis.task import Problem, Task, prepare
+from solver.synthesis.report import design_report, nearest_record, readable, summarize
 
 __all__ = ["Problem", "Task", "prepare", "run_start", "solve", "start_design", "summarize"]
 
@@ -35,14 +35,14 @@ crawling towards a pivot at infinity (a slider), where f falls ever more slowly.
 
 
 def start_design(task: Task, index: int) -> tuple[np.ndarray, int]:
-    """The design start ``index`` of a task begins from (:func:`solver.starts.start_design`)."""
+    """The design start ``index`` of a task begins from (:func:`solver.synthesis.starts.start_design`)."""
     return starts.start_design(task, index, run_start)
 
 
 def _bounded_start(problem: Problem, cons: bounds.Constraints, x: np.ndarray) -> tuple[np.ndarray, float]:
     """A bounded descent's start and first penalty weight (``WEIGHT (1 + f)`` of the start).
 
-    The start pulled inside the bounds (:meth:`solver.bounds.Constraints.pull`) is taken
+    The start pulled inside the bounds (:meth:`solver.synthesis.bounds.Constraints.pull`) is taken
     where it is the better start of ``f + P``: a pull can break the fit (a spatial line's
     direction turned about the origin carries the line far away) or the assembly.
     """
@@ -63,15 +63,15 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     The outer loop follows each location's warm basin (cheap, and smooth in the design);
     where a basin it does not follow becomes nearer, its objective overestimates the true
     ``f``.  At the end of each descent the design is read back as a user reads it
-    (:func:`solver.report.readable`) and searched globally
-    (:func:`solver.inner.global_nearest`); the descent goes on from the nearest points
+    (:func:`solver.synthesis.report.readable`) and searched globally
+    (:func:`solver.nearest.global_nearest`); the descent goes on from the nearest points
     found while they are nearer, and the last search is the design's report.
 
-    With ``options.bounds`` (:mod:`solver.bounds`) the start is first pulled inside them
+    With ``options.bounds`` (:mod:`solver.synthesis.bounds`) the start is first pulled inside them
     (where that gives a better start of ``f + P``) and the descent minimises ``f + P``, the
     squared-hinge penalty; a descent that ends outside is resumed with the weight raised
-    :data:`solver.bounds.GROWTH` times, up to :data:`solver.bounds.ROUNDS` times (the
-    ``order`` term keeps its first weight: :data:`solver.bounds.SOFT`).  The
+    :data:`solver.synthesis.bounds.GROWTH` times, up to :data:`solver.synthesis.bounds.ROUNDS` times (the
+    ``order`` term keeps its first weight: :data:`solver.synthesis.bounds.SOFT`).  The
     trace holds ``f + P``; the report, ``f`` alone (a global search of the design).
 
     Returns
@@ -92,7 +92,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     # point has two coordinates), which settles almost every iterate without the shift.
     reach_bound = (limit - offset) / 2 if task.spread > 0 and centre is not None else np.inf
 
-    def runaway(p: np.ndarray) -> bool:  # asked only past reach_bound (solver.outer.bfgs)
+    def runaway(p: np.ndarray) -> bool:  # asked only past reach_bound (solver.descent.bfgs.bfgs)
         return defects.reach(task.chain, centre, p) > limit
 
     cons = task.constraints

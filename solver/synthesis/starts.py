@@ -24,12 +24,12 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from solver import defects
-from solver.bounds import bounds_of
+from solver.synthesis import defects
+from solver.synthesis.bounds import bounds_of
 from solver.chains import ClosedChain
 from solver.errors import InfeasibleDesign
-from solver.outer import bfgs
-from solver.problem import Problem, Task
+from solver.descent.bfgs import bfgs
+from solver.synthesis.task import Problem, Task
 
 Array = NDArray[np.float64]
 
@@ -63,7 +63,7 @@ the best four times as often as the rest)."""
 
 SEED_SIZE = 20.0
 """An exact dyad with a length beyond this many task spreads is no seed: a near-slider,
-whose descent :data:`solver.multistart.RUNAWAY_SIZE` would cut short."""
+whose descent :data:`solver.synthesis.multistart.RUNAWAY_SIZE` would cut short."""
 
 _POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
 _POOLS_KEPT = 8
@@ -140,20 +140,21 @@ def spread_subsets(n: int, count: int = SEED_SUBSETS) -> list[list[int]]:
     return out
 
 
-SEED_SOURCES = {"exact": "exact_dyads", "algebraic": "algebraic_dyads"}
-"""Seeded sources of ``starts_from`` and the family method that gives their dyads."""
+SEED_SOURCES = ("exact", "algebraic")
+"""The seeded sources of ``starts_from``; a family gives the dyads of those it has
+(:meth:`Family.seed_dyads <solver.chains.protocol.Family.seed_dyads>`)."""
 
 
 def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]:
     """The dyads of one seeded source, by the locations they came from: for ``"exact"``
     each of :func:`spread_subsets` with its exact dyads, for ``"algebraic"`` all locations
-    with the fitted pencil's dyads; empty where the family has no such method."""
-    method = getattr(task.chain.family, SEED_SOURCES[source], None)
-    if method is None:
+    with the fitted pencil's dyads; empty where the family has no such source."""
+    fam = task.chain.family
+    if source not in fam.seed_sources:
         return []
     if source == "exact":
-        return [(subset, method(task.q[subset])) for subset in spread_subsets(len(task.q))]
-    return [(list(range(len(task.q))), method(task.q))]
+        return [(subset, fam.seed_dyads(source, task.q[subset])) for subset in spread_subsets(len(task.q))]
+    return [(list(range(len(task.q))), fam.seed_dyads(source, task.q))]
 
 
 def task_seeds(task: Task) -> Seeds:
@@ -166,11 +167,11 @@ def task_seeds(task: Task) -> Seeds:
     (Burmester's five-location four-bar).  Dyads longer than :data:`SEED_SIZE` spreads are
     dropped, each source's seeds ranked by their objective on the whole task and its
     :data:`SEED_STARTS` best kept; two are one when their parameters agree to 1e-7
-    (Burmester's dyads come in one canonical form, :mod:`solver.burmester`).  Cached per
+    (Burmester's dyads come in one canonical form, :mod:`solver.chains.rotary.burmester`).  Cached per
     task in this process.
     """
     fam = task.chain.family
-    sources = [s for s in task.starts_from if s in SEED_SOURCES and hasattr(fam, SEED_SOURCES[s])]
+    sources = [s for s in task.starts_from if s in fam.seed_sources]
     if not sources:
         return Seeds()
     key = _task_key(task)
@@ -222,7 +223,7 @@ def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | 
     source when the request left ``starts_from`` to its default."""
     fam = task.chain.family
     named = [s for s in task.starts_from if s in SEED_SOURCES]
-    available = [s for s in named if hasattr(fam, SEED_SOURCES[s])]
+    available = [s for s in named if s in fam.seed_sources]
     options = getattr(task.request, "options", None)
     if not available and "starts_from" not in getattr(options, "model_fields_set", ()):
         return None

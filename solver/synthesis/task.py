@@ -19,18 +19,14 @@ from functools import cached_property
 from typing import Any, Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
-from solver.chains import CHAINS, Chain
-from solver.chains.base import Manifold
-from solver import inner
-from solver.inner import Nearest, nearest_points
-from solver import kernels
+from solver.chains import CHAINS, Chain, OpenChain
+from solver.chains.protocol import Manifold
+from solver.descent.bfgs import ITERATED, ITERATION, OuterResult, bfgs, finite_difference_gradient, new_state, result
+from solver.descent.compiled import gauss_newton_metric
 from solver.errors import Cancelled
-from solver.kernels import objective_for, warm_objective_for
-from solver.outer import ITERATED, ITERATION, OuterResult, bfgs, finite_difference_gradient, new_state, result
-
-Array = NDArray[np.float64]
+from solver.nearest import Nearest, nearest_points, points
+from solver.shared import Array
 
 FAR_ORIGIN_SPREADS = 3.0
 """A warning is given when the locations' centroid lies farther than this many spreads from
@@ -66,7 +62,7 @@ class Task:
         What the result should tell the user about the task.
     starts_from : tuple of str
         ``options.starts_from``: where the starts after the guesses come from, in order
-        (:mod:`solver.starts`).
+        (:mod:`solver.synthesis.starts`).
     """
 
     request: Any
@@ -87,16 +83,16 @@ class Task:
 
     @cached_property
     def constraints(self) -> Any:
-        """The task's bounds as penalty terms (:func:`solver.bounds.constraints`), or None:
+        """The task's bounds as penalty terms (:func:`solver.synthesis.bounds.constraints`), or None:
         the same for every start, so formed once."""
-        from solver import bounds  # it reads the task's request; the task module stays below it
+        from solver.synthesis import bounds  # it reads the task's request; the task module stays below it
 
         return bounds.constraints(self)
 
     @cached_property
     def centroid(self) -> Array | None:
-        """:func:`solver.defects.centroid` of the task's locations, formed once."""
-        from solver import defects  # as for constraints
+        """:func:`solver.synthesis.defects.centroid` of the task's locations, formed once."""
+        from solver.synthesis import defects  # as for constraints
 
         return defects.centroid(self.chain, self.q)
 
@@ -190,11 +186,11 @@ class Problem:
         self.branch = branch
         self.warm: Nearest | None = None
         self.best: Nearest | None = None  # the least evaluation's points: a warm kernel's anchor
-        refined = task.mode == "refined"
-        self._kernel = objective_for(task.chain.name) if refined else None
-        self._warm_kernel = warm_objective_for(task.chain.name) if refined and not inner.WARM_GRID else None
+        kernels = task.chain.kernels if isinstance(task.chain, OpenChain) and task.mode == "refined" else None
+        self._kernel = kernels.objective() if kernels is not None else None
+        self._warm_kernel = kernels.warm_objective() if kernels is not None and not points.WARM_GRID else None
         compiled = self._kernel is not None or self._warm_kernel is not None
-        self._descent = kernels.descent_for(task.chain.name) if compiled else None
+        self._descent = kernels.compiled_descent() if kernels is not None and compiled else None
         self._last: tuple[Array, Nearest, Manifold] | None = None
         self._q = np.array(task.q, dtype=np.float64)  # the compiled loop's own: C order, writable
 
@@ -229,7 +225,7 @@ class Problem:
     def fun_grad(self, params: Array) -> tuple[float, Array]:
         """``f`` and the envelope-theorem gradient ``2 sum_i (D_i - s_i q_i)^T dD_i/dr``."""
         t = self.task
-        if self._kernel is not None:  # the same f and gradient, compiled (solver.kernels)
+        if self._kernel is not None:  # the same f and gradient, compiled
             return self._kernel(params, t.q)
         if self._warm_kernel is not None and self.warm is not None and self.warm.joints.shape[0] == t.q.shape[0]:
             # nearest_points' warm refinement and this gradient, compiled
@@ -249,11 +245,11 @@ class Problem:
     def descend(self, x0: Array, max_iterations: int, inverse_hessian: Array | None = None,
                 should_stop: Callable[[], bool] | None = None, runaway: Callable[[Array], bool] | None = None,
                 runaway_bound: float = 0.0) -> OuterResult:
-        """BFGS on ``f`` from ``x0``: :func:`solver.outer.bfgs` with this problem's
+        """BFGS on ``f`` from ``x0``: :func:`solver.descent.bfgs.bfgs` with this problem's
         :meth:`objective` and the same arguments.
 
         An open chain with a compiled objective runs the whole loop compiled
-        (:func:`solver.kernels.compiled_descent`, the same steps), which spares the Python
+        (:mod:`solver.descent.compiled`, the same steps), which spares the Python
         calls around each evaluation; ``should_stop`` is then polled before the loop and
         after each iteration whose design passes ``runaway_bound``, where ``runaway`` is
         asked.  Either way the warm and the least evaluation's points are this problem's
@@ -273,8 +269,7 @@ class Problem:
         warm, best = (tuple(np.array(a, dtype=np.float64) for a in (near.joints, near.sign, near.D, near.sqdist))
                       for near in (self.warm, self.best or self.warm))
         while True:
-            status, warm, best = kernels.compiled_descent(self._descent, self._q, state, x, g, H, d, trial,
-                                                          trace, warm, best, runaway_bound)
+            status, warm, best = self._descent(self._q, state, x, g, H, d, trial, trace, warm, best, runaway_bound)
             if status != ITERATED or (runaway is not None and runaway(x)):
                 break
             if should_stop is not None and should_stop():
@@ -297,8 +292,8 @@ class Problem:
         if not np.all(valid):
             return None
         D_p = man.param_jacobian(near.joints, near.branch)  # (N, p, k)
-        H_inv = kernels.gauss_newton_metric(np.ascontiguousarray(T, dtype=np.float64),
-                                            np.ascontiguousarray(D_p, dtype=np.float64))
+        H_inv = gauss_newton_metric(np.ascontiguousarray(T, dtype=np.float64),
+                                    np.ascontiguousarray(D_p, dtype=np.float64))
         return H_inv if np.all(np.isfinite(H_inv)) else None
 
     def objective(self) -> Callable[[Array], tuple[float, Array]]:

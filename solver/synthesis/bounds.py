@@ -26,7 +26,7 @@ square over the largest allowed square, cosines as they are):
   of cosines ``|AC|^2 = c^2 + f^2 - 2 c f cos(mu)`` (spherical: ``cos(AC) = cos(c) cos(f) +
   sin(c) sin(f) cos(mu)``); it is a smooth function of ``r`` alone.  This is the penalty's
   surrogate: whether a solution is within the bound is decided by the simulated motion
-  (:func:`solver.defects.closed_defects`, ``transmission_angle_deg``).
+  (:func:`solver.synthesis.defects.closed_defects`, ``transmission_angle_deg``).
 
 ``options.require`` ``"order"`` (or ``"branch"``) acts inside the optimisation too, for
 planar and spherical chains: the crank's turns between consecutive locations (its angles at
@@ -34,7 +34,7 @@ the locations' poses, as above) must all go one way and add up to less than a tu
 ``-d step_i / pi <= 0`` and ``(d sum_i step_i - 2 pi) / pi <= 0`` with ``d`` the sense of
 their sum.  A crank that turns one way through the locations in order meets them in order,
 and a rocker that does so passes no dead point between them (a dead point turns the crank
-back); the filter on the simulated motion still decides (:func:`solver.defects.unmet`).
+back); the filter on the simulated motion still decides (:func:`solver.synthesis.defects.unmet`).
 
 The penalty is ``P(r) = w sum_j max(0, g_j(r) + MARGIN)^2``: a squared hinge, smooth to
 first order, zero well inside, that keeps the design :data:`MARGIN` inside so that a finite
@@ -47,27 +47,14 @@ evaluation.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
-from solver.algebra import matrix_from_quaternion
-
-Array = NDArray[np.float64]
-CArray = NDArray[np.complex128]
-Term = Callable[[CArray], CArray]
-
-BOUND_FIELDS: dict[str, tuple[str, ...]] = {
-    "planar_rr": ("fixed_pivot", "moving_pivot", "link_length"),
-    "planar_4r": ("fixed_pivot", "moving_pivot", "link_length", "min_transmission_angle_deg"),
-    "spherical_rr": ("fixed_axis", "moving_axis", "twist_deg"),
-    "spherical_4r": ("fixed_axis", "moving_axis", "twist_deg", "min_transmission_angle_deg"),
-    "spatial_cc": ("fixed_axis", "moving_axis", "twist_deg"),
-    "spatial_4c": ("fixed_axis", "moving_axis", "twist_deg"),
-}
-"""The bounds each chain has; a request giving another is refused by name."""
+from solver.chains.bound_terms import CArray, Term
+from solver.shared import Array
 
 MARGIN = 1e-3
 """The penalty keeps a design this far inside each (scaled) bound, so that the descent's end,
@@ -99,206 +86,12 @@ SOFT = ("order",)
 decides on the simulated motion, which a stiff penalty would meet by collapsing the crank's
 turns to nothing (a degenerate design of huge objective)."""
 
-BISECTIONS = 3
-"""The transmission angle is penalised at ``2^BISECTIONS - 1`` crank angles between
-consecutive locations."""
-
-TRANSMISSION_MARGIN_DEG = 1.0
-"""The penalty aims this much inside the transmission-angle bound: the simulated motion
-between its samples dips a little lower."""
 
 
 # -- complex-safe pieces ------------------------------------------------------------------------
-def _sq(x: CArray) -> CArray:
-    """``x . x`` over the last axis, without conjugation (analytic)."""
-    return (x * x).sum(-1)
-
-
-def _unit(x: CArray) -> CArray:
-    return x / np.sqrt(_sq(x))[..., None]
-
-
-def _direction(lam: CArray, beta: CArray) -> CArray:
-    """``(sin b cos l, sin b sin l, cos b)`` (..., 3)."""
-    return np.stack([np.sin(beta) * np.cos(lam), np.sin(beta) * np.sin(lam), np.cos(beta)], -1)
-
-
-def _between(t: CArray) -> CArray:
-    """Unit directions (B, K, d) at location directions ``t`` (B, N, d) and
-    ``2^BISECTIONS - 1`` points between consecutive ones, by repeated bisection of the
-    shorter arc."""
-    ends = [t[:, :-1], t[:, 1:]]  # the arcs' ends, split in halves BISECTIONS times
-    out = [t]
-    for _ in range(BISECTIONS):
-        mids = [_unit(a + b) for a, b in zip(ends[:-1], ends[1:])]
-        out += mids
-        ends = [x for pair in zip(ends[:-1], mids) for x in pair] + [ends[-1]]
-    return np.concatenate(out, 1)
-
-
-def _region(points: CArray, region: Any, length: float, centre: Array | None) -> CArray:
-    """Scaled ``g`` (B, 4K or K) of points (B, K, 2), solver units, against a region given in
-    the user's units (``centre``: the solver's origin in the user's frame, scaled)."""
-    p = points * length if centre is None else (points + centre) * length
-    if region.box is not None:
-        lo, hi = np.asarray(region.box[0], float), np.asarray(region.box[1], float)
-        h = float((hi - lo).min()) / 2
-        return np.concatenate([(lo - p) / h, (p - hi) / h], -1).reshape(len(p), -1)
-    c, r = np.asarray(region.circle.centre, float), float(region.circle.radius)
-    return (_sq(p - c) - r * r) / (r * r)
-
-
-def _range_sq(sq: CArray, lo: float, hi: float) -> CArray:
-    return np.concatenate([(lo * lo - sq) / (hi * hi), (sq - hi * hi) / (hi * hi)], -1)
-
-
-def _range_cos(cos: CArray, lo_deg: float, hi_deg: float) -> CArray:
-    lo, hi = np.cos(np.radians(lo_deg)), np.cos(np.radians(hi_deg))
-    return np.concatenate([cos - lo, hi - cos], -1)
-
-
-def _steps(t: CArray, axis: CArray | None = None) -> CArray:
-    """Signed turns (B, N - 1) from each unit direction ``t`` (B, N, d) to the next, the
-    shorter way: ``2 atan(sin / (1 + cos))`` (analytic; ``sin`` about ``axis`` (B, 3) in 3D)."""
-    a, b = t[:, :-1], t[:, 1:]
-    if axis is None:
-        sin = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-    else:
-        sin = (np.cross(a, b) * axis[:, None]).sum(-1)
-    return 2 * np.arctan(sin / (1 + (a * b).sum(-1)))
-
-
-def _monotone(steps: CArray) -> CArray:
-    """Scaled ``g`` (B, N) of crank turns that all go one way and add up to less than a
-    turn: ``-d step_i / pi <= 0`` and ``(d sum steps - 2 pi) / pi <= 0``, with ``d`` the
-    sense of their sum (the sense the motion mostly goes)."""
-    d = np.where(steps.sum(1).real >= 0, 1.0, -1.0)[:, None]
-    forward = d * steps
-    return np.concatenate([-forward / np.pi, (forward.sum(1, keepdims=True) - 2 * np.pi) / np.pi], 1)
 
 
 # -- the terms of each family -------------------------------------------------------------------
-def _dyads(P: CArray, nd: int) -> list[CArray]:
-    return [P[:, k : k + nd] for k in range(0, P.shape[1], nd)]
-
-
-def _planar_terms(task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
-    nd, L, centre = task.chain.n_dyad, task.length, task.centre
-    closed = task.chain.closed
-    terms: list[tuple[str, Term]] = []
-    origin, R = task.chain.family.poses(task.q)  # (N, 2), (N, 2, 2)
-
-    def crank_at(P: CArray) -> CArray:
-        """The crank's unit directions (B, N, 2) from ``O`` to ``A`` at each location's pose."""
-        d1 = P[:, :nd]
-        at = origin[None] + np.einsum("nij,bj->bni", R, -d1[:, 2:4])
-        return _unit(at - d1[:, None, 0:2])
-
-    if "order" in names:
-        terms.append(("order", lambda P: _monotone(_steps(crank_at(P)))))
-    # Fixed pivots u are world points (the frame's centre applies); moving pivots are -v.
-    for name, sign, cols, shift in (("fixed_pivot", 1.0, slice(0, 2), centre),
-                                    ("moving_pivot", -1.0, slice(2, 4), None)):
-        region = getattr(bounds, name, None) if name in names else None
-        if region is None:
-            continue
-
-        def pivots(P: CArray, region: Any = region, sign: float = sign, cols: slice = cols,
-                   shift: Array | None = shift) -> CArray:
-            return _region(np.stack([sign * d[:, cols] for d in _dyads(P, nd)], 1), region, L, shift)
-
-        terms.append((name, pivots))
-    if "link_length" in names and getattr(bounds, "link_length", None) is not None:
-        lo, hi = bounds.link_length
-
-        def lengths(P: CArray) -> CArray:
-            ds = _dyads(P, nd)
-            sq = [d[:, 4] ** 2 for d in ds]
-            if closed:
-                (u1, v1), (u2, v2) = (ds[0][:, 0:2], ds[0][:, 2:4]), (ds[1][:, 0:2], ds[1][:, 2:4])
-                sq += [_sq(u2 - u1), _sq(v1 - v2)]
-            return _range_sq(np.stack(sq, -1) * L * L, lo, hi)
-
-        terms.append(("link_length", lengths))
-    if (closed and "min_transmission_angle_deg" in names
-            and getattr(bounds, "min_transmission_angle_deg", None) is not None):
-        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg + TRANSMISSION_MARGIN_DEG))
-
-        def transmission(P: CArray) -> CArray:
-            d1, d2 = _dyads(P, nd)
-            O, A, a = d1[:, None, 0:2], -d1[:, 2:4], d1[:, 4]
-            C, B, b = d2[:, None, 0:2], -d2[:, 2:4], d2[:, 4]
-            crank = O + np.sqrt(a * a)[:, None, None] * _between(crank_at(P))
-            c2, f2 = _sq(A - B)[:, None], (b * b)[:, None]
-            cos = (c2 + f2 - _sq(crank - C)) / (2 * np.sqrt(c2) * np.sqrt(f2))
-            return cos * cos - cos_min**2
-
-        terms.append(("min_transmission_angle_deg", transmission))
-    return terms
-
-
-def _axial_terms(task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
-    """Spherical and spatial: the axes' directions and the link angles."""
-    chain = task.chain
-    nd, nf, closed = chain.n_dyad, chain.family.n_frame, chain.closed
-    terms: list[tuple[str, Term]] = []
-    q = task.q[:, :4]
-    R = matrix_from_quaternion(q / np.linalg.norm(q, axis=1, keepdims=True))
-
-    def crank_at(P: CArray) -> tuple[CArray, CArray]:
-        """The crank's fixed axis (B, 3) and the unit tangents (B, N, 3) normal to it toward
-        its moving axis at each location's pose (spherical: the crank's angle)."""
-        s1, w1 = _direction(P[:, 0], P[:, 1]), _direction(P[:, 2], P[:, 3])
-        at = np.einsum("nij,bj->bni", R, w1)
-        return s1, _unit(at - (at * s1[:, None]).sum(-1)[..., None] * s1[:, None])
-
-    if "order" in names and chain.family.name == "spherical":
-        terms.append(("order", lambda P: _monotone(_steps(crank_at(P)[1], crank_at(P)[0]))))
-    for name, offset in (("fixed_axis", 0), ("moving_axis", nf)):
-        cone = getattr(bounds, name, None) if name in names else None
-        if cone is None:
-            continue
-        axis = np.asarray(cone.axis, float) / np.linalg.norm(cone.axis)
-        cos_h = np.cos(np.radians(cone.half_angle_deg))
-
-        def directions(P: CArray, offset: int = offset, axis: Array = axis, cos_h: float = cos_h) -> CArray:
-            d = np.stack([_direction(x[:, offset], x[:, offset + 1]) for x in _dyads(P, nd)], 1)
-            along = d @ axis
-            return cos_h**2 - along * along
-
-        terms.append((name, directions))
-    if "twist_deg" in names and getattr(bounds, "twist_deg", None) is not None:
-        lo, hi = bounds.twist_deg
-
-        def twists(P: CArray) -> CArray:
-            ds = _dyads(P, nd)
-            cos = [np.cos(d[:, 2 * nf]) for d in ds]
-            if closed:
-                s = [_direction(d[:, 0], d[:, 1]) for d in ds]
-                w = [_direction(d[:, nf], d[:, nf + 1]) for d in ds]
-                cos += [(s[0] * s[1]).sum(-1), (w[0] * w[1]).sum(-1)]
-            return _range_cos(np.stack(cos, -1), lo, hi)
-
-        terms.append(("twist_deg", twists))
-    if ("min_transmission_angle_deg" in names and closed and chain.family.name == "spherical"
-            and getattr(bounds, "min_transmission_angle_deg", None) is not None):
-        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg + TRANSMISSION_MARGIN_DEG))
-
-        def transmission(P: CArray) -> CArray:
-            d1, d2 = _dyads(P, nd)
-            s1, a1 = _direction(d1[:, 0], d1[:, 1]), d1[:, 4]
-            w1, w2 = _direction(d1[:, 2], d1[:, 3]), _direction(d2[:, 2], d2[:, 3])
-            s2, a2 = _direction(d2[:, 0], d2[:, 1]), d2[:, 4]
-            sin1 = np.sqrt(np.sin(a1) ** 2)[:, None, None]
-            crank = np.cos(a1)[:, None, None] * s1[:, None] + sin1 * _between(crank_at(P)[1])
-            cos_c = (w1 * w2).sum(-1)[:, None]  # coupler
-            cos_f, sin_f = np.cos(a2)[:, None], np.sqrt(np.sin(a2) ** 2)[:, None]  # follower
-            cos_d = (crank * s2[:, None]).sum(-1)
-            cos = (cos_d - cos_c * cos_f) / (np.sqrt(1 - cos_c * cos_c) * sin_f)
-            return cos * cos - cos_min**2
-
-        terms.append(("min_transmission_angle_deg", transmission))
-    return terms
 
 
 # -- the constraints of a task ------------------------------------------------------------------
@@ -425,14 +218,11 @@ def constraints(task: Any) -> Constraints | None:
     bounds = bounds_of(task)
     if bounds is None:
         return None
-    names = BOUND_FIELDS[task.chain.name]
+    names = task.chain.bound_fields
     require = getattr(task.request.options, "require", None) or []
     if task.chain.name == task.request.chain and ({"order", "branch"} & set(require)):
         names = names + ("order",)  # the request's own chain, not its dyads fitted alone
-    if task.chain.family.name == "planar":
-        terms = _planar_terms(task, bounds, names)
-    else:
-        terms = _axial_terms(task, bounds, names)
+    terms = task.chain.family.bound_terms(task, bounds, names)
     return Constraints(terms, bounds) if terms else None
 
 

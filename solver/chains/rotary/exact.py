@@ -1,7 +1,7 @@
 """Exact nearest points of the open rotary dyads, without a joint grid.
 
 Every dyad's manifold is ``D = M d'`` with ``M = G+(g) H-(h)`` and, with
-``delta = (theta - phi)/2`` and ``sigma = (theta + phi)/2`` (:mod:`solver.chains.zxz`),
+``delta = (theta - phi)/2`` and ``sigma = (theta + phi)/2`` (:mod:`solver.chains.rotary.dprime`),
 
     d' = (L1 n(delta), L2 e(sigma)),   n(t) = (cos t, sin t),   e(t) = (sin t, cos t).
 
@@ -70,7 +70,7 @@ spatial_cc (no closed form; see :func:`nearest_closed_form`)
     wherever ``W12 != 0`` (it is 0 only for special designs, e.g. when neither frame has a
     dual part), and for fixed ``sigma`` the function of ``delta`` is a trigonometric
     polynomial of degree 2, whose minimum is a quartic's root, not an ``atan2``.  So the CC
-    dyad reduces only to the 2D angle search that :mod:`solver.inner` already does (slides
+    dyad reduces only to the 2D angle search that :mod:`solver.nearest` already does (slides
     solved linearly), or to a 1D search in ``sigma`` with a quartic in ``delta`` at every
     ``sigma``, searched on a grid with the narrow basins of the planar case; that is not
     exact, so it is not implemented (``tests/solver/test_closed_form.py`` checks the
@@ -79,15 +79,10 @@ spatial_cc (no closed form; see :func:`nearest_closed_form`)
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
-from numpy.typing import NDArray
 
-from solver.chains.base import Manifold
-from solver.inner import Nearest
-
-Array = NDArray[np.float64]
+from solver.chains.protocol import Manifold, OpenChain
+from solver.shared import Array, Nearest
 
 P_SAMPLES = 16
 """Samples of the degree-6 polynomial ``P``: more than 12, so its DFT has no aliasing."""
@@ -108,19 +103,19 @@ SIGMA_OFFSET = 0.5 * (np.sqrt(5.0) - 1.0)
 infinity, so the offset is irrational rather than 0 (where symmetric tasks put roots)."""
 
 
-def _link_factors(man: Manifold) -> tuple[float, float]:
+def _link_factors(man: Manifold[OpenChain]) -> tuple[float, float]:
     """``(L1, L2)``: ``d'`` at zero joints is ``(L1, 0, 0, L2)``."""
     fam = man.chain.family
     d0 = fam.dprime(np.zeros((1, 2)), man.params[-fam.n_link :], 0)[0][0]
     return float(d0[0]), float(d0[3])
 
 
-def _design_matrix(man: Manifold) -> Array:
+def _design_matrix(man: Manifold[OpenChain]) -> Array:
     """``M = G+(g) H-(h)`` (k, k), from the manifold's cache."""
-    return man.chain._mats(man)[0]  # type: ignore[attr-defined]  # the OpenChain's cached M
+    return man.chain.matrices(man)[0]
 
 
-def _finish(man: Manifold, q: Array, delta: Array, sigma: Array) -> Nearest:
+def _finish(man: Manifold[OpenChain], q: Array, delta: Array, sigma: Array) -> Nearest:
     """The :class:`Nearest` of half angles (N,): joints in ``[0, 2 pi)``, sign, ``D``, distance."""
     joints = np.mod(np.column_stack([sigma + delta, sigma - delta]), 2 * np.pi)
     D = man.evaluate(joints)[0]
@@ -128,7 +123,7 @@ def _finish(man: Manifold, q: Array, delta: Array, sigma: Array) -> Nearest:
     return Nearest(joints, sign, D, ((D - sign[:, None] * q) ** 2).sum(1))
 
 
-def spherical_rr_nearest(man: Manifold, q: Array) -> Nearest:
+def spherical_rr_nearest(man: Manifold[OpenChain], q: Array) -> Nearest:
     """The exact nearest points of a spherical RR dyad.
 
     Parameters
@@ -162,7 +157,7 @@ class _ReducedPlanar:
     are kept as separate components, which numpy evaluates fastest at these sizes.
     """
 
-    def __init__(self, man: Manifold, q: Array) -> None:
+    def __init__(self, man: Manifold[OpenChain], q: Array) -> None:
         L1, L2 = _link_factors(man)
         M = _design_matrix(man)
         A, C = M[:2, :2], M[2:, 2:]
@@ -242,7 +237,7 @@ _SAMPLES_TO_TAN_HALF = _samples_to_tan_half()
 _SUB = np.arange(1, 12)
 
 
-def planar_rr_nearest(man: Manifold, q: Array) -> Nearest:
+def planar_rr_nearest(man: Manifold[OpenChain], q: Array) -> Nearest:
     """The global nearest points of a planar RR dyad, by a 1D problem in ``sigma``.
 
     Parameters
@@ -295,18 +290,3 @@ def _polish(red: _ReducedPlanar, sigma: Array, state: tuple[Array, ...],
         sigma = np.where(ok, sigma + step, sigma)
         state = tuple(np.where(ok, b, a) for a, b in zip(state, trial))
     return sigma, state
-
-
-_CLOSED_FORMS: dict[str, Callable[[Manifold, Array], Nearest]] = {
-    "spherical_rr": spherical_rr_nearest,
-    "planar_rr": planar_rr_nearest,
-}
-"""Chains whose nearest points are exact without a joint grid.  spatial_cc is not one (the
-module docstring shows why); closed chains are not."""
-
-
-def nearest_closed_form(man: Manifold, q: Array) -> Nearest | None:
-    """The exact nearest points of ``man`` to ``q`` (N, k), or None for a chain without a
-    closed form (see :data:`_CLOSED_FORMS`)."""
-    solve = _CLOSED_FORMS.get(man.chain.name)
-    return None if solve is None else solve(man, q)

@@ -7,15 +7,15 @@ from typing import Any
 import numpy as np
 
 from solver.errors import InfeasibleDesign
-from solver.problem import from_user, task_from
-from solver.report import assess, design_report
+from solver.synthesis.task import from_user, task_from
+from solver.synthesis.report import assess, design_report
 
 
 def evaluate(request: Any) -> dict[str, Any]:
     """Objective and per-location distances of ``request.design`` on ``request.locations``.
 
     With a synthesis result's ``options``, a reported design gives its reported objective:
-    both come from :func:`solver.report.design_report` on the same metric.
+    both come from :func:`solver.synthesis.report.design_report` on the same metric.
 
     Returns
     -------
@@ -23,7 +23,7 @@ def evaluate(request: Any) -> dict[str, Any]:
         ``chain``, ``objective`` (the paper's f: the sum of squared distances), ``design``
         (as the solver reports it, derived fields included), ``locations`` (per location:
         ``squared_distance``, ``distance``, ``joints``), ``defects``, ``degeneracy`` and
-        ``degenerate`` (as a synthesis reports them: :func:`solver.report.assess`),
+        ``degenerate`` (as a synthesis reports them: :func:`solver.synthesis.report.assess`),
         ``characteristic_length``, ``options`` and ``warnings``.
 
     Raises
@@ -44,7 +44,7 @@ def evaluate(request: Any) -> dict[str, Any]:
         "objective": near.objective,
         "design": design,
         "locations": rows,
-        # defects, degeneracy, degenerate: what a solution reports (solver.defects)
+        # defects, degeneracy, degenerate: what a solution reports (solver.synthesis.defects)
         **assess(task, params, branch, near, near.sqdist, design),
         "characteristic_length": task.length,
         "options": task.options,

@@ -14,11 +14,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver import bounds, defects
+from solver.synthesis import bounds, defects
 from solver.chains import ClosedChain
-from solver.inner import Nearest, global_nearest, nearest_points
-from solver.problem import Task, from_user, to_user
-from solver.starts import seeds_report
+from solver.nearest import Nearest, global_nearest, nearest_points
+from solver.synthesis.task import Task, from_user, to_user
+from solver.synthesis.starts import seeds_report
 
 Array = NDArray[np.float64]
 
@@ -61,7 +61,7 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
     rows : list of dict
         One per location; joints in degrees and the task's length unit.
     near : Nearest
-        The global search's nearest points (:func:`solver.inner.global_nearest`).
+        The global search's nearest points (:func:`solver.nearest.global_nearest`).
     """
     chain, fam = task.chain, task.chain.family
     man = chain.manifold(params, branch)
@@ -95,7 +95,7 @@ def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Ar
 
 def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
            design: dict[str, Any]) -> dict[str, Any]:
-    """A solution's ``defects``, ``degeneracy`` and ``degenerate`` (:mod:`solver.defects`),
+    """A solution's ``defects``, ``degeneracy`` and ``degenerate`` (:mod:`solver.synthesis.defects`),
     simulated on the design in the solver's frame."""
     man = task.chain.manifold(params, branch)
     report = defects.defects(man, task.q, near, sqdist, task.spread, design)
@@ -180,7 +180,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     Solutions outside ``options.require`` or ``options.bounds`` are dropped and counted
     (``starts.outside_requirements``, ``starts.outside_bounds``: a start outside both counts
     in both); each kept one carries ``bounds``: ``within`` and the ``violated`` ones
-    (:meth:`solver.bounds.Constraints.report`).
+    (:meth:`solver.synthesis.bounds.Constraints.report`).
 
     The result holds ``best``, the ranked distinct ``solutions``, the ``starts`` counts,
     every start's convergence trace (``traces``: the objective per iteration), the options

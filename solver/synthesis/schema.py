@@ -22,9 +22,8 @@ from pydantic import (
     model_validator,
 )
 
-from solver.bounds import BOUND_FIELDS
 from solver.chains import CHAINS, Chain
-from solver.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
+from solver.synthesis.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
 from solver.rotations import Finite, Vec3, unit_vector
 
 MIN_LOCATIONS = 5
@@ -51,11 +50,11 @@ spherical example, and more often than the algebraic fit's seeds (README, "Exact
 algebraic seeds")."""
 
 Requirement = Literal[REQUIREMENTS]  # type: ignore[valid-type]
-"""What ``options.require`` may ask (:data:`solver.defects.REQUIREMENTS`)."""
+"""What ``options.require`` may ask (:data:`solver.synthesis.defects.REQUIREMENTS`)."""
 
 
 class DegenerateLimits(BaseModel):
-    """When a solution is named degenerate (solver.defects; README "Defects")."""
+    """When a solution is named degenerate (solver.synthesis.defects; README "Defects")."""
 
     model_config = ConfigDict(extra="forbid")
     min_travel_deg: float = Field(
@@ -158,11 +157,11 @@ _BOUND_SPECS: dict[str, tuple[Any, str]] = {
 
 
 def _bounds_model(chain: Chain) -> type[BaseModel]:
-    """The bounds a chain has (:data:`solver.bounds.BOUND_FIELDS`); any other is refused by
+    """The bounds a chain has (:attr:`Chain.bound_fields <solver.chains.protocol.Chain.bound_fields>`); any other is refused by
     name (extra fields forbidden)."""
     fields: dict[str, Any] = {
         name: (kind | None, Field(None, description=text))
-        for name, (kind, text) in _BOUND_SPECS.items() if name in BOUND_FIELDS[chain.name]}
+        for name, (kind, text) in _BOUND_SPECS.items() if name in chain.bound_fields}
     return create_model(
         f"{_camel(chain.name)}Bounds", __config__=ConfigDict(extra="forbid"),
         __doc__=f"Bounds on a {chain.name} design, enforced in the optimisation (docs/bounds.md).",
@@ -288,9 +287,9 @@ def chain_error(kind: str, ctx: dict[str, Any] | None) -> str | None:
 
 def bound_error(chain: Any, loc: list[Any], kind: str) -> str | None:
     """A person's message for a bound the chain does not have (``loc`` from ``options``)."""
-    if chain in BOUND_FIELDS and kind == "extra_forbidden" and len(loc) == 3 \
+    if chain in CHAINS and kind == "extra_forbidden" and len(loc) == 3 \
             and list(loc[:2]) == ["options", "bounds"]:
-        return f"{chain} has no bound {loc[2]!r}; its bounds are: {', '.join(BOUND_FIELDS[chain])}"
+        return f"{chain} has no bound {loc[2]!r}; its bounds are: {', '.join(CHAINS[chain].bound_fields)}"
     return None
 
 

@@ -16,16 +16,21 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field
 
-from solver.algebra import PLANAR, planar_quaternion_from_pose
-from solver.burmester import planar_algebraic_dyads, planar_rr_dyads
-from solver.chains.base import ClosedChain, OpenChain
-from solver.chains.zxz import rotary_dprime
+from solver.algebra import PLANAR, planar_quaternion_from_pose, pose_from_planar_quaternion
+from solver.chains.bound_terms import Term
+from solver.chains.kernels import DyadKernels
+from solver.chains.planar.bounds import planar_bound_terms
+from solver.chains.protocol import ClosedChain, OpenChain, vector_text
+from solver.chains.rotary import dprime, exact_kernels
+from solver.chains.rotary.burmester import planar_algebraic_dyads, planar_rr_dyads
+from solver.chains.rotary.dprime import rotary_dprime
+from solver.chains.rotary.exact import planar_rr_nearest
+from solver.chains.rotary.loop_kernels import RotaryLoopKernels
+from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.rotations import Finite
-
-Array = NDArray[np.float64]
+from solver.shared import Array
 
 Vec2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
 
@@ -88,7 +93,7 @@ class PlanarFamily:
     frame_moving = frame_fixed
 
     def link_factors(self, link: Array) -> tuple[float, float, float, float]:
-        """``(L1, L2, dL1, dL2)`` of :func:`solver.chains.zxz.rotary_dprime`: ``(a/2, 1)``."""
+        """``(L1, L2, dL1, dL2)`` of :func:`solver.chains.rotary.dprime.rotary_dprime`: ``(a/2, 1)``."""
         return float(link[0]) / 2, 1.0, 0.5, 0.0
 
     def dprime(self, x: Array, link: Array, order: int) -> tuple[Array, ...]:
@@ -129,14 +134,19 @@ class PlanarFamily:
         origin = 2 * np.stack([c * q[:, 0] - s * q[:, 1], s * q[:, 0] + c * q[:, 1]], -1)
         return origin, R
 
+    seed_sources = ("exact", "algebraic")
+
+    def seed_dyads(self, source: str, q: Array) -> list[Array]:
+        return self.exact_dyads(q) if source == "exact" else self.algebraic_dyads(q)
+
     def exact_dyads(self, q: Array) -> list[Array]:
         """The real dyads through five image points ``q`` (5, 4) exactly, at most four
-        (:func:`solver.burmester.planar_rr_dyads`), as parameters (5,) in ``q``'s units."""
+        (:func:`solver.chains.rotary.burmester.planar_rr_dyads`), as parameters (5,) in ``q``'s units."""
         return planar_rr_dyads(*self.poses(q))
 
     def algebraic_dyads(self, q: Array) -> list[Array]:
         """The dyads of the pencil of constraint quadrics fitted to all image points ``q``
-        (N, 4), at most four (:func:`solver.burmester.planar_algebraic_dyads`)."""
+        (N, 4), at most four (:func:`solver.chains.rotary.burmester.planar_algebraic_dyads`)."""
         return planar_algebraic_dyads(*self.poses(q))
 
     def joint_places(self, p_dyad: Array, D: Array) -> tuple[Array, Array]:
@@ -153,6 +163,12 @@ class PlanarFamily:
         """The cosine of a triangle's corner between sides ``b`` and ``c``, opposite side
         ``d`` (the law of cosines): ``(b^2 + c^2 - d^2) / (2 b c)``."""
         return (b * b + c * c - d * d) / np.maximum(2 * b * c, 1e-300)
+
+    def bound_fields(self, closed: bool) -> tuple[str, ...]:
+        return ("fixed_pivot", "moving_pivot", "link_length") + (("min_transmission_angle_deg",) if closed else ())
+
+    def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
+        return planar_bound_terms(task, bounds, names)
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random circle point: a moving-frame point near the task is picked,
@@ -173,6 +189,49 @@ class PlanarFamily:
         return np.array([c0[0], c0[1], -pivot_m[0], -pivot_m[1], r])
 
     # -- designs ----------------------------------------------------------------------------
+    # -- motion and pictures (solver.synthesis.motion, solver.plot) ---------------------------
+    drawing = "plane"
+
+    def as_rotary(self) -> PlanarFamily:
+        return self
+
+    def frames(self, D: Array, length: float) -> tuple[Array, Array]:
+        """Rotations (N, 2, 2) and origins (N, 2) of image points ``D`` (N, 4), in the task's units."""
+        x, y, theta = pose_from_planar_quaternion(D)
+        c, s = np.cos(theta), np.sin(theta)
+        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
+        return R, np.stack([x, y], -1) * length
+
+    def locations(self, D: Array, length: float) -> list[dict[str, Any]]:
+        """Image points ``D`` (N, 4) as ``{x, y, theta_deg}`` locations, in the task's units."""
+        x, y, theta = pose_from_planar_quaternion(D)
+        deg = (np.degrees(theta) + 180.0) % 360.0 - 180.0
+        return [{"x": float(a * length), "y": float(b * length), "theta_deg": float(c)}
+                for a, b, c in zip(x, y, deg)]
+
+    def joint_labels(self, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
+        if closed:
+            return ["O", "A", "B", "C"], [("O", "A"), ("A", "B"), ("B", "C"), ("C", "O")]
+        return ["fixed_pivot", "moving_pivot"], [("fixed_pivot", "moving_pivot")]
+
+    def joint_points(self, p_dyad: Array, D: Array, frames: tuple[Array, Array], length: float,
+                     dyad: int, closed: bool) -> tuple[dict[str, Array], dict[str, Array]]:
+        fixed, moving = self.joint_places(p_dyad, D)
+        a, b = (("O", "A") if dyad == 0 else ("C", "B")) if closed else ("fixed_pivot", "moving_pivot")
+        return {a: fixed * length, b: moving * length}, {}
+
+    def comparable_links(self, links: dict[str, Any]) -> Array:
+        return np.abs(np.array(list(links.values()), dtype=float))
+
+    def summary_lines(self, closed: bool, d: dict[str, Any]) -> list[str]:
+        if not closed:
+            return [f"fixed pivot {vector_text(d['fixed_pivot'])} (world), moving pivot "
+                    f"{vector_text(d['moving_pivot'])} (moving frame), crank length {d['crank_length']:.4g}"]
+        return [f"fixed pivots O {vector_text(d['O'])}, C {vector_text(d['C'])} (world); moving pivots "
+                f"A {vector_text(d['A'])}, B {vector_text(d['B'])} (moving frame)",
+                "links: " + ", ".join(f"{k} {v:.4g}" for k, v in d["links"].items())
+                + f"; {d['grashof']}, branch {d['branch']:+d}"]
+
     def design_model(self, closed: bool) -> type[BaseModel]:
         return Planar4RDesign if closed else PlanarRRDesign
 
@@ -222,5 +281,15 @@ def grashof_class(ground: float, crank: float, coupler: float, follower: float) 
 
 
 PLANAR_FAMILY = PlanarFamily()
-PLANAR_RR = OpenChain("planar_rr", PLANAR_FAMILY)
-PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR)
+
+_DESCENT = descent_kernel(exact_kernels.planar_rr_loop_objective, "planar_rr")
+
+PLANAR_RR = OpenChain("planar_rr", PLANAR_FAMILY, 0.002, exact=planar_rr_nearest, kernels=DyadKernels(
+    exact=exact_kernels.planar_rr_exact,
+    warm=exact_kernels.planar_rr_warm_objective,
+    warm_points=2,
+    descent=_DESCENT,
+    warm_up=(*exact_kernels.WARM_UP, *dprime.WARM_UP,
+             descent_warm_up(_DESCENT, np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]]), 2)),
+))
+PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR, 0.048, kernels=RotaryLoopKernels(PLANAR_FAMILY))
