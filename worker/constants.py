@@ -88,7 +88,14 @@ maintenance pass pushes it back (a dequeue lost with Redis), and a fed chunk may
 a job before a pass enqueues it (a feed cut off between pick and enqueue); see
 :mod:`worker.scheduler`."""
 
-JOB_FUNCTIONS = frozenset({"worker.jobs.run_chunk", "worker.jobs.finalize"})
+RUN_CHUNK = "worker.jobs.run_chunk"
+"""The chunk job's function, named as rq imports it: the scheduler enqueues it by this name
+because :mod:`worker.jobs` imports the scheduler, which therefore cannot import it back."""
+
+FINALIZE = "worker.jobs.finalize"
+"""The fan-in job's function, named as rq imports it (see :data:`RUN_CHUNK`)."""
+
+JOB_FUNCTIONS = frozenset({RUN_CHUNK, FINALIZE})
 """The only functions a worker runs; any other job in its queue is refused (rq itself would
 import and run whatever a job names)."""
 

@@ -224,8 +224,6 @@ def pick_commands(queue_name: str, window: int) -> list[Command]:
 
 def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> list[str]:
     """Enqueue the chunk jobs a pick returned (the flat list of :data:`_PICK_LUA`)."""
-    from worker.jobs import run_chunk  # the job function; jobs imports this module
-
     if not picked:
         return []
     fields = [v.decode() if isinstance(v, bytes) else str(v) for v in picked]
@@ -237,7 +235,7 @@ def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> 
         ttl_s = int(ttl) if ttl else c.DEFAULT_RESULT_TTL
         data.append(
             Queue.prepare_data(
-                run_chunk,
+                c.RUN_CHUNK,
                 args=(sid, k, starts),
                 job_id=chunk_job_id(sid, k),
                 description=f"synthesis {sid} chunk {k} ({len(starts)} starts)",
@@ -267,10 +265,8 @@ def enqueue_finalize(connection: Redis, synthesis_id: str, queue_name: str, ttl:
     It has retries like a chunk: a fan-in whose worker died is retried by rq's heartbeat
     cleanup, as a chunk is, instead of failing with the synthesis left running.
     """
-    from worker.jobs import finalize
-
     make_queue(connection, fanin_queue_name(queue_name)).enqueue_call(
-        finalize,
+        c.FINALIZE,
         args=(synthesis_id,),
         job_id=finalize_job_id(synthesis_id),
         description=f"synthesis {synthesis_id} fan-in",

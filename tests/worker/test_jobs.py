@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -74,6 +75,16 @@ def _without_timing(result: dict[str, Any]) -> dict[str, Any]:
     out = {k: v for k, v in result.items() if k not in ("elapsed_s", "wall_s")}
     out["starts"] = dict(result["starts"], median_time_s=None)
     return out
+
+
+def test_the_allowed_job_names_are_the_job_functions() -> None:
+    # The scheduler enqueues by these names and the worker admits only them: a renamed job
+    # function must fail here, not leave every chunk refused.
+    assert {c.RUN_CHUNK, c.FINALIZE} == c.JOB_FUNCTIONS
+    for name in c.JOB_FUNCTIONS:
+        module, _, function = name.rpartition(".")
+        job_function = getattr(importlib.import_module(module), function)
+        assert f"{job_function.__module__}.{job_function.__qualname__}" == name
 
 
 def test_plan_chunks_covers_every_start_once() -> None:
