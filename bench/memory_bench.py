@@ -29,7 +29,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 def heaviest(chain: str, inner: str, iterations: int, locations: int | None) -> dict[str, Any]:
     """The accepted request of ``chain`` with the most grid cells (grid 4096 per angle), or
     with ``locations`` locations."""
-    from service.config import Settings
+    from worker.settings import Settings
     from service.limits import check_limits, grid_size
     from solver.schema import parse_synthesis
 

@@ -31,7 +31,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from service.auth import UNAUTHORIZED, get_owner, is_open
-from service.config import Settings
+from worker.settings import Settings
 from solver.kernels import warm_kernels
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware

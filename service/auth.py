@@ -20,7 +20,7 @@ from typing import Annotated, Any
 from fastapi import HTTPException, Request, Security
 from fastapi.security import APIKeyHeader
 
-from service.config import Settings
+from worker.settings import Settings
 from service.schemas import Message
 from worker import constants as c
 

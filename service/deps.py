@@ -15,7 +15,7 @@ from redis import Redis
 from redis.asyncio import Redis as AsyncRedis
 
 from service.auth import get_owner
-from service.config import Settings
+from worker.settings import Settings
 from solver.motion import solution_request
 from solver.schema import parse_evaluate
 from worker.fanout import FarmOptions

@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import FrameType
 
-from service.config import Settings
+from worker.settings import Settings
 from service.processes import free_port, motionsynth_argv, spawn, stop, wait_until
 
 log = logging.getLogger("motionsynth.serve")

@@ -11,7 +11,7 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
-from service.config import Settings
+from worker.settings import Settings
 from solver.chains import CHAINS
 from solver.inner import GRID_DEFAULT, grid_points
 from solver.schema import MIN_LOCATIONS, DegenerateLimits

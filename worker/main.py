@@ -37,6 +37,7 @@ import worker.jobs  # noqa: E402, F401
 from worker import constants as c  # noqa: E402
 from worker import scheduler  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
+from worker.settings import Settings  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -292,10 +293,6 @@ def worker_command(args: argparse.Namespace) -> None:
     SystemExit
         Status 2 when ``REDIS_URL`` is missing; 1 when a ``--burst`` worker cannot use Redis.
     """
-    # The shared settings class lives with the service (one class for both, by design); it
-    # imports no FastAPI, so the worker stays light.
-    from service.config import Settings
-
     settings = Settings()
     if not settings.redis_url:
         print(

@@ -20,7 +20,7 @@ from redis import Redis, RedisError
 
 from service.auth import UNAUTHORIZED
 from service.bodies import strict_body
-from service.config import Settings
+from worker.settings import Settings
 from service.deps import (
     AsyncRedisDep,
     FarmOptionsDep,

@@ -1,5 +1,8 @@
 """The one settings class, shared by the API and the workers.
 
+It lives in the worker package, the lower of the two layers, so that both import it and the
+worker imports nothing of the service. It loads pydantic-settings only, no web framework.
+
 Every field reads from the environment as ``MOTIONSYNTH_<FIELD>`` (``MOTIONSYNTH_CHUNK_SIZE``
 and so on), except the Redis URL which is the conventional ``REDIS_URL``. An unset or empty
 ``REDIS_URL`` means the embedded mode of ``motionsynth serve``.
