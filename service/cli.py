@@ -219,7 +219,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from service.demo import run
+    from service.demo_client import run
     from solver.schema import parse_synthesis
 
     _check_picture_name(args.plot)
