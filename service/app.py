@@ -32,7 +32,7 @@ from starlette.routing import Match
 
 from service.auth import UNAUTHORIZED, get_owner, is_open
 from worker.settings import Settings
-from solver.kernels import warm_kernels
+from worker.warmup import warm_solver
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
@@ -205,8 +205,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         # /v1/evaluate, pictures and motion run the solver in this process: its compiled
         # kernels are loaded (or, once per install, compiled) now, never inside a request.
-        seconds = await anyio.to_thread.run_sync(warm_kernels)
-        log.info("solver kernels ready in %.1f s", seconds)
+        await anyio.to_thread.run_sync(warm_solver)
         try:
             yield
         finally:

@@ -147,10 +147,6 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     _emit(result, args.output)
 
 
-def _say(message: str) -> None:
-    print(f"motionsynth: {message}", file=sys.stderr, flush=True)
-
-
 def cmd_solve(args: argparse.Namespace) -> None:
     from solver.multistart import prepare, run_start, summarize
     from solver.schema import parse_synthesis
@@ -160,9 +156,9 @@ def cmd_solve(args: argparse.Namespace) -> None:
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
-    from solver.kernels import warm_kernels
+    from worker.warmup import warm_solver
 
-    warm_kernels(None if args.quiet else _say)
+    warm_solver(quiet=args.quiet)
     task = prepare(request)
     results = []
     for i in range(task.total_starts):

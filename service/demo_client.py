@@ -17,6 +17,7 @@ from typing import Any, Callable
 import httpx
 
 from service.processes import free_port, motionsynth_argv, service_env, spawn, stop, wait_until
+from worker.warmup import warm_solver
 
 
 Progress = Callable[[int, int, "float | None"], None]
@@ -39,9 +40,7 @@ def follow(client: httpx.Client, events_path: str, progress: Progress) -> None:
 def run(body: dict[str, Any], workers: int | None, progress: Progress) -> dict[str, Any]:
     """Serve, submit ``body`` (a validated request), follow, fetch; return the synthesis as
     ``GET`` answers it."""
-    from service.embedded import compile_kernels_once
-
-    compile_kernels_once()  # here, where the user sees it, not hidden in the service's log
+    warm_solver()  # here, where the user sees it, not hidden in the service's log
     port = free_port()
     argv = motionsynth_argv("serve", "--port", str(port))
     if workers:

@@ -29,6 +29,7 @@ from types import FrameType
 
 from worker.settings import Settings
 from service.processes import free_port, motionsynth_argv, spawn, stop, wait_until
+from worker.warmup import warm_solver
 
 log = logging.getLogger("motionsynth.serve")
 
@@ -139,25 +140,14 @@ def start_workers(count: int, redis_url: str) -> list[subprocess.Popen[bytes]]:
     ]
 
 
-def compile_kernels_once() -> None:
-    """Compile the solver's kernels into numba's cache here, once, if it lacks them.
-
-    Otherwise every worker and the API would compile them at the same time on a fresh
-    install (minutes of a core each: 148 s on one core of a slow 2-core machine); after this
-    they load the cache in a second or two.
-    """
-    from solver.kernels import warm_kernels
-
-    def say(message: str) -> None:
-        print(f"motionsynth: {message}", file=sys.stderr, flush=True)
-
-    log.info("solver kernels ready in %.1f s", warm_kernels(say))
-
-
 @contextlib.contextmanager
 def embedded_backend(settings: Settings, workers: int) -> Iterator[Settings]:
     """Run a store and workers for the duration of the block; yield settings pointing at it."""
-    compile_kernels_once()
+    # Into numba's cache here, once, before any worker starts: on a fresh install every
+    # worker and the API would otherwise compile the kernels at the same time (minutes of a
+    # core each: 148 s on one core of a slow 2-core machine); now they load the cache in a
+    # second or two.
+    warm_solver()
     store = start_store(settings.embedded_store)
     log.info("embedded store: %s at %s", store.description, store.url)
     children: list[subprocess.Popen[bytes]] = []

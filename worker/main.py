@@ -38,6 +38,7 @@ from worker import constants as c  # noqa: E402
 from worker import scheduler  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
 from worker.settings import Settings  # noqa: E402
+from worker.warmup import warm_solver  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -267,12 +268,7 @@ def warm_solver_kernels() -> None:
     """
     import scipy.optimize  # noqa: F401  # type: ignore[import-untyped]
 
-    from solver.kernels import warm_kernels
-
-    def say(message: str) -> None:
-        print(f"motionsynth worker: {message}", file=sys.stderr, flush=True)
-
-    log.info("solver kernels ready in %.1f s", warm_kernels(say))
+    warm_solver()
 
 
 def worker_command(args: argparse.Namespace) -> None:
