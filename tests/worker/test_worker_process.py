@@ -129,7 +129,12 @@ def test_a_sigkilled_workers_chunk_is_retried_elsewhere_within_60_s(
     assert result["starts"]["total"] == 24
     alone = solve(parse_synthesis(body))
     assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
-    assert result["best"]["design"] == pytest.approx(alone["best"]["design"])
+    # Field by field: a design holds lists (pivots), and pytest 9's approx refuses a dict
+    # whose values are not numbers.
+    design, alone_design = result["best"]["design"], alone["best"]["design"]
+    assert design.keys() == alone_design.keys()
+    for field, value in alone_design.items():
+        assert design[field] == pytest.approx(value), field
 
 
 def test_a_worker_restarted_under_its_own_name_takes_over_at_once(
