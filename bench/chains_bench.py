@@ -31,6 +31,8 @@ from __future__ import annotations
 
 from common import time_to_best  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import json
 import math
@@ -41,13 +43,13 @@ from typing import Any
 
 import numpy as np
 
+from solver import inner
+from solver import starts as solver_starts
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
 from solver.multistart import Problem, Task, prepare, run_start, start_design
 from solver.outer import bfgs
 from solver.schema import parse_synthesis
-from solver import inner
-from solver import starts as solver_starts
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01

@@ -21,10 +21,13 @@ from __future__ import annotations
 
 from common import time_to_best  # noqa: F401  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import json
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -99,7 +102,7 @@ def bench(label: str, chain: Chain, cases: list[Case], repeat: int) -> None:
     for p, q, spread in cases:
         out = {}
         for k, path in paths.items():
-            t, out[k] = best_time(lambda: path(p, q, spread), repeat)
+            t, out[k] = best_time(partial(path, p, q, spread), repeat)
             times[k].append(t)
         cf = out["closed form"].sqdist
         for k, counts in worse.items():

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 from common import time_to_best  # noqa: F401  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import cProfile
 import json

@@ -29,9 +29,9 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 def heaviest(chain: str, inner: str, iterations: int, locations: int | None) -> dict[str, Any]:
     """The accepted request of ``chain`` with the most grid cells (grid 4096 per angle), or
     with ``locations`` locations."""
-    from worker.settings import Settings
     from service.limits import check_limits, grid_size
     from solver.schema import parse_synthesis
+    from worker.settings import Settings
 
     settings = Settings()
     body = json.loads((EXAMPLES / f"{chain}.json").read_text())

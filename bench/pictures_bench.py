@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import common  # noqa: F401  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import json
 import statistics
 import time
+from collections.abc import Callable
+from functools import partial
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from solver.motion import motion, solution_request
 from solver.multistart import solve
@@ -49,9 +53,9 @@ def main() -> None:
         body = json.loads((ROOT / "examples" / f"{chain}.json").read_text()) | {"starts": args.starts}
         result = solve(parse_synthesis(body))
         request = parse_evaluate(solution_request(result, body["locations"], 1))
-        t_svg, svg = median_time(lambda: design_picture(request, "svg"), args.repeat)
-        t_png, _ = median_time(lambda: design_picture(request, "png"), args.repeat)
-        t_motion, _ = median_time(lambda: motion(request, 120), args.repeat)
+        t_svg, svg = median_time(partial(design_picture, request, "svg"), args.repeat)
+        t_png, _ = median_time(partial(design_picture, request, "png"), args.repeat)
+        t_motion, _ = median_time(partial(motion, request, 120), args.repeat)
         print(f"{chain:<14}{t_svg:>8.3f}{t_png:>8.3f}{t_motion:>10.3f}{len(svg) / 1000:>8.1f}")
 
 

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 from common import time_to_best  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import json
 import math

@@ -55,8 +55,8 @@ def once(url: str) -> tuple[float, float]:
             kill_tree(victim.pid)
             killed = time.monotonic()
             victim.wait()
-            wait_until(lambda: store.chunks(sid)[0].workers[-1:] == ["survivor"]
-                       and store.chunks(sid)[0].state == c.CHUNK_RUNNING
+            wait_until(lambda: (store.chunks(sid)[0].workers[-1:] == ["survivor"]
+                       and store.chunks(sid)[0].state == c.CHUNK_RUNNING)
                        or store.chunks(sid)[0].state == c.CHUNK_FINISHED,
                        300, "the chunk to run again", interval=0.05)
             again = time.monotonic() - killed

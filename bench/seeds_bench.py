@@ -22,12 +22,15 @@ waits; pool and seed costs included), and the best objective.  With planar_4r am
 chains, it then solves the paper's task requiring a buildable, non-degenerate linkage and
 prints the best one's objective, design, defects and degeneracy.
 
-    python bench/seeds_bench.py [--starts 24] [--closed-starts 12] [--chains planar_rr spherical_rr planar_4r spherical_4r]
+    python bench/seeds_bench.py [--starts 24] [--closed-starts 12]
+                                [--chains planar_rr spherical_rr planar_4r spherical_4r]
 """
 
 from __future__ import annotations
 
 from common import time_to_best  # first: it pins one core before numpy loads
+
+# isort: split
 
 import argparse
 import json
@@ -65,7 +68,7 @@ def seed_algebra_ms(task: Any) -> tuple[float, int]:
 def run(body: dict[str, Any], starts_from: tuple[str, ...], starts: int) -> dict[str, Any]:
     task = prepare(parse_synthesis(body | {"starts": starts,
                                            "options": body.get("options", {}) | {"starts_from": list(starts_from)}}))
-    ms, n_seeds = seed_algebra_ms(task) if set(starts_from) - {"random"} else (0.0, 0)
+    ms, _ = seed_algebra_ms(task) if set(starts_from) - {"random"} else (0.0, 0)
     solver_starts._SEEDS.clear()
     solver_starts._POOLS.clear()
     out = []
@@ -109,7 +112,8 @@ def main() -> None:
             first = float(walls[: reached.index(True) + 1].sum()) if any(reached) else math.inf
             seeded = sum(r["source"] in ("exact", "algebraic") for r in rs)
             print(f"{chain:13s} {','.join(sf):22s} {seeded:6d} {res['seed_ms']:8.1f} {t:9.3f} {p:6.2f} "
-                  f"{res['seed_ms'] / 1e3 + time_to_best(t, p):8.2f} {first:8.2f} {min(objs) if objs else math.inf:15.6e}",
+                  f"{res['seed_ms'] / 1e3 + time_to_best(t, p):8.2f} {first:8.2f} "
+                  f"{min(objs) if objs else math.inf:15.6e}",
                   flush=True)
     if "planar_4r" in args.chains:
         buildable(args.closed_starts)

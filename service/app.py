@@ -31,13 +31,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from service.auth import UNAUTHORIZED, get_owner, is_open
-from worker.settings import Settings
-from worker.warmup import warm_solver
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
 from service.routes import chains, evaluate, health, metrics, motion, pictures, syntheses
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis, QuotaExceeded
+from worker.settings import Settings
+from worker.warmup import warm_solver
 
 log = logging.getLogger(__name__)
 

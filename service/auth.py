@@ -20,9 +20,9 @@ from typing import Annotated, Any
 from fastapi import HTTPException, Request, Security
 from fastapi.security import APIKeyHeader
 
-from worker.settings import Settings
 from service.schemas import Message
 from worker import constants as c
+from worker.settings import Settings
 
 log = logging.getLogger(__name__)
 

@@ -12,13 +12,13 @@ import json
 import signal
 import subprocess
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import httpx
 
 from service.processes import free_port, motionsynth_argv, service_env, spawn, stop, wait_until
 from worker.warmup import warm_solver
-
 
 Progress = Callable[[int, int, "float | None"], None]
 """Called with (starts done, total, best objective so far or None) on each progress event."""

@@ -15,11 +15,11 @@ from redis import Redis
 from redis.asyncio import Redis as AsyncRedis
 
 from service.auth import get_owner
-from worker.settings import Settings
 from solver.motion import solution_request
 from solver.schema import parse_evaluate
-from worker.fanout import FarmOptions
 from worker.exceptions import NoSuchSynthesis
+from worker.fanout import FarmOptions
+from worker.settings import Settings
 from worker.storage import SynthesisMeta, SynthesisStore, run_async
 
 

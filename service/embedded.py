@@ -27,8 +27,8 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import FrameType
 
-from worker.settings import Settings
 from service.processes import free_port, motionsynth_argv, spawn, stop, wait_until
+from worker.settings import Settings
 from worker.warmup import warm_solver
 
 log = logging.getLogger("motionsynth.serve")

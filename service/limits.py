@@ -11,10 +11,10 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
-from worker.settings import Settings
 from solver.chains import CHAINS
 from solver.inner import GRID_DEFAULT, grid_points
 from solver.schema import MIN_LOCATIONS, DegenerateLimits
+from worker.settings import Settings
 
 SOLVER_SLOTS = 2
 """Design evaluations, pictures and motions computed at once in one API process; more wait

@@ -267,7 +267,7 @@ class LocalService:
 
     def _start(self, name: str, *args: str) -> subprocess.Popen[bytes]:
         self._argv[name] = args
-        log_file = open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
+        log_file = open(self.log_dir / f"{name}.log", "ab")  # closed in stop()
         self._logs.append(log_file)
         process = spawn(
             motionsynth_argv(*args), env=self.env, stdout=log_file, stderr=subprocess.STDOUT

@@ -2,8 +2,9 @@
 
 The suite never connects to a Redis it did not start (a user's data may be in the one on
 6379).  The server starts when this file is imported, which pytest does before it imports the
-conftest files below it (pytest_configure would be too late for those), and its URL is published as ``MOTIONSYNTH_TEST_REDIS_URL`` (no database part) for the support
-modules of the worker and service tests, which take a database each.
+conftest files below it (pytest_configure would be too late for those), and its URL is
+published as ``MOTIONSYNTH_TEST_REDIS_URL`` (no database part) for the support modules of the
+worker and service tests, which take a database each.
 """
 
 from __future__ import annotations

@@ -23,8 +23,8 @@ from rq.serializers import JSONSerializer
 
 from worker import constants as c
 from worker import scheduler
-from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
 from worker.exceptions import QuotaExceeded
+from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
 from worker.storage import Command, SynthesisMeta, SynthesisStore, run_sync, utc_now
 
 __all__ = [

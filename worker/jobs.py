@@ -16,13 +16,13 @@ from datetime import datetime, timezone
 from types import FrameType
 from typing import Any
 
-from redis import RedisError
 from pydantic import ValidationError
+from redis import RedisError
 from rq import get_current_job
 from rq.job import Job
 
-from solver.errors import Cancelled, SolverError
 from solver import starts
+from solver.errors import Cancelled, SolverError
 from solver.multistart import prepare, run_start, summarize
 from solver.schema import parse_synthesis
 from worker import constants as c

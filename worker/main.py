@@ -33,7 +33,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 # Imported here, in the parent, so that each forked horse starts with numpy, scipy and the
 # solver already loaded instead of importing them for every chunk.
-import worker.jobs  # noqa: E402, F401
+import worker.jobs  # noqa: E402
 from worker import constants as c  # noqa: E402
 from worker import scheduler  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402

@@ -17,11 +17,12 @@ Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
 ``motionsynth:sched:unclaimed``       hash: job id -> when :func:`recover` first saw it unclaimed
 ``motionsynth:sched:hungry``          sorted set: idle worker -> when it went idle
 
-A worker that waits for a job with both queues empty is noted *hungry* (:func:`note_idle`). A running chunk of any synthesis that still has two starts or more to
-run then gives the second half of them back as a new chunk (:func:`split`), which the hungry
-worker takes. So the last chunks of a run end together instead of one worker finishing a
-whole chunk while the others wait, and a long start (a closed chain's can take a second)
-holds up at most itself.
+A worker that waits for a job with both queues empty is noted *hungry* (:func:`note_idle`).
+A running chunk of any synthesis that still has two starts or more to run then gives the
+second half of them back as a new chunk (:func:`split`), which the hungry worker takes. So
+the last chunks of a run end together instead of one worker finishing a whole chunk while
+the others wait, and a long start (a closed chain's can take a second) holds up at most
+itself.
 
 A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
 twice. A crash between a pick and its enqueue leaves a fed chunk without a job, and a crash
@@ -103,8 +104,8 @@ return 1
 # go to the synthesis with the shorter chunks so far (busy_s / settled; a new one has none):
 # its running chunk frees a worker soonest, and without the queued chunk it would then have
 # none, while the other keeps its worker for a long chunk. Then to the one fed least so far,
-# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired or fully fed leave their ring,
-# owners with an empty ring leave theirs.
+# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired
+# or fully fed leave their ring, owners with an empty ring leave theirs.
 # KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
 # Returns a flat list: synthesis id, chunk, chunk record JSON, job timeout, retries, ttl, ...
 _PICK_LUA = """

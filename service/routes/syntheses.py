@@ -20,7 +20,6 @@ from redis import Redis, RedisError
 
 from service.auth import UNAUTHORIZED
 from service.bodies import strict_body
-from worker.settings import Settings
 from service.deps import (
     AsyncRedisDep,
     FarmOptionsDep,
@@ -54,6 +53,7 @@ from solver.schema import SynthesisRequest, parse_synthesis
 from worker import constants as c
 from worker import events, fanout
 from worker.exceptions import NoSuchSynthesis
+from worker.settings import Settings
 from worker.storage import Snapshot, SynthesisStore, run_async
 
 log = logging.getLogger(__name__)

@@ -102,7 +102,8 @@ def test_solve_summarises_on_stderr_and_keeps_traces_out_of_stdout(tmp_path: Pat
     assert picture.read_bytes().startswith(b"<?xml")
 
     # The saved result is drawable on its own, its convergence too.
-    for extra, name in (([], "again.png"), (["--trace"], "trace.svg"), (["--solution", str(len(saved["solutions"]))], "last.svg")):
+    last = ["--solution", str(len(saved["solutions"]))]
+    for extra, name in (([], "again.png"), (["--trace"], "trace.svg"), (last, "last.svg")):
         proc = run(["plot", str(out), "-o", str(tmp_path / name), *extra])
         assert proc.returncode == 0, proc.stderr
         assert (tmp_path / name).stat().st_size > 1000

@@ -56,7 +56,7 @@ def test_a_worker_added_takes_chunks_and_one_stopped_gives_the_rest_back(
     with httpx.Client(base_url=service.base_url, timeout=30) as client:
         sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
         wait_until(lambda: _running_chunk_of(store, sid, "worker-1"), 60, "worker-1 to start")
-        log = open(tmp_path / "added.log", "wb")  # noqa: SIM115 - closed below
+        log = open(tmp_path / "added.log", "wb")  # closed below
         try:
             added = spawn(
                 motionsynth_argv("worker", "--name", "added"),

@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from service.errors import error_item
 from solver import bounds
 from solver.chains.base import ClosedChain
 from solver.evaluate import evaluate
 from solver.multistart import prepare, run_start, summarize
 from solver.schema import error_list, parse_evaluate, parse_synthesis
-from service.errors import error_item
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -302,8 +302,8 @@ def test_spherical_rr_axes_and_twist_keep_to_their_bounds() -> None:
     assert result["solutions"]
     for sol in result["solutions"]:
         d = sol["design"]
-        assert angle_to_line_deg(d["fixed_axis"], given["fixed_axis"]["axis"]) <= given["fixed_axis"]["half_angle_deg"] + 1e-6
-        assert angle_to_line_deg(d["moving_axis"], given["moving_axis"]["axis"]) <= given["moving_axis"]["half_angle_deg"] + 1e-6
+        for axis in ("fixed_axis", "moving_axis"):
+            assert angle_to_line_deg(d[axis], given[axis]["axis"]) <= given[axis]["half_angle_deg"] + 1e-6
         lo, hi = given["twist_deg"]
         assert lo - 1e-6 <= d["link_angle_deg"] <= hi + 1e-6
 

@@ -11,9 +11,17 @@ import pytest
 
 from solver import starts
 from solver.algebra import matrix_from_quaternion, quaternion_from_axis_angle, quaternion_from_matrix
-from solver.burmester import (_dyad_conics, bilinear_solutions, bilinear_system, conic_system,
-                              planar_algebraic_dyads, planar_forms, planar_quadric_rows, planar_rr_dyads,
-                              spherical_rr_dyads)
+from solver.burmester import (
+    _dyad_conics,
+    bilinear_solutions,
+    bilinear_system,
+    conic_system,
+    planar_algebraic_dyads,
+    planar_forms,
+    planar_quadric_rows,
+    planar_rr_dyads,
+    spherical_rr_dyads,
+)
 from solver.chains.spherical import SPHERICAL_FAMILY
 from solver.multistart import prepare, solve
 from solver.problem import Problem
@@ -180,7 +188,7 @@ def test_seeded_run_reaches_the_best_of_random_starts():
 
 
 def test_exact_alone_runs_no_start_past_the_seeds():
-    params, origin, R = planar_task(np.random.default_rng(5))
+    _, origin, R = planar_task(np.random.default_rng(5))
     result = solve(parse_synthesis(_planar_request(origin, R, starts=8, options={"starts_from": ["exact"]})))
     n_seeds = len(result["seeds"]["seeded_starts"]["exact"])
     assert 1 <= n_seeds <= 4

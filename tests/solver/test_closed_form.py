@@ -7,7 +7,7 @@ links, pivots at the frames' origins, and tasks on the manifold (distance zero).
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -68,7 +68,7 @@ def _on_manifold(rng: np.random.Generator, man: Manifold, q: np.ndarray) -> np.n
     return q
 
 
-@lru_cache(maxsize=None)
+@cache
 def _cases(name: str) -> list[tuple[Manifold, np.ndarray]]:
     rng = np.random.default_rng(2026)
     out = []

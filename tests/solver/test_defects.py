@@ -82,9 +82,9 @@ def evaluated(design: dict[str, Any], poses: list[dict[str, float]]) -> dict[str
 
 
 # A Grashof crank-rocker: crank 1.5 shortest, s + l = 1.5 + 4.2 < 3.8 + 3.64.
-CRANK_ROCKER = dict(O=[0.0, 0.0], a=1.5, C=[4.2, 0.0], b=3.8)
+CRANK_ROCKER = {"O": [0.0, 0.0], "a": 1.5, "C": [4.2, 0.0], "b": 3.8}
 # A Grashof double rocker: the coupler is shortest, the crank rocks between dead points.
-DOUBLE_ROCKER = dict(O=[0.0, 0.0], a=3.9, C=[4.5, 0.0], b=4.3)
+DOUBLE_ROCKER = {"O": [0.0, 0.0], "a": 3.9, "C": [4.5, 0.0], "b": 4.3}
 
 
 def test_a_crank_rocker_through_its_locations_in_order_is_buildable() -> None:
@@ -168,7 +168,7 @@ def test_order_along_a_loop() -> None:
 
 def test_a_slider_in_disguise_is_degenerate() -> None:
     # Issue 11's example: a crank of 450 about a pivot far away, moving through about a degree.
-    far = dict(O=[0.0, -450.0], a=450.0, C=[8.0, -440.0], b=442.0)
+    far = {"O": [0.0, -450.0], "a": 450.0, "C": [8.0, -440.0], "b": 442.0}
     config = [(90.0 + 0.1 * k, 1) for k in range(6)]
     design, poses = linkage(**far, configurations=config)
     out = evaluated(design, poses)

@@ -109,15 +109,15 @@ def test_the_loop_scan_finds_the_exact_nearest_points_but_where_a_basin_is_narro
     random design; with the exact points as its warm points, on every one."""
     equal = total = 0
     for task, params in _cases("planar_rr", designs=40):
-        f, g, joints, sign = kernels.planar_rr_objective(params, task.q)
-        fs, gs, js, ss = _scan(params, task.q)
+        f, g, joints, _ = kernels.planar_rr_objective(params, task.q)
+        fs, gs, js, _ = _scan(params, task.q)
         assert fs >= f * (1 - 1e-12)
         total += 1
         if abs(fs - f) <= 1e-10 * f:
             equal += 1
             assert np.linalg.norm(gs - g) <= 1e-8 * np.linalg.norm(g)
             assert np.abs(np.angle(np.exp(1j * (js - joints)))).max() < 1e-6
-        fw, gw, jw, sw = _scan(params, task.q, joints)
+        fw, _, jw, _ = _scan(params, task.q, joints)
         assert abs(fw - f) <= 1e-10 * f
         assert np.abs(np.angle(np.exp(1j * (jw - joints)))).max() < 1e-6
     assert equal >= 0.95 * total, (equal, total)
@@ -179,7 +179,7 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
                 for kernel in (kernels.KERNELS[name],
                                _scan if name == "planar_rr" else kernels.LOOP_KERNELS[name])]
     assert len(compiled) == len(plain)
-    for (name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
+    for (_name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
         f, g, joints, sign = kernel(np.array(params), np.array(q))
         # Equal but for libm's and LLVM's last bits, which the rounding of a small
         # residual r in 2 sum r . dD/dp magnifies in the gradient: the reference's bounds.
@@ -290,7 +290,7 @@ def test_cc_warm_refinement_matches_the_reference(monkeypatch: pytest.MonkeyPatc
 def test_cc_warm_gradient_matches_finite_differences() -> None:
     for task, p, warm in list(_cc_cases(6)):
         objective = kernels.warm_objective_for("spatial_cc")
-        f, g, near = objective(p, task.q, warm, warm)
+        _, g, near = objective(p, task.q, warm, warm)
         fd = np.empty(p.size)
         for i in range(p.size):
             h = 1e-6 * max(abs(p[i]), 1.0)
@@ -310,9 +310,9 @@ def test_cc_grid_distances_and_basins_match_the_reference(monkeypatch: pytest.Mo
             man = task.chain.manifold(p)
             with monkeypatch.context() as m:
                 m.setattr(kernels, "ENABLED", False)
-                sq0, s0, x0 = _grid_distances(man, grid, None, task.q)
+                sq0, s0, _ = _grid_distances(man, grid, None, task.q)
                 cells0 = _basin_cells(sq0, (n, n), (0, 1), 8)
-            sq, s, x = _grid_distances(man, grid, None, task.q)
+            sq, s, _ = _grid_distances(man, grid, None, task.q)
             np.testing.assert_allclose(sq, sq0, rtol=1e-9, atol=1e-12 * sq0.max())
             assert (s == s0).mean() > 0.999  # a tie of the two signs may round either way
             cells = _basin_cells(sq0, (n, n), (0, 1), 8)

@@ -55,7 +55,7 @@ def test_solve_planar_rr_defaults_beat_the_paper(paper: dict) -> None:
 
 def circuit_of(man, near) -> bool:
     """True when every nearest point lies on one assembly circuit of the linkage."""
-    grid, branch = joint_grid(man.chain, 3600)
+    grid, _ = joint_grid(man.chain, 3600)
     theta = grid[:3600]
     _, valid = man.evaluate(theta, 0, np.ones(3600))
     if valid.all():  # the crank turns fully: the circuit is the design's branch
@@ -147,7 +147,7 @@ def test_outer_gradient_matches_finite_differences(paper: dict, chain_name: str)
     for index in range(3):
         params, branch = start_design(task, index)
         f, g = Problem(task, branch).fun_grad(params)
-        fd = central_difference(lambda p: Problem(task, branch).fun(p), params)
+        fd = central_difference(lambda p, branch=branch: Problem(task, branch).fun(p), params)
         assert np.isfinite(f)
         assert np.allclose(g, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max()), (g, fd)
 

@@ -54,8 +54,9 @@ IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 def screw(axis: list[float], angle: float, slide: float) -> np.ndarray:
     """Rotation by ``angle`` about and translation by ``slide`` along a coordinate axis."""
     a = np.asarray(axis, dtype=float)
-    return DUAL_QUATERNION.mul(dual_quaternion_from_rotation_translation(IDENTITY, slide * a),
-                               dual_quaternion_from_rotation_translation(quaternion_from_axis_angle(a, angle), np.zeros(3)))
+    translation = dual_quaternion_from_rotation_translation(IDENTITY, slide * a)
+    rotation = dual_quaternion_from_rotation_translation(quaternion_from_axis_angle(a, angle), np.zeros(3))
+    return DUAL_QUATERNION.mul(translation, rotation)
 
 
 def random_dyad(rng: np.random.Generator) -> np.ndarray:

@@ -17,11 +17,11 @@ from solver.algebra import (
 from solver.chains import CHAINS, catalog
 from solver.chains.planar import grashof_class
 from solver.chains.spherical import (
-    cone_problem,
     SPHERICAL_4R,
     SPHERICAL_FAMILY,
     SPHERICAL_RR,
     angles_from_direction,
+    cone_problem,
     direction_from_angles,
     random_direction,
     rotate,

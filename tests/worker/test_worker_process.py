@@ -39,7 +39,7 @@ RECOVERY_LIMIT = 60.0
 def worker_process(
     name: str, log: Path | None = None, **env: str
 ) -> Iterator[subprocess.Popen[bytes]]:
-    out = open(log, "ab") if log is not None else subprocess.DEVNULL  # noqa: SIM115
+    out = open(log, "ab") if log is not None else subprocess.DEVNULL
     process = spawn(
         motionsynth_argv("worker", "--name", name),
         env=dict(os.environ, REDIS_URL=REDIS_URL, **FAST_RECOVERY, **env),
