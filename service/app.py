@@ -51,17 +51,21 @@ def make_redis(settings: Settings) -> Redis:
     Timeouts are short and retries few, so that an unreachable Redis turns into a 503 within
     a few seconds instead of a hang (redis-py's default retries 10 times with backoff).
     """
-    return Redis.from_url(settings.redis_url, **_client_options(settings, Retry))
+    return Redis.from_url(_redis_url(settings), **_client_options(settings, Retry))
 
 
 def make_async_redis(settings: Settings) -> AsyncRedis:
     """The ``redis.asyncio`` twin of :func:`make_redis`, for the async routes."""
-    return AsyncRedis.from_url(settings.redis_url, **_client_options(settings, AsyncRetry))
+    return AsyncRedis.from_url(_redis_url(settings), **_client_options(settings, AsyncRetry))
+
+
+def _redis_url(settings: Settings) -> str:
+    if not settings.redis_url:
+        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
+    return settings.redis_url
 
 
 def _client_options(settings: Settings, retry: Any) -> dict[str, Any]:
-    if not settings.redis_url:
-        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
     return {
         "socket_connect_timeout": settings.redis_timeout,
         "socket_timeout": settings.redis_timeout,
@@ -257,7 +261,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.openapi_schema = schema
         return app.openapi_schema
 
-    app.openapi = openapi  # type: ignore[method-assign]
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema
 
     _mount_docs(app)
     static = Path(__file__).with_name("static")

@@ -39,7 +39,8 @@ def grid_size(request: Any) -> int:
 
 def _grid_size(chain: Any, options: Any) -> int:
     n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
-    points = grid_points(chain, n) ** int(chain.angles.sum())
+    # int ** int is Any to mypy (a negative exponent makes a float); this exponent is not.
+    points: int = grid_points(chain, n) ** int(chain.angles.sum())
     if not chain.closed:
         return points
     weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1

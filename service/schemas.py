@@ -105,7 +105,7 @@ class SynthesisView(BaseModel):
         meta = snapshot.meta
         return cls(
             id=meta.id,
-            status=meta.status,  # type: ignore[arg-type]
+            status=meta.status,
             progress=Progress(done=snapshot.done, total=meta.total),
             best=Best(**snapshot.best) if snapshot.best else None,
             created_at=datetime.fromisoformat(meta.created_at),
@@ -144,7 +144,7 @@ class SynthesisSummary(BaseModel):
         """Build the summary from stored metadata."""
         return cls(
             id=meta.id,
-            status=meta.status,  # type: ignore[arg-type]
+            status=meta.status,
             chain=meta.chain,
             starts=meta.total,
             created_at=datetime.fromisoformat(meta.created_at),

@@ -133,11 +133,11 @@ def submit_many(
         commands += more
         metas.append(meta)
     commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
-    limit = options.max_active_per_owner if owner is not None else None
-    if limit is None:
+    limit = options.max_active_per_owner
+    if owner is None or limit is None:
         *_, picked = run_sync(connection, commands)
     else:
-        picked = _run_within_quota(connection, commands, owner, limit, len(items))  # type: ignore[arg-type]
+        picked = _run_within_quota(connection, commands, owner, limit, len(items))
     with contextlib.suppress(RedisError):
         # Nothing to enqueue while the workers are busy: the queue holds its window already.
         scheduler.enqueue_picks(connection, options.queue_name, picked)
@@ -153,8 +153,8 @@ def _run_within_quota(
         while True:
             try:
                 # WATCH the owner's active set: two submissions racing for the last slot
-                # cannot both pass the count.
-                pipe.watch(store.active_key(owner))
+                # cannot both pass the count. (redis-py leaves watch() unannotated.)
+                pipe.watch(store.active_key(owner))  # type: ignore[no-untyped-call]
                 if store.count_active(owner, pipeline=pipe) + adding > limit:
                     raise QuotaExceeded(limit)
                 pipe.multi()

@@ -235,7 +235,9 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             ran += 1
             if starts.shared_parts(task) != saved:  # this start computed seeds or a pool
                 saved = starts.shared_parts(task)
-                store.save_shared_state(synthesis_id, starts.shared_state(task), meta.ttl)
+                shared = starts.shared_state(task)
+                if shared is not None:  # it is, once a part is computed
+                    store.save_shared_state(synthesis_id, shared, meta.ttl)
     except DETERMINISTIC_ERRORS as exc:
         reason = f"{type(exc).__name__}: {exc}"
         if isinstance(exc, MemoryError):

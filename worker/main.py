@@ -136,7 +136,7 @@ class SynthesisWorker(Worker):
             )
             self._retire_previous()
             self.connection.delete(self.key)
-        super().register_birth()
+        super().register_birth()  # type: ignore[no-untyped-call]  # unannotated in rq
 
     def _retire_previous(self) -> None:
         job_id = as_text(self.connection.hget(self.key, "current_job") or b"")
@@ -152,11 +152,11 @@ class SynthesisWorker(Worker):
             if entries:
                 # Scored in the past, the entry is expired to rq: its cleanup retries the
                 # job if retries are left, else fails it and releases its dependents.
-                self.connection.zadd(registry.key, entries, xx=True)  # type: ignore[arg-type]
+                self.connection.zadd(registry.key, entries, xx=True)
                 registry.cleanup()
 
     def _install_signal_handlers(self) -> None:
-        super()._install_signal_handlers()  # type: ignore[no-untyped-call]
+        super()._install_signal_handlers()  # type: ignore[no-untyped-call]  # unannotated in rq
         # Installed before any fork, so a horse has it from its first instruction on (the
         # default action of SIGUSR1 would kill it).
         signal.signal(signal.SIGUSR1, worker.jobs.request_hand_back)
@@ -168,7 +168,7 @@ class SynthesisWorker(Worker):
                 os.kill(self.horse_pid, signal.SIGUSR1)
             except ProcessLookupError:
                 pass
-        super().request_stop(signum, frame)  # type: ignore[no-untyped-call]
+        super().request_stop(signum, frame)  # type: ignore[no-untyped-call]  # unannotated in rq
 
     def clean_registries(self) -> None:
         """rq's registry cleaning, with its per-queue lock cut to two maintenance intervals.
@@ -183,11 +183,11 @@ class SynthesisWorker(Worker):
         for queue in self.queues:
             if self.connection.ttl(queue.registry_cleaning_key) > limit:
                 self.connection.expire(queue.registry_cleaning_key, limit)
-        super().clean_registries()
+        super().clean_registries()  # type: ignore[no-untyped-call]  # unannotated in rq
 
     def run_maintenance_tasks(self) -> None:
         """rq's maintenance, then the scheduler's repairs and a top-up of the chunk queue."""
-        super().run_maintenance_tasks()  # type: ignore[no-untyped-call]
+        super().run_maintenance_tasks()  # type: ignore[no-untyped-call]  # unannotated in rq
         self._note_idle()  # rq runs it only while the worker waits for a job
         try:
             scheduler.recover(self.connection, self.chunk_queue_name)
@@ -210,6 +210,7 @@ class SynthesisWorker(Worker):
         self.log.info("Worker %s: subscribing to channel %s", self.name, self.pubsub_channel_name)
         self.pubsub = self.connection.pubsub()
         self.pubsub.subscribe(**{self.pubsub_channel_name: self.handle_payload})
+        # rq declares the attribute by assigning None, so mypy types it None alone.
         self.pubsub_thread = self.pubsub.run_in_thread(  # type: ignore[assignment]
             sleep_time=c.PUBSUB_POLL_INTERVAL,
             daemon=True,
@@ -266,7 +267,7 @@ def warm_solver_kernels() -> None:
     paid by every chunk, and a 256-start spatial_cc job on one worker took 18.1 s against
     6.5 s in one process (``python bench/service_bench.py --only speedup --chain spatial_cc``).
     """
-    import scipy.optimize  # noqa: F401  # type: ignore[import-untyped]
+    import scipy.optimize  # noqa: F401
 
     warm_solver()
 

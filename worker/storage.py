@@ -373,7 +373,7 @@ class SynthesisStore:
     @staticmethod
     def _meta_from_hash(synthesis_id: str, raw: Mapping[Any, Any]) -> SynthesisMeta:
         h = {_text(k): _text(v) for k, v in raw.items()}
-        owner = h.get("owner")
+        owner, deadline = h.get("owner"), h.get("deadline")
         return SynthesisMeta(
             id=synthesis_id,
             status=h["status"] or "",
@@ -391,7 +391,7 @@ class SynthesisStore:
             job_timeout=int(h.get("job_timeout") or c.DEFAULT_JOB_TIMEOUT),
             chunk_retries=int(h.get("chunk_retries") or 0),
             settled_at=h.get("settled_at"),
-            deadline=float(h["deadline"]) if h.get("deadline") else None,
+            deadline=float(deadline) if deadline else None,
         )
 
     def meta(self, synthesis_id: str) -> SynthesisMeta:

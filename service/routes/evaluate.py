@@ -23,7 +23,8 @@ router = APIRouter(prefix="/v1", tags=["evaluate"])
     responses=BAD_BODY_RESPONSES,
 )
 def evaluate_design(
-    request: EvaluateRequest,  # type: ignore[valid-type]  # a union built at runtime
+    # EvaluateRequest is a union solver.schema builds from CHAINS at runtime: no type to mypy.
+    request: EvaluateRequest,  # type: ignore[valid-type]
     settings: SettingsDep,
 ) -> dict[str, Any]:
     """Objective and per-location distances of a given design (the CLI's ``evaluate``).

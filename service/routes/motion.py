@@ -54,6 +54,7 @@ def synthesis_motion(
     responses=BAD_BODY_RESPONSES,
 )
 def design_motion(
+    # EvaluateRequest is a union solver.schema builds from CHAINS at runtime: no type to mypy.
     request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
     settings: SettingsDep,
     samples: Samples = mo.DEFAULT_SAMPLES,

@@ -91,6 +91,7 @@ def synthesis_trace_svg(owned: OwnedSynthesis, store: StoreDep) -> Response:
     responses={**_picture_responses(("image/svg+xml", "image/png")), **BAD_BODY_RESPONSES},
 )
 def plot_design(
+    # EvaluateRequest is a union solver.schema builds from CHAINS at runtime: no type to mypy.
     request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
     settings: SettingsDep,
     format: Format = "svg",

@@ -111,7 +111,8 @@ def _body_digest(body: dict[str, Any]) -> str:
     },
 )
 def create_synthesis(
-    request: SynthesisRequest,  # type: ignore[valid-type]  # a union built at runtime
+    # SynthesisRequest is a union solver.schema builds from CHAINS at runtime: no type to mypy.
+    request: SynthesisRequest,  # type: ignore[valid-type]
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
@@ -137,7 +138,7 @@ def create_synthesis(
     admit(request, settings)
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
-    body = request.model_dump(mode="json")  # type: ignore[attr-defined]
+    body = request.model_dump(mode="json")  # type: ignore[attr-defined]  # the runtime union again
     claim = None
     if idempotency_key is not None:
         claim = SynthesisStore.idempotency_key(owner, idempotency_key)
@@ -155,7 +156,7 @@ def create_synthesis(
         redis.set(claim, f"{meta.id}:{digest}", ex=c.IDEMPOTENCY_TTL)
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
-    return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
+    return SynthesisCreated(id=meta.id, status=meta.status, links=links)
 
 
 def _replay(redis: Redis, claim: str, digest: str, response: Response) -> SynthesisCreated:
@@ -168,13 +169,13 @@ def _replay(redis: Redis, claim: str, digest: str, response: Response) -> Synthe
                 409, "this Idempotency-Key was used with a different request body"
             )
         if synthesis_id and synthesis_id != "pending":
-            status = redis.hget(SynthesisStore.key(synthesis_id), "status")
+            status = redis.hget(SynthesisStore.key(synthesis_id), "status") or b"queued"
             links = Links.for_id(synthesis_id)
             response.headers["Location"] = links.self_
             response.headers["Idempotent-Replayed"] = "true"
             return SynthesisCreated(
                 id=synthesis_id,
-                status=(status or b"queued").decode(),  # type: ignore[arg-type]
+                status=status.decode() if isinstance(status, bytes) else status,
                 links=links,
             )
         if not value:
@@ -227,7 +228,7 @@ def create_batch(
             index=index,
             status_code=202,
             id=meta.id,
-            status=meta.status,  # type: ignore[arg-type]
+            status=meta.status,
             links=Links.for_id(meta.id),
         )
     return BatchResult(items=[a for a in answers if a is not None])
@@ -373,7 +374,7 @@ def read_trace(owned: OwnedSynthesis, store: StoreDep) -> TraceView:
         )
         for s in store.start_results(synthesis_id)
     ]
-    return TraceView(id=synthesis_id, status=meta.status, starts=starts)  # type: ignore[arg-type]
+    return TraceView(id=synthesis_id, status=meta.status, starts=starts)
 
 
 @router.delete(
