@@ -236,7 +236,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             if starts.shared_parts(task) != saved:  # this start computed seeds or a pool
                 saved = starts.shared_parts(task)
                 shared = starts.shared_state(task)
-                if shared is not None:  # it is, once a part is computed
+                if shared is not None:  # always true here (a part was just computed)
                     store.save_shared_state(synthesis_id, shared, meta.ttl)
     except DETERMINISTIC_ERRORS as exc:
         reason = f"{type(exc).__name__}: {exc}"
