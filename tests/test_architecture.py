@@ -170,6 +170,7 @@ def test_the_graph_holds_every_package_and_arrows_down() -> None:
     assert len(edges) >= 50
     layer_pairs = {(m.split(".")[0], t.split(".")[0]) for m, t in edges}
     assert {("service", "worker"), ("worker", "solver"), ("service", "solver")} <= layer_pairs
+    assert "service.demo_client" in graph["service.cli"]  # imported inside a function
 
 
 def test_every_kind_of_import_statement_is_collected() -> None:
