@@ -31,6 +31,8 @@ from __future__ import annotations
 
 from common import time_to_best  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import json
 import math
@@ -43,11 +45,11 @@ import numpy as np
 
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
-from solver.synthesis.multistart import Problem, Task, prepare, run_start, start_design
 from solver.descent.bfgs import bfgs
-from solver.synthesis.schema import parse_synthesis
 from solver.nearest import points
 from solver.synthesis import starts as solver_starts
+from solver.synthesis.multistart import Problem, Task, prepare, run_start, start_design
+from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01

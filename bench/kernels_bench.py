@@ -30,6 +30,8 @@ from __future__ import annotations
 
 from common import time_to_best  # noqa: F401  # first: it pins one core before numpy loads
 
+# isort: split
+
 import argparse
 import cProfile
 import json
@@ -46,8 +48,8 @@ import numpy as np
 from solver import jit, warm_kernels
 from solver.chains import OpenChain
 from solver.synthesis.multistart import run_start
-from solver.synthesis.task import Problem, Task, prepare
 from solver.synthesis.schema import parse_synthesis
+from solver.synthesis.task import Problem, Task, prepare
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 1e-6

@@ -31,13 +31,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
 from service.auth import UNAUTHORIZED, get_owner, is_open
-from service.config import Settings
-from solver import warm_kernels
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
 from service.routes import chains, evaluate, health, metrics, motion, pictures, syntheses
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis, QuotaExceeded
+from worker.settings import Settings
+from worker.warmup import warm_solver
 
 log = logging.getLogger(__name__)
 
@@ -51,17 +51,21 @@ def make_redis(settings: Settings) -> Redis:
     Timeouts are short and retries few, so that an unreachable Redis turns into a 503 within
     a few seconds instead of a hang (redis-py's default retries 10 times with backoff).
     """
-    return Redis.from_url(settings.redis_url, **_client_options(settings, Retry))
+    return Redis.from_url(_redis_url(settings), **_client_options(settings, Retry))
 
 
 def make_async_redis(settings: Settings) -> AsyncRedis:
     """The ``redis.asyncio`` twin of :func:`make_redis`, for the async routes."""
-    return AsyncRedis.from_url(settings.redis_url, **_client_options(settings, AsyncRetry))
+    return AsyncRedis.from_url(_redis_url(settings), **_client_options(settings, AsyncRetry))
+
+
+def _redis_url(settings: Settings) -> str:
+    if not settings.redis_url:
+        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
+    return settings.redis_url
 
 
 def _client_options(settings: Settings, retry: Any) -> dict[str, Any]:
-    if not settings.redis_url:
-        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
     return {
         "socket_connect_timeout": settings.redis_timeout,
         "socket_timeout": settings.redis_timeout,
@@ -205,8 +209,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         )
         # /v1/evaluate, pictures and motion run the solver in this process: its compiled
         # kernels are loaded (or, once per install, compiled) now, never inside a request.
-        seconds = await anyio.to_thread.run_sync(warm_kernels)
-        log.info("solver kernels ready in %.1f s", seconds)
+        await anyio.to_thread.run_sync(warm_solver)
         try:
             yield
         finally:
@@ -258,7 +261,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.openapi_schema = schema
         return app.openapi_schema
 
-    app.openapi = openapi  # type: ignore[method-assign]
+    app.openapi = openapi  # type: ignore[method-assign]  # FastAPI's documented way to extend the schema
 
     _mount_docs(app)
     static = Path(__file__).with_name("static")

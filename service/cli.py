@@ -13,7 +13,8 @@ import os
 import re
 import sys
 import time
-from typing import Any, Callable, NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 from pydantic import ValidationError
 
@@ -136,8 +137,8 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     if not args.traces:
         result.pop("traces", None)
     if args.plot and result.get("best"):
-        from solver.synthesis.motion import solution_request
         from solver.plot import design_picture
+        from solver.synthesis.motion import solution_request
         from solver.synthesis.schema import parse_evaluate
 
         body = parse_evaluate(solution_request(result, result["locations"], 1))
@@ -145,10 +146,6 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     if not args.quiet:
         print(summary(result), file=sys.stderr)
     _emit(result, args.output)
-
-
-def _say(message: str) -> None:
-    print(f"motionsynth: {message}", file=sys.stderr, flush=True)
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
@@ -160,9 +157,9 @@ def cmd_solve(args: argparse.Namespace) -> None:
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
-    from solver import warm_kernels
+    from worker.warmup import warm_solver
 
-    warm_kernels(None if args.quiet else _say)
+    warm_solver(quiet=args.quiet)
     task = prepare(request)
     results = []
     for i in range(task.total_starts):
@@ -187,8 +184,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
 def cmd_plot(args: argparse.Namespace) -> None:
     from solver.errors import SolverError
-    from solver.synthesis.motion import solution_request
     from solver.plot import design_picture, trace_picture
+    from solver.synthesis.motion import solution_request
     from solver.synthesis.schema import parse_evaluate, parse_synthesis
 
     result = _read_json(args.file)
@@ -219,7 +216,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from service.demo import run
+    from service.demo_client import run
     from solver.synthesis.schema import parse_synthesis
 
     _check_picture_name(args.plot)

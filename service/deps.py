@@ -15,11 +15,11 @@ from redis import Redis
 from redis.asyncio import Redis as AsyncRedis
 
 from service.auth import get_owner
-from service.config import Settings
 from solver.synthesis.motion import solution_request
 from solver.synthesis.schema import parse_evaluate
-from worker.fanout import FarmOptions
 from worker.exceptions import NoSuchSynthesis
+from worker.fanout import FarmOptions
+from worker.settings import Settings
 from worker.storage import SynthesisMeta, SynthesisStore, run_async
 
 

@@ -11,10 +11,10 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
-from service.config import Settings
 from solver.chains import CHAINS
 from solver.nearest import GRID_DEFAULT, grid_points
 from solver.synthesis.schema import MIN_LOCATIONS, DegenerateLimits
+from worker.settings import Settings
 
 SOLVER_SLOTS = 2
 """Design evaluations, pictures and motions computed at once in one API process; more wait
@@ -39,7 +39,8 @@ def grid_size(request: Any) -> int:
 
 def _grid_size(chain: Any, options: Any) -> int:
     n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
-    points = grid_points(chain, n) ** int(chain.angles.sum())
+    # int ** int is Any to mypy (a negative exponent makes a float); this exponent is not.
+    points: int = grid_points(chain, n) ** int(chain.angles.sum())
     if not chain.closed:
         return points
     weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1

@@ -17,11 +17,12 @@ Keys (besides the synthesis' hash fields ``fed``, ``n_chunks`` and ``owner``):
 ``motionsynth:sched:unclaimed``       hash: job id -> when :func:`recover` first saw it unclaimed
 ``motionsynth:sched:hungry``          sorted set: idle worker -> when it went idle
 
-A worker that waits for a job with both queues empty is noted *hungry* (:func:`note_idle`). A running chunk of any synthesis that still has two starts or more to
-run then gives the second half of them back as a new chunk (:func:`split`), which the hungry
-worker takes. So the last chunks of a run end together instead of one worker finishing a
-whole chunk while the others wait, and a long start (a closed chain's can take a second)
-holds up at most itself.
+A worker that waits for a job with both queues empty is noted *hungry* (:func:`note_idle`).
+A running chunk of any synthesis that still has two starts or more to run then gives the
+second half of them back as a new chunk (:func:`split`), which the hungry worker takes. So
+the last chunks of a run end together instead of one worker finishing a whole chunk while
+the others wait, and a long start (a closed chain's can take a second) holds up at most
+itself.
 
 A pick advances ``fed`` in the same script that chooses the chunk, so no chunk is handed out
 twice. A crash between a pick and its enqueue leaves a fed chunk without a job, and a crash
@@ -103,8 +104,8 @@ return 1
 # go to the synthesis with the shorter chunks so far (busy_s / settled; a new one has none):
 # its running chunk frees a worker soonest, and without the queued chunk it would then have
 # none, while the other keeps its worker for a long chunk. Then to the one fed least so far,
-# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired or fully fed leave their ring,
-# owners with an empty ring leave theirs.
+# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired
+# or fully fed leave their ring, owners with an empty ring leave theirs.
 # KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
 # Returns a flat list: synthesis id, chunk, chunk record JSON, job timeout, retries, ttl, ...
 _PICK_LUA = """
@@ -224,8 +225,6 @@ def pick_commands(queue_name: str, window: int) -> list[Command]:
 
 def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> list[str]:
     """Enqueue the chunk jobs a pick returned (the flat list of :data:`_PICK_LUA`)."""
-    from worker.jobs import run_chunk  # the job function; jobs imports this module
-
     if not picked:
         return []
     fields = [v.decode() if isinstance(v, bytes) else str(v) for v in picked]
@@ -237,7 +236,7 @@ def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> 
         ttl_s = int(ttl) if ttl else c.DEFAULT_RESULT_TTL
         data.append(
             Queue.prepare_data(
-                run_chunk,
+                c.RUN_CHUNK,
                 args=(sid, k, starts),
                 job_id=chunk_job_id(sid, k),
                 description=f"synthesis {sid} chunk {k} ({len(starts)} starts)",
@@ -267,10 +266,8 @@ def enqueue_finalize(connection: Redis, synthesis_id: str, queue_name: str, ttl:
     It has retries like a chunk: a fan-in whose worker died is retried by rq's heartbeat
     cleanup, as a chunk is, instead of failing with the synthesis left running.
     """
-    from worker.jobs import finalize
-
     make_queue(connection, fanin_queue_name(queue_name)).enqueue_call(
-        finalize,
+        c.FINALIZE,
         args=(synthesis_id,),
         job_id=finalize_job_id(synthesis_id),
         description=f"synthesis {synthesis_id} fan-in",

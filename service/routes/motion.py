@@ -11,8 +11,8 @@ from service.bodies import strict_body
 from service.deps import FinishedDep, SettingsDep, Solution, SynthesisId
 from service.limits import admit, solver_slot
 from service.schemas import BAD_BODY_RESPONSES, EVALUATE_EXAMPLES, FINISHED_RESPONSES, MotionView
-from solver.synthesis import motion as mo
 from solver.errors import SolverError
+from solver.synthesis import motion as mo
 from solver.synthesis.schema import EvaluateRequest
 
 router = APIRouter(tags=["motion"])
@@ -54,6 +54,7 @@ def synthesis_motion(
     responses=BAD_BODY_RESPONSES,
 )
 def design_motion(
+    # EvaluateRequest is a union solver.synthesis.schema builds from CHAINS at runtime: no type to mypy.
     request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
     settings: SettingsDep,
     samples: Samples = mo.DEFAULT_SAMPLES,

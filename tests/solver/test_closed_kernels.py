@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from solver import jit
-from solver.nearest import points as inner
 from solver.chains import CHAINS
+from solver.nearest import points as inner
 from solver.synthesis.multistart import prepare
 from solver.synthesis.schema import parse_synthesis
 from solver.synthesis.starts import start_design

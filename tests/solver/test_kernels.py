@@ -117,15 +117,15 @@ def test_the_loop_scan_finds_the_exact_nearest_points_but_where_a_basin_is_narro
     random design; with the exact points as its warm points, on every one."""
     equal = total = 0
     for task, params in _cases("planar_rr", designs=40):
-        f, g, joints, sign = _exact("planar_rr")(params, task.q)
-        fs, gs, js, ss = _scan(params, task.q)
+        f, g, joints, _ = _exact("planar_rr")(params, task.q)
+        fs, gs, js, _ = _scan(params, task.q)
         assert fs >= f * (1 - 1e-12)
         total += 1
         if abs(fs - f) <= 1e-10 * f:
             equal += 1
             assert np.linalg.norm(gs - g) <= 1e-8 * np.linalg.norm(g)
             assert np.abs(np.angle(np.exp(1j * (js - joints)))).max() < 1e-6
-        fw, gw, jw, sw = _scan(params, task.q, joints)
+        fw, _, jw, _ = _scan(params, task.q, joints)
         assert abs(fw - f) <= 1e-10 * f
         assert np.abs(np.angle(np.exp(1j * (jw - joints)))).max() < 1e-6
     assert equal >= 0.95 * total, (equal, total)
@@ -189,7 +189,7 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
     compiled = [(name, kernel, params, q) for name, params, q in cases
                 for kernel in (_exact(name), _scan if name == "planar_rr" else _exact(name))]
     assert len(compiled) == len(plain)
-    for (name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
+    for (_name, kernel, params, q), (f0, g0, j0, s0) in zip(compiled, plain):
         f, g, joints, sign = kernel(np.array(params), np.array(q))
         # Equal but for libm's and LLVM's last bits, which the rounding of a small
         # residual r in 2 sum r . dD/dp magnifies in the gradient: the reference's bounds.
@@ -209,7 +209,8 @@ from pathlib import Path
 from solver import compiled_algebra, warm_kernels
 from solver.chains.planar import family as planar
 from solver.chains.rotary import dprime as rotary_dprime, exact_kernels, loop_kernels as rotary_loop
-from solver.chains.spatial import dprime as spatial_dprime, dyad_kernels, family as spatial, loop_kernels as spatial_loop
+from solver.chains.spatial import dprime as spatial_dprime, dyad_kernels, loop_kernels as spatial_loop
+from solver.chains.spatial import family as spatial
 from solver.chains.spherical import family as spherical
 from solver.descent import bfgs, compiled
 from solver.nearest import grid_kernels
@@ -309,7 +310,7 @@ def test_cc_warm_refinement_matches_the_reference(monkeypatch: pytest.MonkeyPatc
 def test_cc_warm_gradient_matches_finite_differences() -> None:
     for task, p, warm in list(_cc_cases(6)):
         objective = CHAINS["spatial_cc"].kernels.warm_objective()
-        f, g, near = objective(p, task.q, warm, warm)
+        _, g, near = objective(p, task.q, warm, warm)
         fd = np.empty(p.size)
         for i in range(p.size):
             h = 1e-6 * max(abs(p[i]), 1.0)
@@ -329,9 +330,9 @@ def test_cc_grid_distances_and_basins_match_the_reference(monkeypatch: pytest.Mo
             man = task.chain.manifold(p)
             with monkeypatch.context() as m:
                 m.setattr(jit, "ENABLED", False)
-                sq0, s0, x0 = grid_distances(man, grid, None, task.q)
+                sq0, s0, _ = grid_distances(man, grid, None, task.q)
                 cells0 = _basin_cells(sq0, (n, n), (0, 1), 8)
-            sq, s, x = grid_distances(man, grid, None, task.q)
+            sq, s, _ = grid_distances(man, grid, None, task.q)
             np.testing.assert_allclose(sq, sq0, rtol=1e-9, atol=1e-12 * sq0.max())
             assert (s == s0).mean() > 0.999  # a tie of the two signs may round either way
             cells = _basin_cells(sq0, (n, n), (0, 1), 8)

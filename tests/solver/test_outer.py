@@ -10,13 +10,13 @@ import pytest
 
 from solver import jit
 from solver.chains import CHAINS
-from solver.synthesis import defects
-from solver.errors import Cancelled
-from solver.synthesis.multistart import RUNAWAY_SIZE, run_start
 from solver.descent.bfgs import bfgs
-from solver.synthesis.task import Problem, prepare
+from solver.errors import Cancelled
+from solver.synthesis import defects
+from solver.synthesis.multistart import RUNAWAY_SIZE, run_start
 from solver.synthesis.schema import parse_synthesis
 from solver.synthesis.starts import start_with_source
+from solver.synthesis.task import Problem, prepare
 
 ROOT = Path(__file__).resolve().parents[2]
 

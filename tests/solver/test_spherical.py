@@ -17,20 +17,20 @@ from solver.algebra import (
 from solver.chains import CHAINS, catalog
 from solver.chains.planar.family import grashof_class
 from solver.chains.spherical.family import (
-    cone_problem,
     SPHERICAL_4R,
     SPHERICAL_FAMILY,
     SPHERICAL_RR,
     angles_from_direction,
+    cone_problem,
     direction_from_angles,
     random_direction,
     rotate,
     spherical_grashof_class,
     zy_rotation,
 )
+from solver.rotations import MATRIX_TOLERANCE, QUATERNION_NORM_TOLERANCE
 from solver.synthesis.evaluate import evaluate
 from solver.synthesis.multistart import Problem, solve
-from solver.rotations import MATRIX_TOLERANCE, QUATERNION_NORM_TOLERANCE
 from solver.synthesis.schema import error_list, parse_evaluate, parse_synthesis
 from tests.solver.chain_checks import (
     central_difference,
