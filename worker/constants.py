@@ -129,3 +129,8 @@ DEFAULT_MAX_BATCH = 100
 
 IDEMPOTENCY_TTL = 24 * 3600
 """Seconds an ``Idempotency-Key`` is remembered."""
+
+SUBMIT_ATTEMPTS = 50
+"""Most rounds of a submission whose watched keys (an owner's active set, an idempotency
+key) changed under it before it gives up with a 503: each round is a few milliseconds, and
+only a flood of one key's submissions could contend that long."""

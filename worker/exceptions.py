@@ -33,3 +33,15 @@ class QuotaExceeded(WorkerLayerError):
             "retry when one has finished"
         )
         self.limit = limit
+
+
+class AlreadyClaimed(WorkerLayerError):
+    """An ``Idempotency-Key`` already names a stored synthesis: nothing new was stored.
+
+    ``digest`` is the hash of the body that the first request stored under the key.
+    """
+
+    def __init__(self, synthesis_id: str, digest: str) -> None:
+        super().__init__(f"this Idempotency-Key already names synthesis {synthesis_id!r}")
+        self.synthesis_id = synthesis_id
+        self.digest = digest

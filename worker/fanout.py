@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from redis import Redis, RedisError, WatchError
+from redis.exceptions import ConnectionError as RedisConnectionError
+from redis.exceptions import TimeoutError as RedisTimeoutError
 from rq.command import send_stop_job_command
 from rq.exceptions import InvalidJobOperation, NoSuchJobError
 from rq.job import Job, JobStatus
@@ -23,12 +25,13 @@ from rq.serializers import JSONSerializer
 
 from worker import constants as c
 from worker import scheduler
+from worker.exceptions import AlreadyClaimed, QuotaExceeded
 from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
-from worker.exceptions import QuotaExceeded
 from worker.storage import Command, SynthesisMeta, SynthesisStore, run_sync, utc_now
 
 __all__ = [
     "FarmOptions",
+    "IdempotencyClaim",
     "cancel",
     "chunk_job_id",
     "finalize_job_id",
@@ -53,6 +56,18 @@ class FarmOptions:
     result_ttl: int = c.DEFAULT_RESULT_TTL
     max_active_per_owner: int | None = None
     max_seconds: float | None = None
+
+
+@dataclass(frozen=True)
+class IdempotencyClaim:
+    """An ``Idempotency-Key`` to store with a submission, in the submission's transaction."""
+
+    key: str
+    """Its Redis key (:meth:`worker.storage.SynthesisStore.idempotency_key`)."""
+    digest: str
+    """A hash of the request body: a retry must send the same body."""
+    ttl: int = c.IDEMPOTENCY_TTL
+    """Seconds the key is remembered."""
 
 
 def plan_chunks(total: int, chunk_size: int) -> list[list[int]]:
@@ -97,6 +112,7 @@ def submit_many(
     items: Sequence[tuple[dict[str, Any], Any]],
     options: FarmOptions,
     owner: str | None = None,
+    claim: IdempotencyClaim | None = None,
 ) -> list[SynthesisMeta]:
     """Store validated requests and top the chunk queue up, in one transaction.
 
@@ -112,6 +128,10 @@ def submit_many(
     owner : str, optional
         Keyed hash of the caller's API key (None in open mode, which has no quota): the
         scheduler shares per owner first.
+    claim : IdempotencyClaim, optional
+        An idempotency key for a single item: it is stored in the same transaction as the
+        synthesis, naming it, so a key never exists without its synthesis (a claim stored
+        first could outlive a request that died before storing, and block the key).
 
     Returns
     -------
@@ -125,7 +145,11 @@ def submit_many(
     QuotaExceeded
         When the owner's active syntheses and these would exceed
         ``options.max_active_per_owner``; then nothing is stored.
+    AlreadyClaimed
+        When ``claim``'s key already names a synthesis; then nothing is stored.
     """
+    if claim is not None and len(items) != 1:
+        raise ValueError(f"an idempotency claim is for one request, got {len(items)}")
     commands: list[Command] = []
     metas = []
     for body, request in items:
@@ -134,35 +158,67 @@ def submit_many(
         metas.append(meta)
     commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
     limit = options.max_active_per_owner if owner is not None else None
-    if limit is None:
+    if limit is None and claim is None:
         *_, picked = run_sync(connection, commands)
     else:
-        picked = _run_within_quota(connection, commands, owner, limit, len(items))  # type: ignore[arg-type]
+        picked = _run_guarded(connection, commands, owner, limit, len(items), claim, metas[0].id)
     with contextlib.suppress(RedisError):
         # Nothing to enqueue while the workers are busy: the queue holds its window already.
         scheduler.enqueue_picks(connection, options.queue_name, picked)
     return metas
 
 
-def _run_within_quota(
-    connection: Redis, commands: Sequence[Command], owner: str, limit: int, adding: int
+def _check_unclaimed(raw: bytes | str | None) -> None:
+    """Raise :class:`AlreadyClaimed` when an idempotency key's value names a synthesis."""
+    value = raw.decode() if isinstance(raw, bytes) else (raw or "")
+    synthesis_id, _, digest = value.partition(":")
+    # "pending:<digest>" was stored by versions that claimed a key before storing its
+    # synthesis; one left behind names nothing, and this submission takes the key over.
+    if synthesis_id and synthesis_id != "pending":
+        raise AlreadyClaimed(synthesis_id, digest)
+
+
+def _run_guarded(
+    connection: Redis,
+    commands: Sequence[Command],
+    owner: str | None,
+    limit: int | None,
+    adding: int,
+    claim: IdempotencyClaim | None,
+    synthesis_id: str,
 ) -> Any:
-    """Run the submission's transaction if the owner's quota has room; the picks' reply."""
+    """Run the submission's transaction under WATCH, if the owner's quota (``limit``, None:
+    none) has room and ``claim``'s key names no synthesis yet; return the picks' reply.
+
+    Two submissions racing for the last slot of a quota, or for one idempotency key, cannot
+    both pass: the one whose watched keys changed retries its checks. A WatchError that a
+    lost connection caused is raised as that error (a 503 in the API), not retried here.
+    """
     store = SynthesisStore(connection)
+    watched = [store.active_key(owner)] if limit is not None and owner is not None else []
+    watched += [claim.key] if claim is not None else []
     with connection.pipeline(transaction=True) as pipe:
-        while True:
+        for attempt in range(c.SUBMIT_ATTEMPTS):
             try:
-                # WATCH the owner's active set: two submissions racing for the last slot
-                # cannot both pass the count.
-                pipe.watch(store.active_key(owner))
-                if store.count_active(owner, pipeline=pipe) + adding > limit:
-                    raise QuotaExceeded(limit)
+                pipe.watch(*watched)
+                if claim is not None:  # first: a replay is answered whatever the quota
+                    _check_unclaimed(pipe.get(claim.key))
+                if limit is not None and owner is not None:
+                    if store.count_active(owner, pipeline=pipe) + adding > limit:
+                        raise QuotaExceeded(limit)
                 pipe.multi()
                 for name, args, kwargs in commands:
                     getattr(pipe, name)(*args, **kwargs)
-                return pipe.execute()[-1]
-            except WatchError:
-                continue
+                if claim is not None:
+                    pipe.set(claim.key, f"{synthesis_id}:{claim.digest}", ex=claim.ttl)
+                return pipe.execute()[len(commands) - 1]
+            except WatchError as exc:
+                lost = exc.__context__
+                if isinstance(lost, (RedisConnectionError, RedisTimeoutError)):
+                    raise lost from None
+                if attempt == c.SUBMIT_ATTEMPTS - 1:
+                    raise
+    raise AssertionError("unreachable: the last attempt returns or raises")
 
 
 def submit(
@@ -171,9 +227,10 @@ def submit(
     request: Any,
     options: FarmOptions,
     owner: str | None = None,
+    claim: IdempotencyClaim | None = None,
 ) -> SynthesisMeta:
     """Store one validated request and top the chunk queue up (see :func:`submit_many`)."""
-    return submit_many(connection, [(body, request)], options, owner)[0]
+    return submit_many(connection, [(body, request)], options, owner, claim)[0]
 
 
 def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:

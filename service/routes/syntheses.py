@@ -51,9 +51,8 @@ from service.schemas import (
 )
 from solver.chains import CHAINS
 from solver.schema import SynthesisRequest, parse_synthesis
-from worker import constants as c
 from worker import events, fanout
-from worker.exceptions import NoSuchSynthesis
+from worker.exceptions import AlreadyClaimed, NoSuchSynthesis
 from worker.storage import Snapshot, SynthesisStore, run_async
 
 log = logging.getLogger(__name__)
@@ -140,47 +139,34 @@ def create_synthesis(
     body = request.model_dump(mode="json")  # type: ignore[attr-defined]
     claim = None
     if idempotency_key is not None:
-        claim = SynthesisStore.idempotency_key(owner, idempotency_key)
-        digest = _body_digest(body)
-        # Claim the key before creating, so two concurrent retries cannot both create.
-        if not redis.set(claim, f"pending:{digest}", nx=True, ex=c.IDEMPOTENCY_TTL):
-            return _replay(redis, claim, digest, response)
+        claim = fanout.IdempotencyClaim(
+            SynthesisStore.idempotency_key(owner, idempotency_key), _body_digest(body)
+        )
     try:
-        meta = fanout.submit(redis, body, request, options, owner)
-    except BaseException:
-        if claim is not None:
-            redis.delete(claim)
-        raise
-    if claim is not None:
-        redis.set(claim, f"{meta.id}:{digest}", ex=c.IDEMPOTENCY_TTL)
+        # The key is stored with the synthesis, in one transaction: a retry finds both or
+        # neither, whatever became of this request (a Redis pause, this process killed).
+        meta = fanout.submit(redis, body, request, options, owner, claim)
+    except AlreadyClaimed as first:
+        assert claim is not None
+        return _replay(redis, first, claim.digest, response)
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
     return SynthesisCreated(id=meta.id, status=meta.status, links=links)  # type: ignore[arg-type]
 
 
-def _replay(redis: Redis, claim: str, digest: str, response: Response) -> SynthesisCreated:
-    for _ in range(50):  # the first request may still be storing its synthesis
-        raw = redis.get(claim)
-        value = raw.decode() if isinstance(raw, bytes) else (raw or "")
-        synthesis_id, _, first_digest = value.partition(":")
-        if first_digest and first_digest != digest:
-            raise HTTPException(
-                409, "this Idempotency-Key was used with a different request body"
-            )
-        if synthesis_id and synthesis_id != "pending":
-            status = redis.hget(SynthesisStore.key(synthesis_id), "status")
-            links = Links.for_id(synthesis_id)
-            response.headers["Location"] = links.self_
-            response.headers["Idempotent-Replayed"] = "true"
-            return SynthesisCreated(
-                id=synthesis_id,
-                status=(status or b"queued").decode(),  # type: ignore[arg-type]
-                links=links,
-            )
-        if not value:
-            break
-        time.sleep(0.02)
-    raise HTTPException(409, "a request with this Idempotency-Key is still being stored; retry")
+def _replay(redis: Redis, first: AlreadyClaimed, digest: str, response: Response) -> SynthesisCreated:
+    """The answer to a retry: the first request's synthesis, if the body is the same."""
+    if first.digest != digest:
+        raise HTTPException(409, "this Idempotency-Key was used with a different request body")
+    status = redis.hget(SynthesisStore.key(first.synthesis_id), "status")
+    links = Links.for_id(first.synthesis_id)
+    response.headers["Location"] = links.self_
+    response.headers["Idempotent-Replayed"] = "true"
+    return SynthesisCreated(
+        id=first.synthesis_id,
+        status=(status or b"queued").decode(),  # type: ignore[arg-type]
+        links=links,
+    )
 
 
 @router.post(
