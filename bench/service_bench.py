@@ -325,7 +325,7 @@ def status_reads(redis_url: str, body: dict[str, Any], reads: int = 500) -> dict
     from redis._parsers import _HiredisParser, _RESP3Parser
 
     from worker import fanout
-    from worker.storage import run_sync
+    from worker.storage import read_sync
 
     flush(redis_url)
     request = parse_synthesis(body)
@@ -338,10 +338,10 @@ def status_reads(redis_url: str, body: dict[str, Any], reads: int = 500) -> dict
     times = {}
     for name, parser_class in (("pure Python", _RESP3Parser), ("hiredis", _HiredisParser)):
         with Redis.from_url(redis_url, parser_class=parser_class) as redis:
-            SynthesisStore.parse_snapshot(meta.id, run_sync(redis, commands))
+            SynthesisStore.parse_snapshot(meta.id, read_sync(redis, commands))
             t0 = time.process_time()
             for _ in range(reads):
-                SynthesisStore.parse_snapshot(meta.id, run_sync(redis, commands))
+                SynthesisStore.parse_snapshot(meta.id, read_sync(redis, commands))
             times[name] = (time.process_time() - t0) / reads * 1e3
     return times
 

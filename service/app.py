@@ -37,7 +37,9 @@ from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
 from service.routes import chains, evaluate, health, metrics, motion, pictures, syntheses
-from worker.exceptions import AlreadyFinal, NoSuchSynthesis, QuotaExceeded
+from worker.connection import connect, connect_async
+from worker.exceptions import AlreadyFinal, NoSuchSynthesis, QuotaExceeded, StoreFull
+from worker.memory import MemoryGauge
 
 log = logging.getLogger(__name__)
 
@@ -51,17 +53,18 @@ def make_redis(settings: Settings) -> Redis:
     Timeouts are short and retries few, so that an unreachable Redis turns into a 503 within
     a few seconds instead of a hang (redis-py's default retries 10 times with backoff).
     """
-    return Redis.from_url(settings.redis_url, **_client_options(settings, Retry))
+    return connect(settings, **_client_options(settings, Retry))
 
 
 def make_async_redis(settings: Settings) -> AsyncRedis:
     """The ``redis.asyncio`` twin of :func:`make_redis`, for the async routes."""
-    return AsyncRedis.from_url(settings.redis_url, **_client_options(settings, AsyncRetry))
+    return connect_async(settings, **_client_options(settings, AsyncRetry))
 
 
 def _client_options(settings: Settings, retry: Any) -> dict[str, Any]:
-    if not settings.redis_url:
-        raise ValueError("the API needs settings.redis_url (the embedded mode sets it)")
+    if not settings.external_redis:
+        raise ValueError("the API needs settings.redis_url or redis_sentinels (the embedded "
+                         "mode sets the URL)")
     return {
         "socket_connect_timeout": settings.redis_timeout,
         "socket_timeout": settings.redis_timeout,
@@ -98,6 +101,16 @@ async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
         content={"detail": "the job store (Redis) is unavailable, try again later"},
         headers={"Retry-After": "5"},
     )
+
+
+def _on_store_full(retry_after: int) -> Any:
+    async def handler(request: Request, exc: Exception) -> JSONResponse:
+        # Accepted syntheses go on (their writes wait for room); only new ones wait.
+        return JSONResponse(
+            status_code=503, content={"detail": str(exc)}, headers={"Retry-After": str(retry_after)}
+        )
+
+    return handler
 
 
 async def _on_quota_exceeded(request: Request, exc: Exception) -> JSONResponse:
@@ -200,6 +213,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.redis = make_redis(settings)
         app.state.aredis = make_async_redis(settings)
+        app.state.memory = MemoryGauge(
+            app.state.redis, settings.admission_memory_fraction, settings.memory_check_interval
+        )
         app.state.metrics.registry.register(
             FarmCollector(app.state.redis, settings.queue_name)
         )
@@ -237,6 +253,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
     app.add_exception_handler(AlreadyFinal, _on_already_final)
     app.add_exception_handler(QuotaExceeded, _on_quota_exceeded)
+    app.add_exception_handler(StoreFull, _on_store_full(settings.full_retry_after))
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     app.add_exception_handler(Exception, _on_unexpected)
     for module in (syntheses, pictures, motion, evaluate, chains):

@@ -36,6 +36,34 @@ class Settings(BaseSettings):
         validation_alias=AliasChoices("REDIS_URL", "MOTIONSYNTH_REDIS_URL"),
         description="Redis to queue on and store in; None runs the embedded store.",
     )
+    redis_sentinels: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        validation_alias=AliasChoices("REDIS_SENTINELS", "MOTIONSYNTH_REDIS_SENTINELS"),
+        description="Redis Sentinels as host:port, comma separated in the environment; when "
+        "set, API and workers find the master through them and REDIS_URL is not used.",
+    )
+    redis_sentinel_master: str = Field(
+        default="motionsynth",
+        min_length=1,
+        validation_alias=AliasChoices("REDIS_SENTINEL_MASTER", "MOTIONSYNTH_REDIS_SENTINEL_MASTER"),
+        description="The master's name in the sentinels' configuration.",
+    )
+    redis_sentinel_password: SecretStr | None = Field(
+        default=None,
+        validation_alias=AliasChoices(
+            "REDIS_SENTINEL_PASSWORD", "MOTIONSYNTH_REDIS_SENTINEL_PASSWORD"
+        ),
+        description="Password of the sentinels (none: they need none).",
+    )
+    redis_password: SecretStr | None = Field(
+        default=None,
+        validation_alias=AliasChoices("REDIS_PASSWORD", "MOTIONSYNTH_REDIS_PASSWORD"),
+        description="Password of the master and replicas that sentinels name (with REDIS_URL "
+        "the password is the URL's, and this one is not used).",
+    )
+    redis_db: NonNegativeInt = Field(
+        default=0, description="Database number on the master that sentinels name."
+    )
     queue_name: str = Field(default=c.DEFAULT_QUEUE_NAME, min_length=1, description="rq queue.")
     result_ttl: PositiveInt = Field(
         default=c.DEFAULT_RESULT_TTL, description="Seconds requests, results and traces are kept."
@@ -69,6 +97,19 @@ class Settings(BaseSettings):
     redis_timeout: PositiveFloat = Field(
         default=2.0,
         description="Socket timeout of the API's Redis client, so a dead Redis answers 503.",
+    )
+    admission_memory_fraction: float = Field(
+        default=0.8,
+        gt=0,
+        le=1,
+        description="Fraction of Redis' maxmemory above which new syntheses are refused (503 "
+        "with Retry-After) and /readyz says not ready; the rest is room for the accepted ones.",
+    )
+    memory_check_interval: PositiveFloat = Field(
+        default=1.0, description="Seconds the API reuses one reading of Redis' used memory."
+    )
+    full_retry_after: PositiveInt = Field(
+        default=30, description="Retry-After seconds of a submission refused for memory."
     )
     embedded_store: Literal["auto", "redis-server", "fakeredis"] = Field(
         default="auto",
@@ -142,6 +183,18 @@ class Settings(BaseSettings):
     @classmethod
     def _empty_url_is_none(cls, value: Any) -> Any:
         return None if isinstance(value, str) and not value.strip() else value
+
+    @field_validator("redis_sentinels", mode="before")
+    @classmethod
+    def _split_sentinels(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            return [entry.strip() for entry in value.split(",") if entry.strip()]
+        return value
+
+    @property
+    def external_redis(self) -> bool:
+        """Whether a Redis is configured (a URL or sentinels); otherwise the embedded mode."""
+        return bool(self.redis_url or self.redis_sentinels)
 
     @field_validator("cors_origins", mode="before")
     @classmethod

@@ -20,7 +20,8 @@ from solver.motion import solution_request
 from solver.schema import parse_evaluate
 from worker.fanout import FarmOptions
 from worker.exceptions import NoSuchSynthesis
-from worker.storage import SynthesisMeta, SynthesisStore, run_async
+from worker.memory import MemoryGauge
+from worker.storage import SynthesisMeta, SynthesisStore, read_async
 
 
 async def get_settings(request: Request) -> Settings:
@@ -41,6 +42,12 @@ async def get_async_redis(request: Request) -> AsyncRedis:
     return redis
 
 
+async def get_memory_gauge(request: Request) -> MemoryGauge:
+    """How full Redis is, cached (admission by memory)."""
+    gauge: MemoryGauge = request.app.state.memory
+    return gauge
+
+
 SynthesisId = Annotated[
     str,
     Path(description="Id returned by POST /v1/syntheses.", max_length=64),
@@ -50,6 +57,7 @@ SynthesisId = Annotated[
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[Redis, Depends(get_redis)]
 AsyncRedisDep = Annotated[AsyncRedis, Depends(get_async_redis)]
+MemoryGaugeDep = Annotated[MemoryGauge, Depends(get_memory_gauge)]
 OwnerDep = Annotated[str | None, Depends(get_owner)]
 
 
@@ -83,7 +91,7 @@ async def owned_synthesis(
     Every route under ``/v1/syntheses/{synthesis_id}`` takes :data:`OwnedSynthesis` to check
     ownership before it reads anything else.
     """
-    replies = await run_async(aredis, SynthesisStore.metas_commands([synthesis_id]))
+    replies = await read_async(aredis, SynthesisStore.metas_commands([synthesis_id]))
     (meta,) = SynthesisStore.parse_metas([synthesis_id], replies)
     if meta is None or meta.owner != owner:
         raise NoSuchSynthesis(synthesis_id)

@@ -231,7 +231,7 @@ def serve_command(args: argparse.Namespace) -> None:
         settings = settings.model_copy(update={"api_workers": int(api_workers)})
     host = getattr(args, "host", None) or "127.0.0.1"
     port = int(getattr(args, "port", None) or 8000)
-    if settings.redis_url:
+    if settings.external_redis:
         log.info("API only, on the Redis of REDIS_URL; start workers with `motionsynth worker`")
         run_api(settings, host, port)
         return

@@ -134,3 +134,27 @@ SUBMIT_ATTEMPTS = 50
 """Most rounds of a submission whose watched keys (an owner's active set, an idempotency
 key) changed under it before it gives up with a 503: each round is a few milliseconds, and
 only a flood of one key's submissions could contend that long."""
+
+ROOM_MIN_DELAY = 0.05
+"""Seconds a worker's write that a full Redis refused waits before it is sent again
+(:mod:`worker.patient`); the wait doubles up to :data:`ROOM_MAX_DELAY`."""
+
+ROOM_MAX_DELAY = 2.0
+"""The longest wait between two attempts of a write refused for memory: room comes back
+when results expire or are deleted, and a two-second lag then costs nothing."""
+
+ROOM_LOG_INTERVAL = 30.0
+"""Seconds between two warnings of a write that waits for room (the first is at once)."""
+
+WORKER_RETRY_ATTEMPTS = 8
+"""Times a worker's command is sent again after a lost connection, waiting
+:data:`WORKER_RETRY_MIN_DELAY` doubling to :data:`WORKER_RETRY_MAX_DELAY` (about 20 s in
+all): a Sentinel failover takes seconds, and a chunk whose write failed in it would be run
+again whole. Past that the error is raised as before (rq retries the chunk, the worker
+starts again)."""
+
+WORKER_RETRY_MIN_DELAY = 0.1
+"""Seconds before a worker's first retry of a command after a lost connection."""
+
+WORKER_RETRY_MAX_DELAY = 4.0
+"""The longest wait between two retries of a worker's command after a lost connection."""

@@ -45,3 +45,15 @@ class AlreadyClaimed(WorkerLayerError):
         super().__init__(f"this Idempotency-Key already names synthesis {synthesis_id!r}")
         self.synthesis_id = synthesis_id
         self.digest = digest
+
+
+class StoreFull(WorkerLayerError):
+    """Redis' used memory is above the share of ``maxmemory`` that admits new work."""
+
+    def __init__(self, fraction: float, threshold: float) -> None:
+        super().__init__(
+            f"the job store is {fraction:.0%} full, over the {threshold:.0%} that admits new "
+            "syntheses; retry later"
+        )
+        self.fraction = fraction
+        self.threshold = threshold

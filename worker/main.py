@@ -23,7 +23,7 @@ from redis import Redis, RedisError
 from rq import Queue, Worker
 from rq.job import Job
 from rq.serializers import JSONSerializer
-from rq.utils import as_text
+from rq.utils import as_text, now
 from rq.worker import WorkerStatus
 
 # One BLAS thread per worker process: the parallelism is the workers (one per core), and
@@ -35,8 +35,10 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # solver already loaded instead of importing them for every chunk.
 import worker.jobs  # noqa: E402, F401
 from worker import constants as c  # noqa: E402
-from worker import scheduler  # noqa: E402
+from worker import patient, scheduler  # noqa: E402
+from worker.connection import connect_worker  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
+from worker.memory import read_memory  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -177,11 +179,36 @@ class SynthesisWorker(Worker):
         waited 15 minutes for its retry. A pass takes milliseconds, so a lock older than two
         intervals belongs to a pass that will never release it.
         """
+        if self._store_was_full():
+            self.last_cleaned_at = now()  # type: ignore[assignment]  # rq's mark of a pass
+            return
         limit = 2 * self.maintenance_interval
         for queue in self.queues:
             if self.connection.ttl(queue.registry_cleaning_key) > limit:
                 self.connection.expire(queue.registry_cleaning_key, limit)
         super().clean_registries()
+
+    def _store_was_full(self) -> bool:
+        """Whether Redis is full now, or refused this worker a write lately.
+
+        While Redis refuses writes, no worker can renew its heartbeats: rq's cleaning would
+        take every running job for abandoned once the heartbeats expire, and retry it (a
+        retry spent for nothing each time) or fail it. It waits until the heartbeats had
+        time to be renewed after the store had room again.
+        """
+        grace = self.job_monitoring_interval + c.HEARTBEAT_GRACE
+        full: bool = patient.seconds_since_refusal() < grace
+        if not full:
+            try:
+                full = read_memory(self.connection).over(1.0)
+            except RedisError:
+                return False  # rq's cleaning meets the same error, and says so
+        if full:
+            self.log.warning(
+                "Worker %s: Redis is or was just full; registry cleaning waits for the "
+                "heartbeats to be renewed", self.name,
+            )
+        return full
 
     def run_maintenance_tasks(self) -> None:
         """rq's maintenance, then the scheduler's repairs and a top-up of the chunk queue."""
@@ -297,9 +324,10 @@ def worker_command(args: argparse.Namespace) -> None:
     from service.config import Settings
 
     settings = Settings()
-    if not settings.redis_url:
+    if not settings.external_redis:
         print(
-            "motionsynth worker: REDIS_URL is not set (e.g. REDIS_URL=redis://127.0.0.1:6379/0)",
+            "motionsynth worker: REDIS_URL is not set (e.g. REDIS_URL=redis://127.0.0.1:6379/0), "
+            "nor REDIS_SENTINELS",
             file=sys.stderr,
         )
         raise SystemExit(2)
@@ -307,7 +335,8 @@ def worker_command(args: argparse.Namespace) -> None:
     burst = bool(getattr(args, "burst", False))
     name = getattr(args, "name", None) or default_worker_name()
     stop = threading.Event()
-    connection = Redis.from_url(settings.redis_url)
+    # Writes refused by a full Redis wait for room; a failover is ridden out (connect_worker).
+    connection = connect_worker(settings)
     delay = c.RECONNECT_MIN_DELAY
     try:
         while not stop.is_set():

@@ -21,7 +21,10 @@ are described where they are used.
 
 Reads and writes that the API also makes from ``redis.asyncio`` are written once, as lists
 of commands (:data:`Command`) plus a function parsing their replies; :func:`run_sync` and
-:func:`run_async` send such a list as one transaction.
+:func:`run_async` send such a list as one transaction, :func:`read_sync` and
+:func:`read_async` a list of reads as a plain pipeline: a Redis at its ``maxmemory`` refuses
+every command queued in ``MULTI``, reads too, and reads must go on when it is full (a read
+that needs to be atomic is one read-only script, which a full Redis runs).
 
 Per-start records make progress idempotent: a chunk that is retried after a crash rewrites
 the same fields, so ``done`` never counts a start twice, and it can skip the starts that a
@@ -66,6 +69,22 @@ async def run_async(connection: Any, commands: Sequence[Command]) -> list[Any]:
         return list(await pipe.execute())
 
 
+def read_sync(connection: Redis, commands: Sequence[Command]) -> list[Any]:
+    """Send reads in one round trip, not as a transaction (a full Redis answers them)."""
+    with connection.pipeline(transaction=False) as pipe:
+        for name, args, kwargs in commands:
+            getattr(pipe, name)(*args, **kwargs)
+        return list(pipe.execute())
+
+
+async def read_async(connection: Any, commands: Sequence[Command]) -> list[Any]:
+    """As :func:`read_sync`, on a ``redis.asyncio`` client."""
+    async with connection.pipeline(transaction=False) as pipe:
+        for name, args, kwargs in commands:
+            getattr(pipe, name)(*args, **kwargs)
+        return list(await pipe.execute())
+
+
 def owner_tag(owner: str | None) -> str:
     """How an owner appears in keys: open mode (no API keys) has the one owner ``-``."""
     return owner or "-"
@@ -93,11 +112,18 @@ return {0, current}
 """
 
 
-# The record of the start with the lowest objective (nil before any start finished).
-_BEST_START_LUA = """
-local best = redis.call('ZRANGE', KEYS[1], 0, 0)
-if #best == 0 then return false end
-return redis.call('HGET', KEYS[2], best[1])
+# A status read in one atomic step: the hash (flat), the starts done, the best start's record
+# (false before any start finished), the chunk records and the result (each false unless
+# asked for). Only reads: a Redis at its maxmemory runs it.
+# KEYS: meta, objectives, starts, chunks, result. ARGV: with chunks (0/1), with result (0/1).
+_SNAPSHOT_LUA = """
+local best = redis.call('ZRANGE', KEYS[2], 0, 0)
+local record = false
+if #best > 0 then record = redis.call('HGET', KEYS[3], best[1]) end
+local chunks, result = false, false
+if ARGV[1] == '1' then chunks = redis.call('HVALS', KEYS[4]) end
+if ARGV[2] == '1' then result = redis.call('GET', KEYS[5]) end
+return {redis.call('HGETALL', KEYS[1]), redis.call('ZCARD', KEYS[2]), record, chunks, result}
 """
 
 # An index page: ``count`` entries at or below the cursor's score, plus every entry sharing
@@ -419,29 +445,14 @@ class SynthesisStore:
     ) -> list[Command]:
         """Commands whose replies :meth:`parse_snapshot` turns into a :class:`Snapshot`.
 
-        The best start's record is read by a small script in the same transaction, so that
-        a status read is one round trip. Without ``with_chunks`` the chunk records are left
-        out (a progress event needs none, and parsing them was a seventh of its CPU).
+        One read-only script, so that a status read is one round trip, consistent, and
+        answered by a full Redis (send it with :func:`read_sync` or :func:`read_async`).
+        Without ``with_chunks`` the chunk records are left out (a progress event needs
+        none, and parsing them was a seventh of its CPU).
         """
-        commands: list[Command] = [
-            ("hgetall", (cls.key(synthesis_id),), {}),
-            ("zcard", (cls.key(synthesis_id, "objectives"),), {}),
-            (
-                "eval",
-                (
-                    _BEST_START_LUA,
-                    2,
-                    cls.key(synthesis_id, "objectives"),
-                    cls.key(synthesis_id, "starts"),
-                ),
-                {},
-            ),
-        ]
-        if with_chunks:
-            commands.append(("hvals", (cls.key(synthesis_id, "chunks"),), {}))
-        if with_result:
-            commands.append(("get", (cls.key(synthesis_id, "result"),), {}))
-        return commands
+        keys = [cls.key(synthesis_id, part) for part in (None, "objectives", "starts", "chunks", "result")]
+        flags = (int(with_chunks), int(with_result))
+        return [("eval", (_SNAPSHOT_LUA, len(keys), *keys, *flags), {})]
 
     @classmethod
     def parse_snapshot(
@@ -449,12 +460,11 @@ class SynthesisStore:
     ) -> Snapshot:
         """The :class:`Snapshot` from the replies to :meth:`snapshot_commands` (called with
         the same ``with_chunks``; without, the snapshot's ``chunks`` are empty)."""
-        raw_meta, done, raw_start, *rest = replies
-        raw_chunks = rest.pop(0) if with_chunks else []
-        if not raw_meta:
+        flat_meta, done, raw_start, raw_chunks, raw_result = replies[0]
+        if not flat_meta:
             raise NoSuchSynthesis(synthesis_id)
-        meta = cls._meta_from_hash(synthesis_id, raw_meta)
-        raw_result = rest[0] if rest else None
+        meta = cls._meta_from_hash(synthesis_id, dict(zip(flat_meta[::2], flat_meta[1::2], strict=True)))
+        raw_chunks = raw_chunks or []
         result = json.loads(raw_result) if raw_result is not None else None
         best: dict[str, Any] | None = None
         if result is not None and result.get("best"):
@@ -478,7 +488,7 @@ class SynthesisStore:
     def snapshot(self, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
         """Return status, progress, best so far, chunk records and (optionally) the result."""
         commands = self.snapshot_commands(synthesis_id, with_result=with_result)
-        return self.parse_snapshot(synthesis_id, run_sync(self.connection, commands))
+        return self.parse_snapshot(synthesis_id, read_sync(self.connection, commands))
 
     def start_results(self, synthesis_id: str) -> list[dict[str, Any]]:
         """Return every recorded ``run_start`` dict, sorted by start index."""

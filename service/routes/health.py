@@ -6,7 +6,7 @@ from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 from redis import RedisError
 
-from service.deps import StoreDep
+from service.deps import MemoryGaugeDep, StoreDep
 from service.schemas import Health
 
 router = APIRouter(tags=["health"])
@@ -21,13 +21,22 @@ def healthz() -> Health:
 @router.get(
     "/readyz",
     response_model=Health,
-    responses={503: {"model": Health, "description": "Redis does not answer."}},
+    responses={
+        503: {"model": Health, "description": "Redis does not answer, or is too full for new work."}
+    },
 )
-def readyz(store: StoreDep) -> Health | JSONResponse:
-    """Readiness: the API can reach Redis, so it can accept and serve syntheses."""
+def readyz(store: StoreDep, memory: MemoryGaugeDep) -> Health | JSONResponse:
+    """Readiness: the API can reach Redis and Redis has room, so it can accept syntheses.
+
+    A Redis too full to admit new work is not ready, although syntheses can still be read.
+    """
     try:
         store.ping()
+        reading = memory.reading()
     except RedisError as exc:
         body = Health(status="unavailable", redis=f"{type(exc).__name__}: {exc}")
         return JSONResponse(status_code=503, content=body.model_dump())
+    if reading.over(memory.threshold):
+        full = f"full: {reading.fraction:.0%} of maxmemory used, over {memory.threshold:.0%}"
+        return JSONResponse(status_code=503, content=Health(status="unavailable", redis=full).model_dump())
     return Health(status="ready", redis="ok")

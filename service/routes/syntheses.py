@@ -24,6 +24,7 @@ from service.config import Settings
 from service.deps import (
     AsyncRedisDep,
     FarmOptionsDep,
+    MemoryGaugeDep,
     OwnedSynthesis,
     OwnerDep,
     RedisDep,
@@ -53,7 +54,7 @@ from solver.chains import CHAINS
 from solver.schema import SynthesisRequest, parse_synthesis
 from worker import events, fanout
 from worker.exceptions import AlreadyClaimed, NoSuchSynthesis
-from worker.storage import Snapshot, SynthesisStore, run_async
+from worker.storage import Snapshot, SynthesisStore, read_async
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +93,12 @@ _QUOTA: _Responses = {
     }
 }
 _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
+_FULL: _Responses = {
+    503: {
+        "model": Message,
+        "description": "Redis is unavailable, or too full to accept new work (see Retry-After).",
+    }
+}
 
 
 def _body_digest(body: dict[str, Any]) -> str:
@@ -106,7 +113,7 @@ def _body_digest(body: dict[str, Any]) -> str:
         **BAD_BODY_RESPONSES,
         409: {"model": Message, "description": "Idempotency-Key reused with another body."},
         **_QUOTA,
-        **_UNAVAILABLE,
+        **_FULL,
     },
 )
 def create_synthesis(
@@ -115,6 +122,7 @@ def create_synthesis(
     settings: SettingsDep,
     options: FarmOptionsDep,
     owner: OwnerDep,
+    memory: MemoryGaugeDep,
     response: Response,
     idempotency_key: Annotated[
         str | None,
@@ -134,6 +142,7 @@ def create_synthesis(
     # A plain def, run in the thread pool with the sync client: measured faster here than
     # the same transaction through redis.asyncio (bench/service_bench.py, README).
     admit(request, settings)
+    memory.admit()
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
     body = request.model_dump(mode="json")  # type: ignore[attr-defined]
@@ -171,7 +180,7 @@ def _replay(redis: Redis, first: AlreadyClaimed, digest: str, response: Response
 
 @router.post(
     ":batch",
-    responses={**BAD_BODY_RESPONSES, **_QUOTA, **_UNAVAILABLE},
+    responses={**BAD_BODY_RESPONSES, **_QUOTA, **_FULL},
 )
 def create_batch(
     batch: BatchRequest,
@@ -179,6 +188,7 @@ def create_batch(
     settings: SettingsDep,
     options: FarmOptionsDep,
     owner: OwnerDep,
+    memory: MemoryGaugeDep,
 ) -> BatchResult:
     """Submit several syntheses in one call, each validated on its own.
 
@@ -207,6 +217,8 @@ def create_batch(
         else:
             answers.append(None)
             valid.append((index, detail.model_dump(mode="json"), detail))
+    if valid:
+        memory.admit()
     metas = fanout.submit_many(redis, [(b, r) for _, b, r in valid], options, owner) if valid else []
     for (index, _, _), meta in zip(valid, metas, strict=True):
         answers[index] = BatchItem(
@@ -297,13 +309,13 @@ async def list_syntheses(
     items: list[SynthesisSummary] = []
     exhausted = False
     for _ in range(LIST_SCAN_ROUNDS):
-        (page_reply,) = await run_async(aredis, SynthesisStore.page_commands(owner, before, limit))
+        (page_reply,) = await read_async(aredis, SynthesisStore.page_commands(owner, before, limit))
         page = SynthesisStore.parse_page([page_reply], before)[:limit]
         if not page:
             exhausted = True
             break
         ids = [sid for _, sid in page]
-        metas = SynthesisStore.parse_metas(ids, await run_async(aredis, SynthesisStore.metas_commands(ids)))
+        metas = SynthesisStore.parse_metas(ids, await read_async(aredis, SynthesisStore.metas_commands(ids)))
         for (created_us, sid), meta in zip(page, metas, strict=True):
             before = (created_us, sid)
             if meta is None or (status and meta.status != status) or (chain and meta.chain != chain):
@@ -316,7 +328,7 @@ async def list_syntheses(
     next_cursor = None if exhausted or before is None else _encode_cursor(*before)
     if len(items) == limit and next_cursor is not None:
         # Is there anything older at all? Saves the client a last, empty page.
-        (more,) = await run_async(aredis, SynthesisStore.page_commands(owner, before, 1))
+        (more,) = await read_async(aredis, SynthesisStore.page_commands(owner, before, 1))
         if not SynthesisStore.parse_page([more], before):
             next_cursor = None
     return SynthesisList(items=items, next_cursor=next_cursor)
@@ -328,7 +340,7 @@ async def _snapshot(
     commands = SynthesisStore.snapshot_commands(
         synthesis_id, with_result=with_result, with_chunks=with_chunks
     )
-    replies = await run_async(aredis, commands)
+    replies = await read_async(aredis, commands)
     return SynthesisStore.parse_snapshot(synthesis_id, replies, with_chunks=with_chunks)
 
 
