@@ -14,7 +14,16 @@ services:
     # than drop queued jobs; without a maxmemory, noeviction never refuses anything.
     # A password: whoever can write to this Redis can make a worker run jobs, so only the
     # API and the workers, which get it in REDIS_URL, may.
-    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory", "${REDIS_MAXMEMORY:-512mb}", "--maxmemory-policy", "noeviction", "--requirepass", "${REDIS_PASSWORD:?set REDIS_PASSWORD}"]
+    # maxmemory and the result TTL fit each other (python bench/store_bench.py, README):
+    #   a synthesis keeps ~6.6 MB per 1024 planar_rr starts of 10 locations for its TTL
+    #   (about 1.5 kB per start + 0.35 kB per start and location; traces capped at 100
+    #   points), the largest one allowed (500,000 starts x locations) about 190 MB.
+    #   The API admits new work below 80 % of maxmemory: 0.8 x 1 GB = 819 MB of results,
+    #   ~124 such syntheses per TTL (7 days, MOTIONSYNTH_RESULT_TTL): ~17 a day. For more,
+    #   keep rate x TTL x footprint <= 0.8 x maxmemory (a TTL of 1 day: ~124 a day).
+    #   The other 20 %, 205 MB, is the room of accepted syntheses still writing: one of the
+    #   largest, or ~30 of 1024 starts, whose writes wait (never fail) when it runs out.
+    command: ["redis-server", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory", "${REDIS_MAXMEMORY:-1gb}", "--maxmemory-policy", "noeviction", "--requirepass", "${REDIS_PASSWORD:?set REDIS_PASSWORD}"]
     environment:
       REDISCLI_AUTH: ${REDIS_PASSWORD:?set REDIS_PASSWORD}  # for the healthcheck's redis-cli
     volumes:

@@ -195,7 +195,9 @@ class StartTrace(BaseModel):
     iterations: int
     converged: bool
     trace: list[float | None] = Field(
-        description="Objective at the start and after each outer iteration (null: not finite)."
+        description="Objective at the start and after each outer iteration (null: not finite); "
+        "of a start of more than 99 iterations, 100 values: the first, the last and evenly "
+        "spaced ones between."
     )
     error: str | None = Field(default=None, description="Why the start failed, if it did.")
 

@@ -158,3 +158,9 @@ WORKER_RETRY_MIN_DELAY = 0.1
 
 WORKER_RETRY_MAX_DELAY = 4.0
 """The longest wait between two retries of a worker's command after a lost connection."""
+
+TRACE_POINTS = 100
+"""Most values of a start's convergence trace that are stored (the first, the last and
+evenly spaced between; :func:`worker.storage.capped_trace`). A trace has a value per outer
+iteration, up to ``max_iterations`` + 1 (1001), and is stored twice, in the start's record
+and in the result: uncapped, 4096 starts of 1000 iterations would keep 160 MB of traces."""

@@ -137,6 +137,15 @@ return redis.call('ZREVRANGEBYSCORE', KEYS[1], ARGV[1], '-inf', 'WITHSCORES', 'L
 """
 
 
+def capped_trace(trace: Sequence[float | None], points: int = c.TRACE_POINTS) -> list[float | None]:
+    """At most ``points`` values of a convergence trace: the first, the last (the start's
+    objective) and evenly spaced ones between."""
+    if len(trace) <= points:
+        return list(trace)
+    step = (len(trace) - 1) / (points - 1)
+    return [trace[round(i * step)] for i in range(points)]
+
+
 def utc_now() -> str:
     """Return the current time as an ISO 8601 string in UTC (the timestamps' format)."""
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
@@ -554,10 +563,14 @@ class SynthesisStore:
     # -- writes by the jobs ---------------------------------------------------------------
 
     def record_start(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> None:
-        """Record one finished start: its full dict, and its objective for the best so far.
+        """Record one finished start: its dict, and its objective for the best so far.
 
-        The same transaction publishes a progress event (:mod:`worker.events`).
+        The trace is stored capped to :data:`worker.constants.TRACE_POINTS` values (the
+        result's traces are built from these records). The same transaction publishes a
+        progress event (:mod:`worker.events`).
         """
+        if len(start.get("trace") or ()) > c.TRACE_POINTS:
+            start = {**start, "trace": capped_trace(start["trace"])}
         objective = start.get("objective")
         # A start with no objective (an infeasible draw) can never be the best; Redis rejects
         # NaN scores, so those rank last too.

@@ -39,7 +39,7 @@ def test_redis_is_durable_and_never_evicts(compose: dict[str, Any]) -> None:
     assert flags == {
         "--appendonly": "yes",
         "--appendfsync": "everysec",
-        "--maxmemory": "${REDIS_MAXMEMORY:-512mb}",  # noeviction refuses only with a maxmemory
+        "--maxmemory": "${REDIS_MAXMEMORY:-1gb}",  # noeviction refuses only with a maxmemory
         "--maxmemory-policy": "noeviction",
         "--requirepass": PASSWORD,
     }

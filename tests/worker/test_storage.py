@@ -130,3 +130,18 @@ def test_shared_state_round_trips_and_expires_with_the_synthesis(store: Synthesi
     store.save_shared_state("s1", state, ttl=600)
     assert store.shared_state("s1") == state
     assert 0 < redis_conn.ttl(SynthesisStore.key("s1", "shared")) <= 600
+
+
+def test_a_long_trace_is_stored_capped_with_its_first_and_last_values(redis_conn: Redis) -> None:
+    store = SynthesisStore(redis_conn)
+    store.create("long", {"chain": "planar_rr"}, [[0]], ttl=600, chunk_size=1)
+    trace = [1000.0 - i for i in range(1001)]
+    store.record_start("long", {"index": 0, "objective": 0.0, "trace": trace}, ttl=600)
+    (stored,) = store.start_results("long")
+    assert len(stored["trace"]) == c.TRACE_POINTS
+    assert stored["trace"][0] == 1000.0 and stored["trace"][-1] == 0.0
+    assert stored["trace"] == sorted(stored["trace"], reverse=True)  # in order, no repeats
+    assert len(set(stored["trace"])) == c.TRACE_POINTS
+    short = [3.0, 2.0, 1.0]
+    store.record_start("long", {"index": 1, "objective": 1.0, "trace": short}, ttl=600)
+    assert store.start_results("long")[1]["trace"] == short
