@@ -38,7 +38,13 @@ from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
 from service.routes import chains, evaluate, health, metrics, motion, pictures, syntheses
 from worker.connection import connect, connect_async
-from worker.exceptions import AlreadyFinal, NoSuchSynthesis, QuotaExceeded, StoreFull
+from worker.exceptions import (
+    AlreadyFinal,
+    NoSuchSynthesis,
+    QuotaExceeded,
+    ReplicationShortfall,
+    StoreFull,
+)
 from worker.memory import MemoryGauge
 
 log = logging.getLogger(__name__)
@@ -103,9 +109,10 @@ async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
     )
 
 
-def _on_store_full(retry_after: int) -> Any:
+def _refused_for_now(retry_after: int) -> Any:
+    # A full store: accepted syntheses go on (their writes wait for room), new ones wait.
+    # Too few replicas: the client retries, with its Idempotency-Key if it sent one.
     async def handler(request: Request, exc: Exception) -> JSONResponse:
-        # Accepted syntheses go on (their writes wait for room); only new ones wait.
         return JSONResponse(
             status_code=503, content={"detail": str(exc)}, headers={"Retry-After": str(retry_after)}
         )
@@ -253,7 +260,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(NoSuchSynthesis, _on_no_such_synthesis)
     app.add_exception_handler(AlreadyFinal, _on_already_final)
     app.add_exception_handler(QuotaExceeded, _on_quota_exceeded)
-    app.add_exception_handler(StoreFull, _on_store_full(settings.full_retry_after))
+    app.add_exception_handler(StoreFull, _refused_for_now(settings.full_retry_after))
+    app.add_exception_handler(ReplicationShortfall, _refused_for_now(5))
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     app.add_exception_handler(Exception, _on_unexpected)
     for module in (syntheses, pictures, motion, evaluate, chains):

@@ -61,6 +61,16 @@ class Settings(BaseSettings):
         description="Password of the master and replicas that sentinels name (with REDIS_URL "
         "the password is the URL's, and this one is not used).",
     )
+    redis_min_replica_acks: NonNegativeInt = Field(
+        default=0,
+        description="Replicas that must hold a submission before it is answered 202 (Redis "
+        "WAIT); 0: none. With Sentinel, 1 keeps a failover from losing an accepted synthesis.",
+    )
+    redis_replica_ack_timeout: PositiveFloat = Field(
+        default=1.0,
+        description="Seconds a submission waits for those replicas (below redis_timeout); "
+        "503 when fewer acknowledged it.",
+    )
     redis_db: NonNegativeInt = Field(
         default=0, description="Database number on the master that sentinels name."
     )

@@ -76,6 +76,8 @@ async def get_farm_options(settings: SettingsDep) -> FarmOptions:
         result_ttl=settings.result_ttl,
         max_active_per_owner=settings.max_active_per_key,
         max_seconds=settings.max_synthesis_seconds,
+        min_replica_acks=settings.redis_min_replica_acks,
+        replica_ack_timeout=settings.redis_replica_ack_timeout,
     )
 
 

@@ -164,3 +164,8 @@ TRACE_POINTS = 100
 evenly spaced between; :func:`worker.storage.capped_trace`). A trace has a value per outer
 iteration, up to ``max_iterations`` + 1 (1001), and is stored twice, in the start's record
 and in the result: uncapped, 4096 starts of 1000 iterations would keep 160 MB of traces."""
+
+LOST_START_RERUNS = 3
+"""Times the fan-in of a synthesis sends starts that no chunk failed on, yet that have no
+record, to run again (:func:`worker.jobs.finalize`) before it fails the synthesis: records
+lost with a Redis master that died before its replica had them (a failover)."""

@@ -57,3 +57,16 @@ class StoreFull(WorkerLayerError):
         )
         self.fraction = fraction
         self.threshold = threshold
+
+
+class ReplicationShortfall(WorkerLayerError):
+    """A submission was stored on the master, but fewer replicas than required hold it."""
+
+    def __init__(self, acked: int, required: int, timeout: float) -> None:
+        super().__init__(
+            f"the job store confirmed this submission on {acked} of the {required} replicas "
+            f"required within {timeout:g} s; it may run, or be lost if Redis fails over now: "
+            "retry it with the same Idempotency-Key"
+        )
+        self.acked = acked
+        self.required = required

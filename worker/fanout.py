@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from redis import Redis, RedisError, WatchError
+from redis.client import Pipeline
 from redis.exceptions import ConnectionError as RedisConnectionError
 from redis.exceptions import TimeoutError as RedisTimeoutError
 from rq.command import send_stop_job_command
@@ -26,8 +27,9 @@ from rq.serializers import JSONSerializer
 from worker import constants as c
 from worker import scheduler
 from worker.exceptions import AlreadyClaimed, QuotaExceeded
+from worker.replication import pinned_pipeline, wait_for_replicas
 from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
-from worker.storage import Command, SynthesisMeta, SynthesisStore, run_sync, utc_now
+from worker.storage import Command, SynthesisMeta, SynthesisStore, utc_now
 
 __all__ = [
     "FarmOptions",
@@ -56,6 +58,10 @@ class FarmOptions:
     result_ttl: int = c.DEFAULT_RESULT_TTL
     max_active_per_owner: int | None = None
     max_seconds: float | None = None
+    min_replica_acks: int = 0
+    """Replicas that must acknowledge a submission before it counts as stored (``WAIT``)."""
+    replica_ack_timeout: float = 1.0
+    """Seconds a submission waits for those acknowledgements."""
 
 
 @dataclass(frozen=True)
@@ -158,10 +164,16 @@ def submit_many(
         metas.append(meta)
     commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
     limit = options.max_active_per_owner if owner is not None else None
-    if limit is None and claim is None:
-        *_, picked = run_sync(connection, commands)
-    else:
-        picked = _run_guarded(connection, commands, owner, limit, len(items), claim, metas[0].id)
+    with pinned_pipeline(connection) as pipe:
+        if limit is None and claim is None:
+            for name, args, kwargs in commands:
+                getattr(pipe, name)(*args, **kwargs)
+            *_, picked = pipe.execute()
+        else:
+            picked = _run_guarded(
+                connection, pipe, commands, owner, limit, len(items), claim, metas[0].id
+            )
+        wait_for_replicas(pipe, options.min_replica_acks, options.replica_ack_timeout)
     with contextlib.suppress(RedisError):
         # Nothing to enqueue while the workers are busy: the queue holds its window already.
         scheduler.enqueue_picks(connection, options.queue_name, picked)
@@ -180,6 +192,7 @@ def _check_unclaimed(raw: bytes | str | None) -> None:
 
 def _run_guarded(
     connection: Redis,
+    pipe: Pipeline,
     commands: Sequence[Command],
     owner: str | None,
     limit: int | None,
@@ -187,8 +200,9 @@ def _run_guarded(
     claim: IdempotencyClaim | None,
     synthesis_id: str,
 ) -> Any:
-    """Run the submission's transaction under WATCH, if the owner's quota (``limit``, None:
-    none) has room and ``claim``'s key names no synthesis yet; return the picks' reply.
+    """Run the submission's transaction on ``pipe`` under WATCH, if the owner's quota
+    (``limit``, None: none) has room and ``claim``'s key names no synthesis yet; return the
+    picks' reply.
 
     Two submissions racing for the last slot of a quota, or for one idempotency key, cannot
     both pass: the one whose watched keys changed retries its checks. A WatchError that a
@@ -197,27 +211,26 @@ def _run_guarded(
     store = SynthesisStore(connection)
     watched = [store.active_key(owner)] if limit is not None and owner is not None else []
     watched += [claim.key] if claim is not None else []
-    with connection.pipeline(transaction=True) as pipe:
-        for attempt in range(c.SUBMIT_ATTEMPTS):
-            try:
-                pipe.watch(*watched)
-                if claim is not None:  # first: a replay is answered whatever the quota
-                    _check_unclaimed(pipe.get(claim.key))
-                if limit is not None and owner is not None:
-                    if store.count_active(owner, pipeline=pipe) + adding > limit:
-                        raise QuotaExceeded(limit)
-                pipe.multi()
-                for name, args, kwargs in commands:
-                    getattr(pipe, name)(*args, **kwargs)
-                if claim is not None:
-                    pipe.set(claim.key, f"{synthesis_id}:{claim.digest}", ex=claim.ttl)
-                return pipe.execute()[len(commands) - 1]
-            except WatchError as exc:
-                lost = exc.__context__
-                if isinstance(lost, (RedisConnectionError, RedisTimeoutError)):
-                    raise lost from None
-                if attempt == c.SUBMIT_ATTEMPTS - 1:
-                    raise
+    for attempt in range(c.SUBMIT_ATTEMPTS):
+        try:
+            pipe.watch(*watched)
+            if claim is not None:  # first: a replay is answered whatever the quota
+                _check_unclaimed(pipe.get(claim.key))
+            if limit is not None and owner is not None:
+                if store.count_active(owner, pipeline=pipe) + adding > limit:
+                    raise QuotaExceeded(limit)
+            pipe.multi()
+            for name, args, kwargs in commands:
+                getattr(pipe, name)(*args, **kwargs)
+            if claim is not None:
+                pipe.set(claim.key, f"{synthesis_id}:{claim.digest}", ex=claim.ttl)
+            return pipe.execute()[len(commands) - 1]
+        except WatchError as exc:
+            lost = exc.__context__
+            if isinstance(lost, (RedisConnectionError, RedisTimeoutError)):
+                raise lost from None
+            if attempt == c.SUBMIT_ATTEMPTS - 1:
+                raise
     raise AssertionError("unreachable: the last attempt returns or raises")
 
 

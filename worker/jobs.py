@@ -300,6 +300,13 @@ def _describe_missing(chunks: list[ChunkRecord], missing: set[int]) -> str:
     return "; ".join(parts) or f"{len(missing)} start(s) have no result"
 
 
+def _lost_starts(chunks: list[ChunkRecord], missing: set[int]) -> list[int]:
+    """The missing starts of chunks that did not fail: their records were written, then
+    lost (with a Redis master that died before its replica had them)."""
+    failed = {i for r in chunks if r.state == c.CHUNK_FAILED for i in r.starts}
+    return sorted(missing - failed)
+
+
 def _elapsed_since(started_at: str | None) -> float:
     if not started_at:
         return 0.0
@@ -321,7 +328,15 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
         results = store.start_results(synthesis_id)
         missing = set(range(meta.total)) - {int(r["index"]) for r in results}
         if missing:
-            store.fail(synthesis_id, _describe_missing(store.chunks(synthesis_id), missing))
+            chunks = store.chunks(synthesis_id)
+            lost = _lost_starts(chunks, missing)
+            if lost and store.count_rerun(synthesis_id) <= c.LOST_START_RERUNS:
+                chunk_queue = job.origin.removesuffix(c.FANIN_QUEUE_SUFFIX)
+                new_chunk = scheduler.rerun(job.connection, synthesis_id, lost, chunk_queue)
+                log.warning("synthesis %s: %d start(s) without records run again as chunk %s",
+                            synthesis_id, len(lost), new_chunk)
+                return {"status": c.STATUS_RUNNING, "rerun": len(lost)}
+            store.fail(synthesis_id, _describe_missing(chunks, missing))
             return {"status": c.STATUS_FAILED, "missing": len(missing)}
         task = _prepared_task(store, synthesis_id)
         # summarize() sorts by index, so the result does not depend on chunk order.

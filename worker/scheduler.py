@@ -321,6 +321,17 @@ def split(connection: Redis, synthesis_id: str, chunk: int, keep: Sequence[int],
     return int(new_chunk)
 
 
+def rerun(connection: Redis, synthesis_id: str, starts: Sequence[int], queue_name: str) -> int | None:
+    """Make ``starts`` a new chunk of the synthesis, fed at once; its number (None when the
+    synthesis is gone or final). Settling it enqueues the fan-in again."""
+    meta = SynthesisStore(connection).meta(synthesis_id)
+    (new_chunk,) = _run(connection, [_split_command(meta, synthesis_id, starts)])
+    if int(new_chunk) < 0:
+        return None
+    feed(connection, queue_name)
+    return int(new_chunk)
+
+
 def settle(
     connection: Redis,
     synthesis_id: str,

@@ -638,6 +638,10 @@ class SynthesisStore:
                 pipe.execute()
         return bool(changed), previous
 
+    def count_rerun(self, synthesis_id: str) -> int:
+        """Count one more rerun of lost starts (:func:`worker.jobs.finalize`); the count."""
+        return int(self.connection.hincrby(self._key(synthesis_id), "reruns", 1))
+
     def mark_running(self, synthesis_id: str) -> bool:
         """Move ``queued`` to ``running`` and stamp ``started_at`` (the first chunk wins)."""
         changed, _ = self._move(

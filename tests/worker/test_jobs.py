@@ -281,3 +281,31 @@ def test_a_synthesis_past_its_time_limit_is_failed_with_the_reason(
     meta = SynthesisStore(redis_conn).meta(sid)
     assert meta.status == c.STATUS_FAILED
     assert meta.error is not None and "time limit" in meta.error
+
+
+def test_starts_whose_records_were_lost_run_again_instead_of_failing(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A failover can lose a master's last writes: start records of a chunk that finished.
+    The fan-in runs those starts again as a new chunk, then merges as usual."""
+    body = dict(paper_body, **FAST, seed=4)
+    sid = _submit(redis_conn, body, chunk_size=2)
+    store = SynthesisStore(redis_conn)
+    real_enqueue = scheduler.enqueue_finalize
+    lost = {"done": False}
+
+    def enqueue_after_a_loss(connection: Redis, synthesis_id: str, *args: Any) -> None:
+        if not lost["done"]:  # the records of starts 1 and 2 went with the old master
+            lost["done"] = True
+            redis_conn.hdel(store.key(sid, "starts"), "1", "2")
+            redis_conn.zrem(store.key(sid, "objectives"), "1", "2")
+        real_enqueue(connection, synthesis_id, *args)
+
+    monkeypatch.setattr(scheduler, "enqueue_finalize", enqueue_after_a_loss)
+    _drain(redis_conn)
+    snapshot = store.snapshot(sid)
+    assert snapshot.meta.status == c.STATUS_FINISHED, snapshot.meta.error
+    assert snapshot.done == 4 and lost["done"]
+    assert redis_conn.hget(store.key(sid), "reruns") == b"1"
+    expected = solve(parse_synthesis(body))
+    assert _without_timing(snapshot.result or {}) == _without_timing(expected)
