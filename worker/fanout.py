@@ -162,7 +162,8 @@ def submit_many(
         more, meta = submission(body, request, options, owner)
         commands += more
         metas.append(meta)
-    commands += scheduler.pick_commands(options.queue_name, c.QUEUE_WINDOW)
+    adding = [(owner, meta.id) for meta in metas]
+    commands += scheduler.pick_commands(connection, options.queue_name, c.QUEUE_WINDOW, adding)
     limit = options.max_active_per_owner if owner is not None else None
     with pinned_pipeline(connection) as pipe:
         if limit is None and claim is None:

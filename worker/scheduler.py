@@ -65,7 +65,7 @@ HUNGRY_KEY = f"{c.KEY_PREFIX}:sched:hungry"
 
 def owner_ring_key(owner: str | None) -> str:
     """The ring of one owner's syntheses that have chunks left to feed."""
-    return f"{c.KEY_PREFIX}:sched:owner:{owner_tag(owner)}"
+    return _ring_key_of_tag(owner_tag(owner))
 
 
 def fanin_queue_name(queue_name: str) -> str:
@@ -103,53 +103,66 @@ return 1
 # go to the synthesis with the shorter chunks so far (busy_s / settled; a new one has none):
 # its running chunk frees a worker soonest, and without the queued chunk it would then have
 # none, while the other keeps its worker for a long chunk. Then to the one fed least so far,
-# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired or fully fed leave their ring,
-# owners with an empty ring leave theirs.
-# KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
+# then round-robin (the pick moves to the end of its ring). Syntheses that are final,
+# expired or fully fed leave their ring, owners with an empty ring leave theirs.
+# Every key comes in KEYS (none is built here, see pick_commands): the caller read the rings
+# just before, and an owner or synthesis enlisted since, whose keys it could not pass, is
+# left for the next pick.
+# KEYS: owners ring, rq chunk queue list, each owner's ring, then per synthesis its meta,
+# chunks hash and settled set. ARGV: window, owner count, owner tags..., synthesis ids...
 # Returns a flat list: synthesis id, chunk, chunk record JSON, job timeout, retries, ttl, ...
 _PICK_LUA = """
-local prefix = ARGV[1]
-local want = tonumber(ARGV[2]) - redis.call('LLEN', KEYS[2])
+local want = tonumber(ARGV[1]) - redis.call('LLEN', KEYS[2])
+local n_owners = tonumber(ARGV[2])
+local rings, syntheses = {}, {}
+for i = 1, n_owners do rings[ARGV[2 + i]] = KEYS[2 + i] end
+for j = 3 + n_owners, #ARGV do
+  local k = 2 + n_owners + 3 * (j - 3 - n_owners)
+  syntheses[ARGV[j]] = {KEYS[k + 1], KEYS[k + 2], KEYS[k + 3]}
+end
 local out = {}
 while want > 0 do
   local best_owner, best_sid, best_load = nil, nil, nil
   for _, owner in ipairs(redis.call('LRANGE', KEYS[1], 0, -1)) do
-    local ring = prefix .. 'sched:owner:' .. owner
-    local owner_load, pick, pick_load, pick_chunk_s, pick_fed = 0, nil, nil, nil, nil
-    for _, sid in ipairs(redis.call('LRANGE', ring, 0, -1)) do
-      local meta = prefix .. 'syn:' .. sid
-      local h = redis.call('HMGET', meta, 'status', 'fed', 'n_chunks', 'busy_s')
-      local fed, total = tonumber(h[2] or '0'), tonumber(h[3] or '0')
-      if (h[1] == 'queued' or h[1] == 'running') and fed < total then
-        local settled = redis.call('SCARD', meta .. ':settled')
-        local load = fed - settled
-        local chunk_s = tonumber(h[4] or '0') / math.max(settled, 1)
-        owner_load = owner_load + load
-        if pick == nil or load < pick_load or (load == pick_load and (chunk_s < pick_chunk_s
-            or (chunk_s == pick_chunk_s and fed < pick_fed))) then
-          pick, pick_load, pick_chunk_s, pick_fed = sid, load, chunk_s, fed
-        end
+    local ring = rings[owner]
+    local owner_load, pick, pick_load, pick_chunk_s, pick_fed, unseen = 0, nil, nil, nil, nil, ring == nil
+    for _, sid in ipairs(ring and redis.call('LRANGE', ring, 0, -1) or {}) do
+      local keys = syntheses[sid]
+      if keys == nil then
+        unseen = true
       else
-        redis.call('LREM', ring, 0, sid)
+        local h = redis.call('HMGET', keys[1], 'status', 'fed', 'n_chunks', 'busy_s')
+        local fed, total = tonumber(h[2] or '0'), tonumber(h[3] or '0')
+        if (h[1] == 'queued' or h[1] == 'running') and fed < total then
+          local settled = redis.call('SCARD', keys[3])
+          local load = fed - settled
+          local chunk_s = tonumber(h[4] or '0') / math.max(settled, 1)
+          owner_load = owner_load + load
+          if pick == nil or load < pick_load or (load == pick_load and (chunk_s < pick_chunk_s
+              or (chunk_s == pick_chunk_s and fed < pick_fed))) then
+            pick, pick_load, pick_chunk_s, pick_fed = sid, load, chunk_s, fed
+          end
+        else
+          redis.call('LREM', ring, 0, sid)
+        end
       end
     end
     if pick == nil then
-      redis.call('LREM', KEYS[1], 0, owner)
+      if not unseen then redis.call('LREM', KEYS[1], 0, owner) end
     elseif best_load == nil or owner_load < best_load then
       best_owner, best_sid, best_load = owner, pick, owner_load
     end
   end
   if best_owner == nil then break end
-  local ring = prefix .. 'sched:owner:' .. best_owner
+  local ring, keys = rings[best_owner], syntheses[best_sid]
   redis.call('LREM', KEYS[1], 0, best_owner)
   redis.call('RPUSH', KEYS[1], best_owner)
   redis.call('LREM', ring, 0, best_sid)
-  local meta = prefix .. 'syn:' .. best_sid
-  local h = redis.call('HMGET', meta, 'fed', 'n_chunks', 'job_timeout', 'chunk_retries', 'ttl')
+  local h = redis.call('HMGET', keys[1], 'fed', 'n_chunks', 'job_timeout', 'chunk_retries', 'ttl')
   local fed = tonumber(h[1] or '0')
-  redis.call('HSET', meta, 'fed', fed + 1)
+  redis.call('HSET', keys[1], 'fed', fed + 1)
   if fed + 1 < tonumber(h[2] or '0') then redis.call('RPUSH', ring, best_sid) end
-  local record = redis.call('HGET', meta .. ':chunks', tostring(fed)) or ''
+  local record = redis.call('HGET', keys[2], tostring(fed)) or ''
   for _, v in ipairs({best_sid, tostring(fed), record, h[3] or '', h[4] or '0', h[5] or ''}) do
     table.insert(out, v)
   end
@@ -216,10 +229,41 @@ def enlist_commands(owner: str | None, synthesis_id: str) -> list[Command]:
     return [("eval", (_ENLIST_LUA, len(keys), *keys, owner_tag(owner), synthesis_id), {})]
 
 
-def pick_commands(queue_name: str, window: int) -> list[Command]:
-    """Commands picking the chunks that top the chunk queue up to ``window`` jobs."""
-    queue_key = Queue.redis_queue_namespace_prefix + queue_name
-    return [("eval", (_PICK_LUA, 2, OWNERS_KEY, queue_key, f"{c.KEY_PREFIX}:", window), {})]
+def pick_commands(
+    connection: Redis,
+    queue_name: str,
+    window: int,
+    adding: Sequence[tuple[str | None, str]] = (),
+) -> list[Command]:
+    """Commands picking the chunks that top the chunk queue up to ``window`` jobs.
+
+    The rings are read first (two round trips, outside any transaction), so that the
+    script gets every key it may touch; ``adding`` are ``(owner, synthesis id)`` pairs that
+    the same transaction enters before the pick (a submission's own).
+    """
+    owners = [_text(o) for o in connection.lrange(OWNERS_KEY, 0, -1)]
+    owners += [owner_tag(owner) for owner, _ in adding]
+    owners = list(dict.fromkeys(owners))
+    with connection.pipeline(transaction=False) as reads:
+        for owner in owners:
+            reads.lrange(_ring_key_of_tag(owner), 0, -1)
+        rings = reads.execute()
+    sids = [_text(sid) for ring in rings for sid in ring] + [sid for _, sid in adding]
+    sids = list(dict.fromkeys(sids))
+    keys = [OWNERS_KEY, Queue.redis_queue_namespace_prefix + queue_name]
+    keys += [_ring_key_of_tag(owner) for owner in owners]
+    for sid in sids:
+        keys += [SynthesisStore.key(sid, part) for part in (None, "chunks", "settled")]
+    args = (window, len(owners), *owners, *sids)
+    return [("eval", (_PICK_LUA, len(keys), *keys, *args), {})]
+
+
+def _text(value: bytes | str) -> str:
+    return value.decode() if isinstance(value, bytes) else value
+
+
+def _ring_key_of_tag(tag: str) -> str:
+    return f"{c.KEY_PREFIX}:sched:owner:{tag}"
 
 
 def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> list[str]:
@@ -253,7 +297,7 @@ def enqueue_picks(connection: Redis, queue_name: str, picked: Sequence[Any]) -> 
 
 def feed(connection: Redis, queue_name: str, window: int = c.QUEUE_WINDOW) -> list[str]:
     """Top the chunk queue up to ``window`` jobs, fairly; return the enqueued job ids."""
-    (picked,) = _run(connection, pick_commands(queue_name, window))
+    (picked,) = _run(connection, pick_commands(connection, queue_name, window))
     return enqueue_picks(connection, queue_name, picked)
 
 

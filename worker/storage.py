@@ -3,13 +3,18 @@
 One synthesis ``<id>`` owns these keys, every one refreshed to the synthesis' TTL on each
 write so that a synthesis disappears as a whole once nobody touched it for that long:
 
-``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, owner, deadline
-``motionsynth:syn:<id>:request``    string: the request body as JSON
-``motionsynth:syn:<id>:starts``     hash: start index -> ``run_start`` dict as JSON
-``motionsynth:syn:<id>:objectives`` sorted set: start index scored by its objective
-``motionsynth:syn:<id>:chunks``     hash: chunk number -> chunk record as JSON
-``motionsynth:syn:<id>:result``     string: the merged result as JSON, once finished
-``motionsynth:syn:<id>:settled``    set: chunk numbers that reached a final state
+``motionsynth:syn:{<id>}``            hash: status, timestamps, totals, error, ttl, owner, deadline
+``motionsynth:syn:{<id>}:request``    string: the request body as JSON
+``motionsynth:syn:{<id>}:starts``     hash: start index -> ``run_start`` dict as JSON
+``motionsynth:syn:{<id>}:objectives`` sorted set: start index scored by its objective
+``motionsynth:syn:{<id>}:chunks``     hash: chunk number -> chunk record as JSON
+``motionsynth:syn:{<id>}:result``     string: the merged result as JSON, once finished
+``motionsynth:syn:{<id>}:settled``    set: chunk numbers that reached a final state
+``motionsynth:syn:{<id>}:shared``     string: what the starts compute once (seeds, dyad pool)
+
+The braces are a Redis Cluster hash tag: all keys of one synthesis share a slot, so that a
+script touching several of them (a status read, a settle) could run on a Cluster. Scripts
+get every key they touch as ``KEYS``.
 
 and, outside a synthesis, ``motionsynth:owner:<owner>:active`` (a set of the owner's
 syntheses that may still be queued or running, for quotas; pruned whenever it is counted),
@@ -91,8 +96,8 @@ def owner_tag(owner: str | None) -> str:
 
 # Moves a synthesis to a new status only from one of the allowed ones, stamping a timestamp
 # field and optionally an error and a payload key (the result) in the same atomic step.
-# KEYS: meta, payload key ("" skips), status counts. ARGV: new status, timestamp field ("" skips),
-# timestamp, error ("" skips), payload, ttl, allowed statuses...
+# KEYS: meta, payload key, status counts. ARGV: new status, timestamp field ("" skips),
+# timestamp, error ("" skips), payload ("" skips), ttl, allowed statuses...
 # Returns {changed (0/1), previous status} or nil when the synthesis does not exist.
 _TRANSITION_LUA = """
 local current = redis.call('HGET', KEYS[1], 'status')
@@ -104,7 +109,7 @@ for i = 7, #ARGV do
     redis.call('HINCRBY', KEYS[3], ARGV[1], 1)
     if ARGV[2] ~= '' then redis.call('HSET', KEYS[1], ARGV[2], ARGV[3]) end
     if ARGV[4] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[4]) end
-    if KEYS[2] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
+    if ARGV[5] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
     return {1, current}
   end
 end
@@ -245,7 +250,7 @@ class SynthesisStore:
     @staticmethod
     def key(synthesis_id: str, part: str | None = None) -> str:
         """Key of a synthesis' hash, or of one of its parts (``"request"``, ``"starts"``...)."""
-        base = f"{c.KEY_PREFIX}:syn:{synthesis_id}"
+        base = f"{c.KEY_PREFIX}:syn:{{{synthesis_id}}}"
         return base if part is None else f"{base}:{part}"
 
     _key = key
@@ -615,9 +620,8 @@ class SynthesisStore:
         ttl: int | None = None,
     ) -> tuple[bool, str]:
         ttl = ttl if ttl is not None else self.meta(synthesis_id).ttl
-        payload_key = self._key(synthesis_id, "result") if result is not None else ""
         answer = self._transition(
-            keys=[self._key(synthesis_id), payload_key, self.STATUS_COUNTS_KEY],
+            keys=[self._key(synthesis_id), self._key(synthesis_id, "result"), self.STATUS_COUNTS_KEY],
             args=[
                 new_status,
                 timestamp_field,

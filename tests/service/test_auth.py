@@ -13,6 +13,7 @@ from redis import Redis
 from stack_support import REDIS_URL
 
 from service.processes import LocalService
+from worker.storage import SynthesisStore
 
 KEYED_REDIS_URL = REDIS_URL.rsplit("/", 1)[0] + "/11"
 """Database 11 of the test run's own redis-server, flushed before and after."""
@@ -107,7 +108,7 @@ def test_the_owner_is_a_keyed_hash_and_no_key_is_stored_or_logged(
         sid = bob.post("/v1/syntheses", json=dict(paper_body, starts=1)).json()["id"]
         bob.delete(f"/v1/syntheses/{sid}")
     with Redis.from_url(KEYED_REDIS_URL) as redis:
-        owner = redis.hget(f"motionsynth:syn:{sid}", "owner")
+        owner = redis.hget(SynthesisStore.key(sid), "owner")
         assert owner is not None and len(owner) == 64  # hex HMAC-SHA256
         dump = b"".join(
             redis.dump(key) or b"" for key in redis.scan_iter(count=1000)
@@ -152,7 +153,7 @@ def _active_ids(client: httpx.Client) -> list[str]:
     # The test's own bookkeeping through Redis (this database belongs to these tests).
     with Redis.from_url(KEYED_REDIS_URL) as redis:
         return [
-            k.decode().split(":")[2]
+            k.decode().split(":")[2].strip("{}")
             for k in redis.scan_iter("motionsynth:syn:*")
             if k.count(b":") == 2 and redis.hget(k, "status") in (b"queued", b"running")
         ]

@@ -187,7 +187,8 @@ def test_a_recovery_pass_between_a_pick_and_its_enqueue_queues_the_chunk_once(
         request.model_dump(mode="json"), request, fanout.FarmOptions(chunk_size=2)
     )
     run_sync(redis_conn, commands)
-    (picked,) = scheduler._run(redis_conn, scheduler.pick_commands(c.DEFAULT_QUEUE_NAME, 1))
+    picking = scheduler.pick_commands(redis_conn, c.DEFAULT_QUEUE_NAME, 1)
+    (picked,) = scheduler._run(redis_conn, picking)
     # Another worker's maintenance pass, in the moment between this feed's pick and enqueue.
     assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME) == []
     scheduler.enqueue_picks(redis_conn, c.DEFAULT_QUEUE_NAME, picked)

@@ -60,7 +60,7 @@ def test_progress_counts_each_start_once_and_tracks_the_best(store: SynthesisSto
 
 def test_every_key_gets_the_ttl(store: SynthesisStore, redis_conn: Redis) -> None:
     store.record_start("s1", _start(1, 0.1), ttl=600)
-    keys = redis_conn.keys("motionsynth:syn:s1*")
+    keys = redis_conn.keys(SynthesisStore.key("s1") + "*")
     assert len(keys) == 5  # meta, request, starts, objectives, chunks (no result yet)
     assert all(0 < redis_conn.ttl(k) <= 600 for k in keys)
 
@@ -118,7 +118,7 @@ def test_the_owner_is_stored_and_its_active_set_prunes_final_ones(
     assert store.meta("o1").owner == "abc" and store.meta("s1").owner is None
     assert store.count_active("abc") == 2
     store.fail("o1", "boom")
-    redis_conn.delete("motionsynth:syn:o2")  # expired
+    redis_conn.delete(SynthesisStore.key("o2"))  # expired
     assert store.count_active("abc") == 0
     assert redis_conn.smembers(store.active_key("abc")) == set()
     assert store.count_active("other") == 1
