@@ -14,6 +14,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from redis.exceptions import ResponseError
+
 from worker.exceptions import StoreFull
 
 
@@ -38,9 +40,18 @@ class StoreMemory:
 
 
 def read_memory(connection: Any) -> StoreMemory:
-    """One ``INFO memory`` of a sync client (a read: a full Redis answers it)."""
-    info = connection.info("memory")
-    return StoreMemory(used=int(info["used_memory"]), limit=int(info.get("maxmemory") or 0))
+    """One ``INFO memory`` of a sync client (a read: a full Redis answers it).
+
+    A store without ``INFO`` (fakeredis, the embedded mode's fallback) has no limit to
+    admit by: it reads as no ``maxmemory``.
+    """
+    try:
+        info = connection.info("memory")
+    except ResponseError:
+        return StoreMemory(used=0, limit=0)
+    return StoreMemory(
+        used=int(info.get("used_memory") or 0), limit=int(info.get("maxmemory") or 0)
+    )
 
 
 class MemoryGauge:

@@ -16,6 +16,7 @@ from typing import Any
 
 from redis import Redis
 from redis.client import Pipeline
+from redis.exceptions import ConnectionError as RedisConnectionError
 
 from worker.exceptions import ReplicationShortfall
 
@@ -26,8 +27,16 @@ class _PinnedPipeline(Pipeline):
     the connection that wrote."""
 
     def reset(self) -> None:  # type: ignore[override]  # Pipeline.reset, not RESET
-        """Reset the pipeline's state, keeping its connection."""
-        kept, self.connection = self.connection, None
+        """Reset the pipeline's state, keeping its connection (unwatched)."""
+        kept: Any = self.connection
+        if self.watching and kept is not None:
+            # Pipeline.reset sends UNWATCH only to a connection it releases.
+            try:
+                kept.send_command("UNWATCH")
+                kept.read_response()
+            except RedisConnectionError:
+                kept.disconnect()
+        self.connection = None
         super().reset()
         self.connection = kept
 
@@ -39,10 +48,7 @@ def pinned_pipeline(connection: Redis) -> Iterator[Pipeline]:
     try:
         yield pipe
     finally:
-        kept, pipe.connection = pipe.connection, None
-        pipe.reset()
-        if kept is not None:
-            connection.connection_pool.release(kept)
+        Pipeline.reset(pipe)  # unwatches, and hands the connection back to the pool
 
 
 def wait_for_replicas(pipe: Pipeline, replicas: int, timeout: float) -> None:

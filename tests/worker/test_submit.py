@@ -14,7 +14,7 @@ from worker_support import REDIS_URL
 from solver.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout, scheduler
-from worker.exceptions import QuotaExceeded
+from worker.exceptions import AlreadyClaimed, QuotaExceeded
 from worker.storage import SynthesisStore
 
 
@@ -97,3 +97,28 @@ def test_a_full_quota_stores_nothing(redis_conn: Redis, paper_body: dict[str, An
     fanout.submit(redis_conn, body, request, options, owner="someone-else")
     SynthesisStore(redis_conn).fail(first[0].id, "test")
     fanout.submit(redis_conn, body, request, options, owner="k")
+
+
+def test_an_idempotency_key_is_stored_with_its_synthesis_and_replays_it(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    """One connection only: a refused submission must hand it back unwatched, or the next
+    transaction on it would fail because a key it no longer cares about changed."""
+    request = _request(paper_body)
+    body = request.model_dump(mode="json")
+    claim = fanout.IdempotencyClaim(SynthesisStore.idempotency_key(None, "k-1"), "digest-1")
+    with Redis.from_url(REDIS_URL, max_connections=1) as one:
+        first = fanout.submit(one, body, request, fanout.FarmOptions(), claim=claim)
+        assert one.get(claim.key) == f"{first.id}:digest-1".encode()
+        with pytest.raises(AlreadyClaimed) as replay:
+            fanout.submit(one, body, request, fanout.FarmOptions(), claim=claim)
+        assert (replay.value.synthesis_id, replay.value.digest) == (first.id, "digest-1")
+        assert len(list(redis_conn.scan_iter(match="motionsynth:syn:*", count=1000))) > 0
+        assert redis_conn.hlen(SynthesisStore.STATUS_COUNTS_KEY) >= 1
+        redis_conn.set(claim.key, "changed")  # the key the refused submission watched
+        assert one.pipeline(transaction=True).set("after", 1).execute() == [True]
+        # A claim left by an older version, before its synthesis, is taken over.
+        redis_conn.set(claim.key, "pending:digest-1")
+        second = fanout.submit(one, body, request, fanout.FarmOptions(), claim=claim)
+        assert second.id != first.id
+        assert one.get(claim.key) == f"{second.id}:digest-1".encode()
