@@ -27,7 +27,7 @@ from rq.serializers import JSONSerializer
 from worker import constants as c
 from worker import scheduler
 from worker.exceptions import AlreadyClaimed, QuotaExceeded
-from worker.replication import pinned_pipeline, wait_for_replicas
+from worker.replication import confirm_replicated, pinned_pipeline, wait_for_replicas
 from worker.scheduler import chunk_job_id, finalize_job_id, make_queue
 from worker.storage import Command, SynthesisMeta, SynthesisStore, utc_now
 
@@ -171,9 +171,14 @@ def submit_many(
                 getattr(pipe, name)(*args, **kwargs)
             *_, picked = pipe.execute()
         else:
-            picked = _run_guarded(
-                connection, pipe, commands, owner, limit, len(items), claim, metas[0].id
-            )
+            try:
+                picked = _run_guarded(
+                    connection, pipe, commands, owner, limit, len(items), claim, metas[0].id
+                )
+            except AlreadyClaimed:
+                # A replay is a 202 too: the first request's synthesis must be replicated.
+                confirm_replicated(pipe, options.min_replica_acks, options.replica_ack_timeout)
+                raise
         wait_for_replicas(pipe, options.min_replica_acks, options.replica_ack_timeout)
     with contextlib.suppress(RedisError):
         # Nothing to enqueue while the workers are busy: the queue holds its window already.

@@ -18,6 +18,7 @@ from redis import Redis
 from redis.client import Pipeline
 from redis.exceptions import ConnectionError as RedisConnectionError
 
+from worker import constants as c
 from worker.exceptions import ReplicationShortfall
 
 
@@ -49,6 +50,24 @@ def pinned_pipeline(connection: Redis) -> Iterator[Pipeline]:
         yield pipe
     finally:
         Pipeline.reset(pipe)  # unwatches, and hands the connection back to the pool
+
+
+PROBE_KEY = f"{c.KEY_PREFIX}:replication-probe"
+"""Written by :func:`confirm_replicated`: a write of its own to ``WAIT`` for."""
+
+
+def confirm_replicated(pipe: Pipeline, replicas: int, timeout: float) -> None:
+    """Make sure the replicas hold what the master wrote so far (a replayed submission's
+    first request may have been answered 503 for want of replicas): a write of the probe
+    key, then :func:`wait_for_replicas` for it; replication keeps order, so replicas that
+    acknowledged it hold everything written before."""
+    if replicas <= 0:
+        return
+    if pipe.watching:
+        pipe.unwatch()
+    pipe.set(PROBE_KEY, b"1", ex=60)
+    pipe.execute()
+    wait_for_replicas(pipe, replicas, timeout)
 
 
 def wait_for_replicas(pipe: Pipeline, replicas: int, timeout: float) -> None:

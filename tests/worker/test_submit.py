@@ -14,7 +14,7 @@ from worker_support import REDIS_URL
 from solver.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout, scheduler
-from worker.exceptions import AlreadyClaimed, QuotaExceeded
+from worker.exceptions import AlreadyClaimed, QuotaExceeded, ReplicationShortfall
 from worker.storage import SynthesisStore
 
 
@@ -122,3 +122,20 @@ def test_an_idempotency_key_is_stored_with_its_synthesis_and_replays_it(
         second = fanout.submit(one, body, request, fanout.FarmOptions(), claim=claim)
         assert second.id != first.id
         assert one.get(claim.key) == f"{second.id}:digest-1".encode()
+
+
+def test_without_the_replicas_required_a_submission_and_its_replay_are_refused(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    """The suite's Redis has no replica: WAIT counts none (the Sentinel test has one)."""
+    request = _request(paper_body)
+    body = request.model_dump(mode="json")
+    claim = fanout.IdempotencyClaim(SynthesisStore.idempotency_key(None, "k-2"), "digest-2")
+    durable = fanout.FarmOptions(min_replica_acks=1, replica_ack_timeout=0.05)
+    with pytest.raises(ReplicationShortfall):
+        fanout.submit(redis_conn, body, request, durable, claim=claim)
+    assert redis_conn.get(claim.key) is not None  # stored on the master all the same
+    with pytest.raises(ReplicationShortfall):  # a replay is no confirmation either
+        fanout.submit(redis_conn, body, request, durable, claim=claim)
+    with pytest.raises(AlreadyClaimed):
+        fanout.submit(redis_conn, body, request, fanout.FarmOptions(), claim=claim)
