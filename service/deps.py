@@ -19,8 +19,9 @@ from solver.synthesis.motion import solution_request
 from solver.synthesis.schema import parse_evaluate
 from worker.exceptions import NoSuchSynthesis
 from worker.fanout import FarmOptions
+from worker.memory import MemoryGauge
 from worker.settings import Settings
-from worker.storage import SynthesisMeta, SynthesisStore, run_async
+from worker.storage import SynthesisMeta, SynthesisStore, read_async
 
 
 async def get_settings(request: Request) -> Settings:
@@ -41,6 +42,12 @@ async def get_async_redis(request: Request) -> AsyncRedis:
     return redis
 
 
+async def get_memory_gauge(request: Request) -> MemoryGauge:
+    """How full Redis is, cached (admission by memory)."""
+    gauge: MemoryGauge = request.app.state.memory
+    return gauge
+
+
 SynthesisId = Annotated[
     str,
     Path(description="Id returned by POST /v1/syntheses.", max_length=64),
@@ -50,6 +57,7 @@ SynthesisId = Annotated[
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 RedisDep = Annotated[Redis, Depends(get_redis)]
 AsyncRedisDep = Annotated[AsyncRedis, Depends(get_async_redis)]
+MemoryGaugeDep = Annotated[MemoryGauge, Depends(get_memory_gauge)]
 OwnerDep = Annotated[str | None, Depends(get_owner)]
 
 
@@ -68,6 +76,8 @@ async def get_farm_options(settings: SettingsDep) -> FarmOptions:
         result_ttl=settings.result_ttl,
         max_active_per_owner=settings.max_active_per_key,
         max_seconds=settings.max_synthesis_seconds,
+        min_replica_acks=settings.redis_min_replica_acks,
+        replica_ack_timeout=settings.redis_replica_ack_timeout,
     )
 
 
@@ -83,7 +93,7 @@ async def owned_synthesis(
     Every route under ``/v1/syntheses/{synthesis_id}`` takes :data:`OwnedSynthesis` to check
     ownership before it reads anything else.
     """
-    replies = await run_async(aredis, SynthesisStore.metas_commands([synthesis_id]))
+    replies = await read_async(aredis, SynthesisStore.metas_commands([synthesis_id]))
     (meta,) = SynthesisStore.parse_metas([synthesis_id], replies)
     if meta is None or meta.owner != owner:
         raise NoSuchSynthesis(synthesis_id)

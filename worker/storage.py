@@ -3,13 +3,18 @@
 One synthesis ``<id>`` owns these keys, every one refreshed to the synthesis' TTL on each
 write so that a synthesis disappears as a whole once nobody touched it for that long:
 
-``motionsynth:syn:<id>``            hash: status, timestamps, totals, error, ttl, owner, deadline
-``motionsynth:syn:<id>:request``    string: the request body as JSON
-``motionsynth:syn:<id>:starts``     hash: start index -> ``run_start`` dict as JSON
-``motionsynth:syn:<id>:objectives`` sorted set: start index scored by its objective
-``motionsynth:syn:<id>:chunks``     hash: chunk number -> chunk record as JSON
-``motionsynth:syn:<id>:result``     string: the merged result as JSON, once finished
-``motionsynth:syn:<id>:settled``    set: chunk numbers that reached a final state
+``motionsynth:syn:{<id>}``            hash: status, timestamps, totals, error, ttl, owner, deadline
+``motionsynth:syn:{<id>}:request``    string: the request body as JSON
+``motionsynth:syn:{<id>}:starts``     hash: start index -> ``run_start`` dict as JSON
+``motionsynth:syn:{<id>}:objectives`` sorted set: start index scored by its objective
+``motionsynth:syn:{<id>}:chunks``     hash: chunk number -> chunk record as JSON
+``motionsynth:syn:{<id>}:result``     string: the merged result as JSON, once finished
+``motionsynth:syn:{<id>}:settled``    set: chunk numbers that reached a final state
+``motionsynth:syn:{<id>}:shared``     string: what the starts compute once (seeds, dyad pool)
+
+The braces are a Redis Cluster hash tag: all keys of one synthesis share a slot, so that a
+script touching several of them (a status read, a settle) could run on a Cluster. Scripts
+get every key they touch as ``KEYS``.
 
 and, outside a synthesis, ``motionsynth:owner:<owner>:active`` (a set of the owner's
 syntheses that may still be queued or running, for quotas; pruned whenever it is counted),
@@ -21,7 +26,10 @@ are described where they are used.
 
 Reads and writes that the API also makes from ``redis.asyncio`` are written once, as lists
 of commands (:data:`Command`) plus a function parsing their replies; :func:`run_sync` and
-:func:`run_async` send such a list as one transaction.
+:func:`run_async` send such a list as one transaction, :func:`read_sync` and
+:func:`read_async` a list of reads as a plain pipeline: a Redis at its ``maxmemory`` refuses
+every command queued in ``MULTI``, reads too, and reads must go on when it is full (a read
+that needs to be atomic is one read-only script, which a full Redis runs).
 
 Per-start records make progress idempotent: a chunk that is retried after a crash rewrites
 the same fields, so ``done`` never counts a start twice, and it can skip the starts that a
@@ -66,14 +74,30 @@ async def run_async(connection: Any, commands: Sequence[Command]) -> list[Any]:
         return list(await pipe.execute())
 
 
+def read_sync(connection: Redis, commands: Sequence[Command]) -> list[Any]:
+    """Send reads in one round trip, not as a transaction (a full Redis answers them)."""
+    with connection.pipeline(transaction=False) as pipe:
+        for name, args, kwargs in commands:
+            getattr(pipe, name)(*args, **kwargs)
+        return list(pipe.execute())
+
+
+async def read_async(connection: Any, commands: Sequence[Command]) -> list[Any]:
+    """As :func:`read_sync`, on a ``redis.asyncio`` client."""
+    async with connection.pipeline(transaction=False) as pipe:
+        for name, args, kwargs in commands:
+            getattr(pipe, name)(*args, **kwargs)
+        return list(await pipe.execute())
+
+
 def owner_tag(owner: str | None) -> str:
     """How an owner appears in keys: open mode (no API keys) has the one owner ``-``."""
     return owner or "-"
 
 # Moves a synthesis to a new status only from one of the allowed ones, stamping a timestamp
 # field and optionally an error and a payload key (the result) in the same atomic step.
-# KEYS: meta, payload key ("" skips), status counts. ARGV: new status, timestamp field ("" skips),
-# timestamp, error ("" skips), payload, ttl, allowed statuses...
+# KEYS: meta, payload key, status counts. ARGV: new status, timestamp field ("" skips),
+# timestamp, error ("" skips), payload ("" skips), ttl, allowed statuses...
 # Returns {changed (0/1), previous status} or nil when the synthesis does not exist.
 _TRANSITION_LUA = """
 local current = redis.call('HGET', KEYS[1], 'status')
@@ -85,7 +109,7 @@ for i = 7, #ARGV do
     redis.call('HINCRBY', KEYS[3], ARGV[1], 1)
     if ARGV[2] ~= '' then redis.call('HSET', KEYS[1], ARGV[2], ARGV[3]) end
     if ARGV[4] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[4]) end
-    if KEYS[2] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
+    if ARGV[5] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
     return {1, current}
   end
 end
@@ -93,11 +117,18 @@ return {0, current}
 """
 
 
-# The record of the start with the lowest objective (nil before any start finished).
-_BEST_START_LUA = """
-local best = redis.call('ZRANGE', KEYS[1], 0, 0)
-if #best == 0 then return false end
-return redis.call('HGET', KEYS[2], best[1])
+# A status read in one atomic step: the hash (flat), the starts done, the best start's record
+# (false before any start finished), the chunk records and the result (each false unless
+# asked for). Only reads: a Redis at its maxmemory runs it.
+# KEYS: meta, objectives, starts, chunks, result. ARGV: with chunks (0/1), with result (0/1).
+_SNAPSHOT_LUA = """
+local best = redis.call('ZRANGE', KEYS[2], 0, 0)
+local record = false
+if #best > 0 then record = redis.call('HGET', KEYS[3], best[1]) end
+local chunks, result = false, false
+if ARGV[1] == '1' then chunks = redis.call('HVALS', KEYS[4]) end
+if ARGV[2] == '1' then result = redis.call('GET', KEYS[5]) end
+return {redis.call('HGETALL', KEYS[1]), redis.call('ZCARD', KEYS[2]), record, chunks, result}
 """
 
 # An index page: ``count`` entries at or below the cursor's score, plus every entry sharing
@@ -109,6 +140,15 @@ if ARGV[1] ~= '+inf' then extra = redis.call('ZCOUNT', KEYS[1], ARGV[1], ARGV[1]
 return redis.call('ZREVRANGEBYSCORE', KEYS[1], ARGV[1], '-inf', 'WITHSCORES', 'LIMIT', 0,
                   tonumber(ARGV[2]) + extra)
 """
+
+
+def capped_trace(trace: Sequence[float | None], points: int = c.TRACE_POINTS) -> list[float | None]:
+    """At most ``points`` values of a convergence trace: the first, the last (the start's
+    objective) and evenly spaced ones between."""
+    if len(trace) <= points:
+        return list(trace)
+    step = (len(trace) - 1) / (points - 1)
+    return [trace[round(i * step)] for i in range(points)]
 
 
 def utc_now() -> str:
@@ -210,7 +250,7 @@ class SynthesisStore:
     @staticmethod
     def key(synthesis_id: str, part: str | None = None) -> str:
         """Key of a synthesis' hash, or of one of its parts (``"request"``, ``"starts"``...)."""
-        base = f"{c.KEY_PREFIX}:syn:{synthesis_id}"
+        base = f"{c.KEY_PREFIX}:syn:{{{synthesis_id}}}"
         return base if part is None else f"{base}:{part}"
 
     _key = key
@@ -419,29 +459,14 @@ class SynthesisStore:
     ) -> list[Command]:
         """Commands whose replies :meth:`parse_snapshot` turns into a :class:`Snapshot`.
 
-        The best start's record is read by a small script in the same transaction, so that
-        a status read is one round trip. Without ``with_chunks`` the chunk records are left
-        out (a progress event needs none, and parsing them was a seventh of its CPU).
+        One read-only script, so that a status read is one round trip, consistent, and
+        answered by a full Redis (send it with :func:`read_sync` or :func:`read_async`).
+        Without ``with_chunks`` the chunk records are left out (a progress event needs
+        none, and parsing them was a seventh of its CPU).
         """
-        commands: list[Command] = [
-            ("hgetall", (cls.key(synthesis_id),), {}),
-            ("zcard", (cls.key(synthesis_id, "objectives"),), {}),
-            (
-                "eval",
-                (
-                    _BEST_START_LUA,
-                    2,
-                    cls.key(synthesis_id, "objectives"),
-                    cls.key(synthesis_id, "starts"),
-                ),
-                {},
-            ),
-        ]
-        if with_chunks:
-            commands.append(("hvals", (cls.key(synthesis_id, "chunks"),), {}))
-        if with_result:
-            commands.append(("get", (cls.key(synthesis_id, "result"),), {}))
-        return commands
+        keys = [cls.key(synthesis_id, part) for part in (None, "objectives", "starts", "chunks", "result")]
+        flags = (int(with_chunks), int(with_result))
+        return [("eval", (_SNAPSHOT_LUA, len(keys), *keys, *flags), {})]
 
     @classmethod
     def parse_snapshot(
@@ -449,12 +474,11 @@ class SynthesisStore:
     ) -> Snapshot:
         """The :class:`Snapshot` from the replies to :meth:`snapshot_commands` (called with
         the same ``with_chunks``; without, the snapshot's ``chunks`` are empty)."""
-        raw_meta, done, raw_start, *rest = replies
-        raw_chunks = rest.pop(0) if with_chunks else []
-        if not raw_meta:
+        flat_meta, done, raw_start, raw_chunks, raw_result = replies[0]
+        if not flat_meta:
             raise NoSuchSynthesis(synthesis_id)
-        meta = cls._meta_from_hash(synthesis_id, raw_meta)
-        raw_result = rest[0] if rest else None
+        meta = cls._meta_from_hash(synthesis_id, dict(zip(flat_meta[::2], flat_meta[1::2], strict=True)))
+        raw_chunks = raw_chunks or []
         result = json.loads(raw_result) if raw_result is not None else None
         best: dict[str, Any] | None = None
         if result is not None and result.get("best"):
@@ -478,7 +502,7 @@ class SynthesisStore:
     def snapshot(self, synthesis_id: str, *, with_result: bool = True) -> Snapshot:
         """Return status, progress, best so far, chunk records and (optionally) the result."""
         commands = self.snapshot_commands(synthesis_id, with_result=with_result)
-        return self.parse_snapshot(synthesis_id, run_sync(self.connection, commands))
+        return self.parse_snapshot(synthesis_id, read_sync(self.connection, commands))
 
     def start_results(self, synthesis_id: str) -> list[dict[str, Any]]:
         """Return every recorded ``run_start`` dict, sorted by start index."""
@@ -544,10 +568,14 @@ class SynthesisStore:
     # -- writes by the jobs ---------------------------------------------------------------
 
     def record_start(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> None:
-        """Record one finished start: its full dict, and its objective for the best so far.
+        """Record one finished start: its dict, and its objective for the best so far.
 
-        The same transaction publishes a progress event (:mod:`worker.events`).
+        The trace is stored capped to :data:`worker.constants.TRACE_POINTS` values (the
+        result's traces are built from these records). The same transaction publishes a
+        progress event (:mod:`worker.events`).
         """
+        if len(start.get("trace") or ()) > c.TRACE_POINTS:
+            start = {**start, "trace": capped_trace(start["trace"])}
         objective = start.get("objective")
         # A start with no objective (an infeasible draw) can never be the best; Redis rejects
         # NaN scores, so those rank last too.
@@ -592,9 +620,8 @@ class SynthesisStore:
         ttl: int | None = None,
     ) -> tuple[bool, str]:
         ttl = ttl if ttl is not None else self.meta(synthesis_id).ttl
-        payload_key = self._key(synthesis_id, "result") if result is not None else ""
         answer = self._transition(
-            keys=[self._key(synthesis_id), payload_key, self.STATUS_COUNTS_KEY],
+            keys=[self._key(synthesis_id), self._key(synthesis_id, "result"), self.STATUS_COUNTS_KEY],
             args=[
                 new_status,
                 timestamp_field,
@@ -614,6 +641,10 @@ class SynthesisStore:
                 events.publish(pipe, synthesis_id, events.STATUS)
                 pipe.execute()
         return bool(changed), previous
+
+    def count_rerun(self, synthesis_id: str) -> int:
+        """Count one more rerun of lost starts (:func:`worker.jobs.finalize`); the count."""
+        return int(self.connection.hincrby(self._key(synthesis_id), "reruns", 1))
 
     def mark_running(self, synthesis_id: str) -> bool:
         """Move ``queued`` to ``running`` and stamp ``started_at`` (the first chunk wins)."""

@@ -23,6 +23,7 @@ from service.bodies import strict_body
 from service.deps import (
     AsyncRedisDep,
     FarmOptionsDep,
+    MemoryGaugeDep,
     OwnedSynthesis,
     OwnerDep,
     RedisDep,
@@ -50,11 +51,10 @@ from service.schemas import (
 )
 from solver.chains import CHAINS
 from solver.synthesis.schema import SynthesisRequest, parse_synthesis
-from worker import constants as c
 from worker import events, fanout
-from worker.exceptions import NoSuchSynthesis
+from worker.exceptions import AlreadyClaimed, NoSuchSynthesis
 from worker.settings import Settings
-from worker.storage import Snapshot, SynthesisStore, run_async
+from worker.storage import Snapshot, SynthesisStore, read_async
 
 log = logging.getLogger(__name__)
 
@@ -93,6 +93,12 @@ _QUOTA: _Responses = {
     }
 }
 _UNAVAILABLE: _Responses = {503: {"model": Message, "description": "Redis is unavailable."}}
+_FULL: _Responses = {
+    503: {
+        "model": Message,
+        "description": "Redis is unavailable, or too full to accept new work (see Retry-After).",
+    }
+}
 
 
 def _body_digest(body: dict[str, Any]) -> str:
@@ -107,7 +113,7 @@ def _body_digest(body: dict[str, Any]) -> str:
         **BAD_BODY_RESPONSES,
         409: {"model": Message, "description": "Idempotency-Key reused with another body."},
         **_QUOTA,
-        **_UNAVAILABLE,
+        **_FULL,
     },
 )
 def create_synthesis(
@@ -117,6 +123,7 @@ def create_synthesis(
     settings: SettingsDep,
     options: FarmOptionsDep,
     owner: OwnerDep,
+    memory: MemoryGaugeDep,
     response: Response,
     idempotency_key: Annotated[
         str | None,
@@ -136,57 +143,42 @@ def create_synthesis(
     # A plain def, run in the thread pool with the sync client: measured faster here than
     # the same transaction through redis.asyncio (bench/service_bench.py, README).
     admit(request, settings)
+    memory.admit()
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
     body = request.model_dump(mode="json")  # type: ignore[attr-defined]  # the runtime union again
     claim = None
     if idempotency_key is not None:
-        claim = SynthesisStore.idempotency_key(owner, idempotency_key)
-        digest = _body_digest(body)
-        # Claim the key before creating, so two concurrent retries cannot both create.
-        if not redis.set(claim, f"pending:{digest}", nx=True, ex=c.IDEMPOTENCY_TTL):
-            return _replay(redis, claim, digest, response)
+        claim = fanout.IdempotencyClaim(
+            SynthesisStore.idempotency_key(owner, idempotency_key), _body_digest(body)
+        )
     try:
-        meta = fanout.submit(redis, body, request, options, owner)
-    except BaseException:
-        if claim is not None:
-            redis.delete(claim)
-        raise
-    if claim is not None:
-        redis.set(claim, f"{meta.id}:{digest}", ex=c.IDEMPOTENCY_TTL)
+        # The key is stored with the synthesis, in one transaction: a retry finds both or
+        # neither, whatever became of this request (a Redis pause, this process killed).
+        meta = fanout.submit(redis, body, request, options, owner, claim)
+    except AlreadyClaimed as first:
+        assert claim is not None
+        return _replay(redis, first, claim.digest, response)
     links = Links.for_id(meta.id)
     response.headers["Location"] = links.self_
     return SynthesisCreated(id=meta.id, status=meta.status, links=links)
 
 
-def _replay(redis: Redis, claim: str, digest: str, response: Response) -> SynthesisCreated:
-    for _ in range(50):  # the first request may still be storing its synthesis
-        raw = redis.get(claim)
-        value = raw.decode() if isinstance(raw, bytes) else (raw or "")
-        synthesis_id, _, first_digest = value.partition(":")
-        if first_digest and first_digest != digest:
-            raise HTTPException(
-                409, "this Idempotency-Key was used with a different request body"
-            )
-        if synthesis_id and synthesis_id != "pending":
-            status = redis.hget(SynthesisStore.key(synthesis_id), "status") or b"queued"
-            links = Links.for_id(synthesis_id)
-            response.headers["Location"] = links.self_
-            response.headers["Idempotent-Replayed"] = "true"
-            return SynthesisCreated(
-                id=synthesis_id,
-                status=status.decode() if isinstance(status, bytes) else status,
-                links=links,
-            )
-        if not value:
-            break
-        time.sleep(0.02)
-    raise HTTPException(409, "a request with this Idempotency-Key is still being stored; retry")
+def _replay(redis: Redis, first: AlreadyClaimed, digest: str, response: Response) -> SynthesisCreated:
+    """The answer to a retry: the first request's synthesis, if the body is the same."""
+    if first.digest != digest:
+        raise HTTPException(409, "this Idempotency-Key was used with a different request body")
+    raw = redis.hget(SynthesisStore.key(first.synthesis_id), "status") or b"queued"
+    status = raw.decode() if isinstance(raw, bytes) else str(raw)
+    links = Links.for_id(first.synthesis_id)
+    response.headers["Location"] = links.self_
+    response.headers["Idempotent-Replayed"] = "true"
+    return SynthesisCreated(id=first.synthesis_id, status=status, links=links)
 
 
 @router.post(
     ":batch",
-    responses={**BAD_BODY_RESPONSES, **_QUOTA, **_UNAVAILABLE},
+    responses={**BAD_BODY_RESPONSES, **_QUOTA, **_FULL},
 )
 def create_batch(
     batch: BatchRequest,
@@ -194,6 +186,7 @@ def create_batch(
     settings: SettingsDep,
     options: FarmOptionsDep,
     owner: OwnerDep,
+    memory: MemoryGaugeDep,
 ) -> BatchResult:
     """Submit several syntheses in one call, each validated on its own.
 
@@ -222,6 +215,8 @@ def create_batch(
         else:
             answers.append(None)
             valid.append((index, detail.model_dump(mode="json"), detail))
+    if valid:
+        memory.admit()
     metas = fanout.submit_many(redis, [(b, r) for _, b, r in valid], options, owner) if valid else []
     for (index, _, _), meta in zip(valid, metas, strict=True):
         answers[index] = BatchItem(
@@ -312,13 +307,13 @@ async def list_syntheses(
     items: list[SynthesisSummary] = []
     exhausted = False
     for _ in range(LIST_SCAN_ROUNDS):
-        (page_reply,) = await run_async(aredis, SynthesisStore.page_commands(owner, before, limit))
+        (page_reply,) = await read_async(aredis, SynthesisStore.page_commands(owner, before, limit))
         page = SynthesisStore.parse_page([page_reply], before)[:limit]
         if not page:
             exhausted = True
             break
         ids = [sid for _, sid in page]
-        metas = SynthesisStore.parse_metas(ids, await run_async(aredis, SynthesisStore.metas_commands(ids)))
+        metas = SynthesisStore.parse_metas(ids, await read_async(aredis, SynthesisStore.metas_commands(ids)))
         for (created_us, sid), meta in zip(page, metas, strict=True):
             before = (created_us, sid)
             if meta is None or (status and meta.status != status) or (chain and meta.chain != chain):
@@ -331,7 +326,7 @@ async def list_syntheses(
     next_cursor = None if exhausted or before is None else _encode_cursor(*before)
     if len(items) == limit and next_cursor is not None:
         # Is there anything older at all? Saves the client a last, empty page.
-        (more,) = await run_async(aredis, SynthesisStore.page_commands(owner, before, 1))
+        (more,) = await read_async(aredis, SynthesisStore.page_commands(owner, before, 1))
         if not SynthesisStore.parse_page([more], before):
             next_cursor = None
     return SynthesisList(items=items, next_cursor=next_cursor)
@@ -343,7 +338,7 @@ async def _snapshot(
     commands = SynthesisStore.snapshot_commands(
         synthesis_id, with_result=with_result, with_chunks=with_chunks
     )
-    replies = await run_async(aredis, commands)
+    replies = await read_async(aredis, commands)
     return SynthesisStore.parse_snapshot(synthesis_id, replies, with_chunks=with_chunks)
 
 

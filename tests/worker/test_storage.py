@@ -60,7 +60,7 @@ def test_progress_counts_each_start_once_and_tracks_the_best(store: SynthesisSto
 
 def test_every_key_gets_the_ttl(store: SynthesisStore, redis_conn: Redis) -> None:
     store.record_start("s1", _start(1, 0.1), ttl=600)
-    keys = redis_conn.keys("motionsynth:syn:s1*")
+    keys = redis_conn.keys(SynthesisStore.key("s1") + "*")
     assert len(keys) == 5  # meta, request, starts, objectives, chunks (no result yet)
     assert all(0 < redis_conn.ttl(k) <= 600 for k in keys)
 
@@ -118,7 +118,7 @@ def test_the_owner_is_stored_and_its_active_set_prunes_final_ones(
     assert store.meta("o1").owner == "abc" and store.meta("s1").owner is None
     assert store.count_active("abc") == 2
     store.fail("o1", "boom")
-    redis_conn.delete("motionsynth:syn:o2")  # expired
+    redis_conn.delete(SynthesisStore.key("o2"))  # expired
     assert store.count_active("abc") == 0
     assert redis_conn.smembers(store.active_key("abc")) == set()
     assert store.count_active("other") == 1
@@ -130,3 +130,18 @@ def test_shared_state_round_trips_and_expires_with_the_synthesis(store: Synthesi
     store.save_shared_state("s1", state, ttl=600)
     assert store.shared_state("s1") == state
     assert 0 < redis_conn.ttl(SynthesisStore.key("s1", "shared")) <= 600
+
+
+def test_a_long_trace_is_stored_capped_with_its_first_and_last_values(redis_conn: Redis) -> None:
+    store = SynthesisStore(redis_conn)
+    store.create("long", {"chain": "planar_rr"}, [[0]], ttl=600, chunk_size=1)
+    trace = [1000.0 - i for i in range(1001)]
+    store.record_start("long", {"index": 0, "objective": 0.0, "trace": trace}, ttl=600)
+    (stored,) = store.start_results("long")
+    assert len(stored["trace"]) == c.TRACE_POINTS
+    assert stored["trace"][0] == 1000.0 and stored["trace"][-1] == 0.0
+    assert stored["trace"] == sorted(stored["trace"], reverse=True)  # in order, no repeats
+    assert len(set(stored["trace"])) == c.TRACE_POINTS
+    short = [3.0, 2.0, 1.0]
+    store.record_start("long", {"index": 1, "objective": 1.0, "trace": short}, ttl=600)
+    assert store.start_results("long")[1]["trace"] == short
