@@ -32,7 +32,8 @@ try:
     import numba
 
     def jit(fn: F) -> F:
-        return numba.njit(cache=True, fastmath=False)(fn)  # type: ignore[no-any-return]  # numba is untyped
+        # numba's stubs say Dispatcher[F]: it is called as ``fn`` is, all that the solver does with it.
+        return numba.njit(cache=True, fastmath=False)(fn)  # type: ignore[return-value]  # called as fn
 
     COMPILED = True
 except ImportError:
@@ -73,4 +74,5 @@ def jit_bound(template: F, name: str, **names: Any) -> F:
     fn.__qualname__ = f"{template.__qualname__}_{name}"
     fn.__doc__ = template.__doc__
     fn.__module__ = template.__module__
-    return jit(fn)  # type: ignore[arg-type]
+    # ``fn`` is the template's code under another name and globals, so it has the template's signature.
+    return jit(fn)  # type: ignore[return-value]  # a FunctionType with the template's signature

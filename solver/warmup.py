@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, cast
 
 from solver.chains import CHAINS
 from solver.chains.kernels import WarmUp
@@ -43,9 +43,30 @@ def cache_ready() -> bool:
     if not COMPILED:
         return True
     try:
-        return all(os.path.exists(k._cache._cache_file._index_path) for k, _ in warm_up_calls())
+        return all(os.path.exists(_index_path(k)) for k, _ in warm_up_calls())
     except AttributeError:  # another numba's internals: assume the worst, say it compiles
         return False
+
+
+class _CacheFile(Protocol):
+    _index_path: str
+
+
+class _Cache(Protocol):
+    _cache_file: _CacheFile
+
+
+class _CachedDispatcher(Protocol):
+    """The private attributes of a numba ``Dispatcher`` compiled with ``cache=True`` that
+    say where its on-disk cache index is (numba's internals: its stubs omit them)."""
+
+    _cache: _Cache
+
+
+def _index_path(kernel: Callable[..., Any]) -> str:
+    """Where numba keeps ``kernel``'s cache index; AttributeError where numba lays it out
+    otherwise (or ``kernel`` is not compiled)."""
+    return cast(_CachedDispatcher, kernel)._cache._cache_file._index_path
 
 
 def warm_kernels(on_compile: Callable[[str], Any] | None = None) -> float:

@@ -15,13 +15,16 @@ the Python driver's result bit for bit.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from solver.descent.bfgs import DONE, EVALUATE, F, ITERATED, ITERATION, LAST, bfgs_begin, bfgs_tell, new_state
+from solver.descent.bfgs import DONE, EVALUATE, ITERATED, ITERATION, LAST, F, bfgs_begin, bfgs_tell, new_state
 from solver.jit import jit, jit_bound
 from solver.shared import Array
+
+if TYPE_CHECKING:
+    from solver.chains.kernels import WarmUp  # for the annotation: the families import this module
 
 LoopObjective = Callable[[Array, Array, Array, Array, Array], tuple[float, Array, Array, Array, Array, Array]]
 """``(params, q, warm_joints, warm_sign, best_joints) -> (f, grad, joints, sign, D, sqdist)``."""
@@ -65,7 +68,7 @@ def gauss_newton_metric(T: Array, D_p: Array) -> Array:
         H[i, i] += shift
     if not np.all(np.isfinite(H)):
         return np.full((p, p), np.nan)
-    return np.linalg.inv(H)
+    return np.linalg.inv(H)  # type: ignore[return-value]  # numpy's stubs: inv of any float is "floating"
 
 
 def _descent(q: Array, state: Array, x: Array, g: Array, H: Array, d: Array,
@@ -128,7 +131,7 @@ def descent_kernel(objective: LoopObjective, name: str) -> Callable[..., Any]:
     return jit_bound(_descent, name, loop_objective=objective)
 
 
-def descent_warm_up(descent: Callable[..., Any], params: Array, q: Array, n_joints: int) -> tuple[Callable[..., Any], tuple[Any, ...]]:
+def descent_warm_up(descent: Callable[..., Any], params: Array, q: Array, n_joints: int) -> WarmUp:
     """A compiled descent with tiny arguments of the types the solver passes it: a design
     ``params`` (n,), a task ``q`` (1, k) and its chain's joint count."""
     n, k = params.size, q.shape[1]
@@ -136,7 +139,7 @@ def descent_warm_up(descent: Callable[..., Any], params: Array, q: Array, n_join
     return descent, (q, *new_state(params, 0.0, np.zeros(n), 1), np.zeros(2), points, points, np.inf)
 
 
-WARM_UP = (
+WARM_UP: tuple[WarmUp, ...] = (
     (gauss_newton_metric, (np.ones((1, 2, 4)), np.ones((1, 5, 4)))),
     # the Python driver's steps (solver.descent.bfgs.bfgs), for the closed chains
     (bfgs_begin, new_state(np.linspace(0.1, 0.5, 5), 0.0, np.zeros(5), 1)),

@@ -4,14 +4,20 @@ a closed chain's best circuit (:mod:`solver.jit`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import NDArray
 
 from solver.jit import jit
 from solver.shared import Array
 
+if TYPE_CHECKING:
+    from solver.chains.kernels import WarmUp  # for the annotation: solver.chains loads every family
+
 
 @jit
-def torus_basin_cells(sq: Array, n: int, k: int) -> Array:
+def torus_basin_cells(sq: Array, n: int, k: int) -> NDArray[np.int64]:
     """:func:`solver.nearest._basin_cells` of an ``n x n`` grid periodic in both angles: for
     each point (column of ``sq`` (n*n, N)) its ``k`` least cells that are no larger than
     their four neighbours, least first (ties in grid order), padded with the least cell;
@@ -50,7 +56,7 @@ def torus_basin_cells(sq: Array, n: int, k: int) -> Array:
     return out
 
 @jit
-def best_circuit(sq: Array, labels: Array, n_labels: int) -> int:
+def best_circuit(sq: Array, labels: NDArray[np.int64], n_labels: int) -> int:
     """:func:`solver.nearest._one_circuit`'s choice: of the circuits ``0 .. n_labels - 1`` that
     label some grid rows (``labels`` (G,), -1 for none), the one whose rows' least distances
     (over rows that assemble, columns of ``sq`` (G, N)) sum smallest; the first on a tie, -1
@@ -77,7 +83,7 @@ def best_circuit(sq: Array, labels: Array, n_labels: int) -> int:
     return best
 
 
-WARM_UP = (
+WARM_UP: tuple[WarmUp, ...] = (
     (torus_basin_cells, (np.ones((4, 1)), 2, 1)),
     (best_circuit, (np.ones((2, 1)), np.zeros(2, dtype=np.int64), 1)),
 )
