@@ -16,14 +16,13 @@ the elementary displacements the chains are built from.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike
 
-Array = NDArray[np.float64]
-
+from solver.shared import Array
 
 # G+(g)[i, j] = sign * g[index]: the paper's matrices of eq. (3) and (4) as index tables.
 _GPLUS_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
@@ -109,7 +108,7 @@ DUAL_QUATERNION = Algebra(
 )
 
 
-def planar_quaternion_from_pose(x: Array, y: Array, theta: Array) -> Array:
+def planar_quaternion_from_pose(x: ArrayLike, y: ArrayLike, theta: ArrayLike) -> Array:
     """Planar quaternion of the displacement ``x(x) y(y) z(theta)``.
 
     Parameters

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Literal, Protocol, TypeVar, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,18 +37,50 @@ from solver.chains.bound_terms import Term
 from solver.chains.kernels import DyadKernels, WarmUp
 from solver.shared import DEAD_POINT_RATE, Array, Nearest
 
+if TYPE_CHECKING:
+    from typing import TypeAlias
+
+    from typing_extensions import Unpack  # typing.Unpack is Python 3.11's
+
+    Evaluated: TypeAlias = tuple[Array, NDArray[np.bool_], Unpack[tuple[Array, ...]]]
+    """``(D, valid, *derivatives)`` of a chain's ``_evaluate``; :meth:`Manifold.evaluate`
+    says how many derivatives each order gives."""
+
 
 class Family(Protocol):
     """What a geometry (planar, spherical, spatial) provides to its chains."""
 
-    name: str
-    algebra: Algebra
-    m: int  # components of one joint variable: 1 (R) or 2 (C: angle and slide)
-    n_frame: int  # parameters of one frame (fixed or moving)
-    n_link: int  # parameters of the link between the two joints
-    link_P: Array  # shape (m, k, k): the link constraint's quadratic forms
-    length_params: Array  # shape (n_dyad,): True where a dyad parameter is a length
-    indicatrix: ClosedChain | None  # a closed chain whose fit to the rotations seeds ours
+    # A family's data are read-only properties here: a family's class attributes satisfy them
+    # covariantly (its own location model for ``type[BaseModel]``, a fixed-length tuple of
+    # joint names, ``indicatrix = None``), where a plain protocol attribute is invariant.
+    @property
+    def name(self) -> str: ...
+    @property
+    def algebra(self) -> Algebra: ...
+    @property
+    def m(self) -> int:
+        """Components of one joint variable: 1 (R) or 2 (C: angle and slide)."""
+        ...
+    @property
+    def n_frame(self) -> int:
+        """Parameters of one frame (fixed or moving)."""
+        ...
+    @property
+    def n_link(self) -> int:
+        """Parameters of the link between the two joints."""
+        ...
+    @property
+    def link_P(self) -> Array:
+        """Shape (m, k, k): the link constraint's quadratic forms."""
+        ...
+    @property
+    def length_params(self) -> NDArray[np.bool_]:
+        """Shape (n_dyad,): True where a dyad parameter is a length."""
+        ...
+    @property
+    def indicatrix(self) -> ClosedChain | None:
+        """A closed chain whose fit to the rotations seeds ours."""
+        ...
 
     def from_spherical(self, params: Array, q: Array) -> Array | None:
         """Our parameters from the indicatrix's (only where ``indicatrix`` is set)."""
@@ -75,16 +107,28 @@ class Family(Protocol):
         ...
 
     # -- the task and the designs a person reads ----------------------------------------------
-    location_model: type[BaseModel]  # one desired location, as requests give it
-    location_formats: dict[str, Any]  # what GET /v1/chains says of the location formats
-    joint_names: tuple[str, ...]  # names of an open chain's 2m joints ("_deg": degrees)
+    @property
+    def location_model(self) -> type[BaseModel]:
+        """One desired location, as requests give it."""
+        ...
+    @property
+    def location_formats(self) -> dict[str, Any]:
+        """What GET /v1/chains says of the location formats."""
+        ...
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Names of an open chain's 2m joints (``_deg``: degrees)."""
+        ...
 
     def image_points(self, locations: list[Any], length: float) -> Array:
         """Image points (N, k) of validated locations, translations divided by ``length``."""
         ...
 
     # -- seeds (solver.synthesis.starts) ------------------------------------------------------
-    seed_sources: tuple[str, ...]  # the seeded sources the family has: "exact", "algebraic"
+    @property
+    def seed_sources(self) -> tuple[str, ...]:
+        """The seeded sources the family has: ``"exact"``, ``"algebraic"``."""
+        ...
 
     def seed_dyads(self, source: str, q: Array) -> list[Array]:
         """Dyad parameters (n_dyad,) of a seeded source: for ``"exact"`` the dyads through five
@@ -127,7 +171,10 @@ class Family(Protocol):
         ...
 
     # -- motion and pictures (solver.synthesis.motion, solver.plot) ----------------------------
-    drawing: str  # how solver.plot draws the family: "plane", "sphere" or "space"
+    @property
+    def drawing(self) -> str:
+        """How solver.plot draws the family: ``"plane"``, ``"sphere"`` or ``"space"``."""
+        ...
 
     def as_rotary(self) -> RotaryFamily | None:
         """The family as a :class:`RotaryFamily` where every joint turns, else None."""
@@ -244,7 +291,19 @@ class Manifold(Generic[ChainT]):
     branch: int
     cache: dict[str, Any] = field(default_factory=dict)
 
-    def evaluate(self, joints: Array, order: int = 0, branch: Array | None = None) -> tuple[Array, ...]:
+    @overload
+    def evaluate(self, joints: Array, order: Literal[0] = 0,
+                 branch: Array | None = None) -> tuple[Array, NDArray[np.bool_]]: ...
+    @overload
+    def evaluate(self, joints: Array, order: Literal[1],
+                 branch: Array | None = None) -> tuple[Array, NDArray[np.bool_], Array]: ...
+    @overload
+    def evaluate(self, joints: Array, order: Literal[2],
+                 branch: Array | None = None) -> tuple[Array, NDArray[np.bool_], Array, Array]: ...
+    @overload
+    def evaluate(self, joints: Array, order: int, branch: Array | None = None) -> Evaluated: ...
+
+    def evaluate(self, joints: Array, order: int = 0, branch: Array | None = None) -> Evaluated:
         """``D`` at ``joints`` of shape (N, n_joints).
 
         Returns ``(D, valid)`` for ``order = 0``, ``(D, valid, D_j)`` for 1 and
@@ -285,14 +344,19 @@ class Chain:
         self.n_dyad = 2 * family.n_frame + family.n_link
 
     @property
-    def slides(self) -> Array:
+    def slides(self) -> NDArray[np.bool_]:
         """Boolean mask over the joints: True for translations (``D`` is affine in them)."""
         per = np.array([False, True][: self.family.m])
         return np.tile(per, self.n_joints // self.family.m)
 
     @property
-    def angles(self) -> Array:
+    def angles(self) -> NDArray[np.bool_]:
         return ~self.slides
+
+    @property
+    def warm_up(self) -> tuple[WarmUp, ...]:
+        """The chain's compiled kernels with tiny arguments (:mod:`solver.warmup`)."""
+        raise NotImplementedError
 
     @property
     def bound_fields(self) -> tuple[str, ...]:
@@ -302,13 +366,14 @@ class Chain:
     def manifold(self: ChainT, params: Array, branch: int = 1) -> Manifold[ChainT]:
         return Manifold(self, np.asarray(params, dtype=float), branch)
 
-    def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
+    def _evaluate(self, man: Manifold[Any], joints: Array, order: int,
+                  branch: Array | None) -> Evaluated:
         raise NotImplementedError
 
-    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
+    def _param_jacobian(self, man: Manifold[Any], joints: Array, branch: Array | None) -> Array:
         raise NotImplementedError
 
-    def _sqdist_gradient(self, man: Manifold, joints: Array, branch: Array | None, r: Array) -> Array:
+    def _sqdist_gradient(self, man: Manifold[Any], joints: Array, branch: Array | None, r: Array) -> Array:
         return 2 * np.einsum("nk,npk->np", r, self._param_jacobian(man, joints, branch))
 
 
@@ -329,13 +394,14 @@ class OpenChain(Chain):
     def warm_up(self) -> tuple[WarmUp, ...]:
         return self.kernels.warm_up
 
-    def matrices(self, man: Manifold) -> tuple[Array, Array]:
+    def matrices(self, man: Manifold[OpenChain]) -> tuple[Array, Array]:
         """``M = G+(g) H-(h)`` (k, k) and ``dM`` (n_params, k, k) of the design, cached."""
         if "M" not in man.cache:
             man.cache["M"], man.cache["dM"] = frame_matrices(self.family, man.params)
         return man.cache["M"], man.cache["dM"]
 
-    def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
+    def _evaluate(self, man: Manifold[OpenChain], joints: Array, order: int,
+                  branch: Array | None) -> Evaluated:
         M, _ = self.matrices(man)
         link = man.params[-self.family.n_link :]
         parts = self.family.dprime(joints, link, order)
@@ -347,7 +413,7 @@ class OpenChain(Chain):
             return D, valid, parts[1] @ M.T
         return D, valid, parts[1] @ M.T, parts[3] @ M.T
 
-    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
+    def _param_jacobian(self, man: Manifold[OpenChain], joints: Array, branch: Array | None) -> Array:
         M, dM = self.matrices(man)
         fam = self.family
         d, _, d_link = fam.dprime(joints, man.params[-fam.n_link :], 1)[:3]
@@ -382,7 +448,7 @@ class ClosedChain(Chain):
     def warm_up(self) -> tuple[WarmUp, ...]:
         return self.kernels.warm_up if self.kernels is not None else ()
 
-    def matrices(self, man: Manifold) -> dict[str, Any]:
+    def matrices(self, man: Manifold[ClosedChain]) -> dict[str, Any]:
         c = man.cache
         if "M1" in c:
             return c
@@ -404,13 +470,13 @@ class ClosedChain(Chain):
         c["c"], c["dc"] = fam.link_value(p2[-fam.n_link :])
         return c
 
-    def _closure_residual(self, man: Manifold, x: Array) -> Array:
+    def _closure_residual(self, man: Manifold[ClosedChain], x: Array) -> Array:
         """``F_i(x) = d'^T K_i d' - c_i`` at open-chain joints x of shape (..., 2m)."""
         c = self.matrices(man)
         d = self.family.dprime(x, man.params[self.n_dyad - self.family.n_link : self.n_dyad], 0)[0]
         return np.einsum("...i,eij,...j->...e", d, c["K"], d) - c["c"]
 
-    def _closure_abc(self, man: Manifold, x: Array) -> tuple[Array, Array, Array]:
+    def _closure_abc(self, man: Manifold[ClosedChain], x: Array) -> tuple[Array, Array, Array]:
         """``A, B, C`` (N,) of the real closure ``A cos(phi) + B sin(phi) + C`` at the crank
         joints of ``x`` (N, 2m); three values of phi fix them."""
         m, N = self.family.m, x.shape[0]
@@ -424,7 +490,7 @@ class ClosedChain(Chain):
         C = (f0 + f180) / 2
         return (f0 - f180) / 2, f90 - C, C
 
-    def circuit_arcs(self, man: Manifold) -> tuple[Array, Array]:
+    def circuit_arcs(self, man: Manifold[ClosedChain]) -> tuple[Array, NDArray[np.bool_]]:
         """Where the crank can turn: the ends of its arcs and which arcs assemble.
 
         The loop closes where ``disc = A^2 + B^2 - C^2 >= 0``.  ``A, B, C`` are trigonometric
@@ -469,14 +535,14 @@ class ClosedChain(Chain):
         man.cache["arcs"] = (ends, assembles)
         return ends, assembles
 
-    def arc_of(self, man: Manifold, theta: Array) -> Array:
+    def arc_of(self, man: Manifold[ClosedChain], theta: Array) -> Array:
         """The arc (:meth:`circuit_arcs`) of each crank angle ``theta`` (N,), -1 where the
         chain does not assemble there."""
         ends, assembles = self.circuit_arcs(man)
         arc = np.searchsorted(ends, theta % (2 * np.pi)) % max(ends.size, 1)
         return np.where(assembles[arc], arc, -1)
 
-    def loops(self, man: Manifold) -> list[Loop]:
+    def loops(self, man: Manifold[ClosedChain]) -> list[Loop]:
         """The design's assembly circuits as closed loops of one coordinate ``s``.
 
         Where the crank turns fully round, each branch is a circuit of its own (two loops,
@@ -499,7 +565,8 @@ class ClosedChain(Chain):
         man.cache["loops"] = out
         return out
 
-    def loop_of(self, man: Manifold, theta: Array, branch: Array, tol: float = 1e-7) -> tuple[NDArray[np.int_], Array]:
+    def loop_of(self, man: Manifold[ClosedChain], theta: Array, branch: Array,
+                tol: float = 1e-7) -> tuple[NDArray[np.int_], Array]:
         """The loop (:meth:`loops`) and loop coordinate of crank angles ``theta`` (N,) on
         ``branch`` (N,); label -1 where no loop holds the point (not even within ``tol``
         radians of an arc's end, where rounding may leave a nearest point at a dead point)."""
@@ -521,7 +588,7 @@ class ClosedChain(Chain):
         return label, s
 
     def open_joints(
-        self, man: Manifold, theta: Array, branch: Array | None = None
+        self, man: Manifold[ClosedChain], theta: Array, branch: Array | None = None
     ) -> tuple[Array, NDArray[np.bool_]]:
         """Solve the loop closure: ``x = (theta^, phi^)`` of shape (N, 2m) and ``valid`` (N,).
 
@@ -552,7 +619,7 @@ class ClosedChain(Chain):
             x[:, 3] = np.where(solvable, -F1 / np.where(solvable, slope, 1.0), 0.0)
         return x, valid
 
-    def _closure_partials(self, man: Manifold, x: Array, order: int) -> dict[str, Array]:
+    def _closure_partials(self, man: Manifold[ClosedChain], x: Array, order: int) -> dict[str, Array]:
         """Open-chain ``d'`` and the closure's partials at the solved joints ``x``."""
         fam = self.family
         nd = self.n_dyad
@@ -574,7 +641,7 @@ class ClosedChain(Chain):
         return out
 
     # -- the circuit as a curve in the open chain's joints ------------------------------------
-    def on_circuit(self, man: Manifold, x: Array) -> dict[str, Array]:
+    def on_circuit(self, man: Manifold[ClosedChain], x: Array) -> dict[str, Array]:
         """The motion and the closure at open-chain joints ``x`` (N, 2m), to second order.
 
         A circuit is the curve (surface for 4C) ``F(x) = 0`` in the open joints; unlike the
@@ -592,14 +659,14 @@ class ClosedChain(Chain):
         return {"D": P["d"] @ M1.T, "D_x": P["d_x"] @ M1.T, "D_xx": P["d_xx"] @ M1.T,
                 "F": P["F"], "F_x": P["F_x"], "F_xx": P["F_xx"]}
 
-    def closure_scale(self, man: Manifold, d: Array) -> Array:
+    def closure_scale(self, man: Manifold[ClosedChain], d: Array) -> Array:
         """The magnitude (N, m) of the terms that cancel in ``F = d'^T K d' - c`` at ``d'``
         (N, k), ``|d'|^T |K| |d'| + |c|``: the scale of ``F``'s rounding, which grows with
         the square of the design's size."""
         c = self.matrices(man)
         return np.einsum("ni,eij,nj->ne", np.abs(d), np.abs(c["K"]), np.abs(d)) + np.abs(c["c"])
 
-    def project(self, man: Manifold, x: Array, steps: int = 4) -> tuple[Array, NDArray[np.bool_]]:
+    def project(self, man: Manifold[ClosedChain], x: Array, steps: int = 4) -> tuple[Array, NDArray[np.bool_]]:
         """Open joints (N, 2m) moved onto the circuit by minimum-norm Newton steps
         ``x <- x - F_x^T (F_x F_x^T)^-1 F``; and whether each row closed, ``|F|`` below
         ``1e-13`` of :meth:`closure_scale`."""
@@ -619,7 +686,7 @@ class ClosedChain(Chain):
         closes = np.all(np.abs(P["F"]) < 1e-13 * self.closure_scale(man, P["d"]), axis=1)
         return x, closes & np.all(np.isfinite(x), axis=1)
 
-    def closed_joints(self, man: Manifold, x: Array) -> tuple[Array, Array]:
+    def closed_joints(self, man: Manifold[ClosedChain], x: Array) -> tuple[Array, Array]:
         """The crank joints (N, m) and the branch (N,) of open joints ``x`` on the circuit."""
         m = self.family.m
         theta = x[:, :m].copy()
@@ -631,7 +698,8 @@ class ClosedChain(Chain):
 
         return theta, np.where(gap(plus) <= gap(minus), 1.0, -1.0)
 
-    def _evaluate(self, man: Manifold, joints: Array, order: int, branch: Array | None) -> tuple[Array, ...]:
+    def _evaluate(self, man: Manifold[ClosedChain], joints: Array, order: int,
+                  branch: Array | None) -> Evaluated:
         m = self.family.m
         M1 = self.matrices(man)["M1"]
         x, valid = self.open_joints(man, joints, branch)
@@ -658,7 +726,7 @@ class ClosedChain(Chain):
         valid = valid & finite & (np.abs(phi_theta).reshape(len(D), -1).max(1) < DEAD_POINT_RATE)
         return (D, valid, *(np.where(valid.reshape((-1,) + (1,) * (a.ndim - 1)), a, 0.0) for a in out))
 
-    def _param_partials(self, man: Manifold, x: Array) -> tuple[Array, Array, Array]:
+    def _param_partials(self, man: Manifold[ClosedChain], x: Array) -> tuple[Array, Array, dict[str, Array]]:
         """``dD/dp`` (N, n_params, k) and ``dF/dp`` (N, m, n_params) at fixed open joints
         ``x`` (N, 2m), and ``d'``'s joint derivatives ``D_x`` (N, 2m, k)."""
         fam, m, nd = self.family, self.family.m, self.n_dyad
@@ -683,7 +751,7 @@ class ClosedChain(Chain):
         F_p[..., -fam.n_link :] = -c["dc"]
         return D_p, F_p, P
 
-    def _param_jacobian(self, man: Manifold, joints: Array, branch: Array | None) -> Array:
+    def _param_jacobian(self, man: Manifold[ClosedChain], joints: Array, branch: Array | None) -> Array:
         m = self.family.m
         x, closes = self.open_joints(man, joints, branch)
         D_p, F_p, P = self._param_partials(man, x)
@@ -693,7 +761,7 @@ class ClosedChain(Chain):
         D_phi = P["d_x"][:, m:] @ self.matrices(man)["M1"].T  # (N, m, k)
         return D_p + np.einsum("ncp,nci->npi", phi_p, D_phi)
 
-    def _sqdist_gradient(self, man: Manifold, joints: Array, branch: Array | None, r: Array) -> Array:
+    def _sqdist_gradient(self, man: Manifold[ClosedChain], joints: Array, branch: Array | None, r: Array) -> Array:
         """Lagrange's form of the envelope theorem, smooth through dead points: at a nearest
         point on the circuit ``2 D_x r = F_x^T lam``, and
         ``d|D - q|^2/dp = 2 r^T dD/dp - lam^T dF/dp`` at fixed open joints."""
@@ -776,24 +844,24 @@ class LoopKernels:
 
     warm_up: tuple[WarmUp, ...] = ()
 
-    def refine(self, man: Manifold, q: Array, joints: Array, sign: Array, branch: Array,
+    def refine(self, man: Manifold[ClosedChain], q: Array, joints: Array, sign: Array, branch: Array,
                max_angle_step: float, max_steps: int) -> Nearest:
         """:func:`solver.nearest.refine` of a closed chain's rows."""
         raise NotImplementedError
 
-    def grid_distances(self, man: Manifold, grid: Array, branch: Array,
+    def grid_distances(self, man: Manifold[ClosedChain], grid: Array, branch: Array,
                        q: Array) -> tuple[Array, Array, Array | None]:
         """``(sq, sign, slides)`` of the grid search (:func:`solver.nearest.points.grid_distances`)."""
         raise NotImplementedError
 
-    def closure_abc(self, man: Manifold, x: Array) -> tuple[Array, Array, Array] | None:
+    def closure_abc(self, man: Manifold[ClosedChain], x: Array) -> tuple[Array, Array, Array] | None:
         """:meth:`ClosedChain._closure_abc <solver.chains.protocol.ClosedChain._closure_abc>`."""
         return None
 
-    def circuit_arcs(self, man: Manifold) -> tuple[Array, Array] | None:
+    def circuit_arcs(self, man: Manifold[ClosedChain]) -> tuple[Array, NDArray[np.bool_]] | None:
         """:meth:`ClosedChain.circuit_arcs <solver.chains.protocol.ClosedChain.circuit_arcs>`."""
         return None
 
-    def sqdist_gradient(self, man: Manifold, joints: Array, branch: Array, r: Array) -> Array | None:
+    def sqdist_gradient(self, man: Manifold[ClosedChain], joints: Array, branch: Array, r: Array) -> Array | None:
         """:meth:`ClosedChain._sqdist_gradient <solver.chains.protocol.ClosedChain._sqdist_gradient>`."""
         return None

@@ -13,7 +13,7 @@ A 4R is two such dyads on one moving body, ``(u, v, a)`` the crank dyad and
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -80,9 +80,13 @@ class PlanarFamily:
     link_P = np.diag([1.0, 1.0, 0.0, 0.0])[None]  # e1^2 + e2^2 = (a/2)^2
     length_params = np.ones(5, dtype=bool)
     location_model = PlanarLocation
-    location_formats = {"pose": {"x": "length", "y": "length", "theta_deg": "degrees"}}
+    location_formats: ClassVar[dict[str, Any]] = {"pose": {"x": "length", "y": "length", "theta_deg": "degrees"}}
     indicatrix = None  # closed-chain starts are two dyads fitted alone (see multistart)
     joint_names = ("theta_deg", "phi_deg")
+
+    def from_spherical(self, params: Array, q: Array) -> None:
+        """Nothing: the family has no :attr:`indicatrix` to start from."""
+        return None
 
     # -- numerics ---------------------------------------------------------------------------
     def frame_fixed(self, p: Array) -> tuple[Array, Array]:

@@ -50,12 +50,13 @@ five locations the pencil is exact and these are Burmester's dyads again.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
-Array = NDArray[np.float64]
+from solver.shared import Array
+
 CArray = NDArray[np.complex128]
 
 _CHART = np.linalg.qr(np.array([[0.83, -0.21, 0.37], [0.29, 0.91, -0.44], [-0.47, 0.33, 0.79]]))[0]
@@ -144,7 +145,7 @@ def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray
     if not np.isfinite(scale) or scale == 0:
         return np.zeros((0, 3), dtype=complex)
     top = np.nonzero(np.abs(coef) > 1e-13 * scale)[0].max()
-    roots = np.roots(coef[: top + 1][::-1])
+    roots = np.asarray(np.roots(coef[: top + 1][::-1]), dtype=np.complex128)  # complex already
     if len(roots) == 0:
         return np.zeros((0, 3), dtype=complex)
     out = []

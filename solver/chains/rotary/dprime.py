@@ -38,7 +38,7 @@ def half_angle_factors(theta: Array, phi: Array) -> tuple[Array, Array]:
     base = np.stack([cd, sd, ss, cs], -1)
     return base, base[..., [1, 0, 3, 2]] * np.array([-0.5, 0.5, 0.5, -0.5])
 
-def rotary_dprime(x: Array, link: tuple[Array, Array, Array, Array], order: int) -> tuple[Array, ...]:
+def rotary_dprime(x: Array, link: tuple[float, float, float, float], order: int) -> tuple[Array, ...]:
     """``d'`` of a planar or spherical dyad (``m = 1``) and its derivatives.
 
     Parameters

@@ -22,6 +22,7 @@ the dual one (affine in ``c1``) the slide, and ``F_x`` is (2, 4).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from solver.chains.kernels import read_only
 from solver.chains.protocol import ClosedChain, LoopKernels, Manifold, RotaryFamily
@@ -111,14 +112,18 @@ def _closure_partials(K: Array, c: float, d: Array, d_x: Array, d_xx: Array, F_x
             F_xx[a, b] = 2 * (_form(K, d_x[a], d_x[b]) + _form(K, d, d_xx[a, b]))
     return _form(K, d, d) - c
 
+_Scratch = tuple[Array, Array, Array, Array, Array]
+"""What :func:`_scratch` makes: ``d'``, ``d'_x``, ``d'_xx``, ``F_x``, ``F_xx``."""
+
+
 @jit
-def _scratch() -> tuple[Array, Array, Array, Array, Array]:
+def _scratch() -> _Scratch:
     """Room for ``d'`` (4,), ``d'_x`` (2, 4), ``d'_xx`` (2, 2, 4), ``F_x`` (2,), ``F_xx`` (2, 2)."""
     return np.empty(4), np.empty((2, 4)), np.empty((2, 2, 4)), np.empty(2), np.empty((2, 2))
 
 @jit
 def _crank_point(theta: float, branch: float, M1: Array, K: Array, c: float, L1: float, L2: float,
-                 target: Array, D: Array, r: Array, Dj: Array, Djj: Array, w: Array) -> tuple[float, bool]:
+                 target: Array, D: Array, r: Array, Dj: Array, Djj: Array, w: _Scratch) -> tuple[float, bool]:
     """:meth:`ClosedChain._evaluate` of order 2 at one crank angle: ``D``, ``r = D - target``,
     ``D_j`` and ``D_jj`` (4,) in place (zero where not valid); returns ``(|r|^2, valid)``.
     ``w`` is :func:`_scratch`."""
@@ -153,7 +158,7 @@ def _crank_point(theta: float, branch: float, M1: Array, K: Array, c: float, L1:
 @jit
 def _circuit_point(x0: float, x1: float, M1: Array, K: Array, c: float, L1: float, L2: float,
                    target: Array, D: Array, r: Array, D_x: Array, D_xx: Array, F_x: Array,
-                   F_xx: Array, w: Array) -> float:
+                   F_xx: Array, w: _Scratch) -> float:
     """:meth:`ClosedChain.on_circuit` at open joints ``(x0, x1)``: ``D``, ``r``, ``D_x`` (2, 4),
     ``D_xx`` (2, 2, 4), ``F_x`` (2,), ``F_xx`` (2, 2) in place; returns ``|r|^2``."""
     d, d_x, d_xx = w[0], w[1], w[2]
@@ -175,7 +180,7 @@ def _circuit_point(x0: float, x1: float, M1: Array, K: Array, c: float, L1: floa
 
 @jit
 def _project(x0: float, x1: float, K: Array, c: float, L1: float, L2: float,
-             w: Array) -> tuple[float, float, bool]:
+             w: _Scratch) -> tuple[float, float, bool]:
     """:meth:`ClosedChain.project` of one point: four minimum-norm Newton steps onto ``F = 0``."""
     d, d_x, d_xx, F_x, F_xx = w
     for _ in range(4):
@@ -395,7 +400,7 @@ def _disc(theta: float, K: Array, c: float, L1: float, L2: float) -> float:
     return A * A + B * B - C * C
 
 @jit
-def rotary_circuit_arcs(K: Array, c: float, L1: float, L2: float) -> tuple[Array, Array]:
+def rotary_circuit_arcs(K: Array, c: float, L1: float, L2: float) -> tuple[Array, NDArray[np.bool_]]:
     """:meth:`ClosedChain.circuit_arcs` of a rotary chain: the sorted crank angles (r,) where
     ``disc`` changes sign and whether each arc (max(r, 1),) assembles.  The five Fourier
     coefficients of ``disc`` come from eight samples by a direct DFT, its roots on the unit
@@ -481,7 +486,8 @@ def rotary_closed_gradient(M1: Array, dM1: Array, K: Array, c: float, L1: float,
             out[n, p] = 2 * _dot4(rn, Dp) - lam * 2 * _dot4(QD, Dp)
         for p in range(5, 9):
             for i in range(4):
-                Dp[i] = dN2[p - 5, i, 0] * D[0] + dN2[p - 5, i, 1] * D[1] + dN2[p - 5, i, 2] * D[2] + dN2[p - 5, i, 3] * D[3]
+                Dp[i] = (dN2[p - 5, i, 0] * D[0] + dN2[p - 5, i, 1] * D[1] + dN2[p - 5, i, 2] * D[2]
+                         + dN2[p - 5, i, 3] * D[3])
             out[n, p] = -lam * 2 * _dot4(Pe, Dp)
         out[n, 9] = lam * dc
     return out
@@ -531,7 +537,7 @@ class RotaryLoopKernels(LoopKernels):
     def closure_abc(self, man: Manifold[ClosedChain], x: Array) -> tuple[Array, Array, Array]:
         return rotary_closure_abc(*self._closure(man), np.ascontiguousarray(x[:, 0], dtype=np.float64))
 
-    def circuit_arcs(self, man: Manifold[ClosedChain]) -> tuple[Array, Array]:
+    def circuit_arcs(self, man: Manifold[ClosedChain]) -> tuple[Array, NDArray[np.bool_]]:
         return rotary_circuit_arcs(*self._closure(man))
 
     def sqdist_gradient(self, man: Manifold[ClosedChain], joints: Array, branch: Array, r: Array) -> Array:

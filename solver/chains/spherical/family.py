@@ -20,7 +20,8 @@ Its link angles are the angles between consecutive (directed) joint axes: ground
 
 from __future__ import annotations
 
-from typing import Any, Callable, Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -176,7 +177,7 @@ def refine_cone(s: Array, w: Array, alpha: float, R: Array, max_evaluations: int
     alpha : float
         In ``[0, pi]``.
     """
-    from scipy.optimize import least_squares  # type: ignore[import-untyped]  # spatial starts only
+    from scipy.optimize import least_squares  # spatial starts only
 
     axes, residual, jacobian = cone_problem(s, w, R)
     # MINPACK's Levenberg-Marquardt: on 40 cone fits of the CC example it reached the same
@@ -313,13 +314,14 @@ class SphericalRRDesign(BaseModel):
         if axes_given:
             unit_vector(self.fixed_axis, "fixed_axis")
             unit_vector(self.moving_axis, "moving_axis")
-        if paper_given:
-            s, w, alpha = _axes_from_paper(self.f, self.m, self.alpha)  # type: ignore[arg-type]
-            if axes_given:
+        # paper_given and axes_given again, spelled out so that a type checker sees the fields set
+        if self.f is not None and self.m is not None and self.alpha is not None:
+            s, w, alpha = _axes_from_paper(self.f, self.m, self.alpha)
+            if self.fixed_axis is not None and self.moving_axis is not None and self.alpha_deg is not None:
                 agree = (
                     np.abs(s - unit_vector(self.fixed_axis)).max() <= PAPER_FORM_TOLERANCE
                     and np.abs(w - unit_vector(self.moving_axis)).max() <= PAPER_FORM_TOLERANCE
-                    and abs(np.radians(self.alpha_deg) - alpha) <= PAPER_FORM_TOLERANCE  # type: ignore[arg-type]
+                    and abs(np.radians(self.alpha_deg) - alpha) <= PAPER_FORM_TOLERANCE
                 )
                 if not agree:
                     raise ValueError(
@@ -333,7 +335,7 @@ class SphericalRRDesign(BaseModel):
         if self.fixed_axis is not None and self.moving_axis is not None and self.alpha_deg is not None:
             return (unit_vector(self.fixed_axis), unit_vector(self.moving_axis),
                     float(np.radians(self.alpha_deg)))
-        return _axes_from_paper(self.f, self.m, self.alpha)  # type: ignore[arg-type]
+        return _axes_from_paper(self.f, self.m, self.alpha)  # type: ignore[arg-type]  # _complete: f, m, alpha set
 
 
 def _axes_from_paper(f: list[float], m: list[float], alpha: float) -> tuple[Array, Array, float]:
@@ -392,6 +394,10 @@ class SphericalFamily:
     indicatrix = None  # closed-chain starts are two dyads fitted alone (see multistart)
     joint_names = ("theta_deg", "phi_deg")
     random_start_fraction = RANDOM_START_FRACTION
+
+    def from_spherical(self, params: Array, q: Array) -> None:
+        """Nothing: the family has no :attr:`indicatrix` to start from."""
+        return None
 
     # -- numerics ---------------------------------------------------------------------------
     def frame_fixed(self, p: Array) -> tuple[Array, Array]:
