@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import lru_cache, partial
-from typing import NamedTuple
+from typing import Literal, NamedTuple, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,6 +91,14 @@ def joint_grid(chain: Chain, n: int) -> tuple[Array, Array | None]:
     return grid, branch
 
 
+@overload
+def grid_distances(
+    man: Manifold, grid: Array, branch: Array | None, q: Array, full: Literal[True] = True
+) -> tuple[Array, Array, Array | None]: ...
+@overload
+def grid_distances(
+    man: Manifold, grid: Array, branch: Array | None, q: Array, full: bool
+) -> tuple[Array, Array | None, Array | None]: ...
 def grid_distances(
     man: Manifold, grid: Array, branch: Array | None, q: Array, full: bool = True
 ) -> tuple[Array, Array | None, Array | None]:
@@ -121,7 +129,7 @@ def grid_distances(
         gram_inv = np.linalg.inv(B @ B.transpose(0, 2, 1) + 1e-300 * np.eye(slides.size))
         Bq = B @ q.T  # (G, ns, N)
         Bd = np.einsum("gsk,gk->gs", B, D0)[..., None]
-        best = None
+        best: tuple[Array, Array, Array] | None = None
         for sgn in (1.0, -1.0):
             b = sgn * Bq - Bd
             sol = np.einsum("gst,gtn->gsn", gram_inv, b)
@@ -132,10 +140,15 @@ def grid_distances(
                 take = sq_s < best[0]
                 best = (np.where(take, sq_s, best[0]), np.where(take, sgn, best[1]),
                         np.where(take[:, None, :], sol, best[2]))
+        assert best is not None  # both signs ran
         sq, sign, sol = best
         slide_values = sol.transpose(0, 2, 1)  # (G, N, ns)
     sq = np.where(valid[:, None], np.maximum(sq, 0.0), np.inf)
     return sq, sign, slide_values
+
+
+Candidates = Callable[[NDArray[np.int_], NDArray[np.int_]], tuple[Array, Array, Array | None]]
+"""``candidates(cells (K, M), at (K, M)) -> (joints, signs, branches)``: see :func:`_candidates`."""
 
 
 class _GridSearch(NamedTuple):
@@ -144,14 +157,14 @@ class _GridSearch(NamedTuple):
     grid: Array  # (G, n_joints)
     branch: Array | None  # (G,), closed chains
     sq: Array  # (G, N): squared distances, inf off the kept circuit
-    candidates: Callable[[Array, Array], tuple[Array, Array, Array | None]]  # see _candidates
-    kept: Array | None  # the circuit kept (closed chains, see _one_circuit)
+    candidates: Candidates  # see _candidates
+    kept: NDArray[np.int_] | None  # the circuit kept (closed chains, see _one_circuit)
     shape: tuple[int, ...]  # the grid's layout: (2, n) closed, (n,) * n_angles open
     periodic: tuple[int, ...]  # its angle axes
 
 
 def _candidates(man: Manifold, q: Array, grid: Array, branch: Array | None, sign: Array | None,
-                slides: Array | None) -> Callable[[Array, Array], tuple[Array, Array, Array | None]]:
+                slides: Array | None) -> Candidates:
     """``candidates(cells (K, M), at (K, M))``: the joints (K, M, n_joints), signs (K, M) and
     branches (K, M) of grid cells for the points ``at``, slides set to each point's best.
 
@@ -159,7 +172,7 @@ def _candidates(man: Manifold, q: Array, grid: Array, branch: Array | None, sign
     cells' rows alone (the same arithmetic, so the same numbers)."""
     chain = man.chain
 
-    def candidates(cells: Array, at: Array) -> tuple[Array, Array, Array | None]:
+    def candidates(cells: NDArray[np.int_], at: NDArray[np.int_]) -> tuple[Array, Array, Array | None]:
         rows, s, sl = cells, sign, slides
         if s is None:
             picked, rows = np.unique(cells, return_inverse=True)
@@ -186,7 +199,7 @@ def _search_grid(man: Manifold, q: Array, n: int) -> _GridSearch:
     return _GridSearch(grid, grid_branch, sq, candidates, None, shape, tuple(range(len(shape))))
 
 
-def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, Array]:
+def _one_circuit(man: Manifold[ClosedChain], grid: Array, sq: Array, n: int) -> tuple[Array, NDArray[np.int_]]:
     """Keep the grid rows (2n, N) of one assembly circuit of a closed chain; others -> inf.
 
     Where the crank turns fully round, each branch is a circuit of its own and the design's
@@ -219,7 +232,7 @@ def _one_circuit(man: Manifold, grid: Array, sq: Array, n: int) -> tuple[Array, 
     return np.where(keep_rows[:, None], sq, np.inf), kept
 
 
-def _on_kept(man: Manifold, joints: Array, branch: Array, kept: Array) -> Array:
+def _on_kept(man: Manifold[ClosedChain], joints: Array, branch: Array, kept: NDArray[np.int_]) -> NDArray[np.bool_]:
     """Whether points (crank joints (N, m), branch (N,)) lie on the circuit ``kept``."""
     if kept[1] == -2:
         return branch == kept[0]
@@ -259,12 +272,13 @@ def nearest_points(
         if warm is not None and not chain.closed and not WARM_GRID and warm.joints.shape[0] == q.shape[0]:
             return refine(man, q, warm.joints, warm.sign, warm.branch, 1.0)
     n = grid_points(chain, resolution or GRID_DEFAULT[mode][chain.closed])
-    grid, grid_branch, sq, candidates, kept, shape, periodic = _search_grid(man, q, n)
+    _, _, sq, candidates, kept, shape, periodic = _search_grid(man, q, n)
     N = q.shape[0]
     cols = np.arange(N)
     first = np.argmin(sq, axis=0)  # (N,): each point's best cell
     if mode == "grid" or not np.all(np.isfinite(sq[first, cols])):
-        j0, s0, b0 = (a[0] if a is not None else None for a in candidates(first[None], cols[None]))
+        j, s, b = candidates(first[None], cols[None])
+        j0, s0, b0 = j[0], s[0], None if b is None else b[0]
         D, _ = man.evaluate(j0, 0, b0)
         sq0 = np.where(np.isfinite(sq[first, cols]), ((D - s0[:, None] * q) ** 2).sum(1), np.inf)
         return Nearest(j0, s0, D, sq0, b0)
@@ -364,9 +378,9 @@ def global_nearest(
 
 
 def _refine_from_warm(
-    man: Manifold, q: Array, warm: Nearest, sq: Array, first: Array,
-    candidates: Callable[[Array, Array], tuple[Array, Array, Array | None]],
-    basins: Callable[[Array], Array], kept: Array | None, step: float,
+    man: Manifold, q: Array, warm: Nearest, sq: Array, first: NDArray[np.int_],
+    candidates: Candidates, basins: Callable[[Array], NDArray[np.int_]], kept: NDArray[np.int_] | None,
+    step: float,
 ) -> Nearest:
     """Refine the warm points, then the grid basins only of the points that they may lose.
 
@@ -383,8 +397,10 @@ def _refine_from_warm(
     if kept is not None:
         # Only a warm point on the chosen circuit may compete; the others restart from
         # their best grid cell.
+        assert wb is not None  # a kept circuit: a closed chain's, whose points carry branches
         on = _on_kept(man, wj, wb, kept)
         j0, s0, b0 = candidates(first, np.arange(N))
+        assert b0 is not None
         wj = np.where(on[:, None], wj, j0)
         ws, wb = np.where(on, ws, s0), np.where(on, wb, b0)
     near = refine(man, q, wj, ws, wb, step)
@@ -405,7 +421,7 @@ def _refine_from_warm(
                    res.sqdist[first_row], None if res.branch is None else res.branch[first_row])
 
 
-def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k: int) -> Array:
+def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k: int) -> NDArray[np.int_]:
     """Up to ``k`` grid cells per point, (k, N): the best local minima of the grid.
 
     ``shape`` is the grid's layout and ``periodic`` its angle axes (a closed chain's
@@ -458,7 +474,7 @@ def refine(
     nj = joints.shape[1]
     eye = np.eye(nj)
 
-    def at(x: Array) -> tuple[Array, ...]:
+    def at(x: Array) -> tuple[Array, NDArray[np.bool_], Array, Array, Array, Array]:
         D, valid, J, Hd = man.evaluate(x, 2, branch)
         r = D - target
         return D, valid, J, Hd, r, (r**2).sum(1)
@@ -513,7 +529,7 @@ def refine(
     return walk_on(man, q, near, edge, max_angle_step, max_steps) if man.chain.closed else near
 
 
-def walk_on(man: Manifold, q: Array, near: Nearest, edge: NDArray[np.bool_], max_angle_step: float,
+def walk_on(man: Manifold[ClosedChain], q: Array, near: Nearest, edge: NDArray[np.bool_], max_angle_step: float,
             max_steps: int) -> Nearest:
     """The points of a closed chain's refinement that met a dead point (``edge`` (N,)) walk on
     along the circuit, where it is smooth (:func:`_refine_circuit`); ``near`` takes each walk
@@ -521,12 +537,14 @@ def walk_on(man: Manifold, q: Array, near: Nearest, edge: NDArray[np.bool_], max
     stuck = np.flatnonzero(edge & np.isfinite(near.sqdist))
     if stuck.size == 0:
         return near
+    assert near.branch is not None  # a closed chain's points carry their branches
     walked = _refine_circuit(man, q[stuck], near.joints[stuck], near.sign[stuck], near.branch[stuck],
                              max_angle_step, max_steps)
     better = walked.sqdist < near.sqdist[stuck]
     rows = stuck[better]
     near.joints[rows], near.sign[rows] = walked.joints[better], walked.sign[better]
     near.D[rows], near.sqdist[rows] = walked.D[better], walked.sqdist[better]
+    assert walked.branch is not None
     near.branch[rows] = walked.branch[better]
     return near
 
@@ -541,7 +559,7 @@ def _tangents(F_x: Array) -> Array:
 
 
 def _refine_circuit(
-    man: Manifold, q: Array, joints: Array, sign: Array, branch: Array | None,
+    man: Manifold[ClosedChain], q: Array, joints: Array, sign: Array, branch: Array | None,
     max_angle_step: float, max_steps: int,
 ) -> Nearest:
     """Newton along a closed chain's circuit, in the open chain's joints ``x`` (N, 2m).
@@ -637,4 +655,4 @@ def _min_eigenvalue(H: Array) -> Array:
     if n == 2:
         a, b, c = H[:, 0, 0], H[:, 0, 1], H[:, 1, 1]
         return (a + c) / 2 - np.hypot((a - c) / 2, b)
-    return np.linalg.eigvalsh(H)[:, 0]
+    return np.asarray(np.linalg.eigvalsh(H)[:, 0], dtype=np.float64)
