@@ -33,15 +33,14 @@ which :func:`degeneracy` compares with :data:`MIN_TRAVEL_DEG`.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal, TypeAlias, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
 from solver.chains.protocol import Chain, ClosedChain, Loop, Manifold
-from solver.nearest import Nearest, grid_distances, design_size, refine
-
-Array = NDArray[np.float64]
+from solver.nearest import Nearest, design_size, grid_distances, refine
+from solver.shared import Array
 
 MIN_TRAVEL_DEG = 5.0
 """A solution whose input turns through less than this over the whole task is degenerate:
@@ -55,11 +54,17 @@ MAX_SIZE = 20.0
 """A design reaching farther than this many task spreads from the locations' centroid (its
 largest pivot distance or link length) is degenerate: far too large for its task."""
 
-REQUIREMENTS = ("circuit", "branch", "order", "crank", "grashof", "not_degenerate")
+Requirement: TypeAlias = Literal["circuit", "branch", "order", "crank", "grashof", "not_degenerate"]
 """What ``options.require`` may ask of every returned solution."""
 
-CLOSED_ONLY = ("circuit", "branch", "crank", "grashof")
-"""Requirements that only a closed chain (4R, 4C) has."""
+OpenRequirement: TypeAlias = Literal["order", "not_degenerate"]
+"""The requirements a dyad has (no circuit, branch, crank rotation or Grashof class)."""
+
+REQUIREMENTS: tuple[str, ...] = get_args(Requirement)
+"""What ``options.require`` may ask of every returned solution (:data:`Requirement`)."""
+
+CLOSED_ONLY: tuple[str, ...] = tuple(r for r in REQUIREMENTS if r not in get_args(OpenRequirement))
+"""Requirements that only a closed chain (4R, 4C) has: ``circuit``, ``branch``, ``crank``, ``grashof``."""
 
 GRASHOF_CLASSES = ("crank-rocker", "rocker-crank", "double-crank", "double-rocker")
 """Classes with ``s + l < p + q`` strictly (a change point is not Grashof)."""
@@ -131,7 +136,7 @@ def order_along(s: Array, period: float) -> dict[str, Any]:
     return out
 
 
-def _inside(points: Array, used: tuple[float, int, float], period: float) -> Array:
+def _inside(points: Array, used: tuple[float, int, float], period: float) -> NDArray[np.bool_]:
     """Which loop coordinates ``points`` lie strictly inside the stretch ``used``."""
     start, d, length = used
     rel = (d * (points - start)) % period
@@ -174,6 +179,7 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> 
         if slides is not None:
             start[:, chain.slides] = slides[cell, idx]
         res = refine(man, q, start, sign[cell, idx], branch[cell], 3 * loop.period / n)
+        assert res.branch is not None  # refined on branches, so returned with them
         label, _ = chain.loop_of(man, res.joints[:, 0], res.branch)
         refined = np.where(label == loop.label, res.sqdist, np.inf)
         out[loop.label] = np.minimum(sq[cell, idx], refined)

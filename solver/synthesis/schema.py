@@ -7,7 +7,8 @@ family's location and design models, so that validation errors carry the field p
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Union
+import types
+from typing import Annotated, Any, Literal, TypeAlias, Union, get_args
 
 from pydantic import (
     AfterValidator,
@@ -23,8 +24,16 @@ from pydantic import (
 )
 
 from solver.chains import CHAINS, Chain
-from solver.synthesis.defects import CLOSED_ONLY, MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG, REQUIREMENTS
 from solver.rotations import Finite, Vec3, unit_vector
+from solver.synthesis.defects import (
+    CLOSED_ONLY,
+    MAX_LINK_RATIO,
+    MAX_SIZE,
+    MIN_TRAVEL_DEG,
+    REQUIREMENTS,
+    OpenRequirement,
+    Requirement,
+)
 
 MIN_LOCATIONS = 5
 """Fewer locations than five leave a continuum of exact dyads: nothing to approximate."""
@@ -40,18 +49,17 @@ DEFAULT_STARTS = 32
 
 PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 
-START_SOURCES = ("random", "exact", "algebraic")
+StartSource: TypeAlias = Literal["random", "exact", "algebraic"]
+"""One source of starts (``options.starts_from``): :data:`START_SOURCES`."""
+
+START_SOURCES: tuple[str, ...] = get_args(StartSource)
 """Where starts may come from (``options.starts_from``), in the order a list may name them."""
 
-DEFAULT_STARTS_FROM = ["exact", "random"]
+DEFAULT_STARTS_FROM: list[StartSource] = ["exact", "random"]
 """Exact five-location seeds first, random starts after them: bench/seeds_bench.py measured
 this mix reaching the best more often than random starts alone on every planar and
 spherical example, and more often than the algebraic fit's seeds (README, "Exact and
 algebraic seeds")."""
-
-Requirement = Literal[REQUIREMENTS]  # type: ignore[valid-type]
-"""What ``options.require`` may ask (:data:`solver.synthesis.defects.REQUIREMENTS`)."""
-
 
 class DegenerateLimits(BaseModel):
     """When a solution is named degenerate (solver.synthesis.defects; README "Defects")."""
@@ -157,8 +165,9 @@ _BOUND_SPECS: dict[str, tuple[Any, str]] = {
 
 
 def _bounds_model(chain: Chain) -> type[BaseModel]:
-    """The bounds a chain has (:attr:`Chain.bound_fields <solver.chains.protocol.Chain.bound_fields>`); any other is refused by
-    name (extra fields forbidden)."""
+    """The bounds a chain has (:attr:`Chain.bound_fields
+    <solver.chains.protocol.Chain.bound_fields>`); any other is refused by name (extra
+    fields forbidden)."""
     fields: dict[str, Any] = {
         name: (kind | None, Field(None, description=text))
         for name, (kind, text) in _BOUND_SPECS.items() if name in chain.bound_fields}
@@ -206,7 +215,7 @@ class Options(BaseModel):
         "'branch', 'crank' and 'grashof' apply to closed chains only.",
     )
     degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
-    starts_from: list[Literal["random", "exact", "algebraic"]] = Field(
+    starts_from: list[StartSource] = Field(
         default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
         description="Where the starts after the initial guesses come from, in this order: "
         "'exact': the RR dyads through five of the locations exactly (Burmester theory; "
@@ -225,9 +234,6 @@ class Options(BaseModel):
             raise ValueError(f"starts_from names a source twice: {value}")
         return value
 
-
-OpenRequirement = Literal[tuple(r for r in REQUIREMENTS if r not in CLOSED_ONLY)]  # type: ignore[valid-type]
-"""The requirements a dyad has (no circuit, branch, crank rotation or Grashof class)."""
 
 OpenChainOptions = create_model(
     "OpenChainOptions",
@@ -293,6 +299,12 @@ def bound_error(chain: Any, loc: list[Any], kind: str) -> str | None:
     return None
 
 
+def _list_of(item: Any) -> Any:
+    """``list[item]`` of a type made at run time (what ``list[...]`` makes, ``types.GenericAlias``;
+    a static checker takes ``list[...]`` for a static type and refuses a call inside)."""
+    return types.GenericAlias(list, (item,))
+
+
 def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.split("_"))
 
@@ -303,9 +315,9 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
         f"{_camel(chain.name)}SynthesisRequest",
         __config__=ConfigDict(extra="forbid"),
         __doc__=f"A synthesis request for a {chain.name} chain.",
-        chain=(Literal[chain.name], ...),  # type: ignore[valid-type]
+        chain=(Literal[chain.name], ...),
         locations=(
-            list[_location_type(chain)],  # type: ignore[misc]
+            _list_of(_location_type(chain)),
             Field(min_length=MIN_LOCATIONS, max_length=MAX_LOCATIONS,
                   description="Desired locations of the workpiece."),
         ),
@@ -313,7 +325,7 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
                            description="Random starts, run after the initial guesses.")),
         seed=(StrictInt, Field(0, ge=0, le=2**63 - 1, description="Seed of the random starts.")),
         initial_guesses=(
-            list[fam.design_model(chain.closed)],  # type: ignore[name-defined]
+            _list_of(fam.design_model(chain.closed)),
             Field(default_factory=list, max_length=1000,
                   description="Designs to start from, before the random starts."),
         ),
@@ -327,9 +339,9 @@ def _evaluate_model(chain: Chain) -> type[BaseModel]:
         f"{_camel(chain.name)}EvaluateRequest",
         __config__=ConfigDict(extra="forbid"),
         __doc__=f"Distances of one {chain.name} design to the desired locations.",
-        chain=(Literal[chain.name], ...),  # type: ignore[valid-type]
+        chain=(Literal[chain.name], ...),
         locations=(
-            list[_location_type(chain)],  # type: ignore[misc]
+            _list_of(_location_type(chain)),
             Field(min_length=1, max_length=MAX_LOCATIONS),
         ),
         design=(fam.design_model(chain.closed), ...),
@@ -341,12 +353,14 @@ OPTIONS_MODELS = {name: _options_model(c) for name, c in CHAINS.items()}
 SYNTHESIS_MODELS = {name: _synthesis_model(c) for name, c in CHAINS.items()}
 EVALUATE_MODELS = {name: _evaluate_model(c) for name, c in CHAINS.items()}
 
-SynthesisRequest = Annotated[
-    Union[tuple(SYNTHESIS_MODELS.values())], Field(discriminator="chain")  # type: ignore[valid-type]
-]
-EvaluateRequest = Annotated[
-    Union[tuple(EVALUATE_MODELS.values())], Field(discriminator="chain")  # type: ignore[valid-type]
-]
+# The request unions are built at run time from the chains, so they are values for pydantic
+# (TypeAdapter) and FastAPI, not static type aliases: a static checker sees ``Any``.  A union
+# of a run-time tuple has no ``X | Y`` spelling, hence ``Union[...]`` (ruff's UP007 fix drops it).
+SynthesisRequest: Any = Annotated[Union[tuple(SYNTHESIS_MODELS.values())], Field(discriminator="chain")]  # noqa: UP007
+"""Any chain's synthesis request, told apart by ``chain``."""
+
+EvaluateRequest: Any = Annotated[Union[tuple(EVALUATE_MODELS.values())], Field(discriminator="chain")]  # noqa: UP007
+"""Any chain's evaluate request, told apart by ``chain``."""
 
 _synthesis = TypeAdapter(SynthesisRequest)
 _evaluate = TypeAdapter(EvaluateRequest)
