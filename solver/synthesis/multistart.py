@@ -9,16 +9,18 @@ run gives the same result in one process or spread over many.
 from __future__ import annotations
 
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from solver.synthesis import bounds, defects, starts
+from solver.descent.bfgs import bfgs
 from solver.errors import InfeasibleDesign
 from solver.nearest import Nearest
-from solver.descent.bfgs import bfgs
-from solver.synthesis.task import Problem, Task, prepare
+from solver.shared import Array
+from solver.synthesis import bounds, defects, starts
 from solver.synthesis.report import design_report, nearest_record, readable, summarize
+from solver.synthesis.task import Problem, Task, prepare
 
 __all__ = ["Problem", "Task", "prepare", "run_start", "solve", "start_design", "summarize"]
 
@@ -92,8 +94,9 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     # point has two coordinates), which settles almost every iterate without the shift.
     reach_bound = (limit - offset) / 2 if task.spread > 0 and centre is not None else np.inf
 
-    def runaway(p: np.ndarray) -> bool:  # asked only past reach_bound (solver.descent.bfgs.bfgs)
-        return defects.reach(task.chain, centre, p) > limit
+    def runaway(p: Array) -> bool:  # asked only past reach_bound (solver.descent.bfgs.bfgs)
+        # Without a centre (no translations: no lengths either) nothing runs away.
+        return centre is not None and defects.reach(task.chain, centre, p) > limit
 
     cons = task.constraints
     weight = soft = 0.0

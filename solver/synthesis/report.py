@@ -14,13 +14,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.synthesis import bounds, defects
 from solver.chains import ClosedChain
+from solver.chains.protocol import Manifold
 from solver.nearest import Nearest, global_nearest, nearest_points
-from solver.synthesis.task import Task, from_user, to_user
+from solver.shared import Array
+from solver.synthesis import bounds, defects
 from solver.synthesis.starts import seeds_report
-
-Array = NDArray[np.float64]
+from solver.synthesis.task import Task, from_user, to_user
 
 REACH_TOLERANCE = 0.01
 """A start 'reaches the best' when its objective is within 1% of the best one..."""
@@ -64,7 +64,7 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
         The global search's nearest points (:func:`solver.nearest.global_nearest`).
     """
     chain, fam = task.chain, task.chain.family
-    man = chain.manifold(params, branch)
+    man: Manifold[Any] = chain.manifold(params, branch)  # either kind: a closed one's below
     near = global_nearest(man, task.q, task.mode, task.resolution, task.spread)
     x = near.joints
     if isinstance(chain, ClosedChain):
@@ -146,7 +146,7 @@ def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int,
     ``a``'s manifold away from the task (its nearest joints shifted) must lie on ``b``'s
     manifold.
     """
-    (pa, ba, na), (pb, bb, nb) = a, b
+    (pa, ba, na), (pb, bb, _) = a, b
     scale = 1.0 + np.abs(na.D).max()
     if ba == bb and np.abs(pa - pb).max() <= SAME_DESIGN_TOLERANCE * (1.0 + np.abs(pa).max()):
         return True  # one canonical design (readable() canonicalises every start's)
@@ -204,8 +204,10 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     for r in done:
         params = np.asarray(r["params"])
         this = (params, r["branch"], _nearest(r["nearest"]))
-        near = [] if motions_D is None else np.flatnonzero(_near_points(motions_D, this[2].D))
-        for motion, sol, failed, out in (motions[k] for k in near):
+        near: list[int] | NDArray[np.int_] = (
+            [] if motions_D is None else np.flatnonzero(_near_points(motions_D, this[2].D)))
+        # sol, failed and out are read after the loop: those of the motion it breaks at.
+        for motion, sol, failed, out in (motions[k] for k in near):  # noqa: B007
             if _same_motion(task, motion, this):
                 break
         else:

@@ -18,20 +18,19 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
+from solver.chains import ClosedChain
+from solver.descent.bfgs import bfgs
+from solver.errors import InfeasibleDesign
+from solver.shared import Array
 from solver.synthesis import defects
 from solver.synthesis.bounds import bounds_of
-from solver.chains import ClosedChain
-from solver.errors import InfeasibleDesign
-from solver.descent.bfgs import bfgs
 from solver.synthesis.task import Problem, Task
-
-Array = NDArray[np.float64]
 
 SAMPLE_TRIES = 20
 """Random designs drawn for one start before giving up on an assemblable one."""
@@ -190,7 +189,7 @@ def task_seeds(task: Task) -> Seeds:
         found: list[tuple[float, Array, int]] = []
         for locations, dyads in _dyad_groups(task, source):
             seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
-            if np.isfinite(limit):  # measured from the task, not from the user's origin
+            if centre is not None and np.isfinite(limit):  # measured from the task, not from the user's origin
                 dyads = [p for p in dyads if defects.reach(task.chain, centre, p) <= limit]
             if closed:
                 candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
@@ -375,7 +374,7 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
                     return params, found[1], "random"
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
-        if closed:
+        if isinstance(chain, ClosedChain):  # ``closed``, spelled so that mypy narrows ``chain``
             dyad_task = replace(task, chain=chain.dyad)
             params = np.concatenate([
                 bfgs(Problem(dyad_task).objective(), fam.sample_dyad(rng, task.q), DYAD_PRESTART_ITERATIONS).x
