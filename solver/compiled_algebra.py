@@ -13,7 +13,6 @@ import numpy as np
 from solver.jit import jit
 from solver.shared import Array
 
-
 GPLUS_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
 
 GPLUS_SIGN = np.array([[1, -1, 1, 1], [1, 1, -1, 1], [-1, 1, 1, 1], [-1, -1, -1, 1]], dtype=np.float64)

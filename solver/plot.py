@@ -20,11 +20,9 @@ from typing import Any
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
-from numpy.typing import NDArray
 
+from solver.shared import Array
 from solver.synthesis import motion as mo
-
-Array = NDArray[np.float64]
 
 FORMATS = {"svg": "image/svg+xml", "png": "image/png"}
 """Picture formats and their media types."""

@@ -26,12 +26,10 @@ from __future__ import annotations
 from typing import Annotated, Any, ClassVar
 
 import numpy as np
-from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
 from solver.algebra import quaternion_from_axis_angle, quaternion_from_matrix
-
-Array = NDArray[np.float64]
+from solver.shared import Array
 
 AXIS_MIN_NORM = 1e-9
 """An axis or direction shorter than this is 'zero' and rejected (it names no direction)."""

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from solver.chains.protocol import Chain, ClosedChain, Family, OpenChain
 from solver.chains.planar import PLANAR_4R, PLANAR_RR
+from solver.chains.protocol import Chain, ClosedChain, Family, OpenChain
 from solver.chains.spatial import SPATIAL_4C, SPATIAL_CC
 from solver.chains.spherical import SPHERICAL_4R, SPHERICAL_RR
 

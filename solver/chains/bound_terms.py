@@ -8,6 +8,7 @@ only (no ``abs``, no branches).  Each family builds its terms from these
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from typing import Any
 
@@ -51,7 +52,7 @@ def between_poses(t: CArray) -> CArray:
     ends = [t[:, :-1], t[:, 1:]]  # the arcs' ends, split in halves BISECTIONS times
     out = [t]
     for _ in range(BISECTIONS):
-        mids = [unit_rows(a + b) for a, b in zip(ends[:-1], ends[1:])]
+        mids = [unit_rows(a + b) for a, b in itertools.pairwise(ends)]
         out += mids
         ends = [x for pair in zip(ends[:-1], mids) for x in pair] + [ends[-1]]
     return np.concatenate(out, 1)

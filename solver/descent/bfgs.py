@@ -13,16 +13,15 @@ in Python, :func:`solver.kernels.compiled_descent` for a compiled one, with the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
-from numpy.typing import NDArray
 
 from solver.errors import Cancelled
 from solver.jit import jit
+from solver.shared import Array
 
-Array = NDArray[np.float64]
 FunGrad = Callable[[Array], tuple[float, Array]]
 
 GTOL = 1e-10

@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 
 from solver.errors import InfeasibleDesign
-from solver.synthesis.task import from_user, task_from
 from solver.synthesis.report import assess, design_report
+from solver.synthesis.task import from_user, task_from
 
 
 def evaluate(request: Any) -> dict[str, Any]:

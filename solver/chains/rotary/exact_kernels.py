@@ -43,7 +43,6 @@ from solver.compiled_algebra import GPLUS_SIGN, HMINUS_SIGN, matmul4, product_ma
 from solver.jit import jit
 from solver.shared import NEWTON_MAX_STEPS, Array
 
-
 DEGREE = 12
 """Degree of ``P``'s polynomial in ``t = tan((sigma - SIGMA_OFFSET)/2)``."""
 
@@ -319,7 +318,7 @@ def _planar_half_angles(M: Array, link: Array, q: Array) -> tuple[Array, Array]:
             if i == k:
                 sigma[n] = x
                 delta[n] = np.arctan2(flip * state[4], flip * state[3])
-            elif i == 0 or state[0] < best_f or np.isnan(state[0]) and not np.isnan(best_f):
+            elif i == 0 or state[0] < best_f or (np.isnan(state[0]) and not np.isnan(best_f)):
                 best, best_f = x, state[0]  # np.argmin's choice: the first least, or first NaN
                 best_state[:] = state
     return delta, sigma

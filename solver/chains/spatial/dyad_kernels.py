@@ -181,7 +181,8 @@ def spatial_cc_grid_distances(params: Array, grid: Array, q: Array,
 
     By transference ``M = [[A, 0], [B, A]]`` with ``A`` orthogonal, so with ``Q = M^T q``,
     ``W = A^T B`` and ``e = W d_r + d_d`` (``D0 = (A d_r, A e)``): ``D0 . q = d' . Q``,
-    ``|D0|^2 = |d_r|^2 + |e|^2``, ``b_k . q = S_k . Q_dual``, ``b_k . D0 = S_k . e`` and ``Gram = [[1, cos(alpha)], [cos(alpha), 1]] / 4`` whatever the joints.  It is singular
+    ``|D0|^2 = |d_r|^2 + |e|^2``, ``b_k . q = S_k . Q_dual``, ``b_k . D0 = S_k . e`` and
+    ``Gram = [[1, cos(alpha)], [cos(alpha), 1]] / 4`` whatever the joints.  It is singular
     only for parallel lines (twist 0 or pi), where the slides add up and its pseudo-inverse
     ``Gram / trace^2`` takes their least-norm split.
     """

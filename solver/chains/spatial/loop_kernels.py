@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from solver.chains.spatial.dprime import cc_dprime_into
 from solver.chains.kernels import read_only
 from solver.chains.protocol import ClosedChain, LoopKernels, Manifold
+from solver.chains.spatial.dprime import cc_dprime_into
 from solver.compiled_algebra import image_residual
 from solver.jit import jit
 from solver.shared import CIRCUIT_HALVINGS, DEAD_POINT_RATE, MAX_HALVINGS, NEWTON_RTOL, NEWTON_TOL, Array, Nearest
