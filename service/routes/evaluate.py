@@ -24,7 +24,7 @@ router = APIRouter(prefix="/v1", tags=["evaluate"])
 )
 def evaluate_design(
     # EvaluateRequest is a union solver.synthesis.schema builds from CHAINS at runtime: no type to mypy.
-    request: EvaluateRequest,  # type: ignore[valid-type]
+    request: EvaluateRequest,
     settings: SettingsDep,
 ) -> dict[str, Any]:
     """Objective and per-location distances of a given design (the CLI's ``evaluate``).

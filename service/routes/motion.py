@@ -55,7 +55,7 @@ def synthesis_motion(
 )
 def design_motion(
     # EvaluateRequest is a union solver.synthesis.schema builds from CHAINS at runtime: no type to mypy.
-    request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
+    request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],
     settings: SettingsDep,
     samples: Samples = mo.DEFAULT_SAMPLES,
 ) -> MotionView:

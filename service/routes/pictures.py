@@ -92,7 +92,7 @@ def synthesis_trace_svg(owned: OwnedSynthesis, store: StoreDep) -> Response:
 )
 def plot_design(
     # EvaluateRequest is a union solver.synthesis.schema builds from CHAINS at runtime: no type to mypy.
-    request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],  # type: ignore[valid-type]
+    request: Annotated[EvaluateRequest, Body(openapi_examples=EVALUATE_EXAMPLES)],
     settings: SettingsDep,
     format: Format = "svg",
 ) -> Response:

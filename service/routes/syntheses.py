@@ -118,7 +118,7 @@ def _body_digest(body: dict[str, Any]) -> str:
 )
 def create_synthesis(
     # SynthesisRequest is a union solver.synthesis.schema builds from CHAINS at runtime: no type to mypy.
-    request: SynthesisRequest,  # type: ignore[valid-type]
+    request: SynthesisRequest,
     redis: RedisDep,
     settings: SettingsDep,
     options: FarmOptionsDep,
@@ -146,7 +146,7 @@ def create_synthesis(
     memory.admit()
     # The validated request, dumped, is what workers re-parse: the same fields and defaults
     # whoever reads it, which is what makes a chunked run equal the CLI's.
-    body = request.model_dump(mode="json")  # type: ignore[attr-defined]  # the runtime union again
+    body = request.model_dump(mode="json")
     claim = None
     if idempotency_key is not None:
         claim = fanout.IdempotencyClaim(
