@@ -35,7 +35,7 @@ for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 # solver already loaded instead of importing them for every chunk.
 import worker.jobs  # noqa: E402, F401
 from worker import constants as c  # noqa: E402
-from worker import scheduler  # noqa: E402
+from worker import scheduler, trust  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -44,9 +44,11 @@ log = logging.getLogger(__name__)
 class SynthesisWorker(Worker):
     """rq's forking ``Worker``, hardened for a network: own jobs only, quick recovery.
 
-    - It runs only the project's own job functions (:data:`worker.constants.JOB_FUNCTIONS`):
-      rq runs whatever importable function a job names, so anyone who can write to Redis
-      could otherwise run code here. Any other job fails with a logged error, unrun.
+    - It runs only the project's own job functions (:data:`worker.constants.JOB_FUNCTIONS`),
+      and no job with a callback or a webhook (:mod:`worker.trust`): rq runs whatever
+      importable function a job names and POSTs to whatever URL, so anyone who can write to
+      Redis could otherwise run code, or make requests, here. Such a job fails with a logged
+      error, unrun.
     - A started job's registry entry lives :data:`worker.constants.HEARTBEAT_GRACE` seconds
       past each heartbeat instead of rq's 60, so that a live worker's maintenance pass
       retries the job of a SIGKILLed worker within seconds. This is rq's own mechanism
@@ -110,15 +112,13 @@ class SynthesisWorker(Worker):
         """Run one of our jobs; refuse anything else with a logged error."""
         with contextlib.suppress(RedisError):  # the note expires anyway
             scheduler.no_longer_idle(self.connection, self.name)
-        try:
-            func_name = job.func_name
-        except Exception:  # a job whose data does not even decode
-            func_name = "<undecodable>"
-        if func_name in c.JOB_FUNCTIONS:
+        refused = trust.refusal(job)
+        if refused is None:
             super().execute_job(job, queue)
             return
-        reason = f"refused: {func_name!r} is not a motionsynth job function"
+        reason = f"refused: {refused}"
         self.log.error("Worker %s: job %s %s", self.name, job.id, reason)
+        trust.disarm(job)  # failing it below must call nothing it names
         job.retries_left = 0  # refused again on any retry
         self.prepare_execution(job)  # rq's failure handling cleans up an execution
         self.handle_job_failure(job, queue, exc_string=reason)
@@ -248,6 +248,7 @@ def build_worker(
         connection=connection,
         name=name or default_worker_name(),
         serializer=JSONSerializer,
+        job_class=trust.TrustedJob,
         maintenance_interval=maintenance_interval,
         job_monitoring_interval=job_monitoring_interval,
         worker_ttl=maintenance_interval + 15,

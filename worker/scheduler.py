@@ -54,6 +54,7 @@ from rq.serializers import JSONSerializer
 
 from worker import constants as c
 from worker.storage import ChunkRecord, Command, SynthesisMeta, SynthesisStore, owner_tag, utc_now
+from worker.trust import TrustedJob
 
 log = logging.getLogger(__name__)
 
@@ -74,8 +75,9 @@ def fanin_queue_name(queue_name: str) -> str:
 
 
 def make_queue(connection: Redis, name: str) -> Queue:
-    """Return an rq queue, always with the JSON serializer (nothing is pickled)."""
-    return Queue(name, connection=connection, serializer=JSONSerializer)
+    """Return an rq queue, always with the JSON serializer (nothing is pickled) and jobs
+    that call no callback or webhook but ours (:class:`worker.trust.TrustedJob`)."""
+    return Queue(name, connection=connection, serializer=JSONSerializer, job_class=TrustedJob)
 
 
 def chunk_job_id(synthesis_id: str, chunk: int) -> str:

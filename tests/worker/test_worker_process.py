@@ -9,49 +9,24 @@ could, so that they take seconds.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pytest
 from redis import Redis
-from worker_support import REDIS_URL
+from worker_support import worker_process
 
-from service.processes import kill_tree, motionsynth_argv, spawn, stop, wait_until
+from service.processes import kill_tree, motionsynth_argv, wait_until
 from solver.multistart import solve
 from solver.schema import parse_synthesis
 from worker import constants as c
 from worker import fanout
 from worker.storage import SynthesisStore
 
-FAST_RECOVERY = {"MOTIONSYNTH_JOB_MONITORING_INTERVAL": "1", "MOTIONSYNTH_MAINTENANCE_INTERVAL": "1"}
-"""Heartbeats and maintenance every second: a dead worker's job is retried within ~12 s."""
-
 RECOVERY_LIMIT = 60.0
 """Seconds within which a SIGKILLed worker's chunk must be running again elsewhere."""
-
-
-@contextmanager
-def worker_process(
-    name: str, log: Path | None = None, **env: str
-) -> Iterator[subprocess.Popen[bytes]]:
-    out = open(log, "ab") if log is not None else subprocess.DEVNULL  # noqa: SIM115
-    process = spawn(
-        motionsynth_argv("worker", "--name", name),
-        env=dict(os.environ, REDIS_URL=REDIS_URL, **FAST_RECOVERY, **env),
-        stdout=out,
-        stderr=subprocess.STDOUT,
-    )
-    try:
-        yield process
-    finally:
-        stop(process, name, (signal.SIGTERM, signal.SIGTERM))
-        if log is not None:
-            out.close()  # type: ignore[union-attr]
 
 
 def _submit(redis_conn: Redis, body: dict[str, Any], chunk_size: int) -> str:
