@@ -7,6 +7,7 @@ and so on), except the Redis URL which is the conventional ``REDIS_URL``. An uns
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -16,12 +17,14 @@ from pydantic import (
     PositiveFloat,
     PositiveInt,
     SecretStr,
+    ValidationInfo,
     field_validator,
 )
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from solver.defects import MAX_LINK_RATIO, MAX_SIZE, MIN_TRAVEL_DEG
 from worker import constants as c
+from worker import secret_file
 
 
 class Settings(BaseSettings):
@@ -31,6 +34,13 @@ class Settings(BaseSettings):
         env_prefix="MOTIONSYNTH_", extra="ignore", populate_by_name=True, frozen=True
     )
 
+    redis_password_file: Path | None = Field(
+        default=None,
+        validation_alias=AliasChoices("REDIS_PASSWORD_FILE", "MOTIONSYNTH_REDIS_PASSWORD_FILE"),
+        description="A file holding the Redis password (a Docker secret), put into "
+        "REDIS_URL, which then names at most the user: the password stays out of the "
+        "environment and of command lines.",
+    )
     redis_url: str | None = Field(
         default=None,
         validation_alias=AliasChoices("REDIS_URL", "MOTIONSYNTH_REDIS_URL"),
@@ -84,8 +94,19 @@ class Settings(BaseSettings):
     )
 
     # -- access and resource caps: a service on a network (issue 8) --------------------------
+    open: bool | None = Field(
+        default=None,
+        description="Access mode: unset runs open when no API keys are set (the demo); 0 "
+        "requires keys (the API refuses to start without); 1 runs open, and refuses keys.",
+    )
+    api_keys_file: Path | None = Field(
+        default=None,
+        description="A file of API keys, one a line or comma separated (a Docker secret); "
+        "added to MOTIONSYNTH_API_KEYS.",
+    )
     api_keys: Annotated[tuple[SecretStr, ...], NoDecode] = Field(
         default=(),
+        validate_default=True,  # so that keys from api_keys_file are read without any here
         description="API keys, comma separated in the environment; none: the service is open.",
     )
     max_active_per_key: PositiveInt = Field(
@@ -133,9 +154,12 @@ class Settings(BaseSettings):
 
     @field_validator("api_keys", mode="before")
     @classmethod
-    def _split_keys(cls, value: Any) -> Any:
+    def _split_keys(cls, value: Any, info: ValidationInfo) -> Any:
         if isinstance(value, str):
-            return tuple(key.strip() for key in value.split(",") if key.strip())
+            value = _split(value)
+        path = info.data.get("api_keys_file")
+        if path is not None:  # declared before api_keys, so already validated
+            value = (*value, *_split(secret_file.read(path)))
         return value
 
     @field_validator("redis_url", mode="before")
@@ -143,9 +167,22 @@ class Settings(BaseSettings):
     def _empty_url_is_none(cls, value: Any) -> Any:
         return None if isinstance(value, str) and not value.strip() else value
 
+    @field_validator("redis_url")
+    @classmethod
+    def _password_from_file(cls, value: str | None, info: ValidationInfo) -> str | None:
+        path = info.data.get("redis_password_file")
+        if value is None or path is None:
+            return value
+        return secret_file.with_password(value, secret_file.read(path))
+
     @field_validator("cors_origins", mode="before")
     @classmethod
     def _split_origins(cls, value: Any) -> Any:
         if isinstance(value, str):
             return [origin.strip() for origin in value.split(",") if origin.strip()]
         return value
+
+
+def _split(keys: str) -> tuple[str, ...]:
+    # Commas or line breaks: a keys file may hold one key a line.
+    return tuple(key.strip() for key in keys.replace("\n", ",").split(",") if key.strip())
