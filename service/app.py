@@ -30,7 +30,7 @@ from redis.retry import Retry
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
-from service.auth import UNAUTHORIZED, get_owner, is_open
+from service.auth import UNAUTHORIZED, KeyGateMiddleware, check_access_mode, get_owner, is_open
 from service.config import Settings
 from solver.kernels import warm_kernels
 from service.errors import error_item
@@ -80,14 +80,24 @@ def _state_limits(schema: dict[str, Any], settings: Settings) -> None:
     (and generators) the real limits rather than the solver's hard ones."""
     for name, component in schema.get("components", {}).get("schemas", {}).items():
         fields = component.get("properties", {})
-        if name.endswith(("SynthesisRequest", "EvaluateRequest")) and "locations" in fields:
-            fields["locations"]["maxItems"] = settings.max_locations
-        if name.endswith("SynthesisRequest") and "starts" in fields:
-            fields["starts"]["maximum"] = settings.max_starts
-        if name.endswith("SynthesisRequest") and "initial_guesses" in fields:
-            fields["initial_guesses"]["maxItems"] = settings.max_starts
-        if name.endswith("Options") and "max_iterations" in fields:  # Options, PlanarRrOptions, ...
-            fields["max_iterations"]["maximum"] = settings.max_iterations
+        # The tighter of the model's own limit and this service's: both are enforced.
+        def cap(field: str, keyword: str, limit: float) -> None:
+            if field in fields:
+                fields[field][keyword] = min(fields[field].get(keyword, limit), limit)
+
+        if name.endswith(("SynthesisRequest", "EvaluateRequest")):
+            cap("locations", "maxItems", settings.max_locations)
+        if name.endswith("SynthesisRequest"):
+            cap("starts", "maximum", settings.max_starts)
+            cap("initial_guesses", "maxItems", settings.max_starts)
+        if name.endswith("Options"):  # Options, PlanarRrOptions, ...
+            cap("max_iterations", "maximum", settings.max_iterations)
+            length = fields.get("characteristic_length", {})
+            for variant in length.get("anyOf", []):
+                if variant.get("type") == "number":  # the other variant is "auto"
+                    variant.pop("exclusiveMinimum", None)
+                    variant["minimum"] = settings.min_characteristic_length
+                    variant["maximum"] = settings.max_characteristic_length
 
 
 async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
@@ -195,6 +205,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         Defaults to ``Settings()`` read from the environment; ``redis_url`` must be set.
     """
     settings = settings or Settings()
+    check_access_mode(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -225,6 +236,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.metrics = Metrics()
     app.add_middleware(RequestTimingMiddleware, metrics=app.state.metrics)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(KeyGateMiddleware, settings=settings)  # outside: before any body is read
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

@@ -19,6 +19,8 @@ from typing import Annotated, Any
 
 from fastapi import HTTPException, Request, Security
 from fastapi.security import APIKeyHeader
+from starlette.responses import JSONResponse
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from service.config import Settings
 from service.schemas import Message
@@ -48,6 +50,69 @@ UNAUTHORIZED: dict[int | str, dict[str, Any]] = {
 def is_open(settings: Settings) -> bool:
     """Whether the service runs without API keys."""
     return not settings.api_keys
+
+
+class AccessModeError(ValueError):
+    """The settings ask for keys and give none, or for open mode and give keys."""
+
+
+def check_access_mode(settings: Settings) -> None:
+    """Refuse settings whose access mode is not what the operator chose.
+
+    ``MOTIONSYNTH_OPEN`` unset keeps the demo's behaviour (open without keys, with a warning);
+    ``MOTIONSYNTH_OPEN=0`` (docker-compose.yml's default) needs keys; ``MOTIONSYNTH_OPEN=1``
+    with keys is a contradiction, refused rather than resolved either way.
+
+    Raises
+    ------
+    AccessModeError
+        With what to set, when the settings contradict themselves.
+    """
+    if settings.open is False and not settings.api_keys:
+        raise AccessModeError(
+            "MOTIONSYNTH_OPEN=0 requires API keys: set MOTIONSYNTH_API_KEYS_FILE (or "
+            "MOTIONSYNTH_API_KEYS), or MOTIONSYNTH_OPEN=1 to run without authentication"
+        )
+    if settings.open is True and settings.api_keys:
+        raise AccessModeError(
+            "MOTIONSYNTH_OPEN=1 and API keys are both set: remove the keys to run open, or "
+            "MOTIONSYNTH_OPEN to require them"
+        )
+
+
+UNAUTHORIZED_DETAIL = f"a valid API key is required in the {API_KEY_HEADER} header"
+UNAUTHORIZED_HEADERS = {"WWW-Authenticate": f'APIKey header="{API_KEY_HEADER}"'}
+
+
+class KeyGateMiddleware:
+    """Answer 401 to a ``/v1`` request without a valid key before anything reads its body.
+
+    FastAPI parses a JSON body before it runs the route's dependencies, so with the key
+    checked only in :func:`get_owner`, a request with no key and bad JSON got a 422 with the
+    parser's detail: an unauthenticated caller learnt how the body is read. :func:`get_owner`
+    still checks the key (and derives the owner) for the routes themselves.
+    """
+
+    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+        self.app = app
+        self.keys = tuple(k.get_secret_value() for k in settings.api_keys)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if (
+            self.keys
+            and scope["type"] == "http"
+            and (scope["path"] == "/v1" or scope["path"].startswith("/v1/"))
+            and scope["method"] != "OPTIONS"  # CORS preflights carry no key, by the standard
+        ):
+            header = API_KEY_HEADER.lower().encode("latin-1")
+            presented = next((v for k, v in scope.get("headers", []) if k == header), b"")
+            if not presented or match_key(presented.decode("latin-1"), self.keys) is None:
+                response = JSONResponse(
+                    {"detail": UNAUTHORIZED_DETAIL}, status_code=401, headers=UNAUTHORIZED_HEADERS
+                )
+                await response(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
 
 
 def match_key(presented: str, keys: tuple[str, ...]) -> str | None:
@@ -97,8 +162,6 @@ async def get_owner(
     if key is None:
         # The presented key is never logged, nor echoed.
         raise HTTPException(
-            status_code=401,
-            detail=f"a valid API key is required in the {API_KEY_HEADER} header",
-            headers={"WWW-Authenticate": f'APIKey header="{API_KEY_HEADER}"'},
+            status_code=401, detail=UNAUTHORIZED_DETAIL, headers=UNAUTHORIZED_HEADERS
         )
     return owner_of(key, await _owner_secret(request))

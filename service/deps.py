@@ -6,6 +6,7 @@ dependency in its thread pool, and those hand-offs were a third of a submission'
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -41,9 +42,23 @@ async def get_async_redis(request: Request) -> AsyncRedis:
     return redis
 
 
+SYNTHESIS_ID_PATTERN = "^[0-9a-f]{32}$"
+"""What every synthesis id looks like: ``uuid.uuid4().hex`` (:func:`worker.fanout.submission`).
+
+Checked before anything is read, so that a path such as ``{id}:chunks`` never reaches a
+Redis key of another type (it answered 500), nor an ``{id}:request`` key of a synthesis'
+own (503 and warnings that anyone could cause)."""
+
+_SYNTHESIS_ID = re.compile(SYNTHESIS_ID_PATTERN)
+
 SynthesisId = Annotated[
     str,
-    Path(description="Id returned by POST /v1/syntheses.", max_length=64),
+    # The pattern is documented, not enforced by FastAPI (which would answer 422): an id of
+    # another shape is an unknown id, 404 (:func:`owned_synthesis`).
+    Path(
+        description="Id returned by POST /v1/syntheses.",
+        json_schema_extra={"pattern": SYNTHESIS_ID_PATTERN},
+    ),
 ]
 """The path parameter of every per-synthesis route."""
 
@@ -83,6 +98,8 @@ async def owned_synthesis(
     Every route under ``/v1/syntheses/{synthesis_id}`` takes :data:`OwnedSynthesis` to check
     ownership before it reads anything else.
     """
+    if not _SYNTHESIS_ID.fullmatch(synthesis_id):
+        raise NoSuchSynthesis(synthesis_id)
     replies = await run_async(aredis, SynthesisStore.metas_commands([synthesis_id]))
     (meta,) = SynthesisStore.parse_metas([synthesis_id], replies)
     if meta is None or meta.owner != owner:

@@ -221,11 +221,19 @@ def serve_command(args: argparse.Namespace) -> None:
     Raises
     ------
     SystemExit
-        Status 1 when the embedded store cannot start; ``128 + signal`` after SIGTERM.
+        Status 2 when the access mode contradicts itself (:func:`service.auth.check_access_mode`);
+        1 when the embedded store cannot start; ``128 + signal`` after SIGTERM.
     """
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     signal.signal(signal.SIGTERM, _raise_system_exit)
+    from service.auth import AccessModeError, check_access_mode
+
     settings = Settings()
+    try:
+        check_access_mode(settings)
+    except AccessModeError as exc:  # before any store or worker is started for nothing
+        log.error("%s", exc)
+        raise SystemExit(2) from None
     api_workers = getattr(args, "api_workers", None)  # `--api-workers N`, where the CLI has it
     if api_workers:
         settings = settings.model_copy(update={"api_workers": int(api_workers)})

@@ -9,6 +9,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from worker import constants as c
+from worker import reasons
 from worker.storage import ChunkRecord, Snapshot, SynthesisMeta
 
 Status = Literal["queued", "running", "finished", "failed", "canceled"]
@@ -111,7 +112,7 @@ class SynthesisView(BaseModel):
             created_at=datetime.fromisoformat(meta.created_at),
             started_at=datetime.fromisoformat(meta.started_at) if meta.started_at else None,
             finished_at=datetime.fromisoformat(meta.finished_at) if meta.finished_at else None,
-            error=meta.error,
+            error=reasons.public(meta.error),
             chunks=ChunkSummary.from_records(snapshot.chunks),
             links=Links.for_id(meta.id),
             result=snapshot.result,
@@ -150,7 +151,7 @@ class SynthesisSummary(BaseModel):
             created_at=datetime.fromisoformat(meta.created_at),
             started_at=datetime.fromisoformat(meta.started_at) if meta.started_at else None,
             finished_at=datetime.fromisoformat(meta.finished_at) if meta.finished_at else None,
-            error=meta.error,
+            error=reasons.public(meta.error),
             links=Links.for_id(meta.id),
         )
 

@@ -26,7 +26,7 @@ from solver import starts
 from solver.multistart import prepare, run_start, summarize
 from solver.schema import parse_synthesis
 from worker import constants as c
-from worker import scheduler, stats
+from worker import reasons, scheduler, stats
 from worker.exceptions import NoSuchSynthesis
 from worker.storage import ChunkRecord, SynthesisStore, utc_now
 
@@ -237,7 +237,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                 saved = starts.shared_parts(task)
                 store.save_shared_state(synthesis_id, starts.shared_state(task), meta.ttl)
     except DETERMINISTIC_ERRORS as exc:
-        reason = f"{type(exc).__name__}: {exc}"
+        reason = reasons.describe(exc)
         if isinstance(exc, MemoryError):
             reason = "it needs more memory than a worker may use (MOTIONSYNTH_WORKER_MEMORY_MB)"
         log.error("synthesis %s chunk %d failed for good: %s", synthesis_id, chunk, reason)
@@ -252,7 +252,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             synthesis_id,
             chunk,
             state=c.CHUNK_FAILED,
-            error=f"{type(exc).__name__}: {exc}",
+            error=reasons.describe(exc),  # the full exception goes to rq's log
             finished_at=utc_now(),
         )
         if not job.should_retry:  # the last attempt: the fan-in must run to report it
@@ -336,6 +336,6 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
             stats.observe(job.connection, stats.FANIN, "all", _elapsed_since(meta.settled_at))
     except DETERMINISTIC_ERRORS as exc:
         # It would fail again on retry: say so now, then let rq record it.
-        store.fail(synthesis_id, f"fan-in failed: {type(exc).__name__}: {exc}")
+        store.fail(synthesis_id, f"fan-in failed: {reasons.describe(exc)}")
         raise
     return {"status": store.status(synthesis_id)}

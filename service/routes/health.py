@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import logging
+
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 from redis import RedisError
 
 from service.deps import StoreDep
 from service.schemas import Health
+from worker.reasons import describe
+
+log = logging.getLogger(__name__)
 
 router = APIRouter(tags=["health"])
 
@@ -28,6 +33,8 @@ def readyz(store: StoreDep) -> Health | JSONResponse:
     try:
         store.ping()
     except RedisError as exc:
-        body = Health(status="unavailable", redis=f"{type(exc).__name__}: {exc}")
+        # Anyone may ask, without a key: the answer names no address; the log does.
+        log.warning("not ready: Redis failed: %s: %s", type(exc).__name__, exc)
+        body = Health(status="unavailable", redis=describe(exc))
         return JSONResponse(status_code=503, content=body.model_dump())
     return Health(status="ready", redis="ok")

@@ -420,7 +420,7 @@ def _progress_data(snapshot: Snapshot, at: float | None) -> dict[str, Any]:
         404: {**_NOT_FOUND[404], "content": {"application/json": {}}},
         422: {
             "model": ValidationErrorBody,
-            "description": "An id longer than any id.",
+            "description": "A request FastAPI cannot read (an unknown id is a 404).",
             "content": {"application/json": {}},
         },
         503: {**_UNAVAILABLE[503], "content": {"application/json": {}}},

@@ -18,6 +18,12 @@ OWN_REDIS_URL = os.environ["MOTIONSYNTH_TEST_REDIS_URL"] + "/11"
 after. Never the stack's database: its workers would share the queue with the stack's, and
 a ``worker-1`` of its own takes the name of the stack's over."""
 
+KEYED_REDIS_URL = os.environ["MOTIONSYNTH_TEST_REDIS_URL"] + "/14"
+"""Database 14: the API with keys of tests/service/test_auth.py, flushed before and after.
+Each stack has a database of its own (12 the shared stack, 11 a test's own service, 10
+schemathesis', 13 the worker tests'), so that no flush or quota count sees another's
+syntheses; test_auth.py and OWN_REDIS_URL once shared 11."""
+
 EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "planar_rr.json"
 
 # Settings of the stack under test: small chunks (so that 32 starts make 8 chunks and both

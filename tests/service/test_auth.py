@@ -10,12 +10,9 @@ from typing import Any
 import httpx
 import pytest
 from redis import Redis
-from stack_support import REDIS_URL
+from stack_support import KEYED_REDIS_URL
 
 from service.processes import LocalService
-
-KEYED_REDIS_URL = REDIS_URL.rsplit("/", 1)[0] + "/11"
-"""Database 11 of the test run's own redis-server, flushed before and after."""
 
 ALICE, BOB = "alice-key-0123456789abcdef", "bob-key-fedcba9876543210"
 QUOTA = 3
@@ -65,6 +62,26 @@ def test_v1_without_a_valid_key_answers_401(
     assert response.status_code == 401, response.text
     assert response.headers["www-authenticate"].startswith("APIKey")
     assert "X-API-Key" in response.json()["detail"]
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"{not json", b"\xff\xfe", b"[" * 10_000, b'{"chain": "planar_rr"}'],
+    ids=["bad-json", "not-utf8", "deep", "invalid"],
+)
+@pytest.mark.parametrize("key", [None, "wrong"])
+def test_the_key_is_checked_before_the_body_is_read(
+    keyed: LocalService, content: bytes, key: str | None
+) -> None:
+    """No key and bad JSON got a 422 with the parser's detail, before the 401."""
+    headers = {"content-type": "application/json"}
+    with _client(keyed, key) as client:
+        for path in ("/v1/syntheses", "/v1/syntheses:batch", "/v1/evaluate"):
+            response = client.post(path, content=content, headers=headers)
+            assert response.status_code == 401, (path, response.text)
+            assert response.json() == {
+                "detail": "a valid API key is required in the X-API-Key header"
+            }
 
 
 def test_probes_and_the_page_stay_open(keyed: LocalService) -> None:

@@ -172,11 +172,11 @@ def test_a_4x4_that_is_not_rigid_answers_422(client: httpx.Client) -> None:
     assert errors[0]["loc"][:3] == ["body", "locations", 2]
 
 
-def test_a_10_kb_id_answers_422(client: httpx.Client) -> None:
+def test_a_10_kb_id_answers_404_like_any_unknown_id(client: httpx.Client) -> None:
+    # Not a 422: an id of another shape is no synthesis (tests/service/test_ids_and_leaks.py).
     for suffix in ("", "/trace", "/events"):
-        errors = _detail(client.get(f"/v1/syntheses/{'a' * 10_000}{suffix}"))
-        assert errors[0]["loc"] == ["path", "synthesis_id"]
-    assert _detail(client.delete(f"/v1/syntheses/{'a' * 10_000}"))[0]["loc"][0] == "path"
+        assert "no synthesis" in _detail(client.get(f"/v1/syntheses/{'a' * 10_000}{suffix}"), 404)
+    assert "no synthesis" in _detail(client.delete(f"/v1/syntheses/{'a' * 10_000}"), 404)
 
 
 def test_the_probes_heavy_requests_are_refused_up_front(

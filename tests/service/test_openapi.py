@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 import httpx
+import pytest
 
 
 def _schema(spec: dict[str, Any], ref: str) -> dict[str, Any]:
@@ -89,3 +90,136 @@ def test_the_web_page_is_served_at_the_root(client: httpx.Client) -> None:
     assert '<script src="/static/page.js">' in page.text
     script = client.get("/static/page.js")
     assert script.status_code == 200 and "/v1/syntheses" in script.text and "X-API-Key" in script.text
+
+
+# -- the schema's limits are the server's (issue 21, item 5) ------------------------------
+
+LIMIT_KEYWORDS = {"maximum", "minimum", "exclusiveMaximum", "exclusiveMinimum", "maxItems",
+                  "minItems", "maxLength", "minLength"}
+
+SMALL_CAPS = {"max_locations": 12, "max_starts": 9, "max_iterations": 11,
+              "min_characteristic_length": 0.5, "max_characteristic_length": 2.0}
+"""Caps under every model limit, so that the service's own must show in the schema."""
+
+
+def _limits(node: Any, path: tuple[str, ...] = ()) -> dict[tuple[str, ...], float]:
+    """Every numeric limit in a schema, by its path of keys (anyOf variants by index)."""
+    found: dict[tuple[str, ...], float] = {}
+    if isinstance(node, dict):
+        for key, value in node.items():
+            if key in LIMIT_KEYWORDS and isinstance(value, int | float):
+                found[(*path, key)] = value
+            else:
+                found.update(_limits(value, (*path, key)))
+    elif isinstance(node, list):
+        for index, value in enumerate(node):
+            found.update(_limits(value, (*path, str(index))))
+    return found
+
+
+def _served_schemas(caps: dict[str, Any]) -> dict[str, Any]:
+    from service.app import create_app
+    from service.config import Settings
+
+    app = create_app(Settings(redis_url="redis://127.0.0.1:1/0", **caps))
+    schemas: dict[str, Any] = app.openapi()["components"]["schemas"]
+    return schemas
+
+
+def _model_schemas() -> dict[str, Any]:
+    from pydantic import TypeAdapter
+
+    from solver.schema import EvaluateRequest, SynthesisRequest
+
+    defs: dict[str, Any] = {}
+    for model in (SynthesisRequest, EvaluateRequest):
+        defs.update(TypeAdapter(model).json_schema()["$defs"])
+    return defs
+
+
+def _refusal_at(body: dict[str, Any], caps: dict[str, Any]) -> set[tuple[Any, ...]]:
+    """The field paths the server refuses in ``body``: the POST's own validation and caps."""
+    from fastapi.exceptions import RequestValidationError
+    from pydantic import ValidationError
+
+    from service.config import Settings
+    from service.limits import check_limits
+    from solver.schema import parse_synthesis
+
+    try:
+        check_limits(parse_synthesis(body), Settings(redis_url="redis://unused", **caps))
+    except ValidationError as exc:
+        return {tuple(map(str, e["loc"][1:])) for e in exc.errors()}  # [0] is the chain tag
+    except RequestValidationError as exc:
+        return {tuple(map(str, e["loc"][1:])) for e in exc.errors()}  # [0] is "body"
+    return set()
+
+
+def _body(field: str, value: float) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """A planar RR request with ``field`` set to ``value`` (a count or a number), and the path
+    a refusal of it names."""
+    import json
+
+    from stack_support import EXAMPLE
+
+    body = json.loads(EXAMPLE.read_text())
+    guess = {"u": [14.98, -2.08], "v": [-11.22, 4.62], "a": 6.45}
+    if field == "locations":
+        base = body["locations"]
+        body["locations"] = [dict(base[k % len(base)], x=base[k % len(base)]["x"] + k // len(base))
+                             for k in range(int(value))]
+        return body, ("locations",)
+    if field == "starts":
+        return dict(body, starts=int(value)), ("starts",)
+    if field == "initial_guesses":
+        return dict(body, initial_guesses=[guess] * int(value)), ("initial_guesses",)
+    if field == "max_iterations":
+        return dict(body, options={"max_iterations": int(value)}), ("options", "max_iterations")
+    assert field == "characteristic_length"
+    return dict(body, options={"characteristic_length": value}), ("options", "characteristic_length")
+
+
+def _step(keyword: str, limit: float) -> tuple[float, float]:
+    """A value at the limit and one just past it."""
+    integral = float(limit).is_integer() and keyword in ("maxItems", "minItems") or limit > 2
+    past = 1 if integral else limit * 1e-6
+    return (limit, limit + past) if keyword.startswith("max") else (limit, limit - past)
+
+
+@pytest.mark.parametrize("caps", [{}, SMALL_CAPS], ids=["defaults", "small-caps"])
+def test_every_numeric_limit_in_the_schema_is_the_servers(caps: dict[str, Any]) -> None:
+    """The probe saw ``initial_guesses`` documented at 4096 items, enforced at 1000.
+
+    Each limit of the served schema either is the model's own (which validates the same
+    request, so enforces it) or was written from the settings; each of those is probed: a
+    request at it passes the server's checks on that field, one just past it is refused.
+    """
+    served, models = _served_schemas(caps), _model_schemas()
+    written: dict[tuple[str, ...], float] = {}
+    for name, model in models.items():
+        ours, theirs = _limits(served[name]), _limits(model)
+        # As JSON numbers (float64): FastAPI writes the seed's 2**63 - 1 as 9.223372036854776e18.
+        changed = {
+            path: value for path, value in ours.items()
+            if path not in theirs or float(theirs[path]) != float(value)
+        }
+        written.update({(name, *path): value for path, value in changed.items()})
+        # A model limit may go only where the service wrote a tighter one beside it
+        # (characteristic_length's exclusiveMinimum 0 becomes the service's minimum).
+        for path in set(theirs) - set(ours):
+            assert any(other[:-1] == path[:-1] for other in changed), (name, path)
+    assert written, "the settings tighten some limit of the models"
+    probed = set()
+    for (name, *path), limit in written.items():
+        field = path[1]  # ("properties", <field>, ...)
+        keyword = path[-1]
+        at, past = _step(keyword, limit)
+        body, loc = _body(field, at)
+        assert loc not in _refusal_at(body, caps), (name, field, at)
+        body, loc = _body(field, past)
+        assert loc in _refusal_at(body, caps), (name, field, past)
+        probed.add(field)
+    expected = {"locations", "starts", "initial_guesses", "max_iterations", "characteristic_length"}
+    assert probed <= expected and {"locations", "starts", "max_iterations"} <= probed
+    if caps:  # every cap is below the model's limit: each shows in the schema
+        assert probed == expected

@@ -10,14 +10,22 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
 
+from service.config import Settings
 from service.processes import LocalService, free_port, spawn, stop, wait_until
 
-QUICK = 5.0
-"""Seconds within which an answer counts as quick (the API's Redis timeout is 2 s)."""
+REDIS_TIMEOUT = Settings().redis_timeout
+"""The API's Redis socket timeout (connect and read), 2 s unless the environment says."""
+
+QUICK = 1.5 * 2 * 2 * REDIS_TIMEOUT
+"""Seconds within which an answer counts as quick, not hung: the API's client tries a
+command twice (one retry), each try a connect and a read of up to REDIS_TIMEOUT; half as
+much again for a loaded 2-core machine. redis-py's own default (10 retries with backoff)
+would take over 40 s."""
 
 
 @pytest.fixture
@@ -62,12 +70,15 @@ def test_post_answers_503_when_redis_dies(
         assert "Redis" in response.json()["detail"] and took < QUICK
         assert response.headers["retry-after"]
 
-        response, took = _timed(lambda: client.get("/v1/syntheses/0123456789abcdef"))
+        response, took = _timed(lambda: client.get("/v1/syntheses/0123456789abcdef0123456789abcdef"))
         assert response.status_code == 503 and took < QUICK
 
         ready, took = _timed(lambda: client.get("/readyz"))
         assert ready.status_code == 503 and took < QUICK
         assert ready.json()["status"] == "unavailable"
+        # Anyone may read /readyz: it names no address (the probe saw 127.0.0.1:6391).
+        redis_port = urlsplit(api.redis_url).port
+        assert "127.0.0.1" not in ready.text and f":{redis_port}" not in ready.text, ready.text
         assert client.get("/healthz").json() == {"status": "ok", "redis": None}
 
         # Bad input is still a 422: validation comes before any Redis call.
