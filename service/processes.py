@@ -243,6 +243,12 @@ class LocalService:
         ``MOTIONSYNTH_*`` overrides, by lower-case field name (``{"chunk_size": 4}``).
     startup_timeout : float
         Seconds to wait for the API to be ready and the workers to register.
+    role_env : mapping, optional
+        Environment variables of the ``"api"`` or the ``"worker"`` processes only, over the
+        shared ones: e.g. each its own Redis user (``REDIS_URL``, ``REDIS_PASSWORD_FILE``), as
+        docker-compose.yml gives them.
+    probe_url : str, optional
+        Redis URL this object uses itself, to wait for the workers (default ``redis_url``).
     """
 
     def __init__(
@@ -252,8 +258,12 @@ class LocalService:
         log_dir: Path,
         settings: Mapping[str, object] | None = None,
         startup_timeout: float = 60.0,
+        role_env: Mapping[str, Mapping[str, str]] | None = None,
+        probe_url: str | None = None,
     ) -> None:
         self.redis_url = redis_url
+        self.probe_url = probe_url or redis_url
+        self.role_env = {role: dict(env) for role, env in (role_env or {}).items()}
         self.worker_names = [f"worker-{k + 1}" for k in range(workers)]
         self.log_dir = Path(log_dir)
         self.env = service_env(redis_url, {k: str(v) for k, v in (settings or {}).items()})
@@ -269,9 +279,9 @@ class LocalService:
         self._argv[name] = args
         log_file = open(self.log_dir / f"{name}.log", "ab")  # noqa: SIM115 - closed in stop()
         self._logs.append(log_file)
-        process = spawn(
-            motionsynth_argv(*args), env=self.env, stdout=log_file, stderr=subprocess.STDOUT
-        )
+        role = "api" if name == "api" else "worker"
+        env = {**self.env, **self.role_env.get(role, {})}
+        process = spawn(motionsynth_argv(*args), env=env, stdout=log_file, stderr=subprocess.STDOUT)
         self.processes[name] = process
         return process
 
@@ -295,7 +305,7 @@ class LocalService:
                 alive=api,
                 interval=0.1,
             )
-        with Redis.from_url(self.redis_url) as redis:
+        with Redis.from_url(self.probe_url) as redis:
             wait_until(
                 lambda: {w.name for w in Worker.all(connection=redis)} >= set(self.worker_names),
                 self.startup_timeout,

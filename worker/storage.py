@@ -72,8 +72,11 @@ def owner_tag(owner: str | None) -> str:
 
 # Moves a synthesis to a new status only from one of the allowed ones, stamping a timestamp
 # field and optionally an error and a payload key (the result) in the same atomic step.
-# KEYS: meta, payload key ("" skips), status counts. ARGV: new status, timestamp field ("" skips),
-# timestamp, error ("" skips), payload, ttl, allowed statuses...
+# KEYS: meta, payload key, status counts. ARGV: new status, timestamp field ("" skips),
+# timestamp, error ("" skips), payload ("" skips), ttl, allowed statuses...
+# The payload key is always a real key: an empty one is no key a Redis ACL can allow
+# (deploy/redis/users.acl grants motionsynth:* only), and every key the script may touch
+# must be in KEYS anyway.
 # Returns {changed (0/1), previous status} or nil when the synthesis does not exist.
 _TRANSITION_LUA = """
 local current = redis.call('HGET', KEYS[1], 'status')
@@ -85,7 +88,7 @@ for i = 7, #ARGV do
     redis.call('HINCRBY', KEYS[3], ARGV[1], 1)
     if ARGV[2] ~= '' then redis.call('HSET', KEYS[1], ARGV[2], ARGV[3]) end
     if ARGV[4] ~= '' then redis.call('HSET', KEYS[1], 'error', ARGV[4]) end
-    if KEYS[2] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
+    if ARGV[5] ~= '' then redis.call('SET', KEYS[2], ARGV[5], 'EX', tonumber(ARGV[6])) end
     return {1, current}
   end
 end
@@ -592,9 +595,8 @@ class SynthesisStore:
         ttl: int | None = None,
     ) -> tuple[bool, str]:
         ttl = ttl if ttl is not None else self.meta(synthesis_id).ttl
-        payload_key = self._key(synthesis_id, "result") if result is not None else ""
         answer = self._transition(
-            keys=[self._key(synthesis_id), payload_key, self.STATUS_COUNTS_KEY],
+            keys=[self._key(synthesis_id), self._key(synthesis_id, "result"), self.STATUS_COUNTS_KEY],
             args=[
                 new_status,
                 timestamp_field,
