@@ -21,7 +21,7 @@ def read(path: Path | str) -> str:
         the file, never its contents.
     """
     try:
-        return Path(path).read_text(encoding="utf-8").strip("\r\n")
+        return Path(path).read_text(encoding="utf-8").rstrip("\r\n")
     except OSError as exc:
         raise ValueError(f"cannot read the secret file {path}: {exc.strerror}") from None
 
