@@ -48,3 +48,33 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     from solver import kernels
 
     kernels.warm_kernels()
+
+
+STACK_FIXTURES = {"stack", "client", "keyed"}
+"""Fixtures that start a live API and workers (tests/service/conftest.py, test_auth.py)."""
+
+MODULE_MARKS = {
+    "service/test_demo.py": ("stack", "process"),
+    "service/test_embedded.py": ("stack", "process"),
+    "service/test_faults.py": ("stack", "process"),
+    "service/test_page.py": ("browser",),
+    "service/test_redis_down.py": ("stack",),
+    "service/test_scale_out.py": ("stack", "process"),
+    "service/test_schemathesis.py": ("stack",),
+    "cli/test_cli.py": ("process",),
+    "worker/test_worker_process.py": ("process",),
+}
+"""Modules whose tests start services, processes or a browser of their own (the rest mark
+themselves, or are marked by the fixtures they use)."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # Markers (pyproject.toml) for the fast local run, `-m "not stack and not process and
+    # not compile and not browser"`; the README's command and CI run everything.
+    root = config.rootpath / "tests"
+    for item in items:
+        if STACK_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.stack)
+        module = item.path.relative_to(root).as_posix() if item.path.is_relative_to(root) else ""
+        for mark in MODULE_MARKS.get(module, ()):
+            item.add_marker(getattr(pytest.mark, mark))

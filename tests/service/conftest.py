@@ -29,7 +29,9 @@ def _redis_or_fail(url: str) -> Redis:
 
 
 @pytest.fixture(scope="session")
-def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalService]:
+def stack(
+    tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest
+) -> Iterator[LocalService]:
     """API (``motionsynth serve`` with REDIS_URL) and two ``motionsynth worker`` processes."""
     conn = _redis_or_fail(REDIS_URL)
     conn.flushdb()
@@ -38,10 +40,37 @@ def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalService]:
     )
     try:
         with service:
+            request.session.stash[STACK_KEY] = service
             yield service
     finally:
+        if STACK_KEY in request.session.stash:
+            del request.session.stash[STACK_KEY]
         conn.flushdb()
         conn.close()
+
+
+STACK_KEY = pytest.StashKey[LocalService]()
+"""Where the session's stack is kept while it runs, for :func:`stack_logs_hold_no_traceback`."""
+
+
+def _log_sizes(service: LocalService | None) -> dict[str, int]:
+    if service is None:
+        return {}
+    return {name: len(service.log(name)) for name in ["api", *service.worker_names]}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def stack_logs_hold_no_traceback(request: pytest.FixtureRequest) -> Iterator[None]:
+    """After each module that used the stack: what the module added to its logs holds no
+    traceback (a 500, a crashed job, a handler that raised), attributed to that module."""
+    before = _log_sizes(request.session.stash.get(STACK_KEY, None))
+    yield
+    service = request.session.stash.get(STACK_KEY, None)
+    if service is None:
+        return
+    for name in ["api", *service.worker_names]:
+        added = service.log(name)[before.get(name, 0):]
+        assert "Traceback" not in added, (request.module.__name__, name, added[-3000:])
 
 
 @pytest.fixture

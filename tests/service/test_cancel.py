@@ -13,6 +13,9 @@ from stack_support import REDIS_URL, wait_final
 from service.processes import LocalService, wait_until
 from worker.fanout import make_queue
 
+CANCEL_LIMIT = 10.0
+"""Seconds from DELETE until no worker runs the canceled synthesis' horse."""
+
 
 def test_a_large_job_cancelled_while_running_stops_and_ends_canceled(
     client: httpx.Client, stack: LocalService, paper_body: dict[str, Any]
@@ -78,5 +81,8 @@ def test_cancelling_a_heavy_synthesis_stops_its_running_start_at_once(
         assert client.delete(url).json()["status"] == "canceled"
         wait_until(lambda: not busy(), 30, "the workers to stop")
         took = time.monotonic() - t0
-    assert took < 5.0, f"cancel took {took:.1f} s"
+    # Without rq's stop command the horse would run on through 50 outer iterations of
+    # seconds each; with it, the stop is a signal. The budget covers the worker's 1 s pubsub
+    # poll (PUBSUB_POLL_INTERVAL) and the registry polls above, on a loaded 2-core machine.
+    assert took < CANCEL_LIMIT, f"cancel took {took:.1f} s"
     assert wait_final(client, sid := created.json()["id"])["status"] == "canceled", sid

@@ -1,5 +1,6 @@
 """What a generator never sends: each gets a clean 4xx JSON error naming the field or the
-reason, and no log holds a traceback (the live stack of conftest.py)."""
+reason, and no log holds a traceback (the live stack of conftest.py, whose teardown of each
+module checks the logs)."""
 
 from __future__ import annotations
 
@@ -230,8 +231,3 @@ def test_a_view_shows_how_many_workers_not_their_names(
     assert isinstance(view["chunks"]["workers"], int)
     assert not any(name in json.dumps(view) for name in stack.worker_names)
 
-
-def test_no_log_holds_a_traceback(stack: LocalService) -> None:
-    """Run last in this module: everything above left its trace in the logs, if any."""
-    for name in ["api", *stack.worker_names]:
-        assert "Traceback" not in stack.log(name), (name, stack.log(name)[-3000:])
