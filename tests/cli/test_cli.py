@@ -40,7 +40,9 @@ def test_evaluate_prints_objective_and_distances() -> None:
     proc = run(["evaluate", "-"], json.dumps(body))
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
-    assert out["objective"] == pytest.approx(1.0316e-2, rel=0.01)
+    # Ravani and Roth's dyad: the paper's 1.03e-2, within its three figures.
+    stated = PAPER["planar_rr"]["ravani_roth_objective"]
+    assert abs(out["objective"] - stated) <= 0.005e-2
     assert len(out["locations"]) == 10
 
 

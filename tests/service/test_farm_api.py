@@ -9,6 +9,7 @@ import sys
 from typing import Any
 
 import httpx
+import pytest
 from stack_support import EXAMPLE, wait_final
 
 from service.processes import LocalService
@@ -107,33 +108,46 @@ def _sample(text: str, name: str, **labels: str) -> float:
     return float(match.group(1))
 
 
-def test_metrics_in_prometheus_text_format(
+def test_metrics_count_the_work_just_done(
     client: httpx.Client, stack: LocalService, paper_body: dict[str, Any]
 ) -> None:
-    sid = client.post("/v1/syntheses", json=dict(paper_body, **QUICK)).json()["id"]
-    wait_final(client, sid)
+    """Each metric moves by what one known synthesis does: 12 starts in chunks of 4 (the
+    stack's chunk size; a chunk split for an idle worker makes one more chunk), one fan-in,
+    one accepted POST, and it ends with nothing queued."""
+    starts, chunk_size = 12, 4
+    before = client.get("/metrics").text
+    sid = client.post("/v1/syntheses", json=dict(paper_body, starts=starts,
+                                                  options={"max_iterations": 5})).json()["id"]
+    assert wait_final(client, sid)["status"] == "finished"
     response = client.get("/metrics")
     assert response.status_code == 200
     assert response.headers["content-type"].startswith("text/plain")
-    text = response.text
-    assert _sample(text, "motionsynth_queue_depth", queue=stack.queue_name) >= 0
-    assert _sample(text, "motionsynth_queue_depth", queue=f"{stack.queue_name}-fanin") >= 0
-    assert _sample(text, "motionsynth_syntheses", status="finished") >= 1
-    assert _sample(text, "motionsynth_workers_alive") == 2
-    assert _sample(text, "motionsynth_chunk_duration_seconds_count", chain="planar_rr") >= 1
-    assert _sample(text, "motionsynth_starts_total", chain="planar_rr") >= 1
-    assert _sample(text, "motionsynth_starts_per_second", chain="planar_rr") > 0
-    assert _sample(text, "motionsynth_fanin_latency_seconds_count") >= 1
-    assert (
-        _sample(
-            text,
-            "motionsynth_api_request_duration_seconds_count",
-            method="POST",
-            route="/v1/syntheses",
-            status="202",
-        )
-        >= 1
-    )
+    after = response.text
+
+    def moved(name: str, **labels: str) -> float:
+        return _sample(after, name, **labels) - _sample_or_zero(before, name, **labels)
+
+    assert moved("motionsynth_syntheses", status="finished") == 1
+    assert moved("motionsynth_starts_total", chain="planar_rr") == starts
+    chunks = moved("motionsynth_chunk_duration_seconds_count", chain="planar_rr")
+    assert starts // chunk_size <= chunks <= starts  # each chunk that ran a start, splits too
+    assert moved("motionsynth_fanin_latency_seconds_count") == 1
+    assert moved("motionsynth_api_request_duration_seconds_count", method="POST",
+                 route="/v1/syntheses", status="202") == 1
+    assert _sample(after, "motionsynth_queue_depth", queue=stack.queue_name) == 0
+    assert _sample(after, "motionsynth_queue_depth", queue=f"{stack.queue_name}-fanin") == 0
+    assert _sample(after, "motionsynth_workers_alive") == 2
+    rate = _sample(after, "motionsynth_starts_per_second", chain="planar_rr")
+    total = _sample(after, "motionsynth_starts_total", chain="planar_rr")
+    seconds = _sample(after, "motionsynth_chunk_duration_seconds_sum", chain="planar_rr")
+    assert rate == pytest.approx(total / seconds, rel=1e-6)  # starts over their chunks' time
+
+
+def _sample_or_zero(text: str, name: str, **labels: str) -> float:
+    try:
+        return _sample(text, name, **labels)
+    except AssertionError:  # a series appears with its first observation
+        return 0.0
 
 
 def test_rq_info_reads_the_service_redis_with_the_json_serializer(stack: LocalService) -> None:

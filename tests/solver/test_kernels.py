@@ -189,8 +189,30 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
         assert sign.tolist() == s0
 
 
-def test_warm_kernels_reports_its_time() -> None:
-    assert 0.0 <= kernels.warm_kernels() < 60.0
+WARM_IN_A_FRESH_PROCESS = """
+import json, time
+from solver import kernels
+compiled = lambda: [bool(k.signatures) for k in (*kernels.KERNELS.values(), *kernels.LOOP_KERNELS.values())]
+before = compiled()
+t0 = time.perf_counter()
+first = kernels.warm_kernels()
+took = time.perf_counter() - t0
+again = kernels.warm_kernels()
+print(json.dumps({"before": before, "after": compiled(), "first": first, "took": took, "again": again}))
+"""
+
+
+@pytest.mark.compile
+def test_warm_kernels_reports_the_time_it_took_once() -> None:
+    """In a process of its own: the suite's conftest has warmed the kernels of this one, so
+    here a warm_kernels that returned anything would pass."""
+    run = subprocess.run([sys.executable, "-c", WARM_IN_A_FRESH_PROCESS], capture_output=True,
+                         text=True, timeout=900, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert not any(out["before"]) and all(out["after"])  # it compiled or loaded every kernel
+    assert 0.0 < out["first"] <= out["took"]  # the seconds it took, no more
+    assert out["again"] == 0.0  # once per process
 
 
 WARM_THEN_SOLVE = """

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -17,18 +19,55 @@ def evaluate_design(paper: dict, design: dict, chain: str = "planar_rr") -> dict
     return evaluate(parse_evaluate({"chain": chain, "locations": paper["locations"], "design": design}))
 
 
+def stated(value: float) -> tuple[float, float]:
+    """The interval a number printed with three significant figures stands for."""
+    half = 0.5 * 10.0 ** (np.floor(np.log10(abs(value))) - 2)
+    return value - half, value + half
+
+
+def objective_range_over_rounding(paper: dict, design: dict) -> tuple[float, float]:
+    """Lowest and highest objective over the corners of the box of designs that print as
+    ``design`` (every parameter given to two decimals, so within 0.005 of it).
+
+    The objective is continuous, so every value between the two is the objective of some
+    design in the box (the intermediate value theorem): a printed objective inside that
+    range is one the printed design stands for.
+    """
+    names = [(k, i) for k, v in design.items() for i in (range(len(v)) if isinstance(v, list) else [None])]
+    values = []
+    for signs in itertools.product((-0.005, 0.005), repeat=len(names)):
+        corner = {k: list(v) if isinstance(v, list) else v for k, v in design.items()}
+        for (k, i), step in zip(names, signs):
+            if i is None:
+                corner[k] += step
+            else:
+                corner[k][i] += step
+        values.append(evaluate_design(paper, corner)["objective"])
+    return min(values), max(values)
+
+
+@pytest.mark.parametrize(
+    ("design", "objective"),
+    [("paper_design", "paper_objective"), ("ravani_roth_design", "ravani_roth_objective")],
+)
+def test_the_papers_rr_objectives_are_those_of_its_printed_dyads(
+    paper: dict, design: str, objective: str
+) -> None:
+    """Table 1's 3.62e-3 (the paper's dyad) and Ravani and Roth's 1.03e-2, from the paper's
+    own numbers: each, within its three figures, is the objective of a dyad that prints as
+    the paper's (within the two decimals of each parameter)."""
+    low, high = objective_range_over_rounding(paper, paper["planar_rr"][design])
+    printed_low, printed_high = stated(paper["planar_rr"][objective])
+    assert low <= printed_high and printed_low <= high, (low, high, printed_low, printed_high)
+    assert high - low < 0.05 * paper["planar_rr"][objective]  # and the rounding matters little
+
+
 def test_paper_rr_dyad_reproduces_table_1(paper: dict) -> None:
     out = evaluate_design(paper, paper["planar_rr"]["paper_design"])
-    assert out["objective"] == pytest.approx(3.611e-3, rel=0.01)
     table = np.array(paper["planar_rr"]["paper_table1_column"])
     got = np.array([row["squared_distance"] for row in out["locations"]])
     assert np.all(np.abs(got / table - 1) <= 0.25), got / table
     assert np.allclose([row["distance"] ** 2 for row in out["locations"]], got)
-
-
-def test_ravani_roth_rr_dyad(paper: dict) -> None:
-    out = evaluate_design(paper, paper["planar_rr"]["ravani_roth_design"])
-    assert out["objective"] == pytest.approx(1.0316e-2, rel=0.01)
 
 
 def test_grid_mode_is_the_paper_search_and_never_beats_refined(paper: dict) -> None:
@@ -73,7 +112,10 @@ def test_solve_planar_4r_beats_the_paper_on_one_circuit(paper: dict) -> None:
     request = parse_synthesis({"chain": "planar_4r", "locations": paper["locations"], "starts": 8})
     result = solve(request)
     best = result["best"]
-    assert best["objective"] <= 0.1532
+    # Below Table 2's 0.1532, and the README's 2.975e-2 (eight starts, the exact seeds first,
+    # find the same optimum as the sixteen it quotes), within its four figures.
+    assert best["objective"] <= paper["planar_4r"]["paper_objective"]
+    assert 2.9745e-2 <= best["objective"] <= 2.9755e-2, best["objective"]
     design = best["design"]
     assert design["grashof"] in {"crank-rocker", "double-crank", "rocker-crank", "double-rocker",
                                  "triple-rocker", "change-point"}
