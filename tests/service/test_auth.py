@@ -189,16 +189,40 @@ def test_open_mode_says_so_once_at_start(stack: LocalService) -> None:
     assert stack.log("api").count("the service is open, without authentication") == 1
 
 
-def test_keys_are_compared_in_constant_time() -> None:
-    """Every configured key is compared with hmac.compare_digest, none short-circuits."""
-    from service.auth import match_key, owner_of
+@pytest.mark.parametrize("presented", ["k1-aaaa", "k2-bbbb", "k3-cccc", "k2-bbb", "", "x" * 500])
+def test_keys_are_compared_in_constant_time(
+    monkeypatch: pytest.MonkeyPatch, presented: str
+) -> None:
+    """Every configured key is compared, each with hmac.compare_digest, whichever matches:
+    neither a short-circuit after the match nor ``==`` (whose time tells how much of a key
+    matched)."""
+    import hmac
 
-    keys = ("k1-aaaa", "k2-bbbb")
-    assert match_key("k2-bbbb", keys) == "k2-bbbb"
-    assert match_key("k2-bbb", keys) is None and match_key("", keys) is None
+    from service import auth
+
+    keys = ("k1-aaaa", "k2-bbbb", "k3-cccc")
+    compared: list[tuple[bytes, bytes]] = []
+    real = hmac.compare_digest
+
+    def counting(a: bytes, b: bytes) -> bool:
+        assert isinstance(a, bytes) and isinstance(b, bytes)  # str would allow only ASCII
+        compared.append((a, b))
+        return real(a, b)
+
+    monkeypatch.setattr(auth.hmac, "compare_digest", counting)
+    found = auth.match_key(presented, keys)
+    assert found == (presented if presented in keys else None)
+    assert [b for _, b in compared] == [k.encode() for k in keys]
+    assert all(a == presented.encode() for a, _ in compared)
+
+
+def test_the_owner_is_a_keyed_hash_of_the_key() -> None:
+    from service.auth import owner_of
+
     assert owner_of("k1-aaaa", b"s") != owner_of("k1-aaaa", b"t") != "k1-aaaa"
 
 
+@pytest.mark.stack
 def test_the_owner_hash_survives_an_api_restart(tmp_path: Path, paper_body: dict[str, Any]) -> None:
     settings = {"api_keys": ALICE}
     with Redis.from_url(KEYED_REDIS_URL) as redis:
@@ -210,3 +234,31 @@ def test_the_owner_hash_survives_an_api_restart(tmp_path: Path, paper_body: dict
         with _client(api, ALICE) as alice:
             assert alice.get(f"/v1/syntheses/{sid}").status_code == 200
             alice.delete(f"/v1/syntheses/{sid}")
+
+
+def test_an_idempotency_key_is_per_owner_and_kept_a_day(
+    keyed: LocalService, paper_body: dict[str, Any]
+) -> None:
+    """The same Idempotency-Key and body from two keys are two syntheses (a key cannot reach
+    another's through a guessed Idempotency-Key), and a retry within the day gets the first."""
+    from worker import constants as c
+    from worker.storage import SynthesisStore
+
+    body, retry = dict(paper_body, starts=1), {"Idempotency-Key": "same-for-both"}
+    with _client(keyed, ALICE) as alice, _client(keyed, BOB) as bob:
+        for sid in _active_ids(alice):
+            alice.delete(f"/v1/syntheses/{sid}")
+        first = alice.post("/v1/syntheses", json=body, headers=retry)
+        again = alice.post("/v1/syntheses", json=body, headers=retry)
+        other = bob.post("/v1/syntheses", json=body, headers=retry)
+        assert first.status_code == 202 and again.status_code in (200, 202), again.text
+        assert again.json()["id"] == first.json()["id"]
+        assert again.headers.get("idempotent-replayed") == "true"
+        assert other.status_code == 202 and other.json()["id"] != first.json()["id"]
+        assert "idempotent-replayed" not in other.headers
+        with Redis.from_url(KEYED_REDIS_URL) as redis:
+            for client, sid in ((alice, first.json()["id"]), (bob, other.json()["id"])):
+                owner = redis.hget(SynthesisStore.key(sid), "owner").decode()  # type: ignore[union-attr]
+                ttl = redis.ttl(SynthesisStore.idempotency_key(owner, "same-for-both"))
+                assert c.IDEMPOTENCY_TTL - 60 <= ttl <= c.IDEMPOTENCY_TTL, ttl
+                client.delete(f"/v1/syntheses/{sid}")

@@ -85,3 +85,15 @@ def test_serve_without_redis_url_runs_everything(
     text = log.read_text()
     assert announced in text
     assert "embedded store and workers stopped" in text
+
+
+def test_the_children_die_with_a_sigkilled_parent(tmp_path: Path) -> None:
+    """SIGKILL leaves no handler to stop the store and workers: each child asked the kernel
+    for a SIGTERM when its parent dies (PR_SET_PDEATHSIG, service.processes.spawn)."""
+    with embedded_serve(tmp_path / "serve.log") as (client, process):
+        children = child_pids(process.pid)
+        assert len(children) == 3  # the store and two workers
+        process.send_signal(signal.SIGKILL)
+        process.wait(30)
+        wait_until(lambda: not [pid for pid in children if _alive(pid)], 60,
+                   "the store and workers to die with their parent")

@@ -1,0 +1,63 @@
+"""Claims of the README with no test before (issue 21, item 8), over HTTP on the live stack:
+every chain synthesises through the workers, and ``initial_guesses`` run first."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+from stack_support import wait_final
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+CHAINS = sorted(path.stem for path in EXAMPLES.glob("*.json"))
+
+
+def test_every_chain_has_an_example() -> None:
+    assert CHAINS == ["planar_4r", "planar_rr", "spatial_4c", "spatial_cc", "spherical_4r",
+                      "spherical_rr"]
+
+
+@pytest.mark.parametrize("chain", CHAINS)
+def test_each_chain_synthesises_over_http(client: httpx.Client, chain: str) -> None:
+    """One small request per shipped example: farmed over the stack's two workers, finished,
+    and its best objective is the objective of its best design, as /v1/evaluate computes it
+    with the result's options (the README's contract, to 1e-9)."""
+    body: dict[str, Any] = json.loads((EXAMPLES / f"{chain}.json").read_text())
+    body.update(starts=2, seed=0)
+    body["options"] = {**body.get("options", {}), "max_iterations": 10}
+    created = client.post("/v1/syntheses", json=body)
+    assert created.status_code == 202, created.text
+    view = wait_final(client, created.json()["id"], timeout=600)
+    assert view["status"] == "finished", view["error"]
+    result = view["result"]
+    assert result["starts"]["total"] == 2 and view["progress"] == {"done": 2, "total": 2}
+    best = result["best"]
+    evaluated = client.post("/v1/evaluate", json={
+        "chain": chain, "locations": body["locations"], "design": best["design"],
+        "options": result["options"],
+    })
+    assert evaluated.status_code == 200, evaluated.text
+    assert evaluated.json()["objective"] == pytest.approx(best["objective"], rel=1e-9)
+
+
+def test_initial_guesses_run_first(client: httpx.Client, paper_body: dict[str, Any]) -> None:
+    """Start 0 is the guess: its trace begins at the guess' own objective (the paper's dyad,
+    evaluated), before any seed or random start, and the guesses come on top of ``starts``."""
+    guess = {"u": [14.98, -2.08], "v": [-11.22, 4.62], "a": 6.45}
+    body = dict(paper_body, starts=3, initial_guesses=[guess], options={"max_iterations": 5})
+    sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
+    view = wait_final(client, sid)
+    assert view["status"] == "finished", view["error"]
+    assert view["progress"]["total"] == 4
+    starts = {s["index"]: s for s in client.get(f"/v1/syntheses/{sid}/trace").json()["starts"]}
+    assert sorted(starts) == [0, 1, 2, 3]
+    evaluated = client.post("/v1/evaluate", json={
+        "chain": "planar_rr", "locations": paper_body["locations"], "design": guess,
+        "options": view["result"]["options"],
+    }).json()["objective"]
+    assert starts[0]["trace"][0] == pytest.approx(evaluated, rel=1e-9)
+    for index in (1, 2, 3):  # the seeds and random starts begin elsewhere
+        assert starts[index]["trace"][0] != pytest.approx(evaluated, rel=1e-3)
