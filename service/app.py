@@ -80,24 +80,25 @@ def _state_limits(schema: dict[str, Any], settings: Settings) -> None:
     (and generators) the real limits rather than the solver's hard ones."""
     for name, component in schema.get("components", {}).get("schemas", {}).items():
         fields = component.get("properties", {})
-        # The tighter of the model's own limit and this service's: both are enforced.
-        def cap(field: str, keyword: str, limit: float) -> None:
-            if field in fields:
-                fields[field][keyword] = min(fields[field].get(keyword, limit), limit)
-
         if name.endswith(("SynthesisRequest", "EvaluateRequest")):
-            cap("locations", "maxItems", settings.max_locations)
+            _cap(fields, "locations", "maxItems", settings.max_locations)
         if name.endswith("SynthesisRequest"):
-            cap("starts", "maximum", settings.max_starts)
-            cap("initial_guesses", "maxItems", settings.max_starts)
+            _cap(fields, "starts", "maximum", settings.max_starts)
+            _cap(fields, "initial_guesses", "maxItems", settings.max_starts)
         if name.endswith("Options"):  # Options, PlanarRrOptions, ...
-            cap("max_iterations", "maximum", settings.max_iterations)
+            _cap(fields, "max_iterations", "maximum", settings.max_iterations)
             length = fields.get("characteristic_length", {})
             for variant in length.get("anyOf", []):
                 if variant.get("type") == "number":  # the other variant is "auto"
                     variant.pop("exclusiveMinimum", None)
                     variant["minimum"] = settings.min_characteristic_length
                     variant["maximum"] = settings.max_characteristic_length
+
+
+def _cap(fields: dict[str, Any], field: str, keyword: str, limit: float) -> None:
+    # The tighter of the model's own limit and this service's: both are enforced.
+    if field in fields:
+        fields[field][keyword] = min(fields[field].get(keyword, limit), limit)
 
 
 async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:

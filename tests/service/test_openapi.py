@@ -179,10 +179,10 @@ def _body(field: str, value: float) -> tuple[dict[str, Any], tuple[str, ...]]:
     return dict(body, options={"characteristic_length": value}), ("options", "characteristic_length")
 
 
-def _step(keyword: str, limit: float) -> tuple[float, float]:
-    """A value at the limit and one just past it."""
-    integral = float(limit).is_integer() and keyword in ("maxItems", "minItems") or limit > 2
-    past = 1 if integral else limit * 1e-6
+def _step(field: str, keyword: str, limit: float) -> tuple[float, float]:
+    """A value at the limit and one just past it: a count steps by one, a length by a
+    millionth of itself."""
+    past = limit * 1e-6 if field == "characteristic_length" else 1
     return (limit, limit + past) if keyword.startswith("max") else (limit, limit - past)
 
 
@@ -213,7 +213,7 @@ def test_every_numeric_limit_in_the_schema_is_the_servers(caps: dict[str, Any]) 
     for (name, *path), limit in written.items():
         field = path[1]  # ("properties", <field>, ...)
         keyword = path[-1]
-        at, past = _step(keyword, limit)
+        at, past = _step(field, keyword, limit)
         body, loc = _body(field, at)
         assert loc not in _refusal_at(body, caps), (name, field, at)
         body, loc = _body(field, past)
