@@ -235,9 +235,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.metrics = Metrics()
+    # Innermost, so that a 401 is timed like any answer; still before the app reads a body.
+    app.add_middleware(KeyGateMiddleware, settings=settings)
     app.add_middleware(RequestTimingMiddleware, metrics=app.state.metrics)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
-    app.add_middleware(KeyGateMiddleware, settings=settings)  # outside: before any body is read
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

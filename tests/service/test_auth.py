@@ -262,3 +262,10 @@ def test_an_idempotency_key_is_per_owner_and_kept_a_day(
                 ttl = redis.ttl(SynthesisStore.idempotency_key(owner, "same-for-both"))
                 assert c.IDEMPOTENCY_TTL - 60 <= ttl <= c.IDEMPOTENCY_TTL, ttl
                 client.delete(f"/v1/syntheses/{sid}")
+
+
+def test_a_refused_request_is_counted_in_the_metrics(keyed: LocalService) -> None:
+    with _client(keyed, None) as client:
+        assert client.post("/v1/evaluate", content=b"{bad").status_code == 401
+        text = client.get("/metrics").text
+    assert any('status="401"' in line and not line.startswith("#") for line in text.splitlines())
