@@ -1,4 +1,4 @@
-"""Compiled nested objectives (solver.kernels) against the numpy reference, on one core.
+"""Compiled nested objectives (the chains' kernels) against the numpy reference, on one core.
 
 For each open chain's example task (``examples/<chain>.json``, through ``parse_synthesis`` and
 ``prepare``), in this process:

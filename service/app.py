@@ -30,7 +30,7 @@ from redis.retry import Retry
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
-from service.auth import UNAUTHORIZED, get_owner, is_open
+from service.auth import UNAUTHORIZED, KeyGateMiddleware, check_access_mode, get_owner, is_open
 from service.errors import error_item
 from service.metrics import FarmCollector, Metrics, RequestTimingMiddleware
 from service.middleware import BodySizeLimitMiddleware
@@ -89,14 +89,25 @@ def _state_limits(schema: dict[str, Any], settings: Settings) -> None:
     (and generators) the real limits rather than the solver's hard ones."""
     for name, component in schema.get("components", {}).get("schemas", {}).items():
         fields = component.get("properties", {})
-        if name.endswith(("SynthesisRequest", "EvaluateRequest")) and "locations" in fields:
-            fields["locations"]["maxItems"] = settings.max_locations
-        if name.endswith("SynthesisRequest") and "starts" in fields:
-            fields["starts"]["maximum"] = settings.max_starts
-        if name.endswith("SynthesisRequest") and "initial_guesses" in fields:
-            fields["initial_guesses"]["maxItems"] = settings.max_starts
-        if name.endswith("Options") and "max_iterations" in fields:  # Options, PlanarRrOptions, ...
-            fields["max_iterations"]["maximum"] = settings.max_iterations
+        if name.endswith(("SynthesisRequest", "EvaluateRequest")):
+            _cap(fields, "locations", "maxItems", settings.max_locations)
+        if name.endswith("SynthesisRequest"):
+            _cap(fields, "starts", "maximum", settings.max_starts)
+            _cap(fields, "initial_guesses", "maxItems", settings.max_starts)
+        if name.endswith("Options"):  # Options, PlanarRrOptions, ...
+            _cap(fields, "max_iterations", "maximum", settings.max_iterations)
+            length = fields.get("characteristic_length", {})
+            for variant in length.get("anyOf", []):
+                if variant.get("type") == "number":  # the other variant is "auto"
+                    variant.pop("exclusiveMinimum", None)
+                    variant["minimum"] = settings.min_characteristic_length
+                    variant["maximum"] = settings.max_characteristic_length
+
+
+def _cap(fields: dict[str, Any], field: str, keyword: str, limit: float) -> None:
+    # The tighter of the model's own limit and this service's: both are enforced.
+    if field in fields:
+        fields[field][keyword] = min(fields[field].get(keyword, limit), limit)
 
 
 async def _on_redis_error(request: Request, exc: Exception) -> JSONResponse:
@@ -215,6 +226,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         Defaults to ``Settings()`` read from the environment; ``redis_url`` must be set.
     """
     settings = settings or Settings()
+    check_access_mode(settings)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -245,6 +257,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.metrics = Metrics()
+    # Innermost, so that a 401 is timed like any answer; still before the app reads a body.
+    app.add_middleware(KeyGateMiddleware, settings=settings)
     app.add_middleware(RequestTimingMiddleware, metrics=app.state.metrics)
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
     if settings.cors_origins:

@@ -98,6 +98,9 @@ def owner_tag(owner: str | None) -> str:
 # field and optionally an error and a payload key (the result) in the same atomic step.
 # KEYS: meta, payload key, status counts. ARGV: new status, timestamp field ("" skips),
 # timestamp, error ("" skips), payload ("" skips), ttl, allowed statuses...
+# The payload key is always a real key: an empty one is no key a Redis ACL can allow
+# (deploy/redis/users.acl grants motionsynth:* only), and every key the script may touch
+# must be in KEYS anyway.
 # Returns {changed (0/1), previous status} or nil when the synthesis does not exist.
 _TRANSITION_LUA = """
 local current = redis.call('HGET', KEYS[1], 'status')

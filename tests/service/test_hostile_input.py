@@ -1,5 +1,6 @@
 """What a generator never sends: each gets a clean 4xx JSON error naming the field or the
-reason, and no log holds a traceback (the live stack of conftest.py)."""
+reason, and no log holds a traceback (the live stack of conftest.py, whose teardown of each
+module checks the logs)."""
 
 from __future__ import annotations
 
@@ -172,11 +173,11 @@ def test_a_4x4_that_is_not_rigid_answers_422(client: httpx.Client) -> None:
     assert errors[0]["loc"][:3] == ["body", "locations", 2]
 
 
-def test_a_10_kb_id_answers_422(client: httpx.Client) -> None:
+def test_a_10_kb_id_answers_404_like_any_unknown_id(client: httpx.Client) -> None:
+    # Not a 422: an id of another shape is no synthesis (tests/service/test_ids_and_leaks.py).
     for suffix in ("", "/trace", "/events"):
-        errors = _detail(client.get(f"/v1/syntheses/{'a' * 10_000}{suffix}"))
-        assert errors[0]["loc"] == ["path", "synthesis_id"]
-    assert _detail(client.delete(f"/v1/syntheses/{'a' * 10_000}"))[0]["loc"][0] == "path"
+        assert "no synthesis" in _detail(client.get(f"/v1/syntheses/{'a' * 10_000}{suffix}"), 404)
+    assert "no synthesis" in _detail(client.delete(f"/v1/syntheses/{'a' * 10_000}"), 404)
 
 
 def test_the_probes_heavy_requests_are_refused_up_front(
@@ -230,8 +231,3 @@ def test_a_view_shows_how_many_workers_not_their_names(
     assert isinstance(view["chunks"]["workers"], int)
     assert not any(name in json.dumps(view) for name in stack.worker_names)
 
-
-def test_no_log_holds_a_traceback(stack: LocalService) -> None:
-    """Run last in this module: everything above left its trace in the logs, if any."""
-    for name in ["api", *stack.worker_names]:
-        assert "Traceback" not in stack.log(name), (name, stack.log(name)[-3000:])

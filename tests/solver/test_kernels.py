@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver import jit, warm_kernels
+from solver import jit
 from solver.algebra import planar_quaternion_from_pose
 from solver.chains import CHAINS
 from solver.chains.rotary import exact_kernels
@@ -199,8 +199,30 @@ def test_uncompiled_fallback_gives_the_same_numbers() -> None:
         assert sign.tolist() == s0
 
 
-def test_warm_kernels_reports_its_time() -> None:
-    assert 0.0 <= warm_kernels() < 60.0
+WARM_IN_A_FRESH_PROCESS = """
+import json, time
+from solver.warmup import warm_kernels, warm_up_calls
+compiled = lambda: [bool(k.signatures) for k, _ in warm_up_calls()]
+before = compiled()
+t0 = time.perf_counter()
+first = warm_kernels()
+took = time.perf_counter() - t0
+again = warm_kernels()
+print(json.dumps({"before": before, "after": compiled(), "first": first, "took": took, "again": again}))
+"""
+
+
+@pytest.mark.compile
+def test_warm_kernels_reports_the_time_it_took_once() -> None:
+    """In a process of its own: the suite's conftest has warmed the kernels of this one, so
+    here a warm_kernels that returned anything would pass."""
+    run = subprocess.run([sys.executable, "-c", WARM_IN_A_FRESH_PROCESS], capture_output=True,
+                         text=True, timeout=900, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    assert not any(out["before"]) and all(out["after"])  # it compiled or loaded every kernel
+    assert 0.0 < out["first"] <= out["took"]  # the seconds it took, no more
+    assert out["again"] == 0.0  # once per process
 
 
 WARM_THEN_SOLVE = """
