@@ -10,3 +10,5 @@ start, and the report of a design: its bounds, defects and motion.
 - :mod:`~solver.synthesis.report`, :mod:`~solver.synthesis.evaluate`,
   :mod:`~solver.synthesis.motion`: what a user reads of a design.
 """
+
+__all__: list[str] = []  # its modules are imported by name; the package itself exports nothing

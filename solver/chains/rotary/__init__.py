@@ -6,3 +6,5 @@
 - :mod:`~solver.chains.rotary.loop_kernels`: the 4R's inner problem, compiled;
 - :mod:`~solver.chains.rotary.burmester`: exact five-location synthesis (the seeds).
 """
+
+__all__: list[str] = []  # its modules are imported by name; the package itself exports nothing
