@@ -430,6 +430,9 @@ class ClosedChain(Chain):
     """
 
     closed = True
+    drivings: tuple[str, ...] = ("O", "C")
+    """The inputs the chain can be driven from (:meth:`driven`): ``"O"`` the crank at dyad 1's
+    fixed joint (the parameterisation's), ``"C"`` at dyad 2's."""
 
     def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
                  kernels: LoopKernels | None = None) -> None:
@@ -438,6 +441,20 @@ class ClosedChain(Chain):
         self.n_joints = family.m
         self.n_params = 2 * self.n_dyad
         self.kernels = kernels
+
+    def driven(self, man: Manifold[ClosedChain], driving: str) -> Manifold[ClosedChain]:
+        """The same linkage driven from ``driving`` (one of :attr:`drivings`).
+
+        The loop closure puts both dyads on one body, so the manifold of ``(dyad 2, dyad 1)``
+        is the same set of poses as that of ``(dyad 1, dyad 2)``: the swapped parameters
+        are the linkage with the crank at dyad 2's fixed joint.
+        """
+        if driving == "O":
+            return man
+        if driving == "C":
+            nd = self.n_dyad
+            return self.manifold(np.concatenate([man.params[nd:], man.params[:nd]]), man.branch)
+        raise ValueError(f"{self.name} has no driving {driving!r} (it has {', '.join(self.drivings)})")
 
     def compiled(self) -> LoopKernels | None:
         """The chain's compiled kernels, or None where it has none or they are off

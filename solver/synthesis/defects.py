@@ -11,7 +11,8 @@ assembly circuits (:meth:`solver.chains.protocol.ClosedChain.loops`), not read o
   Jacobian in the passive joints vanishes: coupler and follower in line) lies between the
   first and the last location along the motion that visits them;
 - ``order``: moving from the first location in one direction along the circuit reaches
-  the others in the order given (otherwise ``order_reached`` says in which order);
+  the others in the order given (otherwise ``order_reached`` says in which order, locations
+  numbered from 1);
   ``direction`` is +1 where the input angle rises as the motion leaves the first location.
   A rocker's circuit turns the input back at its dead points: ``order`` follows the
   circuit, and ``branch`` says whether the motion passes a dead point on the way;
@@ -228,7 +229,7 @@ def _deg(x: Array | float) -> Any:
 def _order_report(order: dict[str, Any], sense: float = 1.0) -> dict[str, Any]:
     """``sense``: +1 where increasing loop coordinate turns the input's angle up at the
     first location (a rocking loop's branch -1 turns it down)."""
-    return {"order": order["holds"], "order_reached": order["reached"].tolist(),
+    return {"order": order["holds"], "order_reached": (order["reached"] + 1).tolist(),
             "direction": int(order["direction"] * sense), "input_travel_deg": _deg(order["steps"])}
 
 
@@ -386,6 +387,30 @@ def degeneracy(chain: Chain, q: Array, params: Array, spread: float, design: dic
         reasons.append(f"it reaches {reach:.3g} task spreads from the locations (over {max_size:g})")
     return {"input_travel_deg": task_travel_deg, "link_ratio": ratio, "size": reach,
             "degenerate": bool(reasons), "reasons": reasons}
+
+
+def why_not_buildable(report: dict[str, Any]) -> list[str]:
+    """Why a ``defects`` report is not buildable, a short line per failing check (empty
+    when it is); location numbers from 1."""
+    if report.get("buildable"):
+        return []
+    out = []
+    if report.get("circuit") is False:
+        labels = np.asarray(report["circuit_of_location"])
+        on = labels[labels >= 0]
+        if on.size == 0:
+            out.append("circuit: the linkage does not assemble at any location")
+        else:
+            main = np.bincount(on).argmax()
+            off = np.flatnonzero(labels != main) + 1
+            out.append(f"circuit: location{'s' if off.size > 1 else ''} "
+                       f"{', '.join(map(str, off))} on another circuit")
+    if report.get("branch") is False and report.get("dead_points_passed_deg"):
+        out.append("branch: dead point passed at "
+                   + ", ".join(f"{p:.1f}" for p in report["dead_points_passed_deg"]) + " deg")
+    if report.get("order") is False and report.get("order_reached") is not None:
+        out.append("order: locations reached " + " ".join(map(str, report["order_reached"])))
+    return out
 
 
 def unmet(require: list[str], report: dict[str, Any], degenerate: bool) -> list[str]:

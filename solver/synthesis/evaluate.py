@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 
 from solver.errors import InfeasibleDesign
+from solver.synthesis.errors import error_summary
 from solver.synthesis.report import assess, design_report
 from solver.synthesis.task import from_user, task_from
 
@@ -22,7 +23,8 @@ def evaluate(request: Any) -> dict[str, Any]:
     dict
         ``chain``, ``objective`` (the paper's f: the sum of squared distances), ``design``
         (as the solver reports it, derived fields included), ``locations`` (per location:
-        ``squared_distance``, ``distance``, ``joints``), ``defects``, ``degeneracy`` and
+        ``squared_distance``, ``distance``, ``joints``, position and angle errors), ``errors``
+        (their maxima and RMS: :mod:`solver.synthesis.errors`), ``defects``, ``degeneracy`` and
         ``degenerate`` (as a synthesis reports them: :func:`solver.synthesis.report.assess`),
         ``characteristic_length``, ``options`` and ``warnings``.
 
@@ -44,6 +46,7 @@ def evaluate(request: Any) -> dict[str, Any]:
         "objective": near.objective,
         "design": design,
         "locations": rows,
+        "errors": error_summary(rows),
         # defects, degeneracy, degenerate: what a solution reports (solver.synthesis.defects)
         **assess(task, params, branch, near, near.sqdist, design),
         "characteristic_length": task.length,

@@ -19,6 +19,7 @@ from solver.chains.protocol import Manifold
 from solver.nearest import Nearest, global_nearest, nearest_points
 from solver.shared import Array
 from solver.synthesis import bounds, defects
+from solver.synthesis.errors import error_summary, location_errors
 from solver.synthesis.starts import seeds_report
 from solver.synthesis.task import Task, from_user, to_user
 
@@ -47,7 +48,7 @@ MAX_DISTINCT = 1000
 
 
 def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
-    """Per-location ``squared_distance``, ``distance`` and named joints of a design.
+    """Per-location ``squared_distance``, ``distance``, named joints and errors of a design.
 
     Parameters
     ----------
@@ -59,7 +60,9 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
     Returns
     -------
     rows : list of dict
-        One per location; joints in degrees and the task's length unit.
+        One per location; joints in degrees and the task's length unit; the position and
+        angle errors of :func:`solver.synthesis.errors.location_errors` where the design
+        assembles.
     near : Nearest
         The global search's nearest points (:func:`solver.nearest.global_nearest`).
     """
@@ -80,6 +83,9 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
                 joints[name] = float(x[i, j] * task.length)
         sq = float(near.sqdist[i])
         rows.append({"squared_distance": sq, "distance": float(np.sqrt(sq)), "joints": joints})
+    if np.all(np.isfinite(near.sqdist)):
+        for row, errs in zip(rows, location_errors(fam, task.q, near.D, task.length)):
+            row |= errs
     return rows, near
 
 
@@ -93,16 +99,67 @@ def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Ar
     return design, canonical
 
 
+def _nearest_driven(task: Task, driven: Manifold[ClosedChain]) -> tuple[Manifold[ClosedChain], Nearest]:
+    """A driving's manifold and its nearest points on the task.
+
+    Where its crank turns fully round, each branch is a circuit, and which of them holds
+    the fit's poses is not the fit's branch (the swap changes the follower's side): both
+    are searched and the nearer kept.  A rocker's circuits hold both branches.
+    """
+    chain = driven.chain
+    options = [driven]
+    if chain.circuit_arcs(driven)[0].size == 0:
+        options.append(chain.manifold(driven.params, -driven.branch))
+    found = [(m, global_nearest(m, task.q, task.mode, task.resolution, task.spread)) for m in options]
+    return min(found, key=lambda f: f[1].objective)
+
+
 def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
            design: dict[str, Any]) -> dict[str, Any]:
     """A solution's ``defects``, ``degeneracy`` and ``degenerate`` (:mod:`solver.synthesis.defects`),
-    simulated on the design in the solver's frame."""
-    man = task.chain.manifold(params, branch)
-    report = defects.defects(man, task.q, near, sqdist, task.spread, design)
+    simulated on the design in the solver's frame, and ``why_not_buildable``.
+
+    A closed chain is assessed in each of its :attr:`~solver.chains.ClosedChain.drivings`
+    (``drivings``: per input, ``buildable`` and its ``defects``) and reported in ``driving``,
+    the first that meets ``options.require``, else the first buildable one, else the fit's
+    (``"O"``): so ``require`` asks whether the linkage can be driven so, from either pivot.
+    Another driving's nearest points are searched afresh on its own manifold (the same
+    poses, other joints).
+    """
+    chain = task.chain
+    man: Manifold[Any] = chain.manifold(params, branch)
     limits = getattr(getattr(task.request, "options", None), "degenerate", None)
-    degen = defects.degeneracy(task.chain, task.q, params, task.spread, design,
-                               report.get("task_travel_deg"), limits)
-    return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"]}
+    require = requirements(task)
+
+    def one(driven: Manifold, near: Nearest, sqdist: Array, design: dict[str, Any]) -> dict[str, Any]:
+        report = defects.defects(driven, task.q, near, sqdist, task.spread, design)
+        degen = defects.degeneracy(chain, task.q, driven.params, task.spread, design,
+                                   report.get("task_travel_deg"), limits)
+        return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"],
+                "why_not_buildable": defects.why_not_buildable(report)}
+
+    if not isinstance(chain, ClosedChain):
+        return one(man, near, sqdist, design)
+    found: dict[str, dict[str, Any]] = {}
+    for driving in chain.drivings:
+        driven = chain.driven(man, driving)
+        if driven is man:
+            found[driving] = one(man, near, sqdist, design)
+            continue
+        driven, other = _nearest_driven(task, driven)
+        user = chain.family.design(to_user(task, driven.params), True, driven.branch, task.length)
+        found[driving] = one(driven, other, other.sqdist, user)
+
+    def preference(driving: str) -> tuple[bool, bool, int]:
+        f = found[driving]
+        return (bool(defects.unmet(require, f["defects"], f["degenerate"])),
+                not f["defects"]["buildable"], chain.drivings.index(driving))
+
+    chosen = min(found, key=preference)
+    return found[chosen] | {"driving": chosen, "drivings": [
+        {"driving": d, "buildable": f["defects"]["buildable"], "defects": f["defects"],
+         "why_not_buildable": f["why_not_buildable"], "degenerate": f["degenerate"]}
+        for d, f in found.items()]}
 
 
 def options_of(task: Task) -> dict[str, Any]:
@@ -221,7 +278,8 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
             sol = None
             if not (failed or out):
                 sol = {"objective": r["objective"], "design": r["design"],
-                       "locations": r["locations"], "starts": []} | found | {"bounds": within}
+                       "locations": r["locations"], "errors": error_summary(r["locations"]),
+                       "starts": []} | found | {"bounds": within}
                 solutions.append(sol)
             motions.append((this, sol, failed, out))
             D = this[2].D[None]

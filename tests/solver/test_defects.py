@@ -94,7 +94,7 @@ def test_a_crank_rocker_through_its_locations_in_order_is_buildable() -> None:
     assert out["objective"] < 1e-20
     assert d["circuit"] and d["branch"] and d["order"] and d["buildable"]
     assert d["mobility"]["input"] == "crank" and d["mobility"]["grashof"] == "crank-rocker"
-    assert d["order_reached"] == list(range(6))
+    assert d["order_reached"] == list(range(1, 7))
     assert d["input_travel_deg"] == pytest.approx([50, 60, 50, 60, 60], abs=1e-6)
     assert d["task_travel_deg"] == pytest.approx(280, abs=1e-6)
     assert not out["degenerate"]
@@ -106,7 +106,7 @@ def test_order_defect_is_flagged_and_the_order_reached_reported() -> None:
     d = evaluated(design, poses)["defects"]
     assert d["circuit"] and d["branch"]  # a crank: no dead point on its circuit
     assert not d["order"] and not d["buildable"]
-    assert d["order_reached"] == [0, 2, 1, 3, 4, 5]
+    assert d["order_reached"] == [1, 3, 2, 4, 5, 6]
 
 
 def test_locations_on_two_circuits_are_flagged() -> None:
@@ -137,7 +137,7 @@ def test_branch_defect_between_two_locations_is_flagged() -> None:
     config = [(mid - 20, 1), (mid, 1), (hi - 4, 1), (hi - 6, -1), (mid + 5, -1), (mid - 10, -1)]
     design, poses = linkage(**DOUBLE_ROCKER, configurations=config)
     out = evaluated(design, poses)
-    d = out["defects"]
+    d = driving(out, "O")["defects"]  # the drive from C passes no dead point of O's
     assert out["objective"] < 1e-20
     assert d["mobility"]["input"] == "rocker" and d["mobility"]["grashof"] == "double-rocker"
     assert d["mobility"]["range_deg"] == pytest.approx([lo, hi], abs=0.02)
@@ -226,10 +226,10 @@ def defect_free(design: dict[str, Any], rows: list[dict[str, Any]], step_deg: fl
 
 @pytest.fixture(scope="module")
 def paper_starts() -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Six starts on the paper's planar_4r task, run once (``require`` only filters them)."""
+    """Twelve starts on the paper's planar_4r task, run once (``require`` only filters them)."""
     body = json.loads((EXAMPLES / "planar_4r.json").read_text())
     body.pop("initial_guesses", None)
-    body |= {"starts": 6, "seed": 1}
+    body |= {"starts": 12, "seed": 1}
     task = prepare(parse_synthesis(body))
     return body, [run_start(task, i) for i in range(task.total_starts)]
 
@@ -251,31 +251,38 @@ def test_required_solutions_on_the_papers_task_are_defect_free(paper_starts: Any
     assert kept + result["starts"]["outside_requirements"] == len(starts)
     for sol in result["solutions"]:
         assert sol["defects"]["buildable"]
-        assert defect_free(sol["design"], sol["locations"]), sol["design"]
+        if sol["driving"] == "O":  # the rows' joints are the crank's at O
+            assert defect_free(sol["design"], sol["locations"]), sol["design"]
     # The independent check can fail: the same starts unfiltered give solutions it rejects,
-    # and the solver's defects agree with it on every one.
+    # and the solver's defects of the drive from O agree with it on every one.
     unfiltered = summarized(body, starts, [])
     assert unfiltered["starts"]["outside_requirements"] == 0
     free = [defect_free(s["design"], s["locations"]) for s in unfiltered["solutions"]]
     assert not all(free)
-    assert free == [s["defects"]["buildable"] for s in unfiltered["solutions"]]
+    assert free == [driving(s, "O")["buildable"] for s in unfiltered["solutions"]]
+
+
+def driving(solution: dict[str, Any], name: str) -> dict[str, Any]:
+    """A solution's ``drivings`` entry for the input ``name``."""
+    return next(d for d in solution["drivings"] if d["driving"] == name)
 
 
 def test_require_crank_grashof_and_not_degenerate(paper_starts: Any) -> None:
     body, starts = paper_starts
     everything = summarized(body, starts, [])["solutions"]
+    # A solution meets a requirement when one of its drivings does, and reports that one.
     for need, holds in (
-        ("crank", lambda s: s["defects"]["mobility"]["input"] == "crank"),
-        ("grashof", lambda s: s["design"]["grashof"] != "triple-rocker"),
-        ("not_degenerate", lambda s: not s["degenerate"]),
+        ("crank", lambda d: d["defects"]["mobility"]["input"] == "crank"),
+        ("grashof", lambda d: d["defects"]["mobility"]["grashof"] != "triple-rocker"),
+        ("not_degenerate", lambda d: not d["degenerate"]),
     ):
         result = summarized(body, starts, [need])
-        expected = [s["objective"] for s in everything if holds(s)]
+        expected = [s["objective"] for s in everything if any(holds(d) for d in s["drivings"])]
         assert [s["objective"] for s in result["solutions"]] == expected, need
-        assert all(holds(s) for s in result["solutions"])
+        assert all(holds(driving(s, s["driving"])) for s in result["solutions"])
     # A crank turns fully exactly where the Grashof class says so.
     for s in everything:
-        crank = s["defects"]["mobility"]["input"] == "crank"
+        crank = driving(s, "O")["defects"]["mobility"]["input"] == "crank"
         assert crank == (s["design"]["grashof"] in ("crank-rocker", "double-crank"))
 
 
@@ -378,7 +385,7 @@ def test_motionsynth_evaluate_reports_defects() -> None:
     out = min((json.loads(cli(["evaluate", "-"], {"chain": "planar_4r", "locations": poses,
                                                   "design": design | {"branch": br}}).stdout)
                for br in (1, -1)), key=lambda o: o["objective"])
-    assert out["defects"]["order_reached"] == [0, 2, 1, 3, 4, 5]
+    assert out["defects"]["order_reached"] == [1, 3, 2, 4, 5, 6]
     assert out["degenerate"] is False and out["degeneracy"]["reasons"] == []
 
 
