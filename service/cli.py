@@ -148,12 +148,23 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
     _emit(result, args.output)
 
 
+def is_result(body: Any) -> bool:
+    """Whether a JSON body is a synthesis result (it carries its ``request``)."""
+    return isinstance(body, dict) and {"chain", "solutions", "request"} <= set(body)
+
+
+def task_of(body: Any) -> Any:
+    """The request of a body that is a request or a result holding one (``result.request``):
+    a downloaded result can be solved again."""
+    return body["request"] if is_result(body) else body
+
+
 def cmd_solve(args: argparse.Namespace) -> None:
     from solver.synthesis.multistart import prepare, run_start, summarize
     from solver.synthesis.schema import parse_synthesis
 
     _check_picture_name(args.plot)
-    request = _parse(args.file, parse_synthesis)
+    request = _parse(args.file, lambda body: parse_synthesis(task_of(body)))
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
@@ -196,7 +207,7 @@ def cmd_plot(args: argparse.Namespace) -> None:
             _fail(f"{args.file} has no traces: solve with --traces")
         _write_picture(args.output, lambda fmt: trace_picture(result["traces"], result["solutions"], fmt))
         return
-    locations = result.get("locations")
+    locations = result.get("locations") or (result.get("request") or {}).get("locations")
     if args.request is not None:
         locations = _parse(args.request, parse_synthesis).model_dump(mode="json")["locations"]
     if not locations:
@@ -270,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="synthesise from a request file; result JSON on stdout")
-    p.add_argument("file", help="request JSON file, or - for standard input")
+    p.add_argument("file", help="request JSON file (or a result: its request is solved again), "
+                   "or - for standard input")
     _result_options(p)
     p.set_defaults(func=cmd_solve)
     p = sub.add_parser("evaluate", help="distances of a given design: {chain, locations, design}")

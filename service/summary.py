@@ -1,4 +1,5 @@
-"""A run's result in a person's words, for the command line's stderr."""
+"""A run's result in a person's words, for the command line's stderr (locations numbered
+from 1, as in the pictures and on the page)."""
 
 from __future__ import annotations
 
@@ -14,13 +15,12 @@ def describe_design(chain: str, d: dict[str, Any]) -> list[str]:
 
 
 def describe_defects(defects: dict[str, Any]) -> str:
-    """A solution's defects report in one line: what holds, the input's motion."""
+    """A solution's defects report in one line: what holds, the input's motion (where a check
+    fails, the solution's ``why_not_buildable`` says where)."""
     def mark(name: str) -> str:
         return f"{name} {'ok' if defects.get(name) else 'FAILS'}"
 
     checks = [mark(n) for n in ("circuit", "branch", "order") if n in defects]
-    if not defects.get("order") and defects.get("order_reached") is not None:
-        checks[-1] += " (reached " + " ".join(str(i) for i in defects["order_reached"]) + ")"
     line = ("buildable" if defects.get("buildable") else "not buildable") + ": " + ", ".join(checks)
     mobility = defects.get("mobility")
     if mobility and mobility.get("input"):
@@ -36,8 +36,48 @@ def describe_defects(defects: dict[str, Any]) -> str:
     return line
 
 
+def describe_errors(errors: dict[str, Any] | None) -> str | None:
+    """A solution's ``errors`` in one line: position (length or degrees) and angle."""
+    if not errors:
+        return None
+    if "position_max" in errors:
+        position = f"position max {errors['position_max']:.4g}, RMS {errors['position_rms']:.4g} (length units)"
+    else:
+        position = (f"position max {errors['position_max_deg']:.4g} deg, "
+                    f"RMS {errors['position_rms_deg']:.4g} deg (of the moving frame's pole)")
+    return (f"errors: {position}; angle max {errors['angle_max_deg']:.4g} deg, "
+            f"RMS {errors['angle_rms_deg']:.4g} deg")
+
+
+def describe_solution(solution: dict[str, Any]) -> list[str]:
+    """A solution's defects (in its reported driving), why it is not buildable, its
+    degeneracy and its errors: a line each."""
+    lines = []
+    if solution.get("defects"):
+        line = describe_defects(solution["defects"])
+        if solution.get("driving") is not None:
+            line = f"driven from {solution['driving']}, " + line
+        lines.append(line)
+    if solution.get("why_not_buildable"):
+        lines.append("why not buildable: " + "; ".join(solution["why_not_buildable"]))
+    if solution.get("degenerate"):
+        reasons = (solution.get("degeneracy") or {}).get("reasons") or ["a length runs off to infinity"]
+        lines.append("degenerate: " + "; ".join(reasons))
+    errors = describe_errors(solution.get("errors"))
+    if errors:
+        lines.append(errors)
+    return lines
+
+
+def usable(solution: dict[str, Any]) -> bool:
+    """Whether a solution is buildable (in its reported driving) and not degenerate."""
+    return bool((solution.get("defects") or {}).get("buildable")) and not solution.get("degenerate")
+
+
 def summary(result: dict[str, Any]) -> str:
-    """A few lines: the best objective, its design, how many starts reached it, the time."""
+    """A few lines: the best objective, its design, defects and errors, how many starts
+    reached it, the time; and the best buildable, non-degenerate solution where the best is
+    not one.  Locations are numbered from 1."""
     best = result.get("best")
     starts = result["starts"]
     if best is None:
@@ -51,21 +91,27 @@ def summary(result: dict[str, Any]) -> str:
     lines = [
         f"best objective {best['objective']:.4e} (sum of squared image-space distances), "
         f"reached by {starts['reached_best']} of {starts['total']} starts",
+        *("  " + line for line in describe_solution(best)),
         *("  " + line for line in describe_design(result["chain"], best["design"])),
-        f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
-        f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s",
     ]
-    if best.get("defects"):
-        lines.insert(1, "  " + describe_defects(best["defects"]))
+    if not usable(best):
+        good = next((s for s in result["solutions"] if usable(s)), None)
+        if good is None:
+            lines.append(f"none of the {len(result['solutions'])} solutions is buildable and "
+                         "not degenerate: try more starts, or options.require")
+        else:
+            lines += [f"best buildable, non-degenerate solution: rank {good['rank']}, objective "
+                      f"{good['objective']:.4e}",
+                      *("  " + line for line in describe_solution(good)),
+                      *("  " + line for line in describe_design(result["chain"], good["design"]))]
+    lines.append(f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
+                 f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s")
     seeds = result.get("seeds") or {}
     seeded = {source: len(indices) for source, indices in seeds.get("seeded_starts", {}).items() if starts}
     if seeded:
         lines.append("seeded starts: " + ", ".join(f"{n} {source}" for source, n in seeded.items())
                      + f" (from {len(seeds['subsets'])} group(s) of locations)"
                      + (", then random ones" if "random" in seeds["from"] else ""))
-    if best.get("degenerate"):
-        reasons = (best.get("degeneracy") or {}).get("reasons") or ["a length runs off to infinity"]
-        lines.insert(1, "  degenerate: " + "; ".join(reasons))
     if starts.get("outside_requirements"):
         lines.append(f"{starts['outside_requirements']} start(s) ended outside the requirements "
                      f"({', '.join(result.get('require') or [])})")

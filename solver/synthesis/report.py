@@ -170,6 +170,13 @@ def options_of(task: Task) -> dict[str, Any]:
     return task.options | ({"degenerate": limits.model_dump()} if limits is not None else {})
 
 
+def request_of(task: Task) -> dict[str, Any] | None:
+    """The validated request a result answers, as JSON (None for a task built without one):
+    a result then holds its task, so it can be drawn, and solved again, on its own."""
+    dump = getattr(task.request, "model_dump", None)
+    return None if dump is None else dump(mode="json", exclude_none=True)
+
+
 def requirements(task: Task) -> list[str]:
     """The request's ``options.require`` (none for a task built without options)."""
     return list(getattr(getattr(task.request, "options", None), "require", None) or [])
@@ -239,7 +246,8 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     in both); each kept one carries ``bounds``: ``within`` and the ``violated`` ones
     (:meth:`solver.synthesis.bounds.Constraints.report`).
 
-    The result holds ``best``, the ranked distinct ``solutions``, the ``starts`` counts,
+    The result holds its ``request`` (:func:`request_of`), ``best``, the ranked distinct
+    ``solutions``, the ``starts`` counts,
     every start's convergence trace (``traces``: the objective per iteration), the options
     that reproduce the objectives, and ``warnings``.  Distinct solutions are told apart by
     their motion, not their parameters: two starts are one solution when their nearest image
@@ -305,6 +313,7 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     given = bounds.bounds_of(task)
     return {
         "chain": task.chain.name,
+        "request": request_of(task),
         "best": best,
         "solutions": [dict(s, rank=i + 1) for i, s in enumerate(solutions)],
         "starts": {

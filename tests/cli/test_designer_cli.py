@@ -1,0 +1,69 @@
+"""Issue 20 on the command line: the summary a designer reads, results that carry their
+task, strict numbers and the DXF; a real subprocess, as in test_cli."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.cli.test_cli import ROOT, run
+
+
+@pytest.fixture(scope="module")
+def planar_rr(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict, str]:
+    """The planar_rr example solved once: the result file, the result, the summary."""
+    out = tmp_path_factory.mktemp("rr") / "result.json"
+    proc = run(["solve", str(ROOT / "examples" / "planar_rr.json"), "-o", str(out)])
+    assert proc.returncode == 0, proc.stderr
+    return out, json.loads(out.read_text()), proc.stderr
+
+
+def test_the_summary_names_the_best_buildable_solution_with_its_errors(planar_rr: tuple[Path, dict, str]) -> None:
+    _, result, stderr = planar_rr
+    best = result["best"]
+    assert not best["defects"]["buildable"]  # the paper's best dyad meets its locations out of order
+    reached = " ".join(map(str, best["defects"]["order_reached"]))
+    assert sorted(best["defects"]["order_reached"]) == list(range(1, 11))  # numbered from 1
+    assert f"order: locations reached {reached}" in stderr
+    good = next(s for s in result["solutions"] if s["defects"]["buildable"] and not s["degenerate"])
+    assert good["rank"] > 1
+    assert (f"best buildable, non-degenerate solution: rank {good['rank']}, objective "
+            f"{good['objective']:.4e}") in stderr
+    for sol in (best, good):
+        e = sol["errors"]
+        assert (f"errors: position max {e['position_max']:.4g}, RMS {e['position_rms']:.4g} (length units); "
+                f"angle max {e['angle_max_deg']:.4g} deg, RMS {e['angle_rms_deg']:.4g} deg") in stderr
+    # The errors summarise the locations' own.
+    assert best["errors"]["position_max"] == max(r["position_error"] for r in best["locations"])
+
+
+def test_a_result_carries_its_request_and_can_be_drawn_and_solved_again(
+        planar_rr: tuple[Path, dict, str], tmp_path: Path) -> None:
+    path, result, _ = planar_rr
+    request = json.loads((ROOT / "examples" / "planar_rr.json").read_text())
+    assert result["request"]["chain"] == "planar_rr"
+    assert result["request"]["locations"] == request["locations"]
+    assert result["request"]["seed"] == request["seed"]
+    # Drawn with nothing else: not even the CLI's copy of the locations.
+    bare = {k: v for k, v in result.items() if k != "locations"}
+    bare_path = tmp_path / "bare.json"
+    bare_path.write_text(json.dumps(bare))
+    proc = run(["plot", str(bare_path), "-o", str(tmp_path / "best.svg")])
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "best.svg").read_bytes().startswith(b"<?xml")
+    # Solved again from the result file: the same task, the same best.
+    again = tmp_path / "again.json"
+    proc = run(["solve", str(path), "-q", "-o", str(again)])
+    assert proc.returncode == 0, proc.stderr
+    second = json.loads(again.read_text())
+    assert second["request"] == result["request"]
+    assert second["best"]["objective"] == pytest.approx(result["best"]["objective"], rel=1e-12)
+
+
+def test_a_result_with_a_bad_request_is_refused_like_a_request(planar_rr: tuple[Path, dict, str]) -> None:
+    _, result, _ = planar_rr
+    body = dict(result, request=dict(result["request"], starts="3"))
+    proc = run(["solve", "-"], json.dumps(body))
+    assert proc.returncode == 2 and "starts" in proc.stderr and "Traceback" not in proc.stderr
