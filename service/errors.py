@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from solver.chains import CHAINS
-from solver.synthesis.schema import bound_error, chain_error
+from solver.synthesis.schema import bound_error, chain_error, field_path
 
 
 def error_item(error: Any) -> dict[str, Any]:
@@ -13,7 +13,7 @@ def error_item(error: Any) -> dict[str, Any]:
     # The offending "input" is dropped on purpose: it may be NaN or Infinity, which JSON
     # cannot carry (FastAPI's default handler then fails with a 500), and echoing a large
     # body back helps nobody. "ctx" can hold exception objects, so it goes too.
-    loc = [part if isinstance(part, (int, str)) else str(part) for part in error["loc"]]
+    loc = field_path([part if isinstance(part, (int, str)) else str(part) for part in error["loc"]])
     kind = str(error.get("type", "value_error"))
     # Requests are unions tagged by "chain": pydantic puts the tag into the path
     # (body.planar_rr.locations.3.x); the client's field is body.locations.3.x.

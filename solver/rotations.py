@@ -23,10 +23,10 @@ the reason.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, Strict, model_validator
 
 from solver.algebra import quaternion_from_axis_angle, quaternion_from_matrix
 from solver.shared import Array
@@ -53,9 +53,21 @@ numbers stay far inside a double's range, while 1e12 of any length unit (or degr
 anything a mechanism needs.  A number beyond it is a 422 naming its field, not an overflow."""
 
 Finite = Annotated[
-    float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)
+    float, Strict(), Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)
 ]
-"""A finite number of a location or design, at most :data:`MAX_MAGNITUDE` in magnitude."""
+"""A finite number of a location or design, at most :data:`MAX_MAGNITUDE` in magnitude;
+strict: a string (``"4.0"``) or a boolean (``true``, which would read as 1) is refused."""
+
+
+def _whole(value: Any) -> Any:
+    # A bool is an int to Python (and a Literal[1, -1] takes true as 1): refused first.
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError("Input should be 1 or -1 (an integer)")
+    return value
+
+
+Branch = Annotated[Literal[1, -1], BeforeValidator(_whole)]
+"""A closed chain's assembly branch, strict as :data:`Finite` is."""
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
 MatrixRows = Annotated[

@@ -7,6 +7,7 @@ family's location and design models, so that validation errors carry the field p
 
 from __future__ import annotations
 
+import re
 import types
 from typing import Annotated, Any, Literal, TypeAlias, Union, get_args
 
@@ -16,6 +17,7 @@ from pydantic import (
     BeforeValidator,
     ConfigDict,
     Field,
+    StrictFloat,
     StrictInt,
     TypeAdapter,
     create_model,
@@ -47,7 +49,7 @@ MAX_STARTS = 100_000
 DEFAULT_STARTS = 32
 """Random starts when a request names none; enough for the paper's tasks (see bench/)."""
 
-PositiveFinite = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+PositiveFinite = Annotated[StrictFloat, Field(gt=0, allow_inf_nan=False)]
 
 StartSource: TypeAlias = Literal["random", "exact", "algebraic"]
 """One source of starts (``options.starts_from``): :data:`START_SOURCES`."""
@@ -65,14 +67,14 @@ class DegenerateLimits(BaseModel):
     """When a solution is named degenerate (solver.synthesis.defects; README "Defects")."""
 
     model_config = ConfigDict(extra="forbid")
-    min_travel_deg: float = Field(
+    min_travel_deg: StrictFloat = Field(
         MIN_TRAVEL_DEG, ge=0, le=360,
         description="Degenerate when the input turns through less than this over the whole task.")
-    max_link_ratio: float = Field(
+    max_link_ratio: StrictFloat = Field(
         MAX_LINK_RATIO, ge=1, allow_inf_nan=False,
         description="Degenerate when the longest link exceeds the shortest this many times "
         "(closed planar and spherical chains; spherical link angles folded into [0, 90] deg).")
-    max_size: float = Field(
+    max_size: StrictFloat = Field(
         MAX_SIZE, gt=0, allow_inf_nan=False,
         description="Degenerate when a pivot or link reaches farther than this many task "
         "spreads from the locations' centroid (chains with translations).")
@@ -95,10 +97,10 @@ def _some_length(pair: list[float]) -> list[float]:
 
 
 LengthRange = Annotated[
-    list[Annotated[float, Field(ge=0, le=1e12, allow_inf_nan=False)]],
+    list[Annotated[StrictFloat, Field(ge=0, le=1e12, allow_inf_nan=False)]],
     Field(min_length=2, max_length=2), AfterValidator(_ordered), AfterValidator(_some_length)]
 AngleRange = Annotated[
-    list[Annotated[float, Field(ge=0, le=180, allow_inf_nan=False)]],
+    list[Annotated[StrictFloat, Field(ge=0, le=180, allow_inf_nan=False)]],
     Field(min_length=2, max_length=2), AfterValidator(_ordered)]
 
 
@@ -115,7 +117,7 @@ class Circle(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     centre: Vec2 = Field(description="Centre [x, y].")
-    radius: Annotated[float, Field(gt=0, le=1e12, allow_inf_nan=False)] = Field(
+    radius: Annotated[StrictFloat, Field(gt=0, le=1e12, allow_inf_nan=False)] = Field(
         description="Radius (> 0: a disc of radius 0 is an empty region).")
 
 
@@ -140,7 +142,7 @@ class Cone(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     axis: Vec3 = Field(description="The cone's axis (any length but zero).")
-    half_angle_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = Field(
+    half_angle_deg: Annotated[StrictFloat, Field(gt=0, le=90, allow_inf_nan=False)] = Field(
         description="Half angle, degrees in (0, 90]: a joint axis is a line, so 90 allows all.")
 
     @model_validator(mode="after")
@@ -155,7 +157,7 @@ _BOUND_SPECS: dict[str, tuple[Any, str]] = {
     "link_length": (LengthRange, "[min, max] of every link's length (crank; 4R: ground, crank, "
                     "coupler and follower), request units."),
     "min_transmission_angle_deg": (
-        Annotated[float, Field(gt=0, lt=90, allow_inf_nan=False)],
+        Annotated[StrictFloat, Field(gt=0, lt=90, allow_inf_nan=False)],
         "Transmission angle kept within [min, 180 - min] degrees over the motion used."),
     "fixed_axis": (Cone, "Cone of the fixed joint axes' directions (world frame)."),
     "moving_axis": (Cone, "Cone of the moving joint axes' directions (moving frame)."),
@@ -383,7 +385,7 @@ def error_list(exc: Any) -> list[dict[str, str]]:
     a bad or missing chain is reported on the field ``chain``, and a bound the chain does not
     have is named with those it has.
     """
-    out = []
+    out: list[dict[str, str]] = []
     for err in exc.errors(include_input=False, include_url=False):
         loc = list(err["loc"])
         chain = None
@@ -393,6 +395,24 @@ def error_list(exc: Any) -> list[dict[str, str]]:
         if message is not None:
             loc = loc + ["chain"]
         message = message or bound_error(chain, loc, err["type"])
-        out.append({"field": ".".join(str(p) for p in loc) or "(body)",
-                    "message": message or err["msg"]})
+        # A union names its members in the path ("constrained-float", "literal['auto']"):
+        # the user's field is the path without them, its message each member's, joined.
+        member = field_path(loc)
+        field = ".".join(str(p) for p in member) or "(body)"
+        message = message or err["msg"]
+        if len(member) < len(loc) and out and out[-1]["field"] == field and message not in out[-1]["message"]:
+            out[-1]["message"] += f", or {message[0].lower()}{message[1:]}"
+            continue
+        if not out or out[-1] != {"field": field, "message": message}:
+            out.append({"field": field, "message": message})
     return out
+
+
+_UNION_MEMBER = re.compile(r"[-\[(]")
+"""What marks a path element as a union member's tag, not a field name or an index."""
+
+
+def field_path(loc: list[Any]) -> list[Any]:
+    """An error's path without the tags of union members that pydantic puts in it
+    (``options.characteristic_length.constrained-float``): the field the user wrote."""
+    return [p for p in loc if not (isinstance(p, str) and _UNION_MEMBER.search(p))]

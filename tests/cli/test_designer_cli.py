@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -67,3 +68,20 @@ def test_a_result_with_a_bad_request_is_refused_like_a_request(planar_rr: tuple[
     body = dict(result, request=dict(result["request"], starts="3"))
     proc = run(["solve", "-"], json.dumps(body))
     assert proc.returncode == 2 and "starts" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(("command", "change", "field"), [
+    ("solve", lambda b: b["locations"][0].update(y="4.0"), "locations.0.y"),
+    ("solve", lambda b: b["locations"][0].update(y=True), "locations.0.y"),
+    ("solve", lambda b: b.update(options={"degenerate": {"max_link_ratio": "30"}}),
+     "options.degenerate.max_link_ratio"),
+    ("evaluate", lambda b: (b.pop("seed"), b.update(design={"u": [0, 0], "v": [1, False], "a": 2})),
+     "design.v.1"),
+])
+def test_a_string_or_a_boolean_for_a_number_exits_2_naming_the_field(command: str, change: Any, field: str) -> None:
+    body = json.loads((ROOT / "examples" / "planar_rr.json").read_text())
+    change(body)
+    proc = run([command, "-"], json.dumps(body))
+    assert proc.returncode == 2, proc.stderr
+    assert f"{field}: Input should be a valid number" in proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""

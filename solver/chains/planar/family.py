@@ -13,7 +13,7 @@ A 4R is two such dyads on one moving body, ``(u, v, a)`` the crank dyad and
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
@@ -29,7 +29,7 @@ from solver.chains.rotary.dprime import rotary_dprime
 from solver.chains.rotary.exact import planar_rr_nearest
 from solver.chains.rotary.loop_kernels import RotaryLoopKernels
 from solver.descent.compiled import descent_kernel, descent_warm_up
-from solver.rotations import Finite
+from solver.rotations import Branch, Finite
 from solver.shared import Array
 
 Vec2 = Annotated[list[Finite], Field(min_length=2, max_length=2)]
@@ -65,7 +65,7 @@ class Planar4RDesign(BaseModel):
     B: Vec2 = Field(description="Follower's moving pivot, moving frame.")
     a: Finite = Field(description="Crank length |OA|.")
     b: Finite = Field(description="Follower length |CB|.")
-    branch: Literal[1, -1] = Field(
+    branch: Branch = Field(
         1, description="Assembly branch: the sign in phi = atan2(B, A) +/- acos(-C/rho).")
 
 

@@ -21,7 +21,7 @@ A 4C is two such dyads on one moving body; its joint variables are the crank's
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -56,7 +56,7 @@ from solver.chains.spherical.family import (
     zy_rotation,
 )
 from solver.descent.compiled import descent_kernel, descent_warm_up
-from solver.rotations import SPATIAL_FORMATS, Finite, SpatialLocation, Vec3, unit_vector
+from solver.rotations import SPATIAL_FORMATS, Branch, Finite, SpatialLocation, Vec3, unit_vector
 from solver.shared import Array
 
 FAR_START = 20.0
@@ -143,7 +143,7 @@ class Spatial4CDesign(BaseModel):
     moving_line_2: Line = Field(description="Follower's moving line, moving frame.")
     follower_alpha_deg: Finite = Field(description="Follower twist, degrees.")
     follower_a: Finite = Field(description="Follower distance.")
-    branch: Literal[1, -1] = Field(1, description="Assembly branch of the loop closure.")
+    branch: Branch = Field(1, description="Assembly branch of the loop closure.")
 
 
 # -- the family -----------------------------------------------------------------------------------

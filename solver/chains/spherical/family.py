@@ -21,7 +21,7 @@ Its link angles are the angles between consecutive (directed) joint axes: ground
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
@@ -39,6 +39,7 @@ from solver.chains.spherical.bounds import axial_bound_terms
 from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.rotations import (
     SPHERICAL_FORMATS,
+    Branch,
     Finite,
     SphericalLocation,
     Vec3,
@@ -357,7 +358,7 @@ class Spherical4RDesign(BaseModel):
     fixed_axis_2: Vec3 = Field(description="Follower's fixed axis, world frame.")
     moving_axis_2: Vec3 = Field(description="Follower's moving axis, moving frame.")
     follower_alpha_deg: Finite = Field(description="Follower link angle (twist), degrees.")
-    branch: Literal[1, -1] = Field(1, description="Assembly branch of the loop closure.")
+    branch: Branch = Field(1, description="Assembly branch of the loop closure.")
 
     @model_validator(mode="after")
     def _nonzero(self) -> Spherical4RDesign:
