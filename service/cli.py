@@ -113,7 +113,10 @@ def _write_picture(path: str, make: Callable[[str], bytes]) -> None:
         fmt = format_of(path)
     except ValueError as exc:
         _fail(str(exc))
-    data = make(fmt)
+    _write_file(path, make(fmt))
+
+
+def _write_file(path: str, data: bytes) -> None:
     try:
         with open(path, "wb") as f:
             f.write(data)
@@ -202,6 +205,9 @@ def cmd_plot(args: argparse.Namespace) -> None:
     result = _read_json(args.file)
     if not isinstance(result, dict) or not {"chain", "solutions", "options"} <= set(result):
         _fail(f"{args.file} is not a motionsynth result (it needs chain, solutions and options)")
+    dxf = args.output.lower().endswith(".dxf")
+    if dxf and args.trace:
+        _fail(f"{args.output}: the convergence is drawn to .svg or .png, not .dxf")
     if args.trace:
         if not result.get("traces"):
             _fail(f"{args.file} has no traces: solve with --traces")
@@ -221,7 +227,12 @@ def cmd_plot(args: argparse.Namespace) -> None:
     except ValidationError as exc:
         _fail(format_validation_error(exc))
     try:
-        _write_picture(args.output, lambda fmt: design_picture(request, fmt))
+        if dxf:
+            from solver.dxf import design_dxf
+
+            _write_file(args.output, design_dxf(request))
+        else:
+            _write_picture(args.output, lambda fmt: design_picture(request, fmt))
     except SolverError as exc:
         _fail(str(exc))
 
@@ -289,9 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("file", help="request JSON file, or - for standard input")
     p.add_argument("-o", "--output", metavar="FILE", help="write the JSON here, not to stdout")
     p.set_defaults(func=cmd_evaluate)
-    p = sub.add_parser("plot", help="draw a result's design (or its convergence) to SVG or PNG")
+    p = sub.add_parser("plot", help="draw a result's design (or its convergence) to SVG or PNG, "
+                       "or a planar design to DXF for CAD")
     p.add_argument("file", help="result JSON of solve or demo, or - for standard input")
-    p.add_argument("-o", "--output", required=True, metavar="FILE.svg|.png")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.svg|.png|.dxf",
+                   help=".dxf: the planar mechanism at location 1, true scale, on named layers")
     p.add_argument("--solution", type=int, default=1, metavar="K",
                    help="draw the K-th distinct solution (default 1: the best)")
     p.add_argument("--trace", action="store_true",

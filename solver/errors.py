@@ -13,3 +13,7 @@ class Cancelled(SolverError):
 
 class InfeasibleDesign(SolverError):
     """A design that cannot be assembled at any joint value (a closed chain that does not close)."""
+
+
+class NotPlanar(SolverError):
+    """A drawing that only a planar chain has (a DXF) was asked of a spherical or spatial one."""

@@ -66,6 +66,32 @@ def synthesis_plot_png(synthesis_id: SynthesisId, finished: FinishedDep, solutio
 
 
 @router.get(
+    "/v1/syntheses/{synthesis_id}/design.dxf",
+    response_class=Response,
+    responses={**_picture_responses(("application/dxf",)), **FINISHED_RESPONSES},
+)
+def synthesis_design_dxf(synthesis_id: SynthesisId, finished: FinishedDep, solution: Solution = 1) -> Response:
+    """The best planar design (or the `solution`-th distinct one) as a DXF drawing for CAD.
+
+    The mechanism in one assembly pose (the nearest point of location 1) at true scale, one
+    drawing unit per request length unit: layers `GROUND_PIVOTS`, `MOVING_PIVOTS`, `LINKS`,
+    `COUPLER`, `DIMENSIONS` (an aligned dimension of every link) and `LABELS`. Spherical
+    and spatial chains answer 422 on `chain`: their links do not lie in a plane.
+    """
+    from solver import dxf
+
+    try:
+        with solver_slot:
+            data = dxf.design_dxf(finished.solution_request(solution))
+    except SolverError as exc:
+        raise RequestValidationError(
+            [{"loc": ("chain",), "msg": str(exc), "type": "value_error"}]
+        ) from exc
+    return Response(data, media_type=dxf.MEDIA_TYPE, headers={
+        "Content-Disposition": f'attachment; filename="{synthesis_id}-{solution}.dxf"'})
+
+
+@router.get(
     "/v1/syntheses/{synthesis_id}/trace.svg",
     response_class=Response,
     responses={**_picture_responses(("image/svg+xml",)),

@@ -85,3 +85,17 @@ def test_a_string_or_a_boolean_for_a_number_exits_2_naming_the_field(command: st
     assert proc.returncode == 2, proc.stderr
     assert f"{field}: Input should be a valid number" in proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+def test_plot_writes_a_dxf_of_a_planar_result(planar_rr: tuple[Path, dict, str], tmp_path: Path) -> None:
+    import ezdxf
+
+    path, result, _ = planar_rr
+    out = tmp_path / "design.dxf"
+    proc = run(["plot", str(path), "-o", str(out), "--solution", "2"])
+    assert proc.returncode == 0, proc.stderr
+    doc = ezdxf.readfile(str(out))
+    (dim,) = doc.modelspace().query("DIMENSION")
+    assert dim.get_measurement() == pytest.approx(result["solutions"][1]["design"]["crank_length"], rel=1e-9)
+    proc = run(["plot", str(path), "-o", str(tmp_path / "trace.dxf"), "--trace"])
+    assert proc.returncode == 2 and "not .dxf" in proc.stderr
