@@ -3,7 +3,7 @@
 Runs the real stack (``motionsynth serve`` and two workers) on a private redis-server,
 submits ``--starts`` starts of an example request, waits for the result, and prints the
 used memory it added and ``MEMORY USAGE`` per key group (the synthesis' own keys, rq's job
-hashes and result streams). The README's figure comes from::
+hashes and result streams). The figure in docs/benchmarks.md comes from::
 
     python bench/store_bench.py --chain planar_rr --starts 1024
 

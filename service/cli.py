@@ -131,7 +131,8 @@ def _check_picture_name(path: str | None) -> None:
 
 
 def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> None:
-    """Summary on stderr, the picture if asked, the JSON (traces only with ``--traces``)."""
+    """The picture if asked, the JSON (traces only with ``--traces``), then the summary on
+    stderr."""
     from service.summary import summary
 
     result = dict(result)
@@ -146,9 +147,12 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
 
         body = parse_evaluate(solution_request(result, result["locations"], 1))
         _write_picture(args.plot, lambda fmt: design_picture(body, fmt))
-    if not args.quiet:
-        print(summary(result), file=sys.stderr)
     _emit(result, args.output)
+    if not args.quiet:
+        # After the JSON, so that in a terminal the run ends with what a person reads.
+        print(summary(result), file=sys.stderr)
+        if args.output:
+            print(f"result JSON written to {args.output}", file=sys.stderr)
 
 
 def is_result(body: Any) -> bool:

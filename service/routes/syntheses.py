@@ -141,7 +141,7 @@ def create_synthesis(
     of starting a second synthesis.
     """
     # A plain def, run in the thread pool with the sync client: measured faster here than
-    # the same transaction through redis.asyncio (bench/service_bench.py, README).
+    # the same transaction through redis.asyncio (bench/service_bench.py, docs/benchmarks.md).
     admit(request, settings)
     memory.admit()
     # The validated request, dumped, is what workers re-parse: the same fields and defaults

@@ -60,11 +60,11 @@ START_SOURCES: tuple[str, ...] = get_args(StartSource)
 DEFAULT_STARTS_FROM: list[StartSource] = ["exact", "random"]
 """Exact five-location seeds first, random starts after them: bench/seeds_bench.py measured
 this mix reaching the best more often than random starts alone on every planar and
-spherical example, and more often than the algebraic fit's seeds (README, "Exact and
+spherical example, and more often than the algebraic fit's seeds (docs/internals.md, "Exact and
 algebraic seeds")."""
 
 class DegenerateLimits(BaseModel):
-    """When a solution is named degenerate (solver.synthesis.defects; README "Defects")."""
+    """When a solution is named degenerate (solver.synthesis.defects; docs/defects.md)."""
 
     model_config = ConfigDict(extra="forbid")
     min_travel_deg: StrictFloat = Field(
