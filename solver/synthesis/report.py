@@ -99,19 +99,34 @@ def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Ar
     return design, canonical
 
 
-def _nearest_driven(task: Task, driven: Manifold[ClosedChain]) -> tuple[Manifold[ClosedChain], Nearest]:
+DRIVEN_TOLERANCE = 1e-16
+"""The fit's poses lie on another driving's manifold when the inner search, aimed at them,
+ends within this squared distance of each (image units, about 1e-8 in each coordinate)."""
+
+
+def _nearest_driven(task: Task, driven: Manifold[ClosedChain], near: Nearest,
+                    sqdist: Array) -> tuple[Manifold[ClosedChain], Nearest]:
     """A driving's manifold and its nearest points on the task.
 
-    Where its crank turns fully round, each branch is a circuit, and which of them holds
-    the fit's poses is not the fit's branch (the swap changes the follower's side): both
-    are searched and the nearer kept.  A rocker's circuits hold both branches.
+    The linkage is the same, so the fit's nearest poses ``near.D`` lie on the driven
+    manifold too: the inner search aimed at them (a distance of zero, which the outer loop's
+    grid finds, a quarter of the global search's cost) gives their joints there, and the
+    distances to the task stay the fit's (``sqdist``).  Where its crank turns fully round, each branch is
+    a circuit, and which of them holds the poses is not the fit's branch (the swap changes
+    the follower's side): both are searched.  Should the poses not be found (a pose at a
+    dead point of the new input), the task is searched afresh, globally.
     """
     chain = driven.chain
     options = [driven]
     if chain.circuit_arcs(driven)[0].size == 0:
         options.append(chain.manifold(driven.params, -driven.branch))
-    found = [(m, global_nearest(m, task.q, task.mode, task.resolution, task.spread)) for m in options]
-    return min(found, key=lambda f: f[1].objective)
+    found = [(m, nearest_points(m, near.D, "refined", task.resolution)) for m in options]
+    m, hit = min(found, key=lambda f: f[1].objective)
+    if np.all(hit.sqdist <= DRIVEN_TOLERANCE):
+        # |D_hit - s_hit D_fit| = 0 and |D_fit - s_fit q| = d: the sign of q is s_hit s_fit.
+        return m, Nearest(hit.joints, hit.sign * near.sign, hit.D, sqdist, hit.branch)
+    searched = [(m, global_nearest(m, task.q, task.mode, task.resolution, task.spread)) for m in options]
+    return min(searched, key=lambda f: f[1].objective)
 
 
 def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
@@ -123,8 +138,8 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     (``drivings``: per input, ``buildable`` and its ``defects``) and reported in ``driving``,
     the first that meets ``options.require``, else the first buildable one, else the fit's
     (``"O"``): so ``require`` asks whether the linkage can be driven so, from either pivot.
-    Another driving's nearest points are searched afresh on its own manifold (the same
-    poses, other joints).
+    Another driving's nearest points are the fit's poses, at their joints on its own
+    manifold (:func:`_nearest_driven`).
     """
     chain = task.chain
     man: Manifold[Any] = chain.manifold(params, branch)
@@ -146,7 +161,7 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
         if driven is man:
             found[driving] = one(man, near, sqdist, design)
             continue
-        driven, other = _nearest_driven(task, driven)
+        driven, other = _nearest_driven(task, driven, near, sqdist)
         user = chain.family.design(to_user(task, driven.params), True, driven.branch, task.length)
         found[driving] = one(driven, other, other.sqdist, user)
 

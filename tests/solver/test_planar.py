@@ -88,7 +88,7 @@ def test_solve_planar_rr_defaults_beat_the_paper(paper: dict) -> None:
     assert objectives == sorted(objectives)
     assert len(result["best"]["locations"]) == 10
     for row in result["best"]["locations"]:
-        assert set(row) == {"squared_distance", "distance", "joints"}
+        assert set(row) == {"squared_distance", "distance", "joints", "position_error", "angle_error_deg"}
         assert set(row["joints"]) == {"theta_deg", "phi_deg"}
 
 
