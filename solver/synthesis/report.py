@@ -135,9 +135,10 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     simulated on the design in the solver's frame, and ``why_not_buildable``.
 
     A closed chain is assessed in each of its :attr:`~solver.chains.ClosedChain.drivings`
-    (``drivings``: per input, ``buildable`` and its ``defects``) and reported in ``driving``,
-    the first that meets ``options.require``, else the first buildable one, else the fit's
-    (``"O"``): so ``require`` asks whether the linkage can be driven so, from either pivot.
+    (``drivings``: per input, ``buildable`` and its ``defects``) and reported in ``driving``:
+    the first within ``options.bounds`` (whose transmission angle is the driving's) that
+    meets ``options.require``, else the first buildable one, else the fit's (``"O"``); so
+    ``require`` asks whether the linkage can be driven so, from either pivot.
     Another driving's nearest points are the fit's poses, at their joints on its own
     manifold (:func:`_nearest_driven`).
     """
@@ -165,9 +166,13 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
         user = chain.family.design(to_user(task, driven.params), True, driven.branch, task.length)
         found[driving] = one(driven, other, other.sqdist, user)
 
-    def preference(driving: str) -> tuple[bool, bool, int]:
+    cons = task.constraints
+
+    def preference(driving: str) -> tuple[bool, bool, bool, int]:
         f = found[driving]
-        return (bool(defects.unmet(require, f["defects"], f["degenerate"])),
+        # A bound on the transmission angle is read off the driving's own motion.
+        outside = cons is not None and not cons.report(params, f["defects"])["within"]
+        return (outside, bool(defects.unmet(require, f["defects"], f["degenerate"])),
                 not f["defects"]["buildable"], chain.drivings.index(driving))
 
     chosen = min(found, key=preference)

@@ -214,7 +214,9 @@ class Options(BaseModel):
         "the result's starts.outside_requirements counts the starts that ended outside them. "
         "'circuit', 'branch', 'order': the solution's defects report holds them; 'crank': the "
         "input turns fully; 'grashof': a Grashof linkage; 'not_degenerate'. 'circuit', "
-        "'branch', 'crank' and 'grashof' apply to closed chains only.",
+        "'branch', 'crank' and 'grashof' apply to closed chains only. A four-bar meets them "
+        "when one of its drivings (the crank at either ground pivot) does, and is reported in "
+        "that driving (the solution's driving, drivings).",
     )
     degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
     starts_from: list[StartSource] = Field(
