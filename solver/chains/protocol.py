@@ -432,7 +432,8 @@ class ClosedChain(Chain):
     closed = True
     drivings: tuple[str, ...] = ("O", "C")
     """The inputs the chain can be driven from (:meth:`driven`): ``"O"`` the crank at dyad 1's
-    fixed joint (the parameterisation's), ``"C"`` at dyad 2's."""
+    fixed joint (the parameterisation's), ``"C"`` at dyad 2's.  A chain whose two dyads are
+    of different kinds (a slider four-bar) overrides both, naming its own inputs."""
 
     def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
                  kernels: LoopKernels | None = None) -> None:
