@@ -221,6 +221,8 @@ class SynthesisWorker(Worker):
             scheduler.feed(self.connection, self.chunk_queue_name)
         except RedisError as exc:  # maintenance must never take the worker down
             self.log.warning("maintenance failed: %s", exc)
+        except Exception:  # nor may a state no repair foresaw: the next pass tries again
+            self.log.exception("maintenance failed")
 
     @property
     def chunk_queue_name(self) -> str:

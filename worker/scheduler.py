@@ -39,6 +39,19 @@ between leaves the job queued by its status, yet in no queue and run by no worke
 *unclaimed* job is pushed back onto its queue once :func:`recover` has seen it unclaimed for
 :data:`worker.constants.UNCLAIMED_GRACE` seconds (a live dequeue registers in milliseconds;
 a repeat would cost only time, since chunks and fan-ins are idempotent).
+
+Redis restarted from an append-only file written ``everysec`` may also come back without its
+last second of writes, and three more states follow, each repaired after the same grace:
+
+- a job *started* by its status, in no started registry and run by no worker (the registry
+  entry lost, the horse's status written after the restart): it is put in its queue's
+  started registry as already expired, so that rq's own cleanup treats it as abandoned and
+  retries it as it would any crashed job (counting the attempt);
+- a fan-in *finished* while its synthesis is not final (the final write lost): it is
+  enqueued again;
+- a job hash without its ``data`` field, which rq's ``Job.fetch_many`` refuses with
+  ``NoSuchJobError``: it counts as missing (:func:`_fetch_jobs`), so that one such hash
+  neither stops the pass nor hides the other jobs from it.
 """
 
 from __future__ import annotations
@@ -50,8 +63,10 @@ from typing import Any
 
 from redis import Redis
 from rq import Queue, Retry
+from rq.exceptions import NoSuchJobError
 from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
+from rq.worker import Worker
 
 from worker import constants as c
 from worker.storage import ChunkRecord, Command, SynthesisMeta, SynthesisStore, owner_tag, utc_now
@@ -447,35 +462,71 @@ def serve_hungry(connection: Redis, worker: str, queue_name: str) -> str | None:
     return answer.decode() if isinstance(answer, bytes) else answer or None
 
 
+def _fetch_jobs(connection: Redis, job_ids: Sequence[str]) -> list[Job | None]:
+    """``Job.fetch_many``, with a hash that lost its ``data`` (see the module notes) as None."""
+    try:
+        return Job.fetch_many(job_ids, connection=connection, serializer=JSONSerializer)
+    except NoSuchJobError:
+        out: list[Job | None] = []
+        for job_id in job_ids:
+            try:
+                out += Job.fetch_many([job_id], connection=connection, serializer=JSONSerializer)
+            except NoSuchJobError:
+                out.append(None)
+        return out
+
+
+def _run_by_its_worker(connection: Redis, job: Job) -> bool:
+    """Whether the worker the job names is registered and says it runs this job."""
+    if not job.worker_name:
+        return False
+    current = connection.hget(Worker.redis_worker_namespace_prefix + job.worker_name, "current_job")
+    return current is not None and _text(current) == job.id
+
+
 def _requeue_unclaimed(connection: Redis, jobs: Sequence[Job], grace: float) -> list[str]:
-    """Push back the jobs unclaimed for ``grace`` seconds; return their ids.
+    """Push back the jobs unclaimed for ``grace`` seconds; return what was done.
 
     A job is unclaimed when its status says queued, yet neither its queue holds it nor rq's
-    started registry (see the module notes). Seen so, it is noted in :data:`UNCLAIMED_KEY`;
-    a later pass pushes it back, the one pass whose ``HDEL`` removes the note (passes of
-    several workers may overlap).
+    started registry (see the module notes); or when its status says started, yet no started
+    registry holds it and its worker runs something else (or is gone). Seen so, it is noted
+    in :data:`UNCLAIMED_KEY`; a later pass repairs it, the one pass whose ``HDEL`` removes the
+    note (passes of several workers may overlap). A queued one goes back on its queue; a
+    started one goes into the started registry as expired, so that rq's registry cleanup
+    retries it (or fails it, its retries spent) through rq's own path for abandoned jobs.
     """
     started: dict[str, list[str]] = {}  # per queue: rq registers a job before its horse runs
     lost = []
     for job in jobs:
-        if job.get_status(refresh=False) != JobStatus.QUEUED:
+        status = job.get_status(refresh=False)
+        if status not in (JobStatus.QUEUED, JobStatus.STARTED):
             continue
         queue = make_queue(connection, job.origin)
-        if connection.lpos(queue.key, job.id) is not None:
+        if status == JobStatus.QUEUED and connection.lpos(queue.key, job.id) is not None:
             continue
         if job.origin not in started:
             started[job.origin] = queue.started_job_registry.get_job_ids(cleanup=False)
-        if job.id not in started[job.origin]:
-            lost.append(job)
+        if job.id in started[job.origin]:
+            continue
+        if status == JobStatus.STARTED and _run_by_its_worker(connection, job):
+            continue
+        lost.append(job)
     claimed = [job.id for job in jobs if job not in lost]
     if claimed:
         connection.hdel(UNCLAIMED_KEY, *claimed)
-    requeued = []
+    repaired = []
     for job in lost:
-        if _missing_past_grace(connection, job.id, grace):
-            make_queue(connection, job.origin).push_job_id(job.id)
-            requeued.append(job.id)
-    return requeued
+        if not _missing_past_grace(connection, job.id, grace):
+            continue
+        queue = make_queue(connection, job.origin)
+        if job.get_status(refresh=False) == JobStatus.QUEUED:
+            queue.push_job_id(job.id)
+            repaired.append(f"requeued unclaimed {job.id}")
+        else:
+            # An execution id of our own: rq's cleanup reads only the job id before the colon.
+            connection.zadd(queue.started_job_registry.key, {f"{job.id}:recovered": 1})
+            repaired.append(f"abandoned {job.id}")
+    return repaired
 
 
 def _missing_past_grace(connection: Redis, job_id: str, grace: float) -> bool:
@@ -514,7 +565,7 @@ def recover(
             continue
         settled = {int(k) for k in connection.smembers(store.key(sid, "settled"))}
         if len(settled) >= meta.n_chunks:
-            fan_in = Job.fetch_many([finalize_job_id(sid)], connection=connection, serializer=JSONSerializer)[0]
+            (fan_in,) = _fetch_jobs(connection, [finalize_job_id(sid)])
             if fan_in is None:
                 enqueue_finalize(connection, sid, queue_name, meta.ttl, meta.job_timeout)
                 done.append(f"fan-in of {sid}")
@@ -523,6 +574,13 @@ def recover(
                 # themselves): say so rather than leave the synthesis running.
                 store.fail(sid, "the fan-in's workers died on every attempt; submit it again")
                 done.append(f"failed {sid}: fan-in lost")
+            elif fan_in.get_status(refresh=False) == JobStatus.FINISHED:
+                # Finished, the synthesis not final: its final write was lost (module notes).
+                # The grace leaves a fan-in that finished since ``meta`` was read to a later
+                # pass, which then finds the synthesis final.
+                if _missing_past_grace(connection, finalize_job_id(sid), unclaimed_grace):
+                    enqueue_finalize(connection, sid, queue_name, meta.ttl, meta.job_timeout)
+                    done.append(f"fan-in of {sid} again")
             else:
                 waiting.append(fan_in)
             continue
@@ -530,9 +588,7 @@ def recover(
         if not open_chunks:
             continue
         records = {r.chunk: r for r in store.chunks(sid)}
-        jobs = Job.fetch_many(
-            [chunk_job_id(sid, k) for k in open_chunks], connection=connection, serializer=JSONSerializer
-        )
+        jobs = _fetch_jobs(connection, [chunk_job_id(sid, k) for k in open_chunks])
         for k, job in zip(open_chunks, jobs, strict=True):
             record = records.get(k)
             state = record.state if record else c.CHUNK_QUEUED
@@ -553,8 +609,7 @@ def recover(
                 done.append(f"settled {chunk_job_id(sid, k)}")
             elif job is not None:
                 waiting.append(job)
-    requeued = _requeue_unclaimed(connection, waiting, unclaimed_grace)
-    done += [f"requeued unclaimed {job_id}" for job_id in requeued]
+    done += _requeue_unclaimed(connection, waiting, unclaimed_grace)
     if done:
         log.warning("scheduler recovery: %s", "; ".join(done))
     return done

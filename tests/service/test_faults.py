@@ -28,6 +28,7 @@ from service.processes import (
     stop,
     wait_until,
 )
+from tests.private_redis import private_redis
 from worker import fanout
 
 FAST = {"job_monitoring_interval": 1, "maintenance_interval": 2, "chunk_size": 4}
@@ -37,15 +38,8 @@ QUICK = 5.0
 
 @pytest.fixture
 def redis_server(tmp_path: Path) -> Iterator[DurableRedis]:
-    try:
-        server = DurableRedis(tmp_path)
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
-    server.start()
-    try:
+    with private_redis(tmp_path) as server:
         yield server
-    finally:
-        server.stop()
 
 
 def _submit_all(client: httpx.Client, body: dict[str, Any], n: int) -> list[str]:

@@ -15,12 +15,12 @@ from pathlib import Path
 from typing import Any
 
 import httpx
-import pytest
 from redis import Redis
 from stack_support import FINAL, wait_final
 
-from service.processes import DurableRedis, LocalService, wait_until
+from service.processes import LocalService, wait_until
 from tests.full_store import empty, limit_at, make_full, used_memory
+from tests.private_redis import private_redis
 
 SETTINGS = {
     "job_monitoring_interval": 1,
@@ -45,62 +45,54 @@ def _full_for_long(service: LocalService) -> bool:
 def test_a_full_store_delays_accepted_syntheses_and_refuses_new_ones(
     tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
-    try:
-        server = DurableRedis(tmp_path / "redis")
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
-    (tmp_path / "redis").mkdir()
-    server.start()
     body = dict(paper_body, starts=STARTS)
-    try:
-        with (
-            LocalService(server.url, workers=2, log_dir=tmp_path, settings=SETTINGS) as service,
-            httpx.Client(base_url=service.base_url, timeout=60) as client,
-            Redis.from_url(server.url) as redis,
-        ):
-            ids = []
-            for seed in range(3):
-                accepted = _post(client, dict(body, seed=seed))
-                assert accepted.status_code == 202, accepted.text
-                ids.append(accepted.json()["id"])
-            # Ballast twice the data and more: once deleted, the syntheses have room to end.
-            make_full(redis, 2 * used_memory(redis) + 32_000_000)
+    with (
+        private_redis(tmp_path / "redis") as server,
+        LocalService(server.url, workers=2, log_dir=tmp_path, settings=SETTINGS) as service,
+        httpx.Client(base_url=service.base_url, timeout=60) as client,
+        Redis.from_url(server.url) as redis,
+    ):
+        ids = []
+        for seed in range(3):
+            accepted = _post(client, dict(body, seed=seed))
+            assert accepted.status_code == 202, accepted.text
+            ids.append(accepted.json()["id"])
+        # Ballast twice the data and more: once deleted, the syntheses have room to end.
+        make_full(redis, 2 * used_memory(redis) + 32_000_000)
 
-            refused = wait_until(
-                lambda: (r := _post(client, dict(body, seed=9))).status_code == 503 and r,
-                30, "a refusal for memory",
-            )
-            assert refused.headers["retry-after"] == "7", refused.headers
-            assert "full" in refused.json()["detail"]
-            ready = client.get("/readyz")
-            assert ready.status_code == 503 and "full" in ready.json()["redis"], ready.text
-            time.sleep(3)  # what would fail, fails by now
-            for sid in ids:
-                view = client.get(f"/v1/syntheses/{sid}")
-                assert view.status_code == 200, view.text  # reads answer on a full store
-                assert view.json()["status"] not in FINAL, view.json()
-                assert client.get(f"/v1/syntheses/{sid}/trace").status_code == 200
-            wait_until(lambda: _full_for_long(service), 60, "a worker to wait for room")
+        refused = wait_until(
+            lambda: (r := _post(client, dict(body, seed=9))).status_code == 503 and r,
+            30, "a refusal for memory",
+        )
+        assert refused.headers["retry-after"] == "7", refused.headers
+        assert "full" in refused.json()["detail"]
+        ready = client.get("/readyz")
+        assert ready.status_code == 503 and "full" in ready.json()["redis"], ready.text
+        time.sleep(3)  # what would fail, fails by now
+        for sid in ids:
+            view = client.get(f"/v1/syntheses/{sid}")
+            assert view.status_code == 200, view.text  # reads answer on a full store
+            assert view.json()["status"] not in FINAL, view.json()
+            assert client.get(f"/v1/syntheses/{sid}/trace").status_code == 200
+        wait_until(lambda: _full_for_long(service), 60, "a worker to wait for room")
 
-            assert empty(redis) > 0
-            for sid in ids:
-                final = wait_final(client, sid, timeout=240)
-                assert final["status"] == "finished", final
-                assert final["progress"]["done"] == STARTS
-            again = wait_until(
-                lambda: (r := _post(client, dict(body, starts=4))).status_code == 202 and r,
-                30, "admission to resume",
-            )
-            assert client.get("/readyz").status_code == 200
-            assert wait_final(client, again.json()["id"])["status"] == "finished"
+        assert empty(redis) > 0
+        for sid in ids:
+            final = wait_final(client, sid, timeout=240)
+            assert final["status"] == "finished", final
+            assert final["progress"]["done"] == STARTS
+        again = wait_until(
+            lambda: (r := _post(client, dict(body, starts=4))).status_code == 202 and r,
+            30, "admission to resume",
+        )
+        assert client.get("/readyz").status_code == 200
+        assert wait_final(client, again.json()["id"])["status"] == "finished"
 
-            # Near the limit, under the threshold's view: no new work, though Redis has room.
-            limit_at(redis, 0.9)
-            wait_until(lambda: _post(client, dict(body, starts=4)).status_code == 503, 30,
-                       "a refusal at 90 % of maxmemory")
-            assert client.get("/readyz").status_code == 503
-            redis.config_set("maxmemory", 0)  # no limit: no admission by memory
-            assert wait_until(lambda: _post(client, dict(body, starts=4)).status_code == 202,
-                              30, "admission without a maxmemory")
-    finally:
-        server.stop()
+        # Near the limit, under the threshold's view: no new work, though Redis has room.
+        limit_at(redis, 0.9)
+        wait_until(lambda: _post(client, dict(body, starts=4)).status_code == 503, 30,
+                   "a refusal at 90 % of maxmemory")
+        assert client.get("/readyz").status_code == 503
+        redis.config_set("maxmemory", 0)  # no limit: no admission by memory
+        assert wait_until(lambda: _post(client, dict(body, starts=4)).status_code == 202,
+                          30, "admission without a maxmemory")

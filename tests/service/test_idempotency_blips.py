@@ -19,6 +19,7 @@ import pytest
 from redis import Redis
 
 from service.processes import DurableRedis, LocalService, wait_until
+from tests.private_redis import private_redis
 
 KEY = {"Idempotency-Key": "blip-proof-7"}
 QUICK = {"starts": 4, "seed": 3}
@@ -26,18 +27,8 @@ QUICK = {"starts": 4, "seed": 3}
 
 @pytest.fixture
 def paused_redis(tmp_path: Path) -> Iterator[DurableRedis]:
-    try:
-        server = DurableRedis(tmp_path / "redis-data")
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
-    (tmp_path / "redis-data").mkdir()
-    server.start()
-    try:
+    with private_redis(tmp_path / "redis-data") as server:
         yield server
-    finally:
-        assert server.process is not None
-        server.process.send_signal(signal.SIGCONT)  # a stopped server ignores SIGTERM
-        server.stop()
 
 
 def _retries_agree(client: httpx.Client, body: dict[str, Any], rounds: int = 5) -> str:

@@ -18,6 +18,7 @@ from redis.exceptions import OutOfMemoryError
 
 from service.processes import DurableRedis
 from tests.full_store import empty, make_full
+from tests.private_redis import private_redis
 from worker.patient import PatientRedis
 from worker.storage import SynthesisStore
 
@@ -31,17 +32,9 @@ ROOM_AFTER = 1.0
 @pytest.fixture
 def full_redis(tmp_path: Path) -> Iterator[DurableRedis]:
     """A private redis-server at its maxmemory (noeviction)."""
-    try:
-        server = DurableRedis(tmp_path)
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
-    server.start()
-    try:
-        with Redis.from_url(server.url) as redis:
-            make_full(redis, BALLAST)
+    with private_redis(tmp_path) as server, Redis.from_url(server.url) as redis:
+        make_full(redis, BALLAST)
         yield server
-    finally:
-        server.stop()
 
 
 def _room_later(url: str) -> threading.Thread:

@@ -9,8 +9,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import pytest
 from redis import Redis
-from rq.job import Job
+from rq.exceptions import NoSuchJobError
+from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
 from solver.synthesis.schema import parse_synthesis
@@ -230,3 +232,72 @@ def test_recovery_requeues_an_unclaimed_fan_in(redis_conn: Redis, paper_body: di
         f"requeued unclaimed {fanout.finalize_job_id(sid)}"
     ]
     assert fanin.job_ids == [fanout.finalize_job_id(sid)]
+
+
+def _lose_registration(redis_conn: Redis, job_id: str, worker_name: str | None) -> Job:
+    """A job the horse marked started whose started-registry entry Redis lost."""
+    job = Job.fetch(job_id, connection=redis_conn, serializer=JSONSerializer)
+    job.worker_name = worker_name
+    job.save()
+    job.set_status(JobStatus.STARTED)
+    return job
+
+
+def test_recovery_hands_a_started_job_no_registry_holds_to_rq_as_abandoned(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    sid = _submit(redis_conn, paper_body, starts=2)
+    lost = fanout.chunk_job_id(sid, 0)
+    assert _take(redis_conn) == (sid, 0)
+    retries = _lose_registration(redis_conn, lost, "gone").retries_left
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=60) == []
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [f"abandoned {lost}"]
+    assert lost in queue.started_job_registry.get_expired_job_ids()
+    queue.started_job_registry.cleanup()  # what any worker's maintenance runs
+    job = Job.fetch(lost, connection=redis_conn, serializer=JSONSerializer)
+    assert lost in queue.job_ids and job.get_status() == JobStatus.QUEUED
+    assert job.retries_left == retries - 1  # rq's retry path: the attempt counts
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == []
+
+
+def test_recovery_leaves_a_started_job_its_worker_runs(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
+    sid = _submit(redis_conn, paper_body, starts=2)
+    running = fanout.chunk_job_id(sid, 0)
+    assert _take(redis_conn) == (sid, 0)
+    _lose_registration(redis_conn, running, "busy")
+    redis_conn.hset("rq:worker:busy", "current_job", running)
+    for _ in range(2):
+        assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == []
+
+
+def test_recovery_runs_again_a_fan_in_that_finished_without_a_final_synthesis(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    sid = _submit(redis_conn, paper_body, starts=1)
+    assert _take(redis_conn) == (sid, 0)
+    _finish(redis_conn, sid, 0)
+    fanin = fanout.make_queue(redis_conn, scheduler.fanin_queue_name(c.DEFAULT_QUEUE_NAME))
+    finalize = fanout.finalize_job_id(sid)
+    assert redis_conn.lpop(fanin.key) == finalize.encode()
+    Job.fetch(finalize, connection=redis_conn, serializer=JSONSerializer).set_status(JobStatus.FINISHED)
+    assert not SynthesisStore(redis_conn).meta(sid).is_final
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=60) == []
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [f"fan-in of {sid} again"]
+    assert fanin.job_ids == [finalize]
+
+
+def test_recovery_takes_a_job_hash_without_its_data_for_a_missing_job(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    sid = _submit(redis_conn, paper_body, starts=2)
+    broken = fanout.chunk_job_id(sid, 0)
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    queue.remove(broken)
+    redis_conn.hdel(Job.key_for(broken), "data")
+    with pytest.raises(NoSuchJobError):  # what stopped every maintenance pass
+        Job.fetch_many([broken], connection=redis_conn, serializer=JSONSerializer)
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=60) == []
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [f"requeued {broken}"]
+    assert queue.job_ids == [broken]
+    assert Job.fetch(broken, connection=redis_conn, serializer=JSONSerializer).args[0] == sid
