@@ -274,6 +274,21 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     seconds = time.perf_counter() - wall_start
     if ran:
         stats.observe(connection, stats.CHUNKS, meta.chain, seconds, ran)
+    if state == c.CHUNK_FINISHED and not given_back and not given_away and meta.n_chunks == 1:
+        # The synthesis' only chunk holds its task and every start: a fan-in job would fork
+        # a horse to do the same (a 1-start planar_rr spent a fifth of its round trip so).
+        # Written before the settle, the result makes that settle enqueue no fan-in; a
+        # crash in between leaves a final synthesis, which recovery then leaves alone.
+        # Anything amiss (a start without its record, an error in the merge) is left to
+        # the fan-in job, which reports it as it would for any synthesis.
+        results = store.start_results(synthesis_id)
+        if len(results) == meta.total:
+            try:
+                merge_start = time.perf_counter()
+                if _write_result(store, synthesis_id, task, results):
+                    stats.observe(connection, stats.FANIN, "all", time.perf_counter() - merge_start)
+            except DETERMINISTIC_ERRORS as exc:
+                log.warning("synthesis %s: merged by a fan-in job after %s", synthesis_id, exc)
     scheduler.settle(
         connection, synthesis_id, chunk, job.origin, give_back=given_back, seconds=seconds
     )
@@ -315,6 +330,22 @@ def _elapsed_since(started_at: str | None) -> float:
     return (datetime.now(timezone.utc) - datetime.fromisoformat(started_at)).total_seconds()
 
 
+def _write_result(store: SynthesisStore, synthesis_id: str, task: Any, results: list[dict[str, Any]]) -> bool:
+    """Merge the recorded starts (all of them) into the result and write it, unless the
+    synthesis is final by now; whether this call wrote it.
+
+    ``summarize`` sorts by index, so the result does not depend on chunk order. Its
+    ``elapsed_s`` is the synthesis' own compute, the sum over its starts (what one process
+    would take, as ``motionsynth solve`` reports it); ``wall_s``, beside it, is the time from
+    submission to this result, queueing included.
+    """
+    meta = store.meta(synthesis_id)
+    compute = sum(float(r.get("elapsed_s") or 0.0) for r in results)
+    result = summarize(task, results, compute)
+    result["wall_s"] = _elapsed_since(meta.created_at)
+    return store.finish(synthesis_id, result)
+
+
 def finalize(synthesis_id: str) -> dict[str, Any]:
     """Fan-in: merge every start into the result, or mark the synthesis failed with a reason.
 
@@ -340,15 +371,7 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
                 return {"status": c.STATUS_RUNNING, "rerun": len(lost)}
             store.fail(synthesis_id, _describe_missing(chunks, missing))
             return {"status": c.STATUS_FAILED, "missing": len(missing)}
-        task = _prepared_task(store, synthesis_id)
-        # summarize() sorts by index, so the result does not depend on chunk order.
-        # elapsed_s is the synthesis' own compute, the sum over its starts (what one
-        # process would take, as `motionsynth solve` reports it); wall_s, beside it, is
-        # the time from submission to this result, queueing included.
-        compute = sum(float(r.get("elapsed_s") or 0.0) for r in results)
-        result = summarize(task, results, compute)
-        result["wall_s"] = _elapsed_since(meta.created_at)
-        store.finish(synthesis_id, result)
+        _write_result(store, synthesis_id, _prepared_task(store, synthesis_id), results)
         if meta.settled_at:
             stats.observe(job.connection, stats.FANIN, "all", _elapsed_since(meta.settled_at))
     except DETERMINISTIC_ERRORS as exc:

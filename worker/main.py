@@ -74,6 +74,10 @@ class SynthesisWorker(Worker):
       also settles a chunk that rq's cleanup failed for good) and tops the chunk queue up.
     """
 
+    nice: int = 0
+    """Niceness added in a horse (``os.nice``): the solver yields the cores to the API and
+    to the workers' own heartbeats, which then answer in milliseconds under any load."""
+
     memory_limit: int | None = None
     """Bytes of address space a horse may use (``RLIMIT_AS``); None: no limit. Past it, the
     job's allocation raises MemoryError, which fails the synthesis with the reason, instead
@@ -81,6 +85,8 @@ class SynthesisWorker(Worker):
 
     def main_work_horse(self, job: Job, queue: Queue) -> None:
         """rq's horse, under :attr:`memory_limit`."""
+        if self.nice:
+            os.nice(self.nice)
         if self.memory_limit is not None:
             resource.setrlimit(resource.RLIMIT_AS, (self.memory_limit, self.memory_limit))
         super().main_work_horse(job, queue)
@@ -264,6 +270,7 @@ def build_worker(
     maintenance_interval: int,
     job_monitoring_interval: int,
     memory_limit_mb: int | None = None,
+    nice: int = 0,
 ) -> SynthesisWorker:
     """Configure a worker the way ``motionsynth worker`` runs it (tests build theirs here too).
 
@@ -286,6 +293,7 @@ def build_worker(
         worker_ttl=maintenance_interval + 15,
     )
     worker.memory_limit = memory_limit_mb * 2**20 if memory_limit_mb else None
+    worker.nice = nice
     return worker
 
 
@@ -347,6 +355,7 @@ def worker_command(args: argparse.Namespace) -> None:
                     maintenance_interval=settings.maintenance_interval,
                     job_monitoring_interval=settings.job_monitoring_interval,
                     memory_limit_mb=settings.worker_memory_mb,
+                    nice=settings.worker_nice,
                 )
                 worker.work(burst=burst, logging_level="INFO")
                 problem = "its loop ended"

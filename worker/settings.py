@@ -185,6 +185,11 @@ class Settings(BaseSettings):
         description="Address space in MiB one job of a worker may use (0: no limit); a "
         "synthesis that needs more fails with the reason.",
     )
+    worker_nice: int = Field(
+        default=10, ge=0, le=19,
+        description="Niceness of a worker's job processes (0-19): above the API's, so that "
+        "the API answers at once while the jobs take every core.",
+    )
     min_characteristic_length: PositiveFloat = Field(
         default=1e-6, description="Smallest options.characteristic_length accepted."
     )

@@ -139,6 +139,59 @@ def test_the_fan_in_reads_the_chunks_seeds_back_instead_of_recomputing_them(
     assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
 
 
+def _drain_chunks(redis_conn: Redis) -> None:
+    """Run the queued chunks only: a fan-in job they enqueue stays queued."""
+    chunks = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    _Drainer([chunks], connection=redis_conn, serializer=JSONSerializer).work(
+        burst=True, logging_level="WARNING"
+    )
+
+
+def _fan_in_job(redis_conn: Redis, sid: str) -> Job | None:
+    (job,) = Job.fetch_many([fanout.finalize_job_id(sid)], connection=redis_conn, serializer=JSONSerializer)
+    return job
+
+
+def test_a_one_chunk_synthesis_is_merged_by_its_chunk_without_a_fan_in_job(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    body = dict(paper_body, **FAST)
+    sid = _submit(redis_conn, body, chunk_size=4)
+    _drain_chunks(redis_conn)
+    snap = SynthesisStore(redis_conn).snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    assert _fan_in_job(redis_conn, sid) is None
+    assert snap.result is not None
+    assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
+    # Recovery finds it final: nothing to repair, and it leaves the active set.
+    assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == []
+    assert not redis_conn.sismember(scheduler.ACTIVE_KEY, sid)
+
+
+def test_a_merge_that_fails_in_the_chunk_is_left_to_the_fan_in_job(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = worker.jobs.summarize
+    calls: list[int] = []
+
+    def summarize(*args: Any) -> dict[str, Any]:
+        calls.append(1)
+        if len(calls) == 1:
+            raise ValueError("a merge that fails once")
+        return real(*args)
+
+    monkeypatch.setattr(worker.jobs, "summarize", summarize)
+    body = dict(paper_body, **FAST)
+    sid = _submit(redis_conn, body, chunk_size=4)
+    _drain_chunks(redis_conn)
+    store = SynthesisStore(redis_conn)
+    assert store.status(sid) == c.STATUS_RUNNING
+    job = _fan_in_job(redis_conn, sid)
+    assert job is not None and job.get_status() == JobStatus.QUEUED
+    _drain(redis_conn)
+    assert store.status(sid) == c.STATUS_FINISHED and len(calls) == 2
+
+
 def test_a_chunk_splits_for_an_idle_worker_and_every_start_runs_once(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -8,6 +8,7 @@ could, so that they take seconds.
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import time
@@ -16,9 +17,9 @@ from typing import Any
 
 import pytest
 from redis import Redis
-from worker_support import worker_process
+from worker_support import EXAMPLE, worker_process
 
-from service.processes import kill_tree, motionsynth_argv, wait_until
+from service.processes import child_pids, kill_tree, motionsynth_argv, wait_until
 from solver.synthesis.multistart import solve
 from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
@@ -235,3 +236,22 @@ def test_an_idle_worker_gets_half_of_a_running_chunk(
     assert sorted(t["index"] for t in result["traces"]) == list(range(8))
     alone = solve(parse_synthesis(body))
     assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
+
+
+def _niceness(pid: int) -> int:
+    with open(f"/proc/{pid}/stat") as stat:
+        return int(stat.read().rpartition(")")[2].split()[16])  # field 19, after the name
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads niceness from /proc")
+def test_a_workers_jobs_run_at_its_niceness_and_the_worker_at_its_own(redis_conn: Redis) -> None:
+    store = SynthesisStore(redis_conn)
+    # 64 planar 4R starts: seconds of work, so the horse is still there when looked at.
+    body = json.loads((EXAMPLE.parent / "planar_4r.json").read_text()) | {"starts": 64}
+    with worker_process("nice", MOTIONSYNTH_WORKER_NICE="7") as process:
+        sid = _submit(redis_conn, body, chunk_size=64)
+        wait_until(lambda: store.chunks(sid)[0].state == c.CHUNK_RUNNING, 120,
+                   "the chunk to run", alive=process, interval=0.01)
+        (horse,) = child_pids(process.pid)
+        assert _niceness(horse) == _niceness(os.getpid()) + 7
+        assert _niceness(process.pid) == _niceness(os.getpid())  # heartbeats keep their priority
