@@ -130,10 +130,11 @@ class Family(Protocol):
         """The seeded sources the family has: ``"exact"``, ``"algebraic"``."""
         ...
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        """Dyad parameters (n_dyad,) of a seeded source: for ``"exact"`` the dyads through five
-        image points ``q`` (5, k) exactly (:mod:`solver.chains.rotary.burmester`), for
-        ``"algebraic"`` those of the quadric pencil fitted to all image points ``q`` (N, k)."""
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        """Dyad parameters (n_dyad,) of a seeded source from the task's image points ``q``
+        (N, k): for ``"exact"`` the dyads through the five ``locations`` exactly
+        (:mod:`solver.chains.rotary.burmester`; a spatial family places their lines by all
+        N), for ``"algebraic"`` those of the quadric pencil fitted to ``locations`` (all)."""
         ...
 
     def auto_length(self, q: Array) -> float:

@@ -219,8 +219,10 @@ class Options(BaseModel):
         default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
         description="Where the starts after the initial guesses come from, in this order: "
         "'exact': the RR dyads through five of the locations exactly (Burmester theory; "
-        "planar and spherical chains, paired into 4R starts), on a few subsets of five spread "
-        "over the task; 'algebraic' (planar): the dyads of the pencil of constraint quadrics "
+        "planar and spherical chains, paired into 4R starts; spatial chains: the spherical RR "
+        "dyads through five rotations, their lines placed by least squares over all the "
+        "locations, paired into 4C starts), on a few subsets of five spread over the task; "
+        "'algebraic' (planar): the dyads of the pencil of constraint quadrics "
         "fitted to all the locations at once by one SVD (Ge et al. 2017), paired into 4R starts; "
         "'random': the chain's random starts. Seeded starts come first, in the list's order, and take "
         "slots of 'starts'; without 'random', slots past the seeds are not run. Default: "

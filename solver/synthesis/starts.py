@@ -7,8 +7,9 @@ are themselves deterministic functions of the task, computed once per task and p
 sharing anything.
 
 Order of the starts: the guesses; then the seeds of each seeded source ``options.starts_from``
-names, in its order (``"exact"``: Burmester's dyads of subsets of five; ``"algebraic"``: the
-dyads of a pencil of quadrics fitted to all locations), best fit to the whole task first:
+names, in its order (``"exact"``: Burmester's dyads of subsets of five, for spatial chains
+those of the rotations with lines fitted to all locations; ``"algebraic"``: the dyads of a
+pencil of quadrics fitted to all locations), best fit to the whole task first:
 an open chain's dyads, a closed chain's pairs of dyads of one group (from an exact subset,
 a 4R through those five locations exactly); then random starts if it names ``"random"`` (a
 closed chain's: pairs from its dyad pool).
@@ -152,8 +153,9 @@ def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]
     if source not in fam.seed_sources:
         return []
     if source == "exact":
-        return [(subset, fam.seed_dyads(source, task.q[subset])) for subset in spread_subsets(len(task.q))]
-    return [(list(range(len(task.q))), fam.seed_dyads(source, task.q))]
+        return [(subset, fam.seed_dyads(source, task.q, subset)) for subset in spread_subsets(len(task.q))]
+    every = list(range(len(task.q)))
+    return [(every, fam.seed_dyads(source, task.q, every))]
 
 
 def task_seeds(task: Task) -> Seeds:
@@ -183,7 +185,6 @@ def task_seeds(task: Task) -> Seeds:
     # Seeds are scored by the refined search whatever the task's mode: the same distances,
     # found in milliseconds where the paper's fine grid takes a fraction of a second.
     scoring = replace(task, mode="refined", resolution=None)
-    open_problem = Problem(scoring)
     seeds = Seeds()
     for source in sources:
         found: list[tuple[float, Array, int]] = []
@@ -203,7 +204,9 @@ def task_seeds(task: Task) -> Seeds:
                     if better is not None:
                         found.append((better[0], params, better[1]))
                     continue
-                f = float(open_problem.fun_grad(params)[0])
+                # A fresh problem per seed: a refining chain's (spatial) warm start from the
+                # previous seed's nearest points would score this one in the wrong basin.
+                f = Problem(scoring).fun(params)
                 if np.isfinite(f):
                     found.append((f, params, 1))
         found.sort(key=lambda item: item[0])
@@ -217,8 +220,8 @@ def task_seeds(task: Task) -> Seeds:
 def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
     """The result's ``seeds``: ``from`` (``starts_from``), the ``subsets`` solved (source,
     locations and the real ``dyads`` each gave), the indices of the ``seeded_starts`` by
-    source, and ``unavailable``: the seeded sources named that the chain has not (spatial
-    chains have none, spherical ones no ``"algebraic"``).  None for a chain with no seeded
+    source, and ``unavailable``: the seeded sources named that the chain has not (spherical
+    and spatial ones have no ``"algebraic"``).  None for a chain with no seeded
     source when the request left ``starts_from`` to its default."""
     fam = task.chain.family
     named = [s for s in task.starts_from if s in SEED_SOURCES]
@@ -403,8 +406,8 @@ def _start_from_indicatrix(
     so this fixes every direction and twist before the translations are looked at; random
     4C starts reach the best far less often (bench/chains_bench.py).
     """
-    # The indicatrix's own random starts, as before seeds existed: exact spherical seeds
-    # for a 4C's directions are not benchmarked.
+    # The indicatrix's own random starts: the exact spherical solutions enter as the 4C's
+    # seeds already (task_seeds, by the family's seed_dyads).
     sph = replace(task, chain=indicatrix, q=task.q[:, :4], guesses=[], length=1.0, centre=None,
                   spread=0.0, warnings=[], starts_from=("random",))
     r = run_start(sph, index)

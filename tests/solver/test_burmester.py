@@ -256,8 +256,8 @@ def test_sources_a_chain_lacks_are_named_and_without_random_nothing_runs():
     assert result["seeds"]["unavailable"] == ["algebraic"]
     assert result["starts"]["failed"] == 3 and result["best"] is None
     spatial = json.loads((EXAMPLES / "spatial_cc.json").read_text())
-    task = prepare(parse_synthesis(spatial | {"starts": 1}))
-    assert starts.seeds_report(task, []) is None  # the default names "exact": no noise
+    task = prepare(parse_synthesis(spatial | {"starts": 1, "options": {"starts_from": ["algebraic", "exact"]}}))
+    assert starts.seeds_report(task, [])["unavailable"] == ["algebraic"]
 
 
 def test_closed_chain_without_random_runs_no_pool_pairs():

@@ -140,8 +140,8 @@ class PlanarFamily:
 
     seed_sources = ("exact", "algebraic")
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        return self.exact_dyads(q) if source == "exact" else self.algebraic_dyads(q)
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        return self.exact_dyads(q[locations]) if source == "exact" else self.algebraic_dyads(q[locations])
 
     def exact_dyads(self, q: Array) -> list[Array]:
         """The real dyads through five image points ``q`` (5, 4) exactly, at most four

@@ -35,6 +35,7 @@ from solver.algebra import (
 from solver.chains.bound_terms import Term
 from solver.chains.kernels import DyadKernels
 from solver.chains.protocol import ClosedChain, OpenChain, vector_text
+from solver.chains.rotary.burmester import spherical_rr_dyads
 from solver.chains.spatial import dprime, dyad_kernels
 from solver.chains.spatial.dprime import spatial_dprime
 from solver.chains.spatial.loop_kernels import SpatialLoopKernels
@@ -242,10 +243,35 @@ class SpatialFamily:
     def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
         return axial_bound_terms(task, bounds, names, crank=False)
 
-    seed_sources: tuple[str, ...] = ()  # no five-location synthesis of CC dyads yet
+    seed_sources = ("exact",)
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        return []
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        """CC dyads (10,) by the principle of transference: the spherical RR dyads through the
+        five ``locations``' rotations exactly, each with its lines placed by all of ``q`` (N, 8).
+
+        A CC dyad keeps the dual angle ``alpha^ = alpha + eps a`` between its fixed line
+        ``S = (s, p_f x s)`` and its moving line, carried to ``V_i = (v_i, x_i x v_i)`` with
+        ``v_i = R_i w`` and ``x_i = R_i p_m + t_i``: ``S . V_i = cos(alpha^) = cos(alpha)
+        - eps a sin(alpha)``.  The real part, ``s . R_i w = cos(alpha)``, is a spherical RR
+        dyad on the rotations alone, whose five-location solutions are exact
+        (:meth:`SphericalFamily.exact_dyads`).  With the directions fixed the dual part,
+        ``s . (x_i x v_i) + v_i . (p_f x s) = -a sin(alpha)``, is
+        ``n_i . (R_i p_m + t_i - p_f) = a`` with ``n_i = s x v_i / sin(alpha)``: linear in
+        the two lines' points (two unknowns each, normal to their directions; a point's
+        component along its line is a slide of the joint, which the nearest points absorb)
+        and the distance ``a``, one equation a location.  All N locations fix those five
+        unknowns by least squares (:func:`fit_lines`), so a seed fits the whole task's
+        translations however its five rotations were chosen; on an exact task the true
+        dyad's directions are among the spherical solutions and its lines solve the system
+        exactly.  Seeds whose lines :meth:`dyad_from_directions` cannot place are left out.
+        """
+        R = matrix_from_quaternion(unit_quaternions(q[locations, :4]))
+        out = []
+        for s, w, alpha in spherical_rr_dyads(R):
+            dyad = self.dyad_from_directions(s, w, alpha, q)
+            if dyad is not None:
+                out.append(dyad)
+        return out
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start (10,): a cone fit for the directions, then both lines placed by least squares.

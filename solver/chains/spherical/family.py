@@ -443,8 +443,8 @@ class SphericalFamily:
 
     seed_sources = ("exact",)
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        return self.exact_dyads(q)
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        return self.exact_dyads(q[locations])
 
     def exact_dyads(self, q: Array) -> list[Array]:
         """The real dyads through five rotations ``q`` (5, 4) exactly, at most six
