@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from solver.chains.planar import PLANAR_4R, PLANAR_RR
+from solver.chains.projected.family import PROJECTED_4R, PROJECTED_RR
 from solver.chains.protocol import Chain, ClosedChain, Family, OpenChain
 from solver.chains.spatial import SPATIAL_4C, SPATIAL_CC
 from solver.chains.spherical import SPHERICAL_4R, SPHERICAL_RR
@@ -12,6 +13,13 @@ from solver.chains.spherical import SPHERICAL_4R, SPHERICAL_RR
 CHAINS: dict[str, Chain] = {c.name: c for c in (
     PLANAR_RR, PLANAR_4R, SPHERICAL_RR, SPHERICAL_4R, SPATIAL_CC, SPATIAL_4C)}
 """Chain name -> chain, in catalogue order."""
+
+# Approximately bi-invariant metrics (docs/metric.md): planar chains projected onto the sphere;
+# a spherical chain's own metric is bi-invariant on SO(3) already.  Spatial chains have none.
+PLANAR_RR.metrics["bi_invariant"] = PROJECTED_RR
+PLANAR_4R.metrics["bi_invariant"] = PROJECTED_4R
+SPHERICAL_RR.metrics["bi_invariant"] = SPHERICAL_RR
+SPHERICAL_4R.metrics["bi_invariant"] = SPHERICAL_4R
 
 
 def catalog() -> dict[str, Any]:

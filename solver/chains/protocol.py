@@ -338,11 +338,17 @@ class Chain:
     """A start's compute time, roughly, on one core (the paper's-size task): the hint from
     which the worker sizes its chunks (:func:`worker.constants.chunk_size_for`)."""
 
+    metrics: dict[str, Chain]
+    """The metrics a request may name (``options.metric``), each with the chain that computes
+    the objective in it: ``{"image": self}`` (the paper's) unless the registry
+    (:mod:`solver.chains`) adds others, so that a chain has only the metrics it opts into."""
+
     def __init__(self, name: str, family: Family, start_seconds: float) -> None:
         self.name = name
         self.family = family
         self.start_seconds = start_seconds
         self.n_dyad = 2 * family.n_frame + family.n_link
+        self.metrics = {"image": self}
 
     @property
     def slides(self) -> NDArray[np.bool_]:

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.chains import Chain, ClosedChain
+from solver.chains import CHAINS, Chain, ClosedChain
 from solver.chains.protocol import Manifold
 from solver.errors import InfeasibleDesign
 from solver.nearest import Nearest
@@ -81,6 +81,13 @@ def fit(request: Any) -> Fitted:
         When a closed chain's design cannot be assembled at any crank angle.
     """
     task = task_from(request, request.locations, request.options)
+    if task.metric != "image" and task.chain is not CHAINS[request.chain]:
+        # A projected metric's nearest points are poses of the design's spherical image:
+        # the motion and pictures show the planar design's own poses, matched to the
+        # locations in the image metric at the same length and frame.
+        options = request.options.model_copy(update={"metric": "image", "frame": task.frame,
+                                                     "characteristic_length": task.length})
+        return fit(request.model_copy(update={"options": options}))
     chain, fam = task.chain, task.chain.family
     params, branch = fam.params_from_design(request.design, chain.closed, task.length)
     rows, near = design_report(task, from_user(task, params, branch)[0], branch)

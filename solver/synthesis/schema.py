@@ -215,6 +215,15 @@ class Options(BaseModel):
         "'branch', 'crank' and 'grashof' apply to closed chains only.",
     )
     degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
+
+    @model_validator(mode="after")
+    def _metric_takes_no_bounds(self) -> Options:
+        """Bounds are enforced in the image metric's parameters: another metric refuses them
+        (the per-chain models add ``metric`` and ``bounds``)."""
+        metric, bounds = getattr(self, "metric", "image"), getattr(self, "bounds", None)
+        if metric != "image" and bounds is not None and bounds.model_dump(exclude_none=True):
+            raise ValueError(f"options.bounds: the metric {metric!r} takes no bounds")
+        return self
     starts_from: list[StartSource] = Field(
         default_factory=lambda: list(DEFAULT_STARTS_FROM), min_length=1, max_length=len(START_SOURCES),
         description="Where the starts after the initial guesses come from, in this order: "
@@ -248,14 +257,30 @@ OpenChainOptions = create_model(
 )
 
 
+METRIC_TEXT = ("Distance of two locations: 'image' (default), the paper's image-space "
+               "metric; 'bi_invariant', an approximately bi-invariant one (planar chains: "
+               "the locations projected onto the rotations of a sphere whose radius is the "
+               "characteristic length, default 'auto' = 24 L / pi for the largest distance L "
+               "of an origin from the centroid, the frame always centred; spherical chains: "
+               "their own metric, bi-invariant on SO(3) already). Spatial chains have 'image' "
+               "only. docs/metric.md.")
+
+
+def _metric_field(chain: Chain) -> tuple[Any, Any]:
+    """``options.metric``: the metrics the chain has (:attr:`Chain.metrics
+    <solver.chains.protocol.Chain.metrics>`)."""
+    return Literal[tuple(chain.metrics)], Field("image", description=METRIC_TEXT)
+
+
 def _options_model(chain: Chain) -> type[Options]:
     """A closed chain takes every requirement, a dyad only those it has; each chain takes
-    the bounds it has (``options.bounds``)."""
+    the bounds (``options.bounds``) and the metrics (``options.metric``) it has."""
     base = Options if chain.closed else OpenChainOptions
     bounds = _bounds_model(chain)
     return create_model(
         f"{_camel(chain.name)}Options", __base__=base,
         __doc__=f"Solver options of a {chain.name} synthesis.",
+        metric=_metric_field(chain),
         bounds=(bounds, Field(default_factory=bounds,
                               description="Bounds on the design, enforced inside the "
                               "optimisation; solutions outside them are dropped and counted "
@@ -298,6 +323,14 @@ def bound_error(chain: Any, loc: list[Any], kind: str) -> str | None:
     if chain in CHAINS and kind == "extra_forbidden" and len(loc) == 3 \
             and list(loc[:2]) == ["options", "bounds"]:
         return f"{chain} has no bound {loc[2]!r}; its bounds are: {', '.join(CHAINS[chain].bound_fields)}"
+    return None
+
+
+def metric_error(chain: Any, loc: list[Any], kind: str) -> str | None:
+    """A person's message for a metric the chain does not have (``loc`` from ``options``)."""
+    if chain in CHAINS and kind == "literal_error" and list(loc) == ["options", "metric"]:
+        return (f"{chain} has only the metric(s) {', '.join(CHAINS[chain].metrics)}: 'bi_invariant' "
+                "covers the planar and spherical chains (docs/metric.md)")
     return None
 
 
@@ -347,11 +380,14 @@ def _evaluate_model(chain: Chain) -> type[BaseModel]:
             Field(min_length=1, max_length=MAX_LOCATIONS),
         ),
         design=(fam.design_model(chain.closed), ...),
-        options=(Options, Field(default_factory=Options)),
+        options=(EVALUATE_OPTIONS[chain.name], Field(default_factory=EVALUATE_OPTIONS[chain.name])),
     )
 
 
 OPTIONS_MODELS = {name: _options_model(c) for name, c in CHAINS.items()}
+EVALUATE_OPTIONS = {name: create_model(f"{_camel(name)}EvaluateOptions", __base__=Options,
+                                       __doc__=f"Options of a {name} evaluation.", metric=_metric_field(c))
+                    for name, c in CHAINS.items()}
 SYNTHESIS_MODELS = {name: _synthesis_model(c) for name, c in CHAINS.items()}
 EVALUATE_MODELS = {name: _evaluate_model(c) for name, c in CHAINS.items()}
 
@@ -394,7 +430,7 @@ def error_list(exc: Any) -> list[dict[str, str]]:
         message = chain_error(err["type"], err.get("ctx"))
         if message is not None:
             loc = loc + ["chain"]
-        message = message or bound_error(chain, loc, err["type"])
+        message = message or bound_error(chain, loc, err["type"]) or metric_error(chain, loc, err["type"])
         out.append({"field": ".".join(str(p) for p in loc) or "(body)",
                     "message": message or err["msg"]})
     return out

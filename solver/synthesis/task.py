@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from solver.chains import CHAINS, Chain, OpenChain
+from solver.chains.projected.family import ProjectedFamily
 from solver.chains.protocol import Manifold
 from solver.descent.bfgs import ITERATED, ITERATION, OuterResult, bfgs, finite_difference_gradient, new_state, result
 from solver.descent.compiled import gauss_newton_metric
@@ -81,6 +82,7 @@ class Task:
     spread: float = 0.0
     warnings: list[str] = field(default_factory=list)
     starts_from: tuple[str, ...] = ("random",)
+    metric: str = "image"
 
     @cached_property
     def constraints(self) -> Any:
@@ -106,7 +108,7 @@ class Task:
         """The options that reproduce this task's metric: passed back to ``evaluate`` with a
         reported design, they give the reported objective."""
         return {"inner": self.mode, "grid": self.resolution, "characteristic_length": self.length,
-                "frame": self.frame, "max_iterations": self.max_iterations}
+                "frame": self.frame, "max_iterations": self.max_iterations, "metric": self.metric}
 
 
 def _spread(origins: Array) -> float:
@@ -116,9 +118,14 @@ def _spread(origins: Array) -> float:
 def task_from(request: Any, locations: list[Any], options: Any) -> Task:
     """The numbers of a request's locations and options (no starts yet); shared by synthesis
     and ``evaluate`` so that both see one metric."""
-    chain = CHAINS[request.chain]
-    fam = chain.family
-    frame = options.frame
+    user_chain = CHAINS[request.chain]
+    metric = getattr(options, "metric", "image")
+    chain = user_chain.metrics[metric]
+    # The locations, their frame and their length are the user's chain's; a projected metric
+    # (solver.chains.projected) maps the centred planar task onto the sphere at the end.
+    fam = user_chain.family
+    projected = chain.family if isinstance(chain.family, ProjectedFamily) else None
+    frame = "centred" if projected is not None else options.frame
     q1 = fam.image_points(locations, 1.0)
     origins = fam.origins(q1)
     if origins is None:
@@ -126,7 +133,8 @@ def task_from(request: Any, locations: list[Any], options: Any) -> Task:
     length_option = options.characteristic_length
     if length_option is None:
         length_option = "auto" if frame == "centred" else 1.0
-    length = fam.auto_length(q1) if length_option == "auto" else float(length_option)
+    auto_length = (projected or fam).auto_length
+    length = auto_length(q1) if length_option == "auto" else float(length_option)
     q = fam.image_points(locations, length)
     warnings: list[str] = []
     centre = None
@@ -143,8 +151,10 @@ def task_from(request: Any, locations: list[Any], options: Any) -> Task:
                 "spreads from the world origin, and the image-space metric depends on where the "
                 "origin is: consider options.frame = 'centred' (origin at the centroid, length 'auto')"
             )
+    if projected is not None:
+        q = projected.project(q)
     return Task(request, chain, q, length, options.inner, options.grid, [], 0, 0,
-                options.max_iterations, frame, centre, spread, warnings, tuple(options.starts_from))
+                options.max_iterations, frame, centre, spread, warnings, tuple(options.starts_from), metric)
 
 
 def prepare(request: Any) -> Task:

@@ -389,7 +389,7 @@ class SphericalFamily:
     n_link = 1
     link_P = np.diag([1.0, 1.0, 0.0, 0.0])[None]  # e1^2 + e2^2 = sin^2(alpha/2)
     length_params = np.zeros(5, dtype=bool)
-    location_model = SphericalLocation
+    location_model: type[BaseModel] = SphericalLocation
     location_formats = SPHERICAL_FORMATS
     indicatrix = None  # closed-chain starts are two dyads fitted alone (see multistart)
     joint_names = ("theta_deg", "phi_deg")
@@ -432,7 +432,7 @@ class SphericalFamily:
         """Spherical tasks have no translations: the characteristic length is 1."""
         return 1.0
 
-    def origins(self, q: Array) -> None:
+    def origins(self, q: Array) -> Array | None:
         return None
 
     def world_shift(self, c: Array) -> Array:

@@ -1,0 +1,1 @@
+"""Planar chains projected onto the sphere: the approximately bi-invariant metric."""
