@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from solver.chains import CHAINS
-from solver.synthesis.schema import bound_error, chain_error
+from solver.synthesis.schema import bound_error, chain_error, metric_error
 
 
 def error_item(error: Any) -> dict[str, Any]:
@@ -23,5 +23,5 @@ def error_item(error: Any) -> dict[str, Any]:
     message = chain_error(kind, error.get("ctx"))
     if message is not None:
         loc.append("chain")
-    message = message or bound_error(chain, loc[1:], kind)
+    message = message or bound_error(chain, loc[1:], kind) or metric_error(chain, loc[1:], kind)
     return {"loc": loc, "msg": message or str(error["msg"]), "type": kind}

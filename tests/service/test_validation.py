@@ -68,6 +68,18 @@ def test_wrong_shapes_answer_422_with_the_field(
     assert loc in _locs(client.post("/v1/syntheses", json=dict(paper_body, **change)))
 
 
+@pytest.mark.parametrize("path", ["/v1/syntheses", "/v1/evaluate"])
+def test_a_metric_the_chain_has_not_answers_422_on_it(client: httpx.Client, path: str) -> None:
+    body = {"chain": "spatial_cc", "options": {"metric": "bi_invariant"},
+            "locations": [{"quaternion": [0, 0, 0, 1], "translation": [float(i), 0, 0]} for i in range(6)]}
+    if path == "/v1/evaluate":
+        body["design"] = {"fixed_line": {"point": [0, 0, 0], "direction": [0, 0, 1]},
+                          "moving_line": {"point": [1, 0, 0], "direction": [0, 1, 0]}, "alpha_deg": 90, "a": 1}
+    errors = _errors(client.post(path, json=body))
+    assert errors[0]["loc"] == ["body", "options", "metric"]
+    assert "only the metric(s) image" in errors[0]["msg"]
+
+
 def test_unknown_and_missing_chain_answer_422_on_chain(
     client: httpx.Client, paper_body: dict[str, Any]
 ) -> None:
