@@ -20,7 +20,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from redis import Redis, RedisError
 from redis.asyncio import Redis as AsyncRedis
@@ -310,6 +310,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """The shipped example requests by name, for the page (empty outside a source tree)."""
         files = sorted(examples.glob("*.json")) if examples.is_dir() else []
         return {f.stem: json.loads(f.read_text(encoding="utf-8")) for f in files}
+
+    @app.get("/favicon.ico", include_in_schema=False)
+    def favicon() -> FileResponse:
+        """The page's icon (an SVG: every browser the page supports reads one)."""
+        return FileResponse(static / "favicon.svg", media_type="image/svg+xml")
 
     @app.get("/", include_in_schema=False)
     def home() -> HTMLResponse:
