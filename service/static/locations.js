@@ -15,9 +15,12 @@ function fieldSize(field, format) {
 
 const matrixWidth = (format) => (format === "homogeneous" ? 4 : 3);
 
+// The table's columns: those of the chain and format it was drawn for (the selects may
+// already show the next ones while a switch converts the rows).
 export function columns(chainName, format) {
-  const chain = chains[chainName || $("chain").value];
-  format = format || $("format").value;
+  const table = $("locations").dataset;
+  const chain = chains[chainName || table.chain || $("chain").value];
+  format = format || table.format || $("format").value;
   const cols = [];
   for (const field of Object.keys(chain.location_formats[format])) {
     const n = fieldSize(field, format), w = matrixWidth(format);
@@ -32,6 +35,7 @@ export function columns(chainName, format) {
 }
 
 function drawHeader() {
+  Object.assign($("locations").dataset, { chain: $("chain").value, format: $("format").value });
   const tr = document.createElement("tr");
   tr.innerHTML = "<th>#</th>" + columns().map((c) => `<th>${c.label}</th>`).join("");
   $("locations").tHead.replaceChildren(tr);
@@ -81,7 +85,7 @@ export function cellValue(text) {
 // The table's locations in the request's shape (a homogeneous matrix gets its 0 0 0 1 row).
 export function readLocations() {
   const cols = columns();
-  const format = $("format").value;
+  const format = $("locations").dataset.format;
   return [...body().rows].map((tr) => {
     const loc = {};
     cols.forEach((c, k) => {
@@ -106,7 +110,7 @@ export function formatOf(loc) {
 
 // A location's cell values in the table's columns (a 4x4 matrix gives its top three rows).
 function valuesOf(loc) {
-  const w = matrixWidth($("format").value);
+  const w = matrixWidth($("locations").dataset.format);
   return columns().map((c) => {
     const v = loc[c.field];
     if (v === undefined || v === null) return undefined;
@@ -127,7 +131,7 @@ export function setLocations(locations) {
 export function setRows(rows) {
   const n = columns().length;
   body().replaceChildren();
-  rows.forEach((r) => addRow(r.length === n + 4 && $("format").value === "homogeneous" ? r.slice(0, n) : r));
+  rows.forEach((r) => addRow(r.length === n + 4 && $("locations").dataset.format === "homogeneous" ? r.slice(0, n) : r));
 }
 
 function fillFormats(name) {
@@ -170,7 +174,7 @@ export function switchFormat(toFormat) {
 }
 
 export function switchChain(name) {
-  const fromFormat = $("format").value;
+  const fromFormat = $("locations").dataset.format;
   const formats = Object.keys(chains[name].location_formats);
   const toFormat = formats.includes(fromFormat) ? fromFormat : formats[0];
   const rows = convertRows(toFormat);

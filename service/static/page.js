@@ -129,6 +129,7 @@ async function submit() {
   const links = answer.body.links;
   const run = { id: answer.body.id, links, submitted: body, abort: new AbortController(), tracing: false, again: false };
   state.run = run;
+  $("output").dataset.synthesis = run.id;
   $("run").disabled = true; $("cancel").disabled = false;
   $("status").textContent = "queued";
   let final = null;

@@ -47,6 +47,30 @@ def _svg_text(page: Any, selector: str) -> str:
     return text
 
 
+def _run(page: Any, stack: LocalService, example: str, starts: int | None = None) -> None:
+    """Load a shipped example on a fresh page, synthesise it and wait for the chosen solution."""
+    page.goto(stack.base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#locations tbody tr').length > 0")
+    page.select_option("#example", example)
+    page.click("#load-example")
+    if starts is not None:
+        page.fill("#starts", str(starts))
+    page.click("#run")
+    page.wait_for_function("document.getElementById('status').textContent === 'finished'",
+                           timeout=180_000)
+    page.wait_for_function("document.querySelector('#solutions tbody tr.chosen') !== null")
+    # The picture loads last and moves what is under it: wait for the page to settle.
+    page.wait_for_function("document.getElementById('mechanism').complete && "
+                           "document.getElementById('mechanism').naturalWidth > 0")
+
+
+def _result(page: Any) -> dict[str, Any]:
+    """The result the page offers for download (its own copy of the API's)."""
+    result: dict[str, Any] = page.evaluate(
+        "fetch(document.getElementById('download-json').href).then(r => r.json())")
+    return result
+
+
 def test_the_page_synthesises_the_papers_task_and_shows_the_mechanism(
     page: Any, stack: LocalService, tmp_path: Path
 ) -> None:
@@ -70,12 +94,50 @@ def test_the_page_synthesises_the_papers_task_and_shows_the_mechanism(
     page.wait_for_selector("#animation-box:not([hidden])")
     page.screenshot(path=str(tmp_path / "page-finished.png"), full_page=True)
 
+    # Why the best is not buildable, in the result's own terms, locations numbered from 1.
+    result = _result(page)
+    best = result["solutions"][0]
+    assert not best["defects"]["buildable"] and not best["defects"]["order"]
+    reached = " ".join(str(i + 1) for i in best["defects"]["order_reached"])
+    row = page.text_content("#solutions tbody tr[data-rank='1']")
+    assert "not buildable" in row and f"order: locations reached {reached}" in row, row
+
+    # The design is a table of its fields, to the digits shown.
+    u = best["design"]["u"]
+    chosen = page.get_attribute("#solutions tbody tr.chosen", "data-rank")
+    if chosen == "1":
+        cell = page.text_content("#design-table tr[data-name='u'] td.num")
+        assert cell == f"({float(f'{u[0]:.4g}'):g}, {float(f'{u[1]:.4g}'):g})", cell
+
+    # Degenerate solutions are folded away behind their count.
+    degenerate = [s["rank"] for s in result["solutions"] if s["degenerate"]]
+    visible = page.locator("#solutions tbody tr:visible")
+    assert visible.count() == len(result["solutions"]) - len(degenerate)
+    if degenerate:
+        assert page.is_visible("#show-degenerate")
+        assert str(len(degenerate)) in page.text_content("#show-degenerate")
+        page.click("#show-degenerate")
+        assert visible.count() == len(result["solutions"])
+        page.click("#show-degenerate")
+
     first = _svg_text(page, "#mechanism")
-    page.click("#solutions tbody tr[data-rank='2']")
-    page.wait_for_function("document.getElementById('mechanism').dataset.solution === '2'")
+    other = next(s["rank"] for s in result["solutions"]
+                 if not s["degenerate"] and str(s["rank"]) != chosen)
+    page.click(f"#solutions tbody tr[data-rank='{other}']")
+    page.wait_for_function(f"document.getElementById('mechanism').dataset.solution === '{other}'")
     assert _svg_text(page, "#mechanism") != first
-    assert '"u"' in page.text_content("#design")
+    assert page.locator("#design-table tr[data-name='u']").count() == 1
     page.screenshot(path=str(tmp_path / "page-second-solution.png"), full_page=True)
+
+    # A rejected submission keeps the last result on the page.
+    rows = page.locator("#solutions tbody tr").count()
+    page.fill("#locations tbody tr[data-row='2'] td[data-field='x'] input", "two")
+    page.click("#run")
+    page.wait_for_selector("#locations tbody tr[data-row='2'] .cell-error")
+    assert page.text_content("#status") == "rejected"
+    assert page.locator("#solutions tbody tr").count() == rows
+    assert page.get_attribute("#mechanism", "src")
+    assert page.get_attribute("#download-json", "href")
 
 
 def test_an_api_error_shows_next_to_the_cell_it_names(
@@ -113,3 +175,238 @@ def test_docs_render_every_operation_offline(page: Any, stack: LocalService, tmp
     local = (stack.base_url, "blob:", "data:")
     assert all(url.startswith(local) for url in requests), requests
     page.screenshot(path=str(tmp_path / "docs.png"))
+
+
+# -- issue 20: the page as a designer's tool ---------------------------------------------------
+_OVERLAP = """() => {
+  const input = document.getElementById('input').getBoundingClientRect();
+  const output = document.getElementById('output').getBoundingClientRect();
+  const box = document.getElementById('locations-box');
+  const table = box.getBoundingClientRect();
+  // What is painted at the middle of each result heading and picture is the result's own.
+  const covered = [...document.querySelectorAll('#output h2, #output h3, #output .picture')]
+    .filter((e) => e.offsetParent !== null)
+    .map((e) => { const r = e.getBoundingClientRect();
+                  const x = r.left + Math.min(r.width / 2, 40), y = r.top + r.height / 2;
+                  e.scrollIntoView({block: 'center'});
+                  const s = e.getBoundingClientRect();
+                  const hit = document.elementFromPoint(s.left + Math.min(s.width / 2, 40), s.top + s.height / 2);
+                  return hit && document.getElementById('output').contains(hit) ? null : e.textContent.slice(0, 40); })
+    .filter((t) => t !== null);
+  return {input: [input.left, input.right], output: [output.left, output.right],
+          table: [table.left, table.right], scrolls: box.scrollWidth > box.clientWidth,
+          page: [document.documentElement.scrollWidth, window.innerWidth], covered};
+}"""
+
+
+def test_the_task_and_result_columns_never_overlap(page: Any, stack: LocalService, tmp_path: Path) -> None:
+    # spatial_4c has the widest table (12 matrix columns); a finished result fills the other.
+    page.set_viewport_size({"width": 1400, "height": 1000})
+    _run(page, stack, "spatial_4c", starts=2)
+    try:
+        for width in (1024, 1400, 1920):
+            page.set_viewport_size({"width": width, "height": 1000})
+            box = page.evaluate(_OVERLAP)
+            page.screenshot(path=str(tmp_path / f"columns-{width}.png"), full_page=True)
+            assert box["input"][1] <= box["output"][0], (width, box)
+            assert box["input"][0] <= box["table"][0] and box["table"][1] <= box["input"][1], (width, box)
+            assert box["output"][1] <= width, (width, box)
+            assert box["page"][0] <= box["page"][1], (width, box)  # no sideways scroll of the page
+            assert box["covered"] == [], (width, box)
+        page.set_viewport_size({"width": 1024, "height": 1000})
+        assert page.evaluate(_OVERLAP)["scrolls"]  # at 1024 the table scrolls in its column
+    finally:
+        page.set_viewport_size({"width": 1400, "height": 1000})
+
+
+def _table(page: Any) -> list[list[str]]:
+    rows: list[list[str]] = page.eval_on_selector_all(
+        "#locations tbody tr", "rows => rows.map(r => [...r.querySelectorAll('input')].map(i => i.value))")
+    return rows
+
+
+def _rotation(q: list[float]) -> Any:
+    import numpy as np
+
+    x, y, z, w = np.asarray(q) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_switching_formats_and_chains_keeps_the_values(page: Any, stack: LocalService) -> None:
+    import json
+
+    import numpy as np
+
+    example = json.loads((Path(__file__).parents[2] / "examples" / "spatial_4c.json").read_text())
+    matrices = [np.array(loc["matrix"], dtype=float) for loc in example["locations"]]
+    page.goto(stack.base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#locations tbody tr').length > 0")
+    page.select_option("#example", "spatial_4c")
+    page.click("#load-example")
+    assert page.input_value("#format") == "homogeneous"
+    # The 0 0 0 1 row is implied, not typed: three rows of four.
+    homogeneous = _table(page)
+    assert [len(r) for r in homogeneous] == [12] * len(matrices)
+    np.testing.assert_allclose(np.array(homogeneous, dtype=float),
+                               [m[:3].ravel() for m in matrices], atol=0)
+
+    page.select_option("#format", "quaternion")
+    quaternions = np.array(_table(page), dtype=float)  # x y z w, then the translation
+    for m, row in zip(matrices, quaternions, strict=True):
+        # The example's matrices have 4 digits: orthonormal to about 1e-4.
+        np.testing.assert_allclose(_rotation(list(row[:4])), m[:3, :3], atol=2e-4)
+        np.testing.assert_allclose(row[4:], m[:3, 3], atol=1e-12)
+
+    for fmt in ("axis_angle", "matrix", "homogeneous"):
+        page.select_option("#format", fmt)
+    back = np.array(_table(page), dtype=float).reshape(-1, 3, 4)
+    for m, b in zip(matrices, back, strict=True):
+        np.testing.assert_allclose(b[:, 3], m[:3, 3], atol=1e-12)
+        np.testing.assert_allclose(b[:, :3], m[:3, :3], atol=2e-4)  # now exactly orthonormal
+
+    # The request the page sends fills in the fourth row.
+    with page.expect_request(lambda r: r.url.endswith("/v1/syntheses") and r.method == "POST") as sent:
+        page.fill("#starts", "1")
+        page.click("#run")
+    body = json.loads(sent.value.post_data)
+    assert all(loc["matrix"][3] == [0, 0, 0, 1] and len(loc["matrix"]) == 4 for loc in body["locations"])
+    page.wait_for_function("document.getElementById('status').textContent === 'finished'",
+                           timeout=180_000)
+
+    # A spherical chain keeps the rotations (its format has no translation)...
+    page.select_option("#format", "quaternion")
+    page.select_option("#chain", "spherical_4r")
+    assert page.input_value("#format") == "quaternion"
+    np.testing.assert_allclose(np.array(_table(page), dtype=float), quaternions[:, :4], atol=1e-12)
+    # ... and back on a spatial one the translation is left to be typed again.
+    page.select_option("#chain", "spatial_cc")
+    rows = _table(page)
+    np.testing.assert_allclose(np.array([r[:4] for r in rows], dtype=float), quaternions[:, :4], atol=1e-12)
+    assert all(r[4:] == ["", "", ""] for r in rows)
+
+    # Planar chains share their poses.
+    page.select_option("#example", "planar_rr")
+    page.click("#load-example")
+    poses = _table(page)
+    page.select_option("#chain", "planar_4r")
+    assert _table(page) == poses
+
+
+_CANVAS = """() => {
+  const c = document.getElementById('view3d'), g = c.getContext('2d');
+  const d = g.getImageData(0, 0, c.width, c.height).data;
+  let ink = 0, hash = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    if (d[i] < 240 || d[i + 1] < 240 || d[i + 2] < 240) ink++;
+    hash = (hash * 31 + d[i] + 7 * d[i + 1] + 13 * d[i + 2]) | 0;
+  }
+  return {ink, hash};
+}"""
+
+
+@pytest.mark.parametrize("example", ["spherical_4r", "spatial_4c"])
+def test_the_3d_view_draws_and_turns(page: Any, stack: LocalService, tmp_path: Path, example: str) -> None:
+    _run(page, stack, example, starts=2)
+    page.wait_for_selector("#view3d-box:not([hidden])")
+    assert page.is_hidden("#animation-box")
+    page.click("#play3d")  # paused: what changes next is the drag's doing
+    page.wait_for_timeout(100)
+    still = page.evaluate(_CANVAS)
+    assert still["ink"] > 2000, still  # links, axes, the body and the desired frames
+    page.wait_for_timeout(200)
+    assert page.evaluate(_CANVAS) == still  # paused means still
+    page.locator("#view3d").screenshot(path=str(tmp_path / f"{example}-3d.png"))
+    page.locator("#view3d").scroll_into_view_if_needed()
+    box = page.locator("#view3d").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x + 120, y + 40, steps=6)
+    page.mouse.up()
+    turned = page.evaluate(_CANVAS)
+    page.locator("#view3d").screenshot(path=str(tmp_path / f"{example}-3d-turned.png"))
+    assert turned["hash"] != still["hash"] and turned["ink"] > 2000, (still, turned)
+    # Playing again animates the motion.
+    page.click("#play3d")
+    page.wait_for_timeout(300)
+    assert page.evaluate(_CANVAS)["hash"] != turned["hash"]
+
+
+def _download(page: Any, selector: str) -> tuple[str, bytes]:
+    with page.expect_download() as info:
+        page.click(selector)
+    download = info.value
+    return download.suggested_filename, Path(download.path()).read_bytes()
+
+
+def test_the_downloads(page: Any, stack: LocalService) -> None:
+    import csv
+    import io
+    import json
+
+    import httpx
+
+    _run(page, stack, "planar_4r", starts=4)
+    result = _result(page)
+    rank = int(page.get_attribute("#solutions tbody tr.chosen", "data-rank"))
+    solution = result["solutions"][rank - 1]
+    page.wait_for_function("document.getElementById('download-motion').hasAttribute('href') && "
+                           "document.getElementById('download-png').hasAttribute('href')")
+
+    name, data = _download(page, "#download-request")
+    request = json.loads(data)
+    example = json.loads((Path(__file__).parents[2] / "examples" / "planar_4r.json").read_text())
+    assert name == "request.json"
+    assert request["chain"] == "planar_4r" and request["starts"] == 4
+    assert request["locations"] == example["locations"]
+
+    name, data = _download(page, "#download-json")
+    assert name == "result.json" and json.loads(data)["solutions"] == result["solutions"]
+
+    name, data = _download(page, "#download-design")
+    assert name == f"design-{rank}.csv"
+    design = dict(csv.reader(io.StringIO(data.decode())))
+    assert design.pop("name") == "value"
+    assert float(design["O_x"]) == solution["design"]["O"][0]
+    assert float(design["B_y"]) == solution["design"]["B"][1]
+    assert float(design["links.coupler"]) == solution["design"]["links"]["coupler"]
+
+    name, data = _download(page, "#download-motion")
+    assert name == f"motion-{rank}.csv"
+    table = list(csv.reader(io.StringIO(data.decode())))
+    header, rows = table[0], table[1:]
+    assert header[:3] == ["sample", "theta_deg", "phi_deg"]
+    assert {"pose.x", "pose.y", "pose.theta_deg", "O_x", "A_y", "C_x"} <= set(header)
+    assert len(rows) >= 180 and all(len(r) == len(header) for r in rows)
+    # The motion passes through each location's nearest pose: the CSV holds them.
+    motion = httpx.get(f"{stack.base_url}/v1/syntheses/{result_id(page)}/motion",
+                       params={"solution": rank, "samples": 180}).json()
+    for loc in motion["locations"]:
+        row = dict(zip(header, rows[loc["sample"]], strict=True))
+        assert float(row["pose.x"]) == loc["achieved"]["x"]
+
+    name, data = _download(page, "#download-svg")
+    assert name == "mechanism.svg" and b"<svg" in data[:500]
+    name, data = _download(page, "#download-png")
+    assert name == "mechanism.png" and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+    # The DXF (planar chains) where the service has the route; without it the link stays dead.
+    assert page.is_visible("#download-dxf")
+    dxf = httpx.get(f"{stack.base_url}/v1/syntheses/{result_id(page)}/design.dxf", params={"solution": rank})
+    if dxf.status_code == 200:
+        name, data = _download(page, "#download-dxf")
+        assert name == f"design-{rank}.dxf" and data == dxf.content and b"SECTION" in data
+    else:
+        assert page.get_attribute("#download-dxf", "href") is None
+
+    icon = httpx.get(stack.base_url + "/favicon.ico")
+    assert icon.status_code == 200 and icon.headers["content-type"].startswith("image/svg+xml")
+    assert b"<svg" in icon.content
+
+
+def result_id(page: Any) -> str:
+    """The synthesis the page shows (the id the page keeps on its result column)."""
+    ident: str = page.get_attribute("#output", "data-synthesis")
+    return ident
