@@ -39,6 +39,7 @@ function loadPaste() {
     if (text.startsWith("{") || text.startsWith("[")) {
       const data = JSON.parse(text);
       if (Array.isArray(data)) setLocations(data);
+      else if (data.solutions && !data.request) throw new Error("this result does not carry its request");
       else loadRequest(Object.assign({ chain: $("chain").value }, data.request || data));
       return;
     }
@@ -92,8 +93,15 @@ function showError(loc, msg) {
       return;
     }
   }
-  const field = document.querySelector(`.field-error[data-loc="${path[0]}"]`);
-  if (field && path.length <= 2) { field.textContent += (field.textContent ? "; " : "") + msg; return; }
+  // Next to the control of the longest part of the path that has one (options.bounds.
+  // fixed_pivot.box goes by the fixed pivots' region), the rest of the path before the message.
+  for (let k = path.length; k > 0; k--) {
+    const field = document.querySelector(`.field-error[data-loc="${path.slice(0, k).join(".")}"]`);
+    if (!field) continue;
+    const text = (k < path.length ? path.slice(k).join(".") + ": " : "") + msg;
+    field.textContent += (field.textContent ? "; " : "") + text;
+    return;
+  }
   $("error").textContent += path.join(".") + ": " + msg + "\n";
 }
 

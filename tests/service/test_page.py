@@ -66,6 +66,7 @@ def _run(page: Any, stack: LocalService, example: str, starts: int | None = None
 
 def _result(page: Any) -> dict[str, Any]:
     """The result the page offers for download (its own copy of the API's)."""
+    page.wait_for_function("document.getElementById('download-json').hasAttribute('href')")
     result: dict[str, Any] = page.evaluate(
         "fetch(document.getElementById('download-json').href).then(r => r.json())")
     return result
@@ -410,3 +411,95 @@ def result_id(page: Any) -> str:
     """The synthesis the page shows (the id the page keeps on its result column)."""
     ident: str = page.get_attribute("#output", "data-synthesis")
     return ident
+
+
+def test_the_option_controls_make_the_request_and_show_its_errors(page: Any, stack: LocalService) -> None:
+    import json
+
+    page.goto(stack.base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#locations tbody tr').length === 10")
+    # A dyad has no circuit, branch, crank or Grashof class to require.
+    assert page.is_disabled("#require input[value='circuit']")
+    page.check("#require input[value='order']")
+    page.select_option("#frame", "centred")
+    page.select_option("#fixed_pivot-shape", "box")
+    for part, value in zip(("xmin", "ymin", "xmax", "ymax"), ("0", "-8", "14", "8"), strict=True):
+        page.fill(f"#fixed_pivot-values input[data-part='{part}']", value)
+    page.select_option("#moving_pivot-shape", "circle")
+    for part, value in zip(("cx", "cy", "r"), ("0", "0", "15"), strict=True):
+        page.fill(f"#moving_pivot-values input[data-part='{part}']", value)
+    page.fill("#link-min", "1")
+    page.fill("#link-max", "40")
+    page.fill("#starts", "2")
+    with page.expect_request(lambda r: r.url.endswith("/v1/syntheses") and r.method == "POST") as sent:
+        page.click("#run")
+    options = json.loads(sent.value.post_data)["options"]
+    assert options["require"] == ["order"] and options["frame"] == "centred"
+    assert options["bounds"] == {"fixed_pivot": {"box": [[0, -8], [14, 8]]},
+                                 "moving_pivot": {"circle": {"centre": [0, 0], "radius": 15}},
+                                 "link_length": [1, 40]}
+    page.wait_for_function("document.getElementById('status').textContent === 'finished'",
+                           timeout=180_000)
+    result = _result(page)
+    assert result["options"]["frame"] == "centred" and result["require"] == ["order"]
+
+    # An empty box is the API's 422, shown by the control it names.
+    page.fill("#fixed_pivot-values input[data-part='xmax']", "-1")
+    page.click("#run")
+    error = page.wait_for_selector(".field-error[data-loc='options.bounds.fixed_pivot']:not(:empty)")
+    assert "empty region" in error.text_content()
+    assert page.text_content("#status") == "rejected"
+
+    # A closed chain takes every requirement; the controls follow a loaded request's options.
+    page.select_option("#chain", "planar_4r")
+    assert page.is_enabled("#require input[value='circuit']")
+    locations = json.loads(sent.value.post_data)["locations"]
+    page.click("summary:has-text('Paste JSON or CSV')")
+    page.fill("#paste", json.dumps({"chain": "planar_4r", "locations": locations,
+                                    "options": {"require": ["branch", "crank"], "frame": "as_given",
+                                                "bounds": {"moving_pivot": {"box": [[-5, -5], [5, 5]]}}}}))
+    page.click("#load-paste")
+    checked = page.eval_on_selector_all("#require input:checked", "xs => xs.map(x => x.value)")
+    assert checked == ["branch", "crank"]
+    assert page.input_value("#frame") == "as_given"
+    assert page.input_value("#fixed_pivot-shape") == ""
+    assert page.input_value("#moving_pivot-shape") == "box"
+    assert page.input_value("#moving_pivot-values input[data-part='xmax']") == "5"
+
+
+def test_the_page_reads_the_designer_fields_of_a_result(page: Any, stack: LocalService) -> None:
+    # The fields INTERFACE_20 adds (why_not_buildable, errors, per-location errors, driving),
+    # rendered by the page's own module from a result shaped as the backend gives it.
+    page.goto(stack.base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#locations tbody tr').length === 10")
+    shown = page.evaluate("""async () => {
+      const r = await import('/static/results.js');
+      const defects = {buildable: false, circuit: true, branch: false, order: true,
+                       dead_points_passed_deg: [123.4], transmission_angle_deg: {min: 21.24, max: 140}};
+      const sol = {rank: 1, objective: 0.0297, starts: [0, 3], degenerate: false, driving: "C",
+        design: {O: [0, 0], A: [1, 2], C: [5, 0], B: [3, 1], a: 2.2, b: 3.1, branch: 1,
+                 links: {ground: 5, crank: 2.2, coupler: 2.3, follower: 3.1}, grashof: "crank-rocker"},
+        defects, why_not_buildable: ["branch: dead point passed at 123.4 deg"],
+        errors: {position_max: 0.0812, position_rms: 0.05, angle_max_deg: 1.25, angle_rms_deg: 0.5},
+        locations: [{distance: 0.02, position_error: 0.0173, angle_error_deg: 0.75},
+                    {distance: 0.03, position_error: 0.0812, angle_error_deg: 1.25}]};
+      const spare = Object.assign({}, sol, {rank: 2, degenerate: true, why_not_buildable: undefined,
+        driving: undefined, defects: Object.assign({}, defects, {branch: true, order: false,
+        order_reached: [0, 2, 1]})});
+      r.listSolutions({chain: "planar_4r", solutions: [sol, spare]}, () => {});
+      r.showDesign("planar_4r", sol);
+      return {rows: [...document.querySelectorAll('#solutions tbody tr')].map(t => t.textContent),
+              visible: [...document.querySelectorAll('#solutions tbody tr')].map(t => t.offsetParent !== null),
+              head: document.querySelector('#solutions thead').textContent,
+              toggle: document.getElementById('show-degenerate').textContent,
+              errors: document.getElementById('location-errors').textContent,
+              why: r.whyNotBuildable(spare)};
+    }""")
+    first, second = shown["rows"]
+    assert "branch: dead point passed at 123.4 deg" in first and "21.2°" in first
+    assert "0.0812 / 1.25°" in first and "C" in first and "driving" in shown["head"]
+    assert shown["visible"] == [True, False] and "1 degenerate" in shown["toggle"]
+    assert "order: locations reached 1 3 2" in second and "O" in second  # today's driving
+    assert shown["why"] == ["order: locations reached 1 3 2"]
+    assert "position error" in shown["errors"] and "0.0173" in shown["errors"]
+    assert "angle_max_deg 1.25" in shown["errors"]
