@@ -8,6 +8,7 @@ import { cellValue, chains } from "./locations.js";
 const REQUIRE = ["circuit", "branch", "order", "crank", "grashof", "not_degenerate"];
 const OPEN_REQUIRE = ["order", "not_degenerate"];
 const PIVOTS = ["fixed_pivot", "moving_pivot"];
+const PIVOT_TEXT = { fixed_pivot: ["Fixed pivots", "world frame"], moving_pivot: ["Moving pivots", "moving frame"] };
 const SHAPE_FIELDS = { box: ["xmin", "ymin", "xmax", "ymax"], circle: ["cx", "cy", "r"] };
 
 export function buildControls() {
@@ -15,6 +16,16 @@ export function buildControls() {
     const label = document.createElement("label");
     label.innerHTML = `<input type="checkbox" value="${r}"> ${r}`;
     return label;
+  }));
+  $("pivot-bounds").replaceChildren(...PIVOTS.map((pivot) => {
+    const [name, frame] = PIVOT_TEXT[pivot];
+    const row = document.createElement("div");
+    row.className = "row";
+    row.innerHTML = `<label>${name} in <select id="${pivot}-shape"><option value="">anywhere</option>` +
+      `<option value="box">a box</option><option value="circle">a circle</option></select></label>` +
+      `<span id="${pivot}-values" class="row"></span><span class="muted">(${frame})</span>` +
+      `<span class="field-error" data-loc="options.bounds.${pivot}"></span>`;
+    return row;
   }));
   for (const pivot of PIVOTS) {
     $(pivot + "-shape").onchange = () => drawRegion(pivot);

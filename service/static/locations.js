@@ -165,12 +165,15 @@ function convertRows(toFormat) {
   });
 }
 
-export function switchFormat(toFormat) {
-  const rows = convertRows(toFormat);
-  $("format").value = toFormat;
+function redraw(format, rows) {
+  $("format").value = format;
   drawHeader();
   body().replaceChildren();
   rows.forEach((loc) => addRow(valuesOf(loc)));
+}
+
+export function switchFormat(toFormat) {
+  redraw(toFormat, convertRows(toFormat));
 }
 
 export function switchChain(name) {
@@ -180,9 +183,6 @@ export function switchChain(name) {
   const rows = convertRows(toFormat);
   $("chain").value = name;
   fillFormats(name);
-  $("format").value = toFormat;
-  drawHeader();
-  body().replaceChildren();
-  rows.forEach((loc) => addRow(valuesOf(loc)));
+  redraw(toFormat, rows);
   for (let i = rows.length; i < 6; i++) addRow();
 }
