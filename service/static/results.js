@@ -47,6 +47,14 @@ function statusText(s) {
   return "not buildable: " + whyNotBuildable(s).join("; ");
 }
 
+// The input the defects are for ("O": the crank at the first ground pivot, as before issue 20
+// reported them), with how the other inputs fare when the result lists them.
+function drivingText(s) {
+  const others = (s.drivings || []).filter((d) => d.driving !== s.driving)
+    .map((d) => `${d.driving}: ${d.buildable ? "buildable" : "not buildable"}`);
+  return (s.driving || "O") + (others.length ? ` (${others.join(", ")})` : "");
+}
+
 function minTransmission(s) {
   const t = s.defects && s.defects.transmission_angle_deg;
   return t && typeof t.min === "number" ? t.min.toFixed(1) + "°" : "–";
@@ -65,7 +73,7 @@ export function listSolutions(result, onChoose) {
     const starts = s.starts.length + " (" + s.starts.slice(0, 6).join(", ") + (s.starts.length > 6 ? ", …" : "") + ")";
     const cells = [s.rank, s.objective.toExponential(4), errorsText(s) || "–",
       designClass(s.design) + (s.degenerate ? " (degenerate)" : ""),
-      closed ? (s.driving || "O") : null, statusText(s), closed ? minTransmission(s) : null, starts];
+      closed ? drivingText(s) : null, statusText(s), closed ? minTransmission(s) : null, starts];
     tr.innerHTML = cells.filter((c) => c !== null).map((c) => `<td>${esc(c)}</td>`).join("");
     tr.cells[0 + (closed ? 5 : 4)].classList.add("why");
     if (s.degeneracy && s.degeneracy.reasons.length) tr.title = "degenerate: " + s.degeneracy.reasons.join("; ");

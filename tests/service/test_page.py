@@ -477,6 +477,7 @@ def test_the_page_reads_the_designer_fields_of_a_result(page: Any, stack: LocalS
       const defects = {buildable: false, circuit: true, branch: false, order: true,
                        dead_points_passed_deg: [123.4], transmission_angle_deg: {min: 21.24, max: 140}};
       const sol = {rank: 1, objective: 0.0297, starts: [0, 3], degenerate: false, driving: "C",
+        drivings: [{driving: "O", buildable: false}, {driving: "C", buildable: false}],
         design: {O: [0, 0], A: [1, 2], C: [5, 0], B: [3, 1], a: 2.2, b: 3.1, branch: 1,
                  links: {ground: 5, crank: 2.2, coupler: 2.3, follower: 3.1}, grashof: "crank-rocker"},
         defects, why_not_buildable: ["branch: dead point passed at 123.4 deg"],
@@ -497,7 +498,7 @@ def test_the_page_reads_the_designer_fields_of_a_result(page: Any, stack: LocalS
     }""")
     first, second = shown["rows"]
     assert "branch: dead point passed at 123.4 deg" in first and "21.2°" in first
-    assert "0.0812 / 1.25°" in first and "C" in first and "driving" in shown["head"]
+    assert "0.0812 / 1.25°" in first and "C (O: not buildable)" in first and "driving" in shown["head"]
     assert shown["visible"] == [True, False] and "1 degenerate" in shown["toggle"]
     assert "order: locations reached 1 3 2" in second and "O" in second  # today's driving
     assert shown["why"] == ["order: locations reached 1 3 2"]
