@@ -99,9 +99,12 @@ def test_the_page_synthesises_the_papers_task_and_shows_the_mechanism(
     result = _result(page)
     best = result["solutions"][0]
     assert not best["defects"]["buildable"] and not best["defects"]["order"]
-    reached = " ".join(str(i + 1) for i in best["defects"]["order_reached"])
+    if "why_not_buildable" in best:  # the backend's words (issue 20), locations from 1
+        why = best["why_not_buildable"]
+    else:  # read off the defects, whose order_reached counts from 0
+        why = ["order: locations reached " + " ".join(str(i + 1) for i in best["defects"]["order_reached"])]
     row = page.text_content("#solutions tbody tr[data-rank='1']")
-    assert "not buildable" in row and f"order: locations reached {reached}" in row, row
+    assert why and "not buildable" in row and all(w in row for w in why), (row, why)
 
     # The design is a table of its fields, to the digits shown.
     u = best["design"]["u"]
@@ -398,7 +401,10 @@ def test_the_downloads(page: Any, stack: LocalService) -> None:
     dxf = httpx.get(f"{stack.base_url}/v1/syntheses/{result_id(page)}/design.dxf", params={"solution": rank})
     if dxf.status_code == 200:
         name, data = _download(page, "#download-dxf")
-        assert name == f"design-{rank}.dxf" and data == dxf.content and b"SECTION" in data
+        # The same drawing as the route's (a DXF may stamp its time: compare the entities).
+        assert name == f"design-{rank}.dxf" and data.startswith(b"  0\nSECTION") and data.endswith(b"EOF\n")
+        entities = [d.split(b"ENTITIES", 1)[1].split(b"ENDSEC", 1)[0] for d in (data, dxf.content)]
+        assert entities[0] == entities[1] and b"LINE" in entities[0]
     else:
         assert page.get_attribute("#download-dxf", "href") is None
 
