@@ -114,6 +114,12 @@ function valueText(v) {
   return num(v, 6);
 }
 
+// Planar links are lengths, spherical ones angles (named *_deg), spatial ones a twist and a distance.
+function linkMeaning(name, x) {
+  if (typeof x !== "number") return "link twist (degrees) and distance";
+  return name.endsWith("_deg") ? "link angle, degrees" : "link length";
+}
+
 // Rows [name, value, meaning] of a design: its own fields in the order /v1/chains gives, the
 // links one row each, then the derived values the solver adds (Grashof class, pivots).
 export function designRows(chainName, design) {
@@ -125,7 +131,7 @@ export function designRows(chainName, design) {
   for (const [name, v] of Object.entries(design)) {
     if (name in fields) continue;
     if (name === "links" && v && typeof v === "object") {
-      for (const [link, x] of Object.entries(v)) rows.push(["link " + link, x, "link " + (typeof x === "number" ? "length" : "angle")]);
+      for (const [link, x] of Object.entries(v)) rows.push(["link " + link, x, linkMeaning(link, x)]);
     } else {
       rows.push([name, v, "derived"]);
     }
@@ -159,7 +165,10 @@ function showLocationErrors(sol) {
     return "<tr>" + cells.map((c) => `<td class="num">${esc(c)}</td>`).join("") + "</tr>";
   });
   const e = sol.errors;
-  const summary = e ? Object.entries(e).map(([k, v]) => `${k} ${num(v, 4)}`).join(", ") : "";
+  let summary = "";
+  if (e && "position_max" in e) summary = `position error max ${num(e.position_max)}, RMS ${num(e.position_rms)} (length units)`;
+  else if (e && "position_max_deg" in e) summary = `position error max ${num(e.position_max_deg)}°, RMS ${num(e.position_rms_deg)}° (on the unit sphere)`;
+  if (e && "angle_max_deg" in e) summary += `; angle error max ${num(e.angle_max_deg)}°, RMS ${num(e.angle_rms_deg)}°`;
   $("location-errors").innerHTML = (summary ? `<p class="muted" id="errors-summary">${esc(summary)}</p>` : "") +
     "<table><thead><tr>" + head.map((h) => `<th>${h}</th>`).join("") + "</tr></thead><tbody>" + body.join("") + "</tbody></table>";
 }

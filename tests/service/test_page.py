@@ -509,4 +509,4 @@ def test_the_page_reads_the_designer_fields_of_a_result(page: Any, stack: LocalS
     assert "order: locations reached 1 3 2" in second and "O" in second  # today's driving
     assert shown["why"] == ["order: locations reached 1 3 2"]
     assert "position error" in shown["errors"] and "0.0173" in shown["errors"]
-    assert "angle_max_deg 1.25" in shown["errors"]
+    assert "position error max 0.0812, RMS 0.05 (length units); angle error max 1.25°, RMS 0.5°" in shown["errors"]
