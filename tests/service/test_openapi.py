@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import httpx
@@ -87,9 +88,17 @@ def test_cors_allows_the_configured_origin_only(client: httpx.Client) -> None:
 def test_the_web_page_is_served_at_the_root(client: httpx.Client) -> None:
     page = client.get("/")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
-    assert '<script src="/static/page.js">' in page.text
+    assert '<script type="module" src="/static/page.js">' in page.text
     script = client.get("/static/page.js")
-    assert script.status_code == 200 and "/v1/syntheses" in script.text and "X-API-Key" in script.text
+    assert script.status_code == 200 and "/v1/syntheses" in script.text
+    # Every module the page imports is served by the app (nothing from elsewhere).
+    modules = set(re.findall(r'from "\./([a-z0-9]+\.js)"', script.text))
+    assert "api.js" in modules and len(modules) >= 5
+    for name in modules:
+        module = client.get(f"/static/{name}")
+        assert module.status_code == 200 and "javascript" in module.headers["content-type"], name
+        assert "http://" not in module.text and "https://" not in module.text, name
+    assert "X-API-Key" in client.get("/static/api.js").text
 
 
 # -- the schema's limits are the server's (issue 21, item 5) ------------------------------

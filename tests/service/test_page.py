@@ -422,8 +422,15 @@ def result_id(page: Any) -> str:
 def test_the_option_controls_make_the_request_and_show_its_errors(page: Any, stack: LocalService) -> None:
     import json
 
+    requests: list[str] = []
+    page.on("request", requests.append)
     page.goto(stack.base_url + "/")
     page.wait_for_function("document.querySelectorAll('#locations tbody tr').length === 10")
+    page.remove_listener("request", requests.append)
+    # The page, its modules and its icon come from the service itself.
+    urls = [r.url for r in requests]
+    assert all(u.startswith(stack.base_url) for u in urls), urls
+    assert any(u.endswith("/static/view3d.js") for u in urls), urls
     # A dyad has no circuit, branch, crank or Grashof class to require.
     assert page.is_disabled("#require input[value='circuit']")
     page.check("#require input[value='order']")
