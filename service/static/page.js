@@ -226,8 +226,9 @@ async function animate(run, rank) {
   } else {
     $("animation-box").hidden = true; $("view3d-box").hidden = false;
     const frames = desired.map(toCanonical);
-    const spread = sceneSpread(family, frames);
     view.frame(sceneBounds(family, body, frames));
+    // Frames and axis lines scale with the task, but stay visible by a design much larger.
+    const spread = Math.max(sceneSpread(family, frames), family === "spherical" ? 0 : 0.6 * view.radius);
     anim.draw = (k) => view.show(scene3d(family, body, k, frames, spread));
   }
   anim.motion = body; anim.k = 0;

@@ -50,7 +50,7 @@ export function scene3d(family, motion, k, desired, spread) {
   const pose = toCanonical(s.pose);
   const segments = [], dots = [];
   const spherical = family === "spherical";
-  const frameSize = spherical ? 0.35 : 0.08 * spread;
+  const frameSize = spherical ? 0.35 : 0.12 * spread;
   if (spherical) {
     // The unit sphere, faintly: the equator and two meridians.
     const ring = (f) => Array.from({ length: 49 }, (_, i) => f(2 * Math.PI * i / 48));
