@@ -314,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace", action="store_true",
                    help="draw the convergence of every start instead (needs solve --traces)")
     p.add_argument("--request", metavar="FILE",
-                   help="the request, for a result that holds no locations (one from the API)")
+                   help="the request, for a result that holds neither its request nor its locations (an old one)")
     p.set_defaults(func=cmd_plot)
     p = sub.add_parser("serve", help="the HTTP API; without REDIS_URL also a store and workers")
     p.add_argument("--host", default="127.0.0.1")
