@@ -119,6 +119,12 @@ function valuesOf(loc) {
   });
 }
 
+// One row's cells rewritten from a location in the table's format (a drag on the picture).
+export function setLocation(i, loc) {
+  const tr = body().rows[i];
+  valuesOf(loc).forEach((v, k) => { if (v !== undefined) tr.cells[k + 1].firstChild.value = v; });
+}
+
 export function setLocations(locations) {
   if (locations.length && formatOf(locations[0]) in chains[$("chain").value].location_formats) {
     setFormat(formatOf(locations[0]));

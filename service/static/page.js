@@ -1,21 +1,25 @@
 // motionsynth's page: ES modules over the HTTP API, nothing loaded from elsewhere.
 // api.js: the calls; locations.js + rotations.js: the task table; controls.js: options;
-// results.js: solutions and design; planar.js, view3d.js + scene3d.js: the motion;
-// downloads.js: what a designer takes away.
+// results.js: solutions and design; planar.js, view3d.js + scene3d.js: the motion (planar
+// locations dragged and turned on it); downloads.js: what a designer takes away.
 
 import { $, api, apiJson, blobUrl, followEvents } from "./api.js";
 import { buildControls, fitControls, loadControls, readOptions } from "./controls.js";
 import { clearDownloads, offerMotion, offerPicture, offerResult, offerSolution } from "./downloads.js";
 import {
-  addRow, cellValue, chains, readLocations, removeRow, setChain, setLocations, setRows, switchChain, switchFormat,
+  addRow, cellValue, chains, readLocations, removeRow, setChain, setLocation, setLocations, setRows, switchChain,
+  switchFormat,
 } from "./locations.js";
-import { drawPlanar } from "./planar.js";
+import { drawPlanar, editOnCanvas, planarView } from "./planar.js";
 import { clearResult, firstChoice, listSolutions, showDegenerate, showDesign } from "./results.js";
 import { toCanonical } from "./rotations.js";
 import { scene3d, sceneBounds, sceneSpread } from "./scene3d.js";
 import { View3D } from "./view3d.js";
 
-const state = { examples: {}, extras: {}, run: null, shown: null };
+// run: the synthesis followed (null once superseded); shown: the one whose result is on the
+// page; seq: the number of the latest submission, so that an older answer is dropped.
+const state = { examples: {}, extras: {}, run: null, shown: null, seq: 0, timer: null };
+const LIVE_DEBOUNCE_MS = 300;
 const view = new View3D($("view3d"));
 
 // -- the task ----------------------------------------------------------------------------------
@@ -112,9 +116,8 @@ function showAnswerError(status, body) {
 
 // -- a run -------------------------------------------------------------------------------------
 function resetRun() {
-  if (state.run && state.run.abort) state.run.abort.abort();
   stopAnimation();
-  state.run = null;
+  state.shown = null;
   $("progress").value = 0; $("progress").max = 1;
   $("best").textContent = "–"; $("done").textContent = "";
   $("trace").removeAttribute("src"); $("mechanism").removeAttribute("src");
@@ -124,16 +127,35 @@ function resetRun() {
   $("view3d-box").hidden = true;
 }
 
+// The synthesis followed is of an older task: it is canceled (unless it is over), its stream
+// is dropped, and nothing it still answers reaches the page.
+function supersede() {
+  const run = state.run;
+  if (!run) return;
+  state.run = null;
+  run.abort.abort();
+  if (!run.over) api(run.links.self, { method: "DELETE" }).catch(() => {});
+  $("run").disabled = false; $("cancel").disabled = true;
+}
+
 // A rejected request leaves the last result where it is: only an accepted one replaces it.
-async function submit() {
+// A live submission (a location changed) keeps the last result drawn until its own arrives.
+async function submit(live = false) {
+  clearTimeout(state.timer);
+  const seq = ++state.seq;
   clearErrors();
   const body = request();
   $("status").textContent = "submitting";
   const answer = await apiJson("/v1/syntheses", {
     method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify(body),
   });
+  if (seq !== state.seq) { // a newer submission went out meanwhile: this one is stale
+    if (answer.status === 202) api(answer.body.links.self, { method: "DELETE" }).catch(() => {});
+    return;
+  }
   if (answer.status !== 202) { $("status").textContent = "rejected"; showAnswerError(answer.status, answer.body); return; }
-  resetRun();
+  supersede();
+  if (!live) resetRun();
   const links = answer.body.links;
   const run = { id: answer.body.id, links, submitted: body, abort: new AbortController(), tracing: false, again: false };
   state.run = run;
@@ -172,14 +194,19 @@ async function refreshTrace(run) {
 }
 
 async function finish(run) {
+  run.over = true;
   $("run").disabled = false; $("cancel").disabled = true;
   const { status, body } = await apiJson(run.links.self);
+  if (state.run !== run) return;
   if (status !== 200) { showAnswerError(status, body); return; }
   $("status").textContent = body.status;
   showProgress({ status: body.status, done: body.progress.done, total: body.progress.total, best: body.best });
   await refreshTrace(run);
+  if (state.run !== run) return;
   if (body.status !== "finished") { if (body.error) $("error").textContent = body.error; return; }
   run.result = body.result;
+  if (!body.result.best) resetRun(); // a live run's: the last result is of another task
+  else state.shown = run;
   offerResult(body.result, run.submitted);
   if (!body.result.best) { $("error").textContent = (body.result.warnings || []).join("\n") || "no solution"; return; }
   $("best").textContent = body.result.best.objective.toExponential(4);
@@ -193,7 +220,7 @@ async function choose(run, rank) {
   showDesign(run.result.chain, sol);
   // The picture, the motion and the DXF load side by side: none waits for another.
   const picture = offerPicture(run.links.self, rank).then((svg) => {
-    if (state.run !== run) return;
+    if (state.shown !== run) return;
     $("mechanism").src = svg;
     $("mechanism").dataset.solution = rank;
   }).catch((e) => { $("error").textContent = "picture: " + e.message; });
@@ -201,7 +228,9 @@ async function choose(run, rank) {
 }
 
 // -- the motion: a planar animation, or the 3D view of spherical and spatial chains ------------
-const anim = { frame: null, playing: true, k: 0, motion: null, draw: null };
+// view: the planar picture's fit, kept while a location is dragged; desired: the table's
+// locations as the planar picture draws them; active: the location being dragged.
+const anim = { frame: null, playing: true, k: 0, motion: null, draw: null, view: null, desired: [], active: null };
 
 function stopAnimation() {
   if (anim.frame) cancelAnimationFrame(anim.frame);
@@ -216,13 +245,18 @@ function desiredLocations(run) {
 async function animate(run, rank) {
   stopAnimation();
   const { status, body } = await apiJson(`${run.links.self}/motion?solution=${rank}&samples=180`);
-  if (status !== 200 || state.run !== run) return;
+  if (status !== 200 || state.shown !== run) return;
   offerMotion(body, rank);
   const family = chains[run.result.chain].family;
   const desired = desiredLocations(run);
   if (family === "planar") {
     $("animation-box").hidden = false; $("view3d-box").hidden = true;
-    anim.draw = (k) => drawPlanar($("animation"), body, k, desired);
+    const cv = $("animation");
+    // The picture draws the table's locations (they may have moved since this task went out).
+    anim.desired = tableLocations();
+    if (anim.active === null) anim.view = planarView(cv, body, anim.desired);
+    anim.draw = (k) => drawPlanar(cv, anim.view, body, k, anim.desired, anim.active);
+    Object.assign(cv.dataset, { synthesis: run.id, solution: rank, pivots: JSON.stringify(body.samples[0].points) });
   } else {
     $("animation-box").hidden = true; $("view3d-box").hidden = false;
     const frames = desired.map(toCanonical);
@@ -243,6 +277,35 @@ async function animate(run, rank) {
   anim.draw(0);
   anim.frame = requestAnimationFrame(step);
 }
+
+// -- live editing: the table and the planar picture in step, each change resubmitted ----------
+function tableLocations() {
+  return $("locations").dataset.format === "pose" ? readLocations() : [];
+}
+
+// A location changed (in the table, or dragged on the picture): the picture follows, and once
+// a synthesis has been asked for, the running one is canceled and the task resubmitted after
+// a pause in the changes.
+function locationsChanged() {
+  anim.desired = tableLocations();
+  if (anim.motion && anim.active === null && chains[$("chain").value].family === "planar") {
+    anim.view = planarView($("animation"), anim.motion, anim.desired);
+  }
+  if (!$("live").checked || state.seq === 0) return;
+  supersede();
+  clearTimeout(state.timer);
+  state.timer = setTimeout(() => submit(true), LIVE_DEBOUNCE_MS);
+}
+
+// The picture keeps its fit while a handle is held and until the next result is drawn, so
+// that nothing moves under the mouse; a move that changes no cell is no change.
+editOnCanvas($("animation"), () => ({ view: anim.motion && anim.view, desired: anim.desired }), (i, loc, dragging) => {
+  anim.active = dragging ? i : null;
+  const was = anim.desired[i];
+  if (!loc || ["x", "y", "theta_deg"].every((k) => was[k] === loc[k])) return;
+  setLocation(i, loc);
+  locationsChanged();
+});
 
 function togglePlay() {
   anim.playing = !anim.playing;
@@ -283,10 +346,11 @@ $("chain").onchange = () => {
   fitControls(name);
 };
 $("format").onchange = () => switchFormat($("format").value);
+$("locations").addEventListener("input", locationsChanged);
 $("add-row").onclick = () => addRow();
 $("remove-row").onclick = removeRow;
 $("load-paste").onclick = loadPaste;
-$("run").onclick = submit;
+$("run").onclick = () => submit();
 $("cancel").onclick = async () => { if (state.run) await api(state.run.links.self, { method: "DELETE" }); };
 $("play").onclick = togglePlay;
 $("play3d").onclick = togglePlay;

@@ -517,3 +517,137 @@ def test_the_page_reads_the_designer_fields_of_a_result(page: Any, stack: LocalS
     assert shown["why"] == ["order: locations reached 1 3 2"]
     assert "position error" in shown["errors"] and "0.0173" in shown["errors"]
     assert "position error max 0.0812, RMS 0.05 (length units); angle error max 1.25°, RMS 0.5°" in shown["errors"]
+
+
+# -- issue 23: live editing on the planar picture ----------------------------------------------
+def _handles(page: Any) -> list[list[list[float]]]:
+    """Per desired location, [origin, x-axis tip] of its handles, in the canvas's pixels."""
+    import json
+
+    handles: list[list[list[float]]] = json.loads(page.get_attribute("#animation", "data-handles"))
+    return handles
+
+
+def _on_page(page: Any, p: list[float]) -> tuple[float, float]:
+    """A point in the animation canvas's pixels, in the viewport's (as the mouse moves), the
+    canvas scrolled into view (the mouse reaches only what is in it)."""
+    page.locator("#animation").scroll_into_view_if_needed()
+    x, y = page.evaluate("""([u, v]) => { const c = document.getElementById('animation');
+      const r = c.getBoundingClientRect();
+      return [r.left + c.clientLeft + u * c.clientWidth / c.width,
+              r.top + c.clientTop + v * c.clientHeight / c.height]; }""", p)
+    return x, y
+
+
+def _drag(page: Any, start: tuple[float, float], end: tuple[float, float]) -> None:
+    page.mouse.move(*start)
+    page.mouse.down()
+    page.mouse.move(*end, steps=8)
+    page.mouse.up()
+
+
+def _posted(request: Any) -> bool:
+    return bool(request.method == "POST" and request.url.endswith("/v1/syntheses"))
+
+
+def _row(page: Any, i: int) -> list[float]:
+    return [float(v) for v in _table(page)[i]]
+
+
+def test_dragging_a_location_resubmits_and_draws_the_new_linkage(
+    page: Any, stack: LocalService, tmp_path: Path
+) -> None:
+    import json
+
+    import httpx
+
+    _run(page, stack, "planar_4r", starts=4)
+    first = result_id(page)
+    page.wait_for_function(f"document.getElementById('animation').dataset.synthesis === '{first}'")
+    drawn = page.get_attribute("#animation", "data-pivots")
+    page.click("#play")  # paused: what the picture shows changes by the edits and results only
+    example = json.loads((Path(__file__).parents[2] / "examples" / "planar_4r.json").read_text())["locations"]
+    deletes: list[str] = []
+    page.on("request", lambda r: deletes.append(r.url) if r.method == "DELETE" else None)
+
+    # A long synthesis, for the next drag to cancel while it runs.
+    page.fill("#starts", "2000")
+    origin = _on_page(page, _handles(page)[2][0])
+    with page.expect_request(_posted) as sent:
+        _drag(page, origin, (origin[0] + 40, origin[1] - 30))
+    moved = json.loads(sent.value.post_data)["locations"]
+    assert moved[:2] + moved[3:] == example[:2] + example[3:]
+    assert moved[2]["x"] > example[2]["x"] and moved[2]["y"] > example[2]["y"]  # right and up
+    assert moved[2]["theta_deg"] == example[2]["theta_deg"]
+    assert _row(page, 2) == [moved[2]["x"], moved[2]["y"], moved[2]["theta_deg"]]  # the table follows
+    running = sent.value.response().json()["id"]
+    page.wait_for_function(f"document.getElementById('output').dataset.synthesis === '{running}'")
+    # The last result stays drawn while the next one runs.
+    assert page.get_attribute("#animation", "data-synthesis") == first and page.is_visible("#animation")
+
+    # The next drag cancels it and sends the task with the location where it is now.
+    page.fill("#starts", "4")
+    origin = _on_page(page, _handles(page)[2][0])
+    with page.expect_request(_posted) as sent:
+        _drag(page, origin, (origin[0] + 30, origin[1] + 20))
+    again = json.loads(sent.value.post_data)["locations"]
+    assert again[2]["x"] > moved[2]["x"] and again[2]["y"] < moved[2]["y"]
+    last = sent.value.response().json()["id"]
+    page.wait_for_function(f"document.getElementById('animation').dataset.synthesis === '{last}'", timeout=180_000)
+    assert page.text_content("#status") == "finished"
+    assert f"{stack.base_url}/v1/syntheses/{running}" in deletes
+    assert httpx.get(f"{stack.base_url}/v1/syntheses/{running}").json()["status"] == "canceled"
+    assert httpx.get(f"{stack.base_url}/v1/syntheses/{first}").json()["status"] == "finished"  # superseded
+    assert result_id(page) == last and _row(page, 2) == list(again[2].values())
+    assert page.get_attribute("#animation", "data-pivots") != drawn  # a new linkage is drawn
+    page.locator("#animation").screenshot(path=str(tmp_path / "dragged.png"))
+    # ... and the rest of the result column is the new result's.
+    shown = httpx.get(f"{stack.base_url}/v1/syntheses/{last}").json()["result"]
+    assert float(page.text_content("#best")) == pytest.approx(shown["best"]["objective"], rel=1e-4)
+    rank = page.get_attribute("#solutions tbody tr.chosen", "data-rank")
+    page.wait_for_function(f"document.getElementById('mechanism').dataset.solution === '{rank}'")
+    assert _result(page)["solutions"] == shown["solutions"]
+
+
+def test_turning_a_location_changes_its_angle_and_the_table_redraws_the_picture(
+    page: Any, stack: LocalService
+) -> None:
+    _run(page, stack, "planar_4r", starts=2)
+    page.click("#play")
+    page.uncheck("#live")  # the edits stay on the page: no synthesis goes out
+    posts: list[Any] = []
+    page.on("request", lambda r: posts.append(r) if _posted(r) else None)
+    before = _row(page, 0)
+
+    # The x-axis tip dragged a quarter turn anticlockwise about the origin.
+    origin, tip = (_on_page(page, p) for p in _handles(page)[0])
+    dx, dy = tip[0] - origin[0], tip[1] - origin[1]
+    _drag(page, tip, (origin[0] + dy, origin[1] - dx))
+    turned = _row(page, 0)
+    assert turned[:2] == before[:2]
+    assert abs((turned[2] - before[2] - 90 + 180) % 360 - 180) < 2.0, (before, turned)
+
+    # The origin dragged sideways with shift held turns it a degree a pixel (to the right: anticlockwise).
+    page.keyboard.down("Shift")
+    _drag(page, origin, (origin[0] - 20, origin[1]))
+    page.keyboard.up("Shift")
+    spun = _row(page, 0)
+    assert spun[:2] == before[:2] and abs(spun[2] - (turned[2] - 20)) < 1.0, (turned, spun)
+
+    # A cell typed in the table moves its location on the picture, and only that one.
+    handles = _handles(page)
+    page.fill("#locations tbody tr[data-row='1'] td[data-field='x'] input", str(_row(page, 1)[0] + 1))
+    page.wait_for_function(f"document.getElementById('animation').dataset.handles !== '{json_text(handles)}'")
+    now = _handles(page)
+    assert now[1][0][0] > handles[1][0][0] and now[1][0][1] == handles[1][0][1]
+    assert now[:1] + now[2:] == handles[:1] + handles[2:]
+    page.wait_for_timeout(600)  # past the debounce
+    assert posts == []
+    page.check("#live")
+
+
+def json_text(value: Any) -> str:
+    """A value as the page's JSON.stringify writes it (no spaces)."""
+    import json
+
+    return json.dumps(value, separators=(",", ":"))
