@@ -651,3 +651,46 @@ def json_text(value: Any) -> str:
     import json
 
     return json.dumps(value, separators=(",", ":"))
+
+
+def test_an_older_answer_never_overwrites_a_newer_one(page: Any, stack: LocalService) -> None:
+    import json
+
+    import httpx
+
+    _run(page, stack, "planar_rr", starts=2)
+    held: list[Any] = []
+
+    def hold_the_first(route: Any) -> None:
+        if route.request.method == "POST" and not held:
+            held.append(route)  # its answer comes back after the next submission's
+        else:
+            route.continue_()
+
+    page.route("**/v1/syntheses", hold_the_first)
+    try:
+        cell = "#locations tbody tr[data-row='0'] td[data-field='x'] input"
+        page.fill("#starts", "2000")
+        page.fill(cell, "0.5")  # a table edit resubmits, as a drag does
+        while not held:
+            page.wait_for_timeout(50)
+        older = json.loads(held[0].request.post_data)
+        assert older["locations"][0]["x"] == 0.5 and older["starts"] == 2000
+        page.fill("#starts", "2")
+        with page.expect_response(lambda r: _posted(r.request)) as answer:
+            page.fill(cell, "1")
+        newer = answer.value.json()["id"]
+        assert json.loads(answer.value.request.post_data)["locations"][0]["x"] == 1
+        page.wait_for_function(f"document.getElementById('animation').dataset.synthesis === '{newer}'",
+                               timeout=180_000)
+        # The held submission is accepted now, after the newer one: the page cancels it.
+        with page.expect_request(lambda r: r.method == "DELETE") as deleted:
+            held[0].continue_()
+        stale = deleted.value.url.rsplit("/", 1)[1]
+        assert stale != newer
+        page.wait_for_timeout(500)  # time for the stale answer to do harm, if it could
+        assert result_id(page) == newer and page.get_attribute("#animation", "data-synthesis") == newer
+        assert page.text_content("#status") == "finished"
+        assert httpx.get(f"{stack.base_url}/v1/syntheses/{stale}").json()["status"] == "canceled"
+    finally:
+        page.unroute("**/v1/syntheses")
