@@ -8,8 +8,8 @@ and front ends that restyle the picture can find them:
 - ``pivot-<name>`` for each joint, named as in the motion (``fixed_pivot``, ``O``,
   ``fixed_axis_1``, ``moving_line``, ...), and ``link-<a>-<b>`` for each link;
 - ``coupler-curve`` (planar 4R: the moving frame's origin over the fitted circuit);
-- in the convergence picture ``trace-<start>`` per start and ``optimum-<rank>`` per distinct
-  solution.
+- in the convergence picture ``trace-<start>`` per start, ``optimum-<rank>`` per distinct
+  solution and ``optimum_label-<rank>`` for its label.
 """
 
 from __future__ import annotations
@@ -34,8 +34,11 @@ PNG_DPI = 110
 MARKED_OPTIMA = 6
 """Distinct optima marked in the convergence picture, best first."""
 
-LABEL_GAP = 0.08
-"""Decades between two optima's labels, below which the worse one goes unlabelled."""
+LABEL_POINTS = 7
+"""Font size of the optima's labels in the convergence picture."""
+
+LABEL_SPACING = 1.3
+"""Least distance between two optima's labels, in lines of their font."""
 
 
 def render(fig: Figure, fmt: str) -> bytes:
@@ -272,23 +275,18 @@ def trace_figure(starts: list[dict[str, Any]], solutions: list[dict[str, Any]]) 
                           zorder=3 if is_best else 2,
                           label=f"best start ({s['index']})" if is_best else None)
         line.set_gid(f"trace-{s['index']}")
-    labelled: list[float] = []
-    for rank, sol in enumerate(solutions[:MARKED_OPTIMA], 1):
+    marked = solutions[:MARKED_OPTIMA]
+    for rank, sol in enumerate(marked, 1):
         ends = [(len(s["trace"]) - 1, finals[s["index"]]) for s in starts
                 if s["index"] in sol["starts"] and finals.get(s["index"])]
         ax.axhline(sol["objective"], color=LINK, lw=0.4, ls=":", zorder=1)
-        level = np.log10(max(sol["objective"], 1e-300))
-        if all(abs(level - other) > LABEL_GAP for other in labelled):  # labels must not overlap
-            labelled.append(level)
-            ax.annotate(f"#{rank} {sol['objective']:.3e} ({len(sol['starts'])})",
-                        (1.0, sol["objective"]), xycoords=("axes fraction", "data"),
-                        xytext=(3, 0), textcoords="offset points", fontsize=7, va="center")
         if ends:
             x, y = np.array(ends, dtype=float).T
             (mark,) = ax.plot(x, y, ls="none", marker="o", ms=5, mfc="none", color=LINK, zorder=4)
             mark.set_gid(f"optimum-{rank}")
     if any(finals.values()):
         ax.set_yscale("log")
+    _label_optima(ax, [sol["objective"] for sol in marked], [len(sol["starts"]) for sol in marked])
     ax.set_xlabel("outer iteration")
     ax.set_ylabel("objective f (sum of squared distances)")
     ax.set_title(f"{len(starts)} starts, {len(solutions)} distinct optima", fontsize=10)
@@ -296,6 +294,39 @@ def trace_figure(starts: list[dict[str, Any]], solutions: list[dict[str, Any]]) 
     if best is not None:
         ax.legend(loc="upper right", fontsize=8)
     return fig
+
+
+def _label_optima(ax: Axes, objectives: list[float], counts: list[int]) -> None:
+    """Label each optimum to the right of the axes, at its level where there is room.
+
+    Optima a few orders of magnitude apart on a log axis spanning tens of them sit a fraction
+    of a point apart, so each label is moved off its level (joined back to it by a leader)
+    until it is ``LABEL_SPACING`` lines from the next: a sweep upwards from the lowest, then
+    one downwards from the axes' top for any pushed above it.
+    """
+    if not objectives:
+        return
+    fig = ax.get_figure()
+    assert fig is not None
+    ax.autoscale_view()  # the limits the picture is drawn with, so that levels map to points
+    to_points = 72.0 / fig.dpi
+    at = [float(ax.transData.transform((0.0, max(f, 1e-300)))[1]) * to_points for f in objectives]
+    top = float(ax.transAxes.transform((0.0, 1.0))[1]) * to_points
+    gap = LABEL_SPACING * LABEL_POINTS
+    order = sorted(range(len(at)), key=lambda i: at[i])
+    place = [at[i] for i in order]
+    for k in range(1, len(place)):
+        place[k] = max(place[k], place[k - 1] + gap)
+    place[-1] = min(place[-1], max(top, at[order[-1]]))
+    for k in range(len(place) - 2, -1, -1):
+        place[k] = min(place[k], place[k + 1] - gap)
+    for k, i in enumerate(order):
+        label = ax.annotate(f"#{i + 1} {objectives[i]:.3e} ({counts[i]})",
+                            (1.0, max(objectives[i], 1e-300)), xycoords=("axes fraction", "data"),
+                            xytext=(10, place[k] - at[i]), textcoords="offset points",
+                            fontsize=LABEL_POINTS, va="center", annotation_clip=False,
+                            arrowprops={"arrowstyle": "-", "lw": 0.4, "color": LINK, "shrinkA": 0, "shrinkB": 1})
+        label.set_gid(f"optimum_label-{i + 1}")
 
 
 def _last_positive(trace: list[float | None]) -> float | None:
