@@ -554,6 +554,24 @@ def _row(page: Any, i: int) -> list[float]:
     return [float(v) for v in _table(page)[i]]
 
 
+def _submitted(page: Any, posts: list[Any], i: int) -> tuple[list[dict[str, float]], str]:
+    """The submission that carries location i as the table holds it now, and its id.
+
+    The last of a drag's submissions: a pause in the drag longer than the debounce sends one
+    from where the mouse paused first."""
+    import json
+
+    row = _row(page, i)
+    for _ in range(600):
+        for r in reversed(posts):
+            locations: list[dict[str, float]] = json.loads(r.post_data)["locations"]
+            if list(locations[i].values()) == row:
+                ident: str = r.response().json()["id"]
+                return locations, ident
+        page.wait_for_timeout(50)
+    raise AssertionError(f"no submission with location {i + 1} at {row}")
+
+
 def test_dragging_a_location_resubmits_and_draws_the_new_linkage(
     page: Any, stack: LocalService, tmp_path: Path
 ) -> None:
@@ -568,19 +586,18 @@ def test_dragging_a_location_resubmits_and_draws_the_new_linkage(
     page.click("#play")  # paused: what the picture shows changes by the edits and results only
     example = json.loads((Path(__file__).parents[2] / "examples" / "planar_4r.json").read_text())["locations"]
     deletes: list[str] = []
+    posts: list[Any] = []
     page.on("request", lambda r: deletes.append(r.url) if r.method == "DELETE" else None)
+    page.on("request", lambda r: posts.append(r) if _posted(r) else None)
 
     # A long synthesis, for the next drag to cancel while it runs.
     page.fill("#starts", "2000")
     origin = _on_page(page, _handles(page)[2][0])
-    with page.expect_request(_posted) as sent:
-        _drag(page, origin, (origin[0] + 40, origin[1] - 30))
-    moved = json.loads(sent.value.post_data)["locations"]
+    _drag(page, origin, (origin[0] + 40, origin[1] - 30))
+    moved, running = _submitted(page, posts, 2)
     assert moved[:2] + moved[3:] == example[:2] + example[3:]
     assert moved[2]["x"] > example[2]["x"] and moved[2]["y"] > example[2]["y"]  # right and up
     assert moved[2]["theta_deg"] == example[2]["theta_deg"]
-    assert _row(page, 2) == [moved[2]["x"], moved[2]["y"], moved[2]["theta_deg"]]  # the table follows
-    running = sent.value.response().json()["id"]
     page.wait_for_function(f"document.getElementById('output').dataset.synthesis === '{running}'")
     # The last result stays drawn while the next one runs.
     assert page.get_attribute("#animation", "data-synthesis") == first and page.is_visible("#animation")
@@ -588,11 +605,9 @@ def test_dragging_a_location_resubmits_and_draws_the_new_linkage(
     # The next drag cancels it and sends the task with the location where it is now.
     page.fill("#starts", "4")
     origin = _on_page(page, _handles(page)[2][0])
-    with page.expect_request(_posted) as sent:
-        _drag(page, origin, (origin[0] + 30, origin[1] + 20))
-    again = json.loads(sent.value.post_data)["locations"]
+    _drag(page, origin, (origin[0] + 30, origin[1] + 20))
+    again, last = _submitted(page, posts, 2)
     assert again[2]["x"] > moved[2]["x"] and again[2]["y"] < moved[2]["y"]
-    last = sent.value.response().json()["id"]
     page.wait_for_function(f"document.getElementById('animation').dataset.synthesis === '{last}'", timeout=180_000)
     assert page.text_content("#status") == "finished"
     assert f"{stack.base_url}/v1/syntheses/{running}" in deletes
