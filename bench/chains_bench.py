@@ -18,11 +18,14 @@ the time to reach the best with 99% probability (``t_start * ceil(log(0.01) / lo
 the strategy's best objective, the median outer iterations and the share of starts that
 converged (not stopped by the iteration cap, a kinked objective or a runaway design).
 
-Closed planar and spherical chains also run ``unpaired``: each start from two random dyads
-fitted alone for a few iterations, the closed-chain starts before the dyad pool (the pool's
-cost is in the first start's time).  Open chains without a closed form (``spatial_cc``) also
-run ``warm-grid``: the outer loop's warm inner solves search the grid for nearer basins too,
-as before the stale-basin rounds caught them at the end of each descent.
+Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
+inner search around their compiled kernels, driven from Python, as before it was (the
+baseline, with a ratio line).  Closed planar and spherical chains also run ``unpaired``:
+each start from two random dyads fitted alone for a few iterations, the closed-chain starts
+before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
+closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
+search the grid for nearer basins too, as before the stale-basin rounds caught them at the
+end of each descent.
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick]
 """
@@ -83,6 +86,19 @@ def warm_grid(task: Task, starts: int) -> list[dict[str, Any]]:
         points.WARM_GRID = False
 
 
+def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Closed chains whose objective is the numpy path around their compiled kernels, driven
+    from Python (the objective compiled whole, :attr:`LoopKernels.objective
+    <solver.chains.protocol.LoopKernels.objective>`, off): the baseline of ``default``."""
+    kernels = task.chain.kernels
+    saved = kernels.objective
+    kernels.objective = None
+    try:
+        return default_runs(task, starts)
+    finally:
+        kernels.objective = saved
+
+
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
     def runs(task: Task, starts: int) -> list[dict[str, Any]]:
         fam = task.chain.family
@@ -120,6 +136,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     family = CHAINS[chain].family.name
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
+    if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
+        out["numpy-objective"] = numpy_objective
     if not CHAINS[chain].closed and chain not in ("planar_rr", "spherical_rr"):  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
@@ -148,15 +166,20 @@ def main() -> None:
         task = prepare(parse_synthesis(body | {"starts": args.starts}))
         runs = {name: run(task, args.starts) for name, run in strategies(chain, args.quick).items()}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
+        figures = {}
         for name, rs in runs.items():
             walls = [r["wall_s"] for r in rs]
             objs = [r["objective"] for r in rs if r["objective"] is not None]
             p = sum(o <= best * (1 + REACH) + 1e-300 for o in objs) / len(rs)
             t = float(np.median(walls))
+            figures[name] = (t, time_to_best(t, p))
             print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
-                  f"{time_to_best(t, p):8.1f} {min(objs) if objs else math.inf:15.6e} "
+                  f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
+        if "numpy-objective" in figures:
+            (t, t99), (t0, t99_0) = figures["default"], figures["numpy-objective"]
+            print(f"{chain:13s} default / numpy-objective: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

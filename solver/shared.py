@@ -22,6 +22,13 @@ MAX_HALVINGS = 6
 CIRCUIT_HALVINGS = 4
 """Step halvings on a closed chain's circuit (each trial is projected, which costs more)."""
 
+GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 3600}}
+"""Joint grid points per angle (:mod:`solver.nearest.points`): by mode, then by closed chain
+(one angle) or not (two); here for the compiled 4R objective too."""
+
+CANDIDATES = 4
+"""Grid basins refined per point in the refined mode."""
+
 NEWTON_MAX_STEPS = 25
 """Newton steps on one point's joints at most."""
 

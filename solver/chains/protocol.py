@@ -851,6 +851,39 @@ class LoopKernels:
 
     warm_up: tuple[WarmUp, ...] = ()
 
+    objective: Callable[..., Any] | None = None
+    """The outer loop's objective compiled whole, where the chain has one: a loop objective
+    (:data:`solver.descent.compiled.LoopObjective`) of the refined mode at the default grid,
+    whose points and task are :meth:`loop_points` and :meth:`loop_task`; None leaves the
+    chain's objective to the numpy path (:meth:`solver.synthesis.task.Problem.fun_grad`)."""
+
+    descent: Callable[..., Any] | None = None
+    """:attr:`objective`'s whole outer loop compiled (:func:`solver.descent.compiled.descent_kernel`)."""
+
+    def compiled_descent(self) -> Callable[..., Any] | None:
+        """The compiled outer loop, or None where it is off (:data:`solver.jit.LOOP_ENABLED`)."""
+        return self.descent if switch.LOOP_ENABLED else None
+
+    @staticmethod
+    def loop_task(q: Array, branch: int) -> Array:
+        """The task (N, k + 1) that :attr:`objective` takes: image points ``q`` (N, k) and the
+        design's ``branch`` as a last column (the loop's interface has no slot for it)."""
+        return np.ascontiguousarray(np.column_stack([q, np.full(len(q), float(branch))]), dtype=np.float64)
+
+    @staticmethod
+    def loop_points(near: Nearest) -> tuple[Array, Array, Array, Array]:
+        """Nearest points as :attr:`objective` takes them: ``(joints (N, m + 1), sign, D,
+        sqdist)``, each point's branch a last joint column."""
+        assert near.branch is not None  # a closed chain's points carry their branches
+        C = np.ascontiguousarray
+        return (C(np.column_stack([near.joints, near.branch]), dtype=np.float64), C(near.sign, dtype=np.float64),
+                C(near.D, dtype=np.float64), C(near.sqdist, dtype=np.float64))
+
+    @staticmethod
+    def loop_nearest(joints: Array, sign: Array, D: Array, sqdist: Array) -> Nearest:
+        """:meth:`loop_points` undone."""
+        return Nearest(joints[:, :-1].copy(), sign, D, sqdist, joints[:, -1].copy())
+
     def refine(self, man: Manifold[ClosedChain], q: Array, joints: Array, sign: Array, branch: Array,
                max_angle_step: float, max_steps: int) -> Nearest:
         """:func:`solver.nearest.refine` of a closed chain's rows."""

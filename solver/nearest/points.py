@@ -27,16 +27,20 @@ from solver import jit as switch
 from solver.chains.kernels import DyadKernels
 from solver.chains.protocol import Chain, ClosedChain, LoopKernels, Manifold, OpenChain
 from solver.nearest.grid_kernels import best_circuit, torus_basin_cells
-from solver.shared import CIRCUIT_HALVINGS, MAX_HALVINGS, NEWTON_MAX_STEPS, NEWTON_RTOL, NEWTON_TOL, Array, Nearest
-
-GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 3600}}
-"""Joint grid points per angle: by mode, then by closed chain (one angle) or not (two)."""
+from solver.shared import (
+    CANDIDATES,
+    CIRCUIT_HALVINGS,
+    GRID_DEFAULT,
+    MAX_HALVINGS,
+    NEWTON_MAX_STEPS,
+    NEWTON_RTOL,
+    NEWTON_TOL,
+    Array,
+    Nearest,
+)
 
 GRID_MAX_POINTS = 2**19
 """The most joint-grid points searched for one design (memory: points x locations floats)."""
-
-CANDIDATES = 4
-"""Grid basins refined per point in the refined mode."""
 
 GLOBAL_BASINS = 8
 """Grid basins refined per point by the global search of a reported design (every basin of

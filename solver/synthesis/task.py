@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from solver.chains import CHAINS, Chain, OpenChain
+from solver.chains import CHAINS, Chain, ClosedChain, OpenChain
 from solver.chains.projected.family import ProjectedFamily
-from solver.chains.protocol import Manifold
+from solver.chains.protocol import LoopKernels, Manifold
 from solver.descent.bfgs import ITERATED, ITERATION, OuterResult, bfgs, finite_difference_gradient, new_state, result
 from solver.descent.compiled import gauss_newton_metric
 from solver.errors import Cancelled
@@ -204,6 +204,12 @@ class Problem:
         self._descent = kernels.compiled_descent() if kernels is not None and compiled else None
         self._last: tuple[Array, Nearest, Manifold] | None = None
         self._q = np.array(task.q, dtype=np.float64)  # the compiled loop's own: C order, writable
+        # A closed chain's whole objective compiled, at the default grid (solver.chains.protocol.LoopKernels).
+        loop = task.chain.compiled() if isinstance(task.chain, ClosedChain) and task.mode == "refined" else None
+        self._loop = loop if loop is not None and loop.objective is not None and task.resolution is None else None
+        if self._loop is not None:
+            self._descent = self._loop.compiled_descent()
+            self._q = self._loop.loop_task(task.q, branch)
 
     def _solve(self, params: Array) -> tuple[Nearest, Manifold]:
         """Nearest points and the manifold they lie on (whose frame matrices it caches)."""
@@ -247,6 +253,17 @@ class Problem:
             self._keep_best(near)
             self._last = None  # nothing reads these points back at this design
             return f, grad
+        whole = self._loop.objective if self._loop is not None else None
+        if whole is not None and self.warm is not None and self.warm.joints.shape[0] == t.q.shape[0]:
+            # nearest_points' warm search and this gradient, compiled whole
+            joints, sign = LoopKernels.loop_points(self.warm)[:2]
+            f, grad, *points = whole(params, self._q, joints, sign, joints)
+            if not np.isfinite(f):
+                return np.inf, np.zeros_like(params)
+            self.warm = LoopKernels.loop_nearest(*points)
+            self._keep_best(self.warm)
+            self._last = None
+            return float(f), grad
         near, man = self._solve(params)
         if not np.isfinite(near.objective):
             return np.inf, np.zeros_like(params)
@@ -259,7 +276,8 @@ class Problem:
         """BFGS on ``f`` from ``x0``: :func:`solver.descent.bfgs.bfgs` with this problem's
         :meth:`objective` and the same arguments.
 
-        An open chain with a compiled objective runs the whole loop compiled
+        A chain with a compiled loop objective (an open chain's, or a 4R's:
+        :attr:`solver.chains.protocol.LoopKernels.objective`) runs the whole loop compiled
         (:mod:`solver.descent.compiled`, the same steps), which spares the Python
         calls around each evaluation; ``should_stop`` is then polled before the loop and
         after each iteration whose design passes ``runaway_bound``, where ``runaway`` is
@@ -277,16 +295,26 @@ class Problem:
             return result(state, x, [float(f)])
         trace = np.empty(max_iterations + 1)
         trace[0] = f
-        warm, best = (tuple(np.array(a, dtype=np.float64) for a in (near.joints, near.sign, near.D, near.sqdist))
-                      for near in (self.warm, self.best or self.warm))
+        warm, best = (self._points(near) for near in (self.warm, self.best or self.warm))
         while True:
             status, warm, best = self._descent(self._q, state, x, g, H, d, trial, trace, warm, best, runaway_bound)
             if status != ITERATED or (runaway is not None and runaway(x)):
                 break
             if should_stop is not None and should_stop():
                 raise Cancelled("stopped by request")
-        self.warm, self.best, self._last = Nearest(*warm), Nearest(*best), None
+        self.warm, self.best, self._last = self._nearest(warm), self._nearest(best), None
         return result(state, x, trace[: int(state[ITERATION]) + 1].tolist())
+
+    def _points(self, near: Nearest) -> tuple[Array, Array, Array, Array]:
+        """Nearest points as the compiled loop carries them (:data:`solver.chains.kernels.Points`)."""
+        if self._loop is not None:
+            return self._loop.loop_points(near)
+        return (np.array(near.joints, dtype=np.float64), np.array(near.sign, dtype=np.float64),
+                np.array(near.D, dtype=np.float64), np.array(near.sqdist, dtype=np.float64))
+
+    def _nearest(self, points: tuple[Array, Array, Array, Array]) -> Nearest:
+        """:meth:`_points` undone."""
+        return self._loop.loop_nearest(*points) if self._loop is not None else Nearest(*points)
 
     def gauss_newton_inverse(self, params: Array) -> Array | None:
         """An initial metric for the outer loop: the inverse Gauss-Newton Hessian of f.

@@ -16,6 +16,7 @@ from solver.nearest import points as inner
 from solver.synthesis.multistart import prepare
 from solver.synthesis.schema import parse_synthesis
 from solver.synthesis.starts import start_design
+from solver.synthesis.task import Problem
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -172,3 +173,41 @@ def test_compiled_circuit_choice_is_the_reference() -> None:
                 for c in np.unique(labels[labels >= 0])}
         expected = min(sums, key=sums.__getitem__) if sums else -1
         assert best_circuit(sq, labels.astype(np.int64), int(labels.max()) + 1) == expected
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+def test_compiled_objective_is_the_numpy_paths(chain_name: str) -> None:
+    """The 4R's objective compiled whole (``LoopKernels.objective``) against the numpy path
+    around the same kernels (``Problem.fun_grad`` without it), from the same warm points at
+    designs near and far from the warm one's: ``f`` and the gradient to rounding, the same
+    basins (branches, and each point's signed ``D``)."""
+    task = _task(chain_name)
+    rng = np.random.default_rng(5)
+    moved = compared = 0
+    for trial in range(12):
+        params, branch = start_design(task, trial)
+        fast, ref = Problem(task, branch), Problem(task, branch)
+        assert fast._loop is not None
+        ref._loop = None  # the numpy path
+        ref.fun(params)
+        for scale in (0.003, 0.03, 0.1, 0.3):
+            warm = ref.warm
+            p = params * (1 + scale * rng.normal(size=params.size))
+            fast.warm = ref.warm = warm
+            f_ref, g_ref = ref.fun_grad(p)
+            f_fast, g_fast = fast.fun_grad(p)
+            assert np.isfinite(f_fast) == np.isfinite(f_ref)
+            if not np.isfinite(f_ref):
+                continue
+            compared += 1
+            assert f_fast == pytest.approx(f_ref, rel=1e-9)
+            assert np.allclose(g_fast, g_ref, rtol=1e-6, atol=1e-9 * np.abs(g_ref).max())
+            assert np.array_equal(fast.warm.branch, ref.warm.branch)
+            # q and -q are one location: a tie of the two covers' candidates may take either sign
+            signed = [w.sign[:, None] * w.D for w in (fast.warm, ref.warm)]
+            assert np.allclose(*signed, rtol=0, atol=1e-6)  # flat minima stop within 1e-8
+            turn = np.angle(np.exp(1j * (fast.warm.joints - ref.warm.joints)))  # one crank angle mod 2 pi
+            assert np.allclose(turn, 0.0, rtol=0, atol=1e-6)
+            moved += int((ref.warm.branch != warm.branch).sum())
+            ref.warm = warm
+    assert compared > 20 and moved > 0, "no point changed branch: the circuit choice went untested"

@@ -73,10 +73,11 @@ def _example(chain_name: str, starts: int):
 
 
 @pytest.mark.skipif(not jit.COMPILED, reason="numba is not installed")
-@pytest.mark.parametrize("chain_name", sorted(n for n, c in CHAINS.items() if not c.closed and c.kernels.descent))
+@pytest.mark.parametrize("chain_name", sorted(n for n, c in CHAINS.items() if getattr(c.kernels, "descent", None)))
 def test_the_compiled_loop_takes_the_python_drivers_steps(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """An open chain's whole outer loop runs compiled (``Problem.descend``); its starts are
-    those of :func:`solver.descent.bfgs.bfgs` driving the same objective, bit for bit."""
+    """A chain's whole outer loop runs compiled (``Problem.descend``, open chains and the
+    4R); its starts are those of :func:`solver.descent.bfgs.bfgs` driving the same
+    objective, bit for bit, the stale-basin rounds included."""
     task = _example(chain_name, 12)
     compiled = [run_start(task, i) for i in range(task.total_starts)]
     monkeypatch.setattr(jit, "LOOP_ENABLED", False)

@@ -23,11 +23,11 @@ from solver.chains.bound_terms import Term
 from solver.chains.kernels import DyadKernels
 from solver.chains.planar.bounds import planar_bound_terms
 from solver.chains.protocol import ClosedChain, OpenChain, vector_text
-from solver.chains.rotary import dprime, exact_kernels
+from solver.chains.rotary import dprime, exact_kernels, loop_objective
 from solver.chains.rotary.burmester import planar_algebraic_dyads, planar_rr_dyads
 from solver.chains.rotary.dprime import rotary_dprime
 from solver.chains.rotary.exact import planar_rr_nearest
-from solver.chains.rotary.loop_kernels import RotaryLoopKernels
+from solver.chains.rotary.loop_objective import rotary_4r_kernels
 from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.rotations import Finite
 from solver.shared import Array
@@ -296,4 +296,5 @@ PLANAR_RR = OpenChain("planar_rr", PLANAR_FAMILY, 0.002, exact=planar_rr_nearest
     warm_up=(*exact_kernels.WARM_UP, *dprime.WARM_UP,
              descent_warm_up(_DESCENT, np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]]), 2)),
 ))
-PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR, 0.048, kernels=RotaryLoopKernels(PLANAR_FAMILY))
+PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR, 0.048,
+                        kernels=rotary_4r_kernels(PLANAR_FAMILY, loop_objective.planar_4r_loop_objective, "planar_4r"))

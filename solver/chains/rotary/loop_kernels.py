@@ -21,10 +21,13 @@ the dual one (affine in ``c1``) the slide, and ``F_x`` is (2, 4).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from solver.chains.kernels import read_only
+from solver.chains.kernels import WarmUp, read_only
 from solver.chains.protocol import ClosedChain, LoopKernels, Manifold, RotaryFamily
 from solver.compiled_algebra import image_residual
 from solver.jit import jit
@@ -494,10 +497,14 @@ def rotary_closed_gradient(M1: Array, dM1: Array, K: Array, c: float, L1: float,
 
 
 class RotaryLoopKernels(LoopKernels):
-    """The compiled kernels of a planar or spherical 4R, for its family's link factors."""
+    """The compiled kernels of a planar or spherical 4R, for its family's link factors, with its
+    whole loop objective and descent where given (:mod:`solver.chains.rotary.loop_objective`)
+    and their warm-up calls."""
 
-    def __init__(self, family: RotaryFamily) -> None:
+    def __init__(self, family: RotaryFamily, objective: Callable[..., Any] | None = None,
+                 descent: Callable[..., Any] | None = None, warm_up: tuple[WarmUp, ...] = ()) -> None:
         self.family = family
+        self.objective, self.descent = objective, descent
         eye, one = np.eye(4), np.ones(1)
         q4 = np.array([[0.1, 0.2, 0.3, 0.9]])
         branch = read_only(one)
@@ -508,6 +515,7 @@ class RotaryLoopKernels(LoopKernels):
             (rotary_circuit_arcs, (eye, 0.1, 0.5, 1.0)),
             (rotary_closed_gradient, (eye, np.zeros((5, 4, 4)), eye, 0.1, 0.5, 1.0, 0.5, 0.0, eye, eye,
                                       np.zeros((5, 4, 4)), eye, 0.1, np.zeros((1, 1)), one, q4)),
+            *warm_up,
         )
 
     def _closure(self, man: Manifold[ClosedChain]) -> tuple[Array, float, float, float]:

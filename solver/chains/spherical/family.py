@@ -30,11 +30,11 @@ from solver.algebra import QUATERNION, matrix_from_quaternion
 from solver.chains.bound_terms import Term
 from solver.chains.kernels import DyadKernels
 from solver.chains.protocol import ClosedChain, OpenChain, vector_text
-from solver.chains.rotary import dprime, exact_kernels
+from solver.chains.rotary import dprime, exact_kernels, loop_objective
 from solver.chains.rotary.burmester import spherical_rr_dyads
 from solver.chains.rotary.dprime import rotary_dprime
 from solver.chains.rotary.exact import spherical_rr_nearest
-from solver.chains.rotary.loop_kernels import RotaryLoopKernels
+from solver.chains.rotary.loop_objective import rotary_4r_kernels
 from solver.chains.spherical.bounds import axial_bound_terms
 from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.rotations import (
@@ -592,4 +592,5 @@ SPHERICAL_RR = OpenChain("spherical_rr", SPHERICAL_FAMILY, 0.002, exact=spherica
              descent_warm_up(_DESCENT, np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]]), 2)),
 ))
 SPHERICAL_4R = ClosedChain("spherical_4r", SPHERICAL_FAMILY, SPHERICAL_RR, 0.045,
-                           kernels=RotaryLoopKernels(SPHERICAL_FAMILY))
+                           kernels=rotary_4r_kernels(SPHERICAL_FAMILY, loop_objective.spherical_4r_loop_objective,
+                                                     "spherical_4r"))
