@@ -1,5 +1,5 @@
-"""Compiled choices of the grid search: each point's basin cells on a torus of two angles, and
-a closed chain's best circuit (:mod:`solver.jit`).
+"""Compiled choices of the grid search: each point's basin cells on a torus of two angles or
+on a closed chain's two crank circles, and a closed chain's best circuit (:mod:`solver.jit`).
 """
 
 from __future__ import annotations
@@ -56,6 +56,37 @@ def torus_basin_cells(sq: Array, n: int, k: int) -> NDArray[np.int64]:
     return out
 
 @jit
+def circle_basin_cells(sq: Array, n: int, k: int, cols: NDArray[np.int64]) -> NDArray[np.int64]:
+    """:func:`solver.nearest._basin_cells` of a closed chain's grid, one crank circle of ``n``
+    angles on each of two branches (rows ``b n + j`` of ``sq`` (2n, N)), for the points
+    ``cols`` (M,): each one's ``k`` least cells no larger than their two neighbours on their
+    circle, least first (ties in grid order), padded with its least cell; shape (k, M)."""
+    M = cols.size
+    out = np.empty((k, M), dtype=np.int64)
+    values = np.empty(k)
+    for i in range(M):
+        m = cols[i]
+        count, least, least_v = 0, 0, np.inf
+        for g in range(2 * n):
+            v = sq[g, m]
+            if v < least_v:
+                least, least_v = g, v
+            row = g - g % n
+            if not (v < np.inf and v <= sq[row + (g + 1) % n, m] and v <= sq[row + (g + n - 1) % n, m]):
+                continue
+            if count == k and not v < values[k - 1]:
+                continue
+            pos = count if count < k else k - 1
+            while pos > 0 and values[pos - 1] > v:  # insertion: ties keep grid order
+                values[pos], out[pos, i] = values[pos - 1], out[pos - 1, i]
+                pos -= 1
+            values[pos], out[pos, i] = v, g
+            count = min(count + 1, k)
+        for pos in range(count, k):
+            out[pos, i] = least
+    return out
+
+@jit
 def best_circuit(sq: Array, labels: NDArray[np.int64], n_labels: int) -> int:
     """:func:`solver.nearest._one_circuit`'s choice: of the circuits ``0 .. n_labels - 1`` that
     label some grid rows (``labels`` (G,), -1 for none), the one whose rows' least distances
@@ -86,5 +117,6 @@ def best_circuit(sq: Array, labels: NDArray[np.int64], n_labels: int) -> int:
 WARM_UP: tuple[WarmUp, ...] = (
     (torus_basin_cells, (np.ones((4, 1)), 2, 1)),
     (best_circuit, (np.ones((2, 1)), np.zeros(2, dtype=np.int64), 1)),
+    (circle_basin_cells, (np.ones((4, 1)), 2, 1, np.zeros(1, dtype=np.int64))),
 )
 """This module's kernels with tiny arguments (:mod:`solver.warmup`)."""

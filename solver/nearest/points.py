@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from solver import jit as switch
 from solver.chains.kernels import DyadKernels
 from solver.chains.protocol import Chain, ClosedChain, LoopKernels, Manifold, OpenChain
-from solver.nearest.grid_kernels import best_circuit, torus_basin_cells
+from solver.nearest.grid_kernels import best_circuit, circle_basin_cells, torus_basin_cells
 from solver.shared import (
     CANDIDATES,
     CIRCUIT_HALVINGS,
@@ -437,6 +437,8 @@ def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k
     k = min(k, sq.shape[0])
     if len(shape) == 2 and periodic == (0, 1) and shape[0] == shape[1] and switch.on():
         return torus_basin_cells(np.ascontiguousarray(sq), shape[0], k)
+    if len(shape) == 2 and periodic == (1,) and shape[0] == 2 and switch.on():
+        return circle_basin_cells(np.ascontiguousarray(sq), shape[1], k, np.arange(sq.shape[1]))
     # Point-major (N, G): every pass below runs along contiguous rows.
     N = sq.shape[1]
     rows = np.ascontiguousarray(sq.T)

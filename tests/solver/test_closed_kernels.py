@@ -211,3 +211,24 @@ def test_compiled_objective_is_the_numpy_paths(chain_name: str) -> None:
             moved += int((ref.warm.branch != warm.branch).sum())
             ref.warm = warm
     assert compared > 20 and moved > 0, "no point changed branch: the circuit choice went untested"
+
+
+def test_compiled_circle_basins_are_the_reference(monkeypatch: pytest.MonkeyPatch) -> None:
+    """:func:`circle_basin_cells` picks the reference's basin cells of a closed chain's grid
+    (two crank circles), least first, padded with the least cell."""
+    rng = np.random.default_rng(4)
+    for trial in range(200):
+        n, N, k = int(rng.integers(3, 12)), int(rng.integers(1, 4)), int(rng.integers(1, 5))
+        sq = rng.random((2 * n, N))
+        sq[rng.random(2 * n) < 0.3] = np.inf
+        fast = inner._basin_cells(sq, (2, n), (1,), k)
+        with monkeypatch.context() as m:
+            m.setattr(jit, "ENABLED", False)
+            ref = inner._basin_cells(sq, (2, n), (1,), k)
+        assert fast.shape == ref.shape
+        assert np.array_equal(np.sort(fast, 0), np.sort(ref, 0))
+        for col in range(N):  # least first, then the padding (the least cell)
+            cells = list(fast[:, col])
+            least = int(np.argmin(sq[:, col]))
+            basins = cells[: next((i for i in range(k) if i and cells[i] == least), k)]
+            assert list(np.sort(sq[basins, col], kind="stable")) == list(sq[basins, col])

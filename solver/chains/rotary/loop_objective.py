@@ -37,7 +37,7 @@ from solver.chains.rotary.loop_kernels import (
 from solver.compiled_algebra import zy_rotation_kernel
 from solver.descent.compiled import LoopObjective, descent_kernel, descent_warm_up
 from solver.jit import jit
-from solver.nearest.grid_kernels import best_circuit
+from solver.nearest.grid_kernels import best_circuit, circle_basin_cells
 from solver.shared import CANDIDATES, GRID_DEFAULT, NEWTON_MAX_STEPS, Array
 
 GRID = GRID_DEFAULT["refined"][True]
@@ -159,8 +159,7 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
             challenged[M] = m
             M += 1
     if M > 0:
-        # Each challenged point's least grid minima along its branch's circle
-        # (solver.nearest.points._basin_cells), least first, padded with its best cell.
+        # Each challenged point's least grid minima (solver.nearest.points._basin_cells).
         k = min(CANDIDATES, 2 * n)
         R = N + k * M
         loc = np.empty(R, dtype=np.int64)
@@ -168,28 +167,11 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
         for m in range(N):
             loc[m], cand_j[m, 0], cand_s[m], cand_b[m] = m, near_j[m, 0], near_s[m], near_b[m]
             cand_q[m] = target[m]
-        cells = np.empty(k, dtype=np.int64)
-        values = np.empty(k)
+        cells = circle_basin_cells(sq, n, k, challenged[:M])
         for i in range(M):
             m = challenged[i]
-            count = 0
-            for g in range(2 * n):
-                v = sq[g, m]
-                row = g - g % n
-                if not (v < np.inf and v <= sq[row + (g + 1) % n, m] and v <= sq[row + (g + n - 1) % n, m]):
-                    continue
-                if count == k and not v < values[k - 1]:
-                    continue
-                pos = count if count < k else k - 1
-                while pos > 0 and values[pos - 1] > v:
-                    values[pos], cells[pos] = values[pos - 1], cells[pos - 1]
-                    pos -= 1
-                values[pos], cells[pos] = v, g
-                count = min(count + 1, k)
-            for pos in range(count, k):
-                cells[pos] = first[m]
             for pos in range(k):
-                r, g = N + pos * M + i, cells[pos]
+                r, g = N + pos * M + i, cells[pos, i]
                 loc[r], cand_j[r, 0] = m, grid[g, 0]
                 cand_q[r] = target[m]
                 cand_s[r], cand_b[r] = sign[g, m], branch[g]
