@@ -20,7 +20,9 @@ converged (not stopped by the iteration cap, a kinked objective or a runaway des
 
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
-baseline, with a ratio line).  Closed planar and spherical chains also run ``unpaired``:
+baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
+(their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
+and ``unpaired``:
 each start from two random dyads fitted alone for a few iterations, the closed-chain starts
 before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
 closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
@@ -99,6 +101,19 @@ def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
         kernels.objective = saved
 
 
+def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Closed chains whose dyad pool keeps its near-slider optima too
+    (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
+    saved = solver_starts.POOL_REACH
+    solver_starts.POOL_REACH = float("inf")
+    solver_starts._POOLS.clear()  # the pool is cached per task, whatever its reach
+    try:
+        return default_runs(task, starts)
+    finally:
+        solver_starts.POOL_REACH = saved
+        solver_starts._POOLS.clear()
+
+
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
     def runs(task: Task, starts: int) -> list[dict[str, Any]]:
         fam = task.chain.family
@@ -136,6 +151,7 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     family = CHAINS[chain].family.name
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
+        out["slider-pool"] = slider_pool
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
     if not CHAINS[chain].closed and chain not in ("planar_rr", "spherical_rr"):  # no closed form
@@ -177,9 +193,10 @@ def main() -> None:
                   f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        if "numpy-objective" in figures:
-            (t, t99), (t0, t99_0) = figures["default"], figures["numpy-objective"]
-            print(f"{chain:13s} default / numpy-objective: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
+        for baseline in ("numpy-objective", "slider-pool"):
+            if baseline in figures:
+                (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
+                print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

@@ -65,6 +65,13 @@ SEED_SIZE = 20.0
 """An exact dyad with a length beyond this many task spreads is no seed: a near-slider,
 whose descent :data:`solver.synthesis.multistart.RUNAWAY_SIZE` would cut short."""
 
+POOL_REACH = SEED_SIZE
+"""A pool dyad reaching farther than this many task spreads is no pool dyad: a near-slider
+whose pairs run away at once (on the paper's planar_4r task two of the six pool optima
+reached over 100 spreads, and their 18 pairs of 30 ended within two iterations, each
+paying a global search on a grid as fine as the design is large); inf keeps every optimum
+(``bench/chains_bench.py`` compares the two)."""
+
 _POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
 _POOLS_KEPT = 8
 
@@ -244,7 +251,8 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
     """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
 
     :data:`POOL_STARTS` seeded starts of the closed chain's dyad run on the same locations;
-    two optima are one when their nearest points coincide.  Cached per task in this process.
+    two optima are one when their nearest points coincide, and one that reaches farther than
+    :data:`POOL_REACH` spreads is dropped.  Cached per task in this process.
     """
     key = _task_key(task)
     if key in _POOLS:
@@ -253,10 +261,14 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
     chain = task.chain
     assert isinstance(chain, ClosedChain)
     dyad_task = replace(task, chain=chain.dyad, guesses=[], random_starts=POOL_STARTS)
+    centre = task.centroid
+    limit = POOL_REACH * task.spread if task.spread > 0 and centre is not None else np.inf
     found: list[tuple[float, Array, Array]] = []
     for j in range(POOL_STARTS):
         r = run_start(dyad_task, POOL_SEED + j)
         if r["objective"] is None:
+            continue
+        if np.isfinite(limit) and defects.reach(chain, centre, np.asarray(r["params"], dtype=float)) > limit:
             continue
         D = np.asarray(r["nearest"]["D"])
         if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-4 * (1 + np.abs(D).max())

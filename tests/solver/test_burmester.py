@@ -332,3 +332,22 @@ def test_degenerate_locations_give_no_seeds_and_no_warnings():
     about_z = np.array([_rot3(np.array([0.0, 0.0, 1.0]), t) for t in rng.uniform(0, 3, 5)])
     assert spherical_rr_dyads(about_z) == []
     assert spherical_rr_dyads(np.repeat(np.eye(3)[None], 5, 0)) == []
+
+
+def test_the_dyad_pool_keeps_no_near_slider(monkeypatch: pytest.MonkeyPatch):
+    """The paper's planar_4r task has near-slider dyad optima (pivots over 100 spreads away):
+    the pool drops them, and keeps every other optimum in the same order."""
+    from solver.synthesis import defects
+    from solver.synthesis.multistart import run_start
+
+    body = json.loads((EXAMPLES / "planar_4r.json").read_text())
+    task = prepare(parse_synthesis(body | {"starts": 4}))
+    monkeypatch.setattr(starts, "_POOLS", type(starts._POOLS)())
+    pool = starts.dyad_pool(task, run_start)
+    monkeypatch.setattr(starts, "_POOLS", type(starts._POOLS)())
+    monkeypatch.setattr(starts, "POOL_REACH", float("inf"))
+    every = starts.dyad_pool(task, run_start)
+    limit = starts.SEED_SIZE * task.spread
+    far = [(f, p) for f, p in every if defects.reach(task.chain, task.centroid, p) > limit]
+    assert far, "the task has no near-slider optimum: the filter went untested"
+    assert [f for f, _ in pool] == [f for f, p in every if all(p is not q for _, q in far)]

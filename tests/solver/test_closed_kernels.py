@@ -217,7 +217,7 @@ def test_compiled_circle_basins_are_the_reference(monkeypatch: pytest.MonkeyPatc
     """:func:`circle_basin_cells` picks the reference's basin cells of a closed chain's grid
     (two crank circles), least first, padded with the least cell."""
     rng = np.random.default_rng(4)
-    for trial in range(200):
+    for _ in range(200):
         n, N, k = int(rng.integers(3, 12)), int(rng.integers(1, 4)), int(rng.integers(1, 5))
         sq = rng.random((2 * n, N))
         sq[rng.random(2 * n) < 0.3] = np.inf
