@@ -268,7 +268,7 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
         r = run_start(dyad_task, POOL_SEED + j)
         if r["objective"] is None:
             continue
-        if np.isfinite(limit) and defects.reach(chain, centre, np.asarray(r["params"], dtype=float)) > limit:
+        if centre is not None and np.isfinite(limit) and defects.reach(chain, centre, np.asarray(r["params"])) > limit:
             continue
         D = np.asarray(r["nearest"]["D"])
         if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-4 * (1 + np.abs(D).max())
