@@ -13,23 +13,26 @@ core, under one or more start strategies:
   the spherical start.
 
 A start succeeds when it ends within 1% of the best objective found for the chain by any
-strategy.  Printed per chain and strategy: median and mean seconds per start, success rate,
-the time to reach the best with 99% probability (``t_start * ceil(log(0.01) / log(1 - p))``),
-the strategy's best objective, the median outer iterations and the share of starts that
-converged (not stopped by the iteration cap, a kinked objective or a runaway design).
+strategy (or below ``EXACT_FIT``, an exact fit).  Printed per chain and strategy: median
+and mean seconds per start, success rate, the time to reach the best with 99% probability
+(``t_start * ceil(log(0.01) / log(1 - p))``), the strategy's best objective, the median
+outer iterations and the share of starts that converged (not stopped by the iteration cap,
+a kinked objective or a runaway design).
 
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
 baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
 (their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
-and ``unpaired``:
-each start from two random dyads fitted alone for a few iterations, the closed-chain starts
-before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
+and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
+closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
 closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
 search the grid for nearer basins too, as before the stale-basin rounds caught them at the
 end of each descent.
 
-    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick]
+With ``--known``, planar closed chains also run two tasks of a known mechanism
+(:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
+
+    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
 """
 
 from __future__ import annotations
@@ -58,6 +61,9 @@ from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01
+
+EXACT_FIT = 1e-12
+"""An objective below this is an exact fit (a known mechanism's task): the best, whatever its rounding."""
 
 
 def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
@@ -166,27 +172,66 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
 
 
 
+def known_tasks(chain: str, starts: int) -> dict[str, Task]:
+    """Two tasks of a closed chain's own making, from a known mechanism: the best design
+    of 12 starts of its example, its motion at 10 points spread evenly round its first
+    circuit (``known``: an objective of zero is reachable), and those locations moved by
+    noise of 1% of the task's spread in place and 1 degree in angle (``noisy``)."""
+    body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
+    task = prepare(parse_synthesis(body | {"starts": 12}))
+    fits = [r for r in (run_start(task, i) for i in range(12)) if r["objective"] is not None]
+    best = min(fits, key=lambda r: r["objective"])
+    man = task.chain.manifold(np.asarray(best["params"]), best["branch"])
+    loop = task.chain.loops(man)[0]
+    theta, branch = loop.place(np.linspace(0.0, loop.period, 10, endpoint=False) + 0.05)
+    D, valid = man.evaluate(theta[:, None], 0, branch)
+    assert valid.all()
+    fam = task.chain.family
+    exact = fam.locations(D, task.length) if task.centre is None else None
+    assert exact is not None, "the examples keep the user's frame"
+    rng = np.random.default_rng(7)
+    noisy = []
+    for loc in exact:
+        loc = dict(loc)
+        for key in ("x", "y"):
+            if key in loc:
+                loc[key] += 0.01 * task.spread * task.length * rng.normal()
+        if "theta_deg" in loc:
+            loc["theta_deg"] += rng.normal()
+        noisy.append(loc)
+    out = {}
+    for name, locations in (("known", exact), ("noisy", noisy)):
+        out[name] = prepare(parse_synthesis(body | {"locations": locations, "starts": starts}))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=8, help="seeded starts per chain and strategy")
     parser.add_argument("--chains", nargs="+", default=list(CHAINS), choices=list(CHAINS))
     parser.add_argument("--quick", action="store_true", help="the default strategy only")
+    parser.add_argument("--known", action="store_true",
+                        help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
     args = parser.parse_args()
     print(f"{args.starts} seeded starts per chain and strategy, 10 locations (examples/), one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
     print("-" * len(header))
+    tasks = []
     for chain in args.chains:
         body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
-        task = prepare(parse_synthesis(body | {"starts": args.starts}))
-        runs = {name: run(task, args.starts) for name, run in strategies(chain, args.quick).items()}
+        tasks.append((chain, prepare(parse_synthesis(body | {"starts": args.starts}))))
+        if args.known and CHAINS[chain].closed and CHAINS[chain].family.name == "planar":
+            tasks.extend((f"{chain}/{name}", t) for name, t in known_tasks(chain, args.starts).items())
+    for chain, task in tasks:
+        runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
         figures = {}
         for name, rs in runs.items():
             walls = [r["wall_s"] for r in rs]
             objs = [r["objective"] for r in rs if r["objective"] is not None]
-            p = sum(o <= best * (1 + REACH) + 1e-300 for o in objs) / len(rs)
+            p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
             figures[name] = (t, time_to_best(t, p))
             print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
