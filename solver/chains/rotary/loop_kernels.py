@@ -359,12 +359,28 @@ def rotary_closure_abc(K: Array, c: float, L1: float, L2: float, theta: Array) -
     return A, B, C
 
 @jit
+def _residual_half(cd: float, sd: float, cs: float, ss: float, K: Array, c: float, L1: float, L2: float) -> float:
+    """The closure ``F = d'^T K d' - c`` from the cosines and sines of ``d'``'s half angles
+    ``delta`` and ``sigma``."""
+    v0, v1, v2, v3 = L1 * cd, L1 * sd, L2 * ss, L2 * cs
+    f = 0.0
+    for i in range(4):
+        vi = v0 if i == 0 else v1 if i == 1 else v2 if i == 2 else v3
+        f += vi * (K[i, 0] * v0 + K[i, 1] * v1 + K[i, 2] * v2 + K[i, 3] * v3)
+    return f - c
+
+@jit
 def rotary_closed_grid(M1: Array, K: Array, c: float, L1: float, L2: float, grid: Array,
                        branch: Array, q: Array) -> tuple[Array, Array]:
     """:func:`solver.nearest.grid_distances` of a rotary closed chain: squared distances (G, N)
     from the crank angles ``grid`` (G, 1) on ``branch`` (G,) to the task ``q`` (N, 4), inf
     where the chain does not assemble, at the best signs (G, N):
-    ``|D - s q|^2 = |D|^2 + |q|^2 - 2 |D . q|``."""
+    ``|D - s q|^2 = |D|^2 + |q|^2 - 2 |D . q|``.
+
+    The half angles' cosines and sines come from those of ``theta / 2`` and ``phi / 2`` by
+    the angle-sum formulas (the closure's three samples at phi = 0, pi/2, pi too): two
+    sines and cosines an angle and two a row, where :func:`_abc` and ``d'`` take sixteen;
+    the same numbers as :meth:`ClosedChain._evaluate`'s to rounding."""
     G, N = grid.shape[0], q.shape[0]
     sq, sign = np.empty((G, N)), np.empty((G, N))
     qq = np.empty(N)
@@ -376,17 +392,25 @@ def rotary_closed_grid(M1: Array, K: Array, c: float, L1: float, L2: float, grid
     twice = G % 2 == 0
     for g in range(half):
         twice = twice and grid[g, 0] == grid[half + g, 0]
-    abc = np.empty((G, 3))
+    abc = np.empty((G, 5))  # A, B, C, cos(theta / 2), sin(theta / 2)
+    r = np.sqrt(0.5)
     for g in range(G):
         if twice and g >= half:
             abc[g] = abc[g - half]
-        else:
-            abc[g, 0], abc[g, 1], abc[g, 2] = _abc(grid[g, 0], K, c, L1, L2)
+            continue
+        ch, sh = np.cos(grid[g, 0] / 2), np.sin(grid[g, 0] / 2)
+        f0 = _residual_half(ch, sh, ch, sh, K, c, L1, L2)  # phi = 0
+        f90 = _residual_half((ch + sh) * r, (sh - ch) * r, (ch - sh) * r, (sh + ch) * r, K, c, L1, L2)
+        f180 = _residual_half(sh, -ch, -sh, ch, K, c, L1, L2)
+        C = (f0 + f180) / 2
+        abc[g, 0], abc[g, 1], abc[g, 2], abc[g, 3], abc[g, 4] = (f0 - f180) / 2, f90 - C, C, ch, sh
     for g in range(G):
-        theta = grid[g, 0]
         phi, valid, _ = _phi_of(abc[g, 0], abc[g, 1], abc[g, 2], branch[g])
-        de, si = (theta - phi) / 2, (theta + phi) / 2
-        d[0], d[1], d[2], d[3] = L1 * np.cos(de), L1 * np.sin(de), L2 * np.sin(si), L2 * np.cos(si)
+        ch, sh = abc[g, 3], abc[g, 4]
+        cp, sp = np.cos(phi / 2), np.sin(phi / 2)
+        # delta = (theta - phi) / 2, sigma = (theta + phi) / 2
+        d[0], d[1] = L1 * (ch * cp + sh * sp), L1 * (sh * cp - ch * sp)
+        d[2], d[3] = L2 * (sh * cp + ch * sp), L2 * (ch * cp - sh * sp)
         for i in range(4):
             D[i] = M1[i, 0] * d[0] + M1[i, 1] * d[1] + M1[i, 2] * d[2] + M1[i, 3] * d[3]
         DD = _dot4(D, D)
