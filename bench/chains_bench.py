@@ -45,12 +45,14 @@ import argparse
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from solver import warm_kernels
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
 from solver.descent.bfgs import bfgs
@@ -76,59 +78,51 @@ def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
     return out
 
 
+@contextmanager
+def setting(owner: Any, name: str, value: Any) -> Iterator[None]:
+    """``owner.name`` set to ``value`` for a strategy's runs, and the dyad pools (cached per
+    task, whatever the setting) computed afresh under it."""
+    saved = getattr(owner, name)
+    setattr(owner, name, value)
+    solver_starts._POOLS.clear()
+    try:
+        yield
+    finally:
+        setattr(owner, name, saved)
+        solver_starts._POOLS.clear()
+
+
 def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains from two random dyads each fitted alone (the starts before the pool)."""
-    solver_starts.PAIR_FROM_POOL = False
-    try:
+    with setting(solver_starts, "PAIR_FROM_POOL", False):
         return default_runs(task, starts)
-    finally:
-        solver_starts.PAIR_FROM_POOL = True
 
 
 def warm_grid(task: Task, starts: int) -> list[dict[str, Any]]:
     """Open chains whose warm inner solves also search the grid (``solver.nearest.points.WARM_GRID``)."""
-    points.WARM_GRID = True
-    try:
+    with setting(points, "WARM_GRID", True):
         return default_runs(task, starts)
-    finally:
-        points.WARM_GRID = False
 
 
 def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains whose objective is the numpy path around their compiled kernels, driven
     from Python (the objective compiled whole, :attr:`LoopKernels.objective
     <solver.chains.protocol.LoopKernels.objective>`, off): the baseline of ``default``."""
-    kernels = task.chain.kernels
-    saved = kernels.objective
-    kernels.objective = None
-    try:
+    with setting(task.chain.kernels, "objective", None):
         return default_runs(task, starts)
-    finally:
-        kernels.objective = saved
 
 
 def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains whose dyad pool keeps its near-slider optima too
     (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
-    saved = solver_starts.POOL_REACH
-    solver_starts.POOL_REACH = float("inf")
-    solver_starts._POOLS.clear()  # the pool is cached per task, whatever its reach
-    try:
+    with setting(solver_starts, "POOL_REACH", float("inf")):
         return default_runs(task, starts)
-    finally:
-        solver_starts.POOL_REACH = saved
-        solver_starts._POOLS.clear()
 
 
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
     def runs(task: Task, starts: int) -> list[dict[str, Any]]:
-        fam = task.chain.family
-        saved = fam.random_start_fraction
-        fam.random_start_fraction = fraction
-        try:
+        with setting(task.chain.family, "random_start_fraction", fraction):
             return default_runs(task, starts)
-        finally:
-            fam.random_start_fraction = saved
     return runs
 
 
@@ -213,6 +207,7 @@ def main() -> None:
     parser.add_argument("--known", action="store_true",
                         help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
     args = parser.parse_args()
+    warm_kernels()  # loaded from numba's cache before any start is timed, not in the first strategy's
     print(f"{args.starts} seeded starts per chain and strategy, 10 locations (examples/), one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
