@@ -13,18 +13,26 @@ core, under one or more start strategies:
   the spherical start.
 
 A start succeeds when it ends within 1% of the best objective found for the chain by any
-strategy.  Printed per chain and strategy: median and mean seconds per start, success rate,
-the time to reach the best with 99% probability (``t_start * ceil(log(0.01) / log(1 - p))``),
-the strategy's best objective, the median outer iterations and the share of starts that
-converged (not stopped by the iteration cap, a kinked objective or a runaway design).
+strategy (or below ``EXACT_FIT``, an exact fit).  Printed per chain and strategy: median
+and mean seconds per start, success rate, the time to reach the best with 99% probability
+(``t_start * ceil(log(0.01) / log(1 - p))``), the strategy's best objective, the median
+outer iterations and the share of starts that converged (not stopped by the iteration cap,
+a kinked objective or a runaway design).
 
-Closed planar and spherical chains also run ``unpaired``: each start from two random dyads
-fitted alone for a few iterations, the closed-chain starts before the dyad pool (the pool's
-cost is in the first start's time).  Open chains without a closed form (``spatial_cc``) also
-run ``warm-grid``: the outer loop's warm inner solves search the grid for nearer basins too,
-as before the stale-basin rounds caught them at the end of each descent.
+Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
+inner search around their compiled kernels, driven from Python, as before it was (the
+baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
+(their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
+and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
+closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
+closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
+search the grid for nearer basins too, as before the stale-basin rounds caught them at the
+end of each descent.
 
-    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick]
+With ``--known``, planar closed chains also run two tasks of a known mechanism
+(:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
+
+    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
 """
 
 from __future__ import annotations
@@ -37,12 +45,14 @@ import argparse
 import json
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from solver import warm_kernels
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
 from solver.descent.bfgs import bfgs
@@ -53,6 +63,9 @@ from solver.synthesis.schema import parse_synthesis
 
 ROOT = Path(__file__).resolve().parents[1]
 REACH = 0.01
+
+EXACT_FIT = 1e-12
+"""An objective below this is an exact fit (a known mechanism's task): the best, whatever its rounding."""
 
 
 def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
@@ -65,33 +78,51 @@ def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
     return out
 
 
+@contextmanager
+def setting(owner: Any, name: str, value: Any) -> Iterator[None]:
+    """``owner.name`` set to ``value`` for a strategy's runs, and the dyad pools (cached per
+    task, whatever the setting) computed afresh under it."""
+    saved = getattr(owner, name)
+    setattr(owner, name, value)
+    solver_starts._POOLS.clear()
+    try:
+        yield
+    finally:
+        setattr(owner, name, saved)
+        solver_starts._POOLS.clear()
+
+
 def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains from two random dyads each fitted alone (the starts before the pool)."""
-    solver_starts.PAIR_FROM_POOL = False
-    try:
+    with setting(solver_starts, "PAIR_FROM_POOL", False):
         return default_runs(task, starts)
-    finally:
-        solver_starts.PAIR_FROM_POOL = True
 
 
 def warm_grid(task: Task, starts: int) -> list[dict[str, Any]]:
     """Open chains whose warm inner solves also search the grid (``solver.nearest.points.WARM_GRID``)."""
-    points.WARM_GRID = True
-    try:
+    with setting(points, "WARM_GRID", True):
         return default_runs(task, starts)
-    finally:
-        points.WARM_GRID = False
+
+
+def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Closed chains whose objective is the numpy path around their compiled kernels, driven
+    from Python (the objective compiled whole, :attr:`LoopKernels.objective
+    <solver.chains.protocol.LoopKernels.objective>`, off): the baseline of ``default``."""
+    with setting(task.chain.kernels, "objective", None):
+        return default_runs(task, starts)
+
+
+def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Closed chains whose dyad pool keeps its near-slider optima too
+    (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
+    with setting(solver_starts, "POOL_REACH", float("inf")):
+        return default_runs(task, starts)
 
 
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
     def runs(task: Task, starts: int) -> list[dict[str, Any]]:
-        fam = task.chain.family
-        saved = fam.random_start_fraction
-        fam.random_start_fraction = fraction
-        try:
+        with setting(task.chain.family, "random_start_fraction", fraction):
             return default_runs(task, starts)
-        finally:
-            fam.random_start_fraction = saved
     return runs
 
 
@@ -120,6 +151,9 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     family = CHAINS[chain].family.name
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
+        out["slider-pool"] = slider_pool
+    if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
+        out["numpy-objective"] = numpy_objective
     if not CHAINS[chain].closed and chain not in ("planar_rr", "spherical_rr"):  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
@@ -132,31 +166,77 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
 
 
 
+def known_tasks(chain: str, starts: int) -> dict[str, Task]:
+    """Two tasks of a closed chain's own making, from a known mechanism: the best design
+    of 12 starts of its example, its motion at 10 points spread evenly round its first
+    circuit (``known``: an objective of zero is reachable), and those locations moved by
+    noise of 1% of the task's spread in place and 1 degree in angle (``noisy``)."""
+    body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
+    task = prepare(parse_synthesis(body | {"starts": 12}))
+    fits = [r for r in (run_start(task, i) for i in range(12)) if r["objective"] is not None]
+    best = min(fits, key=lambda r: r["objective"])
+    man = task.chain.manifold(np.asarray(best["params"]), best["branch"])
+    loop = task.chain.loops(man)[0]
+    theta, branch = loop.place(np.linspace(0.0, loop.period, 10, endpoint=False) + 0.05)
+    D, valid = man.evaluate(theta[:, None], 0, branch)
+    assert valid.all()
+    fam = task.chain.family
+    exact = fam.locations(D, task.length) if task.centre is None else None
+    assert exact is not None, "the examples keep the user's frame"
+    rng = np.random.default_rng(7)
+    noisy = []
+    for loc in exact:
+        loc = dict(loc)
+        for key in ("x", "y"):
+            if key in loc:
+                loc[key] += 0.01 * task.spread * task.length * rng.normal()
+        if "theta_deg" in loc:
+            loc["theta_deg"] += rng.normal()
+        noisy.append(loc)
+    out = {}
+    for name, locations in (("known", exact), ("noisy", noisy)):
+        out[name] = prepare(parse_synthesis(body | {"locations": locations, "starts": starts}))
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=8, help="seeded starts per chain and strategy")
     parser.add_argument("--chains", nargs="+", default=list(CHAINS), choices=list(CHAINS))
     parser.add_argument("--quick", action="store_true", help="the default strategy only")
+    parser.add_argument("--known", action="store_true",
+                        help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
     args = parser.parse_args()
+    warm_kernels()  # loaded from numba's cache before any start is timed, not in the first strategy's
     print(f"{args.starts} seeded starts per chain and strategy, 10 locations (examples/), one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
     print("-" * len(header))
+    tasks = []
     for chain in args.chains:
         body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
-        task = prepare(parse_synthesis(body | {"starts": args.starts}))
-        runs = {name: run(task, args.starts) for name, run in strategies(chain, args.quick).items()}
+        tasks.append((chain, prepare(parse_synthesis(body | {"starts": args.starts}))))
+        if args.known and CHAINS[chain].closed and CHAINS[chain].family.name == "planar":
+            tasks.extend((f"{chain}/{name}", t) for name, t in known_tasks(chain, args.starts).items())
+    for chain, task in tasks:
+        runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
+        figures = {}
         for name, rs in runs.items():
             walls = [r["wall_s"] for r in rs]
             objs = [r["objective"] for r in rs if r["objective"] is not None]
-            p = sum(o <= best * (1 + REACH) + 1e-300 for o in objs) / len(rs)
+            p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
+            figures[name] = (t, time_to_best(t, p))
             print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
-                  f"{time_to_best(t, p):8.1f} {min(objs) if objs else math.inf:15.6e} "
+                  f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
+        for baseline in ("numpy-objective", "slider-pool"):
+            if baseline in figures:
+                (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
+                print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

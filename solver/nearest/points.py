@@ -26,17 +26,21 @@ from numpy.typing import NDArray
 from solver import jit as switch
 from solver.chains.kernels import DyadKernels
 from solver.chains.protocol import Chain, ClosedChain, LoopKernels, Manifold, OpenChain
-from solver.nearest.grid_kernels import best_circuit, torus_basin_cells
-from solver.shared import CIRCUIT_HALVINGS, MAX_HALVINGS, NEWTON_MAX_STEPS, NEWTON_RTOL, NEWTON_TOL, Array, Nearest
-
-GRID_DEFAULT = {"refined": {False: 24, True: 180}, "grid": {False: 360, True: 3600}}
-"""Joint grid points per angle: by mode, then by closed chain (one angle) or not (two)."""
+from solver.nearest.grid_kernels import best_circuit, circle_basin_cells, torus_basin_cells
+from solver.shared import (
+    CANDIDATES,
+    CIRCUIT_HALVINGS,
+    GRID_DEFAULT,
+    MAX_HALVINGS,
+    NEWTON_MAX_STEPS,
+    NEWTON_RTOL,
+    NEWTON_TOL,
+    Array,
+    Nearest,
+)
 
 GRID_MAX_POINTS = 2**19
 """The most joint-grid points searched for one design (memory: points x locations floats)."""
-
-CANDIDATES = 4
-"""Grid basins refined per point in the refined mode."""
 
 GLOBAL_BASINS = 8
 """Grid basins refined per point by the global search of a reported design (every basin of
@@ -433,6 +437,8 @@ def _basin_cells(sq: Array, shape: tuple[int, ...], periodic: tuple[int, ...], k
     k = min(k, sq.shape[0])
     if len(shape) == 2 and periodic == (0, 1) and shape[0] == shape[1] and switch.on():
         return torus_basin_cells(np.ascontiguousarray(sq), shape[0], k)
+    if len(shape) == 2 and periodic == (1,) and shape[0] == 2 and switch.on():
+        return circle_basin_cells(np.ascontiguousarray(sq), shape[1], k, np.arange(sq.shape[1]))
     # Point-major (N, G): every pass below runs along contiguous rows.
     N = sq.shape[1]
     rows = np.ascontiguousarray(sq.T)
