@@ -240,10 +240,13 @@ def summarized(body: dict[str, Any], starts: list[dict[str, Any]], require: list
 
 def test_required_solutions_on_the_papers_task_are_defect_free(paper_starts: Any) -> None:
     body, starts = paper_starts
-    result = summarized(body, starts, ["circuit", "branch", "order"])
+    # Every start of this sample is buildable in one driving or the other since drivings
+    # came (issue 20): not_degenerate makes the filter reject some.
+    require = ["circuit", "branch", "order", "not_degenerate"]
+    result = summarized(body, starts, require)
     assert result["solutions"], result["warnings"]
     assert result["starts"]["outside_requirements"] > 0  # the filter did reject some
-    assert result["require"] == ["circuit", "branch", "order"]
+    assert result["require"] == require
     assert result["best"] == {k: v for k, v in result["solutions"][0].items() if k != "rank"}
     objectives = [s["objective"] for s in result["solutions"]]
     assert objectives == sorted(objectives)
