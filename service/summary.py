@@ -30,6 +30,8 @@ def describe_defects(defects: dict[str, Any]) -> str:
             line += f" {lo:.1f}-{hi:.1f} deg"
     if defects.get("task_travel_deg") is not None:
         line += f", turning {defects['task_travel_deg']:.1f} deg over the task"
+    if defects.get("task_travel") is not None:
+        line += f", sliding {defects['task_travel']:.4g} over the task"
     mu = defects.get("transmission_angle_deg")
     if mu:
         line += f"; transmission angle {mu['min']:.1f}-{mu['max']:.1f} deg"

@@ -403,7 +403,7 @@ class OpenChain(Chain):
     def _evaluate(self, man: Manifold[OpenChain], joints: Array, order: int,
                   branch: Array | None) -> Evaluated:
         M, _ = self.matrices(man)
-        link = man.params[-self.family.n_link :]
+        link = man.params[self.n_dyad - self.family.n_link :]  # empty where n_link = 0 (sliders)
         parts = self.family.dprime(joints, link, order)
         D = parts[0] @ M.T
         valid = np.ones(D.shape[0], dtype=bool)
@@ -416,9 +416,10 @@ class OpenChain(Chain):
     def _param_jacobian(self, man: Manifold[OpenChain], joints: Array, branch: Array | None) -> Array:
         M, dM = self.matrices(man)
         fam = self.family
-        d, _, d_link = fam.dprime(joints, man.params[-fam.n_link :], 1)[:3]
+        first = self.n_dyad - fam.n_link
+        d, _, d_link = fam.dprime(joints, man.params[first:], 1)[:3]
         J = np.einsum("pij,nj->npi", dM, d)
-        J[:, -fam.n_link :] = d_link @ M.T
+        J[:, first:] = d_link @ M.T
         return J
 
 
@@ -748,7 +749,7 @@ class ClosedChain(Chain):
         Pe = np.einsum("eij,nj->nei", fam.link_P, e)
         de = np.einsum("pij,nj->npi", c["dN2"], D)
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
-        F_p[..., -fam.n_link :] = -c["dc"]
+        F_p[..., self.n_params - fam.n_link :] = -c["dc"]
         return D_p, F_p, P
 
     def _param_jacobian(self, man: Manifold[ClosedChain], joints: Array, branch: Array | None) -> Array:

@@ -305,19 +305,32 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
     return out
 
 
-def open_defects(near: Nearest) -> dict[str, Any]:
-    """An open dyad's report: the order and travel of its crank angle (joint 0)."""
-    order = order_along(near.joints[:, 0], 2 * np.pi)
-    return _order_report(order) | {"task_travel_deg": _deg(order["used"][2]),
-                                   "buildable": order["holds"]}
+def open_defects(near: Nearest, slide: bool = False, length: float = 1.0) -> dict[str, Any]:
+    """An open dyad's report: the order and travel of its input (joint 0), a crank angle, or
+    with ``slide`` a slide (a PR dyad's), whose travel ``input_travel`` and ``task_travel``
+    are lengths in the task's units (``length`` per image unit) and whose ``task_travel_deg``
+    is None."""
+    if not slide:
+        order = order_along(near.joints[:, 0], 2 * np.pi)
+        return _order_report(order) | {"task_travel_deg": _deg(order["used"][2]),
+                                       "buildable": order["holds"]}
+    s = near.joints[:, 0]
+    # A slide does not wrap round: a period beyond twice its range makes every backward
+    # step the shorter way, so order_along orders it as a line.
+    order = order_along(s - s.min(), 4 * float(np.ptp(s)) + 1.0)
+    return {"order": order["holds"], "order_reached": order["reached"].tolist(),
+            "direction": int(order["direction"]), "input_travel": (order["steps"] * length).tolist(),
+            "task_travel": order["used"][2] * length, "task_travel_deg": None,
+            "buildable": order["holds"]}
 
 
 def defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float,
-            design: dict[str, Any]) -> dict[str, Any]:
-    """The defects report of any chain's design (:func:`closed_defects`, :func:`open_defects`)."""
+            design: dict[str, Any], length: float = 1.0) -> dict[str, Any]:
+    """The defects report of any chain's design (:func:`closed_defects`, :func:`open_defects`);
+    ``length`` is the task's length unit per image unit (a slide's travel)."""
     if man.chain.closed:
         return closed_defects(man, q, near, sqdist, spread, design)
-    return open_defects(near)
+    return open_defects(near, bool(man.chain.slides[0]), length)
 
 
 # -- degenerate designs -------------------------------------------------------------------------

@@ -98,7 +98,7 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     """A solution's ``defects``, ``degeneracy`` and ``degenerate`` (:mod:`solver.synthesis.defects`),
     simulated on the design in the solver's frame."""
     man = task.chain.manifold(params, branch)
-    report = defects.defects(man, task.q, near, sqdist, task.spread, design)
+    report = defects.defects(man, task.q, near, sqdist, task.spread, design, task.length)
     limits = getattr(getattr(task.request, "options", None), "degenerate", None)
     degen = defects.degeneracy(task.chain, task.q, params, task.spread, design,
                                report.get("task_travel_deg"), limits)

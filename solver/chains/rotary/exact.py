@@ -202,21 +202,35 @@ class _ReducedPlanar:
         X = 2 * (c1 * (self.b00 * co - self.b01 * s) + c2 * (self.b10 * co - self.b11 * s))
         dr = -2 * self.L2 * (co * self.q3 - s * self.q4)
         P = (c1 * c1 + c2 * c2) * (X + dr) ** 2 - self.h**2 * X**2  # (N, S)
-        coef = P @ _SAMPLES_TO_TAN_HALF  # t^12 ... t^0
-        scale = np.abs(coef).max(1) + 1e-300
-        # t^12's coefficient is sum_k C_k (-1)^k = P(SIGMA_OFFSET + pi): zero only at a root there.
-        lead = coef[:, 0]
-        coef[:, 0] = np.where(np.abs(lead) > LEADING_FLOOR * scale, lead, LEADING_FLOOR * scale)
-        companion = np.zeros((len(coef), 12, 12))
-        companion[:, 0, :] = -coef[:, 1:] / coef[:, :1]
-        companion[:, _SUB, _SUB - 1] = 1.0
-        roots = np.nan_to_num(np.linalg.eigvals(companion).real)
         rotation = np.arctan2(self.L2 * self.q3, self.L2 * self.q4)
-        return np.concatenate([SIGMA_OFFSET + 2 * np.arctan(roots), rotation], 1)
+        return np.concatenate([degree6_roots(P), rotation], 1)
+
+
+def degree6_roots(P: Array) -> Array:
+    """Angles (N, 12) at the real parts of the roots of trigonometric polynomials of degree 6.
+
+    ``P`` (N, 16) are their samples at :data:`SAMPLES`; in ``t = tan((x - SIGMA_OFFSET)/2)``
+    each is ``(1 + t^2)^-6`` times a real polynomial of degree 12 (:func:`_samples_to_tan_half`),
+    whose roots are the eigenvalues of its companion matrix; ``SIGMA_OFFSET + 2 atan(Re t)``
+    of every root is returned (complex roots give non-stationary angles: callers keep the best
+    of all).  The leading coefficient is ``P(SIGMA_OFFSET + pi)``; a vanishing one (a root
+    exactly there) is lifted to a tiny fraction of the row's coefficients, which only adds a
+    root near infinity.
+    """
+    coef = P @ _SAMPLES_TO_TAN_HALF  # t^12 ... t^0
+    scale = np.abs(coef).max(1) + 1e-300
+    # t^12's coefficient is sum_k C_k (-1)^k = P(SIGMA_OFFSET + pi): zero only at a root there.
+    lead = coef[:, 0]
+    coef[:, 0] = np.where(np.abs(lead) > LEADING_FLOOR * scale, lead, LEADING_FLOOR * scale)
+    companion = np.zeros((len(coef), 12, 12))
+    companion[:, 0, :] = -coef[:, 1:] / coef[:, :1]
+    companion[:, _SUB, _SUB - 1] = 1.0
+    roots = np.nan_to_num(np.linalg.eigvals(companion).real)
+    return SIGMA_OFFSET + 2 * np.arctan(roots)
 
 
 def _samples_to_tan_half() -> Array:
-    """``Q`` (16, 13): samples of a trigonometric polynomial of degree 6 at :data:`_SAMPLES`
+    """``Q`` (16, 13): samples of a trigonometric polynomial of degree 6 at :data:`SAMPLES`
     times ``Q`` are its coefficients in ``t = tan((sigma - SIGMA_OFFSET)/2)``, ``t^12`` first.
 
     The DFT gives the Fourier coefficients ``C_k`` (no aliasing: 16 > 12), and
@@ -231,8 +245,9 @@ def _samples_to_tan_half() -> Array:
     return (dft @ V).real[:, ::-1].copy()
 
 
-_SAMPLES = SIGMA_OFFSET + 2 * np.pi * np.arange(P_SAMPLES) / P_SAMPLES
-_SAMPLE_SIN, _SAMPLE_COS = np.sin(_SAMPLES), np.cos(_SAMPLES)
+SAMPLES = SIGMA_OFFSET + 2 * np.pi * np.arange(P_SAMPLES) / P_SAMPLES
+"""The angles (16,) at which :func:`degree6_roots` takes its samples."""
+_SAMPLE_SIN, _SAMPLE_COS = np.sin(SAMPLES), np.cos(SAMPLES)
 _SAMPLES_TO_TAN_HALF = _samples_to_tan_half()
 _SUB = np.arange(1, 12)
 
