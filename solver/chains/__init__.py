@@ -6,12 +6,13 @@ from typing import Any
 
 from solver.chains.planar import PLANAR_4R, PLANAR_RR
 from solver.chains.protocol import Chain, ClosedChain, Family, OpenChain
-from solver.chains.slider import PLANAR_PR, PLANAR_RP
+from solver.chains.slider import PLANAR_PR, PLANAR_RP, PLANAR_RRPR, PLANAR_RRRP
 from solver.chains.spatial import SPATIAL_4C, SPATIAL_CC
 from solver.chains.spherical import SPHERICAL_4R, SPHERICAL_RR
 
 CHAINS: dict[str, Chain] = {c.name: c for c in (
-    PLANAR_RR, PLANAR_4R, PLANAR_PR, PLANAR_RP, SPHERICAL_RR, SPHERICAL_4R, SPATIAL_CC, SPATIAL_4C)}
+    PLANAR_RR, PLANAR_4R, PLANAR_PR, PLANAR_RP, PLANAR_RRRP, PLANAR_RRPR,
+    SPHERICAL_RR, SPHERICAL_4R, SPATIAL_CC, SPATIAL_4C)}
 """Chain name -> chain, in catalogue order."""
 
 

@@ -344,6 +344,24 @@ class Chain:
         self.n_dyad = 2 * family.n_frame + family.n_link
 
     @property
+    def parts(self) -> tuple[tuple[Family, slice], ...]:
+        """Each dyad's family and its slice of the parameters: one for an open chain; a
+        closed chain's driving and driven dyads, which a slider four-bar takes from two
+        families (:mod:`solver.chains.slider`)."""
+        return ((self.family, slice(0, self.n_dyad)),)
+
+    @property
+    def length_mask(self) -> NDArray[np.bool_]:
+        """Shape (n_params,): True where a parameter is a length (each dyad's ``length_params``)."""
+        return np.concatenate([fam.length_params for fam, _ in self.parts])
+
+    def shift(self, params: Array, c: Array) -> Array:
+        """Parameters (n_params,) of the same design with the world origin moved to ``c``
+        (each dyad's :meth:`Family.shift_dyad`)."""
+        p = np.asarray(params, dtype=float)
+        return np.concatenate([fam.shift_dyad(p[part], c) for fam, part in self.parts])
+
+    @property
     def slides(self) -> NDArray[np.bool_]:
         """Boolean mask over the joints: True for translations (``D`` is affine in them)."""
         per = np.array([False, True][: self.family.m])
@@ -433,12 +451,24 @@ class ClosedChain(Chain):
     closed = True
 
     def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
-                 kernels: LoopKernels | None = None) -> None:
+                 kernels: LoopKernels | None = None, driven: OpenChain | None = None) -> None:
         super().__init__(name, family, start_seconds)
-        self.dyad = dyad  # the open chain each of its two dyads is
+        self.dyad = dyad  # the open chain of the driving dyad (and of the driven one, by default)
+        self.driven = dyad if driven is None else driven  # a slider four-bar's is another
         self.n_joints = family.m
-        self.n_params = 2 * self.n_dyad
+        self.n_params = self.n_dyad + self.driven.n_dyad
         self.kernels = kernels
+
+    @property
+    def parts(self) -> tuple[tuple[Family, slice], ...]:
+        return ((self.dyad.family, slice(0, self.n_dyad)),
+                (self.driven.family, slice(self.n_dyad, self.n_params)))
+
+    def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float) -> dict[str, Any]:
+        """What a chain adds to its defects report over the motion used, crank joints (S, m)
+        (:func:`solver.synthesis.defects.closed_defects`): nothing here; a slider four-bar's
+        transmission angle and stroke."""
+        return {}
 
     def compiled(self) -> LoopKernels | None:
         """The chain's compiled kernels, or None where it has none or they are off
@@ -453,22 +483,23 @@ class ClosedChain(Chain):
         c = man.cache
         if "M1" in c:
             return c
-        fam, alg, nd = self.family, self.family.algebra, self.n_dyad
+        alg, nd = self.family.algebra, self.n_dyad
+        fam2, nd2 = self.driven.family, self.driven.n_dyad
         p1, p2 = man.params[:nd], man.params[nd:]
-        c["M1"], c["dM1"] = frame_matrices(fam, p1)
-        nf = fam.n_frame
-        g2, dg2 = fam.frame_fixed(p2[:nf])
-        h2, dh2 = fam.frame_moving(p2[nf : 2 * nf])
-        # N2 maps D to e = g2* D h2*, which must be of the form z x(link2) z.
+        c["M1"], c["dM1"] = frame_matrices(self.dyad.family, p1)
+        nf = fam2.n_frame
+        g2, dg2 = fam2.frame_fixed(p2[:nf])
+        h2, dh2 = fam2.frame_moving(p2[nf : 2 * nf])
+        # N2 maps D to e = g2* D h2*, which must be of the form of the driven dyad's d'.
         G2, H2 = alg.gplus(alg.conj(g2)), alg.hminus(alg.conj(h2))
         c["N2"] = G2 @ H2
-        dN2 = np.zeros((nd, alg.dim, alg.dim))
+        dN2 = np.zeros((nd2, alg.dim, alg.dim))
         dN2[:nf] = alg.gplus(alg.conj(dg2)) @ H2
         dN2[nf : 2 * nf] = G2 @ alg.hminus(alg.conj(dh2))
         c["dN2"] = dN2
-        c["Q"] = np.einsum("ji,ejk,kl->eil", c["N2"], fam.link_P, c["N2"])  # N2^T P N2
+        c["Q"] = np.einsum("ji,ejk,kl->eil", c["N2"], fam2.link_P, c["N2"])  # N2^T P N2
         c["K"] = np.einsum("ji,ejk,kl->eil", c["M1"], c["Q"], c["M1"])  # M1^T Q M1
-        c["c"], c["dc"] = fam.link_value(p2[-fam.n_link :])
+        c["c"], c["dc"] = fam2.link_value(p2[nd2 - fam2.n_link :])
         return c
 
     def _closure_residual(self, man: Manifold[ClosedChain], x: Array) -> Array:
@@ -746,10 +777,11 @@ class ClosedChain(Chain):
         F_p = np.zeros((N, m, self.n_params))
         F_p[..., :nd] = 2 * np.einsum("nei,npi->nep", QD, D_p[:, :nd])
         e = D @ N2.T
-        Pe = np.einsum("eij,nj->nei", fam.link_P, e)
+        fam2 = self.driven.family
+        Pe = np.einsum("eij,nj->nei", fam2.link_P, e)
         de = np.einsum("pij,nj->npi", c["dN2"], D)
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
-        F_p[..., self.n_params - fam.n_link :] = -c["dc"]
+        F_p[..., self.n_params - fam2.n_link :] = -c["dc"]
         return D_p, F_p, P
 
     def _param_jacobian(self, man: Manifold[ClosedChain], joints: Array, branch: Array | None) -> Array:

@@ -328,8 +328,7 @@ def design_size(man: Manifold, spread: float) -> float:
     the distance are ``R / spread`` times narrower in that joint than on a design of the
     task's own size: a grid must be that much finer to see them all.
     """
-    fam = man.chain.family
-    mask = np.tile(fam.length_params, man.params.size // fam.length_params.size)
+    mask = man.chain.length_mask
     if spread <= 0 or not mask.any():
         return 1.0
     return max(1.0, float(np.abs(man.params[mask]).max()) / spread)

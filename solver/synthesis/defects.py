@@ -233,7 +233,7 @@ def _order_report(order: dict[str, Any], sense: float = 1.0) -> dict[str, Any]:
 
 
 def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float,
-                   design: dict[str, Any]) -> dict[str, Any]:
+                   design: dict[str, Any], unit: float = 1.0) -> dict[str, Any]:
     """The defects report of a closed chain's design (module docstring).
 
     Parameters
@@ -250,6 +250,8 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
         The task's spread (image units), which sets the simulation's step.
     design : dict
         The readable design (for its Grashof class).
+    unit : float
+        The task's length unit per image unit (a slider's stroke).
     """
     chain = man.chain
     assert isinstance(chain, ClosedChain)
@@ -301,7 +303,7 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
                                                            "max": float(mu.max())},
         "task_travel_deg": _deg(length),
         "buildable": bool(circuit and branch_ok and order["holds"]),
-    }
+    } | chain.motion_report(man, joints, unit)
     return out
 
 
@@ -329,7 +331,7 @@ def defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float
     """The defects report of any chain's design (:func:`closed_defects`, :func:`open_defects`);
     ``length`` is the task's length unit per image unit (a slide's travel)."""
     if man.chain.closed:
-        return closed_defects(man, q, near, sqdist, spread, design)
+        return closed_defects(man, q, near, sqdist, spread, design, length)
     return open_defects(near, bool(man.chain.slides[0]), length)
 
 
@@ -367,12 +369,14 @@ def reach(chain: Chain, centre: Array, params: Array) -> float:
     """The largest length parameter of a design (``params`` of the chain or of one of its
     dyads) with the world origin moved to ``centre``: how far it reaches from the task,
     whatever the user's origin (0 for a chain without lengths)."""
-    fam = chain.family
-    mask = np.tile(fam.length_params, params.size // fam.length_params.size)
+    mask = chain.length_mask
+    if params.size < mask.size:  # one dyad of a closed chain (a seed)
+        mask = mask[: params.size]
+        shifted = chain.parts[0][0].shift_dyad(params, centre)
+    else:
+        shifted = chain.shift(params, centre)
     if not mask.any():
         return 0.0
-    nd = chain.n_dyad
-    shifted = np.concatenate([fam.shift_dyad(params[k : k + nd], centre) for k in range(0, params.size, nd)])
     return float(np.abs(shifted[mask]).max())
 
 

@@ -112,8 +112,8 @@ def poses(chain: Chain, D: Array, length: float) -> list[dict[str, Any]]:
 
 # -- joint places ---------------------------------------------------------------------------------
 def _dyads(fitted: Fitted) -> list[Array]:
-    p, nd = fitted.manifold.params, fitted.chain.n_dyad
-    return [p[i * nd : (i + 1) * nd] for i in range(2 if fitted.chain.closed else 1)]
+    p = fitted.manifold.params
+    return [p[part] for _, part in fitted.chain.parts]
 
 
 

@@ -149,6 +149,22 @@ class Cone(BaseModel):
         return self
 
 
+class PlanarCone(BaseModel):
+    """Line directions within ``half_angle_deg`` of ``direction`` in the plane, a line taken
+    in either sense (a slider's)."""
+
+    model_config = ConfigDict(extra="forbid")
+    direction: Vec2 = Field(description="The cone's axis [x, y] (any length but zero).")
+    half_angle_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = Field(
+        description="Half angle, degrees in (0, 90]: a line has no sense, so 90 allows all.")
+
+    @model_validator(mode="after")
+    def _nonzero(self) -> PlanarCone:
+        if self.direction[0] == 0 and self.direction[1] == 0:
+            raise ValueError("direction must not be the zero vector")
+        return self
+
+
 _BOUND_SPECS: dict[str, tuple[Any, str]] = {
     "fixed_pivot": (PlanarRegion, "Region of the fixed pivots (world frame, request units)."),
     "moving_pivot": (PlanarRegion, "Region of the moving pivots (moving frame, request units)."),
@@ -159,6 +175,9 @@ _BOUND_SPECS: dict[str, tuple[Any, str]] = {
         "Transmission angle kept within [min, 180 - min] degrees over the motion used."),
     "fixed_axis": (Cone, "Cone of the fixed joint axes' directions (world frame)."),
     "moving_axis": (Cone, "Cone of the moving joint axes' directions (moving frame)."),
+    "line_direction": (PlanarCone, "Cone of the slider lines' directions (PR, RRRP: world; RP, RRPR: moving frame)."),
+    "line_point": (PlanarRegion, "Region the slider's line passes through: its point nearest the region's centre "
+                   "lies in it (PR, RRRP: world; RP, RRPR: moving frame)."),
     "twist_deg": (AngleRange, "[min, max] of every link's twist (link angle), degrees in "
                   "[0, 180] (4R, 4C: ground, crank, coupler and follower)."),
 }

@@ -237,19 +237,22 @@ def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | 
     return out
 
 
-def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
+def dyad_pool(task: Task, run_start: RunStart, driven: bool = False) -> list[tuple[float, Array]]:
     """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
 
-    :data:`POOL_STARTS` seeded starts of the closed chain's dyad run on the same locations;
-    two optima are one when their nearest points coincide.  Cached per task in this process.
+    :data:`POOL_STARTS` seeded starts of the closed chain's dyad (with ``driven``, of its
+    driven dyad, where that is another chain: a slider four-bar's) run on the same
+    locations; two optima are one when their nearest points coincide.  Cached per task in
+    this process.
     """
-    key = _task_key(task)
+    chain = task.chain
+    assert isinstance(chain, ClosedChain)
+    dyad = chain.driven if driven else chain.dyad
+    key = _task_key(task) + ("" if dyad is chain.dyad else ":" + dyad.name)
     if key in _POOLS:
         _POOLS.move_to_end(key)
         return _POOLS[key]
-    chain = task.chain
-    assert isinstance(chain, ClosedChain)
-    dyad_task = replace(task, chain=chain.dyad, guesses=[], random_starts=POOL_STARTS)
+    dyad_task = replace(task, chain=dyad, guesses=[], random_starts=POOL_STARTS)
     found: list[tuple[float, Array, Array]] = []
     for j in range(POOL_STARTS):
         r = run_start(dyad_task, POOL_SEED + j)
@@ -307,10 +310,13 @@ def adopt_shared_state(task: Task, state: dict[str, Any]) -> None:
         _POOLS[key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
 
 
-def pairs(pool: list[tuple[float, Array]]) -> list[tuple[int, int]]:
-    """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first."""
-    out = [(a, b) for a in range(len(pool)) for b in range(len(pool)) if a != b]
-    out.sort(key=lambda ab: (pool[ab[0]][0] + pool[ab[1]][0], ab))
+def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None = None
+          ) -> list[tuple[int, int]]:
+    """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first; with a
+    ``driven`` pool of another chain, every dyad of ``pool`` with every one of ``driven``."""
+    other = pool if driven is None else driven
+    out = [(a, b) for a in range(len(pool)) for b in range(len(other)) if driven is not None or a != b]
+    out.sort(key=lambda ab: (pool[ab[0]][0] + other[ab[1]][0], ab))
     return out
 
 
@@ -364,21 +370,23 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
                 return (*lifted, "random")
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
-            order = pairs(pool)
+            assert isinstance(chain, ClosedChain)
+            other = dyad_pool(task, run_start, driven=True) if chain.driven is not chain.dyad else None
+            order = pairs(pool, other)
             r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
             if r < len(order):
                 a, b = order[r]
-                params = np.concatenate([pool[a][1], pool[b][1]])
+                params = np.concatenate([pool[a][1], (pool if other is None else other)[b][1]])
                 found = _better_branch(task, params)
                 if found is not None:
                     return params, found[1], "random"
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if isinstance(chain, ClosedChain):  # ``closed``, spelled so that mypy narrows ``chain``
-            dyad_task = replace(task, chain=chain.dyad)
             params = np.concatenate([
-                bfgs(Problem(dyad_task).objective(), fam.sample_dyad(rng, task.q), DYAD_PRESTART_ITERATIONS).x
-                for _ in range(2)
+                bfgs(Problem(replace(task, chain=dyad)).objective(), dyad.family.sample_dyad(rng, task.q),
+                     DYAD_PRESTART_ITERATIONS).x
+                for dyad in (chain.dyad, chain.driven)
             ])
             found = _better_branch(task, params)
             if found is not None and (best is None or found[0] < best[0]):

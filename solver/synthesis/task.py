@@ -158,9 +158,7 @@ def prepare(request: Any) -> Task:
 
 
 def _shift(task: Task, params: Array, c: Array) -> Array:
-    fam, nd = task.chain.family, task.chain.n_dyad
-    p = np.asarray(params, dtype=float)
-    return np.concatenate([fam.shift_dyad(p[k : k + nd], c) for k in range(0, p.size, nd)])
+    return task.chain.shift(params, c)
 
 
 def from_user(task: Task, params: Array, branch: int) -> tuple[Array, int]:

@@ -16,8 +16,8 @@ CHAINS = sorted(path.stem for path in EXAMPLES.glob("*.json"))
 
 
 def test_every_chain_has_an_example() -> None:
-    assert CHAINS == ["planar_4r", "planar_pr", "planar_rp", "planar_rr", "spatial_4c", "spatial_cc",
-                      "spherical_4r", "spherical_rr"]
+    assert CHAINS == ["planar_4r", "planar_pr", "planar_rp", "planar_rr", "planar_rrpr", "planar_rrrp",
+                      "spatial_4c", "spatial_cc", "spherical_4r", "spherical_rr"]
 
 
 @pytest.mark.parametrize("chain", CHAINS)

@@ -230,3 +230,31 @@ def test_a_pr_dyad_orders_its_locations_along_the_slide() -> None:
     in_order = solve(parse_synthesis({"chain": "planar_pr", "locations": locs, "starts": 4, "seed": 0}))
     assert in_order["best"]["defects"]["order"]
     np.testing.assert_allclose(np.abs(in_order["best"]["defects"]["input_travel"]), 4.0 / 7, rtol=1e-9)
+
+
+def test_bounds_hold_the_line_in_its_cone_and_through_its_region() -> None:
+    """The exact task's line runs at 34 deg; bounded to within 10 deg of the x axis and
+    through the disc of radius 0.5 about the origin, the fit keeps both (a worse fit)."""
+    bounds = {"line_direction": {"direction": [1.0, 0.0], "half_angle_deg": 10.0},
+              "line_point": {"circle": {"centre": [0.0, 0.0], "radius": 0.5}}}
+    result = solve(parse_synthesis({"chain": "planar_pr", "locations": exact_task("planar_pr"), "starts": 6,
+                                    "seed": 0, "options": {"bounds": bounds}}))
+    best = result["best"]
+    assert best["bounds"] == {"within": True, "violated": []}
+    d = np.array(best["design"]["line_direction"])
+    assert abs(d[0]) >= np.cos(np.radians(10.0)) - 1e-6
+    p = np.array(best["design"]["line_point"])
+    assert abs(p[0] * d[1] - p[1] * d[0]) <= 0.5 + 1e-6  # the origin's distance to the line
+    assert best["objective"] > 1e-6
+
+
+def test_an_rp_dyads_bounds_are_its_pivot_and_its_moving_line() -> None:
+    locs = exact_task("planar_rp")
+    body = {"chain": "planar_rp", "locations": locs, "starts": 4, "seed": 0,
+            "options": {"bounds": {"fixed_pivot": {"box": [[1.0, 0.0], [2.0, 1.0]]}}}}
+    best = solve(parse_synthesis(body))["best"]
+    assert best["bounds"]["within"]
+    u = np.array(best["design"]["fixed_pivot"])
+    assert np.all(u >= [1.0 - 1e-6, -1e-6]) and np.all(u <= [2.0 + 1e-6, 1.0 + 1e-6])
+    with pytest.raises(ValueError, match="moving_pivot"):
+        parse_synthesis(body | {"options": {"bounds": {"moving_pivot": {"box": [[0, 0], [1, 1]]}}}})

@@ -1,5 +1,7 @@
-"""The planar slider chains: PR and RP dyads in planar quaternions."""
+"""The planar slider chains: PR and RP dyads, and the four-bars with a slider, in planar quaternions."""
 
 from solver.chains.slider.family import PLANAR_PR, PLANAR_RP, PR_FAMILY, RP_FAMILY, SliderFamily
+from solver.chains.slider.loop import PLANAR_RRPR, PLANAR_RRRP, SliderLoop
 
-__all__ = ["PLANAR_PR", "PLANAR_RP", "PR_FAMILY", "RP_FAMILY", "SliderFamily"]
+__all__ = ["PLANAR_PR", "PLANAR_RP", "PLANAR_RRPR", "PLANAR_RRRP", "PR_FAMILY", "RP_FAMILY", "SliderFamily",
+           "SliderLoop"]

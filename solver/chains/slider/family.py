@@ -41,11 +41,12 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from solver.chains.bound_terms import Term
 from solver.chains.planar.family import PlanarFamily, Vec2
 from solver.chains.protocol import OpenChain, vector_text
+from solver.chains.slider.bounds import slider_bound_terms
 from solver.chains.slider.exact import slider_nearest
 from solver.shared import Array
 
 
-def _nonzero(v: list[float]) -> list[float]:
+def nonzero_direction(v: list[float]) -> list[float]:
     if np.hypot(v[0], v[1]) <= 1e-12:
         raise ValueError("a line's direction must not be the zero vector")
     return v
@@ -58,7 +59,7 @@ class PlanarPRDesign(BaseModel):
     line_point: Vec2 = Field(description="A point of the slider's line, world frame.")
     line_direction: Vec2 = Field(description="The slider's line direction, world frame (any length but 0).")
     moving_pivot: Vec2 = Field(description="The pin that slides on the line, moving frame.")
-    _check = field_validator("line_direction")(_nonzero)
+    _check = field_validator("line_direction")(nonzero_direction)
 
 
 class PlanarRPDesign(BaseModel):
@@ -69,7 +70,7 @@ class PlanarRPDesign(BaseModel):
     fixed_pivot: Vec2 = Field(description="The pivot the moving line passes through, world frame.")
     line_point: Vec2 = Field(description="A point of the moving body's line, moving frame.")
     line_direction: Vec2 = Field(description="The moving body's line direction, moving frame (any length but 0).")
-    _check = field_validator("line_direction")(_nonzero)
+    _check = field_validator("line_direction")(nonzero_direction)
 
 
 def line_frame(p: Array) -> tuple[Array, Array]:
@@ -169,10 +170,10 @@ class SliderFamily(PlanarFamily):
         return None
 
     def bound_fields(self, closed: bool) -> tuple[str, ...]:
-        return ()
+        return ("moving_pivot" if self.line == slice(0, 2) else "fixed_pivot", "line_direction", "line_point")
 
     def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
-        return []
+        return slider_bound_terms(task, bounds, names, self, 0, False)
 
     def comparable_links(self, links: dict[str, Any]) -> None:  # type: ignore[override]
         return None
@@ -193,7 +194,7 @@ class SliderFamily(PlanarFamily):
         return {
             "line_point": (l * length * normal(alpha)).tolist(),
             "line_direction": direction(alpha).tolist(),
-            "line_angle_deg": float(np.degrees(alpha)),
+            "line_angle_deg": float((np.degrees(alpha) + 180.0) % 360.0 - 180.0),
             self._pivot_field: (self._pivot_param(p[self.pivot]) * length).tolist(),
         }
 

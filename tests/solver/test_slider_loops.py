@@ -1,0 +1,233 @@
+"""The slider four-bars (planar_rrrp, planar_rrpr) against plain geometry: locations built by
+hand from known linkages (a circle cut with a line), defects checked by stepping the crank."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from solver.chains import CHAINS
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import Problem, prepare, solve
+from solver.synthesis.schema import parse_evaluate, parse_synthesis
+from tests.solver.chain_checks import assert_close, central_difference, check_derivatives
+
+Array = np.ndarray
+
+
+def rot(t: float) -> Array:
+    return np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+
+
+def angle(v: Array) -> float:
+    return float(np.arctan2(v[1], v[0]))
+
+
+SLIDER_CRANK = {"O": [0.0, 0.0], "A": [0.3, 0.2], "a": 1.0, "line_point": [0.0, 0.4],
+                "line_direction": [1.0, 0.0], "B": [2.8, -0.1]}
+"""Crank 1 about the origin, the slider's line ``y = 0.4``, coupler |AB| = 2.518 (turns fully)."""
+
+INVERTED = {"O": [0.0, 0.0], "A": [0.2, -0.1], "a": 1.0, "C": [2.5, 0.3],
+            "line_point": (0.5 * np.array([-np.sin(0.3), np.cos(0.3)])).tolist(),
+            "line_direction": [np.cos(0.3), np.sin(0.3)]}
+"""Crank 1 about the origin, the coupler's line (moving frame) through ``C``."""
+
+
+def crank_pin(d: dict[str, Any], theta: float) -> Array:
+    return np.array(d["O"]) + d["a"] * np.array([np.cos(theta), np.sin(theta)])
+
+
+def slider_crank_pose(d: dict[str, Any], theta: float, side: float) -> tuple[Array, float] | None:
+    """The coupler's pose at crank angle ``theta``: the pin ``B`` where the circle about ``A``
+    of radius |AB| cuts the line (``side``: which of the two cuts); None where it misses."""
+    A_w = crank_pin(d, theta)
+    A, B = np.array(d["A"]), np.array(d["B"])
+    u = np.array(d["line_direction"]) / np.linalg.norm(d["line_direction"])
+    w = np.array(d["line_point"]) - A_w
+    b, c = w @ u, w @ w - (A - B) @ (A - B)
+    if b * b - c < 0:
+        return None
+    B_w = np.array(d["line_point"]) + (-b + side * np.sqrt(b * b - c)) * u
+    psi = angle(B_w - A_w) - angle(B - A)
+    return A_w - rot(psi) @ A, psi
+
+
+def inverted_pose(d: dict[str, Any], theta: float, side: float) -> tuple[Array, float] | None:
+    """The coupler's pose at crank angle ``theta``: its line's world normal ``N`` makes
+    ``N . (C - A_w) = l - n . A`` (the line passes through ``C``); None where it cannot."""
+    A_w = crank_pin(d, theta)
+    A = np.array(d["A"])
+    u = np.array(d["line_direction"]) / np.linalg.norm(d["line_direction"])
+    n = np.array([-u[1], u[0]])
+    h = n @ np.array(d["line_point"]) - n @ A
+    w = np.array(d["C"]) - A_w
+    rho = np.linalg.norm(w)
+    if abs(h) > rho:
+        return None
+    psi = angle(w) + side * np.arccos(h / rho) - angle(n)
+    return A_w - rot(psi) @ A, psi
+
+
+POSE = {"planar_rrrp": slider_crank_pose, "planar_rrpr": inverted_pose}
+DESIGN = {"planar_rrrp": SLIDER_CRANK, "planar_rrpr": INVERTED}
+
+
+def locations(chain: str, thetas_deg: Array, side: float = 1.0, design: dict[str, Any] | None = None,
+              noise: float = 0.0, seed: int = 0) -> list[dict[str, float]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for t in np.radians(thetas_deg):
+        pose = POSE[chain](design or DESIGN[chain], t, side)
+        assert pose is not None
+        o, psi = pose
+        o = o + noise * rng.normal(size=2)
+        out.append({"x": float(o[0]), "y": float(o[1]),
+                    "theta_deg": float(np.degrees(psi) + 10 * noise * rng.normal())})
+    return out
+
+
+def best_branch(chain: str, locs: list[dict[str, float]], design: dict[str, Any]) -> dict[str, Any]:
+    """``evaluate`` of ``design`` on the branch that fits: the hand-built poses name no branch."""
+    out = [evaluate(parse_evaluate({"chain": chain, "locations": locs, "design": design | {"branch": b}}))
+           for b in (1, -1)]
+    return min(out, key=lambda r: r["objective"])
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_the_hand_built_linkage_passes_its_locations(chain: str) -> None:
+    locs = locations(chain, np.linspace(0, 320, 8))
+    assert best_branch(chain, locs, DESIGN[chain])["objective"] < 1e-24
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_an_exact_task_recovers_its_linkage(chain: str) -> None:
+    locs = locations(chain, np.linspace(10, 300, 8))
+    best = solve(parse_synthesis({"chain": chain, "locations": locs, "starts": 6, "seed": 0}))["best"]
+    assert best["objective"] < 1e-20
+    d, want = best["design"], DESIGN[chain]
+    for key in ("O", "A", "B", "C"):
+        if key in want:
+            np.testing.assert_allclose(d[key], want[key], atol=1e-9)
+    assert abs(d["a"]) == pytest.approx(want["a"], abs=1e-9)
+    u, v = (np.array(x["line_direction"]) / np.linalg.norm(x["line_direction"]) for x in (d, want))
+    gap = np.array(d["line_point"]) - np.array(want["line_point"])
+    assert abs(u[0] * v[1] - u[1] * v[0]) < 1e-9 and abs(gap[0] * v[1] - gap[1] * v[0]) < 1e-9
+    assert best["defects"]["buildable"]
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_a_noisy_tasks_result_is_at_least_as_good_as_its_generator(chain: str) -> None:
+    locs = locations(chain, np.linspace(0, 250, 9), noise=0.03, seed=2)
+    generator = best_branch(chain, locs, DESIGN[chain])["objective"]
+    assert generator > 1e-5
+    result = solve(parse_synthesis({"chain": chain, "locations": locs, "starts": 6, "seed": 1}))
+    assert result["best"]["objective"] <= generator * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_derivatives_match_central_differences(chain: str) -> None:
+    fam = CHAINS[chain].family
+    params, branch = fam.params_from_design(fam.design_model(True).model_validate(DESIGN[chain] | {"branch": 1}),
+                                            True, 1.0)
+    check_derivatives(CHAINS[chain], params, np.radians([[10.0], [100.0], [200.0], [300.0]]), branch)
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_the_outer_gradient_matches_central_differences(chain: str) -> None:
+    locs = locations(chain, np.linspace(0, 250, 7), noise=0.05, seed=3)
+    task = prepare(parse_synthesis({"chain": chain, "locations": locs, "starts": 1}))
+    fam = CHAINS[chain].family
+    p, _ = fam.params_from_design(fam.design_model(True).model_validate(DESIGN[chain] | {"branch": 1}), True, 1.0)
+    for branch in (1, -1):
+        problem = Problem(task, branch)
+        _, g = problem.fun_grad(p)
+        num = central_difference(lambda x, problem=problem: np.array(problem.fun(x)), p, 1e-6)
+        assert_close(g, num, 1e-5, f"{chain} outer gradient")
+
+
+# -- defects, by stepping the crank ---------------------------------------------------------------
+STEP_DEG = 0.01
+
+
+def stepped(chain: str, design: dict[str, Any]) -> tuple[Array, Array]:
+    """Crank angles (degrees) in STEP_DEG steps, and where the linkage assembles there."""
+    thetas = np.arange(0.0, 360.0, STEP_DEG)
+    return thetas, np.array([POSE[chain](design, np.radians(t), 1.0) is not None for t in thetas])
+
+
+def test_a_slider_crank_that_cannot_turn_rocks_between_its_branch_points() -> None:
+    """Coupler 1.2, offset 0.4, crank 1: the pin's circle misses the line where
+    ``sin(theta) < -0.8``; the crank rocks between the two places where it touches it (the
+    coupler square to the slide), which stepping the crank finds."""
+    design = SLIDER_CRANK | {"A": [0.0, 0.0], "B": [1.2, 0.0]}
+    thetas, assembles = stepped("planar_rrrp", design)
+    edges = thetas[np.flatnonzero(np.diff(assembles.astype(int)))]  # the last assembled step before a gap, ...
+    assert len(edges) == 2
+    locs = locations("planar_rrrp", np.array([-40.0, 0.0, 60.0, 120.0, 180.0, 215.0]), design=design)
+    report = best_branch("planar_rrrp", locs, design)
+    mobility = report["defects"]["mobility"]
+    assert mobility["input"] == "rocker"
+    lo, hi = mobility["range_deg"]
+    # the arc runs from the gap's upper end round to its lower end
+    np.testing.assert_allclose(sorted([lo % 360, hi % 360]), edges + np.array([0.0, STEP_DEG]), atol=2 * STEP_DEG)
+    np.testing.assert_allclose([lo % 360, hi % 360], np.degrees([np.arcsin(-0.8) + 2 * np.pi, np.pi - np.arcsin(-0.8)]),
+                               atol=1e-6)
+    # one branch of the pin holds the task: it passes no branch point between its locations
+    assert report["defects"]["branch"] and report["defects"]["circuit"]
+
+
+def test_a_slider_cranks_transmission_angle_and_stroke_are_the_stepped_ones() -> None:
+    locs = locations("planar_rrrp", np.linspace(10, 300, 8))
+    report = best_branch("planar_rrrp", locs, SLIDER_CRANK)["defects"]
+    assert report["mobility"]["input"] == "crank" and report["order"]
+    thetas = np.radians(np.arange(10.0, 300.0 + STEP_DEG / 2, STEP_DEG))
+    mu, slide = [], []
+    for t in thetas:
+        pose = slider_crank_pose(SLIDER_CRANK, t, 1.0)
+        assert pose is not None
+        o, psi = pose
+        A_w, B_w = o + rot(psi) @ np.array(SLIDER_CRANK["A"]), o + rot(psi) @ np.array(SLIDER_CRANK["B"])
+        link = (B_w - A_w) / np.linalg.norm(B_w - A_w)
+        mu.append(np.degrees(np.arccos(link @ np.array([0.0, 1.0]))))  # against the line's normal
+        slide.append(B_w[0])
+    want_mu = sorted([min(mu), max(mu)])
+    got = report["transmission_angle_deg"]
+    # the line's normal may be taken either way round: mu or 180 - mu
+    assert ([got["min"], got["max"]] == pytest.approx(want_mu, abs=0.05)
+            or [180 - got["max"], 180 - got["min"]] == pytest.approx(want_mu, abs=0.05))
+    assert report["stroke"] == pytest.approx(np.ptp(slide), abs=1e-3)
+    assert report["task_travel_deg"] == pytest.approx(290.0, abs=1e-6)
+
+
+def test_an_inverted_slider_cranks_stroke_is_the_stepped_one() -> None:
+    locs = locations("planar_rrpr", np.linspace(0, 320, 8))
+    report = best_branch("planar_rrpr", locs, INVERTED)["defects"]
+    assert report["mobility"]["input"] == "crank" and report["buildable"]
+    u = np.array(INVERTED["line_direction"])
+    slide = []
+    for t in np.radians(np.arange(0.0, 320.0 + STEP_DEG / 2, STEP_DEG)):
+        pose = inverted_pose(INVERTED, t, 1.0)
+        assert pose is not None
+        o, psi = pose
+        slide.append((rot(psi).T @ (np.array(INVERTED["C"]) - o)) @ u)  # C's place along the moving line
+    assert report["stroke"] == pytest.approx(np.ptp(slide), abs=1e-3)
+
+
+def test_locations_out_of_order_along_the_crank_are_reported() -> None:
+    locs = locations("planar_rrrp", np.array([10.0, 120.0, 60.0, 200.0, 280.0]))
+    report = best_branch("planar_rrrp", locs, SLIDER_CRANK)["defects"]
+    assert not report["order"] and report["order_reached"] == [0, 2, 1, 3, 4]
+
+
+def test_a_slider_cranks_bounds_cover_its_crank_and_its_line() -> None:
+    locs = locations("planar_rrrp", np.linspace(10, 300, 8))
+    bounds = {"line_direction": {"direction": [0.0, 1.0], "half_angle_deg": 80.0},
+              "fixed_pivot": {"box": [[-1.0, -1.0], [1.0, 1.0]]}}
+    best = solve(parse_synthesis({"chain": "planar_rrrp", "locations": locs, "starts": 4, "seed": 0,
+                                  "options": {"bounds": bounds}}))["best"]
+    assert best["bounds"] == {"within": True, "violated": []}
+    d = np.array(best["design"]["line_direction"])
+    assert abs(d[1]) >= np.cos(np.radians(80.0)) - 1e-6  # not the generator's x axis
+    assert np.all(np.abs(best["design"]["O"]) <= 1.0 + 1e-6)
