@@ -189,9 +189,17 @@ def task_seeds(task: Task) -> Seeds:
         found: list[tuple[float, Array, int]] = []
         for locations, dyads in _dyad_groups(task, source):
             seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
+            # A slider four-bar pairs the crank's seeds with its driven chain's of the same locations.
+            chain = task.chain
+            other = chain.driven if isinstance(chain, ClosedChain) and chain.driven is not chain.dyad else None
+            driven = None if other is None else other.family.seed_dyads(source, task.q[locations])
             if centre is not None and np.isfinite(limit):  # measured from the task, not from the user's origin
-                dyads = [p for p in dyads if defects.reach(task.chain, centre, p) <= limit]
-            if closed:
+                dyads = [p for p in dyads if defects.reach(chain, centre, p) <= limit]
+                if other is not None and driven is not None:
+                    driven = [p for p in driven if defects.reach(other, centre, p) <= limit]
+            if closed and driven is not None:
+                candidates = [np.concatenate([a, b]) for a in dyads for b in driven]
+            elif closed:
                 candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
             else:
                 candidates = dyads

@@ -258,3 +258,30 @@ def test_an_rp_dyads_bounds_are_its_pivot_and_its_moving_line() -> None:
     assert np.all(u >= [1.0 - 1e-6, -1e-6]) and np.all(u <= [2.0 + 1e-6, 1.0 + 1e-6])
     with pytest.raises(ValueError, match="moving_pivot"):
         parse_synthesis(body | {"options": {"bounds": {"moving_pivot": {"box": [[0, 0], [1, 1]]}}}})
+
+
+@pytest.mark.parametrize("chain", ["planar_pr", "planar_rp"])
+@pytest.mark.parametrize("n", [4, 5, 8])
+def test_the_best_seed_of_an_exact_task_is_its_slider(chain: str, n: int) -> None:
+    """Four locations fix a slider (Burmester's slider point); five and more are fitted, and
+    an exact task's fit is exact."""
+    fam = CHAINS[chain].family
+    locs = exact_task(chain, n)
+    q = planar_quaternion_from_pose(*np.array([[loc["x"], loc["y"], np.radians(loc["theta_deg"])]
+                                               for loc in locs]).T)
+    seeds = fam.seed_dyads("exact" if n == 5 else "algebraic", q)
+    design = fam.design(seeds[0], False, 1, 1.0)
+    same_line(design, DESIGN[chain], 1e-9)
+    pivot = "moving_pivot" if chain == "planar_pr" else "fixed_pivot"
+    np.testing.assert_allclose(design[pivot], DESIGN[chain][pivot], atol=1e-9)
+    assert CHAINS[chain].exact(CHAINS[chain].manifold(seeds[0]), q).sqdist.max() < 1e-20
+
+
+@pytest.mark.parametrize("chain", ["planar_pr", "planar_rp"])
+def test_seeded_starts_come_first(chain: str) -> None:
+    locs = locations(chain, np.linspace(-1.5, 2.5, 9), np.linspace(-0.7, 0.6, 9), noise=0.05, seed=4)
+    result = solve(parse_synthesis({"chain": chain, "locations": locs, "starts": 8, "seed": 0,
+                                    "options": {"starts_from": ["algebraic", "exact", "random"]}}))
+    seeded = result["seeds"]["seeded_starts"]
+    assert seeded["algebraic"] == [0, 1] and seeded["exact"][0] == 2
+    assert result["starts"]["reached_best"] >= 4

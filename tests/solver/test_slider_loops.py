@@ -231,3 +231,15 @@ def test_a_slider_cranks_bounds_cover_its_crank_and_its_line() -> None:
     d = np.array(best["design"]["line_direction"])
     assert abs(d[1]) >= np.cos(np.radians(80.0)) - 1e-6  # not the generator's x axis
     assert np.all(np.abs(best["design"]["O"]) <= 1.0 + 1e-6)
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_seeds_pair_the_cranks_with_the_sliders_of_one_group(chain: str) -> None:
+    """On an exact task the five-location seeds hold the linkage itself: the RR dyads through
+    five of its locations include its crank, and the slider fit its slider."""
+    locs = locations(chain, np.linspace(10, 300, 8))
+    result = solve(parse_synthesis({"chain": chain, "locations": locs, "starts": 3, "seed": 0,
+                                    "options": {"starts_from": ["exact"]}}))
+    assert result["seeds"]["seeded_starts"]["exact"] == [0, 1, 2]
+    best = result["best"]
+    assert best["objective"] < 1e-20 and 0 in best["starts"]

@@ -43,6 +43,7 @@ from solver.chains.planar.family import PlanarFamily, Vec2
 from solver.chains.protocol import OpenChain, vector_text
 from solver.chains.slider.bounds import slider_bound_terms
 from solver.chains.slider.exact import slider_nearest
+from solver.chains.slider.seeds import pr_fits, rp_fits
 from solver.shared import Array
 
 
@@ -121,7 +122,7 @@ class SliderFamily(PlanarFamily):
     pivot: ClassVar[slice]
     length_params: NDArray[np.bool_]
     joint_names: tuple[str, str]
-    seed_sources: tuple[str, ...] = ()  # type: ignore[assignment]
+    seed_sources = ("exact", "algebraic")
 
     @property
     def link_P(self) -> Array:  # type: ignore[override]
@@ -227,6 +228,11 @@ class PRFamily(SliderFamily):
     def design_model(self, closed: bool) -> type[BaseModel]:
         return PlanarPRDesign
 
+    def seed_dyads(self, source: str, q: Array) -> list[Array]:
+        """The line fits to the locations ``q`` (N, 4), best first (:func:`solver.chains.slider.seeds.pr_fits`):
+        five of them for ``"exact"``, all for ``"algebraic"``."""
+        return pr_fits(*self.poses(q))
+
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random moving-frame point near the task: the line fitted to its N
         world positions, and the point as the pin."""
@@ -272,6 +278,10 @@ class RPFamily(SliderFamily):
 
     def design_model(self, closed: bool) -> type[BaseModel]:
         return PlanarRPDesign
+
+    def seed_dyads(self, source: str, q: Array) -> list[Array]:
+        """The inverse motion's line fits (:func:`solver.chains.slider.seeds.rp_fits`), best first."""
+        return rp_fits(*self.poses(q))
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """The inverse of :meth:`PRFamily.sample_dyad`: a random world point near the task as

@@ -88,7 +88,8 @@ class SliderLoopFamily(PlanarFamily):
     its dyad design that holds that pivot.
     """
 
-    seed_sources: tuple[str, ...] = ()  # type: ignore[assignment]
+    seed_sources = ("exact", "algebraic")
+    """The crank's and the slider's seeds, paired (:func:`solver.synthesis.starts.task_seeds`)."""
 
     def __init__(self, driven: SliderFamily, model: type[BaseModel], joint: str, dyad_field: str,
                  dyad_model: type[BaseModel]) -> None:
