@@ -11,7 +11,7 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
-from solver.chains import CHAINS
+from solver.chains import CHAINS, GROUPS
 from solver.nearest import GRID_DEFAULT, grid_points
 from solver.synthesis.schema import MIN_LOCATIONS, DegenerateLimits
 from worker.settings import Settings
@@ -34,6 +34,8 @@ bench/memory_bench.py; 1000 locations on a 4096-point 4R grid took 23 GB and wer
 def grid_size(request: Any) -> int:
     """Joint-grid points the solver searches per location for this request's options,
     weighted by :data:`CLOSED_REFINED_WEIGHT` for a closed chain's refined search."""
+    if request.chain in GROUPS:  # a group's members search one by one: the largest counts
+        return max(_grid_size(c, request.options) for c in GROUPS[request.chain].members)
     return _grid_size(CHAINS[request.chain], request.options)
 
 

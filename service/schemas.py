@@ -46,6 +46,7 @@ class Best(BaseModel):
     objective: float = Field(description="Sum of squared image-space distances, f(r).")
     design: dict[str, Any]
     start: int | None = Field(default=None, description="Index of the start it came from.")
+    chain: str | None = Field(default=None, description="A group's (planar_four_bar): the chain of the design.")
 
 
 class ChunkSummary(BaseModel):

@@ -35,6 +35,8 @@ def describe_defects(defects: dict[str, Any]) -> str:
     mu = defects.get("transmission_angle_deg")
     if mu:
         line += f"; transmission angle {mu['min']:.1f}-{mu['max']:.1f} deg"
+    if defects.get("stroke") is not None:
+        line += f"; stroke {defects['stroke']:.4g}"
     return line
 
 
@@ -52,8 +54,9 @@ def summary(result: dict[str, Any]) -> str:
         return f"no start converged to a design ({starts['failed']} of {starts['total']} failed)"
     lines = [
         f"best objective {best['objective']:.4e} (sum of squared image-space distances), "
-        f"reached by {starts['reached_best']} of {starts['total']} starts",
-        *("  " + line for line in describe_design(result["chain"], best["design"])),
+        f"reached by {starts['reached_best']} of {starts['total']} starts"
+        + (f", a {best['chain']}" if "chain" in best else ""),
+        *("  " + line for line in describe_design(best.get("chain", result["chain"]), best["design"])),
         f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
         f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s",
     ]

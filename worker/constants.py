@@ -71,9 +71,9 @@ def chunk_size_for(chain: str) -> int:
     power of two of starts that computes about :data:`CHUNK_SECONDS` at the chain's hint
     (:attr:`solver.chains.protocol.Chain.start_seconds`), within the bounds above (64 for
     the RR dyads, 16 for the CC dyad, 8 for the closed chains)."""
-    from solver.chains import CHAINS  # the worker's light modules load no chain until a job does
+    from solver.chains import chain_or_group  # the worker's light modules load no chain until a job does
 
-    fits = max(1.0, CHUNK_SECONDS / CHAINS[chain].start_seconds)
+    fits = max(1.0, CHUNK_SECONDS / chain_or_group(chain).start_seconds)
     return int(min(MAX_CHUNK_SIZE, max(MIN_CHUNK_SIZE, 2 ** math.floor(math.log2(fits)))))
 
 DEFAULT_JOB_TIMEOUT = 1800

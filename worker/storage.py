@@ -490,7 +490,7 @@ class SynthesisStore:
                 "objective": final["objective"],
                 "design": final["design"],
                 "start": (final.get("starts") or [None])[0],
-            }
+            } | ({"chain": final["chain"]} if "chain" in final else {})  # a group's solutions name theirs
         elif result is None and raw_start:
             start = json.loads(raw_start)
             if start.get("objective") is not None:
@@ -498,7 +498,7 @@ class SynthesisStore:
                     "objective": start["objective"],
                     "design": start["design"],
                     "start": start["index"],
-                }
+                } | ({"chain": start["chain"]} if "chain" in start else {})
         chunks = sorted((ChunkRecord.from_json(v) for v in raw_chunks), key=lambda r: r.chunk)
         return Snapshot(meta=meta, done=int(done), best=best, chunks=chunks, result=result)
 

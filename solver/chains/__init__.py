@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from solver.chains.planar import PLANAR_4R, PLANAR_RR
@@ -14,6 +15,46 @@ CHAINS: dict[str, Chain] = {c.name: c for c in (
     PLANAR_RR, PLANAR_4R, PLANAR_PR, PLANAR_RP, PLANAR_RRRP, PLANAR_RRPR,
     SPHERICAL_RR, SPHERICAL_4R, SPATIAL_CC, SPATIAL_4C)}
 """Chain name -> chain, in catalogue order."""
+
+
+@dataclass(frozen=True)
+class ChainGroup:
+    """A request's ``chain`` that tries several chains of one family on the same task and
+    ranks their solutions together, each naming its own chain
+    (:class:`solver.synthesis.task.TaskGroup`)."""
+
+    name: str
+    members: tuple[Chain, ...]
+    description: str
+
+    @property
+    def family(self) -> Family:
+        return self.members[0].family
+
+    @property
+    def closed(self) -> bool:
+        return all(c.closed for c in self.members)
+
+    @property
+    def bound_fields(self) -> tuple[str, ...]:
+        """The bounds every member has (a request's bounds apply to each)."""
+        return tuple(b for b in self.members[0].bound_fields if all(b in c.bound_fields for c in self.members))
+
+    @property
+    def start_seconds(self) -> float:
+        return max(c.start_seconds for c in self.members)
+
+
+GROUPS: dict[str, ChainGroup] = {g.name: g for g in (
+    ChainGroup("planar_four_bar", (PLANAR_4R, PLANAR_RRRP, PLANAR_RRPR),
+               "every planar four-bar: the 4R and the slider four-bars, from one pool of fitted dyads"),
+)}
+"""Group name -> the chains a request of that name runs."""
+
+
+def chain_or_group(name: str) -> Chain | ChainGroup:
+    """The chain or the group of chains a request's ``chain`` names (KeyError if neither)."""
+    return CHAINS[name] if name in CHAINS else GROUPS[name]
 
 
 def catalog() -> dict[str, Any]:
@@ -34,7 +75,10 @@ def catalog() -> dict[str, Any]:
             "design_schema": design.model_json_schema(),
             "location_formats": fam.location_formats,
         })
-    return {"chains": out}
+    groups = [{"name": g.name, "chains": [c.name for c in g.members], "description": g.description,
+               "bounds": list(g.bound_fields)} for g in GROUPS.values()]
+    return {"chains": out, "groups": groups}
 
 
-__all__ = ["CHAINS", "Chain", "ClosedChain", "Family", "OpenChain", "catalog"]
+__all__ = ["CHAINS", "GROUPS", "Chain", "ChainGroup", "ClosedChain", "Family", "OpenChain", "catalog",
+           "chain_or_group"]

@@ -241,7 +241,8 @@ def solution_request(result: dict[str, Any], locations: list[Any], solution: int
     solutions = result.get("solutions") or []
     if not 1 <= solution <= len(solutions):
         raise ValueError(f"solution must be between 1 and {len(solutions)}, not {solution}")
-    return {"chain": result["chain"], "locations": locations,
+    # A group's solutions each name their own chain.
+    return {"chain": solutions[solution - 1].get("chain", result["chain"]), "locations": locations,
             "design": solutions[solution - 1]["design"], "options": result["options"]}
 
 

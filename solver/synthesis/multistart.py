@@ -20,7 +20,7 @@ from solver.nearest import Nearest
 from solver.shared import Array
 from solver.synthesis import bounds, defects, starts
 from solver.synthesis.report import design_report, nearest_record, readable, summarize
-from solver.synthesis.task import Problem, Task, prepare
+from solver.synthesis.task import Problem, Task, TaskGroup, prepare
 
 __all__ = ["Problem", "Task", "prepare", "run_start", "solve", "start_design", "summarize"]
 
@@ -138,7 +138,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
     return design, x, rows, fresh, iterations, evaluations, converged, trace
 
 
-def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:
+def run_start(task: Task | TaskGroup, index: int, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:
     """Run start ``index`` of a task to convergence and report it.
 
     Returns
@@ -150,8 +150,14 @@ def run_start(task: Task, index: int, should_stop: Callable[[], bool] | None = N
         frame, scaled), ``branch``, ``design`` (user frame and units), ``locations`` (the
         per-location report), ``nearest`` (its image points), ``iterations``,
         ``evaluations``, ``converged``, ``trace`` (f at the start and after each iteration)
-        and ``elapsed_s``.
+        and ``elapsed_s``; a :class:`~solver.synthesis.task.TaskGroup`'s also ``chain``
+        (the member's) and ``member_index`` (the start's index in the member's task).
     """
+    if isinstance(task, TaskGroup):  # a group's start is one of its members', named
+        member, local = task.slots[index]
+        sub = task.tasks[member]
+        return run_start(sub, local, should_stop) | {"index": index, "chain": sub.chain.name,
+                                                     "member_index": local}
     t0 = time.perf_counter()
     source = "guess" if index < len(task.guesses) else "random"
     try:

@@ -20,7 +20,7 @@ from solver.nearest import Nearest, global_nearest, nearest_points
 from solver.shared import Array
 from solver.synthesis import bounds, defects
 from solver.synthesis.starts import seeds_report
-from solver.synthesis.task import Task, from_user, to_user
+from solver.synthesis.task import Task, TaskGroup, from_user, to_user
 
 REACH_TOLERANCE = 0.01
 """A start 'reaches the best' when its objective is within 1% of the best one..."""
@@ -174,7 +174,61 @@ def _nearest(record: dict[str, Any]) -> Nearest:
     return Nearest(joints, np.asarray(record["sign"], dtype=float), D, np.zeros(len(D)), branch)
 
 
-def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
+def summarize_group(group: TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
+    """A group's result: each member's :func:`summarize` of its own starts, merged.
+
+    The solutions of every member are ranked together by objective (the first
+    :data:`MAX_SOLUTIONS`), each naming its ``chain``, with the defects, degeneracy and
+    bounds of its member's report; ``starts`` are counted over all members (``reached_best``:
+    the starts that reached the overall best), ``traces`` and solutions' ``starts`` carry
+    the group's start indices, and ``members`` gives each member's best objective and start
+    counts.
+    """
+    by_member: list[list[dict[str, Any]]] = [[] for _ in group.tasks]
+    for r in start_results:
+        by_member[group.slots[r["index"]][0]].append(r)
+    parts = []
+    for k, (task, results) in enumerate(zip(group.tasks, by_member)):
+        index = {r["member_index"]: r["index"] for r in results}
+        part = summarize(task, [r | {"index": r["member_index"]} for r in results], elapsed_s)
+        for sol in part["solutions"]:
+            sol["chain"] = task.chain.name
+            sol["starts"] = [index[j] for j in sol["starts"]]
+        for t in part["traces"]:
+            t["index"] = index[t["index"]]
+        parts.append((k, part))
+    solutions = sorted((s for _, p in parts for s in p["solutions"]), key=lambda s: (s["objective"], s["starts"][0]))
+    solutions = [dict(s, rank=i + 1) for i, s in enumerate(solutions[:MAX_SOLUTIONS])]
+    best = solutions[0] if solutions else None
+    reached = 0
+    if best is not None:
+        limit = best["objective"] * (1 + REACH_TOLERANCE) + REACH_FLOOR
+        reached = sum(p["starts"]["reached_best"] for _, p in parts
+                      if p["best"] is not None and p["best"]["objective"] <= limit)
+    counts = ("total", "converged", "failed", "outside_requirements", "outside_bounds")
+    first = parts[0][1]
+    return {
+        "chain": group.name,
+        "best": best,
+        "solutions": solutions,
+        "starts": {name: sum(p["starts"][name] for _, p in parts) for name in counts} | {
+            "reached_best": reached,
+            "median_time_s": float(np.median([r["elapsed_s"] for r in start_results])) if start_results else 0.0},
+        "members": [{"chain": group.tasks[k].chain.name,
+                     "best_objective": None if p["best"] is None else p["best"]["objective"],
+                     "starts": p["starts"]} for k, p in parts],
+        "traces": sorted((t for _, p in parts for t in p["traces"]), key=lambda t: t["index"]),
+        "seed": group.seed,
+        "options": first["options"],
+        "require": first["require"],
+        "bounds": first["bounds"],
+        "warnings": list(dict.fromkeys(w for _, p in parts for w in p["warnings"])),
+        "seeds": {group.tasks[k].chain.name: p["seeds"] for k, p in parts},
+        "elapsed_s": elapsed_s,
+    }
+
+
+def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
     """Merge start results (any order) into the run's result; nothing is searched again.
 
     Solutions outside ``options.require`` or ``options.bounds`` are dropped and counted
@@ -189,6 +243,8 @@ def summarize(task: Task, start_results: list[dict[str, Any]], elapsed_s: float)
     points coincide, which is blind to the parameterisation's symmetries (a pivot's two
     descriptions, a crank of length ``-a``).
     """
+    if isinstance(task, TaskGroup):
+        return summarize_group(task, start_results, elapsed_s)
     results = sorted(start_results, key=lambda r: r["index"])
     done = [r for r in results if r["objective"] is not None]
     done.sort(key=lambda r: (r["objective"], r["index"]))

@@ -23,7 +23,7 @@ from pydantic import (
     model_validator,
 )
 
-from solver.chains import CHAINS, Chain
+from solver.chains import CHAINS, GROUPS, Chain, ChainGroup, chain_or_group
 from solver.rotations import Finite, Vec3, unit_vector
 from solver.synthesis.defects import (
     CLOSED_ONLY,
@@ -183,7 +183,7 @@ _BOUND_SPECS: dict[str, tuple[Any, str]] = {
 }
 
 
-def _bounds_model(chain: Chain) -> type[BaseModel]:
+def _bounds_model(chain: Chain | ChainGroup) -> type[BaseModel]:
     """The bounds a chain has (:attr:`Chain.bound_fields
     <solver.chains.protocol.Chain.bound_fields>`); any other is refused by name (extra
     fields forbidden)."""
@@ -265,7 +265,7 @@ OpenChainOptions = create_model(
 )
 
 
-def _options_model(chain: Chain) -> type[Options]:
+def _options_model(chain: Chain | ChainGroup) -> type[Options]:
     """A closed chain takes every requirement, a dyad only those it has; each chain takes
     the bounds it has (``options.bounds``)."""
     base = Options if chain.closed else OpenChainOptions
@@ -280,13 +280,13 @@ def _options_model(chain: Chain) -> type[Options]:
 
 
 
-def _format_names(chain: Chain) -> str:
+def _format_names(chain: Chain | ChainGroup) -> str:
     """The location formats of a chain in a person's words: ``{x, y, theta_deg}``, ..."""
     shapes = ["{" + ", ".join(fields) + "}" for fields in chain.family.location_formats.values()]
     return shapes[0] if len(shapes) == 1 else ", ".join(shapes[:-1]) + " or " + shapes[-1]
 
 
-def _location_type(chain: Chain) -> Any:
+def _location_type(chain: Chain | ChainGroup) -> Any:
     """The chain's location model, which first rejects a location of another format whole:
     one line naming the formats instead of one "extra input" per field."""
     keys = {key for fields in chain.family.location_formats.values() for key in fields}
@@ -302,7 +302,7 @@ def _location_type(chain: Chain) -> Any:
 
 def chain_error(kind: str, ctx: dict[str, Any] | None) -> str | None:
     """A person's message for a missing or unknown ``chain`` (pydantic speaks of tags)."""
-    names = ", ".join(CHAINS)
+    names = ", ".join(CHAINS | GROUPS)
     if kind == "union_tag_not_found":
         return f"chain is required; one of: {names}"
     if kind == "union_tag_invalid":
@@ -312,9 +312,9 @@ def chain_error(kind: str, ctx: dict[str, Any] | None) -> str | None:
 
 def bound_error(chain: Any, loc: list[Any], kind: str) -> str | None:
     """A person's message for a bound the chain does not have (``loc`` from ``options``)."""
-    if chain in CHAINS and kind == "extra_forbidden" and len(loc) == 3 \
+    if chain in CHAINS | GROUPS and kind == "extra_forbidden" and len(loc) == 3 \
             and list(loc[:2]) == ["options", "bounds"]:
-        return f"{chain} has no bound {loc[2]!r}; its bounds are: {', '.join(CHAINS[chain].bound_fields)}"
+        return f"{chain} has no bound {loc[2]!r}; its bounds are: {', '.join(chain_or_group(chain).bound_fields)}"
     return None
 
 
@@ -328,12 +328,22 @@ def _camel(name: str) -> str:
     return "".join(part.capitalize() for part in name.split("_"))
 
 
-def _synthesis_model(chain: Chain) -> type[BaseModel]:
+def _synthesis_model(chain: Chain | ChainGroup) -> type[BaseModel]:
     fam = chain.family
+    # A group's starts run on several chains: a guess would name one (so it takes none).
+    guesses: tuple[Any, Any] = (
+        (list[dict[str, Any]], Field(default_factory=list, max_length=0,
+                                     description="None: a group's starts run on several chains."))
+        if isinstance(chain, ChainGroup) else
+        (_list_of(fam.design_model(chain.closed)),
+         Field(default_factory=list, max_length=1000, description="Designs to start from, before the random starts.")))
+    doc = (f"A synthesis request for a {chain.name} chain." if isinstance(chain, Chain) else
+           f"A synthesis request for {chain.name}: {chain.description} "
+           f"({', '.join(c.name for c in chain.members)}); its starts are shared among them.")
     return create_model(
         f"{_camel(chain.name)}SynthesisRequest",
         __config__=ConfigDict(extra="forbid"),
-        __doc__=f"A synthesis request for a {chain.name} chain.",
+        __doc__=doc,
         chain=(Literal[chain.name], ...),
         locations=(
             _list_of(_location_type(chain)),
@@ -343,11 +353,7 @@ def _synthesis_model(chain: Chain) -> type[BaseModel]:
         starts=(StrictInt, Field(DEFAULT_STARTS, ge=1, le=MAX_STARTS,
                            description="Random starts, run after the initial guesses.")),
         seed=(StrictInt, Field(0, ge=0, le=2**63 - 1, description="Seed of the random starts.")),
-        initial_guesses=(
-            _list_of(fam.design_model(chain.closed)),
-            Field(default_factory=list, max_length=1000,
-                  description="Designs to start from, before the random starts."),
-        ),
+        initial_guesses=guesses,
         options=(OPTIONS_MODELS[chain.name], Field(default_factory=OPTIONS_MODELS[chain.name])),
     )
 
@@ -368,8 +374,8 @@ def _evaluate_model(chain: Chain) -> type[BaseModel]:
     )
 
 
-OPTIONS_MODELS = {name: _options_model(c) for name, c in CHAINS.items()}
-SYNTHESIS_MODELS = {name: _synthesis_model(c) for name, c in CHAINS.items()}
+OPTIONS_MODELS = {name: _options_model(c) for name, c in (CHAINS | GROUPS).items()}
+SYNTHESIS_MODELS = {name: _synthesis_model(c) for name, c in (CHAINS | GROUPS).items()}
 EVALUATE_MODELS = {name: _evaluate_model(c) for name, c in CHAINS.items()}
 
 # The request unions are built at run time from the chains, so they are values for pydantic
@@ -406,7 +412,7 @@ def error_list(exc: Any) -> list[dict[str, str]]:
     for err in exc.errors(include_input=False, include_url=False):
         loc = list(err["loc"])
         chain = None
-        if loc and loc[0] in CHAINS:
+        if loc and loc[0] in CHAINS | GROUPS:
             chain, loc = loc[0], loc[1:]
         message = chain_error(err["type"], err.get("ctx"))
         if message is not None:

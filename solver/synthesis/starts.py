@@ -30,7 +30,7 @@ from solver.errors import InfeasibleDesign
 from solver.shared import Array
 from solver.synthesis import defects
 from solver.synthesis.bounds import bounds_of
-from solver.synthesis.task import Problem, Task
+from solver.synthesis.task import Problem, Task, TaskGroup
 
 SAMPLE_TRIES = 20
 """Random designs drawn for one start before giving up on an assemblable one."""
@@ -245,6 +245,12 @@ def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | 
     return out
 
 
+def _pool_key(task: Task, dyad: Any) -> str:
+    """A pool's cache key: the task's for its dyad chain, so that the closed chains of one
+    request (a group's) share one pool of each dyad type."""
+    return _task_key(replace(task, chain=dyad))
+
+
 def dyad_pool(task: Task, run_start: RunStart, driven: bool = False) -> list[tuple[float, Array]]:
     """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
 
@@ -256,7 +262,7 @@ def dyad_pool(task: Task, run_start: RunStart, driven: bool = False) -> list[tup
     chain = task.chain
     assert isinstance(chain, ClosedChain)
     dyad = chain.driven if driven else chain.dyad
-    key = _task_key(task) + ("" if dyad is chain.dyad else ":" + dyad.name)
+    key = _pool_key(task, dyad)
     if key in _POOLS:
         _POOLS.move_to_end(key)
         return _POOLS[key]
@@ -279,14 +285,18 @@ def dyad_pool(task: Task, run_start: RunStart, driven: bool = False) -> list[tup
     return pool
 
 
-def shared_state(task: Task) -> dict[str, Any] | None:
+def shared_state(task: Task | TaskGroup) -> dict[str, Any] | None:
     """What every start of a task shares and this process has computed, as JSON: its exact
     seeds (:func:`task_seeds`) and its dyad pool (:func:`dyad_pool`), each None until
     computed; None when neither is.  A farmed run's chunks each run in a fresh process, so
     one computes them and the others adopt them (:func:`adopt_shared_state`): the same
     numbers (JSON keeps a float's every bit), so the same starts."""
+    if isinstance(task, TaskGroup):
+        members = [shared_state(t) for t in task.tasks]
+        return None if all(m is None for m in members) else {"members": members}
     key = _task_key(task)
-    seeds, pool = _SEEDS.get(key), _POOLS.get(key)
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else key
+    seeds, pool = _SEEDS.get(key), _POOLS.get(pool_key)
     if seeds is None and pool is None:
         return None
     return {
@@ -298,24 +308,33 @@ def shared_state(task: Task) -> dict[str, Any] | None:
     }
 
 
-def shared_parts(task: Task) -> tuple[bool, bool]:
+def shared_parts(task: Task | TaskGroup) -> tuple[bool, ...]:
     """Which parts of :func:`shared_state` this process has computed: ``(seeds, pool)``
     (two cache lookups, where the state itself copies them into lists)."""
+    if isinstance(task, TaskGroup):
+        return tuple(p for t in task.tasks for p in shared_parts(t))
     key = _task_key(task)
-    return key in _SEEDS, key in _POOLS
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else key
+    return key in _SEEDS, pool_key in _POOLS
 
 
-def adopt_shared_state(task: Task, state: dict[str, Any]) -> None:
+def adopt_shared_state(task: Task | TaskGroup, state: dict[str, Any]) -> None:
     """Take a :func:`shared_state` of the same task into this process' caches (a state of
     another task, by its key, is ignored)."""
+    if isinstance(task, TaskGroup):
+        for member, part in zip(task.tasks, state.get("members") or []):
+            if part is not None:
+                adopt_shared_state(member, part)
+        return
     key = _task_key(task)
     if state.get("key") != key:
         return
     if state["seeds"] is not None and key not in _SEEDS:
         _SEEDS[key] = Seeds([(np.asarray(p, dtype=float), int(b), str(src)) for p, b, src in state["seeds"]["starts"]],
                             list(state["seeds"]["subsets"]))
-    if state["pool"] is not None and key not in _POOLS:
-        _POOLS[key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else key
+    if state["pool"] is not None and pool_key not in _POOLS:
+        _POOLS[pool_key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
 
 
 def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None = None

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from solver.chains import CHAINS, Chain, OpenChain
+from solver.chains import CHAINS, GROUPS, Chain, OpenChain
 from solver.chains.protocol import Manifold
 from solver.descent.bfgs import ITERATED, ITERATION, OuterResult, bfgs, finite_difference_gradient, new_state, result
 from solver.descent.compiled import gauss_newton_metric
@@ -147,8 +147,51 @@ def task_from(request: Any, locations: list[Any], options: Any) -> Task:
                 options.max_iterations, frame, centre, spread, warnings, tuple(options.starts_from))
 
 
-def prepare(request: Any) -> Task:
-    """Turn a validated synthesis request into a :class:`Task` (cheap and deterministic)."""
+@dataclass
+class TaskGroup:
+    """A request for a group of chains (:class:`solver.chains.ChainGroup`): one task per
+    member chain, whose starts share the request's start indices.
+
+    Start ``i`` is member ``slots[i][0]``'s start ``slots[i][1]``: the members take the
+    indices in turn, so that every chunk of a farmed run holds every member's starts and the
+    request's ``starts`` is the total.  A member given no index (fewer starts than members)
+    is left out.
+    """
+
+    request: Any
+    name: str
+    tasks: list[Task]
+    slots: list[tuple[int, int]]
+
+    @property
+    def total_starts(self) -> int:
+        return len(self.slots)
+
+    @property
+    def seed(self) -> int:
+        return int(self.request.seed)
+
+
+def prepare_group(request: Any) -> TaskGroup:
+    """The :class:`TaskGroup` of a request whose ``chain`` names a group: each member's
+    task is that of the same request for the member chain."""
+    from solver.synthesis.schema import parse_synthesis  # the schema reads the chains; so does this
+
+    group = GROUPS[request.chain]
+    total = int(request.starts)
+    per = [len(range(k, total, len(group.members))) for k in range(len(group.members))]
+    body = request.model_dump(mode="json", exclude_unset=True)
+    tasks = [prepare(parse_synthesis(body | {"chain": chain.name, "starts": n}))
+             for chain, n in zip(group.members, per) if n > 0]
+    slots = [(i % len(tasks), i // len(tasks)) for i in range(total)]
+    return TaskGroup(request, group.name, tasks, slots)
+
+
+def prepare(request: Any) -> Any:
+    """Turn a validated synthesis request into a :class:`Task` (cheap and deterministic), or
+    a :class:`TaskGroup` for a group of chains."""
+    if request.chain in GROUPS:
+        return prepare_group(request)
     task = task_from(request, request.locations, request.options)
     fam, closed = task.chain.family, task.chain.closed
     task.guesses = [from_user(task, *fam.params_from_design(g, closed, task.length))

@@ -16,8 +16,8 @@ CHAINS = sorted(path.stem for path in EXAMPLES.glob("*.json"))
 
 
 def test_every_chain_has_an_example() -> None:
-    assert CHAINS == ["planar_4r", "planar_pr", "planar_rp", "planar_rr", "planar_rrpr", "planar_rrrp",
-                      "spatial_4c", "spatial_cc", "spherical_4r", "spherical_rr"]
+    assert CHAINS == ["planar_4r", "planar_four_bar", "planar_pr", "planar_rp", "planar_rr", "planar_rrpr",
+                      "planar_rrrp", "spatial_4c", "spatial_cc", "spherical_4r", "spherical_rr"]
 
 
 @pytest.mark.parametrize("chain", CHAINS)
@@ -36,11 +36,37 @@ def test_each_chain_synthesises_over_http(client: httpx.Client, chain: str) -> N
     assert result["starts"]["total"] == 2 and view["progress"] == {"done": 2, "total": 2}
     best = result["best"]
     evaluated = client.post("/v1/evaluate", json={
-        "chain": chain, "locations": body["locations"], "design": best["design"],
+        "chain": best.get("chain", chain), "locations": body["locations"], "design": best["design"],
         "options": result["options"],
-    })
+    })  # a group's (planar_four_bar) best names its own chain
     assert evaluated.status_code == 200, evaluated.text
     assert evaluated.json()["objective"] == pytest.approx(best["objective"], rel=1e-9)
+
+
+def test_the_all_types_request_is_one_synthesis_merged_across_types(client: httpx.Client) -> None:
+    """planar_four_bar farmed through the stack: one synthesis whose fan-in ranks the 4R's and
+    the slider four-bars' solutions together, each naming its chain (a slider-crank task: the
+    slider-crank is among them, and /v1/evaluate of each solution with its chain gives its
+    objective)."""
+    body: dict[str, Any] = json.loads((EXAMPLES / "planar_four_bar.json").read_text())
+    body.update(starts=6, seed=0, options={"max_iterations": 30})
+    created = client.post("/v1/syntheses", json=body)
+    assert created.status_code == 202, created.text
+    view = wait_final(client, created.json()["id"], timeout=900)
+    assert view["status"] == "finished", view["error"]
+    result = view["result"]
+    assert result["chain"] == "planar_four_bar" and result["starts"]["total"] == 6
+    assert {m["chain"] for m in result["members"]} == {"planar_4r", "planar_rrrp", "planar_rrpr"}
+    objectives = [s["objective"] for s in result["solutions"]]
+    assert objectives == sorted(objectives)
+    assert "planar_rrrp" in {s["chain"] for s in result["solutions"]}
+    assert view["best"]["chain"] == result["best"]["chain"]
+    for sol in result["solutions"][:4]:
+        evaluated = client.post("/v1/evaluate", json={
+            "chain": sol["chain"], "locations": body["locations"], "design": sol["design"],
+            "options": result["options"]})
+        assert evaluated.status_code == 200, evaluated.text
+        assert evaluated.json()["objective"] == pytest.approx(sol["objective"], rel=1e-9)
 
 
 def test_initial_guesses_run_first(client: httpx.Client, paper_body: dict[str, Any]) -> None:

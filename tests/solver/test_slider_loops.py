@@ -243,3 +243,48 @@ def test_seeds_pair_the_cranks_with_the_sliders_of_one_group(chain: str) -> None
     assert result["seeds"]["seeded_starts"]["exact"] == [0, 1, 2]
     best = result["best"]
     assert best["objective"] < 1e-20 and 0 in best["starts"]
+
+
+# -- the all-types request ----------------------------------------------------------------------
+def test_the_all_types_request_finds_a_slider_crank_at_least_as_good_as_its_generator() -> None:
+    locs = locations("planar_rrrp", np.linspace(10, 300, 8), noise=0.02, seed=1)
+    generator = best_branch("planar_rrrp", locs, SLIDER_CRANK)["objective"]
+    result = solve(parse_synthesis({"chain": "planar_four_bar", "locations": locs, "starts": 12, "seed": 0}))
+    assert result["chain"] == "planar_four_bar"
+    sliders = [s for s in result["solutions"] if s["chain"] == "planar_rrrp"]
+    assert sliders and sliders[0]["objective"] <= generator * (1 + 1e-9)
+    # ranked across types, each solution a whole report of its own chain
+    objectives = [s["objective"] for s in result["solutions"]]
+    assert objectives == sorted(objectives) and [s["rank"] for s in result["solutions"]] == list(
+        range(1, len(objectives) + 1))
+    assert {s["chain"] for s in result["solutions"]} <= {"planar_4r", "planar_rrrp", "planar_rrpr"}
+    starts = sorted(i for s in result["solutions"] for i in s["starts"])
+    assert len(set(starts)) == len(starts) and set(starts) <= set(range(12))
+    for sol in result["solutions"][:5]:
+        assert {"defects", "degeneracy", "degenerate", "bounds"} <= set(sol)
+        again = evaluate(parse_evaluate({"chain": sol["chain"], "locations": locs, "design": sol["design"],
+                                         "options": result["options"]}))["objective"]
+        assert again == pytest.approx(sol["objective"], rel=1e-9)
+    assert result["starts"]["total"] == 12 and len(result["traces"]) == 12
+
+
+def test_the_all_types_request_is_the_members_requests_run_side_by_side() -> None:
+    """Start i of the group is start i // 3 of member i % 3, with that member's own request."""
+    locs = locations("planar_rrrp", np.linspace(10, 300, 8), noise=0.02, seed=1)
+    group = solve(parse_synthesis({"chain": "planar_four_bar", "locations": locs, "starts": 6, "seed": 2}))
+    for k, chain in enumerate(["planar_4r", "planar_rrrp", "planar_rrpr"]):
+        alone = solve(parse_synthesis({"chain": chain, "locations": locs, "starts": 2, "seed": 2}))
+        mine = [s for s in group["solutions"] if s["chain"] == chain]
+        assert [s["objective"] for s in mine] == [s["objective"] for s in alone["solutions"]]
+        assert [s["starts"] for s in mine] == [[3 * j + k for j in s["starts"]] for s in alone["solutions"]]
+
+
+def test_the_all_types_request_takes_the_bounds_every_member_has_and_no_guesses() -> None:
+    locs = locations("planar_rrrp", np.linspace(10, 300, 8))
+    body = {"chain": "planar_four_bar", "locations": locs, "starts": 3}
+    parse_synthesis(body | {"options": {"bounds": {"fixed_pivot": {"box": [[-1, -1], [1, 1]]}}}})
+    with pytest.raises(ValueError, match="line_direction"):
+        parse_synthesis(body | {"options": {"bounds": {"line_direction": {"direction": [1, 0],
+                                                                          "half_angle_deg": 5}}}})
+    with pytest.raises(ValueError, match="initial_guesses"):
+        parse_synthesis(body | {"initial_guesses": [SLIDER_CRANK | {"branch": 1}]})
