@@ -106,15 +106,22 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
     pts, _ = mo.joint_points(fitted, fitted.near.D[:1])
     names, links = mo.joint_names(fitted)
     _moving_paths(ax, fitted, D_path, names)
+    fixed_joints = ("O", "C", "fixed_pivot")
     for a, b in links:
+        block = b if a == "line_point" else a if b == "line_point" else None
+        if block in ("slider", "B", "fixed_pivot", "C"):  # a slider's line, through its block
+            _slide(ax, pts["line_point"][0], pts[block][0], world=block not in fixed_joints)
+            continue
         ground = a in ("O", "C") and b in ("O", "C")
         (line,) = ax.plot(*np.stack([pts[a][0], pts[b][0]]).T, color=GROUND if ground else LINK,
                           lw=1.0 if ground else 2.5, ls=":" if ground else "-")
         line.set_gid(f"link-{a}-{b}")
-    body = [pts[n][0] for n in names if n in ("A", "B", "moving_pivot")] + [ta[0]]
+    body = [pts[n][0] for n in names if n in ("A", "B", "moving_pivot", "slider")] + [ta[0]]
     ax.fill(*np.array(body).T, color=LINK, alpha=0.12)
     for n in names:
-        fixed = n in ("O", "C", "fixed_pivot")
+        if n == "line_point":
+            continue
+        fixed = n in fixed_joints
         (marker,) = ax.plot(*pts[n][0], marker="^" if fixed else "o", ms=10 if fixed else 7,
                             color=GROUND if fixed else LINK, mfc="white" if not fixed else GROUND)
         marker.set_gid(f"pivot-{n}")
@@ -134,6 +141,27 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
     ax.plot([], [], color=ACHIEVED, ls="--", label="achieved (nearest) location")
     ax.plot([], [], color=ERROR, label="error")
     ax.legend(loc="best", fontsize=8)
+
+
+def _slide(ax: Axes, point: Array, block: Array, world: bool) -> None:
+    """A slider's line through ``point`` and its block at ``block`` (2,): a world line (PR,
+    RRRP) drawn as ground, a moving one (RP, RRPR) as a link, reaching past both; the block
+    a square on the line, turned with it."""
+    d = block - point
+    size = float(np.linalg.norm(d))
+    if size <= 1e-12:
+        return
+    ends = np.stack([point - 0.6 * d, block + 0.6 * d])
+    (line,) = ax.plot(*ends.T, color=GROUND if world else LINK, lw=1.5 if world else 2.5, ls="-.")
+    line.set_gid("slide-line")
+    u, n = d / size, np.array([-d[1], d[0]]) / size
+    h = 0.06 * size
+    corners = block + h * np.array([u + n, -u + n, -u - n, u - n, u + n])
+    (box,) = ax.plot(*corners.T, color=LINK, lw=1.5)
+    box.set_gid("slide-block")
+    mid = (point + block) / 2
+    ax.annotate("slide", (float(mid[0]), float(mid[1])), xytext=(4, 4), textcoords="offset points", fontsize=8,
+                color=GROUND if world else LINK)
 
 
 def _frame(ax: Any, origin: Array, R: Array, size: float, color: str, ls: str, gid: str) -> None:

@@ -164,7 +164,7 @@ function setChain(name) {
   $("chain").value = name;
   const chain = state.chains[name];
   $("format").replaceChildren(...Object.keys(chain.location_formats).map((f) => new Option(f, f)));
-  $("chain-help").textContent = `${chain.family} ${chain.kind} chain, ${chain.design_parameters} design parameters`;
+  $("chain-help").textContent = chain.help || `${chain.family} ${chain.kind} chain, ${chain.design_parameters} design parameters`;
   drawHeader();
 }
 
@@ -437,7 +437,11 @@ async function init() {
   $("error").textContent = "";
   const chosen = $("chain").value;
   for (const c of body.chains) state.chains[c.name] = c;
-  $("chain").replaceChildren(...body.chains.map((c) => new Option(c.name, c.name)));
+  // A group (planar_four_bar) takes its members' locations; its solutions name their chain.
+  for (const g of body.groups || []) {
+    state.chains[g.name] = Object.assign({}, state.chains[g.chains[0]], { name: g.name, help: g.description });
+  }
+  $("chain").replaceChildren(...Object.keys(state.chains).map((n) => new Option(n, n)));
   state.examples = await (await fetch("/examples")).json().catch(() => ({}));
   $("example").replaceChildren(new Option("(choose)", ""),
     ...Object.keys(state.examples).map((n) => new Option(n + (n === "planar_rr" ? " (the paper's task)" : ""), n)));

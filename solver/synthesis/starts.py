@@ -248,7 +248,7 @@ def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | 
 def _pool_key(task: Task, dyad: Any) -> str:
     """A pool's cache key: the task's for its dyad chain, so that the closed chains of one
     request (a group's) share one pool of each dyad type."""
-    return _task_key(replace(task, chain=dyad))
+    return "pool:" + _task_key(replace(task, chain=dyad))
 
 
 def dyad_pool(task: Task, run_start: RunStart, driven: bool = False) -> list[tuple[float, Array]]:
@@ -295,8 +295,8 @@ def shared_state(task: Task | TaskGroup) -> dict[str, Any] | None:
         members = [shared_state(t) for t in task.tasks]
         return None if all(m is None for m in members) else {"members": members}
     key = _task_key(task)
-    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else key
-    seeds, pool = _SEEDS.get(key), _POOLS.get(pool_key)
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
+    seeds, pool = _SEEDS.get(key), _POOLS.get(pool_key) if pool_key is not None else None
     if seeds is None and pool is None:
         return None
     return {
@@ -314,8 +314,8 @@ def shared_parts(task: Task | TaskGroup) -> tuple[bool, ...]:
     if isinstance(task, TaskGroup):
         return tuple(p for t in task.tasks for p in shared_parts(t))
     key = _task_key(task)
-    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else key
-    return key in _SEEDS, pool_key in _POOLS
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
+    return key in _SEEDS, pool_key is not None and pool_key in _POOLS
 
 
 def adopt_shared_state(task: Task | TaskGroup, state: dict[str, Any]) -> None:
@@ -332,8 +332,8 @@ def adopt_shared_state(task: Task | TaskGroup, state: dict[str, Any]) -> None:
     if state["seeds"] is not None and key not in _SEEDS:
         _SEEDS[key] = Seeds([(np.asarray(p, dtype=float), int(b), str(src)) for p, b, src in state["seeds"]["starts"]],
                             list(state["seeds"]["subsets"]))
-    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else key
-    if state["pool"] is not None and pool_key not in _POOLS:
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
+    if state["pool"] is not None and pool_key is not None and pool_key not in _POOLS:
         _POOLS[pool_key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
 
 

@@ -285,3 +285,25 @@ def test_seeded_starts_come_first(chain: str) -> None:
     seeded = result["seeds"]["seeded_starts"]
     assert seeded["algebraic"] == [0, 1] and seeded["exact"][0] == 2
     assert result["starts"]["reached_best"] >= 4
+
+
+@pytest.mark.parametrize("chain", ["planar_pr", "planar_rp"])
+def test_the_dyads_picture_and_motion_keep_the_pin_on_its_line(chain: str) -> None:
+    from solver.plot import design_picture
+    from solver.synthesis.motion import motion
+
+    body = {"chain": chain, "locations": exact_task(chain), "design": DESIGN[chain]}
+    svg = design_picture(parse_evaluate(body), "svg").decode()
+    assert 'id="slide-line"' in svg and 'id="slide-block"' in svg
+    out = motion(parse_evaluate(body), samples=40)
+    for s in out["samples"]:
+        d = np.array(DESIGN[chain]["line_direction"])
+        on_line = np.array(s["points"]["slider" if chain == "planar_pr" else "fixed_pivot"])
+        point = np.array(s["points"]["line_point"])  # the line's point, where it is at this sample
+        if chain == "planar_rp":  # the moving line turns with the body
+            t = np.radians(s["pose"]["theta_deg"])
+            d = rot(t) @ np.array(DESIGN[chain]["line_direction"])
+        gap = on_line - point
+        assert abs(gap[0] * d[1] - gap[1] * d[0]) < 1e-9
+    if chain == "planar_rp":  # the pivot stays put
+        assert np.ptp([s["points"]["fixed_pivot"] for s in out["samples"]], axis=0).max() < 1e-12

@@ -288,3 +288,48 @@ def test_the_all_types_request_takes_the_bounds_every_member_has_and_no_guesses(
                                                                           "half_angle_deg": 5}}}})
     with pytest.raises(ValueError, match="initial_guesses"):
         parse_synthesis(body | {"initial_guesses": [SLIDER_CRANK | {"branch": 1}]})
+
+
+# -- everywhere a chain appears ------------------------------------------------------------------
+def evaluate_body(chain: str) -> dict[str, Any]:
+    locs = locations(chain, np.linspace(10, 300, 8))
+    return {"chain": chain, "locations": locs, "design": DESIGN[chain] | {"branch": best_branch(
+        chain, locs, DESIGN[chain])["design"]["branch"]}}
+
+
+def test_the_slider_crank_moves_as_one_along_its_circuit() -> None:
+    """/motion's samples: |OA| and |AB| stay the crank's and the coupler's, and the pin stays
+    on the slider's line (plain geometry of the sampled points)."""
+    from solver.synthesis.motion import motion
+
+    out = motion(parse_evaluate(evaluate_body("planar_rrrp")), samples=90)
+    assert out["circuit"] == "full-rotation" and len(out["samples"]) >= 90
+    O, A, B = (np.array([s["points"][n] for s in out["samples"]]) for n in ("O", "A", "B"))
+    np.testing.assert_allclose(np.linalg.norm(A - O, axis=1), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(B - A, axis=1), np.hypot(2.5, 0.3), atol=1e-9)
+    np.testing.assert_allclose(B[:, 1], 0.4, atol=1e-9)  # the line y = 0.4
+    assert [list(x) for x in out["links"]] == [["O", "A"], ["A", "B"], ["B", "line_point"]]
+
+
+@pytest.mark.parametrize("chain", ["planar_rrrp", "planar_rrpr"])
+def test_the_picture_draws_the_slide_as_a_line_with_its_block(chain: str) -> None:
+    from solver.plot import design_picture
+
+    svg = design_picture(parse_evaluate(evaluate_body(chain)), "svg").decode()
+    assert 'id="slide-line"' in svg and 'id="slide-block"' in svg and 'id="pivot-A"' in svg
+
+
+def test_the_catalogue_lists_the_slider_chains_and_the_group() -> None:
+    from solver.chains import catalog
+
+    out = catalog()
+    entries = {c["name"]: c for c in out["chains"]}
+    assert set(entries["planar_pr"]["design_fields"]) == {"line_point", "line_direction", "moving_pivot"}
+    assert entries["planar_pr"]["joints"] == ["slide", "phi_deg"]
+    assert entries["planar_rp"]["joints"] == ["theta_deg", "slide"]
+    assert entries["planar_rrrp"]["kind"] == "closed" and entries["planar_rrrp"]["design_parameters"] == 9
+    assert set(entries["planar_rrpr"]["design_fields"]) >= {"O", "A", "a", "C", "line_point", "line_direction"}
+    (group,) = out["groups"]
+    assert group["name"] == "planar_four_bar"
+    assert group["chains"] == ["planar_4r", "planar_rrrp", "planar_rrpr"]
+    assert group["bounds"] == ["fixed_pivot", "moving_pivot"]
