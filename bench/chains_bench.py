@@ -1,7 +1,8 @@
 """Time per start and start success rate of every chain, on its 10-location example.
 
-Each chain runs the same seeded starts of ``examples/<chain>.json`` in this process, on one
-core, under one or more start strategies:
+Each chain runs the same seeded starts of ``examples/<chain>.json`` (with ``--task``, of that
+file's locations for every chain) in this process, on one core, under one or more start
+strategies:
 
 - ``default``: the family's own sampling (for spherical and spatial chains a cone fit on the
   rotations, the lines placed by least squares, and a share of purely random starts);
@@ -25,6 +26,8 @@ run ``warm-grid``: the outer loop's warm inner solves search the grid for nearer
 as before the stale-basin rounds caught them at the end of each descent.
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick]
+    python bench/chains_bench.py --task examples/planar_rrrp.json --starts 16 \
+        --chains planar_4r planar_rrrp planar_rrpr planar_pr planar_rp planar_rr
 """
 
 from __future__ import annotations
@@ -137,14 +140,21 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=8, help="seeded starts per chain and strategy")
     parser.add_argument("--chains", nargs="+", default=list(CHAINS), choices=list(CHAINS))
     parser.add_argument("--quick", action="store_true", help="the default strategy only")
+    parser.add_argument("--task", type=Path, default=None,
+                        help="one request file whose locations every chain fits (default: each "
+                             "chain's own example), e.g. examples/planar_rrrp.json for the slider "
+                             "chains beside planar_4r")
     args = parser.parse_args()
-    print(f"{args.starts} seeded starts per chain and strategy, 10 locations (examples/), one core")
+    where = "examples/" if args.task is None else str(args.task)
+    print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
     print("-" * len(header))
     for chain in args.chains:
         body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
+        if args.task is not None:
+            body = {"chain": chain, "locations": json.loads(args.task.read_text())["locations"]}
         task = prepare(parse_synthesis(body | {"starts": args.starts}))
         runs = {name: run(task, args.starts) for name, run in strategies(chain, args.quick).items()}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)

@@ -50,33 +50,33 @@ from solver.rotations import Finite
 from solver.shared import Array
 
 
-class PlanarRRRPDesign(BaseModel):
-    """The crank ``O A`` (``O`` world, ``A`` moving frame, length ``a``), the slider's line
-    (world) and its pin ``B`` (moving frame), and the assembly ``branch``."""
+class _CrankDesign(BaseModel):
+    """The crank ``O A`` of a slider four-bar: ``O`` world, ``A`` moving frame, length ``a``."""
 
     model_config = ConfigDict(extra="ignore")
     O: Vec2 = Field(description="Crank's fixed pivot, world frame.")
     A: Vec2 = Field(description="Crank's moving pivot, moving frame.")
     a: Finite = Field(description="Crank length |OA|.")
+    branch: Literal[1, -1] = Field(1, description="Assembly branch (the sign in the loop closure's phi).")
+
+
+class PlanarRRRPDesign(_CrankDesign):
+    """The crank, the slider's line (world) and its pin ``B`` (moving frame), and the
+    assembly ``branch``."""
+
     line_point: Vec2 = Field(description="A point of the slider's line, world frame.")
     line_direction: Vec2 = Field(description="The slider's line direction, world frame (any length but 0).")
     B: Vec2 = Field(description="The slider's pin, moving frame.")
-    branch: Literal[1, -1] = Field(1, description="Assembly branch (the sign in the loop closure's phi).")
     _check = field_validator("line_direction")(nonzero_direction)
 
 
-class PlanarRRPRDesign(BaseModel):
-    """The crank ``O A`` (``O`` world, ``A`` moving frame, length ``a``), the fixed pivot ``C``
-    (world) and the coupler's line through it (moving frame), and the assembly ``branch``."""
+class PlanarRRPRDesign(_CrankDesign):
+    """The crank, the fixed pivot ``C`` (world) and the coupler's line through it (moving
+    frame), and the assembly ``branch``."""
 
-    model_config = ConfigDict(extra="ignore")
-    O: Vec2 = Field(description="Crank's fixed pivot, world frame.")
-    A: Vec2 = Field(description="Crank's moving pivot, moving frame.")
-    a: Finite = Field(description="Crank length |OA|.")
     C: Vec2 = Field(description="The pivot the coupler's line passes through, world frame.")
     line_point: Vec2 = Field(description="A point of the coupler's line, moving frame.")
     line_direction: Vec2 = Field(description="The coupler's line direction, moving frame (any length but 0).")
-    branch: Literal[1, -1] = Field(1, description="Assembly branch (the sign in the loop closure's phi).")
     _check = field_validator("line_direction")(nonzero_direction)
 
 
