@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from solver.chains.planar import PLANAR_4R, PLANAR_RR
+from solver.chains.projected.family import PROJECTED_4R, PROJECTED_RR
 from solver.chains.protocol import Chain, ClosedChain, Family, OpenChain
 from solver.chains.slider import PLANAR_PR, PLANAR_RP, PLANAR_RRPR, PLANAR_RRRP
 from solver.chains.spatial import SPATIAL_4C, SPATIAL_CC
@@ -15,6 +16,13 @@ CHAINS: dict[str, Chain] = {c.name: c for c in (
     PLANAR_RR, PLANAR_4R, PLANAR_PR, PLANAR_RP, PLANAR_RRRP, PLANAR_RRPR,
     SPHERICAL_RR, SPHERICAL_4R, SPATIAL_CC, SPATIAL_4C)}
 """Chain name -> chain, in catalogue order."""
+
+# Approximately bi-invariant metrics (docs/metric.md): planar chains projected onto the sphere;
+# a spherical chain's own metric is bi-invariant on SO(3) already.  Spatial chains have none.
+PLANAR_RR.metrics["bi_invariant"] = PROJECTED_RR
+PLANAR_4R.metrics["bi_invariant"] = PROJECTED_4R
+SPHERICAL_RR.metrics["bi_invariant"] = SPHERICAL_RR
+SPHERICAL_4R.metrics["bi_invariant"] = SPHERICAL_4R
 
 
 @dataclass(frozen=True)
@@ -43,6 +51,12 @@ class ChainGroup:
     @property
     def start_seconds(self) -> float:
         return max(c.start_seconds for c in self.members)
+
+    @property
+    def metrics(self) -> dict[str, Chain]:
+        """The metrics every member has (``options.metric``), by the first member's chains."""
+        first = self.members[0].metrics
+        return {m: first[m] for m in first if all(m in c.metrics for c in self.members)}
 
 
 GROUPS: dict[str, ChainGroup] = {g.name: g for g in (

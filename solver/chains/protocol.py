@@ -130,10 +130,11 @@ class Family(Protocol):
         """The seeded sources the family has: ``"exact"``, ``"algebraic"``."""
         ...
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        """Dyad parameters (n_dyad,) of a seeded source: for ``"exact"`` the dyads through five
-        image points ``q`` (5, k) exactly (:mod:`solver.chains.rotary.burmester`), for
-        ``"algebraic"`` those of the quadric pencil fitted to all image points ``q`` (N, k)."""
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        """Dyad parameters (n_dyad,) of a seeded source from the task's image points ``q``
+        (N, k): for ``"exact"`` the dyads through the five ``locations`` exactly
+        (:mod:`solver.chains.rotary.burmester`; a spatial family places their lines by all
+        N), for ``"algebraic"`` those of the quadric pencil fitted to ``locations`` (all)."""
         ...
 
     def auto_length(self, q: Array) -> float:
@@ -337,11 +338,17 @@ class Chain:
     """A start's compute time, roughly, on one core (the paper's-size task): the hint from
     which the worker sizes its chunks (:func:`worker.constants.chunk_size_for`)."""
 
+    metrics: dict[str, Chain]
+    """The metrics a request may name (``options.metric``), each with the chain that computes
+    the objective in it: ``{"image": self}`` (the paper's) unless the registry
+    (:mod:`solver.chains`) adds others, so that a chain has only the metrics it opts into."""
+
     def __init__(self, name: str, family: Family, start_seconds: float) -> None:
         self.name = name
         self.family = family
         self.start_seconds = start_seconds
         self.n_dyad = 2 * family.n_frame + family.n_link
+        self.metrics = {"image": self}
 
     @property
     def parts(self) -> tuple[tuple[Family, slice], ...]:

@@ -269,7 +269,7 @@ def test_the_best_seed_of_an_exact_task_is_its_slider(chain: str, n: int) -> Non
     locs = exact_task(chain, n)
     q = planar_quaternion_from_pose(*np.array([[loc["x"], loc["y"], np.radians(loc["theta_deg"])]
                                                for loc in locs]).T)
-    seeds = fam.seed_dyads("exact" if n == 5 else "algebraic", q)
+    seeds = fam.seed_dyads("exact" if n == 5 else "algebraic", q, list(range(n)))
     design = fam.design(seeds[0], False, 1, 1.0)
     same_line(design, DESIGN[chain], 1e-9)
     pivot = "moving_pivot" if chain == "planar_pr" else "fixed_pivot"

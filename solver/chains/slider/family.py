@@ -228,10 +228,11 @@ class PRFamily(SliderFamily):
     def design_model(self, closed: bool) -> type[BaseModel]:
         return PlanarPRDesign
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        """The line fits to the locations ``q`` (N, 4), best first (:func:`solver.chains.slider.seeds.pr_fits`):
-        five of them for ``"exact"``, all for ``"algebraic"``."""
-        return pr_fits(*self.poses(q))
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        """The line fits to the ``locations`` of ``q`` (N, 4), best first
+        (:func:`solver.chains.slider.seeds.pr_fits`): five of them for ``"exact"``, all for
+        ``"algebraic"``."""
+        return pr_fits(*self.poses(q[locations]))
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """A start from a random moving-frame point near the task: the line fitted to its N
@@ -279,9 +280,10 @@ class RPFamily(SliderFamily):
     def design_model(self, closed: bool) -> type[BaseModel]:
         return PlanarRPDesign
 
-    def seed_dyads(self, source: str, q: Array) -> list[Array]:
-        """The inverse motion's line fits (:func:`solver.chains.slider.seeds.rp_fits`), best first."""
-        return rp_fits(*self.poses(q))
+    def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
+        """The inverse motion's line fits to the ``locations`` (:func:`solver.chains.slider.seeds.rp_fits`),
+        best first."""
+        return rp_fits(*self.poses(q[locations]))
 
     def sample_dyad(self, rng: np.random.Generator, q: Array) -> Array:
         """The inverse of :meth:`PRFamily.sample_dyad`: a random world point near the task as
