@@ -123,7 +123,7 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     family = CHAINS[chain].family.name
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
-    if not CHAINS[chain].closed and chain not in ("planar_rr", "spherical_rr"):  # no closed form
+    if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
         return out
