@@ -113,7 +113,10 @@ def _write_picture(path: str, make: Callable[[str], bytes]) -> None:
         fmt = format_of(path)
     except ValueError as exc:
         _fail(str(exc))
-    data = make(fmt)
+    _write_file(path, make(fmt))
+
+
+def _write_file(path: str, data: bytes) -> None:
     try:
         with open(path, "wb") as f:
             f.write(data)
@@ -128,7 +131,8 @@ def _check_picture_name(path: str | None) -> None:
 
 
 def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> None:
-    """Summary on stderr, the picture if asked, the JSON (traces only with ``--traces``)."""
+    """The picture if asked, the JSON (traces only with ``--traces``), then the summary on
+    stderr."""
     from service.summary import summary
 
     result = dict(result)
@@ -143,9 +147,23 @@ def _finish(result: dict[str, Any], request: Any, args: argparse.Namespace) -> N
 
         body = parse_evaluate(solution_request(result, result["locations"], 1))
         _write_picture(args.plot, lambda fmt: design_picture(body, fmt))
-    if not args.quiet:
-        print(summary(result), file=sys.stderr)
     _emit(result, args.output)
+    if not args.quiet:
+        # After the JSON, so that in a terminal the run ends with what a person reads.
+        print(summary(result), file=sys.stderr)
+        if args.output:
+            print(f"result JSON written to {args.output}", file=sys.stderr)
+
+
+def is_result(body: Any) -> bool:
+    """Whether a JSON body is a synthesis result (it carries its ``request``)."""
+    return isinstance(body, dict) and {"chain", "solutions", "request"} <= set(body)
+
+
+def task_of(body: Any) -> Any:
+    """The request of a body that is a request or a result holding one (``result.request``):
+    a downloaded result can be solved again."""
+    return body["request"] if is_result(body) else body
 
 
 def cmd_solve(args: argparse.Namespace) -> None:
@@ -153,7 +171,7 @@ def cmd_solve(args: argparse.Namespace) -> None:
     from solver.synthesis.schema import parse_synthesis
 
     _check_picture_name(args.plot)
-    request = _parse(args.file, parse_synthesis)
+    request = _parse(args.file, lambda body: parse_synthesis(task_of(body)))
     bar = None if args.quiet else ProgressBar()
     # multistart.solve's loop, with each start's objective for the progress bar.
     t0 = time.perf_counter()
@@ -191,12 +209,15 @@ def cmd_plot(args: argparse.Namespace) -> None:
     result = _read_json(args.file)
     if not isinstance(result, dict) or not {"chain", "solutions", "options"} <= set(result):
         _fail(f"{args.file} is not a motionsynth result (it needs chain, solutions and options)")
+    dxf = args.output.lower().endswith(".dxf")
+    if dxf and args.trace:
+        _fail(f"{args.output}: the convergence is drawn to .svg or .png, not .dxf")
     if args.trace:
         if not result.get("traces"):
             _fail(f"{args.file} has no traces: solve with --traces")
         _write_picture(args.output, lambda fmt: trace_picture(result["traces"], result["solutions"], fmt))
         return
-    locations = result.get("locations")
+    locations = result.get("locations") or (result.get("request") or {}).get("locations")
     if args.request is not None:
         locations = _parse(args.request, parse_synthesis).model_dump(mode="json")["locations"]
     if not locations:
@@ -210,7 +231,12 @@ def cmd_plot(args: argparse.Namespace) -> None:
     except ValidationError as exc:
         _fail(format_validation_error(exc))
     try:
-        _write_picture(args.output, lambda fmt: design_picture(request, fmt))
+        if dxf:
+            from solver.dxf import design_dxf
+
+            _write_file(args.output, design_dxf(request))
+        else:
+            _write_picture(args.output, lambda fmt: design_picture(request, fmt))
     except SolverError as exc:
         _fail(str(exc))
 
@@ -270,22 +296,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="synthesise from a request file; result JSON on stdout")
-    p.add_argument("file", help="request JSON file, or - for standard input")
+    p.add_argument("file", help="request JSON file (or a result: its request is solved again), "
+                   "or - for standard input")
     _result_options(p)
     p.set_defaults(func=cmd_solve)
     p = sub.add_parser("evaluate", help="distances of a given design: {chain, locations, design}")
     p.add_argument("file", help="request JSON file, or - for standard input")
     p.add_argument("-o", "--output", metavar="FILE", help="write the JSON here, not to stdout")
     p.set_defaults(func=cmd_evaluate)
-    p = sub.add_parser("plot", help="draw a result's design (or its convergence) to SVG or PNG")
+    p = sub.add_parser("plot", help="draw a result's design (or its convergence) to SVG or PNG, "
+                       "or a planar design to DXF for CAD")
     p.add_argument("file", help="result JSON of solve or demo, or - for standard input")
-    p.add_argument("-o", "--output", required=True, metavar="FILE.svg|.png")
+    p.add_argument("-o", "--output", required=True, metavar="FILE.svg|.png|.dxf",
+                   help=".dxf: the planar mechanism at location 1, true scale, on named layers")
     p.add_argument("--solution", type=int, default=1, metavar="K",
                    help="draw the K-th distinct solution (default 1: the best)")
     p.add_argument("--trace", action="store_true",
                    help="draw the convergence of every start instead (needs solve --traces)")
     p.add_argument("--request", metavar="FILE",
-                   help="the request, for a result that holds no locations (one from the API)")
+                   help="the request, for a result that holds neither its request nor its locations (an old one)")
     p.set_defaults(func=cmd_plot)
     p = sub.add_parser("serve", help="the HTTP API; without REDIS_URL also a store and workers")
     p.add_argument("--host", default="127.0.0.1")

@@ -456,26 +456,44 @@ class ClosedChain(Chain):
     """
 
     closed = True
+    drivings: tuple[str, ...] = ("O", "C")
+    """The inputs the chain can be driven from (:meth:`driven`): ``"O"`` the crank at dyad 1's
+    fixed joint (the parameterisation's), ``"C"`` at dyad 2's.  A chain whose two dyads are
+    of different kinds (a slider four-bar) overrides both, naming its own inputs."""
 
     def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
-                 kernels: LoopKernels | None = None, driven: OpenChain | None = None) -> None:
+                 kernels: LoopKernels | None = None, dyad2: OpenChain | None = None) -> None:
         super().__init__(name, family, start_seconds)
         self.dyad = dyad  # the open chain of the driving dyad (and of the driven one, by default)
-        self.driven = dyad if driven is None else driven  # a slider four-bar's is another
+        self.dyad2 = dyad if dyad2 is None else dyad2  # the open chain of dyad 2: a slider four-bar's is another
         self.n_joints = family.m
-        self.n_params = self.n_dyad + self.driven.n_dyad
+        self.n_params = self.n_dyad + self.dyad2.n_dyad
         self.kernels = kernels
 
     @property
     def parts(self) -> tuple[tuple[Family, slice], ...]:
         return ((self.dyad.family, slice(0, self.n_dyad)),
-                (self.driven.family, slice(self.n_dyad, self.n_params)))
+                (self.dyad2.family, slice(self.n_dyad, self.n_params)))
 
     def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float) -> dict[str, Any]:
         """What a chain adds to its defects report over the motion used, crank joints (S, m)
         (:func:`solver.synthesis.defects.closed_defects`): nothing here; a slider four-bar's
         transmission angle and stroke."""
         return {}
+
+    def driven(self, man: Manifold[ClosedChain], driving: str) -> Manifold[ClosedChain]:
+        """The same linkage driven from ``driving`` (one of :attr:`drivings`).
+
+        The loop closure puts both dyads on one body, so the manifold of ``(dyad 2, dyad 1)``
+        is the same set of poses as that of ``(dyad 1, dyad 2)``: the swapped parameters
+        are the linkage with the crank at dyad 2's fixed joint.
+        """
+        if driving == "O":
+            return man
+        if driving == "C":
+            nd = self.n_dyad
+            return self.manifold(np.concatenate([man.params[nd:], man.params[:nd]]), man.branch)
+        raise ValueError(f"{self.name} has no driving {driving!r} (it has {', '.join(self.drivings)})")
 
     def compiled(self) -> LoopKernels | None:
         """The chain's compiled kernels, or None where it has none or they are off
@@ -491,13 +509,13 @@ class ClosedChain(Chain):
         if "M1" in c:
             return c
         alg, nd = self.family.algebra, self.n_dyad
-        fam2, nd2 = self.driven.family, self.driven.n_dyad
+        fam2, nd2 = self.dyad2.family, self.dyad2.n_dyad
         p1, p2 = man.params[:nd], man.params[nd:]
         c["M1"], c["dM1"] = frame_matrices(self.dyad.family, p1)
         nf = fam2.n_frame
         g2, dg2 = fam2.frame_fixed(p2[:nf])
         h2, dh2 = fam2.frame_moving(p2[nf : 2 * nf])
-        # N2 maps D to e = g2* D h2*, which must be of the form of the driven dyad's d'.
+        # N2 maps D to e = g2* D h2*, which must be of the form of dyad 2's d'.
         G2, H2 = alg.gplus(alg.conj(g2)), alg.hminus(alg.conj(h2))
         c["N2"] = G2 @ H2
         dN2 = np.zeros((nd2, alg.dim, alg.dim))
@@ -784,7 +802,7 @@ class ClosedChain(Chain):
         F_p = np.zeros((N, m, self.n_params))
         F_p[..., :nd] = 2 * np.einsum("nei,npi->nep", QD, D_p[:, :nd])
         e = D @ N2.T
-        fam2 = self.driven.family
+        fam2 = self.dyad2.family
         Pe = np.einsum("eij,nj->nei", fam2.link_P, e)
         de = np.einsum("pij,nj->npi", c["dN2"], D)
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)

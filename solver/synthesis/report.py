@@ -19,6 +19,7 @@ from solver.chains.protocol import Manifold
 from solver.nearest import Nearest, global_nearest, nearest_points
 from solver.shared import Array
 from solver.synthesis import bounds, defects
+from solver.synthesis.errors import error_summary, location_errors
 from solver.synthesis.starts import seeds_report
 from solver.synthesis.task import Task, TaskGroup, from_user, to_user
 
@@ -47,7 +48,7 @@ MAX_DISTINCT = 1000
 
 
 def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
-    """Per-location ``squared_distance``, ``distance`` and named joints of a design.
+    """Per-location ``squared_distance``, ``distance``, named joints and errors of a design.
 
     Parameters
     ----------
@@ -59,7 +60,9 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
     Returns
     -------
     rows : list of dict
-        One per location; joints in degrees and the task's length unit.
+        One per location; joints in degrees and the task's length unit; the position and
+        angle errors of :func:`solver.synthesis.errors.location_errors` where the design
+        assembles.
     near : Nearest
         The global search's nearest points (:func:`solver.nearest.global_nearest`).
     """
@@ -80,6 +83,9 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
                 joints[name] = float(x[i, j] * task.length)
         sq = float(near.sqdist[i])
         rows.append({"squared_distance": sq, "distance": float(np.sqrt(sq)), "joints": joints})
+    if np.all(np.isfinite(near.sqdist)):
+        for row, errs in zip(rows, location_errors(fam, task.q, near.D, task.length)):
+            row |= errs
     return rows, near
 
 
@@ -93,16 +99,87 @@ def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Ar
     return design, canonical
 
 
+DRIVEN_TOLERANCE = 1e-16
+"""The fit's poses lie on another driving's manifold when the inner search, aimed at them,
+ends within this squared distance of each (image units, about 1e-8 in each coordinate)."""
+
+
+def _nearest_driven(task: Task, driven: Manifold[ClosedChain], near: Nearest,
+                    sqdist: Array) -> tuple[Manifold[ClosedChain], Nearest]:
+    """A driving's manifold and its nearest points on the task.
+
+    The linkage is the same, so the fit's nearest poses ``near.D`` lie on the driven
+    manifold too: the inner search aimed at them (a distance of zero, which the outer loop's
+    grid finds, a quarter of the global search's cost) gives their joints there, and the
+    distances to the task stay the fit's (``sqdist``).  Where its crank turns fully round, each branch is
+    a circuit, and which of them holds the poses is not the fit's branch (the swap changes
+    the follower's side): both are searched.  Should the poses not be found (a pose at a
+    dead point of the new input), the task is searched afresh, globally.
+    """
+    chain = driven.chain
+    options = [driven]
+    if chain.circuit_arcs(driven)[0].size == 0:
+        options.append(chain.manifold(driven.params, -driven.branch))
+    found = [(m, nearest_points(m, near.D, "refined", task.resolution)) for m in options]
+    m, hit = min(found, key=lambda f: f[1].objective)
+    if np.all(hit.sqdist <= DRIVEN_TOLERANCE):
+        # |D_hit - s_hit D_fit| = 0 and |D_fit - s_fit q| = d: the sign of q is s_hit s_fit.
+        return m, Nearest(hit.joints, hit.sign * near.sign, hit.D, sqdist, hit.branch)
+    searched = [(m, global_nearest(m, task.q, task.mode, task.resolution, task.spread)) for m in options]
+    return min(searched, key=lambda f: f[1].objective)
+
+
 def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
            design: dict[str, Any]) -> dict[str, Any]:
     """A solution's ``defects``, ``degeneracy`` and ``degenerate`` (:mod:`solver.synthesis.defects`),
-    simulated on the design in the solver's frame."""
-    man = task.chain.manifold(params, branch)
-    report = defects.defects(man, task.q, near, sqdist, task.spread, design, task.length)
+    simulated on the design in the solver's frame, and ``why_not_buildable``.
+
+    A closed chain is assessed in each of its :attr:`~solver.chains.ClosedChain.drivings`
+    (``drivings``: per input, ``buildable`` and its ``defects``) and reported in ``driving``:
+    the first within ``options.bounds`` (whose transmission angle is the driving's) that
+    meets ``options.require``, else the first buildable one, else the fit's (``"O"``); so
+    ``require`` asks whether the linkage can be driven so, from either pivot.
+    Another driving's nearest points are the fit's poses, at their joints on its own
+    manifold (:func:`_nearest_driven`).
+    """
+    chain = task.chain
+    man: Manifold[Any] = chain.manifold(params, branch)
     limits = getattr(getattr(task.request, "options", None), "degenerate", None)
-    degen = defects.degeneracy(task.chain, task.q, params, task.spread, design,
-                               report.get("task_travel_deg"), limits)
-    return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"]}
+    require = requirements(task)
+
+    def one(driven: Manifold, near: Nearest, sqdist: Array, design: dict[str, Any]) -> dict[str, Any]:
+        report = defects.defects(driven, task.q, near, sqdist, task.spread, design, task.length)
+        degen = defects.degeneracy(chain, task.q, driven.params, task.spread, design,
+                                   report.get("task_travel_deg"), limits)
+        return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"],
+                "why_not_buildable": defects.why_not_buildable(report)}
+
+    if not isinstance(chain, ClosedChain):
+        return one(man, near, sqdist, design)
+    found: dict[str, dict[str, Any]] = {}
+    for driving in chain.drivings:
+        driven = chain.driven(man, driving)
+        if driven is man:
+            found[driving] = one(man, near, sqdist, design)
+            continue
+        driven, other = _nearest_driven(task, driven, near, sqdist)
+        user = chain.family.design(to_user(task, driven.params), True, driven.branch, task.length)
+        found[driving] = one(driven, other, other.sqdist, user)
+
+    cons = task.constraints
+
+    def preference(driving: str) -> tuple[bool, bool, bool, int]:
+        f = found[driving]
+        # A bound on the transmission angle is read off the driving's own motion.
+        outside = cons is not None and not cons.report(params, f["defects"])["within"]
+        return (outside, bool(defects.unmet(require, f["defects"], f["degenerate"])),
+                not f["defects"]["buildable"], chain.drivings.index(driving))
+
+    chosen = min(found, key=preference)
+    return found[chosen] | {"driving": chosen, "drivings": [
+        {"driving": d, "buildable": f["defects"]["buildable"], "defects": f["defects"],
+         "why_not_buildable": f["why_not_buildable"], "degenerate": f["degenerate"]}
+        for d, f in found.items()]}
 
 
 def options_of(task: Task) -> dict[str, Any]:
@@ -111,6 +188,13 @@ def options_of(task: Task) -> dict[str, Any]:
     its report again."""
     limits = getattr(getattr(task.request, "options", None), "degenerate", None)
     return task.options | ({"degenerate": limits.model_dump()} if limits is not None else {})
+
+
+def request_of(task: Task) -> dict[str, Any] | None:
+    """The validated request a result answers, as JSON (None for a task built without one):
+    a result then holds its task, so it can be drawn, and solved again, on its own."""
+    dump = getattr(task.request, "model_dump", None)
+    return None if dump is None else dump(mode="json", exclude_none=True)
 
 
 def requirements(task: Task) -> list[str]:
@@ -236,7 +320,8 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
     in both); each kept one carries ``bounds``: ``within`` and the ``violated`` ones
     (:meth:`solver.synthesis.bounds.Constraints.report`).
 
-    The result holds ``best``, the ranked distinct ``solutions``, the ``starts`` counts,
+    The result holds its ``request`` (:func:`request_of`), ``best``, the ranked distinct
+    ``solutions``, the ``starts`` counts,
     every start's convergence trace (``traces``: the objective per iteration), the options
     that reproduce the objectives, and ``warnings``.  Distinct solutions are told apart by
     their motion, not their parameters: two starts are one solution when their nearest image
@@ -277,7 +362,8 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
             sol = None
             if not (failed or out):
                 sol = {"objective": r["objective"], "design": r["design"],
-                       "locations": r["locations"], "starts": []} | found | {"bounds": within}
+                       "locations": r["locations"], "errors": error_summary(r["locations"]),
+                       "starts": []} | found | {"bounds": within}
                 solutions.append(sol)
             motions.append((this, sol, failed, out))
             D = this[2].D[None]
@@ -303,6 +389,7 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
     given = bounds.bounds_of(task)
     return {
         "chain": task.chain.name,
+        "request": request_of(task),
         "best": best,
         "solutions": [dict(s, rank=i + 1) for i, s in enumerate(solutions)],
         "starts": {

@@ -192,7 +192,7 @@ def task_seeds(task: Task) -> Seeds:
             seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
             # A slider four-bar pairs the crank's seeds with its driven chain's of the same locations.
             chain = task.chain
-            other = chain.driven if isinstance(chain, ClosedChain) and chain.driven is not chain.dyad else None
+            other = chain.dyad2 if isinstance(chain, ClosedChain) and chain.dyad2 is not chain.dyad else None
             driven = None if other is None else other.family.seed_dyads(source, task.q, locations)
             if centre is not None and np.isfinite(limit):  # measured from the task, not from the user's origin
                 dyads = [p for p in dyads if defects.reach(chain, centre, p) <= limit]
@@ -254,17 +254,17 @@ def _pool_key(task: Task, dyad: Any) -> str:
     return "pool:" + _task_key(replace(task, chain=dyad))
 
 
-def dyad_pool(task: Task, run_start: RunStart, driven: bool = False) -> list[tuple[float, Array]]:
+def dyad_pool(task: Task, run_start: RunStart, second: bool = False) -> list[tuple[float, Array]]:
     """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
 
-    :data:`POOL_STARTS` seeded starts of the closed chain's dyad (with ``driven``, of its
-    driven dyad, where that is another chain: a slider four-bar's) run on the same
+    :data:`POOL_STARTS` seeded starts of the closed chain's dyad (with ``second``, of its
+    dyad 2, where that is another chain: a slider four-bar's) run on the same
     locations; two optima are one when their nearest points coincide.  Cached per task in
     this process.
     """
     chain = task.chain
     assert isinstance(chain, ClosedChain)
-    dyad = chain.driven if driven else chain.dyad
+    dyad = chain.dyad2 if second else chain.dyad
     key = _pool_key(task, dyad)
     if key in _POOLS:
         _POOLS.move_to_end(key)
@@ -401,7 +401,7 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             assert isinstance(chain, ClosedChain)
-            other = dyad_pool(task, run_start, driven=True) if chain.driven is not chain.dyad else None
+            other = dyad_pool(task, run_start, second=True) if chain.dyad2 is not chain.dyad else None
             order = pairs(pool, other)
             r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
             if r < len(order):
@@ -416,7 +416,7 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
             params = np.concatenate([
                 bfgs(Problem(replace(task, chain=dyad)).objective(), dyad.family.sample_dyad(rng, task.q),
                      DYAD_PRESTART_ITERATIONS).x
-                for dyad in (chain.dyad, chain.driven)
+                for dyad in (chain.dyad, chain.dyad2)
             ])
             found = _better_branch(task, params)
             if found is not None and (best is None or found[0] < best[0]):

@@ -224,7 +224,7 @@ def test_a_pr_dyad_orders_its_locations_along_the_slide() -> None:
     result = solve(parse_synthesis({"chain": "planar_pr", "locations": swapped, "starts": 4, "seed": 0}))
     defects = result["best"]["defects"]
     assert result["best"]["objective"] < 1e-20
-    assert not defects["order"] and defects["order_reached"] == [0, 2, 1, 3, 4, 5, 6, 7]
+    assert not defects["order"] and defects["order_reached"] == [1, 3, 2, 4, 5, 6, 7, 8]
     assert defects["task_travel_deg"] is None
     assert defects["task_travel"] == pytest.approx(4.0, rel=1e-9)  # the slide from -2 to 2
     in_order = solve(parse_synthesis({"chain": "planar_pr", "locations": locs, "starts": 4, "seed": 0}))

@@ -218,7 +218,7 @@ def test_an_inverted_slider_cranks_stroke_is_the_stepped_one() -> None:
 def test_locations_out_of_order_along_the_crank_are_reported() -> None:
     locs = locations("planar_rrrp", np.array([10.0, 120.0, 60.0, 200.0, 280.0]))
     report = best_branch("planar_rrrp", locs, SLIDER_CRANK)["defects"]
-    assert not report["order"] and report["order_reached"] == [0, 2, 1, 3, 4]
+    assert not report["order"] and report["order_reached"] == [1, 3, 2, 4, 5]
 
 
 def test_a_slider_cranks_bounds_cover_its_crank_and_its_line() -> None:

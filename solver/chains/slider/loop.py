@@ -83,7 +83,7 @@ class PlanarRRPRDesign(_CrankDesign):
 class SliderLoopFamily(PlanarFamily):
     """A slider four-bar's family: the crank's numerics (the planar RR's) and the designs.
 
-    ``driven`` is the slider dyad's family; ``joint`` names its pivot as the loop names it
+    ``slider`` is the slider dyad's family; ``joint`` names its pivot as the loop names it
     (``"B"``, the pin, for PR; ``"C"``, the fixed pivot, for RP), ``dyad_field`` the field of
     its dyad design that holds that pivot.
     """
@@ -91,9 +91,9 @@ class SliderLoopFamily(PlanarFamily):
     seed_sources = ("exact", "algebraic")
     """The crank's and the slider's seeds, paired (:func:`solver.synthesis.starts.task_seeds`)."""
 
-    def __init__(self, driven: SliderFamily, model: type[BaseModel], joint: str, dyad_field: str,
+    def __init__(self, slider: SliderFamily, model: type[BaseModel], joint: str, dyad_field: str,
                  dyad_model: type[BaseModel]) -> None:
-        self.driven = driven
+        self.slider = slider
         self.model = model
         self.joint = joint
         self.dyad_field = dyad_field
@@ -111,7 +111,7 @@ class SliderLoopFamily(PlanarFamily):
         return ("fixed_pivot", "moving_pivot", "line_direction", "line_point")
 
     def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
-        return slider_bound_terms(task, bounds, names, self.driven, 5, True)
+        return slider_bound_terms(task, bounds, names, self.slider, 5, True)
 
     def design_model(self, closed: bool) -> type[BaseModel]:
         return self.model
@@ -120,13 +120,13 @@ class SliderLoopFamily(PlanarFamily):
         fields = design.model_dump()
         crank = np.array([*design.O, *(-np.array(design.A)), design.a]) / length
         dyad = self.dyad_model.model_validate(fields | {self.dyad_field: fields[self.joint]})
-        slider, _ = self.driven.params_from_design(dyad, False, length)
+        slider, _ = self.slider.params_from_design(dyad, False, length)
         return np.concatenate([crank, slider]), int(design.branch)
 
     def design(self, params: Array, closed: bool, branch: int, length: float) -> dict[str, Any]:
         p = np.asarray(params, dtype=float)
         O, A, a = p[0:2] * length, -p[2:4] * length, float(p[4] * length)
-        slider = self.driven.design(p[5:], False, 1, length)
+        slider = self.slider.design(p[5:], False, 1, length)
         slider[self.joint] = slider.pop(self.dyad_field)
         point, d = np.array(slider["line_point"]), np.array(slider["line_direction"])
         # The offset: the crank's pivot from the slider's line (RRRP, both world), or the
@@ -150,7 +150,7 @@ class SliderLoopFamily(PlanarFamily):
                      dyad: int, closed: bool) -> tuple[dict[str, Array], dict[str, Array]]:
         if dyad == 0:
             return PLANAR_FAMILY.joint_points(p_dyad, D, frames, length, 0, True)
-        pts, _ = self.driven.joint_points(p_dyad, D, frames, length, 1, False)
+        pts, _ = self.slider.joint_points(p_dyad, D, frames, length, 1, False)
         own = "slider" if self.joint == "B" else "fixed_pivot"
         return {(self.joint if k == own else k): v for k, v in pts.items()}, {}
 
@@ -169,10 +169,12 @@ class SliderLoop(ClosedChain):
     """A slider four-bar: the 4R's closed chain with a slider dyad as its driven dyad."""
 
     family: SliderLoopFamily
-    driven: OpenChain
+    dyad2: OpenChain
+    drivings = ("O",)
+    """Driven from the crank only: from the slider's side the two dyads would swap kinds."""
 
-    def __init__(self, name: str, family: SliderLoopFamily, driven: OpenChain, start_seconds: float) -> None:
-        super().__init__(name, family, PLANAR_RR, start_seconds, driven=driven)
+    def __init__(self, name: str, family: SliderLoopFamily, slider: OpenChain, start_seconds: float) -> None:
+        super().__init__(name, family, PLANAR_RR, start_seconds, dyad2=slider)
 
     def slide_state(self, man: Manifold[ClosedChain], joints: Array) -> tuple[Array, Array, Array, Array]:
         """At crank joints (S, 1) where the loop closes: the crank's pin ``A`` and the driven
@@ -184,7 +186,7 @@ class SliderLoop(ClosedChain):
         p1, p2 = man.params[:nd], man.params[nd:]
         origin, R = PLANAR_FAMILY.poses(D)
         A = origin + R @ (-p1[2:4])
-        line = p2[self.family.driven.line]
+        line = p2[self.family.slider.line]
         if self.family.joint == "B":  # the pin on the world line
             joint = origin + R @ (-p2[2:4])
             n = np.broadcast_to(normal(line[0]), joint.shape)
