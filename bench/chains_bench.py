@@ -1,7 +1,8 @@
 """Time per start and start success rate of every chain, on its 10-location example.
 
-Each chain runs the same seeded starts of ``examples/<chain>.json`` in this process, on one
-core, under one or more start strategies:
+Each chain runs the same seeded starts of ``examples/<chain>.json`` (with ``--task``, of that
+file's locations for every chain) in this process, on one core, under one or more start
+strategies:
 
 - ``default``: the family's own sampling (for spherical and spatial chains a cone fit on the
   rotations, the lines placed by least squares, and a share of purely random starts);
@@ -33,6 +34,8 @@ With ``--known``, planar closed chains also run two tasks of a known mechanism
 (:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
+    python bench/chains_bench.py --task examples/planar_rrrp.json --starts 16 \
+        --chains planar_4r planar_rrrp planar_rrpr planar_pr planar_rp planar_rr
 """
 
 from __future__ import annotations
@@ -154,7 +157,7 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["slider-pool"] = slider_pool
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
-    if not CHAINS[chain].closed and chain not in ("planar_rr", "spherical_rr"):  # no closed form
+    if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
         return out
@@ -206,9 +209,14 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="the default strategy only")
     parser.add_argument("--known", action="store_true",
                         help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
+    parser.add_argument("--task", type=Path, default=None,
+                        help="one request file whose locations every chain fits (default: each "
+                             "chain's own example), e.g. examples/planar_rrrp.json for the slider "
+                             "chains beside planar_4r")
     args = parser.parse_args()
     warm_kernels()  # loaded from numba's cache before any start is timed, not in the first strategy's
-    print(f"{args.starts} seeded starts per chain and strategy, 10 locations (examples/), one core")
+    where = "examples/" if args.task is None else str(args.task)
+    print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
@@ -216,6 +224,8 @@ def main() -> None:
     tasks = []
     for chain in args.chains:
         body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
+        if args.task is not None:
+            body = {"chain": chain, "locations": json.loads(args.task.read_text())["locations"]}
         tasks.append((chain, prepare(parse_synthesis(body | {"starts": args.starts}))))
         if args.known and CHAINS[chain].closed and CHAINS[chain].family.name == "planar":
             tasks.extend((f"{chain}/{name}", t) for name, t in known_tasks(chain, args.starts).items())

@@ -30,9 +30,13 @@ def describe_defects(defects: dict[str, Any]) -> str:
             line += f" {lo:.1f}-{hi:.1f} deg"
     if defects.get("task_travel_deg") is not None:
         line += f", turning {defects['task_travel_deg']:.1f} deg over the task"
+    if defects.get("task_travel") is not None:
+        line += f", sliding {defects['task_travel']:.4g} over the task"
     mu = defects.get("transmission_angle_deg")
     if mu:
         line += f"; transmission angle {mu['min']:.1f}-{mu['max']:.1f} deg"
+    if defects.get("stroke") is not None:
+        line += f"; stroke {defects['stroke']:.4g}"
     return line
 
 
@@ -90,9 +94,10 @@ def summary(result: dict[str, Any]) -> str:
         return f"no start converged to a design ({starts['failed']} of {starts['total']} failed)"
     lines = [
         f"best objective {best['objective']:.4e} (sum of squared image-space distances), "
-        f"reached by {starts['reached_best']} of {starts['total']} starts",
+        f"reached by {starts['reached_best']} of {starts['total']} starts"
+        + (f", a {best['chain']}" if "chain" in best else ""),
         *("  " + line for line in describe_solution(best)),
-        *("  " + line for line in describe_design(result["chain"], best["design"])),
+        *("  " + line for line in describe_design(best.get("chain", result["chain"]), best["design"])),
     ]
     if not usable(best):
         good = next((s for s in result["solutions"] if usable(s)), None)
@@ -103,7 +108,7 @@ def summary(result: dict[str, Any]) -> str:
             lines += [f"best buildable, non-degenerate solution: rank {good['rank']}, objective "
                       f"{good['objective']:.4e}",
                       *("  " + line for line in describe_solution(good)),
-                      *("  " + line for line in describe_design(result["chain"], good["design"]))]
+                      *("  " + line for line in describe_design(good.get("chain", result["chain"]), good["design"]))]
     lines.append(f"{len(result['solutions'])} distinct solution(s), {starts['converged']} of "
                  f"{starts['total']} starts converged, {result['elapsed_s']:.1f} s")
     seeds = result.get("seeds") or {}

@@ -145,7 +145,7 @@ function fillFormats(name) {
   $("format").replaceChildren(...Object.keys(chain.location_formats).map((f) => new Option(f, f)));
   const implied = "homogeneous" in chain.location_formats
     ? "; a homogeneous matrix is typed as its top three rows (the fourth, 0 0 0 1, is implied)" : "";
-  $("chain-help").textContent = `${chain.family} ${chain.kind} chain, ${chain.design_parameters} design parameters${implied}`;
+  $("chain-help").textContent = chain.help || `${chain.family} ${chain.kind} chain, ${chain.design_parameters} design parameters${implied}`;
 }
 
 export function setChain(name) {

@@ -326,7 +326,9 @@ async function init() {
   $("error").textContent = "";
   const chosen = $("chain").value;
   for (const c of body.chains) chains[c.name] = c;
-  $("chain").replaceChildren(...body.chains.map((c) => new Option(c.name, c.name)));
+  // A group (planar_four_bar) takes its first member's locations; its solutions name their chain.
+  for (const g of body.groups || []) chains[g.name] = Object.assign({}, chains[g.chains[0]], { name: g.name, help: g.description });
+  $("chain").replaceChildren(...Object.keys(chains).map((n) => new Option(n, n)));
   state.examples = await (await fetch("/examples")).json().catch(() => ({}));
   $("example").replaceChildren(new Option("(choose)", ""),
     ...Object.keys(state.examples).map((n) => new Option(n + (n === "planar_rr" ? " (the paper's task)" : ""), n)));

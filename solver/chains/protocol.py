@@ -351,6 +351,24 @@ class Chain:
         self.metrics = {"image": self}
 
     @property
+    def parts(self) -> tuple[tuple[Family, slice], ...]:
+        """Each dyad's family and its slice of the parameters: one for an open chain; a
+        closed chain's driving and driven dyads, which a slider four-bar takes from two
+        families (:mod:`solver.chains.slider`)."""
+        return ((self.family, slice(0, self.n_dyad)),)
+
+    @property
+    def length_mask(self) -> NDArray[np.bool_]:
+        """Shape (n_params,): True where a parameter is a length (each dyad's ``length_params``)."""
+        return np.concatenate([fam.length_params for fam, _ in self.parts])
+
+    def shift(self, params: Array, c: Array) -> Array:
+        """Parameters (n_params,) of the same design with the world origin moved to ``c``
+        (each dyad's :meth:`Family.shift_dyad`)."""
+        p = np.asarray(params, dtype=float)
+        return np.concatenate([fam.shift_dyad(p[part], c) for fam, part in self.parts])
+
+    @property
     def slides(self) -> NDArray[np.bool_]:
         """Boolean mask over the joints: True for translations (``D`` is affine in them)."""
         per = np.array([False, True][: self.family.m])
@@ -410,7 +428,7 @@ class OpenChain(Chain):
     def _evaluate(self, man: Manifold[OpenChain], joints: Array, order: int,
                   branch: Array | None) -> Evaluated:
         M, _ = self.matrices(man)
-        link = man.params[-self.family.n_link :]
+        link = man.params[self.n_dyad - self.family.n_link :]  # empty where n_link = 0 (sliders)
         parts = self.family.dprime(joints, link, order)
         D = parts[0] @ M.T
         valid = np.ones(D.shape[0], dtype=bool)
@@ -423,9 +441,10 @@ class OpenChain(Chain):
     def _param_jacobian(self, man: Manifold[OpenChain], joints: Array, branch: Array | None) -> Array:
         M, dM = self.matrices(man)
         fam = self.family
-        d, _, d_link = fam.dprime(joints, man.params[-fam.n_link :], 1)[:3]
+        first = self.n_dyad - fam.n_link
+        d, _, d_link = fam.dprime(joints, man.params[first:], 1)[:3]
         J = np.einsum("pij,nj->npi", dM, d)
-        J[:, -fam.n_link :] = d_link @ M.T
+        J[:, first:] = d_link @ M.T
         return J
 
 
@@ -443,12 +462,24 @@ class ClosedChain(Chain):
     of different kinds (a slider four-bar) overrides both, naming its own inputs."""
 
     def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
-                 kernels: LoopKernels | None = None) -> None:
+                 kernels: LoopKernels | None = None, dyad2: OpenChain | None = None) -> None:
         super().__init__(name, family, start_seconds)
-        self.dyad = dyad  # the open chain each of its two dyads is
+        self.dyad = dyad  # the open chain of the driving dyad (and of the driven one, by default)
+        self.dyad2 = dyad if dyad2 is None else dyad2  # the open chain of dyad 2: a slider four-bar's is another
         self.n_joints = family.m
-        self.n_params = 2 * self.n_dyad
+        self.n_params = self.n_dyad + self.dyad2.n_dyad
         self.kernels = kernels
+
+    @property
+    def parts(self) -> tuple[tuple[Family, slice], ...]:
+        return ((self.dyad.family, slice(0, self.n_dyad)),
+                (self.dyad2.family, slice(self.n_dyad, self.n_params)))
+
+    def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float) -> dict[str, Any]:
+        """What a chain adds to its defects report over the motion used, crank joints (S, m)
+        (:func:`solver.synthesis.defects.closed_defects`): nothing here; a slider four-bar's
+        transmission angle and stroke."""
+        return {}
 
     def driven(self, man: Manifold[ClosedChain], driving: str) -> Manifold[ClosedChain]:
         """The same linkage driven from ``driving`` (one of :attr:`drivings`).
@@ -477,22 +508,23 @@ class ClosedChain(Chain):
         c = man.cache
         if "M1" in c:
             return c
-        fam, alg, nd = self.family, self.family.algebra, self.n_dyad
+        alg, nd = self.family.algebra, self.n_dyad
+        fam2, nd2 = self.dyad2.family, self.dyad2.n_dyad
         p1, p2 = man.params[:nd], man.params[nd:]
-        c["M1"], c["dM1"] = frame_matrices(fam, p1)
-        nf = fam.n_frame
-        g2, dg2 = fam.frame_fixed(p2[:nf])
-        h2, dh2 = fam.frame_moving(p2[nf : 2 * nf])
-        # N2 maps D to e = g2* D h2*, which must be of the form z x(link2) z.
+        c["M1"], c["dM1"] = frame_matrices(self.dyad.family, p1)
+        nf = fam2.n_frame
+        g2, dg2 = fam2.frame_fixed(p2[:nf])
+        h2, dh2 = fam2.frame_moving(p2[nf : 2 * nf])
+        # N2 maps D to e = g2* D h2*, which must be of the form of dyad 2's d'.
         G2, H2 = alg.gplus(alg.conj(g2)), alg.hminus(alg.conj(h2))
         c["N2"] = G2 @ H2
-        dN2 = np.zeros((nd, alg.dim, alg.dim))
+        dN2 = np.zeros((nd2, alg.dim, alg.dim))
         dN2[:nf] = alg.gplus(alg.conj(dg2)) @ H2
         dN2[nf : 2 * nf] = G2 @ alg.hminus(alg.conj(dh2))
         c["dN2"] = dN2
-        c["Q"] = np.einsum("ji,ejk,kl->eil", c["N2"], fam.link_P, c["N2"])  # N2^T P N2
+        c["Q"] = np.einsum("ji,ejk,kl->eil", c["N2"], fam2.link_P, c["N2"])  # N2^T P N2
         c["K"] = np.einsum("ji,ejk,kl->eil", c["M1"], c["Q"], c["M1"])  # M1^T Q M1
-        c["c"], c["dc"] = fam.link_value(p2[-fam.n_link :])
+        c["c"], c["dc"] = fam2.link_value(p2[nd2 - fam2.n_link :])
         return c
 
     def _closure_residual(self, man: Manifold[ClosedChain], x: Array) -> Array:
@@ -770,10 +802,11 @@ class ClosedChain(Chain):
         F_p = np.zeros((N, m, self.n_params))
         F_p[..., :nd] = 2 * np.einsum("nei,npi->nep", QD, D_p[:, :nd])
         e = D @ N2.T
-        Pe = np.einsum("eij,nj->nei", fam.link_P, e)
+        fam2 = self.dyad2.family
+        Pe = np.einsum("eij,nj->nei", fam2.link_P, e)
         de = np.einsum("pij,nj->npi", c["dN2"], D)
         F_p[..., nd:] = 2 * np.einsum("nei,npi->nep", Pe, de)
-        F_p[..., -fam.n_link :] = -c["dc"]
+        F_p[..., self.n_params - fam2.n_link :] = -c["dc"]
         return D_p, F_p, P
 
     def _param_jacobian(self, man: Manifold[ClosedChain], joints: Array, branch: Array | None) -> Array:

@@ -119,8 +119,8 @@ def poses(chain: Chain, D: Array, length: float) -> list[dict[str, Any]]:
 
 # -- joint places ---------------------------------------------------------------------------------
 def _dyads(fitted: Fitted) -> list[Array]:
-    p, nd = fitted.manifold.params, fitted.chain.n_dyad
-    return [p[i * nd : (i + 1) * nd] for i in range(2 if fitted.chain.closed else 1)]
+    p = fitted.manifold.params
+    return [p[part] for _, part in fitted.chain.parts]
 
 
 
@@ -248,7 +248,8 @@ def solution_request(result: dict[str, Any], locations: list[Any], solution: int
     solutions = result.get("solutions") or []
     if not 1 <= solution <= len(solutions):
         raise ValueError(f"solution must be between 1 and {len(solutions)}, not {solution}")
-    return {"chain": result["chain"], "locations": locations,
+    # A group's solutions each name their own chain.
+    return {"chain": solutions[solution - 1].get("chain", result["chain"]), "locations": locations,
             "design": solutions[solution - 1]["design"], "options": result["options"]}
 
 

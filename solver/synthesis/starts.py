@@ -31,7 +31,7 @@ from solver.errors import InfeasibleDesign
 from solver.shared import Array
 from solver.synthesis import defects
 from solver.synthesis.bounds import bounds_of
-from solver.synthesis.task import Problem, Task
+from solver.synthesis.task import Problem, Task, TaskGroup
 
 SAMPLE_TRIES = 20
 """Random designs drawn for one start before giving up on an assemblable one."""
@@ -197,9 +197,17 @@ def task_seeds(task: Task) -> Seeds:
         found: list[tuple[float, Array, int]] = []
         for locations, dyads in _dyad_groups(task, source):
             seeds.subsets.append({"source": source, "locations": locations, "dyads": len(dyads)})
+            # A slider four-bar pairs the crank's seeds with its driven chain's of the same locations.
+            chain = task.chain
+            other = chain.dyad2 if isinstance(chain, ClosedChain) and chain.dyad2 is not chain.dyad else None
+            driven = None if other is None else other.family.seed_dyads(source, task.q, locations)
             if centre is not None and np.isfinite(limit):  # measured from the task, not from the user's origin
-                dyads = [p for p in dyads if defects.reach(task.chain, centre, p) <= limit]
-            if closed:
+                dyads = [p for p in dyads if defects.reach(chain, centre, p) <= limit]
+                if other is not None and driven is not None:
+                    driven = [p for p in driven if defects.reach(other, centre, p) <= limit]
+            if closed and driven is not None:
+                candidates = [np.concatenate([a, b]) for a in dyads for b in driven]
+            elif closed:
                 candidates = [np.concatenate([a, b]) for i, a in enumerate(dyads) for b in dyads[i + 1:]]
             else:
                 candidates = dyads
@@ -247,20 +255,28 @@ def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | 
     return out
 
 
-def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
+def _pool_key(task: Task, dyad: Any) -> str:
+    """A pool's cache key: the task's for its dyad chain, so that the closed chains of one
+    request (a group's) share one pool of each dyad type."""
+    return "pool:" + _task_key(replace(task, chain=dyad))
+
+
+def dyad_pool(task: Task, run_start: RunStart, second: bool = False) -> list[tuple[float, Array]]:
     """Distinct open-chain optima of a closed chain's task, best first: ``(objective, params)``.
 
-    :data:`POOL_STARTS` seeded starts of the closed chain's dyad run on the same locations;
+    :data:`POOL_STARTS` seeded starts of the closed chain's dyad (with ``second``, of its
+    dyad 2, where that is another chain: a slider four-bar's) run on the same locations;
     two optima are one when their nearest points coincide, and one that reaches farther than
     :data:`POOL_REACH` spreads is dropped.  Cached per task in this process.
     """
-    key = _task_key(task)
+    chain = task.chain
+    assert isinstance(chain, ClosedChain)
+    dyad = chain.dyad2 if second else chain.dyad
+    key = _pool_key(task, dyad)
     if key in _POOLS:
         _POOLS.move_to_end(key)
         return _POOLS[key]
-    chain = task.chain
-    assert isinstance(chain, ClosedChain)
-    dyad_task = replace(task, chain=chain.dyad, guesses=[], random_starts=POOL_STARTS)
+    dyad_task = replace(task, chain=dyad, guesses=[], random_starts=POOL_STARTS)
     centre = task.centroid
     limit = POOL_REACH * task.spread if task.spread > 0 and centre is not None else np.inf
     found: list[tuple[float, Array, Array]] = []
@@ -268,7 +284,7 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
         r = run_start(dyad_task, POOL_SEED + j)
         if r["objective"] is None:
             continue
-        if centre is not None and np.isfinite(limit) and defects.reach(chain, centre, np.asarray(r["params"])) > limit:
+        if centre is not None and np.isfinite(limit) and defects.reach(dyad, centre, np.asarray(r["params"])) > limit:
             continue
         D = np.asarray(r["nearest"]["D"])
         if any(np.minimum(np.abs(D - d).max(1), np.abs(D + d).max(1)).max() < 1e-4 * (1 + np.abs(D).max())
@@ -283,14 +299,18 @@ def dyad_pool(task: Task, run_start: RunStart) -> list[tuple[float, Array]]:
     return pool
 
 
-def shared_state(task: Task) -> dict[str, Any] | None:
+def shared_state(task: Task | TaskGroup) -> dict[str, Any] | None:
     """What every start of a task shares and this process has computed, as JSON: its exact
     seeds (:func:`task_seeds`) and its dyad pool (:func:`dyad_pool`), each None until
     computed; None when neither is.  A farmed run's chunks each run in a fresh process, so
     one computes them and the others adopt them (:func:`adopt_shared_state`): the same
     numbers (JSON keeps a float's every bit), so the same starts."""
+    if isinstance(task, TaskGroup):
+        members = [shared_state(t) for t in task.tasks]
+        return None if all(m is None for m in members) else {"members": members}
     key = _task_key(task)
-    seeds, pool = _SEEDS.get(key), _POOLS.get(key)
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
+    seeds, pool = _SEEDS.get(key), _POOLS.get(pool_key) if pool_key is not None else None
     if seeds is None and pool is None:
         return None
     return {
@@ -302,30 +322,42 @@ def shared_state(task: Task) -> dict[str, Any] | None:
     }
 
 
-def shared_parts(task: Task) -> tuple[bool, bool]:
+def shared_parts(task: Task | TaskGroup) -> tuple[bool, ...]:
     """Which parts of :func:`shared_state` this process has computed: ``(seeds, pool)``
     (two cache lookups, where the state itself copies them into lists)."""
+    if isinstance(task, TaskGroup):
+        return tuple(p for t in task.tasks for p in shared_parts(t))
     key = _task_key(task)
-    return key in _SEEDS, key in _POOLS
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
+    return key in _SEEDS, pool_key is not None and pool_key in _POOLS
 
 
-def adopt_shared_state(task: Task, state: dict[str, Any]) -> None:
+def adopt_shared_state(task: Task | TaskGroup, state: dict[str, Any]) -> None:
     """Take a :func:`shared_state` of the same task into this process' caches (a state of
     another task, by its key, is ignored)."""
+    if isinstance(task, TaskGroup):
+        for member, part in zip(task.tasks, state.get("members") or []):
+            if part is not None:
+                adopt_shared_state(member, part)
+        return
     key = _task_key(task)
     if state.get("key") != key:
         return
     if state["seeds"] is not None and key not in _SEEDS:
         _SEEDS[key] = Seeds([(np.asarray(p, dtype=float), int(b), str(src)) for p, b, src in state["seeds"]["starts"]],
                             list(state["seeds"]["subsets"]))
-    if state["pool"] is not None and key not in _POOLS:
-        _POOLS[key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
+    pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
+    if state["pool"] is not None and pool_key is not None and pool_key not in _POOLS:
+        _POOLS[pool_key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
 
 
-def pairs(pool: list[tuple[float, Array]]) -> list[tuple[int, int]]:
-    """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first."""
-    out = [(a, b) for a in range(len(pool)) for b in range(len(pool)) if a != b]
-    out.sort(key=lambda ab: (pool[ab[0]][0] + pool[ab[1]][0], ab))
+def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None = None
+          ) -> list[tuple[int, int]]:
+    """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first; with a
+    ``driven`` pool of another chain, every dyad of ``pool`` with every one of ``driven``."""
+    other = pool if driven is None else driven
+    out = [(a, b) for a in range(len(pool)) for b in range(len(other)) if driven is not None or a != b]
+    out.sort(key=lambda ab: (pool[ab[0]][0] + other[ab[1]][0], ab))
     return out
 
 
@@ -379,21 +411,23 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
                 return (*lifted, "random")
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
-            order = pairs(pool)
+            assert isinstance(chain, ClosedChain)
+            other = dyad_pool(task, run_start, second=True) if chain.dyad2 is not chain.dyad else None
+            order = pairs(pool, other)
             r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
             if r < len(order):
                 a, b = order[r]
-                params = np.concatenate([pool[a][1], pool[b][1]])
+                params = np.concatenate([pool[a][1], (pool if other is None else other)[b][1]])
                 found = _better_branch(task, params)
                 if found is not None:
                     return params, found[1], "random"
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if isinstance(chain, ClosedChain):  # ``closed``, spelled so that mypy narrows ``chain``
-            dyad_task = replace(task, chain=chain.dyad)
             params = np.concatenate([
-                bfgs(Problem(dyad_task).objective(), fam.sample_dyad(rng, task.q), DYAD_PRESTART_ITERATIONS).x
-                for _ in range(2)
+                bfgs(Problem(replace(task, chain=dyad)).objective(), dyad.family.sample_dyad(rng, task.q),
+                     DYAD_PRESTART_ITERATIONS).x
+                for dyad in (chain.dyad, chain.dyad2)
             ])
             found = _better_branch(task, params)
             if found is not None and (best is None or found[0] < best[0]):
