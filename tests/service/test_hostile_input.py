@@ -200,7 +200,8 @@ def test_the_schema_states_the_services_limits(client: httpx.Client) -> None:
     assert rr["starts"]["maximum"] == STACK_SETTINGS["max_starts"]
     assert rr["locations"]["maxItems"] == STACK_SETTINGS["max_locations"]
     assert schemas["PlanarRrEvaluateRequest"]["properties"]["locations"]["maxItems"] == 50
-    assert schemas["Options"]["properties"]["max_iterations"]["maximum"] == 1000
+    options = rr["options"]["$ref"].rpartition("/")[2]  # each chain's own (its metrics)
+    assert schemas[options]["properties"]["max_iterations"]["maximum"] == 1000
 
 
 def test_errors_of_events_are_documented_as_json(client: httpx.Client) -> None:
