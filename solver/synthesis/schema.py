@@ -157,7 +157,7 @@ class PlanarCone(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     direction: Vec2 = Field(description="The cone's axis [x, y] (any length but zero).")
-    half_angle_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = Field(
+    half_angle_deg: Annotated[StrictFloat, Field(gt=0, le=90, allow_inf_nan=False)] = Field(
         description="Half angle, degrees in (0, 90]: a line has no sense, so 90 allows all.")
 
     @model_validator(mode="after")
