@@ -25,9 +25,18 @@ def used_memory(redis: Redis) -> int:
     return int(redis.info("memory")["used_memory"])
 
 
+def counted_memory(redis: Redis) -> int:
+    """Bytes Redis holds against ``maxmemory``: the used memory less what it does not count
+    (its AOF buffer among them). Under load, an ``everysec`` server postpones writing that
+    buffer while a background fsync runs, and a limit set from the used memory alone then let
+    writes through once the buffer was written."""
+    info = redis.info("memory")
+    return int(info["used_memory"]) - int(info.get("mem_not_counted_for_evict", 0))
+
+
 def limit_at(redis: Redis, fraction: float) -> int:
-    """Set ``maxmemory`` so that the used memory is ``fraction`` of it (``noeviction``)."""
-    limit = int(used_memory(redis) / fraction)
+    """Set ``maxmemory`` so that the counted memory is ``fraction`` of it (``noeviction``)."""
+    limit = int(counted_memory(redis) / fraction)
     redis.config_set("maxmemory-policy", "noeviction")
     redis.config_set("maxmemory", limit)
     return limit
@@ -45,7 +54,7 @@ def make_full(redis: Redis, ballast: int) -> int:
             for i in range(k, min(k + 64, count)):
                 pipe.set(f"{BALLAST_PREFIX}{i}", value)
             pipe.execute()
-    limit = used_memory(redis) - ballast // 2
+    limit = counted_memory(redis) - ballast // 2
     redis.config_set("maxmemory", limit)
     return limit
 
