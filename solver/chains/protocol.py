@@ -469,14 +469,25 @@ class ClosedChain(Chain):
         self.n_joints = family.m
         self.n_params = self.n_dyad + self.dyad2.n_dyad
         self.kernels = kernels
+        # Drivings read off the crank's circuits as another joint's value (input_values), by
+        # name, with their kind: none here ("C" swaps the dyads); a slider four-bar's.
+        self.inputs: dict[str, Literal["slide", "angle"]] = {}
 
     @property
     def parts(self) -> tuple[tuple[Family, slice], ...]:
         return ((self.dyad.family, slice(0, self.n_dyad)),
                 (self.dyad2.family, slice(self.n_dyad, self.n_params)))
 
-    def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float) -> dict[str, Any]:
+    def input_values(self, man: Manifold[ClosedChain], joints: Array, branch: Array,
+                     driving: str) -> Array:
+        """The input ``driving`` (one of :attr:`inputs`) at crank joints (S, m) on ``branch``
+        (S,): a slide (image units) or an angle (radians); NaN where the loop does not close."""
+        raise ValueError(f"{self.name} has no input {driving!r} beside its crank")
+
+    def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float,
+                      driving: str = "O", branch: Array | None = None) -> dict[str, Any]:
         """What a chain adds to its defects report over the motion used, crank joints (S, m)
+        on ``branch`` (S,) driven from ``driving``
         (:func:`solver.synthesis.defects.closed_defects`): nothing here; a slider four-bar's
         transmission angle and stroke."""
         return {}

@@ -234,7 +234,7 @@ def _order_report(order: dict[str, Any], sense: float = 1.0) -> dict[str, Any]:
 
 
 def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float,
-                   design: dict[str, Any], unit: float = 1.0) -> dict[str, Any]:
+                   design: dict[str, Any], unit: float = 1.0, driving: str = "O") -> dict[str, Any]:
     """The defects report of a closed chain's design (module docstring).
 
     Parameters
@@ -253,6 +253,10 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
         The readable design (for its Grashof class).
     unit : float
         The task's length unit per image unit (a slider's stroke).
+    driving : str
+        The input: ``"O"`` the crank (the loop's coordinate), else one of the chain's
+        :attr:`~solver.chains.protocol.ClosedChain.inputs`, whose ``branch``, ``order``
+        direction, ``mobility``, dead points and travel are :func:`input_defects`'.
     """
     chain = man.chain
     assert isinstance(chain, ClosedChain)
@@ -281,6 +285,16 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
     mine = label == fit_loop
     order = order_along(s, loop.period)
     order["holds"] = bool(order["holds"] and mine.all())
+    start, d, length = order["used"]
+    k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
+    joints, places = _loop_joints(chain, loop, start + d * np.linspace(0.0, length, k))
+    if driving in chain.inputs:
+        report = input_defects(man, loop, s, order, driving, spread, unit)
+        report["branch"] = bool(mine.all() and report["branch"])
+        report["order"] = order["holds"]
+        report["mobility"]["grashof"] = grashof
+        return out | report | {"buildable": bool(circuit and report["branch"] and order["holds"])} \
+            | chain.motion_report(man, joints, unit, driving, places)
     dead = loop.dead_points
     passed = dead[_inside(dead, order["used"], loop.period)]
     branch_ok = bool(mine.all() and passed.size == 0)
@@ -290,9 +304,6 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
         lo = np.degrees(loop.lo) % 360.0
         mobility = {"input": "rocker", "range_deg": [lo, lo + np.degrees(loop.width)],
                     "grashof": grashof}
-    start, d, length = order["used"]
-    k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
-    joints, _ = _loop_joints(chain, loop, start + d * np.linspace(0.0, length, k))
     mu = transmission_angles(man, joints)
     sense = 1.0 if loop.branch is not None or branch[0] > 0 else -1.0
     out |= _order_report(order, sense) | {
@@ -304,8 +315,118 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
                                                            "max": float(mu.max())},
         "task_travel_deg": _deg(length),
         "buildable": bool(circuit and branch_ok and order["holds"]),
-    } | chain.motion_report(man, joints, unit)
+    } | chain.motion_report(man, joints, unit, driving, places)
     return out
+
+
+# -- another joint as the input -----------------------------------------------------------------
+def _input_along(man: Manifold, loop: Loop, s: Array, driving: str) -> Array:
+    """The input ``driving`` at loop coordinates ``s`` (S,), in the order given: angles
+    unwrapped along it (so ``s`` must step finely); a sample where rounding leaves the loop
+    open takes its neighbours' value."""
+    chain = man.chain
+    theta, branch = loop.place(s)
+    v = chain.input_values(man, theta[:, None], branch, driving)
+    ok = np.isfinite(v)
+    if not ok.all():
+        if not ok.any():
+            raise ValueError(f"{chain.name}: the loop does not close along its circuit")
+        v = np.interp(np.arange(len(v)), np.flatnonzero(ok), v[ok])
+    return np.unwrap(v) if chain.inputs[driving] == "angle" else v
+
+
+def input_dead_points(man: Manifold, loop: Loop, driving: str, spread: float
+                      ) -> tuple[Array, Array, Array, int]:
+    """Where the input ``driving`` stops being monotone along a circuit: its dead points.
+
+    The circuit does not depend on the input; along it (loop coordinate ``s``) the passive
+    joints' Jacobian for this input is singular exactly where the input's rate ``dv/ds``
+    changes sign, a local extremum of ``v(s)``.  The circuit is sampled as
+    :func:`nearest_on_loops` samples it, and each sign change of the differences is placed
+    at the vertex of the parabola through its three samples.
+
+    Returns
+    -------
+    dead : ndarray, shape (P,)
+        Loop coordinates of the dead points.
+    values : ndarray, shape (P,)
+        The input there (image units, or radians in ``[0, 2 pi)``).
+    samples : ndarray, shape (S,)
+        The input along the circuit's samples (unwrapped angles).
+    turns : int
+        How often an angle input turns round over one period of the circuit (0 for a slide).
+    """
+    n = int(min(MAX_SIMULATION_SAMPLES, max(16, np.ceil(loop.period / _step(man, spread)))))
+    h = loop.period / n
+    grid = np.arange(n, dtype=float) * h
+    v = _input_along(man, loop, grid, driving)
+    angular = man.chain.inputs[driving] == "angle"
+    closing = v[0] - v[-1]
+    if angular:  # the sample after the last is the first, a whole number of turns on
+        closing = (closing + np.pi) % (2 * np.pi) - np.pi
+    dv = np.r_[np.diff(v), closing]
+    prev = np.roll(dv, 1)
+    ext = np.flatnonzero(prev * dv < 0)
+    curve = dv[ext] - prev[ext]
+    shift = -h * (dv[ext] + prev[ext]) / (2 * np.where(curve != 0, curve, 1.0))
+    dead = np.asarray((grid[ext] + np.clip(shift, -h, h)) % loop.period, dtype=float)
+    values = _input_along(man, loop, dead, driving) if dead.size else np.zeros(0)
+    if angular and values.size:
+        values = values % (2 * np.pi)
+    turns = int(np.rint(dv.sum() / (2 * np.pi))) if angular else 0
+    return dead, values, v, turns
+
+
+def input_defects(man: Manifold, loop: Loop, s: Array, order: dict[str, Any], driving: str,
+                  spread: float, unit: float = 1.0) -> dict[str, Any]:
+    """``branch``, ``direction``, ``mobility``, the dead points passed and the travel of
+    the input ``driving`` on the circuit ``loop`` through locations at loop coordinates
+    ``s`` (N,), whose order along it is ``order`` (:func:`order_along`).
+
+    Keys are the crank's: ``branch`` holds when no dead point of this input
+    (:func:`input_dead_points`) lies inside the stretch used; ``direction`` is +1 where the
+    input rises as the motion leaves the first location; ``mobility`` is ``crank`` for an
+    angle that turns fully and monotonically round the circuit, else ``rocker`` with its
+    ``range_deg``, or ``slider`` with its ``range`` (task units).  An angle reports
+    ``dead_points_passed_deg``, ``input_travel_deg`` and ``task_travel_deg`` (its total
+    turn over the stretch used, back and forth); a slide ``dead_points_passed``,
+    ``input_travel`` and ``task_travel`` in task units (``unit`` per image unit), and a
+    ``task_travel_deg`` of None; its dead points and ``range`` are measured along the
+    slide's direction from its place at the first location (an origin no frame moves).
+    """
+    angular = man.chain.inputs[driving] == "angle"
+    period = loop.period
+    dead, at_dead, around, turns = input_dead_points(man, loop, driving, spread)
+    inside = _inside(dead, order["used"], period)
+    start, d, length = order["used"]
+    k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
+    # The stretch used, with the locations on it, unwrapped as one motion.
+    rel = np.r_[np.linspace(0.0, length, k), np.minimum((d * (s - start)) % period, length)]
+    ordered = np.argsort(rel, kind="stable")
+    v = np.empty(len(rel))
+    v[ordered] = _input_along(man, loop, start + d * rel[ordered], driving)
+    path, at = v[:k], v[k:]
+    h = min(_step(man, spread), period / 4)
+    leave = _input_along(man, loop, s[0] + order["direction"] * np.array([0.0, h]), driving)
+    sense = 1 if leave[1] >= leave[0] else -1
+    steps = sense * np.diff(at)
+    travel = float(np.abs(np.diff(path)).sum())
+    if not angular:  # measured from the first location, whatever the frame's origin
+        mobility: dict[str, Any] = {"input": "slider", "range": [float((around.min() - at[0]) * unit),
+                                                                 float((around.max() - at[0]) * unit)]}
+        return {"branch": not inside.any(), "order_reached": (order["reached"] + 1).tolist(),
+                "direction": sense, "dead_points_passed": ((at_dead[inside] - at[0]) * unit).tolist(),
+                "dead_points_passed_deg": None, "mobility": mobility,
+                "input_travel": (steps * unit).tolist(), "task_travel": travel * unit,
+                "task_travel_deg": None}
+    if dead.size == 0 and abs(turns) == 1:
+        mobility = {"input": "crank", "range_deg": [0.0, 360.0]}
+    else:
+        lo = float(np.degrees(around.min()))
+        mobility = {"input": "rocker", "range_deg": [lo % 360.0, lo % 360.0 + float(np.degrees(np.ptp(around)))]}
+    return {"branch": not inside.any(), "order_reached": (order["reached"] + 1).tolist(),
+            "direction": sense, "dead_points_passed_deg": _deg(at_dead[inside]) if inside.any() else [],
+            "mobility": mobility, "input_travel_deg": _deg(steps), "task_travel_deg": _deg(travel)}
 
 
 def open_defects(near: Nearest, slide: bool = False, length: float = 1.0) -> dict[str, Any]:
@@ -328,11 +449,12 @@ def open_defects(near: Nearest, slide: bool = False, length: float = 1.0) -> dic
 
 
 def defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread: float,
-            design: dict[str, Any], length: float = 1.0) -> dict[str, Any]:
+            design: dict[str, Any], length: float = 1.0, driving: str = "O") -> dict[str, Any]:
     """The defects report of any chain's design (:func:`closed_defects`, :func:`open_defects`);
-    ``length`` is the task's length unit per image unit (a slide's travel)."""
+    ``length`` is the task's length unit per image unit (a slide's travel), ``driving`` a
+    closed chain's input."""
     if man.chain.closed:
-        return closed_defects(man, q, near, sqdist, spread, design, length)
+        return closed_defects(man, q, near, sqdist, spread, design, length, driving)
     return open_defects(near, bool(man.chain.slides[0]), length)
 
 
@@ -425,6 +547,9 @@ def why_not_buildable(report: dict[str, Any]) -> list[str]:
     if report.get("branch") is False and report.get("dead_points_passed_deg"):
         out.append("branch: dead point passed at "
                    + ", ".join(f"{p:.1f}" for p in report["dead_points_passed_deg"]) + " deg")
+    elif report.get("branch") is False and report.get("dead_points_passed"):
+        out.append("branch: dead point of the slide passed at "
+                   + ", ".join(f"{p:.4g}" for p in report["dead_points_passed"]))
     if report.get("order") is False and report.get("order_reached") is not None:
         out.append("order: locations reached " + " ".join(map(str, report["order_reached"])))
     return out

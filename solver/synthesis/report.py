@@ -138,7 +138,8 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     (``drivings``: per input, ``buildable`` and its ``defects``) and reported in ``driving``:
     the first within ``options.bounds`` (whose transmission angle is the driving's) that
     meets ``options.require``, else the first buildable one, else the fit's (``"O"``); so
-    ``require`` asks whether the linkage can be driven so, from either pivot.
+    ``require`` asks whether the linkage can be driven so, from any of its inputs (a slider
+    four-bar's slider too, read off the same circuits: :func:`defects.input_defects`).
     Another driving's nearest points are the fit's poses, at their joints on its own
     manifold (:func:`_nearest_driven`).
     """
@@ -147,8 +148,9 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     limits = getattr(getattr(task.request, "options", None), "degenerate", None)
     require = requirements(task)
 
-    def one(driven: Manifold, near: Nearest, sqdist: Array, design: dict[str, Any]) -> dict[str, Any]:
-        report = defects.defects(driven, task.q, near, sqdist, task.spread, design, task.length)
+    def one(driven: Manifold, near: Nearest, sqdist: Array, design: dict[str, Any],
+            driving: str = "O") -> dict[str, Any]:
+        report = defects.defects(driven, task.q, near, sqdist, task.spread, design, task.length, driving)
         degen = defects.degeneracy(chain, task.q, driven.params, task.spread, design,
                                    report.get("task_travel_deg"), limits)
         return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"],
@@ -159,8 +161,8 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
     found: dict[str, dict[str, Any]] = {}
     for driving in chain.drivings:
         driven = chain.driven(man, driving)
-        if driven is man:
-            found[driving] = one(man, near, sqdist, design)
+        if driven is man:  # the crank, or another joint of the same circuits (a slider's)
+            found[driving] = one(man, near, sqdist, design, driving)
             continue
         driven, other = _nearest_driven(task, driven, near, sqdist)
         user = chain.family.design(to_user(task, driven.params), True, driven.branch, task.length)

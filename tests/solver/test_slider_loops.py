@@ -333,3 +333,111 @@ def test_the_catalogue_lists_the_slider_chains_and_the_group() -> None:
     assert group["name"] == "planar_four_bar"
     assert group["chains"] == ["planar_4r", "planar_rrrp", "planar_rrpr"]
     assert group["bounds"] == ["fixed_pivot", "moving_pivot"]
+
+
+# -- driven from the slider dyad ----------------------------------------------------------------
+ROCKING = SLIDER_CRANK | {"A": [0.0, 0.0], "B": [1.2, 0.0]}
+"""Coupler 1.2, offset 0.4, crank 1: the crank rocks; the slide runs between the places where
+``O``, ``A`` and ``B`` are in line, ``|OB| = 2.2``."""
+
+
+def design_manifold(chain: str, design: dict[str, Any], branch: int) -> Any:
+    fam = CHAINS[chain].family
+    params, b = fam.params_from_design(fam.design_model(True).model_validate(design | {"branch": branch}),
+                                       True, 1.0)
+    return CHAINS[chain].manifold(params, b)
+
+
+def test_a_slider_driven_slider_cranks_dead_points_are_where_crank_and_coupler_are_in_line() -> None:
+    """Step the slide ``x`` (the pin at ``(x, 0.4)``) by hand: the crank's pin is where the
+    circles of radius 1 about ``O`` and 1.2 about ``B`` cut, which they do while
+    ``0.2 <= |OB| <= 2.2``; the slide turns back at the ends of that range, where the circles
+    touch (``O``, ``A``, ``B`` in line).  The simulation's dead points of the ``slider``
+    input are there."""
+    from solver.synthesis.defects import input_dead_points
+
+    xs = np.arange(-3.0, 3.0, 1e-4)
+    ob = np.hypot(xs, 0.4)
+    closes = (ob <= 2.2) & (ob >= 0.2)
+    ends = xs[closes][[0, -1]]
+    man = design_manifold("planar_rrrp", ROCKING, 1)
+    (loop,) = CHAINS["planar_rrrp"].loops(man)
+    dead, values, _, _ = input_dead_points(man, loop, "slider", 1.0)
+    np.testing.assert_allclose(np.sort(values), ends, atol=2e-4)
+    theta, branch = loop.place(dead)
+    chain = CHAINS["planar_rrrp"]
+    A, B, _, _, _, valid = chain.slide_state(man, theta[:, None], branch)
+    assert valid.all()
+    cross = A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]  # O at the origin
+    np.testing.assert_allclose(cross, 0.0, atol=1e-5)
+
+
+def test_an_inverted_slider_cranks_guide_stops_where_the_crank_is_square_to_it() -> None:
+    """Driving the coupler's line by its turn about ``C``: the turn stops where the coupler
+    translates, so that ``A`` moves along the line, the crank square to it."""
+    from solver.synthesis.defects import input_dead_points
+
+    chain = CHAINS["planar_rrpr"]
+    man = design_manifold("planar_rrpr", INVERTED, 1)
+    loop = chain.loops(man)[0]
+    dead, _, _, _ = input_dead_points(man, loop, "C", 1.0)
+    assert dead.size == 2
+    theta, branch = loop.place(dead)
+    A, _, n, _, _, _ = chain.slide_state(man, theta[:, None], branch)
+    crank = A - man.params[0:2]
+    along = np.array([n[:, 1], -n[:, 0]]).T  # the line's direction
+    np.testing.assert_allclose(np.einsum("ni,ni->n", crank, along), 0.0, atol=1e-5)
+
+
+def test_a_task_past_the_cranks_dead_point_is_built_driven_at_the_slider() -> None:
+    """Eight exact locations on one stroke of the slide (decreasing), on both sides of the
+    crank's dead point (the coupler square to the slide at ``theta = -53.13`` deg): driven
+    at the crank it passes that dead point, driven at the slider it does not."""
+    locs = (locations("planar_rrrp", np.array([0.0, -20.0, -40.0, -50.0]), 1.0, ROCKING)
+            + locations("planar_rrrp", np.array([-50.0, -35.0, -15.0, 0.0]), -1.0, ROCKING))
+    best = solve(parse_synthesis({"chain": "planar_rrrp", "locations": locs, "starts": 6, "seed": 0}))["best"]
+    assert best["objective"] < 1e-20
+    drivings = {d["driving"]: d for d in best["drivings"]}
+    assert set(drivings) == {"O", "slider"}
+    crank, slider = drivings["O"]["defects"], drivings["slider"]["defects"]
+    assert not crank["branch"] and not drivings["O"]["buildable"]
+    assert crank["dead_points_passed_deg"] == pytest.approx([np.degrees(np.arcsin(-0.8)) + 360], abs=0.01)
+    assert best["driving"] == "slider" and best["defects"]["buildable"] and best["why_not_buildable"] == []
+    assert slider["mobility"]["input"] == "slider" and slider["order"] and slider["branch"]
+    # The slide runs along the fitted line's direction, from the pin's place at location 1 to
+    # that at location 8: at theta = 0, A = (1, 0) and the circle of radius 1.2 about it cuts
+    # the line y = 0.4 at x = 1 +- sqrt(1.2^2 - 0.4^2).
+    along = np.sign(best["design"]["line_direction"][0])
+    end = np.sqrt(2.2**2 - 0.16)
+    pin1, pin8 = 1 + np.sqrt(1.2**2 - 0.16), 1 - np.sqrt(1.2**2 - 0.16)
+    assert slider["mobility"]["range"] == pytest.approx(sorted(along * (np.array([-end, end]) - pin1)), abs=1e-3)
+    assert slider["direction"] == -along and np.all(np.array(slider["input_travel"]) > 0)
+    assert sum(slider["input_travel"]) == pytest.approx(pin1 - pin8, abs=1e-9)
+    assert slider["task_travel"] == pytest.approx(pin1 - pin8, abs=1e-9)
+
+
+def test_a_slider_driving_that_passes_its_dead_point_says_so() -> None:
+    """The rocking slider-crank's locations from the crank's side: its slide turns back at
+    ``x = 2.163`` (``O``, ``A``, ``B`` in line), between the first two locations."""
+    locs = locations("planar_rrrp", np.array([-40.0, 0.0, 60.0, 120.0, 180.0, 215.0]), design=ROCKING)
+    report = best_branch("planar_rrrp", locs, ROCKING)
+    slider = next(d for d in report["drivings"] if d["driving"] == "slider")
+    assert report["driving"] == "O" and not slider["buildable"]
+    pin1 = slider_crank_pose(ROCKING, np.radians(-40.0), 1.0)
+    assert pin1 is not None
+    o, psi = pin1
+    x1 = (o + rot(psi) @ np.array(ROCKING["B"]))[0]
+    along = np.sign(report["design"]["line_direction"][0])
+    passed = along * (np.sqrt(2.2**2 - 0.16) - x1)
+    assert slider["defects"]["dead_points_passed"] == pytest.approx([passed], abs=1e-4)
+    assert slider["why_not_buildable"] == [f"branch: dead point of the slide passed at {passed:.4g}"]
+    mu = slider["defects"]["transmission_angle_deg"]
+    assert mu["max"] == pytest.approx(180.0, abs=0.5)  # the crank and coupler in line on the way
+
+
+def test_an_inverted_slider_crank_reports_three_drivings() -> None:
+    report = best_branch("planar_rrpr", locations("planar_rrpr", np.linspace(0, 320, 8)), INVERTED)
+    assert [d["driving"] for d in report["drivings"]] == ["O", "C", "slider"]
+    guide = next(d for d in report["drivings"] if d["driving"] == "C")["defects"]
+    assert guide["mobility"]["input"] == "rocker" and not guide["branch"]
+    assert len(guide["dead_points_passed_deg"]) == 2

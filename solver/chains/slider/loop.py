@@ -30,6 +30,7 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from solver.chains.bound_terms import Term
@@ -166,22 +167,39 @@ class SliderLoopFamily(PlanarFamily):
 
 
 class SliderLoop(ClosedChain):
-    """A slider four-bar: the 4R's closed chain with a slider dyad as its driven dyad."""
+    """A slider four-bar: the 4R's closed chain with a slider dyad as its driven dyad.
+
+    Its :attr:`drivings` are the crank at ``O`` (the loop's coordinate) and the slider
+    dyad's joints (:attr:`inputs`): ``"slider"`` the slide (the pin's along the world line,
+    RRRP; the coupler's line along ``C``, RRPR) and, for RRPR, ``"C"`` the coupler line's
+    turn about ``C``.  Each is analysed along the crank's circuits
+    (:func:`solver.synthesis.defects.input_defects`), which do not depend on the input.
+    """
 
     family: SliderLoopFamily
     dyad2: OpenChain
-    drivings = ("O",)
-    """Driven from the crank only: from the slider's side the two dyads would swap kinds."""
 
     def __init__(self, name: str, family: SliderLoopFamily, slider: OpenChain, start_seconds: float) -> None:
         super().__init__(name, family, PLANAR_RR, start_seconds, dyad2=slider)
+        self.inputs = (
+            {"slider": "slide"} if family.joint == "B" else {"C": "angle", "slider": "slide"})
+        """The slider dyad's joints that may drive the linkage, and their kinds."""
+        self.drivings = ("O", *self.inputs)
 
-    def slide_state(self, man: Manifold[ClosedChain], joints: Array) -> tuple[Array, Array, Array, Array]:
-        """At crank joints (S, 1) where the loop closes: the crank's pin ``A`` and the driven
-        joint (``B``, or ``C``) in the world (S', 2), the slide's unit normal there (S', 2)
-        and the slide (S',), all in image units."""
-        _, valid = self.open_joints(man, joints)
-        D, _ = man.evaluate(joints[valid])
+    def driven(self, man: Manifold[ClosedChain], driving: str) -> Manifold[ClosedChain]:
+        """The design itself: every driving is read off the crank's circuits."""
+        if driving not in self.drivings:
+            return super().driven(man, driving)
+        return man
+
+    def slide_state(self, man: Manifold[ClosedChain], joints: Array, branch: Array | None = None
+                    ) -> tuple[Array, Array, Array, Array, Array, NDArray[np.bool_]]:
+        """At crank joints (S, 1) on ``branch`` (S,; default the design's), where the loop
+        closes (``valid`` (S,)): the crank's pin ``A`` and the driven joint (``B``, or
+        ``C``) in the world (S', 2), the slide's unit normal there (S', 2), the slide (S',)
+        in image units, and the coupler line's world angle (S',)."""
+        _, valid = self.open_joints(man, joints, branch)
+        D, _ = man.evaluate(joints[valid], 0, None if branch is None else branch[valid])
         nd = self.n_dyad
         p1, p2 = man.params[:nd], man.params[nd:]
         origin, R = PLANAR_FAMILY.poses(D)
@@ -191,20 +209,45 @@ class SliderLoop(ClosedChain):
             joint = origin + R @ (-p2[2:4])
             n = np.broadcast_to(normal(line[0]), joint.shape)
             slide = (joint - line[1] * normal(line[0])) @ direction(line[0])
+            turn = np.full(len(joint), float(line[0]))
         else:  # the fixed pivot on the coupler's line
             joint = np.broadcast_to(p2[0:2], A.shape)
             n = R @ normal(line[0])
             local = np.einsum("nji,nj->ni", R, joint - origin)
             slide = (local - line[1] * normal(line[0])) @ direction(line[0])
-        return A, joint, n, slide
+            turn = np.arctan2(R[:, 1, 0], R[:, 0, 0]) + line[0]
+        return A, joint, n, slide, turn, valid
 
-    def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float) -> dict[str, Any]:
+    def input_values(self, man: Manifold[ClosedChain], joints: Array, branch: Array,
+                     driving: str) -> Array:
+        """The input ``driving`` (one of :attr:`inputs`) at crank joints (S, 1) on
+        ``branch`` (S,): the slide (image units) or the coupler line's world angle
+        (radians, wrapped); NaN where the loop does not close."""
+        _, _, _, slide, turn, valid = self.slide_state(man, joints, branch)
+        out = np.full(len(joints), np.nan)
+        out[valid] = slide if self.inputs[driving] == "slide" else turn
+        return out
+
+    def motion_report(self, man: Manifold[ClosedChain], joints: Array, length: float,
+                      driving: str = "O", branch: Array | None = None) -> dict[str, Any]:
         """``transmission_angle_deg`` (min, max) and ``stroke`` (the slide's range, task
-        units) over crank joints (S, 1) of the motion used (module docstring)."""
-        A, joint, n, slide = self.slide_state(man, joints)
+        units) over crank joints (S, 1) of the motion used, on ``branch`` (S,).
+
+        Driven at the crank the angle is the module docstring's, at the driven joint.
+        Driven from the slider dyad it is at the crank's pin ``A``, the passive joint that
+        drives the crank, between ``A O`` and the line the coupler pushes ``A`` along: for
+        a slide input the coupler's link from ``A`` to the driven joint (``B``, or ``C``
+        on the moving line), for the turn of the line about ``C`` the line's normal; it is
+        0 or 180 degrees at that input's dead points (``O``, ``A`` and the joint in line;
+        the crank square to the line).
+        """
+        A, joint, n, slide, _, _ = self.slide_state(man, joints, branch)
         if slide.size == 0:
             return {"transmission_angle_deg": None, "stroke": None}
         link = joint - A
+        if driving != "O":
+            link, n = (link if self.inputs[driving] == "slide" else n), man.params[0:2] - A
+            n = n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
         cos = np.einsum("ni,ni->n", link, n) / np.maximum(np.linalg.norm(link, axis=1), 1e-300)
         mu = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
         return {"transmission_angle_deg": {"min": float(mu.min()), "max": float(mu.max())},
