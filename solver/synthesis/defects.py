@@ -149,6 +149,12 @@ def _step(man: Manifold, spread: float) -> float:
     return np.radians(SIMULATION_STEP_DEG) / design_size(man, spread)
 
 
+def _samples(man: Manifold, spread: float, length: float, least: int, extra: int = 0) -> int:
+    """How many samples step a stretch of loop coordinate ``length`` (:func:`_step`), at
+    least ``least`` and at most :data:`MAX_SIMULATION_SAMPLES`; ``extra`` counts an end."""
+    return int(min(MAX_SIMULATION_SAMPLES, max(least, np.ceil(length / _step(man, spread)) + extra)))
+
+
 def _loop_joints(chain: ClosedChain, loop: Loop, s: Array) -> tuple[Array, Array]:
     theta, branch = loop.place(s)
     joints = np.zeros((len(s), chain.n_joints))
@@ -166,12 +172,11 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> 
     chain = man.chain
     assert isinstance(chain, ClosedChain)
     loops = chain.loops(man)
-    step = _step(man, spread)
     out = np.full((len(loops), len(q)), np.inf)
     for loop in loops:
         if loop.label == skip:
             continue
-        n = int(min(MAX_SIMULATION_SAMPLES, max(16, np.ceil(loop.period / step))))
+        n = _samples(man, spread, loop.period, 16)
         joints, branch = _loop_joints(chain, loop, np.arange(n) * loop.period / n)
         sq, sign, slides = grid_distances(man, joints, branch, q)
         cell = np.argmin(sq, axis=0)
@@ -286,7 +291,7 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
     order = order_along(s, loop.period)
     order["holds"] = bool(order["holds"] and mine.all())
     start, d, length = order["used"]
-    k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
+    k = _samples(man, spread, length, 2, 1)
     joints, places = _loop_joints(chain, loop, start + d * np.linspace(0.0, length, k))
     if driving in chain.inputs:
         report = input_defects(man, loop, s, order, driving, spread, unit)
@@ -356,7 +361,7 @@ def input_dead_points(man: Manifold, loop: Loop, driving: str, spread: float
     turns : int
         How often an angle input turns round over one period of the circuit (0 for a slide).
     """
-    n = int(min(MAX_SIMULATION_SAMPLES, max(16, np.ceil(loop.period / _step(man, spread)))))
+    n = _samples(man, spread, loop.period, 16)
     h = loop.period / n
     grid = np.arange(n, dtype=float) * h
     v = _input_along(man, loop, grid, driving)
@@ -399,7 +404,7 @@ def input_defects(man: Manifold, loop: Loop, s: Array, order: dict[str, Any], dr
     dead, at_dead, around, turns = input_dead_points(man, loop, driving, spread)
     inside = _inside(dead, order["used"], period)
     start, d, length = order["used"]
-    k = int(min(MAX_SIMULATION_SAMPLES, max(2, np.ceil(length / _step(man, spread)) + 1)))
+    k = _samples(man, spread, length, 2, 1)
     # The stretch used, with the locations on it, unwrapped as one motion.
     rel = np.r_[np.linspace(0.0, length, k), np.minimum((d * (s - start)) % period, length)]
     ordered = np.argsort(rel, kind="stable")
