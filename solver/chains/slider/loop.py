@@ -198,8 +198,8 @@ class SliderLoop(ClosedChain):
         closes (``valid`` (S,)): the crank's pin ``A`` and the driven joint (``B``, or
         ``C``) in the world (S', 2), the slide's unit normal there (S', 2), the slide (S',)
         in image units, and the coupler line's world angle (S',)."""
-        _, valid = self.open_joints(man, joints, branch)
-        D, _ = man.evaluate(joints[valid], 0, None if branch is None else branch[valid])
+        D, valid = man.evaluate(joints, 0, branch)
+        D = D[valid]
         nd = self.n_dyad
         p1, p2 = man.params[:nd], man.params[nd:]
         origin, R = PLANAR_FAMILY.poses(D)
