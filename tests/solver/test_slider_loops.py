@@ -389,6 +389,23 @@ def test_an_inverted_slider_cranks_guide_stops_where_the_crank_is_square_to_it()
     np.testing.assert_allclose(np.einsum("ni,ni->n", crank, along), 0.0, atol=1e-5)
 
 
+def test_an_inverted_slider_cranks_slide_stops_where_crank_and_pivot_are_in_line() -> None:
+    """Driving the slide of the coupler's line through ``C``: the slide stops where the
+    coupler turns about ``C``, so that ``A`` moves square to ``CA`` and to ``OA``: ``O``,
+    ``A`` and ``C`` in line."""
+    from solver.synthesis.defects import input_dead_points
+
+    chain = CHAINS["planar_rrpr"]
+    man = design_manifold("planar_rrpr", INVERTED, 1)
+    loop = chain.loops(man)[0]
+    dead, _, _, _ = input_dead_points(man, loop, "slider", 1.0)
+    assert dead.size == 2
+    theta, branch = loop.place(dead)
+    A, C, _, _, _, _ = chain.slide_state(man, theta[:, None], branch)
+    oa, oc = A - man.params[0:2], C - man.params[0:2]
+    np.testing.assert_allclose(oa[:, 0] * oc[:, 1] - oa[:, 1] * oc[:, 0], 0.0, atol=1e-5)
+
+
 def test_a_task_past_the_cranks_dead_point_is_built_driven_at_the_slider() -> None:
     """Eight exact locations on one stroke of the slide (decreasing), on both sides of the
     crank's dead point (the coupler square to the slide at ``theta = -53.13`` deg): driven
