@@ -372,37 +372,36 @@ def test_a_slider_driven_slider_cranks_dead_points_are_where_crank_and_coupler_a
     np.testing.assert_allclose(cross, 0.0, atol=1e-5)
 
 
-def test_an_inverted_slider_cranks_guide_stops_where_the_crank_is_square_to_it() -> None:
-    """Driving the coupler's line by its turn about ``C``: the turn stops where the coupler
-    translates, so that ``A`` moves along the line, the crank square to it."""
+def inverted_dead_points(driving: str) -> tuple[Array, Array, Array, Array]:
+    """The inverted slider-crank's dead points of input ``driving``, simulated: there ``O``
+    (world), ``A`` and ``C`` (world, (P, 2)) and the line's normal (P, 2)."""
     from solver.synthesis.defects import input_dead_points
 
     chain = CHAINS["planar_rrpr"]
     man = design_manifold("planar_rrpr", INVERTED, 1)
     loop = chain.loops(man)[0]
-    dead, _, _, _ = input_dead_points(man, loop, "C", 1.0)
+    dead, _, _, _ = input_dead_points(man, loop, driving, 1.0)
     assert dead.size == 2
     theta, branch = loop.place(dead)
-    A, _, n, _, _, _ = chain.slide_state(man, theta[:, None], branch)
-    crank = A - man.params[0:2]
+    A, C, n, _, _, valid = chain.slide_state(man, theta[:, None], branch)
+    assert valid.all()
+    return man.params[0:2], A, C, n
+
+
+def test_an_inverted_slider_cranks_guide_stops_where_the_crank_is_square_to_it() -> None:
+    """Driving the coupler's line by its turn about ``C``: the turn stops where the coupler
+    translates, so that ``A`` moves along the line, the crank square to it."""
+    O, A, _, n = inverted_dead_points("C")
     along = np.array([n[:, 1], -n[:, 0]]).T  # the line's direction
-    np.testing.assert_allclose(np.einsum("ni,ni->n", crank, along), 0.0, atol=1e-5)
+    np.testing.assert_allclose(np.einsum("ni,ni->n", A - O, along), 0.0, atol=1e-5)
 
 
 def test_an_inverted_slider_cranks_slide_stops_where_crank_and_pivot_are_in_line() -> None:
     """Driving the slide of the coupler's line through ``C``: the slide stops where the
     coupler turns about ``C``, so that ``A`` moves square to ``CA`` and to ``OA``: ``O``,
     ``A`` and ``C`` in line."""
-    from solver.synthesis.defects import input_dead_points
-
-    chain = CHAINS["planar_rrpr"]
-    man = design_manifold("planar_rrpr", INVERTED, 1)
-    loop = chain.loops(man)[0]
-    dead, _, _, _ = input_dead_points(man, loop, "slider", 1.0)
-    assert dead.size == 2
-    theta, branch = loop.place(dead)
-    A, C, _, _, _, _ = chain.slide_state(man, theta[:, None], branch)
-    oa, oc = A - man.params[0:2], C - man.params[0:2]
+    O, A, C, _ = inverted_dead_points("slider")
+    oa, oc = A - O, C - O
     np.testing.assert_allclose(oa[:, 0] * oc[:, 1] - oa[:, 1] * oc[:, 0], 0.0, atol=1e-5)
 
 
