@@ -234,7 +234,8 @@ class Options(BaseModel):
         "'circuit', 'branch', 'order': the solution's defects report holds them; 'crank': the "
         "input turns fully; 'grashof': a Grashof linkage; 'not_degenerate'. 'circuit', "
         "'branch', 'crank' and 'grashof' apply to closed chains only. A four-bar meets them "
-        "when one of its drivings (the crank at either ground pivot) does, and is reported in "
+        "when one of its drivings (the crank at either ground pivot; a slider four-bar's slide or "
+        "guide too) does, and is reported in "
         "that driving (the solution's driving, drivings).",
     )
     degenerate: DegenerateLimits = Field(default_factory=DegenerateLimits)
