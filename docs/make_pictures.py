@@ -52,6 +52,9 @@ def page_screenshot() -> None:
             page.click("#run")
             page.wait_for_function(
                 "document.getElementById('status').textContent === 'finished'", timeout=300_000)
+            page.wait_for_function(  # the server draws the mechanism after the result
+                "(m => m.complete && m.naturalWidth > 0)(document.getElementById('mechanism'))",
+                timeout=120_000)
             page.wait_for_selector("#animation-box:not([hidden])")
             page.wait_for_timeout(1500)  # the animation a little way along
             page.screenshot(path=str(DOCS / "page.png"))
