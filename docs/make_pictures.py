@@ -1,10 +1,12 @@
 """Make the README's pictures with the project's own commands.
 
-``python docs/make_pictures.py`` writes
+``python docs/make_pictures.py [OUT_DIR]`` writes, into ``OUT_DIR`` (default: a new
+temporary folder, so that no run overwrites the tracked pictures by accident; name
+``docs`` to update them)
 
-- ``docs/planar_rr.png``: ``motionsynth solve examples/planar_rr.json --plot ...``, the
+- ``planar_rr.png``: ``motionsynth solve examples/planar_rr.json --plot ...``, the
   paper's planar RR task (the best dyad of 32 seeded starts);
-- ``docs/page.png``: the web page of ``motionsynth serve`` (the embedded service) after it
+- ``page.png``: the web page of ``motionsynth serve`` (the embedded service) after it
   synthesised the same task, in Debian's chromium driven by playwright.
 """
 
@@ -13,6 +15,7 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import httpx
@@ -20,19 +23,18 @@ import httpx
 from service.processes import free_port, motionsynth_argv, service_env, spawn, stop, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ROOT / "docs"
 CHROMIUM = "/usr/bin/chromium"
 
 
-def mechanism_picture() -> None:
+def mechanism_picture(out: Path) -> None:
     subprocess.run(
         motionsynth_argv("solve", str(ROOT / "examples" / "planar_rr.json"), "--plot",
-                         str(DOCS / "planar_rr.png"), "-o", "/dev/null"),
+                         str(out / "planar_rr.png"), "-o", "/dev/null"),
         check=True,
     )
 
 
-def page_screenshot() -> None:
+def page_screenshot(out: Path) -> None:
     from playwright.sync_api import sync_playwright
 
     port = free_port()
@@ -57,13 +59,15 @@ def page_screenshot() -> None:
                 timeout=120_000)
             page.wait_for_selector("#animation-box:not([hidden])")
             page.wait_for_timeout(1500)  # the animation a little way along
-            page.screenshot(path=str(DOCS / "page.png"))
+            page.screenshot(path=str(out / "page.png"))
             browser.close()
     finally:
         stop(server, "motionsynth serve", (signal.SIGTERM,), timeout=30)
 
 
 if __name__ == "__main__":
-    mechanism_picture()
-    page_screenshot()
-    print(f"wrote {DOCS / 'planar_rr.png'} and {DOCS / 'page.png'}", file=sys.stderr)
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tempfile.mkdtemp(prefix="motionsynth-pictures-"))
+    out.mkdir(parents=True, exist_ok=True)
+    mechanism_picture(out)
+    page_screenshot(out)
+    print(f"wrote {out / 'planar_rr.png'} and {out / 'page.png'}", file=sys.stderr)
