@@ -217,7 +217,7 @@ async function finish(run) {
 async function choose(run, rank) {
   for (const tr of $("solutions").tBodies[0].rows) tr.classList.toggle("chosen", Number(tr.dataset.rank) === rank);
   const sol = run.result.solutions[rank - 1];
-  showDesign(run.result.chain, sol);
+  showDesign(sol.chain || run.result.chain, sol);  // a group's solution names its own
   // The picture, the motion and the DXF load side by side: none waits for another.
   const picture = offerPicture(run.links.self, rank).then((svg) => {
     if (state.shown !== run) return;

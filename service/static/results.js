@@ -63,6 +63,8 @@ function minTransmission(s) {
 // The solutions table; degenerate ones are folded away behind a count until asked for.
 export function listSolutions(result, onChoose) {
   const closed = chains[result.chain] && chains[result.chain].kind === "closed";
+  // A group's solutions (planar_four_bar) each name their own chain.
+  const group = result.solutions.some((s) => s.chain && s.chain !== result.chain);
   const head = ["rank", "objective", "max error (position / angle)", "class", closed ? "driving" : null,
     "buildable", closed ? "min transmission" : null, "starts"].filter((h) => h !== null);
   $("solutions").tHead.innerHTML = "<tr>" + head.map((h) => `<th>${h}</th>`).join("") + "</tr>";
@@ -72,7 +74,7 @@ export function listSolutions(result, onChoose) {
     if (s.degenerate) tr.classList.add("degenerate");
     const starts = s.starts.length + " (" + s.starts.slice(0, 6).join(", ") + (s.starts.length > 6 ? ", …" : "") + ")";
     const cells = [s.rank, s.objective.toExponential(4), errorsText(s) || "–",
-      designClass(s.design) + (s.degenerate ? " (degenerate)" : ""),
+      (group ? s.chain + ": " : "") + designClass(s.design) + (s.degenerate ? " (degenerate)" : ""),
       closed ? drivingText(s) : null, statusText(s), closed ? minTransmission(s) : null, starts];
     tr.innerHTML = cells.filter((c) => c !== null).map((c) => `<td>${esc(c)}</td>`).join("");
     tr.cells[0 + (closed ? 5 : 4)].classList.add("why");

@@ -519,6 +519,29 @@ def test_the_page_reads_the_designer_fields_of_a_result(page: Any, stack: LocalS
     assert "position error max 0.0812, RMS 0.05 (length units); angle error max 1.25°, RMS 0.5°" in shown["errors"]
 
 
+def test_a_groups_solutions_show_their_own_chain_and_design(page: Any, stack: LocalService) -> None:
+    # planar_four_bar ranks solutions of several chains: each row names its chain, and the
+    # design table reads the fields of the solution's own chain.
+    page.goto(stack.base_url + "/")
+    page.wait_for_function("document.querySelectorAll('#locations tbody tr').length === 10")
+    shown = page.evaluate("""async () => {
+      const r = await import('/static/results.js');
+      const base = {starts: [0], degenerate: false, defects: {buildable: true}, locations: []};
+      const fourbar = Object.assign({}, base, {rank: 1, objective: 1e-4, chain: "planar_4r",
+        design: {O: [0, 0], A: [1, 2], C: [5, 0], B: [3, 1], a: 2.2, b: 3.1, branch: 1}});
+      const slider = Object.assign({}, base, {rank: 2, objective: 2e-4, chain: "planar_rrrp",
+        design: {O: [0, 0], A: [1, 2], a: 2.2, branch: 1, line_point: [0, 1],
+                 line_direction: [1, 0], B: [0.5, 0.5]}});
+      r.listSolutions({chain: "planar_four_bar", solutions: [fourbar, slider]}, () => {});
+      r.showDesign(slider.chain, slider);
+      return {rows: [...document.querySelectorAll('#solutions tbody tr')].map(t => t.textContent),
+              design: document.getElementById('design').textContent};
+    }""")
+    first, second = shown["rows"]
+    assert "planar_4r:" in first and "planar_rrrp:" in second
+    assert "line_direction" in shown["design"] and "slider's line direction" in shown["design"]
+
+
 # -- issue 23: live editing on the planar picture ----------------------------------------------
 def _handles(page: Any) -> list[list[list[float]]]:
     """Per desired location, [origin, x-axis tip] of its handles, in the canvas's pixels."""
