@@ -111,18 +111,19 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
     _moving_paths(ax, fitted, D_path, names)
     fixed_joints = ("O", "C", "fixed_pivot")
     for a, b in links:
-        block = b if a == "line_point" else a if b == "line_point" else None
-        if block in ("slider", "B", "fixed_pivot", "C"):  # a slider's line, through its block
-            _slide(ax, pts["line_point"][0], pts[block][0], world=block not in fixed_joints)
+        line = a if _line_point(a) else b if _line_point(b) else None
+        block = None if line is None else b if line == a else a
+        if block in ("slider", "B", "fixed_pivot", "C", "B1", "B2"):  # a slider's line, through its block
+            _slide(ax, pts[line][0], pts[block][0], world=block not in fixed_joints)
             continue
         ground = a in ("O", "C") and b in ("O", "C")
         (line,) = ax.plot(*np.stack([pts[a][0], pts[b][0]]).T, color=GROUND if ground else LINK,
                           lw=1.0 if ground else 2.5, ls=":" if ground else "-")
         line.set_gid(f"link-{a}-{b}")
-    body = [pts[n][0] for n in names if n in ("A", "B", "moving_pivot", "slider")] + [ta[0]]
+    body = [pts[n][0] for n in names if n in ("A", "B", "moving_pivot", "slider", "B1", "B2")] + [ta[0]]
     ax.fill(*np.array(body).T, color=LINK, alpha=0.12)
     for n in names:
-        if n == "line_point":
+        if _line_point(n):
             continue
         fixed = n in fixed_joints
         (marker,) = ax.plot(*pts[n][0], marker="^" if fixed else "o", ms=10 if fixed else 7,
@@ -144,6 +145,12 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
     ax.plot([], [], color=ACHIEVED, ls="--", label="achieved (nearest) location")
     ax.plot([], [], color=ERROR, label="error")
     ax.legend(loc="best", fontsize=8)
+
+
+def _line_point(name: str) -> bool:
+    """Whether a joint name is a slider line's point (``line_point``; a PRRP's
+    ``line1_point``, ``line2_point``), drawn as its line rather than as a pivot."""
+    return name.startswith("line") and name.endswith("_point")
 
 
 def _slide(ax: Axes, point: Array, block: Array, world: bool) -> None:

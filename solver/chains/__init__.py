@@ -8,12 +8,12 @@ from typing import Any
 from solver.chains.planar import PLANAR_4R, PLANAR_RR
 from solver.chains.projected.family import PROJECTED_4R, PROJECTED_RR
 from solver.chains.protocol import Chain, ClosedChain, Family, OpenChain
-from solver.chains.slider import PLANAR_PR, PLANAR_RP, PLANAR_RRPR, PLANAR_RRRP
+from solver.chains.slider import PLANAR_PR, PLANAR_PRRP, PLANAR_RP, PLANAR_RRPR, PLANAR_RRRP
 from solver.chains.spatial import SPATIAL_4C, SPATIAL_CC
 from solver.chains.spherical import SPHERICAL_4R, SPHERICAL_RR
 
 CHAINS: dict[str, Chain] = {c.name: c for c in (
-    PLANAR_RR, PLANAR_4R, PLANAR_PR, PLANAR_RP, PLANAR_RRRP, PLANAR_RRPR,
+    PLANAR_RR, PLANAR_4R, PLANAR_PR, PLANAR_RP, PLANAR_RRRP, PLANAR_RRPR, PLANAR_PRRP,
     SPHERICAL_RR, SPHERICAL_4R, SPATIAL_CC, SPATIAL_4C)}
 """Chain name -> chain, in catalogue order."""
 
@@ -60,7 +60,7 @@ class ChainGroup:
 
 
 GROUPS: dict[str, ChainGroup] = {g.name: g for g in (
-    ChainGroup("planar_four_bar", (PLANAR_4R, PLANAR_RRRP, PLANAR_RRPR),
+    ChainGroup("planar_four_bar", (PLANAR_4R, PLANAR_RRRP, PLANAR_RRPR, PLANAR_PRRP),
                "every planar four-bar: the 4R and the slider four-bars, from one pool of fitted dyads"),
 )}
 """Group name -> the chains a request of that name runs."""

@@ -461,6 +461,11 @@ class ClosedChain(Chain):
     fixed joint (the parameterisation's), ``"C"`` at dyad 2's.  A chain whose two dyads are
     of different kinds (a slider four-bar) overrides both, naming its own inputs."""
 
+    input_slide: bool = False
+    """Whether the crank joint (dyad 1's ``theta``) is a slide, not a turn (a PRRP's): its
+    circuits are then intervals of a line, not arcs of a circle (:meth:`circuit_arcs`,
+    :meth:`loops`, :meth:`input_samples`), with no modulo."""
+
     def __init__(self, name: str, family: Family, dyad: OpenChain, start_seconds: float,
                  kernels: LoopKernels | None = None, dyad2: OpenChain | None = None) -> None:
         super().__init__(name, family, start_seconds)
@@ -575,9 +580,14 @@ class ClosedChain(Chain):
             crank turns fully, or never assembles).
         assembles : ndarray of bool, shape (max(r, 1),)
             Whether arc ``i`` (from ``ends[i - 1]`` to ``ends[i]``, arc 0 wrapping round)
-            assembles.
+            assembles.  A slide input (:attr:`input_slide`) has intervals instead
+            (:meth:`_slide_intervals`): ``ends`` are sorted slides (no modulo), and
+            ``assembles`` has ``r + 1`` entries, interval 0 from ``-inf`` and ``r`` to ``inf``.
         """
         if "arcs" in man.cache:
+            return man.cache["arcs"]
+        if self.input_slide:
+            man.cache["arcs"] = self._slide_intervals(man)
             return man.cache["arcs"]
         m = self.family.m
         kernels = self.compiled()
@@ -603,11 +613,88 @@ class ClosedChain(Chain):
         man.cache["arcs"] = (ends, assembles)
         return ends, assembles
 
+    def _slide_intervals(self, man: Manifold[ClosedChain]) -> tuple[Array, NDArray[np.bool_]]:
+        """:meth:`circuit_arcs` of a slide input: the intervals of the slide ``s`` where the
+        loop closes.
+
+        ``d'`` is affine in the slide and the driven dyad's quadric has no product of two
+        translation components (``link_P`` pairs a translation with a rotation, and ``G+``,
+        ``H-`` of planar quaternions keep the rotation part free of translations), so
+        ``A, B, C`` are affine in ``s`` and ``disc = A^2 + B^2 - C^2`` is a quadratic in
+        ``s``, exact from the values at ``s = 0`` and ``s = 1``.  For a PRRP ``A`` and ``B``
+        are constant and ``C`` affine: ``disc < 0`` far along the slide unless the two
+        slides are parallel, so its circuit is one bounded interval (or none, or the whole
+        line when parallel).
+
+        Returns
+        -------
+        ends : ndarray, shape (r,)
+            Sorted slides where ``disc`` changes sign, r <= 2.
+        assembles : ndarray of bool, shape (r + 1,)
+            Whether interval ``i`` (from ``ends[i - 1]``, or ``-inf``, to ``ends[i]``, or
+            ``inf``) assembles.
+        """
+        x = np.zeros((2, 2 * self.family.m))
+        x[1, 0] = 1.0
+        A, B, C = self._closure_abc(man, x)
+        a1, b1, c1 = A[1] - A[0], B[1] - B[0], C[1] - C[0]
+        q2 = a1**2 + b1**2 - c1**2
+        q1 = 2 * (A[0] * a1 + B[0] * b1 - C[0] * c1)
+        q0 = A[0] ** 2 + B[0] ** 2 - C[0] ** 2
+        scale = max(float(A[0] ** 2 + B[0] ** 2 + C[0] ** 2 + a1**2 + b1**2 + c1**2), 1e-300)
+        if abs(q2) > 1e-13 * scale:
+            disc = q1 * q1 - 4 * q2 * q0
+            if disc > 0:
+                # The root of larger magnitude first, the other from the product (no cancellation).
+                big = -(q1 + np.copysign(np.sqrt(disc), q1)) / 2
+                ends = np.sort(np.array([big / q2, q0 / big if big != 0 else 0.0]))
+            else:
+                ends = np.zeros(0)
+        elif abs(q1) > 1e-13 * scale:
+            ends = np.array([-q0 / q1])
+        else:
+            ends = np.zeros(0)
+        mids = np.r_[ends[:1] - 1.0, (ends[1:] + ends[:-1]) / 2, ends[-1:] + 1.0] if ends.size else np.zeros(1)
+        values = q0 + mids * (q1 + mids * q2)
+        return ends, values > 0
+
+    def input_window(self, man: Manifold[ClosedChain]) -> float:
+        """Half the window (image units) in which an unbounded slide input is sampled: four
+        times the design's largest length, at least 4 (the solver's frame puts the task
+        within about 1 of the origin)."""
+        mask = self.length_mask
+        return 4.0 * max(1.0, float(np.abs(man.params[mask]).max()) if mask.any() else 1.0)
+
+    def input_samples(self, man: Manifold[ClosedChain], n: int) -> tuple[Array, float]:
+        """``n`` inputs (n,) spread over the design's circuits, and the span they cover.
+
+        An angle input: the crank circle, span ``2 pi`` (the same for every design).  A
+        slide input: the assembled intervals (an unbounded one in :meth:`input_window`),
+        each sampled at Chebyshev points ``lo + w (1 - cos(pi (j + 1/2) / n_i)) / 2``, which
+        crowd where the closure's rate is infinite (the dead points at its ends), ``n_i``
+        in proportion to its width; span the intervals' total width.  No interval: zeros,
+        where the loop never closes.
+        """
+        if not self.input_slide:
+            return np.linspace(0.0, 2 * np.pi, n, endpoint=False), 2 * np.pi
+        intervals = [(loop.lo, loop.width) for loop in self.loops(man) if loop.branch is None or loop.branch > 0]
+        if not intervals:
+            return np.zeros(n), 1.0
+        widths = np.array([w for _, w in intervals])
+        counts = np.maximum(1, np.floor(n * widths / widths.sum()).astype(int))
+        counts[np.argmax(widths)] += n - counts.sum()
+        out = [lo + w * (1 - np.cos(np.pi * (np.arange(c) + 0.5) / c)) / 2
+               for (lo, w), c in zip(intervals, counts) if c > 0]
+        return np.concatenate(out)[:n], float(widths.sum())
+
     def arc_of(self, man: Manifold[ClosedChain], theta: Array) -> Array:
         """The arc (:meth:`circuit_arcs`) of each crank angle ``theta`` (N,), -1 where the
         chain does not assemble there."""
         ends, assembles = self.circuit_arcs(man)
-        arc = np.searchsorted(ends, theta % (2 * np.pi)) % max(ends.size, 1)
+        if self.input_slide:  # intervals of a line: no modulo
+            arc = np.searchsorted(ends, theta)
+        else:
+            arc = np.searchsorted(ends, theta % (2 * np.pi)) % max(ends.size, 1)
         return np.where(assembles[arc], arc, -1)
 
     def loops(self, man: Manifold[ClosedChain]) -> list[Loop]:
@@ -622,7 +709,9 @@ class ClosedChain(Chain):
             return man.cache["loops"]
         ends, assembles = self.circuit_arcs(man)
         out: list[Loop] = []
-        if ends.size == 0:
+        if self.input_slide:
+            out = self._slide_loops(man, ends, assembles)
+        elif ends.size == 0:
             if assembles[0]:
                 out = [Loop(0, 0.0, 2 * np.pi, 1.0), Loop(1, 0.0, 2 * np.pi, -1.0)]
         else:
@@ -631,6 +720,26 @@ class ClosedChain(Chain):
                 width = ends[i] - lo if ends.size > 1 else 2 * np.pi
                 out.append(Loop(len(out), float(lo), float(width), None))
         man.cache["loops"] = out
+        return out
+
+    def _slide_loops(self, man: Manifold[ClosedChain], ends: Array, assembles: NDArray[np.bool_]) -> list[Loop]:
+        """:meth:`loops` of a slide input: a bounded interval is one rocking loop between
+        its dead points; an unbounded one is a line on each branch (the branches never
+        meet), sampled over :meth:`input_window` about the interval's finite end (or 0)."""
+        out: list[Loop] = []
+        bounds = np.r_[-np.inf, ends, np.inf]
+        window = self.input_window(man)
+        for i in np.flatnonzero(assembles):
+            lo, hi = float(bounds[i]), float(bounds[i + 1])
+            if np.isfinite(lo) and np.isfinite(hi):
+                out.append(Loop(len(out), lo, hi - lo, None))
+                continue
+            # A half-bounded interval's end is a dead point that joins its two branches;
+            # its lines are kept apart here, a simplification no PRRP meets (module docstring).
+            start, span = ((lo, window) if np.isfinite(lo) else (hi - window, window) if np.isfinite(hi)
+                           else (-window, 2 * window))
+            for b in (1.0, -1.0):
+                out.append(Loop(len(out), float(start), float(span), b, bounded=False))
         return out
 
     def loop_of(self, man: Manifold[ClosedChain], theta: Array, branch: Array,
@@ -643,13 +752,15 @@ class ClosedChain(Chain):
         for loop in self.loops(man):
             if loop.branch is not None:
                 on = branch == loop.branch
-                rel = (theta - loop.lo) % (2 * np.pi)
+                rel = theta - loop.lo if self.input_slide else (theta - loop.lo) % (2 * np.pi)
             else:
-                rel = (theta - loop.lo) % (2 * np.pi)
+                rel = theta - loop.lo if self.input_slide else (theta - loop.lo) % (2 * np.pi)
                 past = rel - loop.width  # how far beyond the upper end, where positive
-                before = 2 * np.pi - rel  # how far below the lower end
-                on = (rel <= loop.width) | (np.minimum(past, before) <= tol)
-                rel = np.where(rel <= loop.width, rel, np.where(past <= before, loop.width, 0.0))
+                # how far below the lower end
+                before = -rel if self.input_slide else 2 * np.pi - rel
+                inside = (rel >= 0) & (rel <= loop.width)
+                on = inside | (np.minimum(past, before) <= tol)
+                rel = np.where(inside, rel, np.where(past <= before, loop.width, 0.0))
             take = on & (label < 0)
             label[take] = loop.label
             s[take] = loop.coordinate(rel[take], branch[take])
@@ -853,37 +964,55 @@ class ClosedChain(Chain):
 class Loop:
     """One assembly circuit of a closed chain as a closed loop of coordinate ``s``.
 
-    ``s`` is measured in crank angle: a full-rotation loop (``branch`` set) has
+    ``s`` is measured in the input (crank angle, or a slide's length where the chain's
+    :attr:`ClosedChain.input_slide`): a full-rotation loop (``branch`` set) has
     ``s = theta - lo`` on its branch, period ``2 pi``, no dead point; a rocking loop
     (``branch`` None) runs out from ``lo`` to ``lo + width`` on branch +1
     (``s = theta - lo``) and back on branch -1 (``s = 2 width - (theta - lo)``), period
-    ``2 width``, with the crank's dead points at ``s = 0`` and ``s = width``.  Moving along
-    increasing ``s`` turns a crank one way; it turns a rocker out and back.
+    ``2 width``, with the input's dead points at ``s = 0`` and ``s = width``.  Moving along
+    increasing ``s`` turns a crank one way; it turns a rocker (or slides a slide) out and
+    back.  An unbounded slide (``bounded`` False, ``branch`` set) is a line, not a loop:
+    ``s = theta - lo`` with no period, and ``[0, width]`` only the stretch that a
+    simulation samples.
     """
 
     label: int
     lo: float
     width: float
     branch: float | None
+    bounded: bool = True
 
     @property
     def period(self) -> float:
+        """The loop's period in ``s``: inf for an unbounded slide."""
+        if not self.bounded:
+            return float("inf")
         return 2 * np.pi if self.branch is not None else 2 * self.width
 
     @property
+    def extent(self) -> float:
+        """The stretch of ``s`` that samples the circuit: its period, or an unbounded
+        slide's window ``width``."""
+        return self.period if self.bounded else self.width
+
+    @property
     def dead_points(self) -> Array:
-        """Loop coordinates of the crank's dead points (singular positions)."""
+        """Loop coordinates of the input's dead points (singular positions)."""
         return np.zeros(0) if self.branch is not None else np.array([0.0, self.width])
 
+    def wrap(self, s: Array) -> Array:
+        """``s`` modulo the period (unchanged on an unbounded slide)."""
+        return np.asarray(s, dtype=float) % self.period if self.bounded else np.asarray(s, dtype=float)
+
     def coordinate(self, rel: Array, branch: Array) -> Array:
-        """``s`` of points at crank angle ``lo + rel`` (``rel`` in ``[0, width]``) on ``branch``."""
+        """``s`` of points at input ``lo + rel`` (``rel`` in ``[0, width]``) on ``branch``."""
         if self.branch is not None:
             return rel
         return np.where(branch > 0, rel, (2 * self.width - rel) % self.period)
 
     def place(self, s: Array) -> tuple[Array, Array]:
-        """Crank angles (N,) and branches (N,) at loop coordinates ``s`` (N,)."""
-        s = np.asarray(s, dtype=float) % self.period
+        """Inputs (crank angles or slides) (N,) and branches (N,) at loop coordinates ``s`` (N,)."""
+        s = self.wrap(s)
         if self.branch is not None:
             return self.lo + s, np.full(s.shape, self.branch)
         out = s <= self.width

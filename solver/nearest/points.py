@@ -193,7 +193,7 @@ def _candidates(man: Manifold, q: Array, grid: Array, branch: Array | None, sign
 def _search_grid(man: Manifold, q: Array, n: int) -> _GridSearch:
     """Distances from every grid point to every desired point, on one circuit if closed."""
     chain = man.chain
-    grid, grid_branch = joint_grid(chain, n)
+    grid, grid_branch = _slide_grid(man, n) if _slide_input(man) else joint_grid(chain, n)
     sq, sign, slide_values = grid_distances(man, grid, grid_branch, q, full=False)
     candidates = _candidates(man, q, grid, grid_branch, sign, slide_values)
     if chain.closed:
@@ -201,6 +201,30 @@ def _search_grid(man: Manifold, q: Array, n: int) -> _GridSearch:
         return _GridSearch(grid, grid_branch, sq, candidates, kept, (2, n), (1,))
     shape = (n,) * int(chain.angles.sum())
     return _GridSearch(grid, grid_branch, sq, candidates, None, shape, tuple(range(len(shape))))
+
+
+def _slide_input(man: Manifold) -> bool:
+    """Whether a closed chain's crank joint is a slide (:attr:`ClosedChain.input_slide`)."""
+    return isinstance(man.chain, ClosedChain) and man.chain.input_slide
+
+
+def _slide_grid(man: Manifold[ClosedChain], n: int) -> tuple[Array, Array]:
+    """:func:`joint_grid` of a closed chain whose input is a slide: its ``n`` samples of the
+    design's intervals (:meth:`ClosedChain.input_samples`) once on each branch, the same
+    (2, n) layout as the crank circle's."""
+    theta, _ = man.chain.input_samples(man, n)
+    grid = np.zeros((2 * n, man.chain.n_joints))
+    grid[:, 0] = np.tile(theta, 2)
+    return grid, np.repeat([1.0, -1.0], n)
+
+
+def _crank_step(man: Manifold, n: int) -> float:
+    """The largest crank step of a refinement from a grid of ``n`` points per angle: three
+    cells of the crank circle, or of a slide input's intervals (1 for an open chain, whose
+    steps are not capped)."""
+    if not isinstance(man.chain, ClosedChain):
+        return 1.0
+    return 3.0 * man.chain.input_samples(man, n)[1] / n
 
 
 def _one_circuit(man: Manifold[ClosedChain], grid: Array, sq: Array, n: int) -> tuple[Array, NDArray[np.int_]]:
@@ -286,7 +310,7 @@ def nearest_points(
         D, _ = man.evaluate(j0, 0, b0)
         sq0 = np.where(np.isfinite(sq[first, cols]), ((D - s0[:, None] * q) ** 2).sum(1), np.inf)
         return Nearest(j0, s0, D, sq0, b0)
-    step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
+    step = _crank_step(man, n)
     basins = partial(_basin_cells, shape=shape, periodic=periodic, k=CANDIDATES)
     if warm is not None and warm.joints.shape == (N, chain.n_joints):
         return _refine_from_warm(man, q, warm, sq, first, candidates, basins, kept, step)
@@ -373,7 +397,7 @@ def global_nearest(
     K = cells.shape[0]
     joints, s, br = candidates(cells, np.broadcast_to(np.arange(N), cells.shape))
     br = None if br is None else br.reshape(-1)
-    step = 3.0 * 2 * np.pi / n if chain.closed else 1.0
+    step = _crank_step(man, n)
     res = refine(man, np.tile(q, (K, 1)), joints.reshape(K * N, -1), s.reshape(-1), br, step)
     best = np.argmin(res.sqdist.reshape(K, N), axis=0) * N + np.arange(N)
     return Nearest(res.joints[best], res.sign[best], res.D[best], res.sqdist[best],

@@ -47,6 +47,11 @@ MIN_TRAVEL_DEG = 5.0
 """A solution whose input turns through less than this over the whole task is degenerate:
 all its locations sit within a few degrees of input, a slider or a locked joint in disguise."""
 
+MIN_TRAVEL_SPREAD = 0.05
+"""A solution whose input slides less than this many task spreads over the whole task is
+degenerate, as :data:`MIN_TRAVEL_DEG` says for a turn (5 degrees of a crank of the task's
+size move its pin about 0.09 spreads)."""
+
 MAX_LINK_RATIO = 20.0
 """A closed chain whose longest link is more than this many times its shortest is degenerate
 (planar lengths; spherical link angles folded into [0, 90] degrees)."""
@@ -97,8 +102,15 @@ def _backward_steps(rel: Array) -> int:
     return int(np.sum(np.diff(rel) < -POSITION_TOLERANCE))
 
 
+def _wrap(x: Array, period: float) -> Array:
+    """``x`` modulo a loop's ``period``; unchanged on a line (``period`` inf: an unbounded
+    slide, which does not come round)."""
+    return x % period if np.isfinite(period) else x
+
+
 def order_along(s: Array, period: float) -> dict[str, Any]:
-    """The order in which a motion along a loop reaches places ``s`` (N,) from ``s[0]``.
+    """The order in which a motion along a loop reaches places ``s`` (N,) from ``s[0]``;
+    ``period`` inf: along a line, which a motion only runs one way along.
 
     Returns
     -------
@@ -113,13 +125,13 @@ def order_along(s: Array, period: float) -> dict[str, Any]:
     tol = POSITION_TOLERANCE
     best: tuple[tuple[bool, int, bool], dict[str, Any]] | None = None
     for d in (1, -1):
-        rel = (d * (s - s[0])) % period
+        rel = _wrap(d * (s - s[0]), period)
         rel = np.where(rel > period - tol, 0.0, rel)
         holds = bool(np.all(np.diff(rel) >= -tol))
         reached = np.argsort(rel, kind="stable")
         key = (not holds, _backward_steps(rel), d < 0)
         if best is None or key < best[0]:
-            steps = (d * np.diff(s)) % period
+            steps = _wrap(d * np.diff(s), period)
             if holds:
                 steps = np.where(steps > period - tol, 0.0, steps)
             else:  # the motion turns back: each step the shorter way, signed
@@ -130,7 +142,10 @@ def order_along(s: Array, period: float) -> dict[str, Any]:
     out = best[1]
     if not out["holds"]:
         # No direction orders them: the shortest stretch that holds them all.
-        ordered = np.sort(s % period)
+        ordered = np.sort(_wrap(s, period))
+        if not np.isfinite(period):  # a line's: from the least to the greatest
+            out["used"] = (float(ordered[0]), 1, float(ordered[-1] - ordered[0]))
+            return out
         gaps = np.diff(np.r_[ordered, ordered[0] + period])
         k = int(np.argmax(gaps))
         out["used"] = (float(ordered[(k + 1) % len(ordered)]), 1, float(period - gaps[k]))
@@ -140,7 +155,7 @@ def order_along(s: Array, period: float) -> dict[str, Any]:
 def _inside(points: Array, used: tuple[float, int, float], period: float) -> NDArray[np.bool_]:
     """Which loop coordinates ``points`` lie strictly inside the stretch ``used``."""
     start, d, length = used
-    rel = (d * (points - start)) % period
+    rel = _wrap(d * (points - start), period)
     return (rel > POSITION_TOLERANCE) & (rel < length - POSITION_TOLERANCE)
 
 
@@ -176,15 +191,15 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> 
     for loop in loops:
         if loop.label == skip:
             continue
-        n = _samples(man, spread, loop.period, 16)
-        joints, branch = _loop_joints(chain, loop, np.arange(n) * loop.period / n)
+        n = _samples(man, spread, loop.extent, 16)
+        joints, branch = _loop_joints(chain, loop, np.arange(n) * loop.extent / n)
         sq, sign, slides = grid_distances(man, joints, branch, q)
         cell = np.argmin(sq, axis=0)
         idx = np.arange(len(q))
         start = joints[cell].copy()
         if slides is not None:
             start[:, chain.slides] = slides[cell, idx]
-        res = refine(man, q, start, sign[cell, idx], branch[cell], 3 * loop.period / n)
+        res = refine(man, q, start, sign[cell, idx], branch[cell], 3 * loop.extent / n)
         assert res.branch is not None  # refined on branches, so returned with them
         label, _ = chain.loop_of(man, res.joints[:, 0], res.branch)
         refined = np.where(label == loop.label, res.sqdist, np.inf)
@@ -285,7 +300,7 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
                       "input_travel_deg": None, "dead_points_passed_deg": None,
                       "mobility": {"input": None, "grashof": grashof},
                       "transmission_angle_deg": None, "task_travel_deg": None,
-                      "buildable": False}
+                      **({"task_travel": None} if chain.input_slide else {}), "buildable": False}
     loop = loops[fit_loop]
     mine = label == fit_loop
     order = order_along(s, loop.period)
@@ -303,6 +318,11 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
     dead = loop.dead_points
     passed = dead[_inside(dead, order["used"], loop.period)]
     branch_ok = bool(mine.all() and passed.size == 0)
+    sense = 1.0 if loop.branch is not None or branch[0] > 0 else -1.0
+    if chain.input_slide:
+        out |= _slide_report(loop, order, passed, near.joints[0, 0], sense, unit) | {
+            "branch": branch_ok, "buildable": bool(circuit and branch_ok and order["holds"])}
+        return out | chain.motion_report(man, joints, unit, driving, places)
     if loop.branch is not None:
         mobility = {"input": "crank", "range_deg": [0.0, 360.0], "grashof": grashof}
     else:
@@ -310,7 +330,6 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
         mobility = {"input": "rocker", "range_deg": [lo, lo + np.degrees(loop.width)],
                     "grashof": grashof}
     mu = transmission_angles(man, joints)
-    sense = 1.0 if loop.branch is not None or branch[0] > 0 else -1.0
     out |= _order_report(order, sense) | {
         "branch": branch_ok,
         "dead_points_passed_deg": [float(np.degrees(loop.place(np.array([p]))[0][0]) % 360.0)
@@ -322,6 +341,24 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
         "buildable": bool(circuit and branch_ok and order["holds"]),
     } | chain.motion_report(man, joints, unit, driving, places)
     return out
+
+
+def _slide_report(loop: Loop, order: dict[str, Any], passed: Array, first: float, sense: float,
+                  unit: float) -> dict[str, Any]:
+    """The order, travel, dead points and mobility of a slide input that is the loop's own
+    coordinate (a PRRP's first slide), as :func:`input_defects` reports a slide: lengths in
+    task units (``unit`` per image unit), dead points and ``range`` measured along the slide
+    from its place ``first`` (image units) at the first location; ``range`` None where the
+    slide is unbounded (parallel slides: each branch a line)."""
+    at_dead = loop.place(passed)[0] if passed.size else np.zeros(0)
+    span = [float((loop.lo - first) * unit), float((loop.lo + loop.width - first) * unit)]
+    return {"order": order["holds"], "order_reached": (order["reached"] + 1).tolist(),
+            "direction": int(order["direction"] * sense), "input_travel": (order["steps"] * unit).tolist(),
+            "input_travel_deg": None, "dead_points_passed": ((at_dead - first) * unit).tolist(),
+            "dead_points_passed_deg": None,
+            "mobility": {"input": "slider", "range": span if loop.bounded else None},
+            "transmission_angle_deg": None, "task_travel": float(order["used"][2] * unit),
+            "task_travel_deg": None}
 
 
 # -- another joint as the input -----------------------------------------------------------------
@@ -361,8 +398,8 @@ def input_dead_points(man: Manifold, loop: Loop, driving: str, spread: float
     turns : int
         How often an angle input turns round over one period of the circuit (0 for a slide).
     """
-    n = _samples(man, spread, loop.period, 16)
-    h = loop.period / n
+    n = _samples(man, spread, loop.extent, 16)
+    h = loop.extent / n
     grid = np.arange(n, dtype=float) * h
     v = _input_along(man, loop, grid, driving)
     angular = man.chain.inputs[driving] == "angle"
@@ -374,7 +411,7 @@ def input_dead_points(man: Manifold, loop: Loop, driving: str, spread: float
     ext = np.flatnonzero(prev * dv < 0)
     curve = dv[ext] - prev[ext]
     shift = -h * (dv[ext] + prev[ext]) / (2 * np.where(curve != 0, curve, 1.0))
-    dead = np.asarray((grid[ext] + np.clip(shift, -h, h)) % loop.period, dtype=float)
+    dead = np.asarray(loop.wrap(grid[ext] + np.clip(shift, -h, h)), dtype=float)
     values = _input_along(man, loop, dead, driving) if dead.size else np.zeros(0)
     if angular and values.size:
         values = values % (2 * np.pi)
@@ -406,12 +443,12 @@ def input_defects(man: Manifold, loop: Loop, s: Array, order: dict[str, Any], dr
     start, d, length = order["used"]
     k = _samples(man, spread, length, 2, 1)
     # The stretch used, with the locations on it, unwrapped as one motion.
-    rel = np.r_[np.linspace(0.0, length, k), np.minimum((d * (s - start)) % period, length)]
+    rel = np.r_[np.linspace(0.0, length, k), np.minimum(_wrap(d * (s - start), period), length)]
     ordered = np.argsort(rel, kind="stable")
     v = np.empty(len(rel))
     v[ordered] = _input_along(man, loop, start + d * rel[ordered], driving)
     path, at = v[:k], v[k:]
-    h = min(_step(man, spread), period / 4)
+    h = min(_step(man, spread), loop.extent / 4)
     leave = _input_along(man, loop, s[0] + order["direction"] * np.array([0.0, h]), driving)
     sense = 1 if leave[1] >= leave[0] else -1
     steps = sense * np.diff(at)
@@ -509,14 +546,19 @@ def reach(chain: Chain, centre: Array, params: Array) -> float:
 
 
 def degeneracy(chain: Chain, q: Array, params: Array, spread: float, design: dict[str, Any],
-               task_travel_deg: float | None, limits: Any = None) -> dict[str, Any]:
-    """``input_travel_deg``, ``link_ratio``, ``size``, ``degenerate`` and its ``reasons``.
+               task_travel_deg: float | None, limits: Any = None, task_travel: float | None = None,
+               length: float = 1.0) -> dict[str, Any]:
+    """``input_travel_deg``, ``input_travel``, ``link_ratio``, ``size``, ``degenerate`` and
+    its ``reasons``.
 
-    ``limits`` holds ``min_travel_deg``, ``max_link_ratio`` and ``max_size`` (the request's
-    ``options.degenerate``); None takes :data:`MIN_TRAVEL_DEG`, :data:`MAX_LINK_RATIO`,
-    :data:`MAX_SIZE`.
+    ``task_travel_deg`` is an angle input's travel over the task, ``task_travel`` a slide
+    input's (task units, ``length`` per image unit), compared with :data:`MIN_TRAVEL_SPREAD`
+    task spreads.  ``limits`` holds ``min_travel_deg``, ``max_link_ratio`` and ``max_size``
+    (the request's ``options.degenerate``); None takes :data:`MIN_TRAVEL_DEG`,
+    :data:`MAX_LINK_RATIO`, :data:`MAX_SIZE`.
     """
     min_travel = getattr(limits, "min_travel_deg", MIN_TRAVEL_DEG)
+    min_slide = getattr(limits, "min_travel_spread", MIN_TRAVEL_SPREAD) * spread * length
     max_ratio = getattr(limits, "max_link_ratio", MAX_LINK_RATIO)
     max_size = getattr(limits, "max_size", MAX_SIZE)
     ratio = link_ratio(chain, design)
@@ -525,11 +567,14 @@ def degeneracy(chain: Chain, q: Array, params: Array, spread: float, design: dic
     if task_travel_deg is not None and task_travel_deg < min_travel:
         reasons.append(f"the input turns through only {task_travel_deg:.3g} deg over the whole "
                        f"task (under {min_travel:g}): a slider or a locked joint in disguise")
+    if task_travel is not None and spread > 0 and task_travel < min_slide:
+        reasons.append(f"the input slides only {task_travel:.3g} over the whole task (under "
+                       f"{min_slide:.3g}, {min_slide / (spread * length):g} task spreads): a locked joint in disguise")
     if ratio is not None and ratio > max_ratio:
         reasons.append(f"its longest link is {ratio:.3g} times its shortest (over {max_ratio:g})")
     if reach is not None and reach > max_size:
         reasons.append(f"it reaches {reach:.3g} task spreads from the locations (over {max_size:g})")
-    return {"input_travel_deg": task_travel_deg, "link_ratio": ratio, "size": reach,
+    return {"input_travel_deg": task_travel_deg, "input_travel": task_travel, "link_ratio": ratio, "size": reach,
             "degenerate": bool(reasons), "reasons": reasons}
 
 

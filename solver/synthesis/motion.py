@@ -208,13 +208,13 @@ def _closed_circuit(fitted: Fitted, chain: ClosedChain, samples: int) -> Circuit
     if not loops or label[0] < 0:
         raise InfeasibleDesign("design: the linkage cannot be assembled at its nearest points")
     loop = loops[label[0]]
-    period = loop.period
+    period = loop.extent  # an unbounded slide's window
     if loop.branch is not None:
         kind = "full-rotation"
         origin = s_i[0]  # the full turn starts at the first location
     else:
         kind, origin = "rocking", 0.0
-    s_i = (s_i - origin) % period
+    s_i = loop.wrap(s_i - origin)
     s = np.concatenate([np.arange(samples) * period / samples, s_i])
     order = np.argsort(s, kind="stable")
     s = s[order]

@@ -152,7 +152,7 @@ def assess(task: Task, params: Array, branch: int, near: Nearest, sqdist: Array,
             driving: str = "O") -> dict[str, Any]:
         report = defects.defects(driven, task.q, near, sqdist, task.spread, design, task.length, driving)
         degen = defects.degeneracy(chain, task.q, driven.params, task.spread, design,
-                                   report.get("task_travel_deg"), limits)
+                                   report.get("task_travel_deg"), limits, report.get("task_travel"), task.length)
         return {"defects": report, "degeneracy": degen, "degenerate": degen["degenerate"],
                 "why_not_buildable": defects.why_not_buildable(report)}
 
