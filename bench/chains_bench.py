@@ -180,7 +180,7 @@ def known_tasks(chain: str, starts: int) -> dict[str, Task]:
     best = min(fits, key=lambda r: r["objective"])
     man = task.chain.manifold(np.asarray(best["params"]), best["branch"])
     loop = task.chain.loops(man)[0]
-    theta, branch = loop.place(np.linspace(0.0, loop.period, 10, endpoint=False) + 0.05)
+    theta, branch = loop.place(np.linspace(0.0, loop.extent, 10, endpoint=False) + 0.05)
     D, valid = man.evaluate(theta[:, None], 0, branch)
     assert valid.all()
     fam = task.chain.family

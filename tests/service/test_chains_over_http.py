@@ -16,8 +16,8 @@ CHAINS = sorted(path.stem for path in EXAMPLES.glob("*.json"))
 
 
 def test_every_chain_has_an_example() -> None:
-    assert CHAINS == ["planar_4r", "planar_four_bar", "planar_pr", "planar_rp", "planar_rr", "planar_rrpr",
-                      "planar_rrrp", "spatial_4c", "spatial_cc", "spherical_4r", "spherical_rr"]
+    assert CHAINS == ["planar_4r", "planar_four_bar", "planar_pr", "planar_prrp", "planar_rp", "planar_rr",
+                      "planar_rrpr", "planar_rrrp", "spatial_4c", "spatial_cc", "spherical_4r", "spherical_rr"]
 
 
 @pytest.mark.parametrize("chain", CHAINS)
@@ -56,7 +56,7 @@ def test_the_all_types_request_is_one_synthesis_merged_across_types(client: http
     assert view["status"] == "finished", view["error"]
     result = view["result"]
     assert result["chain"] == "planar_four_bar" and result["starts"]["total"] == 6
-    assert {m["chain"] for m in result["members"]} == {"planar_4r", "planar_rrrp", "planar_rrpr"}
+    assert {m["chain"] for m in result["members"]} == {"planar_4r", "planar_rrrp", "planar_rrpr", "planar_prrp"}
     objectives = [s["objective"] for s in result["solutions"]]
     assert objectives == sorted(objectives)
     assert "planar_rrrp" in {s["chain"] for s in result["solutions"]}

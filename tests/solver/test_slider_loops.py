@@ -257,7 +257,7 @@ def test_the_all_types_request_finds_a_slider_crank_at_least_as_good_as_its_gene
     objectives = [s["objective"] for s in result["solutions"]]
     assert objectives == sorted(objectives) and [s["rank"] for s in result["solutions"]] == list(
         range(1, len(objectives) + 1))
-    assert {s["chain"] for s in result["solutions"]} <= {"planar_4r", "planar_rrrp", "planar_rrpr"}
+    assert {s["chain"] for s in result["solutions"]} <= {"planar_4r", "planar_rrrp", "planar_rrpr", "planar_prrp"}
     starts = sorted(i for s in result["solutions"] for i in s["starts"])
     assert len(set(starts)) == len(starts) and set(starts) <= set(range(12))
     for sol in result["solutions"][:5]:
@@ -269,14 +269,14 @@ def test_the_all_types_request_finds_a_slider_crank_at_least_as_good_as_its_gene
 
 
 def test_the_all_types_request_is_the_members_requests_run_side_by_side() -> None:
-    """Start i of the group is start i // 3 of member i % 3, with that member's own request."""
+    """Start i of the group is start i // 4 of member i % 4, with that member's own request."""
     locs = locations("planar_rrrp", np.linspace(10, 300, 8), noise=0.02, seed=1)
-    group = solve(parse_synthesis({"chain": "planar_four_bar", "locations": locs, "starts": 6, "seed": 2}))
-    for k, chain in enumerate(["planar_4r", "planar_rrrp", "planar_rrpr"]):
+    group = solve(parse_synthesis({"chain": "planar_four_bar", "locations": locs, "starts": 8, "seed": 2}))
+    for k, chain in enumerate(["planar_4r", "planar_rrrp", "planar_rrpr", "planar_prrp"]):
         alone = solve(parse_synthesis({"chain": chain, "locations": locs, "starts": 2, "seed": 2}))
         mine = [s for s in group["solutions"] if s["chain"] == chain]
         assert [s["objective"] for s in mine] == [s["objective"] for s in alone["solutions"]]
-        assert [s["starts"] for s in mine] == [[3 * j + k for j in s["starts"]] for s in alone["solutions"]]
+        assert [s["starts"] for s in mine] == [[4 * j + k for j in s["starts"]] for s in alone["solutions"]]
 
 
 def test_the_all_types_request_takes_the_bounds_every_member_has_and_no_guesses() -> None:

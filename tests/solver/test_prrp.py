@@ -1,0 +1,300 @@
+"""planar_prrp (two PR dyads on one coupler, driven by a slide) against plain geometry:
+locations built by hand from known linkages (a circle about the first pin cut with the
+second line), defects checked by stepping the input slide in small steps."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from solver.chains import CHAINS, GROUPS, catalog
+from solver.synthesis import defects
+from solver.synthesis.evaluate import evaluate
+from solver.synthesis.multistart import Problem, prepare, solve
+from solver.synthesis.schema import parse_evaluate, parse_synthesis
+from tests.solver.chain_checks import assert_close, central_difference, check_derivatives
+
+Array = np.ndarray
+CHAIN = CHAINS["planar_prrp"]
+
+PRRP = {"line1_point": [0.0, 0.3], "line1_direction": [1.0, 0.0], "B1": [0.5, -0.2],
+        "line2_point": [0.2, 0.0], "line2_direction": [float(np.cos(1.4)), float(np.sin(1.4))],
+        "B2": [-0.9, 0.6]}
+"""The first slide ``y = 0.3``, the second through (0.2, 0) at 80.2 degrees, coupler |B1 B2| = 1.612."""
+
+PARALLEL = {"line1_point": [0.0, 0.0], "line1_direction": [1.0, 0.0], "B1": [0.0, 0.0],
+            "line2_point": [0.0, 1.0], "line2_direction": [2.0, 0.0], "B2": [0.4, 1.0]}
+"""Two parallel slides: the coupler cannot turn, and slides without end."""
+
+
+def rot(t: float) -> Array:
+    return np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+
+
+def unit(v: list[float]) -> Array:
+    return np.asarray(v, float) / np.linalg.norm(v)
+
+
+def pins_at(d: dict[str, Any], t: float, side: float) -> tuple[Array, Array] | None:
+    """The pins' world places where the first slide is at ``t`` (along its direction from its
+    point): ``B2`` where the circle of radius |B1 B2| about ``B1`` cuts the second line
+    (``side``: which cut); None where it misses."""
+    B1w = np.array(d["line1_point"]) + t * unit(d["line1_direction"])
+    u2 = unit(d["line2_direction"])
+    L2 = float(np.sum((np.array(d["B1"]) - np.array(d["B2"])) ** 2))
+    w = np.array(d["line2_point"]) - B1w
+    b, c = w @ u2, w @ w - L2
+    if b * b - c < 0:
+        return None
+    return B1w, np.array(d["line2_point"]) + (-b + side * np.sqrt(b * b - c)) * u2
+
+
+def pose(d: dict[str, Any], t: float, side: float) -> tuple[Array, float] | None:
+    """The coupler's pose (origin, angle) at input slide ``t``."""
+    pins = pins_at(d, t, side)
+    if pins is None:
+        return None
+    B1w, B2w = pins
+    rel = np.array(d["B2"]) - np.array(d["B1"])
+    psi = float(np.arctan2(*(B2w - B1w)[::-1]) - np.arctan2(rel[1], rel[0]))
+    return B1w - rot(psi) @ np.array(d["B1"]), psi
+
+
+def locations(ts: Array, sides: Array | float = 1.0, design: dict[str, Any] = PRRP, noise: float = 0.0,
+              seed: int = 0) -> list[dict[str, float]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for t, side in zip(ts, np.broadcast_to(sides, np.shape(ts))):
+        p = pose(design, t, side)
+        assert p is not None
+        o, psi = p
+        o = o + noise * rng.normal(size=2)
+        out.append({"x": float(o[0]), "y": float(o[1]), "theta_deg": float(np.degrees(psi) + 10 * noise * rng.normal())})
+    return out
+
+
+def evaluated(locs: list[dict[str, float]], design: dict[str, Any] = PRRP, branch: int = 1) -> dict[str, Any]:
+    return evaluate(parse_evaluate({"chain": "planar_prrp", "locations": locs, "design": design | {"branch": branch}}))
+
+
+def params(design: dict[str, Any] = PRRP, branch: int = 1) -> tuple[Array, int]:
+    fam = CHAIN.family
+    return fam.params_from_design(fam.design_model(True).model_validate(design | {"branch": branch}), True, 1.0)
+
+
+# -- the fit -------------------------------------------------------------------------------------
+def test_the_hand_built_linkage_passes_its_locations() -> None:
+    out = evaluated(locations(np.linspace(-0.6, 0.8, 7)))
+    assert out["objective"] < 1e-24
+    assert out["design"]["links"]["coupler"] == pytest.approx(np.hypot(1.4, 0.8), abs=1e-12)
+
+
+def test_an_exact_task_is_recovered() -> None:
+    """Every point of the Cardan circle of a PRRP's motion runs on a line, so the task is met
+    by other PRRPs too: the objective is recovered, and the design passes its locations."""
+    locs = locations(np.linspace(-0.6, 0.8, 7))
+    best = solve(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 6, "seed": 0}))["best"]
+    assert best["objective"] < 1e-10
+    assert evaluated(locs, best["design"], best["design"]["branch"])["objective"] < 1e-10
+    assert best["defects"]["buildable"]
+
+
+def test_a_noisy_tasks_result_is_at_least_as_good_as_its_generator() -> None:
+    locs = locations(np.linspace(-0.6, 0.9, 8), noise=0.03, seed=2)
+    generator = evaluated(locs)["objective"]
+    assert generator > 1e-5
+    result = solve(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 6, "seed": 1}))
+    assert result["best"]["objective"] <= generator * (1 + 1e-9)
+
+
+def test_derivatives_match_central_differences() -> None:
+    p, branch = params()
+    for b in (branch, -branch):
+        check_derivatives(CHAIN, p, np.array([[-0.5], [0.0], [0.4], [1.2]]), b)
+
+
+def test_the_outer_gradient_matches_central_differences() -> None:
+    locs = locations(np.linspace(-0.6, 0.8, 7), noise=0.05, seed=3)
+    task = prepare(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 1}))
+    p = params()[0]
+    for branch in (1, -1):
+        problem = Problem(task, branch)
+        f, g = problem.fun_grad(p)
+        assert np.isfinite(f)
+        num = central_difference(lambda x, problem=problem: np.array(problem.fun(x)), p, 1e-6)
+        assert_close(g, num, 1e-5, f"planar_prrp outer gradient, branch {branch}")
+
+
+# -- circuits and defects, by stepping the input slide ------------------------------------------------
+STEP = 1e-4
+
+
+def stepped_interval(design: dict[str, Any] = PRRP) -> tuple[float, float]:
+    """The input slides (from line1_point) between which the hand-built linkage closes, to STEP."""
+    ts = np.arange(-5.0, 5.0, STEP)
+    closes = np.array([pins_at(design, t, 1.0) is not None for t in ts])
+    assert closes.any() and not closes[0] and not closes[-1]
+    return float(ts[closes][0]), float(ts[closes][-1])
+
+
+def test_the_circuit_is_the_interval_where_the_second_pin_reaches_its_line() -> None:
+    man = CHAIN.manifold(*params())
+    loops = CHAIN.loops(man)
+    assert len(loops) == 1 and loops[0].branch is None and loops[0].bounded
+    lo, hi = stepped_interval()
+    # the loop's coordinate is the PR dyad's slide, from the line's point nearest the origin
+    offset = np.array(PRRP["line1_point"]) @ unit(PRRP["line1_direction"])
+    assert loops[0].lo + offset == pytest.approx(lo, abs=2 * STEP)
+    assert loops[0].lo + loops[0].width + offset == pytest.approx(hi, abs=2 * STEP)
+    # off the interval nothing closes, inside both branches do
+    theta = np.array([[loops[0].lo - 1e-3], [loops[0].lo + 1e-3], [loops[0].lo + loops[0].width + 1e-3]])
+    for b in (1.0, -1.0):
+        assert man.evaluate(theta, 0, np.full(3, b))[1].tolist() == [False, True, False]
+
+
+def test_the_mobility_is_the_stepped_stroke_and_the_transmission_angle_the_stepped_one() -> None:
+    ts = np.linspace(-0.6, 0.8, 7)
+    report = evaluated(locations(ts))["defects"]
+    lo, hi = stepped_interval()
+    assert report["mobility"]["input"] == "slider"
+    assert report["mobility"]["range"] == pytest.approx([lo - ts[0], hi - ts[0]], abs=2 * STEP)
+    assert report["order"] and report["branch"] and report["buildable"] and report["direction"] == 1
+    assert report["input_travel"] == pytest.approx(np.diff(ts).tolist(), abs=1e-9)
+    assert report["task_travel"] == pytest.approx(1.4, abs=1e-9) and report["task_travel_deg"] is None
+    mu, s2 = [], []
+    n2 = np.array([-unit(PRRP["line2_direction"])[1], unit(PRRP["line2_direction"])[0]])
+    for t in np.arange(ts[0], ts[-1] + STEP / 2, STEP):
+        pins = pins_at(PRRP, t, 1.0)
+        assert pins is not None
+        link = unit(list(pins[1] - pins[0]))
+        mu.append(np.degrees(np.arccos(link @ n2)))
+        s2.append(pins[1] @ unit(PRRP["line2_direction"]))
+    got = report["transmission_angle_deg"]
+    want = sorted([min(mu), max(mu)])
+    assert ([got["min"], got["max"]] == pytest.approx(want, abs=0.05)
+            or [180 - got["max"], 180 - got["min"]] == pytest.approx(want, abs=0.05))
+    assert report["stroke"] == pytest.approx(1.4, abs=1e-6)
+    assert report["output_stroke"] == pytest.approx(np.ptp(s2), abs=1e-3)
+
+
+def test_a_task_past_the_dead_point_says_where_it_passed_it() -> None:
+    """Out to the interval's end on one cut of the circle and back on the other: the coupler
+    is square to the second slide at the stepped end."""
+    lo, hi = stepped_interval()
+    assert hi == pytest.approx(exact_end(), abs=2 * STEP)
+    ts = np.array([0.2, 0.9, hi - 0.3, hi - 0.3, 0.9])
+    out = evaluated(locations(ts, np.array([1.0, 1.0, 1.0, -1.0, -1.0])))
+    report = out["defects"]
+    assert out["objective"] < 1e-20
+    assert report["order"] and not report["branch"] and not report["buildable"]
+    assert report["dead_points_passed"] == pytest.approx([hi - ts[0]], abs=2 * STEP)
+    assert report["dead_points_passed_deg"] is None
+    assert any("dead point of the slide" in why for why in out["why_not_buildable"])
+    B1w, B2w = pins_at(PRRP, hi, 1.0)  # type: ignore[misc]
+    assert abs(unit(list(B2w - B1w)) @ unit(PRRP["line2_direction"])) < 0.02  # square to the slide
+
+
+def test_locations_out_of_order_along_the_slide_are_reported() -> None:
+    """Neither way round the circuit meets 0.3 before 0.0 and 0.6 after both."""
+    out = evaluated(locations(np.array([-0.5, 0.3, 0.0, 0.6])))
+    report = out["defects"]
+    assert not report["order"] and not report["buildable"]
+    assert report["order_reached"] in ([1, 3, 2, 4], [1, 4, 2, 3])
+    assert any(why.startswith("order:") for why in out["why_not_buildable"])
+
+
+def exact_end() -> float:
+    """The interval's upper end in closed form: the first pin at the coupler's length from
+    the second line, ``n2 . (B1(t) - P2) = +-L``."""
+    u1, u2 = unit(PRRP["line1_direction"]), unit(PRRP["line2_direction"])
+    n2 = np.array([-u2[1], u2[0]])
+    L = float(np.linalg.norm(np.subtract(PRRP["B1"], PRRP["B2"])))
+    gap = n2 @ (np.array(PRRP["line1_point"]) - np.array(PRRP["line2_point"]))
+    return max((sign * L - gap) / (n2 @ u1) for sign in (1.0, -1.0))
+
+
+def test_a_slide_that_hardly_moves_is_degenerate() -> None:
+    """By the dead point the coupler swings a long way for a short slide: the first slide
+    travels 9e-7 while the coupler's origin moves about 1e-4 (the pin on the second
+    slide moves as the square root of the distance to the dead point)."""
+    ts = exact_end() - np.array([1e-6, 7e-7, 4e-7, 1e-7])
+    out = evaluated(locations(ts))
+    assert out["objective"] < 1e-12 and out["driving"] == "B1"
+    assert out["degenerate"] and out["degeneracy"]["input_travel"] == pytest.approx(9e-7, rel=1e-3)
+    assert any("slides only" in r for r in out["degeneracy"]["reasons"])
+    assert not evaluated(locations(np.linspace(-0.6, 0.8, 7)))["degenerate"]
+
+
+def test_the_second_slide_drives_it_too() -> None:
+    out = evaluated(locations(np.linspace(-0.6, 0.8, 7)))
+    drivings = {d["driving"]: d for d in out["drivings"]}
+    assert set(drivings) == {"B1", "B2"} and out["driving"] == "B1"
+    second = drivings["B2"]["defects"]
+    assert second["mobility"]["input"] == "slider" and second["task_travel"] > 0
+
+
+def test_parallel_slides_slide_without_end() -> None:
+    ts = np.linspace(-1.0, 2.0, 6)
+    locs = [{"x": float(t), "y": 0.0, "theta_deg": 0.0} for t in ts]
+    man = CHAIN.manifold(*params(PARALLEL))
+    ends, assembles = CHAIN.circuit_arcs(man)
+    assert ends.size == 0 and assembles.tolist() == [True]
+    loops = CHAIN.loops(man)
+    assert len(loops) == 2 and not any(loop.bounded for loop in loops)
+    # each branch is a circuit of its own: the coupler at +-its angle to the slides
+    out = min((evaluated(locs, PARALLEL, b) for b in (1, -1)), key=lambda r: r["objective"])
+    assert out["objective"] < 1e-20 and out["design"]["branch"] == -1
+    report = out["defects"]
+    assert report["mobility"] == {"input": "slider", "range": None}
+    assert report["order"] and report["task_travel"] == pytest.approx(3.0, abs=1e-9)
+
+
+# -- degeneracy of the other chains' slide inputs --------------------------------------------------
+def test_the_slide_travel_is_checked_against_the_task_spread() -> None:
+    q = np.zeros((3, 4))
+    low = defects.degeneracy(CHAIN, q, params()[0], 2.0, {}, None, None, task_travel=0.05, length=1.0)
+    high = defects.degeneracy(CHAIN, q, params()[0], 2.0, {}, None, None, task_travel=0.5, length=1.0)
+    assert low["degenerate"] and not high["degenerate"] and high["input_travel"] == 0.5
+
+
+# -- the group, the catalogue, pictures and motion -----------------------------------------------------
+def test_the_all_types_request_finds_a_prrp_at_least_as_good_as_its_generator() -> None:
+    assert CHAIN in GROUPS["planar_four_bar"].members
+    locs = locations(np.linspace(-0.6, 0.9, 8), noise=0.02, seed=1)
+    generator = evaluated(locs)["objective"]
+    result = solve(parse_synthesis({"chain": "planar_four_bar", "locations": locs, "starts": 12, "seed": 0}))
+    mine = [s for s in result["solutions"] if s["chain"] == "planar_prrp"]
+    assert mine and mine[0]["objective"] <= generator * (1 + 1e-9)
+
+
+def test_the_catalogue_lists_it() -> None:
+    entry = {c["name"]: c for c in catalog()["chains"]}["planar_prrp"]
+    assert entry["kind"] == "closed" and entry["design_parameters"] == 8 and entry["joints"] == ["slide"]
+    assert {"line1_point", "line1_direction", "B1", "line2_point", "line2_direction", "B2", "branch"} == set(
+        entry["design_fields"])
+
+
+def test_the_picture_draws_both_slides_as_lines_with_blocks() -> None:
+    from solver.plot import design_picture
+
+    body = {"chain": "planar_prrp", "locations": locations(np.linspace(-0.6, 0.8, 7)), "design": PRRP | {"branch": 1}}
+    svg = design_picture(parse_evaluate(body), "svg").decode()
+    assert svg.count('id="slide-line"') == 2 and svg.count('id="slide-block"') == 2
+    assert 'id="pivot-B1"' in svg and 'id="pivot-B2"' in svg
+
+
+def test_it_moves_as_one_along_its_circuit() -> None:
+    """/motion's samples: each pin stays on its line and |B1 B2| stays the coupler's."""
+    from solver.synthesis.motion import motion
+
+    body = {"chain": "planar_prrp", "locations": locations(np.linspace(-0.6, 0.8, 7)), "design": PRRP | {"branch": 1}}
+    out = motion(parse_evaluate(body), samples=90)
+    assert out["circuit"] == "rocking" and len(out["samples"]) >= 90
+    B1, B2 = (np.array([s["points"][n] for s in out["samples"]]) for n in ("B1", "B2"))
+    np.testing.assert_allclose(np.linalg.norm(B2 - B1, axis=1), np.hypot(1.4, 0.8), atol=1e-9)
+    np.testing.assert_allclose(B1[:, 1], 0.3, atol=1e-9)
+    u2 = unit(PRRP["line2_direction"])
+    off = B2 - np.array(PRRP["line2_point"])
+    np.testing.assert_allclose(off[:, 0] * u2[1] - off[:, 1] * u2[0], 0.0, atol=1e-9)
