@@ -111,10 +111,11 @@ def _planar(ax: Axes, fitted: mo.Fitted, D_path: Array) -> None:
     _moving_paths(ax, fitted, D_path, names)
     fixed_joints = ("O", "C", "fixed_pivot")
     for a, b in links:
-        line = a if _line_point(a) else b if _line_point(b) else None
-        block = None if line is None else b if line == a else a
-        if block in ("slider", "B", "fixed_pivot", "C", "B1", "B2"):  # a slider's line, through its block
-            _slide(ax, pts[line][0], pts[block][0], world=block not in fixed_joints)
+        on_line = a if _line_point(a) else b if _line_point(b) else None
+        block = b if on_line == a else a
+        if on_line is not None and block in ("slider", "B", "fixed_pivot", "C", "B1", "B2"):
+            # a slider's line, through its block
+            _slide(ax, pts[on_line][0], pts[block][0], world=block not in fixed_joints)
             continue
         ground = a in ("O", "C") and b in ("O", "C")
         (line,) = ax.plot(*np.stack([pts[a][0], pts[b][0]]).T, color=GROUND if ground else LINK,

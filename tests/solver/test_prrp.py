@@ -71,7 +71,8 @@ def locations(ts: Array, sides: Array | float = 1.0, design: dict[str, Any] = PR
         assert p is not None
         o, psi = p
         o = o + noise * rng.normal(size=2)
-        out.append({"x": float(o[0]), "y": float(o[1]), "theta_deg": float(np.degrees(psi) + 10 * noise * rng.normal())})
+        out.append({"x": float(o[0]), "y": float(o[1]),
+                    "theta_deg": float(np.degrees(psi) + 10 * noise * rng.normal())})
     return out
 
 
@@ -182,7 +183,7 @@ def test_the_mobility_is_the_stepped_stroke_and_the_transmission_angle_the_stepp
 def test_a_task_past_the_dead_point_says_where_it_passed_it() -> None:
     """Out to the interval's end on one cut of the circle and back on the other: the coupler
     is square to the second slide at the stepped end."""
-    lo, hi = stepped_interval()
+    _, hi = stepped_interval()
     assert hi == pytest.approx(exact_end(), abs=2 * STEP)
     ts = np.array([0.2, 0.9, hi - 0.3, hi - 0.3, 0.9])
     out = evaluated(locations(ts, np.array([1.0, 1.0, 1.0, -1.0, -1.0])))

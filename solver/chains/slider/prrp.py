@@ -33,7 +33,15 @@ from solver.chains.bound_terms import Term
 from solver.chains.planar.family import Vec2
 from solver.chains.protocol import ClosedChain, Manifold, vector_text
 from solver.chains.slider.bounds import slider_bound_terms
-from solver.chains.slider.family import PLANAR_PR, PR_FAMILY, PlanarPRDesign, PRFamily, direction, nonzero_direction, normal
+from solver.chains.slider.family import (
+    PLANAR_PR,
+    PR_FAMILY,
+    PlanarPRDesign,
+    PRFamily,
+    direction,
+    nonzero_direction,
+    normal,
+)
 from solver.shared import Array
 
 
