@@ -14,6 +14,7 @@ from solver.synthesis import defects
 from solver.synthesis.evaluate import evaluate
 from solver.synthesis.multistart import Problem, prepare, solve
 from solver.synthesis.schema import parse_evaluate, parse_synthesis
+from solver.synthesis.task import from_user
 from tests.solver.chain_checks import assert_close, central_difference, check_derivatives
 
 Array = np.ndarray
@@ -299,3 +300,27 @@ def test_it_moves_as_one_along_its_circuit() -> None:
     u2 = unit(PRRP["line2_direction"])
     off = B2 - np.array(PRRP["line2_point"])
     np.testing.assert_allclose(off[:, 0] * u2[1] - off[:, 1] * u2[0], 0.0, atol=1e-9)
+
+
+def test_the_bounds_hold_both_slides_and_both_pins() -> None:
+    locs = locations(np.linspace(-0.6, 0.8, 7))
+
+    def violated(bounds: dict[str, Any]) -> list[str]:
+        task = prepare(parse_synthesis({"chain": "planar_prrp", "locations": locs, "options": {"bounds": bounds}}))
+        fam = CHAIN.family
+        p, _ = from_user(task, *fam.params_from_design(
+            fam.design_model(True).model_validate(PRRP | {"branch": 1}), True, task.length))
+        assert task.constraints is not None
+        return sorted(set(task.constraints.outside(p)))
+
+    box = {"box": [[-1.0, -1.0], [1.0, 1.0]]}
+    assert violated({"fixed_pivot": box, "line_point": box, "moving_pivot": box}) == []
+    # the second slide (80 degrees) is within 20 degrees of the y axis, the first is not
+    assert violated({"line_direction": {"direction": [0.0, 1.0], "half_angle_deg": 20.0}}) == ["line_direction"]
+    assert violated({"line_direction": {"direction": [1.0, 0.2], "half_angle_deg": 85.0}}) == []
+    # the first line y = 0.3 misses a box below it, the second passes through it: one is enough to fail
+    below = {"box": [[-0.5, -1.0], [0.5, -0.5]]}
+    assert violated({"fixed_pivot": below}) == ["fixed_pivot"]
+    assert violated({"line_point": below}) == ["line_point"]
+    # B2 = (-0.9, 0.6) lies outside a box that holds B1 = (0.5, -0.2)
+    assert violated({"moving_pivot": {"box": [[0.0, -0.5], [1.0, 0.0]]}}) == ["moving_pivot"]

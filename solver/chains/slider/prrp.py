@@ -23,6 +23,7 @@ dyads swap.  The report adds both slides' strokes over the motion used.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from typing import Any, Literal
 
 import numpy as np
@@ -103,13 +104,29 @@ class PRRPFamily(PRFamily):
             f"branch {d['branch']:+d}"]
 
     def bound_fields(self, closed: bool) -> tuple[str, ...]:
-        return ("moving_pivot", "line_direction", "line_point")
+        return ("fixed_pivot", "moving_pivot", "line_direction", "line_point")
 
     def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
         """Each dyad's terms (:func:`solver.chains.slider.bounds.slider_bound_terms`): a
-        bound holds both slides and both pins."""
-        return [*slider_bound_terms(task, bounds, names, PR_FAMILY, 0, False),
-                *slider_bound_terms(task, bounds, names, PR_FAMILY, 4, False)]
+        bound holds both slides and both pins.  A PRRP's fixed joints are its slides, so
+        ``fixed_pivot`` holds each line through its region, as ``line_point`` does (and the
+        ``planar_four_bar`` group keeps the bound every other member has)."""
+        terms = [*slider_bound_terms(task, bounds, names, PR_FAMILY, 0, False),
+                 *slider_bound_terms(task, bounds, names, PR_FAMILY, 4, False)]
+        region = getattr(bounds, "fixed_pivot", None) if "fixed_pivot" in names else None
+        if region is not None:
+            lines = SimpleNamespace(line_point=region)
+            terms += [("fixed_pivot", term) for at in (0, 4)
+                      for _, term in slider_bound_terms(task, lines, ("line_point",), PR_FAMILY, at, False)]
+        # One term per bound, both dyads' columns side by side: a report reads a bound by name.
+        by_name: dict[str, list[Term]] = {}
+        for name, term in terms:
+            by_name.setdefault(name, []).append(term)
+
+        def joined(parts: list[Term]) -> Term:
+            return lambda P: np.concatenate([part(P) for part in parts], axis=1)
+
+        return [(name, joined(parts)) for name, parts in by_name.items()]
 
 
 class PRRPLoop(ClosedChain):
