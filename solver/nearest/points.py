@@ -224,7 +224,8 @@ def _crank_step(man: Manifold, n: int) -> float:
     steps are not capped)."""
     if not isinstance(man.chain, ClosedChain):
         return 1.0
-    return 3.0 * man.chain.input_samples(man, n)[1] / n
+    span = man.chain.input_samples(man, n)[1] if man.chain.input_slide else 2 * np.pi
+    return 3.0 * span / n
 
 
 def _one_circuit(man: Manifold[ClosedChain], grid: Array, sq: Array, n: int) -> tuple[Array, NDArray[np.int_]]:
