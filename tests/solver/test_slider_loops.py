@@ -331,7 +331,7 @@ def test_the_catalogue_lists_the_slider_chains_and_the_group() -> None:
     assert set(entries["planar_rrpr"]["design_fields"]) >= {"O", "A", "a", "C", "line_point", "line_direction"}
     (group,) = out["groups"]
     assert group["name"] == "planar_four_bar"
-    assert group["chains"] == ["planar_4r", "planar_rrrp", "planar_rrpr"]
+    assert group["chains"] == ["planar_4r", "planar_rrrp", "planar_rrpr", "planar_prrp"]
     assert group["bounds"] == ["fixed_pivot", "moving_pivot"]
 
 
