@@ -145,6 +145,12 @@ def submit_many(
         The stored syntheses, in status ``queued``. Once stored they cannot be lost: the
         same transaction picks the chunks that top the queue up, and should their enqueue
         fail, a worker's maintenance pass (:func:`worker.scheduler.recover`) enqueues them.
+        A queue that holds its window already needs no pick (the worker that takes the
+        queued job feeds the next, from rings that hold these by then), and the pick's
+        keys grow with every active synthesis: 1000 queued ones made a submission 40 ms
+        (``python bench/service_bench.py --only latency``). So a full queue, read first, is
+        read again in the transaction instead; should a worker have emptied it in between,
+        the queue is fed after the transaction (:func:`worker.scheduler.feed`).
 
     Raises
     ------
@@ -163,7 +169,12 @@ def submit_many(
         commands += more
         metas.append(meta)
     adding = [(owner, meta.id) for meta in metas]
-    commands += scheduler.pick_commands(connection, options.queue_name, c.QUEUE_WINDOW, adding)
+    queue_key = make_queue(connection, options.queue_name).key
+    full = int(connection.llen(queue_key)) >= c.QUEUE_WINDOW
+    if full:
+        commands.append(("llen", (queue_key,), {}))
+    else:
+        commands += scheduler.pick_commands(connection, options.queue_name, c.QUEUE_WINDOW, adding)
     limit = options.max_active_per_owner if owner is not None else None
     with pinned_pipeline(connection) as pipe:
         if limit is None and claim is None:
@@ -182,7 +193,10 @@ def submit_many(
         wait_for_replicas(pipe, options.min_replica_acks, options.replica_ack_timeout)
     with contextlib.suppress(RedisError):
         # Nothing to enqueue while the workers are busy: the queue holds its window already.
-        scheduler.enqueue_picks(connection, options.queue_name, picked)
+        if not full:
+            scheduler.enqueue_picks(connection, options.queue_name, picked)
+        elif int(picked) < c.QUEUE_WINDOW:  # emptied since the first read: pick now
+            scheduler.feed(connection, options.queue_name)
     return metas
 
 

@@ -82,6 +82,53 @@ def test_a_submission_whose_enqueue_fails_is_accepted_and_recovered(
     assert queue.job_ids == [fanout.chunk_job_id(meta.id, 0)]
 
 
+def test_a_submission_to_a_full_queue_sends_no_pick(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A pick's keys grow with the active syntheses; a full queue needs none.
+    real = scheduler.pick_commands
+    picks: list[int] = []
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        picks.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scheduler, "pick_commands", counted)
+    request = _request(paper_body)
+    body, options = request.model_dump(mode="json"), fanout.FarmOptions(chunk_size=2)
+    first = fanout.submit(redis_conn, body, request, options)
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert picks == [1] and queue.job_ids == [fanout.chunk_job_id(first.id, 0)]
+    later = [fanout.submit(redis_conn, body, request, options) for _ in range(3)]
+    assert picks == [1] and queue.job_ids == [fanout.chunk_job_id(first.id, 0)]
+    # Each is enlisted all the same: the feed of the worker that takes the queued job
+    # picks among them (the first synthesis has had its turn).
+    queue.pop_job_id()
+    scheduler.feed(redis_conn, c.DEFAULT_QUEUE_NAME)
+    assert queue.job_ids == [fanout.chunk_job_id(later[0].id, 0)]
+
+
+def test_a_queue_emptied_during_a_submission_is_fed_after_it(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    request = _request(paper_body)
+    body, options = request.model_dump(mode="json"), fanout.FarmOptions(chunk_size=2)
+    first = fanout.submit(redis_conn, body, request, options)
+    queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
+    real_llen = redis_conn.llen
+
+    def llen_then_dequeue(key: Any) -> Any:
+        length = real_llen(key)
+        queue.pop_job_id()  # a worker takes the queued job between the read and the transaction
+        return length
+
+    monkeypatch.setattr(redis_conn, "llen", llen_then_dequeue)
+    second = fanout.submit(redis_conn, body, request, options)
+    monkeypatch.undo()
+    assert queue.job_ids == [fanout.chunk_job_id(second.id, 0)]
+    assert first.id != second.id
+
+
 def test_a_full_quota_stores_nothing(redis_conn: Redis, paper_body: dict[str, Any]) -> None:
     request = _request(paper_body)
     body = request.model_dump(mode="json")
