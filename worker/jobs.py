@@ -52,6 +52,13 @@ the reason, rather than after every retry. Anything else (a lost Redis, a timeou
 horse) is a crash, and rq retries the job."""
 
 
+DEQUEUED_AT: float | None = None
+"""``time.time()`` when the worker took the running job (set by
+:meth:`worker.main.SynthesisWorker.execute_job` before it forks, so a horse inherits it):
+the chunk's ``pickup`` phase runs from the synthesis' creation to there, and its ``fork``
+phase from there to the job function."""
+
+
 def request_hand_back(signum: int, frame: FrameType | None) -> None:
     """Signal handler (``SIGUSR1``) that sets :data:`HAND_BACK`."""
     HAND_BACK.set()
@@ -174,6 +181,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         ``{"chunk", "state", "ran", "worker", "given_back"}``: small, it lands in rq's job
         result.
     """
+    entered, entered_at = time.perf_counter(), time.time()
     job = _current_job()
     connection = job.connection
     store = SynthesisStore(connection)
@@ -195,6 +203,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         mine = set(record.starts)
         indices = [i for i in indices if i in mine]
     store.mark_running(synthesis_id)
+    claimed = time.perf_counter()
     ran = 0
     state = c.CHUNK_FINISHED
     given_back: list[int] = []
@@ -202,6 +211,8 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     hungry = SplitProbe(connection, worker, job.origin, c.SPLIT_POLL_INTERVAL)
     cpu_start = time.process_time()  # with the wall times, shows how much of a core it got
     wall_start = time.perf_counter()
+    computing = recording = 0.0
+    first_start: float | None = None
     try:
         task = _prepared_task(store, synthesis_id)
         saved = starts.shared_parts(task)
@@ -226,11 +237,14 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                     todo = todo[:half]
             index = todo[position]
             position += 1
+            began = time.perf_counter()
+            first_start = began if first_start is None else first_start
             try:
                 start = run_start(task, index, should_stop=probe)
             except Cancelled:
                 state = c.CHUNK_STOPPED
                 break
+            computed = time.perf_counter()
             store.record_start(synthesis_id, start, meta.ttl)
             ran += 1
             if starts.shared_parts(task) != saved:  # this start computed seeds or a pool
@@ -238,6 +252,8 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                 shared = starts.shared_state(task)
                 if shared is not None:  # always true here (a part was just computed)
                     store.save_shared_state(synthesis_id, shared, meta.ttl)
+            computing += computed - began
+            recording += time.perf_counter() - computed
     except DETERMINISTIC_ERRORS as exc:
         reason = reasons.describe(exc)
         if isinstance(exc, MemoryError):
@@ -262,6 +278,13 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         raise
     kept = [i for i in indices if i not in given_back and i not in given_away]
     done = len(set(kept) & store.done_indices(synthesis_id))
+    phases = {
+        **(_pickup(meta.created_at, DEQUEUED_AT, entered_at) if DEQUEUED_AT is not None else {}),
+        "claim": claimed - entered,
+        "setup": (first_start or time.perf_counter()) - claimed,
+        "starts": computing,
+        "records": recording,
+    }
     store.update_chunk(
         synthesis_id,
         chunk,
@@ -270,6 +293,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         done=done,
         finished_at=utc_now(),
         cpu_s=time.process_time() - cpu_start,
+        phases=phases,
     )
     seconds = time.perf_counter() - wall_start
     if ran:
@@ -299,6 +323,15 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         "worker": worker,
         "given_back": len(given_back),
     }
+
+
+def _pickup(created_at: str | None, dequeued_at: float, entered_at: float) -> dict[str, float]:
+    """The ``pickup`` (creation to dequeue; none for a synthesis without its creation
+    time) and ``fork`` (dequeue to the job function) phases, in seconds."""
+    fork = {"fork": entered_at - dequeued_at}
+    if not created_at:
+        return fork
+    return {"pickup": dequeued_at - datetime.fromisoformat(created_at).timestamp()} | fork
 
 
 def _describe_missing(chunks: list[ChunkRecord], missing: set[int]) -> str:

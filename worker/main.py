@@ -120,6 +120,7 @@ class SynthesisWorker(Worker):
 
     def execute_job(self, job: Job, queue: Queue) -> None:
         """Run one of our jobs; refuse anything else with a logged error."""
+        worker.jobs.DEQUEUED_AT = time.time()  # a forked horse inherits it
         with contextlib.suppress(RedisError):  # the note expires anyway
             scheduler.no_longer_idle(self.connection, self.name)
         refused = trust.refusal(job)

@@ -208,6 +208,12 @@ class ChunkRecord:
     started_at: str | None = None
     finished_at: str | None = None
     cpu_s: float | None = None
+    phases: dict[str, float] = field(default_factory=dict)
+    """Seconds of the latest attempt's parts (:func:`worker.jobs.run_chunk`): ``pickup``
+    (the synthesis' creation to the worker's dequeue), ``fork`` (from there to the job
+    function: rq's bookkeeping, the fork), ``claim`` (to the
+    chunk record marked running), ``setup`` (the task prepared, to the first start),
+    ``starts`` (their compute) and ``records`` (their writes, with the shared state)."""
 
     @property
     def worker(self) -> str | None:

@@ -168,6 +168,27 @@ def test_a_one_chunk_synthesis_is_merged_by_its_chunk_without_a_fan_in_job(
     assert not redis_conn.sismember(scheduler.ACTIVE_KEY, sid)
 
 
+def test_a_chunk_records_where_its_time_went(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Each start sleeps 0.2 s before it runs: its compute phase holds that, and the set-up
+    # (before the first start) and the writes after each start do not.
+    _wrap_run_start(monkeypatch, lambda task, index, stop: time.sleep(0.2))
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=4)
+    monkeypatch.setattr(worker.jobs, "DEQUEUED_AT", time.time() + 5.0)  # a clock ahead
+    _drain_chunks(redis_conn)
+    store = SynthesisStore(redis_conn)
+    assert store.status(sid) == c.STATUS_FINISHED
+    (record,) = store.chunks(sid)
+    phases = record.phases
+    assert set(phases) == {"pickup", "fork", "claim", "setup", "starts", "records"}
+    # From the worker's dequeue (which a forked horse inherits), here 5 s after the POST.
+    assert phases["pickup"] >= 5.0 and -5.0 <= phases["fork"] < 0.0
+    computed = sum(r["elapsed_s"] for r in store.start_results(sid))
+    assert phases["starts"] >= computed + 4 * 0.2
+    assert 0 < phases["setup"] < 0.2 and 0 < phases["records"] < 0.2 and 0 < phases["claim"] < 0.2
+
+
 def test_a_merge_that_fails_in_the_chunk_is_left_to_the_fan_in_job(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
