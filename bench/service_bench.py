@@ -17,17 +17,24 @@ unless ``--redis-url`` names a database it may flush), and prints:
    its fan-in latency (last chunk settled to result written);
 3. a status read's CPU in this process with redis-py's pure-Python reply parser and with
    hiredis (``--only reads``);
-4. submission latency: 50 clients, each on its own keep-alive connection, POSTing back to
-   back (closed loop), then each POSTing every 0.5 s (open loop, 100 POST/s in all), for
-   one API process and for ``MOTIONSYNTH_API_WORKERS=2``; p50, p99, max and throughput.
-   No workers run, so the figures are the API's and Redis', not CPU contention with the
-   solver; the queue window is full after the first POST, as on a busy farm.
+4. submission latency (``--only latency``): 50 clients, each on its own keep-alive
+   connection, each POSTing every 0.5 s (open loop, 100 POST/s in all) while every worker
+   computes (``--workers``, 2 by default, busy with a 256-start ``planar_4r`` job submitted
+   first), in ``--latency-rounds`` runs (5) of a fresh service each; per run p50, p99, max
+   and throughput, then every run's p99. ``--only latency-idle`` gives the older figures:
+   no workers (the API's and Redis' own), closed loop then open loop, for one API process
+   and for ``MOTIONSYNTH_API_WORKERS=2``. Either way the queue window is full after the
+   first POST, as on a busy farm;
+5. a submission's own cost (``--only submit``, in this process, no API): the median of
+   :func:`worker.fanout.submit` with 100 to 2000 syntheses queued, alternately as it is and
+   with the scheduler's pick forced (as every submission sent it before a full queue
+   skipped it).
 
 Usage::
 
     python bench/service_bench.py [--redis-url redis://host:port/db] [--starts 256]
-        [--only speedup,mixed,reads,latency] [--clients 50] [--posts 2000] [--chain spatial_cc]
-        [--wait events|poll|poll,events] [--rounds 5]
+        [--only speedup,mixed,reads,latency,latency-idle,submit] [--clients 50] [--posts 2000] [--chain spatial_cc]
+        [--wait events|poll|poll,events] [--rounds 5] [--latency-rounds 5] [--workers 2]
 """
 
 from __future__ import annotations
@@ -56,6 +63,7 @@ from service.processes import LocalService
 from solver.synthesis.multistart import prepare, run_start, solve
 from solver.synthesis.schema import parse_synthesis
 from worker.storage import SynthesisStore
+from worker.warmup import warm_solver
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 FINAL = ("finished", "failed", "canceled")
@@ -278,6 +286,25 @@ async def _clients(
     return latencies, wall
 
 
+BUSY_JOB = ("planar_4r.json", 256)
+"""The job that keeps every worker computing while the latency is measured (minutes of
+work on two cores: it outlasts the POSTs)."""
+
+
+def keep_busy(client: httpx.Client, redis_url: str, workers: int, timeout: float = 60.0) -> None:
+    """Submit :data:`BUSY_JOB` and return once ``workers`` of its chunks run at once."""
+    example, starts = BUSY_JOB
+    body = dict(json.loads((EXAMPLES / example).read_text()), starts=starts)
+    sid = client.post("/v1/syntheses", json=body).raise_for_status().json()["id"]
+    deadline = time.monotonic() + timeout
+    with Redis.from_url(redis_url) as redis:
+        store = SynthesisStore(redis)
+        while sum(r.state == "running" for r in store.chunks(sid)) < workers:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{workers} chunks of the busy job did not start in {timeout:g} s")
+            time.sleep(0.05)
+
+
 def submission_latency(
     redis_url: str,
     body: dict[str, Any],
@@ -286,16 +313,33 @@ def submission_latency(
     clients: int,
     posts: int,
     interval: float | None,
+    workers: int = 0,
+    name: str = "",
 ) -> tuple[list[float], float]:
-    """Latencies (s) of ``posts`` POSTs from ``clients`` connections, and their wall time."""
+    """Latencies (s) of ``posts`` POSTs from ``clients`` connections, and their wall time;
+    with ``workers``, all of them computing (:func:`keep_busy`) meanwhile."""
     flush(redis_url)
     settings = {"api_workers": api_workers}
-    with LocalService(
-        redis_url, workers=0, log_dir=log_dir / f"api{api_workers}", settings=settings
-    ) as service:
+    folder = log_dir / (name or f"api{api_workers}")
+    with LocalService(redis_url, workers=workers, log_dir=folder, settings=settings) as service:
+        if workers:
+            with httpx.Client(base_url=service.base_url, timeout=30) as client:
+                keep_busy(client, redis_url, workers)
         result = asyncio.run(_clients(service.port, body, clients, posts, interval))
     flush(redis_url)
     return result
+
+
+def print_latency(latencies: list[float], wall: float, heading: str) -> float:
+    """Print one run's p50, p99, max and throughput under ``heading``; return its p99 (s)."""
+    p50, p99 = (percentile(latencies, q) * 1e3 for q in (0.50, 0.99))
+    print(heading)
+    print(
+        f"  p50 {p50:7.1f} ms   p99 {p99:7.1f} ms   max {max(latencies) * 1e3:7.1f} ms"
+        f"   throughput {len(latencies) / wall:6.0f} POST/s"
+        f"   (load average {os.getloadavg()[0]:.2f})"
+    )
+    return p99 / 1e3
 
 
 @contextlib.contextmanager
@@ -346,6 +390,38 @@ def status_reads(redis_url: str, body: dict[str, Any], reads: int = 500) -> dict
     return times
 
 
+def submission_cost(redis_url: str, body: dict[str, Any], sizes: tuple[int, ...] = (100, 500, 1000, 2000)
+                    ) -> list[tuple[int, float, float]]:
+    """``(queued, with the pick forced, as it is)``: median seconds of a submission with that
+    many syntheses queued behind a full chunk queue (no worker takes them)."""
+    from worker import fanout
+
+    flush(redis_url)
+    request = parse_synthesis(body)
+    dumped, options = request.model_dump(mode="json"), fanout.FarmOptions()
+    rows = []
+    with Redis.from_url(redis_url) as redis:
+        real_llen = redis.llen
+        queued = 0
+        for size in sizes:
+            while queued < size:
+                fanout.submit(redis, dumped, request, options)
+                queued += 1
+            times: dict[bool, list[float]] = {True: [], False: []}
+            for k in range(100):
+                forced = k % 2 == 0
+                # An empty queue to the first read: the pick is sent, as it always was.
+                redis.llen = (lambda key: 0) if forced else real_llen  # type: ignore[method-assign]
+                t0 = time.perf_counter()
+                fanout.submit(redis, dumped, request, options)
+                times[forced].append(time.perf_counter() - t0)
+                queued += 1
+            redis.llen = real_llen  # type: ignore[method-assign]
+            rows.append((size, statistics.median(times[True]), statistics.median(times[False])))
+    flush(redis_url)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -363,6 +439,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="rounds of the speed-up's runs (the summary gives their medians)")
     parser.add_argument("--clients", type=int, default=50)
     parser.add_argument("--posts", type=int, default=2000)
+    parser.add_argument("--latency-rounds", type=int, default=5,
+                        help="runs of the submission latency while the workers compute")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="workers computing during the submission latency")
     args = parser.parse_args(argv)
     parts = set(args.only.split(","))
 
@@ -391,8 +471,28 @@ def main(argv: list[str] | None = None) -> int:
             print(f"status read of a {args.starts}-start {args.chain} synthesis, CPU per read:")
             for name, ms in times.items():
                 print(f"  {name:12s} reply parser: {ms:6.3f} ms")
+        latency_body = dict(body, starts=32)
+        if "submit" in parts:
+            print("a submission's cost behind a full chunk queue (fanout.submit, median of 50):")
+            for size, forced, now_ in submission_cost(redis_url, latency_body):
+                print(f"  {size:5d} queued: {forced * 1e3:6.2f} ms with the pick,"
+                      f" {now_ * 1e3:6.2f} ms without ({forced / now_:.1f}x)")
         if "latency" in parts:
-            latency_body = dict(body, starts=32)
+            p99s = []
+            for round_ in range(1, args.latency_rounds + 1):
+                latencies, wall = submission_latency(
+                    redis_url, latency_body, log_dir, 1, args.clients, args.posts, 0.5,
+                    workers=args.workers, name=f"busy{round_}",
+                )  # fmt: skip
+                p99s.append(print_latency(
+                    latencies, wall,
+                    f"submission latency, run {round_} of {args.latency_rounds}: "
+                    f"{len(latencies)} POSTs, {args.clients} clients every 0.5 s each, "
+                    f"{args.workers} workers computing, 1 API process:",
+                ))  # fmt: skip
+            print(f"  p99 of each run: {', '.join(f'{p * 1e3:.1f}' for p in p99s)} ms"
+                  f"   (worst {max(p99s) * 1e3:.1f} ms)")
+        if "latency-idle" in parts:
             for api_workers in (1, 2):
                 for interval in (None, 0.5):
                     latencies, wall = submission_latency(
@@ -400,16 +500,10 @@ def main(argv: list[str] | None = None) -> int:
                         args.posts, interval,
                     )  # fmt: skip
                     mode = "back to back" if interval is None else f"every {interval:g} s each"
-                    p50, p99 = (percentile(latencies, q) * 1e3 for q in (0.50, 0.99))
-                    worst = max(latencies) * 1e3
-                    print(
+                    print_latency(
+                        latencies, wall,
                         f"submission latency, {len(latencies)} POSTs, {args.clients} clients "
-                        f"{mode}, {api_workers} API process(es):"
-                    )
-                    print(
-                        f"  p50 {p50:7.1f} ms   p99 {p99:7.1f} ms   max {worst:7.1f} ms"
-                        f"   throughput {len(latencies) / wall:6.0f} POST/s"
-                        f"   (load average {os.getloadavg()[0]:.2f})"
+                        f"{mode}, {api_workers} API process(es), no workers:",
                     )
     return 0
 
@@ -447,14 +541,18 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     """
     print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
     waits = args.wait.split(",")
+    # As a worker does before its first job: the first solve here would otherwise load the
+    # kernels inside the one-process time that the workers are measured against.
+    warm_solver(quiet=True)
     bests: set[float] = set()
     ceilings: list[float] = []
     ratios: dict[str, list[float]] = {wait: [] for wait in waits}
+    overheads: dict[str, list[float]] = {wait: [] for wait in waits}
     for round_ in range(1, args.rounds + 1):
         print(f" round {round_} of {args.rounds}")
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), time.process_time()
         local = solve(parse_synthesis(body))
-        in_process = time.perf_counter() - t0
+        in_process, in_process_cpu = time.perf_counter() - t0, time.process_time() - cpu0
         bests.add(local["best"]["objective"])
         print(f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}")
         in_two = two_processes(body)
@@ -477,6 +575,12 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
                     print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
                 print("    CPU: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["cpu"].items()))
             ratios[wait].append(runs[1]["wall_s"] / runs[2]["wall_s"])
+            overheads[wait].append(runs[1]["wall_s"] / in_process)
+            # CPU seconds do not depend on what else the machine runs, as wall times do.
+            spent = sum(v for k, v in runs[1]["cpu"].items() if k != "Redis")
+            print(f"  1 worker / one process:   {overheads[wait][-1]:7.2f} x wall,"
+                  f" {spent / in_process_cpu:.2f} x CPU (API, worker and horses:"
+                  f" {spent:.2f} s against {in_process_cpu:.2f} s)")
             print(f"  speed-up 1 -> 2 workers:  {ratios[wait][-1]:7.2f} x   "
                   f"({ratios[wait][-1] / ceilings[-1]:.0%} of the ceiling)")
     print(f" over {args.rounds} round(s), medians:")
@@ -487,6 +591,8 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
         print(f"  speed-up 1 -> 2 workers, {wait:6s}: {statistics.median(values):.2f} x"
               f"   (rounds: {', '.join(f'{x:.2f}' for x in values)};"
               f" {statistics.median(shares):.0%} of the ceiling)")
+        print(f"  1 worker / one process, {wait:6s}: {statistics.median(overheads[wait]):.2f} x"
+              f"   (rounds: {', '.join(f'{x:.2f}' for x in overheads[wait])})")
     print(f"  same best objective in all runs: {len(bests) == 1}")
 
 
