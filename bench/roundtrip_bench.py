@@ -9,8 +9,9 @@ event on the client's event stream; the synthesis' own compute (``elapsed_s``); 
 the wall time went (:func:`phases`).
 
 ``--against PATH`` runs a second service beside the first, on its own redis-server, from
-the checkout at PATH (its ``PYTHONPATH``), and alternates the two round by round, so that
-the before and the after meet the same load; phases that PATH's records lack print nan.
+the checkout at PATH (its ``PYTHONPATH``), and alternates the two within each round (each
+round opened by the next one), so that the before and the after meet the same load;
+phases that PATH's records lack print nan.
 ``--simple`` runs a service whose workers are rq's ``SimpleWorker`` (``bench/simple_worker.py``:
 no fork per job) beside the forking one, the same way.
 
@@ -150,7 +151,10 @@ def main(argv: list[str] | None = None) -> int:
                 # A new seed each round, as each edit of a live session is a new task: a
                 # worker's caches of seeds and pools (a SimpleWorker keeps them) do not help.
                 seeded = body | {"seed": body.get("seed", 0) + 1 + round_}
-                for label, (client, url) in services.items():
+                # Each round starts with the next service: the first of a round was measured
+                # slower (a warm page cache, an idle core?), whichever tree it ran.
+                order = list(services.items())
+                for label, (client, url) in order[round_ % len(order):] + order[:round_ % len(order)]:
                     runs[label].append(round_trip(client, url, seeded))
             for label, trips in runs.items():
                 print(f"{name}, {label} ({args.workers} workers, median of {args.rounds}):")
