@@ -23,10 +23,11 @@ a kinked objective or a runaway design).
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
 baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
-(their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
-and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
-closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
-closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
+(their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too),
+``six-subsets`` (4R seeds of six subsets of five, the eight best kept, as before
+``FOUR_R_SEED_SUBSETS``: a baseline) and ``unpaired``: each start from two random dyads
+fitted alone for a few iterations, the closed-chain starts before the dyad pool (the
+pool's cost is in the first start's time).  Open chains without a closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
 search the grid for nearer basins too, as before the stale-basin rounds caught them at the
 end of each descent.
 
@@ -34,6 +35,7 @@ With ``--known``, planar closed chains also run two tasks of a known mechanism
 (:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
+        [--strategies default six-subsets]
     python bench/chains_bench.py --task examples/planar_rrrp.json --starts 16 \
         --chains planar_4r planar_rrrp planar_rrpr planar_pr planar_rp planar_rr
 """
@@ -88,16 +90,26 @@ def setting(owner: Any, name: str, value: Any) -> Iterator[None]:
     saved = getattr(owner, name)
     setattr(owner, name, value)
     solver_starts._POOLS.clear()
+    solver_starts._SEEDS.clear()
     try:
         yield
     finally:
         setattr(owner, name, saved)
         solver_starts._POOLS.clear()
+        solver_starts._SEEDS.clear()
 
 
 def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains from two random dyads each fitted alone (the starts before the pool)."""
     with setting(solver_starts, "PAIR_FROM_POOL", False):
+        return default_runs(task, starts)
+
+
+def six_subsets(task: Task, starts: int) -> list[dict[str, Any]]:
+    """4R seeds as before :data:`solver.synthesis.starts.FOUR_R_SEED_SUBSETS`: the eight best
+    of the six spread subsets' (the open chains' count), the dyad pool's pairs after them."""
+    with setting(solver_starts, "FOUR_R_SEED_SUBSETS", solver_starts.SEED_SUBSETS), \
+            setting(solver_starts, "FOUR_R_SEED_STARTS", solver_starts.SEED_STARTS):
         return default_runs(task, starts)
 
 
@@ -155,6 +167,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
         out["slider-pool"] = slider_pool
+        if CHAINS[chain].dyad2 is CHAINS[chain].dyad:
+            out["six-subsets"] = six_subsets
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
@@ -207,6 +221,8 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=8, help="seeded starts per chain and strategy")
     parser.add_argument("--chains", nargs="+", default=list(CHAINS), choices=list(CHAINS))
     parser.add_argument("--quick", action="store_true", help="the default strategy only")
+    parser.add_argument("--strategies", nargs="+", default=None,
+                        help="run only these of each chain's strategies (default: all of them)")
     parser.add_argument("--known", action="store_true",
                         help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
     parser.add_argument("--task", type=Path, default=None,
@@ -230,7 +246,8 @@ def main() -> None:
         if args.known and CHAINS[chain].closed and CHAINS[chain].family.name == "planar":
             tasks.extend((f"{chain}/{name}", t) for name, t in known_tasks(chain, args.starts).items())
     for chain, task in tasks:
-        runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()}
+        runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()
+                if args.strategies is None or name in args.strategies}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
         figures = {}
         for name, rs in runs.items():
@@ -243,7 +260,7 @@ def main() -> None:
                   f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        for baseline in ("numpy-objective", "slider-pool"):
+        for baseline in ("numpy-objective", "slider-pool", "six-subsets"):
             if baseline in figures:
                 (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
                 print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)

@@ -18,6 +18,7 @@ closed chain's: pairs from its dyad pool).
 from __future__ import annotations
 
 import hashlib
+import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -71,6 +72,21 @@ whose pairs run away at once (on the paper's planar_4r task two of the six pool 
 reached over 100 spreads, and their 18 pairs of 30 ended within two iterations, each
 paying a global search on a grid as fine as the design is large); inf keeps every optimum
 (``bench/chains_bench.py`` compares the two)."""
+
+FOUR_R_SEED_SUBSETS = 24
+"""Subsets of five solved per task for a 4R's seeds (:func:`seed_subsets`): a 4R seed is a
+pair of one subset's dyads and its fit to the whole task ranks it, so more subsets give
+more good seeds to rank.  On the paper's task the best 32 seeds of 24 subsets reached the
+best 10 times, where the 8 of six subsets reached it 3 times and the dyad pool's pairs
+after them 3 times in 24, at twice a seed's time per start (``bench/chains_bench.py``,
+``six-subsets``); their scoring is compiled (:func:`_branch_scorer`)."""
+
+FOUR_R_SEED_STARTS = 32
+"""Exact seeds kept as a 4R's starts, best objective on the whole task first: the dyad
+pool's pairs follow them."""
+
+SUBSET_SEED = 1 << 41
+""":func:`seed_subsets` draws its further subsets from ``default_rng([SUBSET_SEED, n])``."""
 
 _POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
 _POOLS_KEPT = 8
@@ -147,6 +163,35 @@ def spread_subsets(n: int, count: int = SEED_SUBSETS) -> list[list[int]]:
     return out
 
 
+def seed_subsets(n: int, count: int) -> list[list[int]]:
+    """:func:`spread_subsets`, then further distinct subsets of five drawn at random
+    (``default_rng([SUBSET_SEED, n])``, a function of ``n`` alone) until there are ``count``
+    of them or none is left.
+
+    Returns
+    -------
+    list of list of int
+        Sorted location indices, five each.
+    """
+    out = spread_subsets(n, count)
+    total = math.comb(n, 5)
+    rng = np.random.default_rng([SUBSET_SEED, n])
+    seen = {tuple(s) for s in out}
+    while len(out) < min(count, total):
+        subset = tuple(sorted(int(i) for i in rng.choice(n, 5, replace=False)))
+        if subset not in seen:
+            seen.add(subset)
+            out.append(list(subset))
+    return out
+
+
+def _four_r(task: Task) -> bool:
+    """A closed chain of two like rotary dyads (a planar or spherical 4R): no slider four-bar
+    (its dyads differ) nor a spatial one (it starts from its spherical indicatrix)."""
+    chain = task.chain
+    return isinstance(chain, ClosedChain) and chain.dyad2 is chain.dyad and chain.family.indicatrix is None
+
+
 SEED_SOURCES = ("exact", "algebraic")
 """The seeded sources of ``starts_from``; a family gives the dyads of those it has
 (:meth:`Family.seed_dyads <solver.chains.protocol.Family.seed_dyads>`)."""
@@ -160,9 +205,19 @@ def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]
     if source not in fam.seed_sources:
         return []
     if source == "exact":
-        return [(subset, fam.seed_dyads(source, task.q, subset)) for subset in spread_subsets(len(task.q))]
+        subsets = (seed_subsets(len(task.q), FOUR_R_SEED_SUBSETS) if _four_r(task)
+                   else spread_subsets(len(task.q)))
+        return [(subset, fam.seed_dyads(source, task.q, subset)) for subset in subsets]
     every = list(range(len(task.q)))
     return [(every, fam.seed_dyads(source, task.q, every))]
+
+
+def _seen(params: Array, found: list[Array]) -> bool:
+    """Whether ``params`` agrees with one of ``found`` (each of its shape) to 1e-7 of that one's size."""
+    if not found:
+        return False
+    P = np.asarray(found)
+    return bool((np.abs(P - params).max(1) <= 1e-7 * (1 + np.abs(P).max(1))).any())
 
 
 def task_seeds(task: Task) -> Seeds:
@@ -174,7 +229,8 @@ def task_seeds(task: Task) -> Seeds:
     the task better: from an exact subset, a 4R that passes those five locations exactly
     (Burmester's five-location four-bar).  Dyads longer than :data:`SEED_SIZE` spreads are
     dropped, each source's seeds ranked by their objective on the whole task and its
-    :data:`SEED_STARTS` best kept; two are one when their parameters agree to 1e-7
+    :data:`SEED_STARTS` best kept (a 4R's :data:`FOUR_R_SEED_STARTS`, of
+    :data:`FOUR_R_SEED_SUBSETS` subsets); two are one when their parameters agree to 1e-7
     (Burmester's dyads come in one canonical form, :mod:`solver.chains.rotary.burmester`).  Cached per
     task in this process.
     """
@@ -192,6 +248,8 @@ def task_seeds(task: Task) -> Seeds:
     # Seeds are scored by the refined search whatever the task's mode: the same distances,
     # found in milliseconds where the paper's fine grid takes a fraction of a second.
     scoring = replace(task, mode="refined", resolution=None)
+    score = _branch_scorer(scoring)
+    kept = FOUR_R_SEED_STARTS if _four_r(task) else SEED_STARTS
     seeds = Seeds()
     for source in sources:
         found: list[tuple[float, Array, int]] = []
@@ -212,10 +270,10 @@ def task_seeds(task: Task) -> Seeds:
             else:
                 candidates = dyads
             for params in candidates:
-                if any(np.abs(params - p).max() <= 1e-7 * (1 + np.abs(p).max()) for _, p, _ in found):
+                if _seen(params, [p for _, p, _ in found]):
                     continue
                 if closed:
-                    better = _better_branch(scoring, params)
+                    better = _better_branch(scoring, params, score)
                     if better is not None:
                         found.append((better[0], params, better[1]))
                     continue
@@ -225,7 +283,7 @@ def task_seeds(task: Task) -> Seeds:
                 if np.isfinite(f):
                     found.append((f, params, 1))
         found.sort(key=lambda item: item[0])
-        seeds.starts.extend((p, branch, source) for _, p, branch in found[:SEED_STARTS])
+        seeds.starts.extend((p, branch, source) for _, p, branch in found[:kept])
     _SEEDS[key] = seeds
     while len(_SEEDS) > _POOLS_KEPT:
         _SEEDS.popitem(last=False)
@@ -361,10 +419,33 @@ def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | N
     return out
 
 
-def _better_branch(task: Task, params: Array) -> tuple[float, int] | None:
+Scorer = Callable[[Array, int], float]
+"""``(params, branch) -> f``: a closed chain's objective on the whole task, searched cold."""
+
+
+def _branch_scorer(task: Task) -> Scorer:
+    """How :func:`_better_branch` scores a design: the chain's compiled loop objective with no
+    warm point (each location refined from its best grid cell, and the grid's least basins
+    where a cell is nearer; :func:`solver.chains.rotary.loop_objective.rotary_4r_objective`),
+    about a tenth of the numpy search's cost, where the chain has one and the task is in
+    the refined mode at the default grid; else :meth:`Problem.fun`, a fresh one per design."""
+    loop = task.chain.compiled() if isinstance(task.chain, ClosedChain) else None
+    if loop is None or loop.objective is None or task.mode != "refined" or task.resolution is not None:
+        return lambda params, branch: Problem(task, branch).fun(params)
+    objective, N = loop.objective, len(task.q)
+    cold = np.zeros((N, task.chain.n_joints + 1))  # branch 0: no warm point
+    ones = np.ones(N)
+    tasks = {b: loop.loop_task(task.q, b) for b in (1, -1)}
+    return lambda params, branch: float(
+        objective(np.ascontiguousarray(params, dtype=np.float64), tasks[branch], cold, ones, cold)[0])
+
+
+def _better_branch(task: Task, params: Array, score: Scorer | None = None) -> tuple[float, int] | None:
+    """``(f, branch)`` of the branch on which the closed-chain design ``params`` fits the
+    task better (by ``score``, :meth:`Problem.fun` without one); None where neither assembles."""
     best: tuple[float, int] | None = None
     for branch in (1, -1):
-        f = Problem(task, branch).fun(params)
+        f = Problem(task, branch).fun(params) if score is None else score(params, branch)
         if np.isfinite(f) and (best is None or f < best[0]):
             best = (f, branch)
     return best

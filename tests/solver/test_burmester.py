@@ -206,8 +206,9 @@ def test_planar_4r_seeds_pair_exact_dyads_into_a_five_location_four_bar(seed):
     seeds = starts.task_seeds(task)
     assert seeds.subsets == [{"source": "exact", "locations": [0, 1, 2, 3, 4], "dyads": 4}]
     assert all(p.shape == (10,) for p, _, _ in seeds.starts)
-    objectives = [Problem(task, branch).fun(p) for p, branch, _ in seeds.starts]
-    assert objectives == sorted(objectives)
+    objectives = np.array([Problem(task, branch).fun(p) for p, branch, _ in seeds.starts])
+    # ranked by the compiled cold objective, which is Problem.fun's to rounding
+    assert np.all(np.diff(objectives) >= -1e-12 * (1 + objectives[:-1]))
     assert objectives[0] < 1e-18
 
 
@@ -264,7 +265,7 @@ def test_closed_chain_without_random_runs_no_pool_pairs():
     body = json.loads((EXAMPLES / "planar_4r.json").read_text())
     task = prepare(parse_synthesis(body | {"starts": 12, "options": {"starts_from": ["exact"]}}))
     n_seeds = len(starts.task_seeds(task).starts)
-    assert 0 < n_seeds <= starts.SEED_STARTS
+    assert 0 < n_seeds <= starts.FOUR_R_SEED_STARTS
     with pytest.raises(starts.NoSeedLeft):
         starts.start_with_source(task, n_seeds, lambda t, i: pytest.fail("the pool must not run"))
 

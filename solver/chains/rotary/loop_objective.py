@@ -98,9 +98,9 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
     The steps are :func:`solver.nearest.nearest_points`' with a warm start: the grid of
     :data:`GRID` crank angles on each branch, kept on the circuit whose nearest cells sum
     least (the design's branch where the crank turns fully); each warm point on that circuit
-    refined (the others from their best cell), and where a grid cell is nearer than the
-    refined point, the :data:`CANDIDATES` least local minima of that point's grid refined
-    beside it, the nearest taken (the first on a tie).
+    refined (the others from their best cell, as is a warm point of branch 0: none), and
+    where a grid cell is nearer than the refined point, the :data:`CANDIDATES` least local
+    minima of that point's grid refined beside it, the nearest taken (the first on a tie).
     """
     N = q.shape[0]
     design_branch = q[0, 4]
@@ -140,11 +140,12 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
         first[m] = np.argmin(sq[:, m])
         if not np.isfinite(sq[first[m], m]):
             return np.inf, np.zeros(10), warm_joints, warm_sign, np.zeros((N, 4)), np.full(N, np.inf)
-    # The warm points on the kept circuit, the others from their best cell.
+    # The warm points on the kept circuit, the others (and those of branch 0: no warm point,
+    # a cold evaluation's) from their best cell.
     joints, signs, rows = np.empty((N, 1)), np.empty(N), np.empty(N)
     for m in range(N):
         theta, b = warm_joints[m, 0], warm_joints[m, 1]
-        on = b == design_branch if full_turn else _arc_of(ends, assembles, theta) == kept
+        on = b != 0 and (b == design_branch if full_turn else _arc_of(ends, assembles, theta) == kept)
         if on:
             joints[m, 0], signs[m], rows[m] = theta, warm_sign[m], b
         else:
