@@ -28,8 +28,9 @@ baseline, with a ratio line).  Closed planar and spherical chains also run ``sli
 ``FOUR_R_SEED_SUBSETS``: a baseline) and ``unpaired``: each start from two random dyads
 fitted alone for a few iterations, the closed-chain starts before the dyad pool (the
 pool's cost is in the first start's time).  Open chains without a closed form
-(``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves search the grid for nearer basins too, as before the stale-basin rounds caught them at the
-end of each descent.
+(``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves search the grid
+for nearer basins too, as before the stale-basin rounds caught them at the end of each
+descent.
 
 With ``--known``, planar closed chains also run two tasks of a known mechanism
 (:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
