@@ -78,7 +78,7 @@ def test_four_r_seeds_come_from_more_subsets_and_one_is_exact(chain) -> None:
     """Ten locations of a known 4R: its seeds come from FOUR_R_SEED_SUBSETS subsets of
     five, ranked by the objective, and the best passes every location (the subsets'
     five-location four-bars include the 4R itself)."""
-    task, params, branch = _known_task(chain, 3)
+    task = _known_task(chain, 3)[0]
     seeds = starts.task_seeds(task)
     assert [s["locations"] for s in seeds.subsets] == starts.seed_subsets(10, starts.FOUR_R_SEED_SUBSETS)
     assert 0 < len(seeds.starts) <= starts.FOUR_R_SEED_STARTS
