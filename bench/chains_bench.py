@@ -16,7 +16,9 @@ strategies:
 A start succeeds when it ends within 1% of the best objective found for the chain by any
 strategy (or below ``EXACT_FIT``, an exact fit).  Printed per chain and strategy: median
 and mean seconds per start, success rate, the time to reach the best with 99% probability
-(``t_start * ceil(log(0.01) / log(1 - p))``), the strategy's best objective, the median
+(``t_start * ceil(log(0.01) / log(1 - p))``), that time plus what the first start spent
+beyond the median (``t99+``: the task's seeds, computed once per task and process), the
+strategy's best objective, the median
 outer iterations and the share of starts that converged (not stopped by the iteration cap,
 a kinked objective or a runaway design).
 
@@ -235,7 +237,7 @@ def main() -> None:
     where = "examples/" if args.task is None else str(args.task)
     print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
-              f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
+              f"{'t99 s':>8s} {'t99+ s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
     print("-" * len(header))
     tasks = []
@@ -257,8 +259,10 @@ def main() -> None:
             p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
             figures[name] = (t, time_to_best(t, p))
+            shared = max(walls[0] - t, 0.0)  # the first start computes what all share: seeds, pool
             print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
-                  f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
+                  f"{time_to_best(t, p):8.3f} {time_to_best(t, p) + shared:8.3f} "
+                  f"{min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
         for baseline in ("numpy-objective", "slider-pool", "six-subsets"):
