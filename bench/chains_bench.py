@@ -77,6 +77,9 @@ EXACT_FIT = 1e-12
 
 
 def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
+    # The shared state afresh: its cost is in the first start's time, whichever strategy ran before.
+    solver_starts._SEEDS.clear()
+    solver_starts._POOLS.clear()
     out = []
     for i in range(starts):
         t0 = time.perf_counter()

@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_an_adopted_state_gives_the_same_starts(chain_name: str) -> None:
     body = json.loads((ROOT / f"examples/{chain_name}.json").read_text())
     task = prepare(parse_synthesis(body))
-    indices = (0, 12)  # a seeded start and a random (closed: paired from the pool) one
+    # a seeded start and a random (closed: paired from the pool) one
+    indices = (0, len(starts.task_seeds(task).starts) + 4)
     first = [run_start(task, i) for i in indices]
     state = json.loads(json.dumps(starts.shared_state(task)))
     assert starts.shared_parts(task) == (True, chain_name == "planar_4r")
