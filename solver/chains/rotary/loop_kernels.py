@@ -21,6 +21,7 @@ the dual one (affine in ``c1``) the slide, and ``F_x`` is (2, 4).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -83,6 +84,27 @@ def _phi_of(A: float, B: float, C: float, branch: float) -> tuple[float, bool, f
     ratio = -C / (rho if rho > 1e-300 else 1e-300)
     valid = abs(ratio) <= 1.0 and rho > 1e-14
     return np.arctan2(B, A) + branch * np.arccos(min(max(ratio, -1.0), 1.0)), valid, rho
+
+@jit
+def _half_phi(A: float, B: float, C: float, branch: float) -> tuple[float, float, bool]:
+    """``(cos(phi / 2), sin(phi / 2), assembles)`` of :func:`_phi_of`'s ``phi``, by square roots.
+
+    With ``phi = alpha + branch beta``, ``alpha = atan2(B, A)`` in ``(-pi, pi]`` and
+    ``beta = acos(-C / rho)`` in ``[0, pi]``, both half angles lie in ``[-pi/2, pi/2]``:
+    ``cos(alpha/2) = sqrt((1 + A/rho) / 2)``, ``sin(alpha/2) = sgn(B) sqrt((1 - A/rho) / 2)``
+    (the sign of atan2's, zeros' signs included), ``cos(beta/2) = sqrt((1 - C/rho) / 2)`` and
+    ``sin(beta/2) = sqrt((1 + C/rho) / 2)``; the angle-sum formulas give ``phi / 2``'s.  Four
+    square roots where atan2, acos, cos and sin cost about twice as much (the grid's inner loop)."""
+    rho = np.hypot(A, B)
+    ratio = -C / (rho if rho > 1e-300 else 1e-300)
+    valid = abs(ratio) <= 1.0 and rho > 1e-14
+    if not valid:  # phi is :func:`_phi_of`'s clamped one, as the signs of such a row are
+        phi = np.arctan2(B, A) + branch * np.arccos(min(max(ratio, -1.0), 1.0))
+        return np.cos(phi / 2), np.sin(phi / 2), False
+    ca = A / rho
+    ca2, sa2 = np.sqrt(max(1.0 + ca, 0.0) / 2), math.copysign(np.sqrt(max(1.0 - ca, 0.0) / 2), B)
+    cb2, sb2 = np.sqrt((1.0 + ratio) / 2), branch * np.sqrt((1.0 - ratio) / 2)
+    return ca2 * cb2 - sa2 * sb2, sa2 * cb2 + ca2 * sb2, True
 
 @jit
 def _dot4(a: Array, b: Array) -> float:
@@ -378,9 +400,10 @@ def rotary_closed_grid(M1: Array, K: Array, c: float, L1: float, L2: float, grid
     ``|D - s q|^2 = |D|^2 + |q|^2 - 2 |D . q|``.
 
     The half angles' cosines and sines come from those of ``theta / 2`` and ``phi / 2`` by
-    the angle-sum formulas (the closure's three samples at phi = 0, pi/2, pi too): two
-    sines and cosines an angle and two a row, where :func:`_abc` and ``d'`` take sixteen;
-    the same numbers as :meth:`ClosedChain._evaluate`'s to rounding."""
+    the angle-sum formulas (the closure's three samples at phi = 0, pi/2, pi too), and
+    those of ``phi / 2`` by square roots (:func:`_half_phi`): two sines and cosines an angle
+    and four square roots a row, where :func:`_abc` and ``d'`` take sixteen trigonometric
+    calls; the same numbers as :meth:`ClosedChain._evaluate`'s to rounding."""
     G, N = grid.shape[0], q.shape[0]
     sq, sign = np.empty((G, N)), np.empty((G, N))
     qq = np.empty(N)
@@ -405,9 +428,8 @@ def rotary_closed_grid(M1: Array, K: Array, c: float, L1: float, L2: float, grid
         C = (f0 + f180) / 2
         abc[g, 0], abc[g, 1], abc[g, 2], abc[g, 3], abc[g, 4] = (f0 - f180) / 2, f90 - C, C, ch, sh
     for g in range(G):
-        phi, valid, _ = _phi_of(abc[g, 0], abc[g, 1], abc[g, 2], branch[g])
+        cp, sp, valid = _half_phi(abc[g, 0], abc[g, 1], abc[g, 2], branch[g])
         ch, sh = abc[g, 3], abc[g, 4]
-        cp, sp = np.cos(phi / 2), np.sin(phi / 2)
         # delta = (theta - phi) / 2, sigma = (theta + phi) / 2
         d[0], d[1] = L1 * (ch * cp + sh * sp), L1 * (sh * cp - ch * sp)
         d[2], d[3] = L2 * (sh * cp + ch * sp), L2 * (ch * cp - sh * sp)
