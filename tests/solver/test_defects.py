@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from pydantic import ValidationError
 
+from solver.synthesis import starts as seeding
 from solver.synthesis.defects import order_along
 from solver.synthesis.evaluate import evaluate
 from solver.synthesis.multistart import prepare, run_start, summarize
@@ -226,12 +227,18 @@ def defect_free(design: dict[str, Any], rows: list[dict[str, Any]], step_deg: fl
 
 @pytest.fixture(scope="module")
 def paper_starts() -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """Twelve starts on the paper's planar_4r task, run once (``require`` only filters them)."""
+    """Twelve starts on the paper's planar_4r task, run once (``require`` only filters them):
+    eight exact seeds and four of the dyad pool's pairs, some of which end degenerate."""
     body = json.loads((EXAMPLES / "planar_4r.json").read_text())
     body.pop("initial_guesses", None)
     body |= {"starts": 12, "seed": 1}
     task = prepare(parse_synthesis(body))
-    return body, [run_start(task, i) for i in range(task.total_starts)]
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(seeding, "FOUR_R_SEED_STARTS", 8)
+        seeding._SEEDS.clear()
+        runs = [run_start(task, i) for i in range(task.total_starts)]
+        seeding._SEEDS.clear()
+    return body, runs
 
 
 def summarized(body: dict[str, Any], starts: list[dict[str, Any]], require: list[str]) -> dict[str, Any]:
