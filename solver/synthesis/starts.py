@@ -78,7 +78,7 @@ FOUR_R_SEED_SUBSETS = 24
 pair of one subset's dyads and its fit to the whole task ranks it, so more subsets give
 more good seeds to rank.  On the paper's task the best 32 seeds of 24 subsets reached the
 best 10 times, where the 8 of six subsets reached it 3 times and the dyad pool's pairs
-after them 3 times in 24, at twice a seed's time per start (``bench/chains_bench.py``,
+after them 3 times in 24, at about twice a seed's time per start (``bench/chains_bench.py``,
 ``six-subsets``); their scoring is compiled (:func:`_branch_scorer`)."""
 
 FOUR_R_SEED_STARTS = 32
