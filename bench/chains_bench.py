@@ -16,24 +16,29 @@ strategies:
 A start succeeds when it ends within 1% of the best objective found for the chain by any
 strategy (or below ``EXACT_FIT``, an exact fit).  Printed per chain and strategy: median
 and mean seconds per start, success rate, the time to reach the best with 99% probability
-(``t_start * ceil(log(0.01) / log(1 - p))``), the strategy's best objective, the median
+(``t_start * ceil(log(0.01) / log(1 - p))``), that time plus what the first start spent
+beyond the median (``t99+``: the task's seeds, computed once per task and process), the
+strategy's best objective, the median
 outer iterations and the share of starts that converged (not stopped by the iteration cap,
 a kinked objective or a runaway design).
 
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
 baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
-(their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
-and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
-closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
-closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
-search the grid for nearer basins too, as before the stale-basin rounds caught them at the
-end of each descent.
+(their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too),
+``six-subsets`` (4R seeds of six subsets of five, the eight best kept, as before
+``FOUR_R_SEED_SUBSETS``: a baseline) and ``unpaired``: each start from two random dyads
+fitted alone for a few iterations, the closed-chain starts before the dyad pool (the
+pool's cost is in the first start's time).  Open chains without a closed form
+(``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves search the grid
+for nearer basins too, as before the stale-basin rounds caught them at the end of each
+descent.
 
 With ``--known``, planar closed chains also run two tasks of a known mechanism
 (:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
+        [--strategies default six-subsets]
     python bench/chains_bench.py --task examples/planar_rrrp.json --starts 16 \
         --chains planar_4r planar_rrrp planar_rrpr planar_pr planar_rp planar_rr
 """
@@ -72,6 +77,9 @@ EXACT_FIT = 1e-12
 
 
 def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
+    # The shared state afresh: its cost is in the first start's time, whichever strategy ran before.
+    solver_starts._SEEDS.clear()
+    solver_starts._POOLS.clear()
     out = []
     for i in range(starts):
         t0 = time.perf_counter()
@@ -88,16 +96,26 @@ def setting(owner: Any, name: str, value: Any) -> Iterator[None]:
     saved = getattr(owner, name)
     setattr(owner, name, value)
     solver_starts._POOLS.clear()
+    solver_starts._SEEDS.clear()
     try:
         yield
     finally:
         setattr(owner, name, saved)
         solver_starts._POOLS.clear()
+        solver_starts._SEEDS.clear()
 
 
 def unpaired(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains from two random dyads each fitted alone (the starts before the pool)."""
     with setting(solver_starts, "PAIR_FROM_POOL", False):
+        return default_runs(task, starts)
+
+
+def six_subsets(task: Task, starts: int) -> list[dict[str, Any]]:
+    """4R seeds as before :data:`solver.synthesis.starts.FOUR_R_SEED_SUBSETS`: the eight best
+    of the six spread subsets' (the open chains' count), the dyad pool's pairs after them."""
+    with setting(solver_starts, "FOUR_R_SEED_SUBSETS", solver_starts.SEED_SUBSETS), \
+            setting(solver_starts, "FOUR_R_SEED_STARTS", solver_starts.SEED_STARTS):
         return default_runs(task, starts)
 
 
@@ -155,6 +173,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
         out["slider-pool"] = slider_pool
+        if CHAINS[chain].dyad2 is CHAINS[chain].dyad:
+            out["six-subsets"] = six_subsets
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
@@ -207,6 +227,8 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=8, help="seeded starts per chain and strategy")
     parser.add_argument("--chains", nargs="+", default=list(CHAINS), choices=list(CHAINS))
     parser.add_argument("--quick", action="store_true", help="the default strategy only")
+    parser.add_argument("--strategies", nargs="+", default=None,
+                        help="run only these of each chain's strategies (default: all of them)")
     parser.add_argument("--known", action="store_true",
                         help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
     parser.add_argument("--task", type=Path, default=None,
@@ -218,7 +240,7 @@ def main() -> None:
     where = "examples/" if args.task is None else str(args.task)
     print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
-              f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
+              f"{'t99 s':>8s} {'t99+ s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
     print("-" * len(header))
     tasks = []
@@ -230,7 +252,8 @@ def main() -> None:
         if args.known and CHAINS[chain].closed and CHAINS[chain].family.name == "planar":
             tasks.extend((f"{chain}/{name}", t) for name, t in known_tasks(chain, args.starts).items())
     for chain, task in tasks:
-        runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()}
+        runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()
+                if args.strategies is None or name in args.strategies}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
         figures = {}
         for name, rs in runs.items():
@@ -239,11 +262,13 @@ def main() -> None:
             p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
             figures[name] = (t, time_to_best(t, p))
+            shared = max(walls[0] - t, 0.0)  # the first start computes what all share: seeds, pool
             print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
-                  f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
+                  f"{time_to_best(t, p):8.3f} {time_to_best(t, p) + shared:8.3f} "
+                  f"{min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        for baseline in ("numpy-objective", "slider-pool"):
+        for baseline in ("numpy-objective", "slider-pool", "six-subsets"):
             if baseline in figures:
                 (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
                 print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
