@@ -64,6 +64,20 @@ def matmul(a: Array, b: Array) -> Array:
     return out
 
 @jit
+def congruence(A: Array, B: Array) -> Array:
+    """``A^T B A`` of square matrices (n, n)."""
+    n = A.shape[0]
+    out = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for a in range(n):
+                for b in range(n):
+                    acc += A[a, i] * B[a, b] * A[b, j]
+            out[i, j] = acc
+    return out
+
+@jit
 def zy_rotation_kernel(lam: float, beta: float) -> tuple[Array, Array]:
     """:func:`solver.chains.spherical.family.zy_rotation`."""
     cl, sl = np.cos(lam / 2), np.sin(lam / 2)

@@ -66,12 +66,14 @@ def test_compiled_refinement_is_the_reference(chain_name: str, monkeypatch: pyte
     assert walked > 0, "no row walked past a dead point: the circuit walk went untested"
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
 def test_compiled_closure_coefficients(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     task = _task(chain_name)
     params, branch = start_design(task, 0)
-    theta = np.zeros((37, 2))  # open joints; only the crank angle counts
+    theta = np.zeros((37, 2 * task.chain.n_joints))  # open joints; only the crank angle counts
     theta[:, 0] = np.linspace(0, 2 * np.pi, 37)
+    if task.chain.n_joints == 2:  # a 4C's slides, which its real closure does not see
+        theta[:, 1], theta[:, 3] = np.linspace(-1, 1, 37), 0.3
     fast = task.chain._closure_abc(task.chain.manifold(params, branch), theta)
     monkeypatch.setattr(jit, "ENABLED", False)
     ref = task.chain._closure_abc(task.chain.manifold(params, branch), theta)
@@ -119,7 +121,7 @@ def test_compiled_grid_distances(chain_name: str, monkeypatch: pytest.MonkeyPatc
             assert np.allclose(fast[2][live], ref[2][live], rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
 def test_compiled_circuit_arcs(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Dead points and assembled arcs of random designs, rocking ones among them."""
     task = _task(chain_name)
@@ -139,7 +141,7 @@ def test_compiled_circuit_arcs(chain_name: str, monkeypatch: pytest.MonkeyPatch)
     assert {0, 2} <= ends_seen
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
 def test_compiled_gradient(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled Lagrange-form gradient is the reference's, which matches finite
     differences of the objective (``test_outer_gradient_matches_finite_differences`` in
@@ -175,7 +177,7 @@ def test_compiled_circuit_choice_is_the_reference() -> None:
         assert best_circuit(sq, labels.astype(np.int64), int(labels.max()) + 1) == expected
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
 def test_compiled_objective_is_the_numpy_paths(chain_name: str) -> None:
     """The 4R's objective compiled whole (``LoopKernels.objective``) against the numpy path
     around the same kernels (``Problem.fun_grad`` without it), from the same warm points at
@@ -232,3 +234,35 @@ def test_compiled_circle_basins_are_the_reference(monkeypatch: pytest.MonkeyPatc
             least = int(np.argmin(sq[:, col]))
             basins = cells[: next((i for i in range(k) if i and cells[i] == least), k)]
             assert list(np.sort(sq[basins, col], kind="stable")) == list(sq[basins, col])
+
+
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
+def test_compiled_objective_gradient_matches_finite_differences(chain_name: str) -> None:
+    """The gradient of the objective compiled whole against central differences of its own
+    ``f``, every evaluation from the same warm points (for small steps, the same basins)."""
+    from solver.chains.protocol import LoopKernels
+
+    task = _task(chain_name)
+    kernels = task.chain.compiled()
+    assert kernels is not None and kernels.objective is not None
+    checked = 0
+    for trial in range(4):
+        params, branch = start_design(task, trial)
+        problem = Problem(task, branch)
+        problem._loop = None
+        if not np.isfinite(problem.fun(params)):
+            continue
+        joints, sign = LoopKernels.loop_points(problem.warm)[:2]
+        q = LoopKernels.loop_task(task.q, branch)
+
+        def f(p: np.ndarray) -> float:
+            return float(kernels.objective(p, q, joints, sign, joints)[0])
+
+        value, grad = kernels.objective(params, q, joints, sign, joints)[:2]
+        assert value == pytest.approx(problem.fun(params), rel=1e-9)
+        h = 1e-6 * max(1.0, float(np.abs(params).max()))
+        unit = np.eye(params.size)
+        num = np.array([(f(params + h * e) - f(params - h * e)) / (2 * h) for e in unit])
+        assert np.allclose(grad, num, rtol=1e-5, atol=1e-6 * (1 + np.abs(num).max()))
+        checked += 1
+    assert checked >= 2

@@ -23,7 +23,6 @@ design's branch as a last column (:class:`RotaryLoopKernels
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from solver.chains.protocol import RotaryFamily
 from solver.chains.rotary.exact_kernels import _frames, _planar_frames, _spherical_frames
@@ -34,11 +33,11 @@ from solver.chains.rotary.loop_kernels import (
     rotary_closed_grid,
     rotary_closed_refine,
 )
-from solver.compiled_algebra import zy_rotation_kernel
+from solver.compiled_algebra import congruence, zy_rotation_kernel
 from solver.descent.compiled import LoopObjective, descent_kernel, descent_warm_up
 from solver.jit import jit
-from solver.nearest.grid_kernels import best_circuit, circle_basin_cells
-from solver.shared import CANDIDATES, GRID_DEFAULT, NEWTON_MAX_STEPS, Array
+from solver.nearest.loop_steps import challengers, keep_one_circuit, least_cells, nearest_rows, on_kept
+from solver.shared import GRID_DEFAULT, NEWTON_MAX_STEPS, Array
 
 GRID = GRID_DEFAULT["refined"][True]
 """Crank angles of the grid the compiled objective searches: the refined mode's default."""
@@ -67,27 +66,6 @@ def _follower(spherical: bool, p: Array) -> tuple[Array, Array, float, float]:
 
 
 @jit
-def _congruence(A: Array, B: Array) -> Array:
-    """``A^T B A`` of 4 x 4 matrices."""
-    out = np.zeros((4, 4))
-    for i in range(4):
-        for j in range(4):
-            acc = 0.0
-            for a in range(4):
-                for b in range(4):
-                    acc += A[a, i] * B[a, b] * A[b, j]
-            out[i, j] = acc
-    return out
-
-
-@jit
-def _arc_of(ends: Array, assembles: NDArray[np.bool_], theta: float) -> int:
-    """:meth:`ClosedChain.arc_of` of one crank angle."""
-    arc = np.searchsorted(ends, theta % (2 * np.pi)) % max(ends.size, 1)
-    return arc if assembles[arc] else -1
-
-
-@jit
 def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: Array, warm_sign: Array,
                         ) -> tuple[float, Array, Array, Array, Array, Array]:
     """``(f, grad (10,), joints (N, 2), sign (N,), D (N, 4), sqdist (N,))`` of a planar or
@@ -111,8 +89,8 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
         M1, dM1, link = _planar_frames(params[:5])
     L1, L2, dL1, dL2 = link[0], link[1], link[2], link[3]
     N2, dN2, c, dc = _follower(spherical, params[5:])
-    Q = _congruence(N2, _LINK_P)
-    K = _congruence(M1, Q)
+    Q = congruence(N2, _LINK_P)
+    K = congruence(M1, Q)
     n = GRID
     grid = np.empty((2 * n, 1))
     branch = np.empty(2 * n)
@@ -120,68 +98,36 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
         grid[g, 0] = _ANGLES[g % n]
         branch[g] = 1.0 if g < n else -1.0
     sq, sign = rotary_closed_grid(M1, K, c, L1, L2, grid, branch, target)
-    # One circuit (solver.nearest.points._one_circuit).
     ends, assembles = rotary_circuit_arcs(K, c, L1, L2)
-    labels = np.empty(2 * n, dtype=np.int64)
-    for g in range(n):
-        labels[g] = _arc_of(ends, assembles, _ANGLES[g])
-        labels[n + g] = labels[g]
-    full_turn = ends.size == 0 and labels.min() == 0
-    kept = -1
-    if not full_turn:
-        kept = best_circuit(sq, labels, int(labels.max()) + 1)
-    for g in range(2 * n):
-        keep = branch[g] == design_branch if full_turn else (
-            np.isfinite(sq[g, 0]) and labels[g] >= 0 and labels[g] == kept)
-        if not keep:
-            sq[g, :] = np.inf
-    first = np.empty(N, dtype=np.int64)
-    for m in range(N):
-        first[m] = np.argmin(sq[:, m])
-        if not np.isfinite(sq[first[m], m]):
-            return np.inf, np.zeros(10), warm_joints, warm_sign, np.zeros((N, 4)), np.full(N, np.inf)
+    full_turn, kept = keep_one_circuit(sq, _ANGLES, branch, ends, assembles, design_branch)
+    first, finite = least_cells(sq)
+    if not finite:
+        return np.inf, np.zeros(10), warm_joints, warm_sign, np.zeros((N, 4)), np.full(N, np.inf)
     # The warm points on the kept circuit, the others from their best cell.
     joints, signs, rows = np.empty((N, 1)), np.empty(N), np.empty(N)
     for m in range(N):
         theta, b = warm_joints[m, 0], warm_joints[m, 1]
-        on = b == design_branch if full_turn else _arc_of(ends, assembles, theta) == kept
-        if on:
+        if on_kept(theta, b, full_turn, kept, ends, assembles, design_branch):
             joints[m, 0], signs[m], rows[m] = theta, warm_sign[m], b
         else:
             joints[m, 0], signs[m], rows[m] = grid[first[m], 0], sign[first[m], m], branch[first[m]]
     step = 3.0 * 2 * np.pi / n
     out = rotary_closed_refine(M1, K, c, L1, L2, target, joints, signs, rows, step, NEWTON_MAX_STEPS)
     near_j, near_s, near_D, near_sq, near_b = out
-    challenged = np.empty(N, dtype=np.int64)
-    M = 0
-    for m in range(N):
-        if sq[first[m], m] < near_sq[m]:
-            challenged[M] = m
-            M += 1
-    if M > 0:
-        # Each challenged point's least grid minima (solver.nearest.points._basin_cells).
-        k = min(CANDIDATES, 2 * n)
-        R = N + k * M
-        loc = np.empty(R, dtype=np.int64)
+    loc, cell = challengers(sq, n, first, near_sq)
+    R = loc.size
+    if R > N:  # the grid basins of the points whose least cell is nearer than their refined point
         cand_q, cand_j, cand_s, cand_b = np.empty((R, 4)), np.empty((R, 1)), np.empty(R), np.empty(R)
-        for m in range(N):
-            loc[m], cand_j[m, 0], cand_s[m], cand_b[m] = m, near_j[m, 0], near_s[m], near_b[m]
-            cand_q[m] = target[m]
-        cells = circle_basin_cells(sq, n, k, challenged[:M])
-        for i in range(M):
-            m = challenged[i]
-            for pos in range(k):
-                r, g = N + pos * M + i, cells[pos, i]
-                loc[r], cand_j[r, 0] = m, grid[g, 0]
-                cand_q[r] = target[m]
-                cand_s[r], cand_b[r] = sign[g, m], branch[g]
+        for r in range(R):
+            m, g = loc[r], cell[r]
+            cand_q[r] = target[m]
+            if r < N:
+                cand_j[r, 0], cand_s[r], cand_b[r] = near_j[m, 0], near_s[m], near_b[m]
+            else:
+                cand_j[r, 0], cand_s[r], cand_b[r] = grid[g, 0], sign[g, m], branch[g]
         res_j, res_s, res_D, res_sq, res_b = rotary_closed_refine(M1, K, c, L1, L2, cand_q, cand_j, cand_s, cand_b,
                                                                   step, NEWTON_MAX_STEPS)
-        pick = np.arange(N)
-        for r in range(N, R):
-            m = loc[r]
-            if res_sq[r] < res_sq[pick[m]]:
-                pick[m] = r
+        pick = nearest_rows(loc, res_sq, N)
         near_j, near_s, near_D, near_sq, near_b = res_j[pick], res_s[pick], res_D[pick], res_sq[pick], res_b[pick]
     f = near_sq.sum()
     points = np.empty((N, 2))

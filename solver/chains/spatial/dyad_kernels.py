@@ -44,18 +44,32 @@ def _line_frame(p: Array) -> tuple[Array, Array]:
     return g, dg
 
 @jit
-def _cc_frames(p: Array) -> tuple[Array, Array]:
-    """``M = G+(g) H-(h)`` (8, 8) and ``dM`` (8, 8, 8) by the eight frame parameters
-    (:func:`solver.chains.protocol.frame_matrices`; ``h`` is the conjugate line frame)."""
-    g, dg = _line_frame(p[0:4])
-    h, dh = _line_frame(p[4:8])
-    h, dh = h * DQ_CONJ, dh * DQ_CONJ
+def cc_frame_product(g: Array, dg: Array, h: Array, dh: Array) -> tuple[Array, Array]:
+    """``G+(g) H-(h)`` (8, 8) and its derivative (8, 8, 8) by the parameters of ``g`` and
+    ``h`` (8,), whose derivatives ``dg`` and ``dh`` are (4, 8)."""
     Gp, Hm = dq_matrix(g, GPLUS_SIGN), dq_matrix(h, HMINUS_SIGN)
     dM = np.empty((8, 8, 8))
     for k in range(4):
         dM[k] = matmul(dq_matrix(dg[k], GPLUS_SIGN), Hm)
         dM[4 + k] = matmul(Gp, dq_matrix(dh[k], HMINUS_SIGN))
     return matmul(Gp, Hm), dM
+
+@jit
+def _cc_frames(p: Array) -> tuple[Array, Array]:
+    """``M = G+(g) H-(h)`` (8, 8) and ``dM`` (8, 8, 8) by the eight frame parameters
+    (:func:`solver.chains.protocol.frame_matrices`; ``h`` is the conjugate line frame)."""
+    g, dg = _line_frame(p[0:4])
+    h, dh = _line_frame(p[4:8])
+    return cc_frame_product(g, dg, h * DQ_CONJ, dh * DQ_CONJ)
+
+@jit
+def cc_follower_frames(p: Array) -> tuple[Array, Array]:
+    """A 4C's ``N2 = G+(g2*) H-(h2*)`` (8, 8) and ``dN2`` (8, 8, 8) by its second dyad's
+    eight frame parameters (:meth:`ClosedChain.matrices <solver.chains.protocol.ClosedChain.matrices>`):
+    ``h2`` is the conjugate line frame, so ``h2*`` is the line frame itself."""
+    g, dg = _line_frame(p[0:4])
+    h, dh = _line_frame(p[4:8])
+    return cc_frame_product(g * DQ_CONJ, dg * DQ_CONJ, h, dh)
 
 @jit
 def _cc_point(M: Array, x: Array, alpha: float, a: float, target: Array, d: Array, d_x: Array,

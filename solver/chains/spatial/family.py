@@ -38,7 +38,7 @@ from solver.chains.protocol import ClosedChain, OpenChain, vector_text
 from solver.chains.rotary.burmester import spherical_rr_dyads
 from solver.chains.spatial import dprime, dyad_kernels
 from solver.chains.spatial.dprime import spatial_dprime
-from solver.chains.spatial.loop_kernels import SpatialLoopKernels
+from solver.chains.spatial.loop_objective import spatial_4c_kernels
 from solver.chains.spherical.bounds import axial_bound_terms
 from solver.chains.spherical.family import (
     SPHERICAL_4R,
@@ -535,4 +535,4 @@ SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY, 0.0175, kernels=DyadKernels
              descent_warm_up(_DESCENT, np.linspace(0.1, 1.0, 10),
                              np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]]), 4)),
 ))
-SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC, 0.37, kernels=SpatialLoopKernels())
+SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC, 0.37, kernels=spatial_4c_kernels())

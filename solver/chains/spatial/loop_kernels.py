@@ -8,10 +8,15 @@ the dual one, affine in ``c1``, the slide).
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable
+from typing import Any
 
-from solver.chains.kernels import read_only
+import numpy as np
+from numpy.typing import NDArray
+
+from solver.chains.kernels import WarmUp, read_only
 from solver.chains.protocol import ClosedChain, LoopKernels, Manifold
+from solver.chains.rotary.loop_kernels import rotary_circuit_arcs, rotary_closure_abc
 from solver.chains.spatial.dprime import cc_dprime_into
 from solver.compiled_algebra import image_residual
 from solver.jit import jit
@@ -465,17 +470,92 @@ def spatial_closed_grid(M1: Array, K: Array, c: Array, alpha: float, a: float, g
     return sq, sign, slides
 
 
-class SpatialLoopKernels(LoopKernels):
-    """The compiled kernels of a spatial 4C: its refinement and grid (the closure, circuits and
-    gradient run in numpy)."""
+@jit
+def spatial_closed_gradient(M1: Array, dM1: Array, K: Array, c: Array, alpha: float, a: float, Q: Array,
+                            N2: Array, dN2: Array, P: Array, dc: Array, joints: Array, branch: Array,
+                            r: Array) -> Array:
+    """:meth:`ClosedChain._sqdist_gradient` of a 4C: ``d|D_i - s_i q_i|^2 / dp`` (N, 20) at
+    crank ``joints`` (N, 2) on ``branch`` (N,) with residuals ``r`` (N, 8).
 
-    def __init__(self) -> None:
+    Lagrange's form, ``2 r^T dD/dp - lam^T dF/dp`` at fixed open joints ``x = (theta, d1,
+    phi, c1)``, with ``lam = (F_x F_x^T)^-1 F_x g`` (2,) and ``g = 2 D_x r`` (4,): ``dD/dp`` is
+    ``dM1 d'`` for the driving frames (``dM1`` (8, 8, 8)) and ``M1 d'_link`` for its dual link
+    angle; ``dF_e/dp`` is ``2 (Q_e D) . dD/dp`` for the driving dyad, ``2 (P_e e) . (dN2 D)``
+    with ``e = N2 D`` for the follower's frames, and ``-dc[e]`` (``dc`` (2, 2)) for its link.
+    ``K``, ``Q`` and ``P`` (2, 8, 8) are the closure's forms, ``c`` (2,) its values.
+    """
+    N = joints.shape[0]
+    out = np.empty((N, 20))
+    w = _cc_scratch()
+    x, d, d_x, d_xx, d_link, S = w[0], w[1], w[2], w[3], w[4], w[5]
+    D, QD, Pe, e, Dp = np.empty(8), np.empty((2, 8)), np.empty((2, 8)), np.empty(8), np.empty(8)
+    g, F_x, G, Gi = np.empty(4), np.empty((2, 4)), np.empty((2, 2)), np.empty((2, 2))
+    for n in range(N):
+        _cc_open(joints[n, 0], joints[n, 1], branch[n], K, c, alpha, a, x, d)
+        cc_dprime_into(x, alpha, a, d, d_x, d_xx, d_link, S)
+        for i in range(8):
+            D[i] = M1[i] @ d
+        for i in range(8):
+            e[i] = N2[i] @ D
+        for k in range(2):
+            for i in range(8):
+                QD[k, i] = Q[k, i] @ D
+        for k in range(2):
+            for i in range(8):
+                Pe[k, i] = P[k, i] @ e
+        rn = r[n]
+        for p in range(4):
+            acc = 0.0
+            for i in range(8):
+                acc += (M1[i] @ d_x[p]) * rn[i]
+            g[p] = 2 * acc
+            for k in range(2):
+                F_x[k, p] = 2 * (K[k] @ d) @ d_x[p]
+        for k in range(2):
+            for l in range(2):
+                G[k, l] = F_x[k] @ F_x[l] + (1e-300 if k == l else 0.0)
+        _inv2(G, Gi)
+        b0, b1 = F_x[0] @ g, F_x[1] @ g
+        lam0, lam1 = Gi[0, 0] * b0 + Gi[0, 1] * b1, Gi[1, 0] * b0 + Gi[1, 1] * b1
+        for p in range(10):
+            for i in range(8):
+                Dp[i] = M1[i] @ d_link[p - 8] if p >= 8 else dM1[p, i] @ d
+            out[n, p] = 2 * (rn @ Dp) - lam0 * 2 * (QD[0] @ Dp) - lam1 * 2 * (QD[1] @ Dp)
+        for p in range(8):
+            for i in range(8):
+                Dp[i] = dN2[p, i] @ D
+            out[n, 10 + p] = -lam0 * 2 * (Pe[0] @ Dp) - lam1 * 2 * (Pe[1] @ Dp)
+        for l in range(2):
+            out[n, 18 + l] = lam0 * dc[0, l] + lam1 * dc[1, l]
+    return out
+
+
+def _real_closure(K: Array, c: Array, alpha: float) -> tuple[Array, float, float, float]:
+    """The 4C's real closure as a spherical 4R's, ``(K, c, L1, L2)`` of
+    :mod:`solver.chains.rotary.loop_kernels`: ``K[0]`` lives in the real block alone (the
+    frames' matrices are block lower triangular, ``link_P[0]`` reads the real part), and the
+    real part of ``d'`` is the spherical one of link factors ``(sin(alpha/2), cos(alpha/2))``."""
+    return np.ascontiguousarray(K[0, :4, :4]), float(c[0]), float(np.sin(alpha / 2)), float(np.cos(alpha / 2))
+
+
+class SpatialLoopKernels(LoopKernels):
+    """The compiled kernels of a spatial 4C: its refinement, grid, closure, circuits and
+    gradient, with its whole loop objective and descent where given
+    (:mod:`solver.chains.spatial.loop_objective`) and their warm-up calls."""
+
+    def __init__(self, objective: Callable[..., Any] | None = None, descent: Callable[..., Any] | None = None,
+                 warm_up: tuple[WarmUp, ...] = ()) -> None:
+        self.objective, self.descent = objective, descent
         one, q8 = np.ones(1), np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]])
-        K2 = np.stack([np.eye(8)] * 2)
+        eye, K2 = np.eye(8), np.stack([np.eye(8)] * 2)
+        d3 = np.zeros((8, 8, 8))
         self.warm_up = (
-            (spatial_closed_refine, (np.eye(8), K2, np.ones(2), 0.5, 0.1, q8, np.zeros((1, 2)), one, one, 1.0, 1)),
-            (spatial_closed_grid, (np.eye(8), K2, np.ones(2), 0.5, 0.1, read_only(np.zeros((1, 2))),
+            (spatial_closed_refine, (eye, K2, np.ones(2), 0.5, 0.1, q8, np.zeros((1, 2)), one, one, 1.0, 1)),
+            (spatial_closed_grid, (eye, K2, np.ones(2), 0.5, 0.1, read_only(np.zeros((1, 2))),
                                    read_only(one), q8)),
+            (spatial_closed_gradient, (eye, d3, K2, np.ones(2), 0.5, 0.1, K2, eye, d3, K2, np.eye(2),
+                                       np.zeros((1, 2)), one, q8)),
+            *warm_up,
         )
 
     @staticmethod
@@ -500,3 +580,21 @@ class SpatialLoopKernels(LoopKernels):
         sq, sign, slides = spatial_closed_grid(*self._design(man), C(grid, dtype=np.float64),
                                                C(branch, dtype=np.float64), C(q, dtype=np.float64))
         return sq, sign, slides
+
+    def closure_abc(self, man: Manifold[ClosedChain], x: Array) -> tuple[Array, Array, Array]:
+        _, K, c, alpha, _ = self._design(man)
+        return rotary_closure_abc(*_real_closure(K, c, alpha), np.ascontiguousarray(x[:, 0], dtype=np.float64))
+
+    def circuit_arcs(self, man: Manifold[ClosedChain]) -> tuple[Array, NDArray[np.bool_]]:
+        _, K, c, alpha, _ = self._design(man)
+        return rotary_circuit_arcs(*_real_closure(K, c, alpha))
+
+    def sqdist_gradient(self, man: Manifold[ClosedChain], joints: Array, branch: Array, r: Array) -> Array:
+        chain = man.chain
+        mats = chain.matrices(man)
+        M1, K, c, alpha, a = self._design(man)
+        C = np.ascontiguousarray
+        return spatial_closed_gradient(
+            M1, C(mats["dM1"][:8]), K, c, alpha, a, C(mats["Q"]), C(mats["N2"]), C(mats["dN2"][:8]),
+            C(chain.dyad2.family.link_P), C(mats["dc"], dtype=np.float64), C(joints, dtype=np.float64),
+            C(branch, dtype=np.float64), C(r, dtype=np.float64))
