@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from solver.chains.kernels import WarmUp, read_only
 from solver.chains.protocol import ClosedChain, LoopKernels, Manifold
-from solver.chains.rotary.loop_kernels import rotary_circuit_arcs, rotary_closure_abc
+from solver.chains.rotary.loop_kernels import _phi_of, _residual_half, rotary_circuit_arcs, rotary_closure_abc
 from solver.chains.spatial.dprime import cc_dprime_into
 from solver.compiled_algebra import image_residual
 from solver.jit import jit
@@ -433,100 +433,216 @@ def spatial_closed_grid(M1: Array, K: Array, c: Array, alpha: float, a: float, g
     angles of ``grid`` (G, 2) (slides zero) on ``branch`` (G,) to ``q`` (N, 8), inf where the
     chain does not assemble, at the best signs (G, N) and slides (G, N, 1).
 
-    ``D`` is affine in the slide ``d1``, ``D = D0 + d1 b`` with ``b = D(1) - D0``: for a sign
-    ``s`` the best slide is ``(s b.q - b.D0) / b.b``, which leaves
-    ``|D0 - s q|^2 - (s b.q - b.D0)^2 / b.b``."""
+    The real closure is a spherical 4R's in the real block of ``K[0]`` (link factors
+    ``(sin(alpha/2), cos(alpha/2))``): its ``A, B, C`` come from the half angles of theta by
+    the angle-sum formulas, once an angle for both branches (as
+    :func:`solver.chains.rotary.loop_kernels.rotary_closed_grid`), and phi's half angles give
+    ``d'`` without more sines.  The dual closure has no dual-by-dual block (the frames'
+    matrices are block lower triangular and ``link_P[1]`` pairs real with dual parts), so it
+    is affine in the dual part ``w + d1 S_theta + c1 S_phi`` of ``d'``: ``F1 = F0 + d1 u + c1 v``
+    with ``v`` the slope in ``c1``, and ``D`` is affine in the slide ``d1``,
+    ``D = D0 + d1 b`` with ``b = M1 (0, S_theta - (u / v) S_phi)``.  For a sign ``s`` the best
+    slide is ``(s b.q - b.D0) / b.b``, which leaves ``|D0 - s q|^2 - (s b.q - b.D0)^2 / b.b``.
+
+    By transference ``M1 = [[A, 0], [B, A]]`` with ``A`` orthogonal, so with ``Q = M1^T q`` and
+    ``e = A^T B d_r + d_d``: ``D0 . q = d' . Q``, ``|D0|^2 = |d_r|^2 + |e|^2``, ``b . q = s' . Q_d``,
+    ``b . D0 = s' . e`` and ``b . b = |s'|^2`` for ``b = M1 (0, s')``, as for the CC dyad
+    (:func:`solver.chains.spatial.dyad_kernels.spatial_cc_grid_distances`).
+    """
     G, N = grid.shape[0], q.shape[0]
     sq, sign, slides = np.empty((G, N)), np.empty((G, N)), np.empty((G, N, 1))
-    qq = np.empty(N)
+    sa, ca = np.sin(alpha / 2), np.cos(alpha / 2)
+    K0 = np.ascontiguousarray(K[0, :4, :4])
+    Krr, Krd = K[1, :4, :4], K[1, :4, 4:]
+    qq, Qm = np.empty(N), np.zeros((N, 8))  # |q|^2, M1^T q
     for n in range(N):
         qq[n] = q[n] @ q[n]
-    x, d = np.empty(4), np.empty(8)
-    D0, B = np.empty(8), np.empty(8)
-    for gi in range(G):
-        phi, valid, rho = _cc_phi(grid[gi, 0], 0.0, branch[gi], K, c, alpha, a, d)
-        valid = _cc_slide(grid[gi, 0], 0.0, phi, rho, K, c, alpha, a, x, d) and valid
-        _cc_d0(x[0], x[1], x[2], x[3], alpha, a, d)
         for i in range(8):
-            D0[i] = M1[i] @ d
-        _cc_slide(grid[gi, 0], 1.0, phi, rho, K, c, alpha, a, x, d)
-        _cc_d0(x[0], x[1], x[2], x[3], alpha, a, d)
-        for i in range(8):
-            B[i] = M1[i] @ d - D0[i]
-        gram = 1.0 / (B @ B + 1e-300)
-        base0 = D0 @ D0
-        Bd = B @ D0
+            for j in range(8):
+                Qm[n, j] += M1[i, j] * q[n, i]
+    W = np.zeros((4, 4))  # A^T B
+    for i in range(4):
+        for j in range(4):
+            for k in range(4):
+                W[i, j] += M1[k, i] * M1[4 + k, j]
+    half = G // 2
+    twice = G % 2 == 0
+    for g in range(half):
+        twice = twice and grid[g, 0] == grid[half + g, 0]
+    abc = np.empty((G, 5))  # A, B, C, cos(theta / 2), sin(theta / 2)
+    r2 = np.sqrt(0.5)
+    for g in range(G):
+        if twice and g >= half:
+            abc[g] = abc[g - half]
+            continue
+        ch, sh = np.cos(grid[g, 0] / 2), np.sin(grid[g, 0] / 2)
+        f0 = _residual_half(ch, sh, ch, sh, K0, c[0], sa, ca)  # phi = 0
+        f90 = _residual_half((ch + sh) * r2, (sh - ch) * r2, (ch - sh) * r2, (sh + ch) * r2, K0, c[0], sa, ca)
+        f180 = _residual_half(sh, -ch, -sh, ch, K0, c[0], sa, ca)
+        C = (f0 + f180) / 2
+        abc[g, 0], abc[g, 1], abc[g, 2], abc[g, 3], abc[g, 4] = (f0 - f180) / 2, f90 - C, C, ch, sh
+    dr, w, dd, e, st, sp, s_ = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    Kd = np.empty(4)
+    for g in range(G):
+        phi, valid, rho = _phi_of(abc[g, 0], abc[g, 1], abc[g, 2], branch[g])
+        ch, sh = abc[g, 3], abc[g, 4]
+        cp, sp_ = np.cos(phi / 2), np.sin(phi / 2)
+        # delta = (theta - phi) / 2, sigma = (theta + phi) / 2
+        cd, sd = ch * cp + sh * sp_, sh * cp - ch * sp_
+        cs, ss = ch * cp - sh * sp_, sh * cp + ch * sp_
+        dr[0], dr[1], dr[2], dr[3] = sa * cd, sa * sd, ca * ss, ca * cs
+        w[0], w[1], w[2], w[3] = a * cd * ca / 2, a * sd * ca / 2, -a * ss * sa / 2, -a * cs * sa / 2
+        st[0], st[1], st[2], st[3] = -sd / 2 * sa, cd / 2 * sa, cs / 2 * ca, -ss / 2 * ca  # S_theta
+        sp[0], sp[1], sp[2], sp[3] = -st[0], -st[1], st[2], st[3]  # S_phi
+        for j in range(4):  # d_r^T K1_rd
+            acc = 0.0
+            for i in range(4):
+                acc += dr[i] * Krd[i, j]
+            Kd[j] = acc
+        F0 = Kd @ w * 2 - c[1]
+        for i in range(4):
+            for j in range(4):
+                F0 += dr[i] * Krr[i, j] * dr[j]
+        u, v = 2 * (Kd @ st), 2 * (Kd @ sp)
+        solvable = abs(v) > 1e-10 * max(rho, 1e-300)
+        c1, rate = (-F0 / v, u / v) if solvable else (0.0, 0.0)
+        base0 = 0.0
+        for i in range(4):
+            dd[i] = w[i] + c1 * sp[i]
+            s_[i] = st[i] - rate * sp[i]
+        for i in range(4):
+            e[i] = dd[i] + W[i, 0] * dr[0] + W[i, 1] * dr[1] + W[i, 2] * dr[2] + W[i, 3] * dr[3]
+            base0 += dr[i] * dr[i] + e[i] * e[i]
+        gram = 1.0 / (s_ @ s_ + 1e-300)
+        Bd = s_ @ e
+        valid = valid and solvable
         for n in range(N):
-            Dq, Bq = D0 @ q[n], B @ q[n]
+            Dq = (dr[0] * Qm[n, 0] + dr[1] * Qm[n, 1] + dr[2] * Qm[n, 2] + dr[3] * Qm[n, 3]
+                  + dd[0] * Qm[n, 4] + dd[1] * Qm[n, 5] + dd[2] * Qm[n, 6] + dd[3] * Qm[n, 7])
+            Bq = s_[0] * Qm[n, 4] + s_[1] * Qm[n, 5] + s_[2] * Qm[n, 6] + s_[3] * Qm[n, 7]
             best, best_s, best_sol = np.inf, 1.0, 0.0
             for s in (1.0, -1.0):
                 rhs = s * Bq - Bd
                 sol = gram * rhs
-                v = base0 + qq[n] - 2 * s * Dq - rhs * sol
-                if s > 0 or v < best:
-                    best, best_s, best_sol = v, s, sol
-            sign[gi, n], slides[gi, n, 0] = best_s, best_sol
-            sq[gi, n] = max(best, 0.0) if valid else np.inf
+                val = base0 + qq[n] - 2 * s * Dq - rhs * sol
+                if s > 0 or val < best:
+                    best, best_s, best_sol = val, s, sol
+            sign[g, n], slides[g, n, 0] = best_s, best_sol
+            sq[g, n] = max(best, 0.0) if valid else np.inf
     return sq, sign, slides
+
+
+@jit
+def _lagrange_row(theta: float, d1: float, branch: float, M1: Array, K: Array, c: Array, alpha: float,
+                  a: float, Q: Array, N2: Array, P: Array, r: Array, w: tuple, D: Array, y: Array,
+                  z: Array) -> tuple[float, float]:
+    """One row of :func:`spatial_closed_gradient`'s Lagrange form, in place: ``d'`` and
+    ``d'_link`` in the scratch ``w`` (:func:`_cc_scratch`), ``D = M1 d'`` (8,), and the
+    covectors ``y = 2 r - lam . 2 Q D`` and ``z = -lam . 2 P N2 D`` (8,) that ``dD/dp`` and
+    ``dN2/dp D`` meet, with ``lam = (F_x F_x^T)^-1 F_x g`` and ``g = 2 D_x r``."""
+    x, d, d_x, d_xx, d_link, S, Kd = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
+    _cc_open(theta, d1, branch, K, c, alpha, a, x, d)
+    cc_dprime_into(x, alpha, a, d, d_x, d_xx, d_link, S)
+    e = np.empty(8)
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc += M1[i, j] * d[j]
+        D[i] = acc
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc += N2[i, j] * D[j]
+        e[i] = acc
+    for k in range(2):
+        for i in range(8):
+            acc = 0.0
+            for j in range(8):
+                acc += K[k, i, j] * d[j]
+            Kd[k, i] = acc
+    rm = np.zeros(8)  # M1^T r: r . (M1 v) = rm . v
+    for i in range(8):
+        for j in range(8):
+            rm[j] += M1[i, j] * r[i]
+    g, F_x = np.empty(4), np.empty((2, 4))
+    for p in range(4):
+        g[p] = 2 * (rm @ d_x[p])
+        for k in range(2):
+            F_x[k, p] = 2 * (Kd[k] @ d_x[p])
+    G, Gi = np.empty((2, 2)), np.empty((2, 2))
+    for k in range(2):
+        for l in range(2):
+            G[k, l] = F_x[k] @ F_x[l] + (1e-300 if k == l else 0.0)
+    _inv2(G, Gi)
+    b0, b1 = F_x[0] @ g, F_x[1] @ g
+    lam0, lam1 = Gi[0, 0] * b0 + Gi[0, 1] * b1, Gi[1, 0] * b0 + Gi[1, 1] * b1
+    for i in range(8):
+        qd0 = qd1 = pe0 = pe1 = 0.0
+        for j in range(8):
+            qd0 += Q[0, i, j] * D[j]
+            qd1 += Q[1, i, j] * D[j]
+            pe0 += P[0, i, j] * e[j]
+            pe1 += P[1, i, j] * e[j]
+        y[i] = 2 * r[i] - 2 * (lam0 * qd0 + lam1 * qd1)
+        z[i] = -2 * (lam0 * pe0 + lam1 * pe1)
+    return lam0, lam1
 
 
 @jit
 def spatial_closed_gradient(M1: Array, dM1: Array, K: Array, c: Array, alpha: float, a: float, Q: Array,
                             N2: Array, dN2: Array, P: Array, dc: Array, joints: Array, branch: Array,
-                            r: Array) -> Array:
+                            r: Array, rows: bool) -> Array:
     """:meth:`ClosedChain._sqdist_gradient` of a 4C: ``d|D_i - s_i q_i|^2 / dp`` (N, 20) at
-    crank ``joints`` (N, 2) on ``branch`` (N,) with residuals ``r`` (N, 8).
+    crank ``joints`` (N, 2) on ``branch`` (N,) with residuals ``r`` (N, 8); without ``rows``
+    their sum over the rows, (1, 20).
 
     Lagrange's form, ``2 r^T dD/dp - lam^T dF/dp`` at fixed open joints ``x = (theta, d1,
     phi, c1)``, with ``lam = (F_x F_x^T)^-1 F_x g`` (2,) and ``g = 2 D_x r`` (4,): ``dD/dp`` is
     ``dM1 d'`` for the driving frames (``dM1`` (8, 8, 8)) and ``M1 d'_link`` for its dual link
     angle; ``dF_e/dp`` is ``2 (Q_e D) . dD/dp`` for the driving dyad, ``2 (P_e e) . (dN2 D)``
     with ``e = N2 D`` for the follower's frames, and ``-dc[e]`` (``dc`` (2, 2)) for its link.
-    ``K``, ``Q`` and ``P`` (2, 8, 8) are the closure's forms, ``c`` (2,) its values.
+    ``K``, ``Q`` and ``P`` (2, 8, 8) are the closure's forms, ``c`` (2,) its values.  So a
+    frame parameter's term is ``y^T dM1_p d'`` (:func:`_lagrange_row`), and the sum over the
+    rows contracts ``dM1`` once with ``sum y d'^T`` (and ``dN2`` with ``sum z D^T``).
     """
     N = joints.shape[0]
-    out = np.empty((N, 20))
+    out = np.zeros((N if rows else 1, 20))
     w = _cc_scratch()
-    x, d, d_x, d_xx, d_link, S = w[0], w[1], w[2], w[3], w[4], w[5]
-    D, QD, Pe, e, Dp = np.empty(8), np.empty((2, 8)), np.empty((2, 8)), np.empty(8), np.empty(8)
-    g, F_x, G, Gi = np.empty(4), np.empty((2, 4)), np.empty((2, 2)), np.empty((2, 2))
+    d, d_link = w[1], w[4]
+    D, y, z = np.empty(8), np.empty(8), np.empty(8)
+    Yd, ZD = np.zeros((8, 8)), np.zeros((8, 8))  # sum y d'^T, sum z D^T
     for n in range(N):
-        _cc_open(joints[n, 0], joints[n, 1], branch[n], K, c, alpha, a, x, d)
-        cc_dprime_into(x, alpha, a, d, d_x, d_xx, d_link, S)
-        for i in range(8):
-            D[i] = M1[i] @ d
-        for i in range(8):
-            e[i] = N2[i] @ D
-        for k in range(2):
-            for i in range(8):
-                QD[k, i] = Q[k, i] @ D
-        for k in range(2):
-            for i in range(8):
-                Pe[k, i] = P[k, i] @ e
-        rn = r[n]
-        for p in range(4):
+        lam0, lam1 = _lagrange_row(joints[n, 0], joints[n, 1], branch[n], M1, K, c, alpha, a, Q, N2, P,
+                                   r[n], w, D, y, z)
+        row = n if rows else 0
+        for l in range(2):
             acc = 0.0
             for i in range(8):
-                acc += (M1[i] @ d_x[p]) * rn[i]
-            g[p] = 2 * acc
-            for k in range(2):
-                F_x[k, p] = 2 * (K[k] @ d) @ d_x[p]
-        for k in range(2):
-            for l in range(2):
-                G[k, l] = F_x[k] @ F_x[l] + (1e-300 if k == l else 0.0)
-        _inv2(G, Gi)
-        b0, b1 = F_x[0] @ g, F_x[1] @ g
-        lam0, lam1 = Gi[0, 0] * b0 + Gi[0, 1] * b1, Gi[1, 0] * b0 + Gi[1, 1] * b1
-        for p in range(10):
+                for j in range(8):
+                    acc += y[i] * M1[i, j] * d_link[l, j]
+            out[row, 8 + l] += acc
+            out[row, 18 + l] += lam0 * dc[0, l] + lam1 * dc[1, l]
+        if rows:
+            for p in range(8):
+                acc = acc2 = 0.0
+                for i in range(8):
+                    for j in range(8):
+                        acc += y[i] * dM1[p, i, j] * d[j]
+                        acc2 += z[i] * dN2[p, i, j] * D[j]
+                out[n, p], out[n, 10 + p] = acc, acc2
+        else:
             for i in range(8):
-                Dp[i] = M1[i] @ d_link[p - 8] if p >= 8 else dM1[p, i] @ d
-            out[n, p] = 2 * (rn @ Dp) - lam0 * 2 * (QD[0] @ Dp) - lam1 * 2 * (QD[1] @ Dp)
+                for j in range(8):
+                    Yd[i, j] += y[i] * d[j]
+                    ZD[i, j] += z[i] * D[j]
+    if not rows:
         for p in range(8):
+            acc = acc2 = 0.0
             for i in range(8):
-                Dp[i] = dN2[p, i] @ D
-            out[n, 10 + p] = -lam0 * 2 * (Pe[0] @ Dp) - lam1 * 2 * (Pe[1] @ Dp)
-        for l in range(2):
-            out[n, 18 + l] = lam0 * dc[0, l] + lam1 * dc[1, l]
+                for j in range(8):
+                    acc += dM1[p, i, j] * Yd[i, j]
+                    acc2 += dN2[p, i, j] * ZD[i, j]
+            out[0, p], out[0, 10 + p] = acc, acc2
     return out
 
 
@@ -554,7 +670,7 @@ class SpatialLoopKernels(LoopKernels):
             (spatial_closed_grid, (eye, K2, np.ones(2), 0.5, 0.1, read_only(np.zeros((1, 2))),
                                    read_only(one), q8)),
             (spatial_closed_gradient, (eye, d3, K2, np.ones(2), 0.5, 0.1, K2, eye, d3, K2, np.eye(2),
-                                       np.zeros((1, 2)), one, q8)),
+                                       np.zeros((1, 2)), one, q8, True)),
             *warm_up,
         )
 
@@ -597,4 +713,4 @@ class SpatialLoopKernels(LoopKernels):
         return spatial_closed_gradient(
             M1, C(mats["dM1"][:8]), K, c, alpha, a, C(mats["Q"]), C(mats["N2"]), C(mats["dN2"][:8]),
             C(chain.dyad2.family.link_P), C(mats["dc"], dtype=np.float64), C(joints, dtype=np.float64),
-            C(branch, dtype=np.float64), C(r, dtype=np.float64))
+            C(branch, dtype=np.float64), C(r, dtype=np.float64), True)

@@ -125,12 +125,8 @@ def spatial_4c_objective(params: Array, q: Array, warm_joints: Array, warm_sign:
     for m in range(N):
         for i in range(8):
             r[m, i] = near_D[m, i] - near_s[m] * target[m, i]
-    rows_grad = spatial_closed_gradient(M1, dM1, K, c, alpha, a, Q, N2, dN2, _LINK_P, dc,
-                                        np.ascontiguousarray(near_j), near_b, r)
-    grad = np.zeros(20)
-    for m in range(N):
-        for p in range(20):
-            grad[p] += rows_grad[m, p]
+    grad = spatial_closed_gradient(M1, dM1, K, c, alpha, a, Q, N2, dN2, _LINK_P, dc, np.ascontiguousarray(near_j),
+                                   near_b, r, False)[0]
     return f, grad, points, near_s, near_D, near_sq
 
 
