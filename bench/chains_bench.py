@@ -8,6 +8,8 @@ strategies:
   rotations, the lines placed by least squares, and a share of purely random starts);
 - ``cone`` / ``random``: spherical and spatial chains with every start from the cone fit, or
   every start drawn at random (the family's ``random_start_fraction`` set to 0 or 1);
+- ``cc-pool`` (spatial closed chains): random starts paired from the CC dyad pool, best
+  combined fit first, as a 4R's are, instead of lifted from a fitted spherical 4R;
 - ``spherical-first`` (spatial chains): each start first fits the spherical chain of the
   line directions (RR for CC, 4R for 4C) to the task's rotations, places the lines with
   :meth:`SpatialFamily.from_spherical`, then runs the spatial outer loop; its time includes
@@ -115,6 +117,14 @@ def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
 
 
+def cc_pool(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Spatial closed chains whose random starts pair the dyads of their CC dyad pool, best
+    combined fit first, as the 4R's do (the family's ``indicatrix`` off), instead of lifting
+    a spherical 4R fitted to the rotations."""
+    with setting(task.chain.family, "indicatrix", None):
+        return default_runs(task, starts)
+
+
 def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains whose dyad pool keeps its near-slider optima too
     (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
@@ -157,6 +167,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["slider-pool"] = slider_pool
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
+    if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is not None:
+        out["cc-pool"] = cc_pool
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":

@@ -118,13 +118,13 @@ def rotary_4r_objective(spherical: bool, params: Array, q: Array, warm_joints: A
     R = loc.size
     if R > N:  # the grid basins of the points whose least cell is nearer than their refined point
         cand_q, cand_j, cand_s, cand_b = np.empty((R, 4)), np.empty((R, 1)), np.empty(R), np.empty(R)
-        for r in range(R):
-            m, g = loc[r], cell[r]
-            cand_q[r] = target[m]
-            if r < N:
-                cand_j[r, 0], cand_s[r], cand_b[r] = near_j[m, 0], near_s[m], near_b[m]
+        for row in range(R):
+            m, g = loc[row], cell[row]
+            cand_q[row] = target[m]
+            if row < N:
+                cand_j[row, 0], cand_s[row], cand_b[row] = near_j[m, 0], near_s[m], near_b[m]
             else:
-                cand_j[r, 0], cand_s[r], cand_b[r] = grid[g, 0], sign[g, m], branch[g]
+                cand_j[row, 0], cand_s[row], cand_b[row] = grid[g, 0], sign[g, m], branch[g]
         res_j, res_s, res_D, res_sq, res_b = rotary_closed_refine(M1, K, c, L1, L2, cand_q, cand_j, cand_s, cand_b,
                                                                   step, NEWTON_MAX_STEPS)
         pick = nearest_rows(loc, res_sq, N)

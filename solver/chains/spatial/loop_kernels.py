@@ -504,7 +504,7 @@ def spatial_closed_grid(M1: Array, K: Array, c: Array, alpha: float, a: float, g
             for j in range(4):
                 F0 += dr[i] * Krr[i, j] * dr[j]
         u, v = 2 * (Kd @ st), 2 * (Kd @ sp)
-        solvable = abs(v) > 1e-10 * max(rho, 1e-300)
+        solvable = bool(abs(v) > 1e-10 * max(rho, 1e-300))
         c1, rate = (-F0 / v, u / v) if solvable else (0.0, 0.0)
         base0 = 0.0
         for i in range(4):
