@@ -35,7 +35,7 @@ end of each descent.
 With ``--known``, planar closed chains also run two tasks of a known mechanism
 (:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
 
-    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
+    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known] [--cpu]
     python bench/chains_bench.py --task examples/planar_rrrp.json --starts 16 \
         --chains planar_4r planar_rrrp planar_rrpr planar_pr planar_rp planar_rr
 """
@@ -76,10 +76,11 @@ EXACT_FIT = 1e-12
 def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
     out = []
     for i in range(starts):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = run_start(task, i)
         out.append({"objective": r["objective"], "iterations": r["iterations"],
-                    "converged": r["converged"], "wall_s": time.perf_counter() - t0})
+                    "converged": r["converged"], "wall_s": time.perf_counter() - t0,
+                    "cpu_s": time.process_time() - c0})
     return out
 
 
@@ -225,10 +226,14 @@ def main() -> None:
                         help="one request file whose locations every chain fits (default: each "
                              "chain's own example), e.g. examples/planar_rrrp.json for the slider "
                              "chains beside planar_4r")
+    parser.add_argument("--cpu", action="store_true",
+                        help="time starts by this process's CPU time, not wall time (on a machine "
+                             "shared with other work, nearer what one quiet core gives)")
     args = parser.parse_args()
     warm_kernels()  # loaded from numba's cache before any start is timed, not in the first strategy's
     where = "examples/" if args.task is None else str(args.task)
-    print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core")
+    clock = "CPU time" if args.cpu else "wall time"
+    print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core, {clock}")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
@@ -246,7 +251,7 @@ def main() -> None:
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
         figures = {}
         for name, rs in runs.items():
-            walls = [r["wall_s"] for r in rs]
+            walls = [r["cpu_s" if args.cpu and "cpu_s" in r else "wall_s"] for r in rs]
             objs = [r["objective"] for r in rs if r["objective"] is not None]
             p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
