@@ -255,7 +255,7 @@ def test_compiled_objective_gradient_matches_finite_differences(chain_name: str)
         joints, sign = LoopKernels.loop_points(problem.warm)[:2]
         q = LoopKernels.loop_task(task.q, branch)
 
-        def f(p: np.ndarray) -> float:
+        def f(p: np.ndarray, q: np.ndarray = q, joints: np.ndarray = joints, sign: np.ndarray = sign) -> float:
             return float(kernels.objective(p, q, joints, sign, joints)[0])
 
         value, grad = kernels.objective(params, q, joints, sign, joints)[:2]

@@ -108,9 +108,11 @@ def spatial_4c_objective(params: Array, q: Array, warm_joints: Array, warm_sign:
             m, g = loc[row], cell[row]
             cand_q[row] = target[m]
             if row < N:
-                cand_j[row, 0], cand_j[row, 1], cand_s[row], cand_b[row] = near_j[m, 0], near_j[m, 1], near_s[m], near_b[m]
+                cand_j[row, 0], cand_j[row, 1] = near_j[m, 0], near_j[m, 1]
+                cand_s[row], cand_b[row] = near_s[m], near_b[m]
             else:
-                cand_j[row, 0], cand_j[row, 1], cand_s[row], cand_b[row] = grid[g, 0], slides[g, m, 0], sign[g, m], branch[g]
+                cand_j[row, 0], cand_j[row, 1] = grid[g, 0], slides[g, m, 0]
+                cand_s[row], cand_b[row] = sign[g, m], branch[g]
         res_j, res_s, res_D, res_sq, res_b = spatial_closed_refine(M1, K, c, alpha, a, cand_q, cand_j, cand_s,
                                                                    cand_b, step, NEWTON_MAX_STEPS)
         pick = nearest_rows(loc, res_sq, N)
