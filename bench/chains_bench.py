@@ -8,6 +8,8 @@ strategies:
   rotations, the lines placed by least squares, and a share of purely random starts);
 - ``cone`` / ``random``: spherical and spatial chains with every start from the cone fit, or
   every start drawn at random (the family's ``random_start_fraction`` set to 0 or 1);
+- ``cc-pool`` (spatial closed chains): random starts paired from the CC dyad pool, best
+  combined fit first, as a 4R's are, instead of lifted from a fitted spherical 4R;
 - ``spherical-first`` (spatial chains): each start first fits the spherical chain of the
   line directions (RR for CC, 4R for 4C) to the task's rotations, places the lines with
   :meth:`SpatialFamily.from_spherical`, then runs the spatial outer loop; its time includes
@@ -37,7 +39,7 @@ descent.
 With ``--known``, planar closed chains also run two tasks of a known mechanism
 (:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
 
-    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known]
+    python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known] [--cpu]
         [--strategies default six-subsets]
     python bench/chains_bench.py --task examples/planar_rrrp.json --starts 16 \
         --chains planar_4r planar_rrrp planar_rrpr planar_pr planar_rp planar_rr
@@ -82,10 +84,11 @@ def default_runs(task: Task, starts: int) -> list[dict[str, Any]]:
     solver_starts._POOLS.clear()
     out = []
     for i in range(starts):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = run_start(task, i)
         out.append({"objective": r["objective"], "iterations": r["iterations"],
-                    "converged": r["converged"], "wall_s": time.perf_counter() - t0})
+                    "converged": r["converged"], "wall_s": time.perf_counter() - t0,
+                    "cpu_s": time.process_time() - c0})
     return out
 
 
@@ -133,6 +136,14 @@ def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
 
 
+def cc_pool(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Spatial closed chains whose random starts pair the dyads of their CC dyad pool, best
+    combined fit first, as the 4R's do (the family's ``indicatrix`` off), instead of lifting
+    a spherical 4R fitted to the rotations."""
+    with setting(task.chain.family, "indicatrix", None):
+        return default_runs(task, starts)
+
+
 def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains whose dyad pool keeps its near-slider optima too
     (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
@@ -177,6 +188,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
             out["six-subsets"] = six_subsets
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
+    if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is not None:
+        out["cc-pool"] = cc_pool
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
@@ -235,10 +248,14 @@ def main() -> None:
                         help="one request file whose locations every chain fits (default: each "
                              "chain's own example), e.g. examples/planar_rrrp.json for the slider "
                              "chains beside planar_4r")
+    parser.add_argument("--cpu", action="store_true",
+                        help="time starts by this process's CPU time, not wall time (on a machine "
+                             "shared with other work, nearer what one quiet core gives)")
     args = parser.parse_args()
     warm_kernels()  # loaded from numba's cache before any start is timed, not in the first strategy's
     where = "examples/" if args.task is None else str(args.task)
-    print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core")
+    clock = "CPU time" if args.cpu else "wall time"
+    print(f"{args.starts} seeded starts per chain and strategy, locations of {where}, one core, {clock}")
     header = (f"{'chain':13s} {'strategy':16s} {'median s':>9s} {'mean s':>8s} {'success':>8s} "
               f"{'t99 s':>8s} {'t99+ s':>8s} {'best objective':>15s} {'iters':>6s} {'conv':>5s}")
     print(header)
@@ -257,7 +274,7 @@ def main() -> None:
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
         figures = {}
         for name, rs in runs.items():
-            walls = [r["wall_s"] for r in rs]
+            walls = [r["cpu_s" if args.cpu and "cpu_s" in r else "wall_s"] for r in rs]
             objs = [r["objective"] for r in rs if r["objective"] is not None]
             p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
