@@ -43,6 +43,7 @@ from solver.chains.planar.family import PlanarFamily, Vec2
 from solver.chains.protocol import OpenChain, vector_text
 from solver.chains.slider.bounds import slider_bound_terms
 from solver.chains.slider.exact import slider_nearest
+from solver.chains.slider.kernels import PR_KERNELS, RP_KERNELS
 from solver.chains.slider.seeds import pr_fits, rp_fits
 from solver.shared import Array
 
@@ -324,6 +325,6 @@ PR_FAMILY = PRFamily()
 RP_FAMILY = RPFamily()
 
 PLANAR_PR = SliderDyad("planar_pr", PR_FAMILY, 0.004,
-                       exact=partial(slider_nearest, kappa=PR_FAMILY.kappa, slide_joint=0))
+                       exact=partial(slider_nearest, kappa=PR_FAMILY.kappa, slide_joint=0), kernels=PR_KERNELS)
 PLANAR_RP = SliderDyad("planar_rp", RP_FAMILY, 0.004,
-                       exact=partial(slider_nearest, kappa=RP_FAMILY.kappa, slide_joint=1))
+                       exact=partial(slider_nearest, kappa=RP_FAMILY.kappa, slide_joint=1), kernels=RP_KERNELS)
