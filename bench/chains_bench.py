@@ -22,7 +22,9 @@ a kinked objective or a runaway design).
 
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
-baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
+baseline, with a ratio line); open chains with a compiled exact objective run ``uncompiled``
+(their kernel record emptied: the numpy exact nearest points and gradient, the baseline of
+the compiled path, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
 (their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
 and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
 closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
@@ -58,6 +60,7 @@ import numpy as np
 from solver import warm_kernels
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
+from solver.chains.kernels import DyadKernels
 from solver.descent.bfgs import bfgs
 from solver.nearest import points
 from solver.synthesis import starts as solver_starts
@@ -115,6 +118,13 @@ def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
 
 
+def uncompiled(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Open chains with no compiled kernel (an empty :class:`DyadKernels` record): the numpy
+    exact nearest points and gradient, driven from Python, the baseline of ``default``."""
+    with setting(task.chain, "kernels", DyadKernels()):
+        return default_runs(task, starts)
+
+
 def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains whose dyad pool keeps its near-slider optima too
     (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
@@ -157,6 +167,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["slider-pool"] = slider_pool
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
+    if not CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "exact", None) is not None:
+        out["uncompiled"] = uncompiled
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
@@ -243,7 +255,7 @@ def main() -> None:
                   f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        for baseline in ("numpy-objective", "slider-pool"):
+        for baseline in ("numpy-objective", "uncompiled", "slider-pool"):
             if baseline in figures:
                 (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
                 print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)

@@ -27,10 +27,10 @@ function and take the same steps.
 
 from __future__ import annotations
 
-import numpy as np
-
 from collections.abc import Callable
 from typing import Any
+
+import numpy as np
 
 from solver.chains.kernels import DyadKernels
 from solver.chains.rotary import exact_kernels
