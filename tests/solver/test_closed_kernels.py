@@ -1,6 +1,6 @@
 """The compiled kernels of the closed chains (their LoopKernels records) against the numpy
 reference: :func:`solver.nearest.refine` (the crank Newton and the circuit walk), the grid's
-distances, and for the 4R the closure, its circuits and the gradient."""
+distances, and for the 4R and the slider four-bars the closure, its circuits and the gradient."""
 
 from __future__ import annotations
 
@@ -19,6 +19,8 @@ from solver.synthesis.starts import start_design
 from solver.synthesis.task import Problem
 
 ROOT = Path(__file__).resolve().parents[2]
+SLIDER_LOOPS = ["planar_rrrp", "planar_rrpr"]
+"""The slider four-bars: the 4R's kernels with a slider dyad driven (solver.chains.slider.loop_kernels)."""
 
 pytestmark = pytest.mark.skipif(not jit.COMPILED, reason="numba is missing or MOTIONSYNTH_NO_JIT is set")
 
@@ -42,7 +44,7 @@ def _rows(task, rng: np.random.Generator, trials: int = 12, per_location: int = 
                float(rng.choice([1.0, 3 * 2 * np.pi / 180])))
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c", *SLIDER_LOOPS])
 def test_compiled_refinement_is_the_reference(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     task = _task(chain_name)
     rng = np.random.default_rng(3)
@@ -66,7 +68,7 @@ def test_compiled_refinement_is_the_reference(chain_name: str, monkeypatch: pyte
     assert walked > 0, "no row walked past a dead point: the circuit walk went untested"
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", *SLIDER_LOOPS])
 def test_compiled_closure_coefficients(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     task = _task(chain_name)
     params, branch = start_design(task, 0)
@@ -96,11 +98,12 @@ def test_projection_closes_at_any_scale(enabled: bool, monkeypatch: pytest.Monke
         assert np.abs(projected - near).max() < 1e-2
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", "spatial_4c", *SLIDER_LOOPS])
 def test_compiled_grid_distances(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     task = _task(chain_name)
     grid, branch = inner.joint_grid(task.chain, 90)
     rng = np.random.default_rng(11)
+    assembled = 0
     for trial in range(6):
         params, br = start_design(task, trial)
         # Perturbed: a seed of two equal dyads has a closure that vanishes identically, whose
@@ -112,14 +115,15 @@ def test_compiled_grid_distances(chain_name: str, monkeypatch: pytest.MonkeyPatc
             ref = inner.grid_distances(task.chain.manifold(params, br), grid, branch, task.q)
         assert np.array_equal(np.isinf(fast[0]), np.isinf(ref[0]))
         live = np.isfinite(ref[0])
-        assert live.any()
+        assembled += bool(live.any())  # a perturbed slider four-bar may assemble nowhere
         assert np.allclose(fast[0][live], ref[0][live], rtol=1e-10, atol=1e-13)
         assert np.array_equal(fast[1][live], ref[1][live])
         if ref[2] is not None:  # the slides solved on the grid
             assert np.allclose(fast[2][live], ref[2][live], rtol=1e-9, atol=1e-12)
+    assert assembled >= 3
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", *SLIDER_LOOPS])
 def test_compiled_circuit_arcs(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """Dead points and assembled arcs of random designs, rocking ones among them."""
     task = _task(chain_name)
@@ -139,7 +143,7 @@ def test_compiled_circuit_arcs(chain_name: str, monkeypatch: pytest.MonkeyPatch)
     assert {0, 2} <= ends_seen
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", *SLIDER_LOOPS])
 def test_compiled_gradient(chain_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """The compiled Lagrange-form gradient is the reference's, which matches finite
     differences of the objective (``test_outer_gradient_matches_finite_differences`` in
@@ -175,7 +179,7 @@ def test_compiled_circuit_choice_is_the_reference() -> None:
         assert best_circuit(sq, labels.astype(np.int64), int(labels.max()) + 1) == expected
 
 
-@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r"])
+@pytest.mark.parametrize("chain_name", ["planar_4r", "spherical_4r", *SLIDER_LOOPS])
 def test_compiled_objective_is_the_numpy_paths(chain_name: str) -> None:
     """The 4R's objective compiled whole (``LoopKernels.objective``) against the numpy path
     around the same kernels (``Problem.fun_grad`` without it), from the same warm points at

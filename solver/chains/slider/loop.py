@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from solver.chains.bound_terms import Term
 from solver.chains.planar.family import PLANAR_FAMILY, PLANAR_RR, PlanarFamily, Vec2
-from solver.chains.protocol import ClosedChain, Manifold, OpenChain, vector_text
+from solver.chains.protocol import ClosedChain, LoopKernels, Manifold, OpenChain, vector_text
 from solver.chains.slider.bounds import slider_bound_terms
 from solver.chains.slider.family import (
     PLANAR_PR,
@@ -47,6 +47,7 @@ from solver.chains.slider.family import (
     nonzero_direction,
     normal,
 )
+from solver.chains.slider.loop_kernels import RRPR_KERNELS, RRRP_KERNELS
 from solver.rotations import Finite
 from solver.shared import Array
 
@@ -179,8 +180,9 @@ class SliderLoop(ClosedChain):
     family: SliderLoopFamily
     dyad2: OpenChain
 
-    def __init__(self, name: str, family: SliderLoopFamily, slider: OpenChain, start_seconds: float) -> None:
-        super().__init__(name, family, PLANAR_RR, start_seconds, dyad2=slider)
+    def __init__(self, name: str, family: SliderLoopFamily, slider: OpenChain, start_seconds: float,
+                 kernels: LoopKernels | None = None) -> None:
+        super().__init__(name, family, PLANAR_RR, start_seconds, kernels=kernels, dyad2=slider)
         self.inputs = (
             {"slider": "slide"} if family.joint == "B" else {"C": "angle", "slider": "slide"})
         """The slider dyad's joints that may drive the linkage, and their kinds."""
@@ -257,5 +259,5 @@ class SliderLoop(ClosedChain):
 RRRP_FAMILY = SliderLoopFamily(PLANAR_PR.family, PlanarRRRPDesign, "B", "moving_pivot", PlanarPRDesign)
 RRPR_FAMILY = SliderLoopFamily(PLANAR_RP.family, PlanarRRPRDesign, "C", "fixed_pivot", PlanarRPDesign)
 
-PLANAR_RRRP = SliderLoop("planar_rrrp", RRRP_FAMILY, PLANAR_PR, 0.06)
-PLANAR_RRPR = SliderLoop("planar_rrpr", RRPR_FAMILY, PLANAR_RP, 0.06)
+PLANAR_RRRP = SliderLoop("planar_rrrp", RRRP_FAMILY, PLANAR_PR, 0.06, kernels=RRRP_KERNELS)
+PLANAR_RRPR = SliderLoop("planar_rrpr", RRPR_FAMILY, PLANAR_RP, 0.06, kernels=RRPR_KERNELS)
