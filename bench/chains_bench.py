@@ -22,9 +22,9 @@ a kinked objective or a runaway design).
 
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
-baseline, with a ratio line); open chains with a compiled exact objective run ``uncompiled``
-(their kernel record emptied: the numpy exact nearest points and gradient, the baseline of
-the compiled path, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
+baseline, with a ratio line).  Chains with compiled kernels (but ``spatial_cc``, whose
+reference is the grid search) also run ``uncompiled``: their kernel record taken away, the
+numpy reference alone (a baseline with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
 (their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
 and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
 closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
@@ -119,9 +119,9 @@ def numpy_objective(task: Task, starts: int) -> list[dict[str, Any]]:
 
 
 def uncompiled(task: Task, starts: int) -> list[dict[str, Any]]:
-    """Open chains with no compiled kernel (an empty :class:`DyadKernels` record): the numpy
-    exact nearest points and gradient, driven from Python, the baseline of ``default``."""
-    with setting(task.chain, "kernels", DyadKernels()):
+    """A chain with no compiled kernel record (an open chain's emptied, a closed chain's None):
+    the numpy reference alone, driven from Python, the baseline of ``default``."""
+    with setting(task.chain, "kernels", None if task.chain.closed else DyadKernels()):
         return default_runs(task, starts)
 
 
@@ -167,7 +167,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["slider-pool"] = slider_pool
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
-    if not CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "exact", None) is not None:
+    kernels = CHAINS[chain].kernels
+    if kernels is not None and (CHAINS[chain].closed or getattr(kernels, "exact", None) is not None):
         out["uncompiled"] = uncompiled
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid

@@ -234,13 +234,14 @@ from solver.chains.rotary import dprime as rotary_dprime, exact_kernels, loop_ke
 from solver.chains.spatial import dprime as spatial_dprime, dyad_kernels, loop_kernels as spatial_loop
 from solver.chains.spatial import family as spatial
 from solver.chains.spherical import family as spherical
+from solver.chains.slider import kernels as slider_kernels, loop_kernels as slider_loop
 from solver.descent import bfgs, compiled
 from solver.nearest import grid_kernels
 from solver.synthesis.multistart import prepare, run_start
 from solver.synthesis.schema import parse_synthesis
 
 MODULES = (compiled_algebra, rotary_dprime, exact_kernels, rotary_loop, spatial_dprime, dyad_kernels, spatial_loop,
-           grid_kernels, bfgs, compiled, planar, spherical, spatial)
+           grid_kernels, bfgs, compiled, planar, spherical, spatial, slider_kernels, slider_loop)
 
 def signatures():
     return {(m.__name__, n): list(getattr(m, n).signatures) for m in MODULES

@@ -254,14 +254,16 @@ def planar_rp_loop_objective(params: Array, q: Array, warm_joints: Array, warm_s
 
 _P4, _Q4 = np.array([0.1, 0.2, 0.3, 0.4]), np.array([[0.1, 0.2, 0.3, 0.9]])
 
+WARM_UP = ((slider_exact, (False, _P4, _Q4)), (slider_exact, (True, _P4, _Q4)))
+"""The kernels both dyads share, with tiny arguments (:mod:`solver.warmup`)."""
+
 
 def _record(exact: Callable[[Array, Array], Any], loop: Callable[..., Any], name: str) -> DyadKernels:
     """A slider dyad's record: its exact objective, descended by the compiled loop too."""
     descent = descent_kernel(loop, name)
     return DyadKernels(
         exact=exact, exact_in_loop=True, descent=descent,
-        warm_up=((slider_exact, (False, _P4, _Q4)), (slider_exact, (True, _P4, _Q4)),
-                 (exact, (_P4, _Q4)), descent_warm_up(descent, _P4, _Q4, 2)),
+        warm_up=(*WARM_UP, (exact, (_P4, _Q4)), descent_warm_up(descent, _P4, _Q4, 2)),
     )
 
 
