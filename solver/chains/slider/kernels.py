@@ -54,14 +54,20 @@ def _line_frame(alpha: float, l: float) -> tuple[Array, Array]:
 
 
 @jit
+def _point_frame(x: float, y: float) -> tuple[Array, Array]:
+    """The planar family's frame ``(x/2, y/2, 0, 1)`` (4,) of a point and its derivative (2, 4)."""
+    dg = np.zeros((2, 4))
+    dg[0, 0], dg[1, 1] = 0.5, 0.5
+    return np.array([x / 2, y / 2, 0.0, 1.0]), dg
+
+
+@jit
 def _slider_frames(rp: bool, p: Array) -> tuple[Array, Array]:
     """``M`` (4, 4) and ``dM`` (4, 4, 4) of a PR dyad (``g`` the line frame of ``p[0:2]``,
     ``h = (p2/2, p3/2, 0, 1)``) or an RP dyad (``g = (p0/2, p1/2, 0, 1)``, ``h`` the line
     frame of ``p[2:4]`` conjugated)."""
     at_line, at_point = (2, 0) if rp else (0, 2)
-    point = np.array([p[at_point] / 2, p[at_point + 1] / 2, 0.0, 1.0])
-    dpoint = np.zeros((2, 4))
-    dpoint[0, 0], dpoint[1, 1] = 0.5, 0.5
+    point, dpoint = _point_frame(p[at_point], p[at_point + 1])
     line, dline = _line_frame(p[at_line], p[at_line + 1])
     if rp:
         conj = np.array([-1.0, -1.0, -1.0, 1.0])

@@ -26,7 +26,7 @@ from solver.chains.rotary import loop_objective
 from solver.chains.rotary.exact_kernels import _frames
 from solver.chains.rotary.loop_kernels import RotaryLoopKernels, rotary_closed_gradient
 from solver.chains.slider.family import PR_FAMILY, RP_FAMILY
-from solver.chains.slider.kernels import _line_frame
+from solver.chains.slider.kernels import _line_frame, _point_frame
 from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.jit import jit, jit_bound
 from solver.shared import Array
@@ -38,20 +38,12 @@ _CONJ = np.array([-1.0, -1.0, -1.0, 1.0])
 
 
 @jit
-def _point_frame(p: Array) -> tuple[Array, Array]:
-    """``(p0/2, p1/2, 0, 1)`` (4,) and its derivative (2, 4): the planar family's frame."""
-    dg = np.zeros((2, 4))
-    dg[0, 0], dg[1, 1] = 0.5, 0.5
-    return np.array([p[0] / 2, p[1] / 2, 0.0, 1.0]), dg
-
-
-@jit
 def _pr_follower(spherical: bool, p: Array) -> tuple[Array, Array, float, float]:
     """``N2 = G+(g2*) H-(h2*)``, ``dN2`` (5, 4, 4; the fifth row zero) and ``c = dc = 0`` of a
     PR dyad ``p`` (4,): ``g2`` its world line's frame, ``h2`` its pin's
     (:meth:`ClosedChain.matrices <solver.chains.protocol.ClosedChain.matrices>`)."""
     g, dg = _line_frame(p[0], p[1])
-    h, dh = _point_frame(p[2:4])
+    h, dh = _point_frame(p[2], p[3])
     N2, dN2 = _frames(g * _CONJ, dg * _CONJ, h * _CONJ, dh * _CONJ, True)
     return N2, dN2, 0.0, 0.0
 
@@ -60,7 +52,7 @@ def _pr_follower(spherical: bool, p: Array) -> tuple[Array, Array, float, float]
 def _rp_follower(spherical: bool, p: Array) -> tuple[Array, Array, float, float]:
     """:func:`_pr_follower` of an RP dyad: ``g2`` its pivot's frame, ``h2`` the conjugate of
     its moving line's frame, so ``h2*`` is that frame."""
-    g, dg = _point_frame(p[0:2])
+    g, dg = _point_frame(p[0], p[1])
     h, dh = _line_frame(p[2], p[3])
     N2, dN2 = _frames(g * _CONJ, dg * _CONJ, h, dh, True)
     return N2, dN2, 0.0, 0.0
