@@ -26,7 +26,9 @@ a kinked objective or a runaway design).
 
 Closed chains whose objective is compiled whole also run ``numpy-objective``: the numpy
 inner search around their compiled kernels, driven from Python, as before it was (the
-baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
+baseline, with a ratio line).  Chains with compiled kernels (but ``spatial_cc``, whose
+reference is the grid search) also run ``uncompiled``: their kernel record taken away, the
+numpy reference alone (a baseline with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
 (their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too),
 ``six-subsets`` (4R seeds of six subsets of five, the eight best kept, as before
 ``FOUR_R_SEED_SUBSETS``: a baseline) and ``unpaired``: each start from two random dyads
@@ -65,6 +67,7 @@ import numpy as np
 from solver import warm_kernels
 from solver.algebra import rotation_translation_from_dual_quaternion
 from solver.chains import CHAINS
+from solver.chains.kernels import DyadKernels
 from solver.descent.bfgs import bfgs
 from solver.nearest import points
 from solver.synthesis import starts as solver_starts
@@ -144,6 +147,13 @@ def cc_pool(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
 
 
+def uncompiled(task: Task, starts: int) -> list[dict[str, Any]]:
+    """A chain with no compiled kernel record (an open chain's emptied, a closed chain's None):
+    the numpy reference alone, driven from Python, the baseline of ``default``."""
+    with setting(task.chain, "kernels", None if task.chain.closed else DyadKernels()):
+        return default_runs(task, starts)
+
+
 def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
     """Closed chains whose dyad pool keeps its near-slider optima too
     (``solver.synthesis.starts.POOL_REACH`` infinite): the baseline of ``default``'s pool."""
@@ -190,6 +200,9 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["numpy-objective"] = numpy_objective
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is not None:
         out["cc-pool"] = cc_pool
+    kernels = CHAINS[chain].kernels
+    if kernels is not None and (CHAINS[chain].closed or getattr(kernels, "exact", None) is not None):
+        out["uncompiled"] = uncompiled
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
         out["warm-grid"] = warm_grid
     if quick or family == "planar":
@@ -285,7 +298,7 @@ def main() -> None:
                   f"{min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        for baseline in ("numpy-objective", "slider-pool", "six-subsets"):
+        for baseline in ("numpy-objective", "uncompiled", "slider-pool", "six-subsets"):
             if baseline in figures:
                 (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
                 print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
