@@ -24,17 +24,21 @@ from solver.chains.bound_terms import (
 from solver.shared import Array
 
 
+def crank_directions(task: Any, P: CArray) -> CArray:
+    """The crank's unit directions (B, N, 2) from ``O = u`` to ``A = -v`` (its dyad, columns
+    0-4 of ``P`` (B, n)) at each location's pose: the crank angles nearest the task."""
+    origin, R = task.chain.family.poses(task.q)  # (N, 2), (N, 2, 2)
+    at = origin[None] + np.einsum("nij,bj->bni", R, -P[:, 2:4])
+    return unit_rows(at - P[:, None, 0:2])
+
+
 def planar_bound_terms(task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
     nd, L, centre = task.chain.n_dyad, task.length, task.centre
     closed = task.chain.closed
     terms: list[tuple[str, Term]] = []
-    origin, R = task.chain.family.poses(task.q)  # (N, 2), (N, 2, 2)
 
     def crank_at(P: CArray) -> CArray:
-        """The crank's unit directions (B, N, 2) from ``O`` to ``A`` at each location's pose."""
-        d1 = P[:, :nd]
-        at = origin[None] + np.einsum("nij,bj->bni", R, -d1[:, 2:4])
-        return unit_rows(at - d1[:, None, 0:2])
+        return crank_directions(task, P)
 
     if "order" in names:
         terms.append(("order", lambda P: monotone_turns(crank_steps(crank_at(P)))))

@@ -13,6 +13,23 @@ defines it in (world: PR; moving frame: RP).
 - ``fixed_pivot``, ``moving_pivot``: the dyads' pivots, as the planar chains take them
   (a PR dyad's pin is its moving pivot, an RP dyad's pivot its fixed one; a slider
   four-bar's crank adds ``O`` and ``A``).
+
+A slider four-bar (crank ``O = u``, ``A = -v``, length ``a``: columns 0-4) also takes:
+
+- ``link_length``: ``(lo^2 - l^2) / hi^2 <= 0`` and ``(l^2 - hi^2) / hi^2 <= 0`` for its
+  three links (:func:`slider_links`): the crank ``a``; the coupler ``|A - B|`` (RRRP) or
+  the ground ``|O - C|`` (RRPR); and the offset ``e``, signed, whose square is taken: the
+  distance ``n(alpha) . O - l`` of ``O`` from the slide (RRRP, world), or
+  ``n(beta) . A - l`` of ``A`` from the coupler's line (RRPR, moving frame);
+- ``min_transmission_angle_deg``: ``cos^2(mu) - cos^2(mu_min) <= 0`` at the crank angles
+  nearest each location's pose and seven between consecutive ones, as the 4R's
+  (:mod:`solver.chains.planar.bounds`), with ``A`` on the crank's circle there.  ``mu`` is
+  the angle between the coupler's link from ``A`` and the slide's normal
+  (:mod:`solver.chains.slider.loop`), and the component of that link along the normal is
+  the driven joint's distance from ``A`` across the line: ``cos(mu) = (l - n . A) / |A - B|``
+  (RRRP: ``B`` lies on the world line ``n . x = l``), ``cos(mu) = -e / |C - A|`` (RRPR:
+  ``C`` lies on the coupler's line, ``A`` at the offset ``e`` from it).  Both are smooth in
+  the design and need no assembly branch.
 """
 
 from __future__ import annotations
@@ -21,8 +38,38 @@ from typing import Any
 
 import numpy as np
 
-from solver.chains.bound_terms import CArray, Term, in_region
+from solver.chains.bound_terms import (
+    TRANSMISSION_MARGIN_DEG,
+    CArray,
+    Term,
+    between_poses,
+    in_region,
+    squared,
+    squared_in_range,
+)
+from solver.chains.planar.bounds import crank_directions
 from solver.shared import Array
+
+
+def slider_links(P: CArray, fam: Any) -> CArray:
+    """A slider four-bar's three links (B, 3), solver units, of parameters ``P`` (B, 9):
+    the crank ``a``, the coupler ``|A - B|`` (RRRP) or the ground ``|O - C|`` (RRPR), and the
+    signed offset ``e`` (module docstring; the readable design's ``offset``, and the length
+    the mobility class compares, :func:`solver.chains.slider.loop.slider_class`).
+
+    Written with analytic operations only, so that complex steps pass through it; the
+    link lengths are ``sqrt`` of squares (the principal root: a real design's lengths).
+    """
+    line = slice(5 + fam.line.start, 5 + fam.line.stop)
+    angle, l = P[:, line.start], P[:, line.start + 1]
+    n = np.stack([-np.sin(angle), np.cos(angle)], -1)
+    if fam.line == slice(0, 2):  # RRRP: the pin B = -v2, the world line; O from it
+        other = squared(P[:, 2:4] - P[:, 7:9])
+        e = (n * P[:, 0:2]).sum(-1) - l
+    else:  # RRPR: C = u2; A = -v from the coupler's line (moving frame)
+        other = squared(P[:, 0:2] - P[:, 5:7])
+        e = -(n * P[:, 2:4]).sum(-1) - l
+    return np.stack([np.sqrt(P[:, 4] * P[:, 4]), np.sqrt(other), e], -1)
 
 
 def slider_bound_terms(task: Any, bounds: Any, names: tuple[str, ...], fam: Any, at: int,
@@ -67,6 +114,28 @@ def slider_bound_terms(task: Any, bounds: Any, names: tuple[str, ...], fam: Any,
             return in_region(near[:, None, :], through, L, shift)
 
         terms.append(("line_point", points))
+    if crank and wanted("link_length") is not None:
+        lo, hi = bounds.link_length
+
+        def lengths(P: CArray) -> CArray:
+            return squared_in_range(slider_links(P, fam) ** 2 * L * L, lo, hi)
+
+        terms.append(("link_length", lengths))
+    if crank and wanted("min_transmission_angle_deg") is not None:
+        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg + TRANSMISSION_MARGIN_DEG))
+
+        def transmission(P: CArray) -> CArray:
+            a = np.sqrt(P[:, 4] * P[:, 4])[:, None, None]
+            A = P[:, None, 0:2] + a * between_poses(crank_directions(task, P))  # (B, K, 2) world
+            angle, l = P[:, line.start, None], P[:, line.start + 1, None]
+            if world_line:  # cos = (l - n . A) / |A - B|
+                n = np.stack([-np.sin(angle), np.cos(angle)], -1)
+                cos2 = (l - (n * A).sum(-1)) ** 2 / squared(P[:, 2:4] - P[:, 7:9])[:, None]
+            else:  # cos = -e / |C - A|
+                cos2 = slider_links(P, fam)[:, 2:3] ** 2 / squared(P[:, None, 5:7] - A)
+            return cos2 - cos_min**2
+
+        terms.append(("min_transmission_angle_deg", transmission))
     # Pivots: (name, columns, sign, world) of each dyad's fixed and moving pivot.
     pivots: list[tuple[str, slice, float, bool]] = []
     if crank:

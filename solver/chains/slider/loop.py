@@ -109,7 +109,8 @@ class SliderLoopFamily(PlanarFamily):
         return None
 
     def bound_fields(self, closed: bool) -> tuple[str, ...]:
-        return ("fixed_pivot", "moving_pivot", "line_direction", "line_point")
+        return ("fixed_pivot", "moving_pivot", "link_length", "min_transmission_angle_deg",
+                "line_direction", "line_point")
 
     def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
         return slider_bound_terms(task, bounds, names, self.slider, 5, True)
