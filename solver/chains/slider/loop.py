@@ -140,8 +140,10 @@ class SliderLoopFamily(PlanarFamily):
             links["coupler"] = float(np.linalg.norm(A - np.array(slider["B"])))
         else:
             links["ground"] = float(np.linalg.norm(O - np.array(slider["C"])))
+        other = links.get("coupler", links.get("ground", 0.0))
         return {"O": O.tolist(), "A": A.tolist(), "a": a, **slider, "branch": int(branch),
-                "links": links, "offset": offset}
+                "links": links, "offset": offset,
+                "grashof": slider_class(abs(a), other, offset, self.joint == "C")}
 
     def joint_labels(self, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
         if self.joint == "B":
@@ -164,7 +166,42 @@ class SliderLoopFamily(PlanarFamily):
                 f"line through {vector_text(d['line_point'])} along {vector_text(d['line_direction'])} "
                 f"({where}), {pivot}",
                 "links: " + ", ".join(f"{k} {v:.4g}" for k, v in d["links"].items())
-                + f"; offset {d['offset']:.4g}, branch {d['branch']:+d}"]
+                + f"; offset {d['offset']:.4g}; {d['grashof']}, branch {d['branch']:+d}"]
+
+
+def slider_class(crank: float, link: float, offset: float, inverted: bool) -> str:
+    """The Grashof class of a slider four-bar: the 4R's, with the slide a follower of
+    infinite length.
+
+    A slider-crank (RRRP; ``link`` the coupler ``l``) and an inverted one (RRPR; ``link``
+    the ground ``g = |OC|``) are one kinematic chain, the crank ``r``, the other link and
+    the offset ``e``, with another link fixed.  In the RRRP the pin's distance from the
+    slide is ``e + r sin(theta) = l sin(psi)`` (crank and coupler angles from the slide),
+    so the crank turns fully iff ``r + |e| < l`` and the coupler iff ``l + |e| < r``; in
+    the RRPR the loop closes iff ``|AC| >= |e|``, and ``|AC|`` ranges over ``[|g - r|, g + r]``:
+    the crank turns fully iff ``|e| < |g - r|``, and the guide (the coupler's line about
+    ``C``) with it iff also ``g < r`` (``A`` then circles ``C``).  As a 4R whose ground and
+    follower grow without end, their difference ``e``, Grashof's ``s + l < p + q`` is
+    ``|e| < |r - link|``, and the shortest link names the class:
+
+    - ``"crank-rocker"``: ``r + |e| < link``, the crank turns fully (the slider reciprocates,
+      the RRPR's guide rocks);
+    - ``"double-rocker"`` (RRRP): ``l + |e| < r``, the coupler turns fully, the crank rocks;
+    - ``"double-crank"`` (RRPR): ``g + |e| < r``, crank and guide both turn fully;
+    - ``"triple-rocker"``: ``|e| > |r - link|``, nothing turns fully;
+    - ``"change-point"``: ``|e| = |r - link|`` to rounding (the branches meet).
+
+    So ``require: ["grashof"]`` asks of an RRPR that its crank turn fully, and of an RRRP
+    that its crank or its coupler do.
+    """
+    excess = abs(offset) - abs(crank - link)
+    if abs(excess) <= 1e-9 * max(crank, link, abs(offset), 1e-300):
+        return "change-point"
+    if excess > 0:
+        return "triple-rocker"
+    if crank < link:
+        return "crank-rocker"
+    return "double-crank" if inverted else "double-rocker"
 
 
 class SliderLoop(ClosedChain):
