@@ -171,7 +171,8 @@ _BOUND_SPECS: dict[str, tuple[Any, str]] = {
     "fixed_pivot": (PlanarRegion, "Region of the fixed pivots (world frame, request units)."),
     "moving_pivot": (PlanarRegion, "Region of the moving pivots (moving frame, request units)."),
     "link_length": (LengthRange, "[min, max] of every link's length (crank; 4R: ground, crank, "
-                    "coupler and follower), request units."),
+                    "coupler and follower; slider four-bars: crank, coupler (RRRP) or ground "
+                    "(RRPR), and offset), request units."),
     "min_transmission_angle_deg": (
         Annotated[StrictFloat, Field(gt=0, lt=90, allow_inf_nan=False)],
         "Transmission angle kept within [min, 180 - min] degrees over the motion used."),
