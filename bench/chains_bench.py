@@ -25,7 +25,11 @@ inner search around their compiled kernels, driven from Python, as before it was
 baseline, with a ratio line).  Closed planar and spherical chains also run ``slider-pool``
 (their dyad pool keeps the near-slider optima, as before it dropped them: a baseline too)
 and ``unpaired``: each start from two random dyads fitted alone for a few iterations, the
-closed-chain starts before the dyad pool (the pool's cost is in the first start's time).  Open chains without a
+closed-chain starts before the dyad pool (the pool's cost is in the first start's time).
+Slider four-bars also run ``paired-pools``: the pool's cranks paired with a second pool of
+slider dyads (``solver.synthesis.starts.SLIDER_POOL``), as before each start took a pool
+crank with a slider fitted for it alone (a baseline, with ratio lines against it and
+against ``unpaired``).  Open chains without a
 closed form (``spatial_cc``) also run ``warm-grid``: the outer loop's warm inner solves
 search the grid for nearer basins too, as before the stale-basin rounds caught them at the
 end of each descent.
@@ -122,6 +126,13 @@ def slider_pool(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
 
 
+def paired_pools(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Slider four-bars whose pooled starts pair two pools, cranks and slider dyads
+    (``solver.synthesis.starts.SLIDER_POOL``): the baseline of ``default``'s pairing."""
+    with setting(solver_starts, "SLIDER_POOL", True):
+        return default_runs(task, starts)
+
+
 def with_fraction(fraction: float) -> Callable[[Task, int], list[dict[str, Any]]]:
     def runs(task: Task, starts: int) -> list[dict[str, Any]]:
         with setting(task.chain.family, "random_start_fraction", fraction):
@@ -155,6 +166,8 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is None:
         out["unpaired"] = unpaired
         out["slider-pool"] = slider_pool
+        if CHAINS[chain].dyad2 is not CHAINS[chain].dyad:
+            out["paired-pools"] = paired_pools
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
     if not CHAINS[chain].closed and getattr(CHAINS[chain], "exact", None) is None:  # no closed form
@@ -232,21 +245,23 @@ def main() -> None:
     for chain, task in tasks:
         runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()}
         best = min(r["objective"] for rs in runs.values() for r in rs if r["objective"] is not None)
-        figures = {}
+        figures, means = {}, {}
         for name, rs in runs.items():
             walls = [r["wall_s"] for r in rs]
             objs = [r["objective"] for r in rs if r["objective"] is not None]
             p = sum(o <= max(best * (1 + REACH), EXACT_FIT) for o in objs) / len(rs)
             t = float(np.median(walls))
             figures[name] = (t, time_to_best(t, p))
+            means[name] = float(np.mean(walls))
             print(f"{chain:13s} {name:16s} {t:9.4f} {np.mean(walls):8.4f} {p:8.2f} "
                   f"{time_to_best(t, p):8.3f} {min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        for baseline in ("numpy-objective", "slider-pool"):
+        for baseline in ("numpy-objective", "slider-pool", "paired-pools", "unpaired"):
             if baseline in figures:
                 (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
-                print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x", flush=True)
+                print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x, "
+                      f"mean {means['default'] / means[baseline]:.2f}x", flush=True)
 
 
 if __name__ == "__main__":

@@ -52,6 +52,12 @@ PAIR_FROM_POOL = True
 """Closed-chain starts pair pool dyads (False: every start fits two random dyads alone; the
 bench compares the two)."""
 
+SLIDER_POOL = False
+"""A slider four-bar's pooled starts pair a pool crank with a slider dyad fitted for that
+start alone (False), or with a second pool, of slider dyads (True: the bench's baseline).
+A slider dyad alone has few optima (on examples/planar_rrrp.json every fit but the
+runaways ended at one), so its pool cost 16 descents to give one dyad, two pairs in all."""
+
 SEED_SUBSETS = 6
 """Subsets of five locations solved exactly per task (up to 24 planar and 36 spherical
 dyads); the algebra costs about 3 ms a subset (bench/seeds_bench.py)."""
@@ -384,7 +390,9 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
     The starts after the guesses are the seeds (:func:`task_seeds`), then random ones.  A
     closed chain's random start ``r`` takes the ``r``-th pair of the task's dyad pool (a
     good linkage is made of two good dyads, and distinct ones), on the branch where it lies
-    nearer the task; past the pairs, two random dyads are each fitted alone first.  Spatial
+    nearer the task; past the pairs, two random dyads are each fitted alone first.  A slider
+    four-bar's random start takes a pool crank with a slider dyad fitted for it
+    (:func:`_crank_and_fitted`; :data:`SLIDER_POOL`).  Spatial
     closed chains start from their spherical indicatrix instead
     (:func:`_start_from_indicatrix`).  ``run_start`` is the driver's, needed for the pool and
     the indicatrix.
@@ -412,15 +420,20 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             assert isinstance(chain, ClosedChain)
-            other = dyad_pool(task, run_start, second=True) if chain.dyad2 is not chain.dyad else None
-            order = pairs(pool, other)
             r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
-            if r < len(order):
-                a, b = order[r]
-                params = np.concatenate([pool[a][1], (pool if other is None else other)[b][1]])
-                found = _better_branch(task, params)
-                if found is not None:
-                    return params, found[1], "random"
+            if chain.dyad2 is not chain.dyad and not SLIDER_POOL:
+                fitted = _crank_and_fitted(task, chain, pool, rng)
+                if fitted is not None:
+                    return (*fitted, "random")
+            else:
+                other = dyad_pool(task, run_start, second=True) if chain.dyad2 is not chain.dyad else None
+                order = pairs(pool, other)
+                if r < len(order):
+                    a, b = order[r]
+                    params = np.concatenate([pool[a][1], (pool if other is None else other)[b][1]])
+                    found = _better_branch(task, params)
+                    if found is not None:
+                        return params, found[1], "random"
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if isinstance(chain, ClosedChain):  # ``closed``, spelled so that mypy narrows ``chain``
@@ -440,6 +453,32 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
         if best is not None:
             return best[1], best[2], "random"
     raise InfeasibleDesign(f"start {index}: no assemblable design in {SAMPLE_TRIES} draws")
+
+
+def _crank_and_fitted(task: Task, chain: ClosedChain, pool: list[tuple[float, Array]],
+                      rng: np.random.Generator) -> tuple[Array, int] | None:
+    """A slider four-bar's pooled start: a slider dyad drawn from ``rng`` and fitted alone for
+    :data:`DYAD_PRESTART_ITERATIONS` iterations, with the pool crank that fits the four-bar
+    best with it, on its better branch; None when the pool is empty or no pair assembles.
+
+    The slider is fitted as an unpaired start fits it, so a start costs what an unpaired one
+    does (the crank pool is shared with the request's other closed chains, and a few loop
+    evaluations choose the crank), and each start draws a slider of its own where a pool of
+    them would repeat one.  The best dyad alone is not the best crank: on
+    examples/planar_rrrp.json it is a crank of 5.7 spreads, whose pairs ended 25 times above
+    the best four-bar; paired by the sum of the dyads' fits it came first."""
+    if not pool:
+        return None
+    dyad = chain.dyad2
+    slider = bfgs(Problem(replace(task, chain=dyad)).objective(), dyad.family.sample_dyad(rng, task.q),
+                  DYAD_PRESTART_ITERATIONS).x
+    best: tuple[float, Array, int] | None = None
+    for _, crank in pool:
+        params = np.concatenate([crank, slider])
+        found = _better_branch(task, params)
+        if found is not None and (best is None or found[0] < best[0]):
+            best = (found[0], params, found[1])
+    return None if best is None else (best[1], best[2])
 
 
 def _start_from_indicatrix(
