@@ -303,9 +303,11 @@ class MotionView(BaseModel):
     }]})
 
     chain: str
-    circuit: Literal["full-rotation", "rocking", "path"] = Field(
+    circuit: Literal["full-rotation", "rocking", "line", "path"] = Field(
         description="`full-rotation`: the crank turns fully round on the design's branch; "
-        "`rocking`: one arc of crank angles, out on one branch and back on the other; `path`: "
+        "`rocking`: one arc of crank angles, out on one branch and back on the other; `line`: "
+        "a slide input without end (a PRRP with parallel slides), a window of the design's "
+        "branch about the locations; `path`: "
         "an open chain's path through the locations' nearest joints, in order.")
     design: dict[str, Any]
     links: list[list[str]] = Field(description="Pairs of joint names joined by a link.")

@@ -159,7 +159,8 @@ class Circuit:
     Attributes
     ----------
     kind : str
-        ``"full-rotation"``, ``"rocking"`` (one arc, out on one branch and back on the other)
+        ``"full-rotation"``, ``"rocking"`` (one arc, out on one branch and back on the other),
+        ``"line"`` (an unbounded slide: a window of a branch that runs without end)
         or ``"path"`` (an open chain's path through the locations' nearest joints).
     joints : ndarray, shape (S, n_joints)
         The chain's joint variables at each sample.
@@ -210,7 +211,7 @@ def _closed_circuit(fitted: Fitted, chain: ClosedChain, samples: int) -> Circuit
     loop = loops[label[0]]
     period = loop.extent  # an unbounded slide's window
     if loop.branch is not None:
-        kind = "full-rotation"
+        kind = "full-rotation" if loop.bounded else "line"
         origin = s_i[0]  # the full turn starts at the first location
     else:
         kind, origin = "rocking", 0.0

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from tests.cli.test_cli import ROOT, run
@@ -99,3 +100,34 @@ def test_plot_writes_a_dxf_of_a_planar_result(planar_rr: tuple[Path, dict, str],
     assert dim.get_measurement() == pytest.approx(result["solutions"][1]["design"]["crank_length"], rel=1e-9)
     proc = run(["plot", str(path), "-o", str(tmp_path / "trace.dxf"), "--trace"])
     assert proc.returncode == 2 and "not .dxf" in proc.stderr
+
+
+@pytest.mark.parametrize("chain", ["planar_pr", "planar_rp", "planar_rrrp", "planar_rrpr", "planar_prrp"])
+def test_plot_writes_a_dxf_of_a_slider_chain(chain: str, tmp_path: Path) -> None:
+    import ezdxf
+
+    from tests.solver.test_dxf import expected, points_of, slider_case
+
+    design, locs = slider_case(chain)
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({"chain": chain, "options": {}, "solutions": [{"design": design}], "locations": locs}))
+    out = tmp_path / "design.dxf"
+    proc = run(["plot", str(path), "-o", str(out)])
+    assert proc.returncode == 0, proc.stderr
+    msp = ezdxf.readfile(str(out)).modelspace()
+    want = expected(chain, design, locs)
+    ground = sorted((round(e.dxf.center.x, 9), round(e.dxf.center.y, 9))
+                    for e in msp.query("CIRCLE") if e.dxf.layer == "GROUND_PIVOTS")
+    assert ground == points_of([np.array(p) for p in want["fixed"].values()])
+    assert len(msp.query("LINE").filter(lambda e: e.dxf.layer == "SLIDES")) == len(want["slides"])
+
+
+def test_plot_refuses_a_dxf_of_a_spherical_design(tmp_path: Path) -> None:
+    body = json.loads((ROOT / "examples" / "spherical_rr.json").read_text())
+    design = {"fixed_axis": [0.0, 0.0, 1.0], "moving_axis": [1.0, 0.0, 0.0], "alpha_deg": 60.0}
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({"chain": "spherical_rr", "options": {}, "solutions": [{"design": design}],
+                                "locations": body["locations"]}))
+    proc = run(["plot", str(path), "-o", str(tmp_path / "design.dxf")])
+    assert proc.returncode == 2 and "planar chains; spherical_rr is spherical" in proc.stderr
+    assert "Traceback" not in proc.stderr and not (tmp_path / "design.dxf").exists()
