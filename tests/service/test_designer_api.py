@@ -10,6 +10,7 @@ from typing import Any
 
 import ezdxf
 import httpx
+import numpy as np
 import pytest
 from stack_support import wait_final
 
@@ -30,7 +31,7 @@ def _solve(client: httpx.Client, body: dict[str, Any]) -> tuple[str, dict[str, A
 def finished(stack: LocalService) -> dict[str, tuple[str, dict[str, Any]]]:
     out = {}
     with httpx.Client(base_url=stack.base_url, timeout=30) as client:
-        for chain in ("planar_4r", "spherical_4r"):
+        for chain in ("planar_4r", "spherical_4r", "planar_rrrp"):
             body = json.loads((ROOT / "examples" / f"{chain}.json").read_text()) | {"starts": 4}
             out[chain] = _solve(client, body)
     return out
@@ -75,6 +76,26 @@ def test_a_planar_solution_downloads_as_dxf(
         assert measured == pytest.approx(sorted(links.values()), rel=1e-6)
     response = client.get(f"/v1/syntheses/{sid}/design.dxf", params={"solution": 999})
     assert response.status_code == 422 and response.json()["detail"][0]["loc"] == ["query", "solution"]
+
+
+def test_a_slider_crank_solution_downloads_as_dxf_with_its_slide(
+        client: httpx.Client, finished: dict[str, tuple[str, dict[str, Any]]]) -> None:
+    sid, result = finished["planar_rrrp"]
+    design = result["solutions"][0]["design"]
+    response = client.get(f"/v1/syntheses/{sid}/design.dxf")
+    assert response.status_code == 200, response.text
+    msp = ezdxf.read(io.StringIO(response.text)).modelspace()
+    (ground,) = [e for e in msp.query("CIRCLE") if e.dxf.layer == "GROUND_PIVOTS"]
+    assert (ground.dxf.center.x, ground.dxf.center.y) == pytest.approx(design["O"], abs=1e-9)
+    (slide,) = [e for e in msp.query("LINE") if e.dxf.layer == "SLIDES"]
+    # The slide's line runs along the design's line, through its point.
+    d = np.array(design["line_direction"]) / np.linalg.norm(design["line_direction"])
+    for end in (slide.dxf.start, slide.dxf.end):
+        off = np.array([end.x, end.y]) - np.array(design["line_point"])
+        assert abs(d[0] * off[1] - d[1] * off[0]) < 1e-9
+    measured = [dim.get_measurement() for dim in msp.query("DIMENSION")]
+    for link in design["links"].values():
+        assert min(abs(m - link) for m in measured) < 1e-6 * max(1.0, link)
 
 
 def test_a_spherical_solution_has_no_dxf(
