@@ -75,7 +75,8 @@ def synthesis_design_dxf(synthesis_id: SynthesisId, finished: FinishedDep, solut
 
     The mechanism in one assembly pose (the nearest point of location 1) at true scale, one
     drawing unit per request length unit: layers `GROUND_PIVOTS`, `MOVING_PIVOTS`, `LINKS`,
-    `COUPLER`, `DIMENSIONS` (an aligned dimension of every link) and `LABELS`. Spherical
+    `COUPLER`, `SLIDES` (each slide's line over its stroke), `BLOCKS` (each slide's block),
+    `DIMENSIONS` (an aligned dimension of every link and stroke) and `LABELS`. Spherical
     and spatial chains answer 422 on `chain`: their links do not lie in a plane.
     """
     from solver import dxf
