@@ -46,10 +46,12 @@ def _running_chunk_of(store: SynthesisStore, sid: str, worker: str) -> ChunkReco
 def test_a_worker_added_takes_chunks_and_one_stopped_gives_the_rest_back(
     service: LocalService, tmp_path: Path
 ) -> None:
-    # spatial_4c: its starts are the slowest (0.8 s each on a slow core), so worker-1 is still
-    # busy with the first chunks when the added worker has started; since the closed chains
-    # were compiled, a spherical_4r job could end before that.
-    body = dict(json.loads(EXAMPLE.with_name("spatial_4c.json").read_text()), starts=4 * CHUNK)
+    # Starts slow enough that worker-1 is still busy with the first chunks when the added
+    # worker has started and warmed up: a 4R by the paper's fine direct search (about a
+    # second a start here). The compiled searches would end the whole synthesis first (a
+    # spatial_4c start, once 0.8 s, is now about 0.05 s).
+    body = dict(json.loads(EXAMPLE.with_name("planar_4r.json").read_text()), starts=4 * CHUNK,
+                options={"inner": "grid", "grid": 720})
     redis = Redis.from_url(REDIS_URL)
     store = SynthesisStore(redis)
     added: subprocess.Popen[bytes] | None = None
