@@ -218,8 +218,15 @@ def transmission_angles(man: Manifold, joints: Array) -> Array | None:
     the crank's moving joint ``A`` to the follower's fixed one ``C``.  So the loop closure
     is not solved at each sample: ``A`` moves with the crank angle alone (the driving dyad
     at ``phi = 0``), and the two assembly branches, mirror images, have the same corner.
-    A design's report samples up to 20,000 crank angles: this took 0.1 s of a 256-start
-    planar_4r fan-in's 0.23 s.
+
+    ``A`` turns rigidly about the crank's fixed joint (a plane's point about a pivot, a
+    sphere's axis about an axis), so each of its coordinates is a trigonometric polynomial
+    of degree one in the crank angle:
+    ``A(theta) = c0 + c1 cos(theta) + c2 sin(theta)``, with ``c0 = (A(0) + A(pi)) / 2``,
+    ``c1 = (A(0) - A(pi)) / 2`` and ``c2 = A(pi/2) - c0`` from three places of the dyad.
+    So the dyad is placed at those three angles only, not at each of the S samples (a
+    design's report samples up to 20,000 crank angles); ``A`` agrees with placing the
+    dyad at each sample to rounding.
     """
     chain = man.chain
     fam = chain.family.as_rotary()
@@ -227,15 +234,20 @@ def transmission_angles(man: Manifold, joints: Array) -> Array | None:
         return None
     nd, m = chain.n_dyad, fam.m
     p1, p2 = man.params[:nd], man.params[nd:]
-    x = np.zeros((len(joints) + 1, 2 * m))
-    x[1:, :m] = joints[:, :m]
-    D1, _ = chain.dyad.manifold(p1).evaluate(x)  # row 0: a reference pose of the coupler
+    # Row 0 a reference pose of the coupler (crank angle 0), rows 1-3 the crank at 0, pi/2, pi.
+    x = np.zeros((4, 2 * m))
+    x[1:, 0] = (0.0, np.pi / 2, np.pi)
+    D1, _ = chain.dyad.manifold(p1).evaluate(x)
     D2, _ = chain.dyad.manifold(p2).evaluate(x[:1])  # one pose of the follower
-    _, A = fam.joint_places(p1, D1)
+    _, A3 = fam.joint_places(p1, D1)
     _, B = fam.joint_places(p2, D1[:1])
     C, B2 = fam.joint_places(p2, D2)
-    coupler, follower = fam.side(A[:1], B), fam.side(C, B2)
-    cos = fam.corner_cos(coupler, follower, fam.side(A[1:], C[:1]))
+    c0 = (A3[1] + A3[3]) / 2
+    c1, c2 = (A3[1] - A3[3]) / 2, A3[2] - c0
+    theta = joints[:, :1]
+    A = c0 + np.cos(theta) * c1 + np.sin(theta) * c2
+    coupler, follower = fam.side(A3[:1], B), fam.side(C, B2)
+    cos = fam.corner_cos(coupler, follower, fam.side(A, C[:1]))
     closes = np.abs(cos) <= 1.0 + CLOSURE_SLACK
     if not closes.any():
         return None
