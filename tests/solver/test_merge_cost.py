@@ -1,0 +1,99 @@
+"""The fan-in's transmission angles, placed at three crank angles, against the dyad placed at
+every sample (the definition), and whole fan-in reports with either (issue 23)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from solver.chains import CHAINS
+from solver.synthesis import defects
+from solver.synthesis.multistart import prepare, run_start, summarize
+from solver.synthesis.schema import parse_synthesis
+from tests.solver.test_defects import _planar_dyad, _spherical_dyad
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+
+
+def placed_angles(man: Any, joints: np.ndarray) -> np.ndarray | None:
+    """The transmission angle (S,) with the driving dyad placed at each crank sample: ``A``
+    the crank's moving joint at ``theta`` (phi = 0), ``B`` and ``C`` the follower's moving
+    and fixed joints at one pose, the corner at ``B`` of ``ABC``."""
+    chain = man.chain
+    fam = chain.family.as_rotary()
+    if fam is None:  # no joint places (spatial, sliders)
+        return None
+    p1, p2 = man.params[:chain.n_dyad], man.params[chain.n_dyad:]
+    x = np.zeros((len(joints) + 1, 2))
+    x[1:, 0] = joints[:, 0]
+    D1, _ = chain.dyad.manifold(p1).evaluate(x)
+    D2, _ = chain.dyad.manifold(p2).evaluate(x[:1])
+    _, A = fam.joint_places(p1, D1)
+    _, B = fam.joint_places(p2, D1[:1])
+    C, B2 = fam.joint_places(p2, D2)
+    cos = fam.corner_cos(fam.side(A[:1], B), fam.side(C, B2), fam.side(A[1:], C[:1]))
+    closes = np.abs(cos) <= 1.0 + defects.CLOSURE_SLACK
+    return np.degrees(np.arccos(np.clip(cos[closes], -1.0, 1.0))) if closes.any() else None
+
+
+@pytest.mark.parametrize(("name", "dyad"), [("planar_4r", _planar_dyad), ("spherical_4r", _spherical_dyad)])
+def test_three_placed_crank_angles_give_every_samples_transmission_angle(name: str, dyad: Any) -> None:
+    chain = CHAINS[name]
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(40):
+        man = chain.manifold(np.concatenate([dyad(rng), dyad(rng)]), 1)
+        theta = rng.uniform(-4 * np.pi, 4 * np.pi, (3000, 1))  # any turn, not only [0, 2 pi)
+        want, got = placed_angles(man, theta), defects.transmission_angles(man, theta)
+        if want is None:
+            assert got is None
+            continue
+        assert got is not None and got.shape == want.shape
+        # arccos is steep at a flat corner (mu near 0 or 180): compare there loosely.
+        flat = np.minimum(want, 180.0 - want) < 0.01
+        assert np.abs(got - want)[~flat].max() < 1e-9
+        assert np.all(np.abs(got - want)[flat] < 1e-4)
+        checked += 1
+    assert checked >= 10
+
+
+def _strip(x: Any) -> Any:
+    """A report without its transmission angles (compared apart) and timings."""
+    if isinstance(x, dict):
+        return {k: _strip(v) for k, v in x.items() if k not in ("transmission_angle_deg", "elapsed_s")}
+    if isinstance(x, list):
+        return [_strip(v) for v in x]
+    return x
+
+
+def _angles(x: Any) -> list[float]:
+    if isinstance(x, dict):
+        mu = x.get("transmission_angle_deg")
+        here = [mu["min"], mu["max"]] if isinstance(mu, dict) else []
+        return here + [a for k, v in x.items() if k != "transmission_angle_deg" for a in _angles(v)]
+    if isinstance(x, list):
+        return [a for v in x for a in _angles(v)]
+    return []
+
+
+@pytest.mark.parametrize("name", ["planar_4r", "spherical_4r", "planar_rrrp", "planar_prrp"])
+def test_the_fan_in_reports_the_same_with_either_transmission_angle(
+        name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    body = json.loads((EXAMPLES / f"{name}.json").read_text())
+    body.pop("initial_guesses", None)
+    task = prepare(parse_synthesis(body | {"starts": 6, "seed": 3}))
+    starts = [run_start(task, i) for i in range(task.total_starts)]
+    now = summarize(task, starts, 0.0)
+    monkeypatch.setattr(defects, "transmission_angles", placed_angles)
+    before = summarize(task, starts, 0.0)
+    assert now["solutions"], "no solution to compare"
+    assert _strip(now["solutions"]) == _strip(before["solutions"])
+    a, b = _angles(now["solutions"]), _angles(before["solutions"])
+    assert len(a) == len(b)
+    if name.endswith("_4r"):  # the slider chains report their own (motion_report): unchanged
+        assert a, "no transmission angle compared"
+    assert a == pytest.approx(b, abs=1e-4)
