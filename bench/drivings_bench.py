@@ -8,8 +8,8 @@ chain: the starts, the distinct solutions, both fan-in times (the best of ``--re
 their ratio, and how many solutions the second driving made buildable.
 
 ``--before`` times instead, in one process on the same starts, the fan-in with both drivings
-with the transmission angle placed at every crank sample (:func:`posed_transmission_angles`,
-what :func:`solver.synthesis.defects.transmission_angles` did before) against the current
+with the transmission angle placed at every crank sample (:func:`posed_transmission_range`,
+what :func:`solver.synthesis.defects.closed_defects` did before) against the current
 one, and the largest change of any reported transmission angle (all else must be equal).
 
     python bench/drivings_bench.py [--chains planar_4r spherical_4r spatial_4c] [--starts 64]
@@ -69,6 +69,13 @@ def posed_transmission_angles(man: object, joints: np.ndarray) -> np.ndarray | N
     return np.degrees(np.arccos(np.clip(cos[closes], -1.0, 1.0)))
 
 
+def posed_transmission_range(man: object, joints: np.ndarray) -> dict[str, float] | None:
+    """The reported range as it was computed before: every posed sample's angle, then their
+    least and greatest."""
+    mu = posed_transmission_angles(man, joints)
+    return None if mu is None else {"min": float(mu.min()), "max": float(mu.max())}
+
+
 def _angles(result: dict) -> list[float]:
     """Every reported transmission angle of a fan-in's solutions, in every driving."""
     out = []
@@ -97,16 +104,16 @@ def before_after(names: list[str], n_starts: int, repeat: int) -> None:
         body.pop("initial_guesses", None)
         task = prepare(parse_synthesis(body | {"starts": n_starts, "seed": 1}))
         starts = [run_start(task, i) for i in range(task.total_starts)]
-        new = defects.transmission_angles
+        new = defects.transmission_range
         times: dict[str, float] = {"before": float("inf"), "after": float("inf")}
         results: dict[str, dict] = {}
         for _ in range(repeat):  # interleaved, so that a loaded machine weighs on both alike
-            for which, fn in (("before", posed_transmission_angles), ("after", new)):
-                defects.transmission_angles = fn  # type: ignore[assignment]
+            for which, fn in (("before", posed_transmission_range), ("after", new)):
+                defects.transmission_range = fn  # type: ignore[assignment]
                 try:
                     t, results[which] = fan_in(task, starts, 1)
                 finally:
-                    defects.transmission_angles = new
+                    defects.transmission_range = new
                 times[which] = min(times[which], t)
         a, b = np.array(_angles(results["before"])), np.array(_angles(results["after"]))
         change = float(np.abs(a - b).max()) if a.size and a.size == b.size else float("nan")

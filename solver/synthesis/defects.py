@@ -207,6 +207,40 @@ def nearest_on_loops(man: Manifold, q: Array, spread: float, skip: int = -1) -> 
     return out
 
 
+def transmission_cosines(man: Manifold, joints: Array) -> Array | None:
+    """The cosines (S,) of :func:`transmission_angles` at crank joints (S, m), every sample's
+    (where the loop does not close, beyond +-1 by more than :data:`CLOSURE_SLACK`); None for
+    a family without joint places (spatial)."""
+    chain = man.chain
+    fam = chain.family.as_rotary()
+    if fam is None:
+        return None
+    nd, m = chain.n_dyad, fam.m
+    p1, p2 = man.params[:nd], man.params[nd:]
+    # Row 0 a reference pose of the coupler (crank angle 0), rows 1-3 the crank at 0, pi/2, pi.
+    x = np.zeros((4, 2 * m))
+    x[1:, 0] = (0.0, np.pi / 2, np.pi)
+    D1, _ = chain.dyad.manifold(p1).evaluate(x)
+    D2, _ = chain.dyad.manifold(p2).evaluate(x[:1])  # one pose of the follower
+    _, A3 = fam.joint_places(p1, D1)
+    _, B = fam.joint_places(p2, D1[:1])
+    C, B2 = fam.joint_places(p2, D2)
+    c0 = (A3[1] + A3[3]) / 2
+    c1, c2 = (A3[1] - A3[3]) / 2, A3[2] - c0
+    theta = joints[:, :1]
+    A = c0 + np.cos(theta) * c1 + np.sin(theta) * c2
+    coupler, follower = fam.side(A3[:1], B), fam.side(C, B2)
+    return fam.corner_cos(coupler, follower, fam.side(A, C[:1]))
+
+
+def _angles_of(cos: Array) -> Array | None:
+    """Degrees of the cosines that close the loop (None where none does)."""
+    closes = np.abs(cos) <= 1.0 + CLOSURE_SLACK
+    if not closes.any():
+        return None
+    return np.degrees(np.arccos(np.clip(cos[closes], -1.0, 1.0)))
+
+
 def transmission_angles(man: Manifold, joints: Array) -> Array | None:
     """Angles (S,) in degrees between coupler and follower at the follower's moving joint,
     at crank joints (S, m); None for a family without joint places (spatial).  Planar: at
@@ -228,30 +262,24 @@ def transmission_angles(man: Manifold, joints: Array) -> Array | None:
     design's report samples up to 20,000 crank angles); ``A`` agrees with placing the
     dyad at each sample to rounding.
     """
-    chain = man.chain
-    fam = chain.family.as_rotary()
-    if fam is None:
+    cos = transmission_cosines(man, joints)
+    return None if cos is None else _angles_of(cos)
+
+
+def transmission_range(man: Manifold, joints: Array) -> dict[str, float] | None:
+    """The least and greatest of :func:`transmission_angles` (``min``, ``max``, degrees).
+
+    ``arccos`` decreases, so they are the angles of the greatest and the least closing
+    cosine: two angles are taken, not S, and they are the same numbers."""
+    cos = transmission_cosines(man, joints)
+    if cos is None:
         return None
-    nd, m = chain.n_dyad, fam.m
-    p1, p2 = man.params[:nd], man.params[nd:]
-    # Row 0 a reference pose of the coupler (crank angle 0), rows 1-3 the crank at 0, pi/2, pi.
-    x = np.zeros((4, 2 * m))
-    x[1:, 0] = (0.0, np.pi / 2, np.pi)
-    D1, _ = chain.dyad.manifold(p1).evaluate(x)
-    D2, _ = chain.dyad.manifold(p2).evaluate(x[:1])  # one pose of the follower
-    _, A3 = fam.joint_places(p1, D1)
-    _, B = fam.joint_places(p2, D1[:1])
-    C, B2 = fam.joint_places(p2, D2)
-    c0 = (A3[1] + A3[3]) / 2
-    c1, c2 = (A3[1] - A3[3]) / 2, A3[2] - c0
-    theta = joints[:, :1]
-    A = c0 + np.cos(theta) * c1 + np.sin(theta) * c2
-    coupler, follower = fam.side(A3[:1], B), fam.side(C, B2)
-    cos = fam.corner_cos(coupler, follower, fam.side(A, C[:1]))
-    closes = np.abs(cos) <= 1.0 + CLOSURE_SLACK
-    if not closes.any():
+    on = cos[np.abs(cos) <= 1.0 + CLOSURE_SLACK]
+    if not on.size:
         return None
-    return np.degrees(np.arccos(np.clip(cos[closes], -1.0, 1.0)))
+    mu = _angles_of(np.array([on.max(), on.min()]))
+    assert mu is not None  # both close
+    return {"min": float(mu[0]), "max": float(mu[1])}
 
 
 def _deg(x: Array | float) -> Any:
@@ -341,14 +369,13 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
         lo = np.degrees(loop.lo) % 360.0
         mobility = {"input": "rocker", "range_deg": [lo, lo + np.degrees(loop.width)],
                     "grashof": grashof}
-    mu = transmission_angles(man, joints)
+    mu = transmission_range(man, joints)
     out |= _order_report(order, sense) | {
         "branch": branch_ok,
         "dead_points_passed_deg": [float(np.degrees(loop.place(np.array([p]))[0][0]) % 360.0)
                                    for p in passed],
         "mobility": mobility,
-        "transmission_angle_deg": None if mu is None else {"min": float(mu.min()),
-                                                           "max": float(mu.max())},
+        "transmission_angle_deg": mu,
         "task_travel_deg": _deg(length),
         "buildable": bool(circuit and branch_ok and order["holds"]),
     } | chain.motion_report(man, joints, unit, driving, places)

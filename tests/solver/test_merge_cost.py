@@ -40,6 +40,12 @@ def placed_angles(man: Any, joints: np.ndarray) -> np.ndarray | None:
     return np.degrees(np.arccos(np.clip(cos[closes], -1.0, 1.0))) if closes.any() else None
 
 
+def placed_range(man: Any, joints: np.ndarray) -> dict[str, float] | None:
+    """The least and greatest of :func:`placed_angles`."""
+    mu = placed_angles(man, joints)
+    return None if mu is None else {"min": float(mu.min()), "max": float(mu.max())}
+
+
 @pytest.mark.parametrize(("name", "dyad"), [("planar_4r", _planar_dyad), ("spherical_4r", _spherical_dyad)])
 def test_three_placed_crank_angles_give_every_samples_transmission_angle(name: str, dyad: Any) -> None:
     chain = CHAINS[name]
@@ -88,7 +94,7 @@ def test_the_fan_in_reports_the_same_with_either_transmission_angle(
     task = prepare(parse_synthesis(body | {"starts": 6, "seed": 3}))
     starts = [run_start(task, i) for i in range(task.total_starts)]
     now = summarize(task, starts, 0.0)
-    monkeypatch.setattr(defects, "transmission_angles", placed_angles)
+    monkeypatch.setattr(defects, "transmission_range", placed_range)
     before = summarize(task, starts, 0.0)
     assert now["solutions"], "no solution to compare"
     assert _strip(now["solutions"]) == _strip(before["solutions"])
@@ -97,3 +103,20 @@ def test_the_fan_in_reports_the_same_with_either_transmission_angle(
     if name.endswith("_4r"):  # the slider chains report their own (motion_report): unchanged
         assert a, "no transmission angle compared"
     assert a == pytest.approx(b, abs=1e-4)
+
+
+@pytest.mark.parametrize(("name", "dyad"), [("planar_4r", _planar_dyad), ("spherical_4r", _spherical_dyad)])
+def test_the_reported_range_is_the_least_and_greatest_angle(name: str, dyad: Any) -> None:
+    chain = CHAINS[name]
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(40):
+        man = chain.manifold(np.concatenate([dyad(rng), dyad(rng)]), -1)
+        theta = rng.uniform(0, 2 * np.pi, (2000, 1))
+        mu, got = defects.transmission_angles(man, theta), defects.transmission_range(man, theta)
+        if mu is None:
+            assert got is None
+            continue
+        assert got == {"min": float(mu.min()), "max": float(mu.max())}  # the same numbers
+        checked += 1
+    assert checked >= 10
