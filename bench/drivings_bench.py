@@ -27,7 +27,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import bench.common  # noqa: E402, F401  (one core)
+import bench.common  # noqa: E402, F401  (one core: first, before numpy loads)
+
+# isort: split
+
 import numpy as np  # noqa: E402
 
 from solver.chains import CHAINS  # noqa: E402
@@ -119,7 +122,7 @@ def before_after(names: list[str], n_starts: int, repeat: int) -> None:
         change = float(np.abs(a - b).max()) if a.size and a.size == b.size else float("nan")
         same = _without_angles(results["before"]) == _without_angles(results["after"])
         print(f"{name:<13} {len(starts):>6} {len(results['after']['solutions']):>9} {times['before']:>9.3f} "
-              f"{times['after']:>9.3f} {times['after'] / times['before']:>6.2f} {change:>14.2e} {str(same):>10}")
+              f"{times['after']:>9.3f} {times['after'] / times['before']:>6.2f} {change:>14.2e} {same!s:>10}")
 
 
 def main() -> None:
