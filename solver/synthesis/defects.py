@@ -322,6 +322,7 @@ def closed_defects(man: Manifold, q: Array, near: Nearest, sqdist: Array, spread
     if chain.input_slide:
         out |= _slide_report(loop, order, passed, near.joints[0, 0], sense, unit) | {
             "branch": branch_ok, "buildable": bool(circuit and branch_ok and order["holds"])}
+        out["mobility"]["grashof"] = grashof
         return out | chain.motion_report(man, joints, unit, driving, places)
     if loop.branch is not None:
         mobility = {"input": "crank", "range_deg": [0.0, 360.0], "grashof": grashof}

@@ -249,7 +249,7 @@ def test_parallel_slides_slide_without_end() -> None:
     out = min((evaluated(locs, PARALLEL, b) for b in (1, -1)), key=lambda r: r["objective"])
     assert out["objective"] < 1e-20 and out["design"]["branch"] == -1
     report = out["defects"]
-    assert report["mobility"] == {"input": "slider", "range": None}
+    assert report["mobility"] == {"input": "slider", "range": None, "grashof": "triple-rocker"}
     assert report["order"] and report["task_travel"] == pytest.approx(3.0, abs=1e-9)
 
 
@@ -324,3 +324,211 @@ def test_the_bounds_hold_both_slides_and_both_pins() -> None:
     assert violated({"line_point": below}) == ["line_point"]
     # B2 = (-0.9, 0.6) lies outside a box that holds B1 = (0.5, -0.2)
     assert violated({"moving_pivot": {"box": [[0.0, -0.5], [1.0, 0.0]]}}) == ["moving_pivot"]
+
+
+# -- the link and transmission bounds ------------------------------------------------------------
+def coupler_by_hand(d: dict[str, Any]) -> float:
+    return float(np.linalg.norm(np.subtract(d["B1"], d["B2"])))
+
+
+def transmission_by_hand(d: dict[str, Any], t: float) -> float | None:
+    """The angle (deg) at ``B2`` between ``B2 - B1`` and the second slide's normal with the
+    first slide at ``t``; the same on both cuts of the circle (``B1`` is where it is, and
+    ``B2`` on the line either way)."""
+    pins = pins_at(d, t, 1.0)
+    if pins is None:
+        return None
+    u2 = unit(d["line2_direction"])
+    return float(np.degrees(np.arccos(np.clip(unit(list(pins[1] - pins[0])) @ np.array([-u2[1], u2[0]]), -1, 1))))
+
+
+def slides_at_locations(d: dict[str, Any], locs: list[dict[str, float]]) -> Array:
+    """The first slide's place nearest each location's pose of ``B1`` (along it from its point)."""
+    out = []
+    for loc in locs:
+        B1w = np.array([loc["x"], loc["y"]]) + rot(np.radians(loc["theta_deg"])) @ np.array(d["B1"])
+        out.append((B1w - np.array(d["line1_point"])) @ unit(d["line1_direction"]))
+    return np.array(out)
+
+
+def bounded_task(locs: list[dict[str, float]], given: dict[str, Any], frame: str = "as_given") -> Any:
+    return prepare(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 1,
+                                    "options": {"bounds": given, "frame": frame}}))
+
+
+def design_params(task: Any, d: dict[str, Any], branch: int = 1) -> Array:
+    fam = CHAIN.family
+    return from_user(task, *fam.params_from_design(fam.design_model(True).model_validate(d | {"branch": branch}),
+                                                   True, task.length))[0]
+
+
+@pytest.mark.parametrize("frame", ["as_given", "centred"])
+def test_the_link_and_transmission_gradients_match_central_differences(frame: str) -> None:
+    from solver.synthesis import bounds
+    from tests.solver.test_bounds import random_design
+
+    given = {"link_length": [1.5, 2.0], "min_transmission_angle_deg": 80.0,
+             "line_direction": {"direction": [0.0, 1.0], "half_angle_deg": 20.0}}
+    task = bounded_task(locations(np.linspace(-0.6, 0.8, 7), noise=0.05, seed=4), given, frame)
+    cons = bounds.constraints(task)
+    assert cons is not None and {name for name, _ in cons.terms} == set(given)
+    active = set()
+    h = 1e-6
+    for seed in range(4):
+        x = random_design(task, seed)
+        _, J = cons.stacked(x)
+        fd = np.array([(cons.stacked(x + h * e)[0] - cons.stacked(x - h * e)[0]) / (2 * h)
+                       for e in np.eye(x.size)]).T
+        assert np.allclose(J, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
+        _, grad = cons.penalty(x, 3.0)
+        fd_grad = np.array([(cons.penalty(x + h * e, 3.0)[0] - cons.penalty(x - h * e, 3.0)[0]) / (2 * h)
+                            for e in np.eye(x.size)])
+        assert np.allclose(grad, fd_grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
+        active |= {name for name, v in cons.values(x).items() if v.max() > 0}
+    assert {"link_length", "min_transmission_angle_deg"} <= active  # the checks had work to do
+
+
+@pytest.mark.parametrize("frame", ["as_given", "centred"])
+def test_the_link_length_bound_is_the_coupler_measured_by_hand(frame: str) -> None:
+    """Ranges whose ends sit just inside or outside |B1 B2| = 1.612, for the design's own
+    coupler and a shorter one: only those about the coupler hold it (the slides' places,
+    1 and more from the pins, are not links)."""
+    locs = locations(np.linspace(-0.6, 0.8, 7))
+    for B2 in (PRRP["B2"], [0.2, 0.1]):
+        d = PRRP | {"B2": B2}
+        c = coupler_by_hand(d)
+        for lo, hi, holds in ((c - 0.01, c + 0.01, True), (c + 0.01, c + 0.5, False),
+                              (c / 2, c - 0.01, False), (0.01, c + 1.0, True)):
+            task = bounded_task(locs, {"link_length": [lo, hi]}, frame)
+            assert task.constraints is not None
+            assert (task.constraints.outside(design_params(task, d)) == []) == holds, (c, lo, hi)
+
+
+def test_the_transmission_term_is_the_angle_at_the_locations_slides() -> None:
+    """On an exact task the term's samples are the locations' own places on the first slide:
+    ``cos^2`` there is that of the hand-built pose's transmission angle, on either cut."""
+    ts = np.linspace(-0.6, 0.8, 7)
+    sides = np.array([1.0, 1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
+    mu_min = 40.0
+    for design in (PRRP, PRRP | {"line2_direction": [1.0, 1.0], "line2_point": [-0.4, -0.5]}):
+        locs = locations(ts, sides, design=design)
+        task = bounded_task(locs, {"min_transmission_angle_deg": mu_min}, "centred")
+        assert task.constraints is not None
+        g = task.constraints.values(design_params(task, design))["min_transmission_angle_deg"]
+        mu = np.array([transmission_by_hand(design, t) for t in ts])
+        assert g.shape == (len(ts),)
+        np.testing.assert_allclose(g + np.cos(np.radians(mu_min + 1.0)) ** 2, np.cos(np.radians(mu)) ** 2,
+                                   atol=1e-12)
+
+
+def test_a_link_length_bound_binds() -> None:
+    """Every point of the Cardan circle (diameter c / sin(80.2 deg) = 1.636) runs on a line,
+    and the exact task is met by any two of them: a coupler of at least 1.7 meets it by no
+    PRRP.  The unbounded best is exact, with a coupler inside the circle; the bounded result
+    keeps to the bound, measured by hand, and fits worse."""
+    locs = locations(np.linspace(-0.6, 0.8, 7))
+    given = [1.7, 3.0]
+    free = solve(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 6, "seed": 0}))["best"]
+    assert free["objective"] < 1e-10 and coupler_by_hand(free["design"]) < given[0]
+    best = solve(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 6, "seed": 0,
+                                  "options": {"bounds": {"link_length": given}}}))["best"]
+    assert best is not None and best["bounds"] == {"within": True, "violated": []}
+    assert given[0] - 1e-9 <= coupler_by_hand(best["design"]) <= given[1] + 1e-9
+    assert best["objective"] > 1e-8
+
+
+def test_a_transmission_angle_bound_binds() -> None:
+    """The unbounded best's transmission angle over the task dips below the bound; the
+    bounded result keeps to it over its simulated motion and over its first slide stepped by
+    hand between its locations' places.  Any two points of the best motion's Cardan circle
+    make a PRRP of that motion, so the bound may choose among them at no cost in the fit."""
+    locs = locations(np.linspace(-0.6, 0.8, 7), noise=0.01, seed=5)
+    free = solve(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 6, "seed": 0}))["best"]
+    mu = free["defects"]["transmission_angle_deg"]
+    mu_min = min(mu["min"], 180.0 - mu["max"]) + 8.0
+    best = solve(parse_synthesis({"chain": "planar_prrp", "locations": locs, "starts": 8, "seed": 0,
+                                  "options": {"bounds": {"min_transmission_angle_deg": mu_min}}}))["best"]
+    assert best is not None and best["bounds"]["within"]
+    assert best["objective"] >= free["objective"] * (1 - 1e-9)
+    got = best["defects"]["transmission_angle_deg"]
+    assert mu_min - 1e-9 <= got["min"] and got["max"] <= 180 - mu_min + 1e-9
+    at = slides_at_locations(best["design"], locs)
+    stepped = [transmission_by_hand(best["design"], t) for t in np.arange(at.min(), at.max(), 1e-3)]
+    assert all(m is not None and mu_min - 0.25 <= m <= 180 - mu_min + 0.25 for m in stepped)
+
+
+# -- the mobility class ---------------------------------------------------------------------------
+def coupler_angles(d: dict[str, Any], ts: Array) -> Array:
+    """The coupler's world angles (deg) wherever it closes at slides ``ts``, both cuts."""
+    out = []
+    for t in ts:
+        for side in (1.0, -1.0):
+            pins = pins_at(d, t, side)
+            if pins is not None:
+                out.append(np.degrees(np.arctan2(*(pins[1] - pins[0])[::-1])) % 360.0)
+    return np.array(out)
+
+
+def turns_fully(angles: Array, step_deg: float = 10.0) -> bool:
+    """Whether ``angles`` (deg) leave no gap of ``step_deg`` round the circle (a 2e-3 step of
+    the slide moves the coupler by up to ``sqrt(4e-3 / c)`` rad by a dead point)."""
+    a = np.sort(angles)
+    return bool(a.size and np.diff(np.concatenate([a, [a[0] + 360.0]])).max() < step_deg)
+
+
+def test_the_mobility_class_is_what_stepping_the_slide_finds() -> None:
+    """Random PRRPs: where the slides cross, the first slide's stroke is bounded and the
+    coupler takes every angle over it (``double-rocker``); parallel slides hold the coupler
+    at one angle (two, one per branch) and slide without end (``triple-rocker``), or, a
+    coupler apart, at the one angle square to them (``change-point``)."""
+    rng = np.random.default_rng(7)
+    fam = CHAIN.family
+    ts = np.arange(-12.0, 12.0, 2e-3)
+    for k in range(12):
+        a1 = rng.uniform(-np.pi, np.pi)
+        parallel = k % 3 == 0  # else crossing at 17 to 163 degrees: strokes within the steps
+        a2 = a1 + (np.pi * (k % 2) if parallel else rng.uniform(0.3, np.pi - 0.3))
+        d = {"line1_point": rng.uniform(-1, 1, 2).tolist(), "line1_direction": [np.cos(a1), np.sin(a1)],
+             "B1": rng.uniform(-1, 1, 2).tolist(), "line2_point": rng.uniform(-1, 1, 2).tolist(),
+             "line2_direction": [np.cos(a2), np.sin(a2)], "B2": rng.uniform(-1, 1, 2).tolist()}
+        if parallel:  # the second line a distance 0.8 of the coupler from the first
+            n1 = np.array([-np.sin(a1), np.cos(a1)])
+            d["line2_point"] = (np.array(d["line1_point"]) + 0.8 * coupler_by_hand(d) * n1).tolist()
+        p, b = fam.params_from_design(fam.design_model(True).model_validate(d | {"branch": 1}), True, 1.0)
+        cls = fam.design(p, True, b, 1.0)["grashof"]
+        angles = coupler_angles(d, ts)
+        closes = [pins_at(d, t, 1.0) is not None for t in (ts[0], ts[-1])]
+        if parallel:
+            assert cls == "triple-rocker" and all(closes)  # without end
+            assert np.ptp(np.sort(angles)[: len(angles) // 2]) < 1e-9 and not turns_fully(angles)
+            square = d | {"line2_point": (np.array(d["line1_point"]) + coupler_by_hand(d) * n1).tolist()}
+            sp, sb = fam.params_from_design(fam.design_model(True).model_validate(square | {"branch": 1}), True, 1.0)
+            assert fam.design(sp, True, sb, 1.0)["grashof"] == "change-point"
+        else:
+            assert cls == "double-rocker" and not any(closes)  # a bounded stroke
+            assert turns_fully(angles), d
+
+
+def test_require_grashof_keeps_crossed_slides_and_crank_keeps_no_prrp() -> None:
+    """A slide does not turn: ``crank`` fails every PRRP (its input is a slider); ``grashof``
+    (the coupler turns fully) keeps crossed slides and drops parallel ones, reported where
+    the other chains report the class."""
+    report = evaluated(locations(np.linspace(-0.6, 0.8, 7)))
+    assert report["design"]["grashof"] == report["defects"]["mobility"]["grashof"] == "double-rocker"
+    assert defects.unmet(["grashof"], report["defects"], False) == []
+    assert defects.unmet(["crank"], report["defects"], False) == ["crank"]
+    locs = [{"x": float(t), "y": 0.0, "theta_deg": 0.0} for t in np.linspace(-1.0, 2.0, 6)]
+    parallel = evaluated(locs, PARALLEL, -1)
+    assert parallel["objective"] < 1e-20
+    assert parallel["defects"]["mobility"]["grashof"] == "triple-rocker"
+    assert defects.unmet(["grashof", "crank"], parallel["defects"], False) == ["grashof", "crank"]
+    # driven from the second slide too
+    second = {d["driving"]: d for d in report["drivings"]}["B2"]["defects"]
+    assert second["mobility"]["grashof"] == "double-rocker"
+    result = solve(parse_synthesis({"chain": "planar_prrp", "locations": locations(np.linspace(-0.6, 0.8, 7)),
+                                    "starts": 4, "seed": 0, "options": {"require": ["grashof"]}}))
+    assert result["best"] is not None and result["best"]["objective"] < 1e-10
+    assert result["best"]["defects"]["mobility"]["grashof"] == "double-rocker"
+    cranked = solve(parse_synthesis({"chain": "planar_prrp", "locations": locations(np.linspace(-0.6, 0.8, 7)),
+                                     "starts": 2, "seed": 0, "options": {"require": ["crank"]}}))
+    assert cranked["best"] is None

@@ -332,7 +332,7 @@ def test_the_catalogue_lists_the_slider_chains_and_the_group() -> None:
     (group,) = out["groups"]
     assert group["name"] == "planar_four_bar"
     assert group["chains"] == ["planar_4r", "planar_rrrp", "planar_rrpr", "planar_prrp"]
-    assert group["bounds"] == ["fixed_pivot", "moving_pivot"]
+    assert group["bounds"] == ["fixed_pivot", "moving_pivot", "link_length", "min_transmission_angle_deg"]
 
 
 # -- driven from the slider dyad ----------------------------------------------------------------

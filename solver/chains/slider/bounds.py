@@ -30,6 +30,19 @@ A slider four-bar (crank ``O = u``, ``A = -v``, length ``a``: columns 0-4) also 
   (RRRP: ``B`` lies on the world line ``n . x = l``), ``cos(mu) = -e / |C - A|`` (RRPR:
   ``C`` lies on the coupler's line, ``A`` at the offset ``e`` from it).  Both are smooth in
   the design and need no assembly branch.
+
+A PRRP (two PR dyads, columns 0-3 and 4-7, pins ``B_i = -v_i``, lines ``n_i . x = l_i``)
+takes them too (:func:`prrp_bound_terms`):
+
+- ``link_length``: its one link, the coupler ``c = |B1 - B2|`` (moving frame); the slides'
+  strokes and the lines' places are not links;
+- ``min_transmission_angle_deg``: ``cos^2(mu) - cos^2(mu_min) <= 0`` at the first slide's
+  place ``s_k = d1 . B1_k`` nearest each location's pose of ``B1``.  ``mu`` is the angle at
+  ``B2`` between ``B2 - B1`` and ``n2`` (:mod:`solver.chains.slider.prrp`); its component
+  along ``n2`` is ``B1``'s distance across the second line, so with ``B1 = l1 n1 + s d1``,
+  ``cos(mu) = (l2 - l1 n2 . n1 - s n2 . d1) / c``: affine in ``s``, so over a stretch of the
+  slide its extremes are at the stretch's ends, and the locations' places are all the
+  samples there are (no samples between, unlike a crank's).
 """
 
 from __future__ import annotations
@@ -153,4 +166,32 @@ def slider_bound_terms(task: Any, bounds: Any, names: tuple[str, ...], fam: Any,
             return in_region(np.stack([sign * P[:, cols] for cols, sign, _ in mine], 1), region, L, shift)
 
         terms.append((name, held))
+    return terms
+
+
+def prrp_bound_terms(task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
+    """A PRRP's ``link_length`` and ``min_transmission_angle_deg`` terms, of its parameters
+    ``P`` (B, 8) (module docstring): (B, 2) and (B, N) for ``N`` locations."""
+    L = task.length
+    terms: list[tuple[str, Term]] = []
+
+    def coupler2(P: CArray) -> CArray:
+        return squared(P[:, 2:4] - P[:, 6:8])  # (B,) solver units
+
+    if "link_length" in names and getattr(bounds, "link_length", None) is not None:
+        lo, hi = bounds.link_length
+        terms.append(("link_length", lambda P: squared_in_range(coupler2(P)[:, None] * L * L, lo, hi)))
+    if "min_transmission_angle_deg" in names and getattr(bounds, "min_transmission_angle_deg", None) is not None:
+        cos_min = np.cos(np.radians(bounds.min_transmission_angle_deg + TRANSMISSION_MARGIN_DEG))
+        origin, R = task.chain.family.poses(task.q)  # (N, 2), (N, 2, 2)
+
+        def transmission(P: CArray) -> CArray:
+            a1, l1, a2, l2 = (P[:, k, None] for k in (0, 1, 4, 5))
+            B1 = origin[None] + np.einsum("nij,bj->bni", R, -P[:, 2:4])  # (B, N, 2) world
+            s = np.cos(a1) * B1[..., 0] + np.sin(a1) * B1[..., 1]  # d1 . B1_k
+            # n2 . n1 = cos(a2 - a1), n2 . d1 = -sin(a2 - a1)
+            across = l2 - l1 * np.cos(a2 - a1) + s * np.sin(a2 - a1)
+            return across * across / coupler2(P)[:, None] - cos_min**2
+
+        terms.append(("min_transmission_angle_deg", transmission))
     return terms

@@ -33,7 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from solver.chains.bound_terms import Term
 from solver.chains.planar.family import Vec2
 from solver.chains.protocol import ClosedChain, Manifold, vector_text
-from solver.chains.slider.bounds import slider_bound_terms
+from solver.chains.slider.bounds import prrp_bound_terms, slider_bound_terms
 from solver.chains.slider.family import (
     PLANAR_PR,
     PR_FAMILY,
@@ -84,7 +84,9 @@ class PRRPFamily(PRFamily):
                     f"line{i}_angle_deg": d["line_angle_deg"], f"B{i}": d["moving_pivot"]}
         coupler = float(np.linalg.norm(np.subtract(out["B1"], out["B2"])))
         between = float(np.degrees(p[4] - p[0]) % 180.0)
-        return out | {"branch": int(branch), "links": {"coupler": coupler}, "slide_angle_deg": between}
+        gap = abs(float(normal(p[4]) @ np.subtract(out["line1_point"], out["line2_point"])))
+        return out | {"branch": int(branch), "links": {"coupler": coupler}, "slide_angle_deg": between,
+                      "grashof": prrp_class(coupler, float(np.sin(p[4] - p[0])), gap)}
 
     def joint_labels(self, closed: bool) -> tuple[list[str], list[tuple[str, str]]]:
         return (["line1_point", "B1", "B2", "line2_point"],
@@ -100,17 +102,19 @@ class PRRPFamily(PRFamily):
         return [f"slide {i} through {vector_text(d[f'line{i}_point'])} along "
                 f"{vector_text(d[f'line{i}_direction'])} (world), pin B{i} {vector_text(d[f'B{i}'])} "
                 "(moving frame)" for i in (1, 2)] + [
-            f"links: coupler {d['links']['coupler']:.4g}; slides at {d['slide_angle_deg']:.4g} deg, "
-            f"branch {d['branch']:+d}"]
+            f"links: coupler {d['links']['coupler']:.4g}; slides at {d['slide_angle_deg']:.4g} deg; "
+            f"{d['grashof']}, branch {d['branch']:+d}"]
 
     def bound_fields(self, closed: bool) -> tuple[str, ...]:
-        return ("fixed_pivot", "moving_pivot", "line_direction", "line_point")
+        return ("fixed_pivot", "moving_pivot", "link_length", "min_transmission_angle_deg",
+                "line_direction", "line_point")
 
     def bound_terms(self, task: Any, bounds: Any, names: tuple[str, ...]) -> list[tuple[str, Term]]:
         """Each dyad's terms (:func:`solver.chains.slider.bounds.slider_bound_terms`): a
         bound holds both slides and both pins.  A PRRP's fixed joints are its slides, so
         ``fixed_pivot`` holds each line through its region, as ``line_point`` does (and the
-        ``planar_four_bar`` group keeps the bound every other member has)."""
+        ``planar_four_bar`` group keeps the bound every other member has).  The coupler's
+        length and the transmission angle are :func:`solver.chains.slider.bounds.prrp_bound_terms`'."""
         terms = [*slider_bound_terms(task, bounds, names, PR_FAMILY, 0, False),
                  *slider_bound_terms(task, bounds, names, PR_FAMILY, 4, False)]
         region = getattr(bounds, "fixed_pivot", None) if "fixed_pivot" in names else None
@@ -126,7 +130,29 @@ class PRRPFamily(PRFamily):
         def joined(parts: list[Term]) -> Term:
             return lambda P: np.concatenate([part(P) for part in parts], axis=1)
 
-        return [(name, joined(parts)) for name, parts in by_name.items()]
+        return [(name, joined(parts)) for name, parts in by_name.items()] + prrp_bound_terms(task, bounds, names)
+
+
+def prrp_class(coupler: float, sin_between: float, gap: float) -> str:
+    """A PRRP's mobility class, in the slider four-bars' vocabulary
+    (:func:`solver.chains.slider.loop.slider_class`).
+
+    Slides crossing at angle ``gamma`` (``sin_between = sin(gamma) != 0``) meet at a point
+    ``X``; with the pins at ``s1``, ``s2`` along them from ``X``, the loop is the ellipse
+    ``s1^2 + s2^2 - 2 s1 s2 cos(gamma) = c^2`` (``c`` the coupler): one closed curve, round
+    which the coupler's direction turns once while each slide reciprocates over
+    ``|s_i| <= c / sin(gamma)``, the dead points at its ends.  The coupler, the one finite
+    link and so the shortest, turns fully and the slides rock: a ``"double-rocker"``, as
+    the slider-crank whose coupler turns.  Parallel slides a distance ``gap`` apart hold
+    the coupler at a fixed angle: nothing turns (``"triple-rocker"``; the slides run without
+    end where ``gap < c``, and it never assembles where ``gap > c``), and where
+    ``gap = c`` to rounding both branches are the one with the coupler square to the
+    slides (``"change-point"``).
+    """
+    scale = max(coupler, gap, 1e-300)
+    if abs(sin_between) > 1e-9:
+        return "double-rocker"
+    return "change-point" if abs(gap - coupler) <= 1e-9 * scale else "triple-rocker"
 
 
 class PRRPLoop(ClosedChain):
