@@ -41,8 +41,12 @@ Open chains without a closed form
 for nearer basins too, as before the stale-basin rounds caught them at the end of each
 descent.
 
-With ``--known``, planar closed chains also run two tasks of a known mechanism
-(:func:`known_tasks`): its exact motion at 10 points, and those points with noise.
+With ``--known``, planar and spatial closed chains also run two tasks of a known mechanism
+(:func:`known_tasks`): its exact motion at 10 points, and those points with noise.  Spatial
+closed chains also run ``lifted-only`` (an open chain's count of seeds, then every random
+start lifted from the spherical indicatrix, no pool pairs: the starts before, a baseline) and 4Rs ``unordered-pairs``
+(each two pool dyads paired once, as a 4C's are, where a 4R's default pairs (a, b) and
+(b, a): an experiment).
 
     python bench/chains_bench.py [--starts 8] [--chains spherical_rr spatial_4c ...] [--quick] [--known] [--cpu]
         [--strategies default six-subsets]
@@ -150,6 +154,23 @@ def cc_pool(task: Task, starts: int) -> list[dict[str, Any]]:
         return default_runs(task, starts)
 
 
+def unordered_pairs(task: Task, starts: int) -> list[dict[str, Any]]:
+    """4Rs whose pool pairs each two dyads once, driven from the better side, as a 4C's do
+    (``solver.synthesis.starts.FOUR_R_UNORDERED_PAIRS`` on): an experiment, not adopted."""
+    with setting(solver_starts, "FOUR_R_UNORDERED_PAIRS", True):
+        return default_runs(task, starts)
+
+
+def lifted_only(task: Task, starts: int) -> list[dict[str, Any]]:
+    """Spatial closed chains as they started before: an open chain's count of seeds
+    (``solver.synthesis.starts.SPATIAL_FOUR_R_SEEDS`` off), then every random start lifted
+    from the spherical indicatrix, no pool pairs first (``LIFTED_AFTER_PAIRS`` 0): the
+    baseline of ``default``."""
+    with setting(solver_starts, "LIFTED_AFTER_PAIRS", 0), setting(solver_starts, "UNORDERED_PAIRS", False), \
+            setting(solver_starts, "SPATIAL_FOUR_R_SEEDS", False):
+        return default_runs(task, starts)
+
+
 def uncompiled(task: Task, starts: int) -> list[dict[str, Any]]:
     """A chain with no compiled kernel record (an open chain's emptied, a closed chain's None):
     the numpy reference alone, driven from Python, the baseline of ``default``."""
@@ -206,12 +227,14 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
         out["slider-pool"] = slider_pool
         if CHAINS[chain].dyad2 is CHAINS[chain].dyad:
             out["six-subsets"] = six_subsets
+            out["unordered-pairs"] = unordered_pairs
         else:
             out["paired-pools"] = paired_pools
     if CHAINS[chain].closed and getattr(CHAINS[chain].kernels, "objective", None) is not None:
         out["numpy-objective"] = numpy_objective
     if CHAINS[chain].closed and CHAINS[chain].family.indicatrix is not None:
         out["cc-pool"] = cc_pool
+        out["lifted-only"] = lifted_only
     kernels = CHAINS[chain].kernels
     if kernels is not None and (CHAINS[chain].closed or getattr(kernels, "exact", None) is not None):
         out["uncompiled"] = uncompiled
@@ -227,11 +250,18 @@ def strategies(chain: str, quick: bool) -> dict[str, Callable[[Task, int], list[
 
 
 
+def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product ``a b`` of quaternions ``(w, x, y, z)``: the rotation ``b`` then ``a``."""
+    w1, v1, w2, v2 = a[0], a[1:], b[0], b[1:]
+    return np.array([w1 * w2 - v1 @ v2, *(w1 * v2 + w2 * v1 + np.cross(v1, v2))])
+
+
 def known_tasks(chain: str, starts: int) -> dict[str, Task]:
     """Two tasks of a closed chain's own making, from a known mechanism: the best design
     of 12 starts of its example, its motion at 10 points spread evenly round its first
     circuit (``known``: an objective of zero is reachable), and those locations moved by
-    noise of 1% of the task's spread in place and 1 degree in angle (``noisy``)."""
+    noise of 1% of the task's spread in place and 1 degree in angle (``noisy``; a spatial
+location's rotation turned 1 degree about a random axis)."""
     body = json.loads((ROOT / "examples" / f"{chain}.json").read_text())
     task = prepare(parse_synthesis(body | {"starts": 12}))
     fits = [r for r in (run_start(task, i) for i in range(12)) if r["objective"] is not None]
@@ -253,6 +283,14 @@ def known_tasks(chain: str, starts: int) -> dict[str, Task]:
                 loc[key] += 0.01 * task.spread * task.length * rng.normal()
         if "theta_deg" in loc:
             loc["theta_deg"] += rng.normal()
+        if "translation" in loc:  # spatial: the translation moved, the rotation turned about a random axis
+            loc["translation"] = (np.asarray(loc["translation"])
+                                  + 0.01 * task.spread * task.length * rng.normal(size=3)).tolist()
+        if "quaternion" in loc:
+            axis = rng.normal(size=3)
+            half = math.radians(1.0) / 2
+            turn = np.array([math.cos(half), *(math.sin(half) * axis / np.linalg.norm(axis))])
+            loc["quaternion"] = _quaternion_product(turn, np.asarray(loc["quaternion"])).tolist()
         noisy.append(loc)
     out = {}
     for name, locations in (("known", exact), ("noisy", noisy)):
@@ -268,7 +306,7 @@ def main() -> None:
     parser.add_argument("--strategies", nargs="+", default=None,
                         help="run only these of each chain's strategies (default: all of them)")
     parser.add_argument("--known", action="store_true",
-                        help="planar closed chains also run two tasks of a known mechanism (known_tasks)")
+                        help="planar and spatial closed chains also run two tasks of a known mechanism (known_tasks)")
     parser.add_argument("--task", type=Path, default=None,
                         help="one request file whose locations every chain fits (default: each "
                              "chain's own example), e.g. examples/planar_rrrp.json for the slider "
@@ -291,7 +329,7 @@ def main() -> None:
         if args.task is not None:
             body = {"chain": chain, "locations": json.loads(args.task.read_text())["locations"]}
         tasks.append((chain, prepare(parse_synthesis(body | {"starts": args.starts}))))
-        if args.known and CHAINS[chain].closed and CHAINS[chain].family.name == "planar":
+        if args.known and CHAINS[chain].closed and CHAINS[chain].family.name in ("planar", "spatial"):
             tasks.extend((f"{chain}/{name}", t) for name, t in known_tasks(chain, args.starts).items())
     for chain, task in tasks:
         runs = {name: run(task, args.starts) for name, run in strategies(task.chain.name, args.quick).items()
@@ -311,7 +349,8 @@ def main() -> None:
                   f"{min(objs) if objs else math.inf:15.6e} "
                   f"{np.median([r['iterations'] for r in rs]):6.0f} "
                   f"{np.mean([bool(r.get('converged')) for r in rs]):5.2f}", flush=True)
-        for baseline in ("numpy-objective", "uncompiled", "slider-pool", "six-subsets", "paired-pools", "unpaired"):
+        for baseline in ("numpy-objective", "uncompiled", "slider-pool", "six-subsets", "paired-pools", "unpaired",
+                         "unordered-pairs", "lifted-only"):
             if baseline in figures:
                 (t, t99), (t0, t99_0) = figures["default"], figures[baseline]
                 print(f"{chain:13s} default / {baseline}: median {t / t0:.2f}x, t99 {t99 / t99_0:.2f}x, "

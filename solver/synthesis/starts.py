@@ -12,7 +12,9 @@ those of the rotations with lines fitted to all locations; ``"algebraic"``: the 
 pencil of quadrics fitted to all locations), best fit to the whole task first:
 an open chain's dyads, a closed chain's pairs of dyads of one group (from an exact subset,
 a 4R through those five locations exactly); then random starts if it names ``"random"`` (a
-closed chain's: pairs from its dyad pool).
+closed chain's: pairs from its dyad pool; a spatial one's: the first
+:data:`LIFTED_AFTER_PAIRS` pairs, each two dyads once, then starts lifted from its
+spherical indicatrix).
 """
 
 from __future__ import annotations
@@ -48,6 +50,25 @@ POOL_SEED = 1 << 40
 
 POOL_SIZE = 8
 """Distinct pool dyads kept (best first): ``POOL_SIZE * (POOL_SIZE - 1)`` ordered pairs."""
+
+UNORDERED_PAIRS = True
+"""A spatial 4C pairs each two pool dyads once, driven from whichever side fits the task
+better (False: (a, b) and (b, a) are two starts, the bench's baseline).  Both orders are
+the same linkage, the same constraint manifold, so the second order spent a start on a
+design already tried; their branches differ, hence the better of the two."""
+
+FOUR_R_UNORDERED_PAIRS = False
+""":data:`UNORDERED_PAIRS` for a planar or spherical 4R: off, as it did not help there (64
+starts of the examples reached the best 13 and 40 times with it, 14 and 41 without;
+``bench/chains_bench.py``, ``unordered-pairs``)."""
+
+LIFTED_AFTER_PAIRS = POOL_SIZE * (POOL_SIZE - 1) // 2
+"""A spatial closed chain's first random starts pair its dyad pool (as a 4R's do), this
+many (every unordered pair), best combined fit first; its lifted starts
+(:func:`_start_from_indicatrix`) follow (0: lifted starts only, the bench's baseline).
+A good 4C is two good CC dyads as a 4R is two good RR dyads; on the 4C's example the 4
+distinct dyads of its pool gave 6 pairs, and with the 8 seeds before them 32 starts
+reached the best 0.28 of the time, 0.22 lifted only (``bench/chains_bench.py``)."""
 
 PAIR_FROM_POOL = True
 """Closed-chain starts pair pool dyads (False: every start fits two random dyads alone; the
@@ -90,6 +111,13 @@ after them 3 times in 24, at about twice a seed's time per start (``bench/chains
 FOUR_R_SEED_STARTS = 32
 """Exact seeds kept as a 4R's starts, best objective on the whole task first: the dyad
 pool's pairs follow them."""
+
+SPATIAL_FOUR_R_SEEDS = True
+"""A spatial 4C takes a 4R's seeds (:data:`FOUR_R_SEED_SUBSETS`, :data:`FOUR_R_SEED_STARTS`),
+pairs of the CC dyads of one subset's spherical solutions with their lines fitted (False:
+an open chain's counts, the bench's baseline).  On its example 32 starts reached the best
+0.38 of the time so, 0.22 before; on a known 4C's exact motion 0.28 (0.19) and on that
+motion with noise 0.56 (0.16), each start cheaper too (``bench/chains_bench.py --known``)."""
 
 SUBSET_SEED = 1 << 41
 """:func:`seed_subsets` draws its further subsets from ``default_rng([SUBSET_SEED, n])``."""
@@ -192,10 +220,11 @@ def seed_subsets(n: int, count: int) -> list[list[int]]:
 
 
 def _four_r(task: Task) -> bool:
-    """A closed chain of two like rotary dyads (a planar or spherical 4R): no slider four-bar
-    (its dyads differ) nor a spatial one (it starts from its spherical indicatrix)."""
+    """A closed chain of two like dyads (a planar or spherical 4R; a spatial 4C unless
+    :data:`SPATIAL_FOUR_R_SEEDS` is off): no slider four-bar (its dyads differ)."""
     chain = task.chain
-    return isinstance(chain, ClosedChain) and chain.dyad2 is chain.dyad and chain.family.indicatrix is None
+    return (isinstance(chain, ClosedChain) and chain.dyad2 is chain.dyad
+            and (SPATIAL_FOUR_R_SEEDS or chain.family.indicatrix is None))
 
 
 SEED_SOURCES = ("exact", "algebraic")
@@ -415,14 +444,42 @@ def adopt_shared_state(task: Task | TaskGroup, state: dict[str, Any]) -> None:
         _POOLS[pool_key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
 
 
-def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None = None
-          ) -> list[tuple[int, int]]:
-    """Ordered pairs of distinct pool dyads (driving, driven), best combined fit first; with a
-    ``driven`` pool of another chain, every dyad of ``pool`` with every one of ``driven``."""
+def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None = None,
+          unordered: bool = False) -> list[tuple[int, int]]:
+    """Pairs of distinct pool dyads (driving, driven), best combined fit first, ties by index;
+    with a ``driven`` pool of another chain, every dyad of ``pool`` with every one of ``driven``.
+
+    Without ``driven`` the pairs are ordered, ``len(pool) * (len(pool) - 1)`` of them, unless
+    ``unordered``: then each two dyads once, as ``(a, b)`` with ``a < b``, ``len(pool) *
+    (len(pool) - 1) / 2`` of them (``driven`` ignores it: its pairs are of two kinds)."""
     other = pool if driven is None else driven
-    out = [(a, b) for a in range(len(pool)) for b in range(len(other)) if driven is not None or a != b]
+    out = [(a, b) for a in range(len(pool)) for b in range(len(other))
+           if driven is not None or (a < b if unordered else a != b)]
     out.sort(key=lambda ab: (pool[ab[0]][0] + other[ab[1]][0], ab))
     return out
+
+
+def _pool_pair(task: Task, pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None,
+               r: int, unordered: bool) -> tuple[Array, int] | None:
+    """The ``r``-th pair of :func:`pairs` (``unordered`` where both dyads are of ``pool``) as a
+    closed-chain design on its better branch; None past the pairs or where it does not
+    assemble.  An unordered pair is driven from whichever of its dyads gives the better fit
+    on either branch (the first where they tie)."""
+    unordered = unordered and driven is None
+    order = pairs(pool, driven, unordered)
+    if r >= len(order):
+        return None
+    a, b = order[r]
+    second = pool if driven is None else driven
+    designs = [np.concatenate([pool[a][1], second[b][1]])]
+    if unordered:
+        designs.append(np.concatenate([pool[b][1], pool[a][1]]))
+    best: tuple[float, Array, int] | None = None
+    for params in designs:
+        found = _better_branch(task, params)
+        if found is not None and (best is None or found[0] < best[0]):
+            best = (found[0], params, found[1])
+    return None if best is None else (best[1], best[2])
 
 
 Scorer = Callable[[Array, int], float]
@@ -474,9 +531,10 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
     nearer the task; past the pairs, two random dyads are each fitted alone first.  A slider
     four-bar's random start takes a pool crank with a slider dyad fitted for it
     (:func:`_crank_and_fitted`; :data:`SLIDER_POOL`).  Spatial
-    closed chains start from their spherical indicatrix instead
-    (:func:`_start_from_indicatrix`).  ``run_start`` is the driver's, needed for the pool and
-    the indicatrix.
+    closed chains take the first :data:`LIFTED_AFTER_PAIRS` pairs of their pool, then start
+    from their spherical indicatrix (:func:`_start_from_indicatrix`), each two dyads paired
+    once (:data:`UNORDERED_PAIRS`), driven from the side that fits better.
+    ``run_start`` is the driver's, needed for the pool and the indicatrix.
 
     Raises
     ------
@@ -494,6 +552,11 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
     rng = np.random.default_rng([task.seed, index])
     closed = isinstance(chain, ClosedChain)
     if closed and run_start is not None:
+        r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
+        if fam.indicatrix is not None and r < LIFTED_AFTER_PAIRS:
+            paired = _pool_pair(task, dyad_pool(task, run_start), None, r, UNORDERED_PAIRS)
+            if paired is not None:
+                return (*paired, "random")
         if fam.indicatrix is not None:
             lifted = _start_from_indicatrix(task, index, fam.indicatrix, run_start)
             if lifted is not None:
@@ -501,20 +564,15 @@ def start_with_source(task: Task, index: int, run_start: RunStart | None = None
         elif PAIR_FROM_POOL:
             pool = dyad_pool(task, run_start)
             assert isinstance(chain, ClosedChain)
-            r = index - len(task.guesses) - len(seeded)  # the pairs follow the seeds
             if chain.dyad2 is not chain.dyad and not SLIDER_POOL:
                 fitted = _crank_and_fitted(task, chain, pool, rng)
                 if fitted is not None:
                     return (*fitted, "random")
             else:
                 other = dyad_pool(task, run_start, second=True) if chain.dyad2 is not chain.dyad else None
-                order = pairs(pool, other)
-                if r < len(order):
-                    a, b = order[r]
-                    params = np.concatenate([pool[a][1], (pool if other is None else other)[b][1]])
-                    found = _better_branch(task, params)
-                    if found is not None:
-                        return params, found[1], "random"
+                paired = _pool_pair(task, pool, other, r, FOUR_R_UNORDERED_PAIRS)
+                if paired is not None:
+                    return (*paired, "random")
     best: tuple[float, Array, int] | None = None
     for _ in range(SAMPLE_TRIES):
         if isinstance(chain, ClosedChain):  # ``closed``, spelled so that mypy narrows ``chain``
