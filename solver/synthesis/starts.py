@@ -116,8 +116,9 @@ SPATIAL_FOUR_R_SEEDS = True
 """A spatial 4C takes a 4R's seeds (:data:`FOUR_R_SEED_SUBSETS`, :data:`FOUR_R_SEED_STARTS`),
 pairs of the CC dyads of one subset's spherical solutions with their lines fitted (False:
 an open chain's counts, the bench's baseline).  On its example 32 starts reached the best
-0.38 of the time so, 0.22 before; on a known 4C's exact motion 0.28 (0.19) and on that
-motion with noise 0.56 (0.16), each start cheaper too (``bench/chains_bench.py --known``)."""
+0.38 of the time so, 0.22 before (``lifted-only``); on a known 4C's exact motion 0.28
+(0.25) and on that motion with noise 0.38 (0.31), each start cheaper too: the median 0.38
+to 0.67 of before (``bench/chains_bench.py --known --cpu``)."""
 
 SUBSET_SEED = 1 << 41
 """:func:`seed_subsets` draws its further subsets from ``default_rng([SUBSET_SEED, n])``."""
