@@ -213,7 +213,12 @@ def _dyad_groups(task: Task, source: str) -> list[tuple[list[int], list[Array]]]
     if source == "exact":
         subsets = (seed_subsets(len(task.q), FOUR_R_SEED_SUBSETS) if _four_r(task)
                    else spread_subsets(len(task.q)))
-        return [(subset, fam.seed_dyads(source, task.q, subset)) for subset in subsets]
+        # A family that solves many subsets at once (Burmester's, batched) says so by
+        # seed_dyads_many; the others are asked subset by subset.
+        many = getattr(fam, "seed_dyads_many", None)
+        groups = (many(source, task.q, subsets) if many is not None
+                  else [fam.seed_dyads(source, task.q, subset) for subset in subsets])
+        return list(zip(subsets, groups))
     every = list(range(len(task.q)))
     return [(every, fam.seed_dyads(source, task.q, every))]
 

@@ -24,7 +24,7 @@ from solver.chains.kernels import DyadKernels
 from solver.chains.planar.bounds import planar_bound_terms
 from solver.chains.protocol import ClosedChain, OpenChain, vector_text
 from solver.chains.rotary import dprime, exact_kernels, loop_objective
-from solver.chains.rotary.burmester import planar_algebraic_dyads, planar_rr_dyads
+from solver.chains.rotary.burmester import planar_algebraic_dyads, planar_rr_dyads, planar_rr_dyads_many
 from solver.chains.rotary.dprime import rotary_dprime
 from solver.chains.rotary.exact import planar_rr_nearest
 from solver.chains.rotary.loop_objective import rotary_4r_kernels
@@ -142,6 +142,15 @@ class PlanarFamily:
 
     def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
         return self.exact_dyads(q[locations]) if source == "exact" else self.algebraic_dyads(q[locations])
+
+    def seed_dyads_many(self, source: str, q: Array, subsets: list[list[int]]) -> list[list[Array]]:
+        """:meth:`seed_dyads` of each of ``subsets``; the exact ones of all five-location
+        subsets solved together (:func:`solver.chains.rotary.burmester.planar_rr_dyads_many`).
+        A subclass with seeds of its own (the slider families) loops over its :meth:`seed_dyads`."""
+        if source != "exact" or type(self).seed_dyads is not PlanarFamily.seed_dyads or not subsets:
+            return [self.seed_dyads(source, q, s) for s in subsets]
+        origin, R = self.poses(q[subsets].reshape(-1, q.shape[1]))
+        return planar_rr_dyads_many(origin.reshape(len(subsets), -1, 2), R.reshape(len(subsets), -1, 2, 2))
 
     def exact_dyads(self, q: Array) -> list[Array]:
         """The real dyads through five image points ``q`` (5, 4) exactly, at most four

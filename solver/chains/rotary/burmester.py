@@ -81,6 +81,11 @@ INFINITY_TOLERANCE = 1e-9
 
 
 # -- the plane-curve intersection ----------------------------------------------------------------
+Curve = Callable[[CArray, NDArray[np.intp]], CArray]
+"""A plane curve of each of ``S`` problems: ``(points (P, 3) complex, problem (P,) int) -> (P,)``,
+point ``p`` evaluated on the curve of problem ``problem[p]``."""
+
+
 def _sylvester_det(p: CArray, q: CArray) -> CArray:
     """Resultants of pairs of polynomials of one degree ``d``: ascending coefficients
     ``p``, ``q`` of shape (M, d+1) -> the determinants of their Sylvester matrices, (M,)."""
@@ -93,7 +98,7 @@ def _sylvester_det(p: CArray, q: CArray) -> CArray:
     return np.linalg.det(S)
 
 
-def _coefficients_in_b(curve: Callable[[CArray], CArray], a: CArray, degree: int) -> CArray:
+def _coefficients_in_b(curve: Curve, a: CArray, problem: NDArray[np.intp], degree: int) -> CArray:
     """Ascending coefficients in ``b`` of ``curve`` on the chart lines ``(a_m, b, 1)``.
 
     Sampled at the ``d + 1`` roots of unity and read off by a discrete Fourier transform
@@ -102,6 +107,8 @@ def _coefficients_in_b(curve: Callable[[CArray], CArray], a: CArray, degree: int
     Parameters
     ----------
     a : ndarray, shape (M,), complex
+    problem : ndarray, shape (M,), int
+        The problem whose curve each line is on.
 
     Returns
     -------
@@ -111,52 +118,94 @@ def _coefficients_in_b(curve: Callable[[CArray], CArray], a: CArray, degree: int
     b = np.exp(2j * np.pi * np.arange(n) / n)
     A, Bs = np.broadcast_arrays(a[:, None], b[None, :])
     pts = np.stack([A, Bs, np.ones_like(A)], -1) @ _CHART.T  # (M, n, 3)
-    return np.fft.fft(curve(pts.reshape(-1, 3)).reshape(len(a), n), axis=1) / n
+    return np.fft.fft(curve(pts.reshape(-1, 3), np.repeat(problem, n)).reshape(len(a), n), axis=1) / n
 
 
-def plane_curve_intersections(f: Callable[[CArray], CArray], g: Callable[[CArray], CArray],
-                              degree: int) -> CArray:
-    """Common points of two plane curves of one degree, complex and homogeneous.
+def _roots_many(polys: list[CArray]) -> list[CArray]:
+    """:func:`numpy.roots` of each polynomial (descending coefficients), with one
+    :func:`numpy.linalg.eigvals` call per degree on a stack of the very companion matrices
+    ``numpy.roots`` builds (leading and trailing zeros stripped alike), so the same roots at
+    a fraction of the per-call overhead."""
+    out: list[CArray] = [np.zeros(0, dtype=complex) for _ in polys]
+    trimmed: dict[int, list[tuple[int, CArray, int]]] = {}
+    for i, p in enumerate(polys):
+        nz = np.nonzero(p)[0]
+        if len(nz):
+            core = p[nz[0] : nz[-1] + 1]
+            trimmed.setdefault(len(core), []).append((i, core, len(p) - nz[-1] - 1))
+    for n, group in trimmed.items():
+        if n > 1:
+            P = np.stack([core for _, core, _ in group])
+            A = np.zeros((len(group), n - 1, n - 1), dtype=P.dtype)
+            A[:, 1:, :-1] = np.eye(n - 2, dtype=P.dtype)
+            A[:, 0, :] = -P[:, 1:] / P[:, :1]
+            roots = np.linalg.eigvals(A)
+        else:
+            roots = np.zeros((len(group), 0), dtype=complex)
+        for (i, _, trailing), r in zip(group, roots):
+            out[i] = np.concatenate([r, np.zeros(trailing, dtype=r.dtype)])
+    return out
+
+
+def plane_curve_intersections(f: Curve, g: Curve, degree: int, count: int = 1) -> list[CArray]:
+    """Common points of two plane curves of one degree, complex and homogeneous, for each of
+    ``count`` problems at once.
 
     In the affine chart ``x = C (a, b, 1)`` (``C`` a fixed orthogonal matrix) both curves
     are polynomials of degree ``d`` in ``b`` whose coefficients are polynomials in ``a``;
     their Sylvester resultant ``Res_b(f, g)(a)`` has degree at most ``d^2`` and vanishes
     exactly at the ``a`` of common points.  It is sampled at ``M >= d^2 + 1`` roots of unity
-    and interpolated by a DFT, its roots found by :func:`numpy.roots`, and at each root the
-    ``b`` that is a root of ``f`` nearest to being a root of ``g`` is taken.
+    and interpolated by a DFT, its roots found as :func:`numpy.roots` does, and at each root
+    the ``b`` that is a root of ``f`` nearest to being a root of ``g`` is taken.  Every stage
+    runs on all problems in one set of numpy calls (:func:`_roots_many`).
 
     Parameters
     ----------
     f, g : callable
-        Homogeneous polynomials of degree ``degree`` in ``x``: ``(n, 3) complex -> (n,)``.
+        Homogeneous polynomials of degree ``degree`` in ``x`` (:data:`Curve`).
     degree : int
+    count : int
+        The number ``S`` of problems.
 
     Returns
     -------
-    x : ndarray, shape (n, 3), complex
-        Candidate common points (up to ``d^2``), approximate: polish them.
+    list of ndarray, shape (n_s, 3), complex
+        Per problem, candidate common points (up to ``d^2``), approximate: polish them.
     """
     d = degree
     M = 1 << int(np.ceil(np.log2(d * d + 1)))
-    a_samples = np.exp(2j * np.pi * np.arange(M) / M)
-    res = _sylvester_det(_coefficients_in_b(f, a_samples, d), _coefficients_in_b(g, a_samples, d))
-    coef = (np.fft.fft(res) / M)[: d * d + 1]
-    scale = np.abs(coef).max()
-    if not np.isfinite(scale) or scale == 0:
-        return np.zeros((0, 3), dtype=complex)
-    top = np.nonzero(np.abs(coef) > 1e-13 * scale)[0].max()
-    roots = np.asarray(np.roots(coef[: top + 1][::-1]), dtype=np.complex128)  # complex already
-    if len(roots) == 0:
-        return np.zeros((0, 3), dtype=complex)
-    out = []
-    for a, fb in zip(roots, _coefficients_in_b(f, roots, d)):
-        ftop = np.nonzero(np.abs(fb) > 1e-13 * np.abs(fb).max())[0]
-        if len(ftop) == 0 or ftop.max() == 0:
+    a_samples = np.tile(np.exp(2j * np.pi * np.arange(M) / M), count)
+    problem = np.repeat(np.arange(count), M)
+    res = _sylvester_det(_coefficients_in_b(f, a_samples, problem, d),
+                         _coefficients_in_b(g, a_samples, problem, d)).reshape(count, M)
+    coefs = (np.fft.fft(res, axis=1) / M)[:, : d * d + 1]
+    polys = []
+    for coef in coefs:
+        scale = np.abs(coef).max()
+        if not np.isfinite(scale) or scale == 0:
+            polys.append(np.zeros(0, dtype=complex))
             continue
-        bs = np.roots(fb[: ftop.max() + 1][::-1])
-        pts = np.stack([np.full(len(bs), a), bs, np.ones(len(bs))], -1) @ _CHART.T
-        out.append(pts[np.argmin(np.abs(g(pts)))])
-    return np.array(out, dtype=complex).reshape(-1, 3)
+        top = np.nonzero(np.abs(coef) > 1e-13 * scale)[0].max()
+        polys.append(coef[: top + 1][::-1])
+    a_roots = _roots_many(polys)
+    roots = np.concatenate(a_roots)
+    of_root = np.repeat(np.arange(count), [len(r) for r in a_roots])
+    b_polys = []
+    for fb in _coefficients_in_b(f, roots, of_root, d):
+        ftop = np.nonzero(np.abs(fb) > 1e-13 * np.abs(fb).max())[0]
+        b_polys.append(fb[: ftop.max() + 1][::-1] if len(ftop) and ftop.max() > 0 else np.zeros(0, dtype=complex))
+    b_roots = _roots_many(b_polys)
+    kept = [k for k, bs in enumerate(b_roots) if len(b_polys[k])]
+    if not kept:
+        return [np.zeros((0, 3), dtype=complex) for _ in range(count)]
+    sizes = [len(b_roots[k]) for k in kept]
+    pts = np.stack([np.repeat(roots[kept], sizes), np.concatenate([b_roots[k] for k in kept]),
+                    np.ones(sum(sizes))], -1) @ _CHART.T
+    on_g = np.abs(g(pts, np.repeat(of_root[kept], sizes)))
+    starts = np.cumsum([0, *sizes])
+    best = [starts[j] + int(np.argmin(on_g[starts[j] : starts[j + 1]])) for j in range(len(kept))]
+    chosen, owner = pts[best], of_root[kept]
+    return [chosen[owner == s].reshape(-1, 3) for s in range(count)]
 
 
 # -- the bilinear circle-point / centre-point system ------------------------------------------------
@@ -165,8 +214,8 @@ def bilinear_system(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray) -> t
 
     Parameters
     ----------
-    D : ndarray, shape (4, 3, 3)
-        ``B_{i+1} - B_0``.
+    D : ndarray, shape (4, 3, 3) or (n, 4, 3, 3)
+        ``B_{i+1} - B_0``, one for all points or each point's own.
     x, y, ex, ey : ndarray, shape (n, 3)
         Circle and centre points, and the fixed vectors of ``ex . x = 1``, ``ey . y = 1``.
 
@@ -177,53 +226,65 @@ def bilinear_system(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray) -> t
     J : ndarray, shape (n, 6, 6)
         ``dF/d(x, y)``: ``d(A(x) y)/dx = sum_j D[:, j, :] y_j``, ``d(A(x) y)/dy = A(x)``.
     """
-    Ax = np.einsum("ijk,nk->nij", D, x)
+    D = np.broadcast_to(D, (len(x), *np.shape(D)[-3:]))
+    Ax = np.einsum("nijk,nk->nij", D, x)
     F = np.concatenate([np.einsum("nij,nj->ni", Ax, y),
                         (ex * x).sum(1, keepdims=True) - 1, (ey * y).sum(1, keepdims=True) - 1], 1)
     J = np.zeros((len(x), 6, 6), dtype=np.result_type(x, y, ex, ey))
-    J[:, :4, :3] = np.einsum("ijk,nj->nik", D, y)
+    J[:, :4, :3] = np.einsum("nijk,nj->nik", D, y)
     J[:, :4, 3:] = Ax
     J[:, 4, :3] = ex
     J[:, 5, 3:] = ey
     return F, J
 
 
-def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int
+def _newton(D: Array, x: CArray, y: CArray, ex: CArray, ey: CArray, steps: int, problem: NDArray[np.intp]
             ) -> tuple[CArray, CArray, Array]:
     """Newton's method on ``A(x) y = 0``, ``ex . x = 1``, ``ey . y = 1`` (6 equations),
     for ``n`` candidates at once.
 
     ``d(A(x) y)/dx = sum_j D[:, j, :] y_j`` and ``d(A(x) y)/dy = A(x)``.  Should one
-    candidate's Jacobian be singular (a spurious point), the steps fall back to the
-    pseudo-inverse, so that it stays finite and is rejected by its residual.
+    candidate's Jacobian be singular (a spurious point), the steps of its problem's
+    candidates fall back to the pseudo-inverse, so that it stays finite and is rejected by
+    its residual.
 
     Parameters
     ----------
-    D : ndarray, shape (4, 3, 3)
+    D : ndarray, shape (n, 4, 3, 3)
+        Each candidate's problem.
     x, y, ex, ey : ndarray, shape (n, 3)
     steps : int
+    problem : ndarray, shape (n,), int
+        Which problem each candidate belongs to (the fallback's unit).
 
     Returns
     -------
     x, y : ndarray, shape (n, 3)
     residual : ndarray, shape (n,)
-        ``max |A(x) y|`` relative to ``max |D| |x| |y|``.
+        ``max |A(x) y|`` relative to ``max |D| |x| |y|`` (its problem's ``D``).
     """
     for _ in range(steps):
         F, J = bilinear_system(D, x, y, ex, ey)
         try:
             step = np.linalg.solve(J, F[..., None])[..., 0]
-        except np.linalg.LinAlgError:  # a candidate at a singular Jacobian: least squares
-            step = np.einsum("nij,nj->ni", np.linalg.pinv(J), F)
+        except np.linalg.LinAlgError:  # a candidate at a singular Jacobian: its problem by least squares
+            step = np.empty_like(F)
+            for s in np.unique(problem):
+                mine = problem == s
+                try:
+                    step[mine] = np.linalg.solve(J[mine], F[mine][..., None])[..., 0]
+                except np.linalg.LinAlgError:
+                    step[mine] = np.einsum("nij,nj->ni", np.linalg.pinv(J[mine]), F[mine])
         x, y = x - step[:, :3], y - step[:, 3:]
-    r = np.abs(np.einsum("ijk,nk,nj->ni", D, x, y)).max(1)
-    size = np.abs(D).max() * np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1)
+    r = np.abs(np.einsum("nijk,nk,nj->ni", D, x, y)).max(1)
+    size = np.abs(D).max((1, 2, 3)) * np.linalg.norm(x, axis=1) * np.linalg.norm(y, axis=1)
     return x, y, r / (size + 1e-300)
 
 
 def _unit_phase(v: CArray) -> CArray:
-    """``v`` scaled so that its largest component is 1 (a real vector stays real)."""
-    return v / v[np.argmax(np.abs(v))]
+    """Rows of ``v`` (n, 3) scaled so that each one's largest component is 1 (a real row
+    stays real)."""
+    return v / v[np.arange(len(v)), np.argmax(np.abs(v), 1)][:, None]
 
 
 def bilinear_solutions(B: Array) -> list[tuple[Array, Array]]:
@@ -241,33 +302,49 @@ def bilinear_solutions(B: Array) -> list[tuple[Array, Array]]:
         their largest component positive (one canonical form per solution), one per
         distinct real solution (at most six).
     """
-    D = np.asarray(B[1:] - B[0], dtype=float)  # (4, 3, 3)
+    return bilinear_solutions_many(np.asarray(B)[None])[0]
 
-    def minor(rows: list[int]) -> Callable[[CArray], CArray]:
-        return lambda x: np.linalg.det(np.einsum("ijk,nk->nij", D[rows], x))
 
-    x = plane_curve_intersections(minor([0, 1, 2]), minor([0, 1, 3]), 3)
-    x = x[np.all(np.isfinite(x), 1)]
-    if len(x) == 0:
-        return []
+def bilinear_solutions_many(B: Array) -> list[list[tuple[Array, Array]]]:
+    """:func:`bilinear_solutions` of ``S`` problems in one set of batched numpy calls.
+
+    Parameters
+    ----------
+    B : ndarray, shape (S, 5, 3, 3)
+
+    Returns
+    -------
+    list of S lists of (x, y)
+    """
+    D = np.asarray(B[:, 1:] - B[:, :1], dtype=float)  # (S, 4, 3, 3)
+    count = len(D)
+
+    def minor(rows: list[int]) -> Curve:
+        Dr = D[:, rows]
+        return lambda x, problem: np.linalg.det(np.einsum("pijk,pk->pij", Dr[problem], x))
+
+    xs = [x[np.all(np.isfinite(x), 1)] for x in plane_curve_intersections(minor([0, 1, 2]), minor([0, 1, 3]), 3, count)]
+    problem = np.repeat(np.arange(count), [len(x) for x in xs])
+    found: list[list[tuple[Array, Array]]] = [[] for _ in range(count)]
+    if len(problem) == 0:
+        return found
+    x, Dn = np.concatenate(xs), D[problem]
     ex = np.broadcast_to(_CHART[:, 2], x.shape)
     x = x / (ex * x).sum(1, keepdims=True)
-    y = np.linalg.svd(np.einsum("ijk,nk->nij", D, x))[2][:, -1].conj()
-    x, y, residual = _newton(D, x, y, ex, y.conj() / (y.conj() * y).sum(1, keepdims=True), COMPLEX_STEPS)
-    x = np.array([_unit_phase(v) for v in x])
-    y = np.array([_unit_phase(v) for v in y])
+    y = np.linalg.svd(np.einsum("nijk,nk->nij", Dn, x))[2][:, -1].conj()
+    x, y, residual = _newton(Dn, x, y, ex, y.conj() / (y.conj() * y).sum(1, keepdims=True), COMPLEX_STEPS, problem)
+    x, y = _unit_phase(x), _unit_phase(y)
     real = ((residual < 1e-8) & np.all(np.isfinite(x) & np.isfinite(y), 1)
             & (np.maximum(np.abs(x.imag).max(1), np.abs(y.imag).max(1)) < REAL_TOLERANCE))
-    x, y = x[real].real, y[real].real
-    x, y, residual = _newton(D, x, y, x / (x * x).sum(1, keepdims=True), y / (y * y).sum(1, keepdims=True),
-                             REAL_STEPS)
-    found: list[tuple[Array, Array]] = []
-    for xr, yr in zip(x[residual < 1e-12], y[residual < 1e-12]):
+    x, y, Dn, problem = x[real].real, y[real].real, Dn[real], problem[real]
+    x, y, residual = _newton(Dn, x, y, x / (x * x).sum(1, keepdims=True), y / (y * y).sum(1, keepdims=True),
+                             REAL_STEPS, problem)
+    for xr, yr, s in zip(x[residual < 1e-12], y[residual < 1e-12], problem[residual < 1e-12]):
         xr, yr = xr / np.linalg.norm(xr), yr / np.linalg.norm(yr)
         if any(min(np.abs(xr - a).max(), np.abs(xr + a).max()) < SAME_TOLERANCE
-               and min(np.abs(yr - b).max(), np.abs(yr + b).max()) < SAME_TOLERANCE for a, b in found):
+               and min(np.abs(yr - b).max(), np.abs(yr + b).max()) < SAME_TOLERANCE for a, b in found[s]):
             continue
-        found.append((xr, yr))
+        found[s].append((xr, yr))
     return found
 
 
@@ -315,16 +392,36 @@ def planar_rr_dyads(origin: Array, R: Array) -> list[Array]:
         ``u`` (world), ``v`` minus the moving pivot (moving frame), crank length ``a > 0``.
         Pivots at infinity (slider dyads) are left out.
     """
-    centre = origin.mean(0)
-    scale = max(float(np.sqrt(((origin - centre) ** 2).sum(1).mean())), 1e-300)
-    d = (origin - centre) / scale
-    out = []
-    for x, y in bilinear_solutions(planar_forms(d, R)):
-        if abs(x[2]) < INFINITY_TOLERANCE or abs(y[2]) < INFINITY_TOLERANCE:
-            continue
-        m, u = x[:2] / x[2], y[:2] / y[2]
-        r = np.linalg.norm(d + np.einsum("nij,j->ni", R, m) - u, axis=1).mean()
-        out.append(np.array([*(centre + scale * u), *(-scale * m), scale * r]))
+    return planar_rr_dyads_many(origin[None], R[None])[0]
+
+
+def planar_rr_dyads_many(origin: Array, R: Array) -> list[list[Array]]:
+    """:func:`planar_rr_dyads` of ``S`` sets of five locations, solved together
+    (:func:`bilinear_solutions_many`).
+
+    Parameters
+    ----------
+    origin : ndarray, shape (S, 5, 2)
+    R : ndarray, shape (S, 5, 2, 2)
+
+    Returns
+    -------
+    list of S lists of ndarray, shape (5,)
+    """
+    centre = origin.mean(1)  # (S, 2)
+    scale = np.maximum(np.sqrt(((origin - centre[:, None]) ** 2).sum(2).mean(1)), 1e-300)  # (S,)
+    d = (origin - centre[:, None]) / scale[:, None, None]
+    B = planar_forms(d.reshape(-1, 2), R.reshape(-1, 2, 2)).reshape(*R.shape[:2], 3, 3)
+    out: list[list[Array]] = []
+    for ds, Rs, c, k, solutions in zip(d, R, centre, scale, bilinear_solutions_many(B)):
+        dyads = []
+        for x, y in solutions:
+            if abs(x[2]) < INFINITY_TOLERANCE or abs(y[2]) < INFINITY_TOLERANCE:
+                continue
+            m, u = x[:2] / x[2], y[:2] / y[2]
+            r = np.linalg.norm(ds + np.einsum("nij,j->ni", Rs, m) - u, axis=1).mean()
+            dyads.append(np.array([*(c + k * u), *(-k * m), k * r]))
+        out.append(dyads)
     return out
 
 
@@ -343,10 +440,20 @@ def spherical_rr_dyads(R: Array) -> list[tuple[Array, Array, float]]:
         with ``s . R_i w = cos(alpha)`` at every location.  Each axis pair is one of two
         directions (``(-s, -w)`` is the same dyad).
     """
+    return spherical_rr_dyads_many(np.asarray(R)[None])[0]
+
+
+def spherical_rr_dyads_many(R: Array) -> list[list[tuple[Array, Array, float]]]:
+    """:func:`spherical_rr_dyads` of ``S`` sets of five rotations ``R`` (S, 5, 3, 3), solved
+    together (:func:`bilinear_solutions_many`)."""
+    R = np.asarray(R, dtype=float)
     out = []
-    for w, s in bilinear_solutions(np.asarray(R, dtype=float)):
-        cos_alpha = float(np.einsum("i,nij,j->n", s, R, w).mean())
-        out.append((s, w, float(np.arccos(np.clip(cos_alpha, -1.0, 1.0)))))
+    for Rs, solutions in zip(R, bilinear_solutions_many(R)):
+        dyads = []
+        for w, s in solutions:
+            cos_alpha = float(np.einsum("i,nij,j->n", s, Rs, w).mean())
+            dyads.append((s, w, float(np.arccos(np.clip(cos_alpha, -1.0, 1.0)))))
+        out.append(dyads)
     return out
 
 
@@ -437,13 +544,13 @@ def planar_algebraic_dyads(origin: Array, R: Array) -> list[Array]:
     V = np.linalg.svd(rows)[2][-3:].T  # (8, 3): the pencil w = V lam
     S1, S2 = _dyad_conics()
     M1, M2 = V.T @ S1 @ V, V.T @ S2 @ V
-    lam = plane_curve_intersections(lambda x: np.einsum("ni,ij,nj->n", x, M1, x),
-                                    lambda x: np.einsum("ni,ij,nj->n", x, M2, x), 2)
+    lam = plane_curve_intersections(lambda x, _: np.einsum("ni,ij,nj->n", x, M1, x),
+                                    lambda x, _: np.einsum("ni,ij,nj->n", x, M2, x), 2)[0]
     lam = lam[np.all(np.isfinite(lam), 1)]
     if len(lam) == 0:
         return []
     lam, res = _conic_newton(M1, M2, lam, COMPLEX_STEPS)
-    lam = np.array([_unit_phase(v) for v in lam])
+    lam = _unit_phase(lam)
     real = (res < 1e-8) & (np.abs(lam.imag).max(1) < REAL_TOLERANCE)
     lam, res = _conic_newton(M1, M2, lam[real].real, REAL_STEPS)
     out: list[Array] = []

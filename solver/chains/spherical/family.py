@@ -31,7 +31,7 @@ from solver.chains.bound_terms import Term
 from solver.chains.kernels import DyadKernels
 from solver.chains.protocol import ClosedChain, OpenChain, vector_text
 from solver.chains.rotary import dprime, exact_kernels, loop_objective
-from solver.chains.rotary.burmester import spherical_rr_dyads
+from solver.chains.rotary.burmester import spherical_rr_dyads, spherical_rr_dyads_many
 from solver.chains.rotary.dprime import rotary_dprime
 from solver.chains.rotary.exact import spherical_rr_nearest
 from solver.chains.rotary.loop_objective import rotary_4r_kernels
@@ -446,6 +446,15 @@ class SphericalFamily:
 
     def seed_dyads(self, source: str, q: Array, locations: list[int]) -> list[Array]:
         return self.exact_dyads(q[locations])
+
+    def seed_dyads_many(self, source: str, q: Array, subsets: list[list[int]]) -> list[list[Array]]:
+        """:meth:`seed_dyads` of each of ``subsets``, solved together
+        (:func:`solver.chains.rotary.burmester.spherical_rr_dyads_many`)."""
+        if (type(self).seed_dyads is not SphericalFamily.seed_dyads
+                or type(self).exact_dyads is not SphericalFamily.exact_dyads or not subsets):
+            return [self.seed_dyads(source, q, s) for s in subsets]
+        R = matrix_from_quaternion(q[subsets][..., :4].reshape(-1, 4)).reshape(len(subsets), -1, 3, 3)
+        return [[self.dyad_params(s, w, alpha) for s, w, alpha in dyads] for dyads in spherical_rr_dyads_many(R)]
 
     def exact_dyads(self, q: Array) -> list[Array]:
         """The real dyads through five rotations ``q`` (5, 4) exactly, at most six
