@@ -24,6 +24,14 @@ prints the best one's objective, design, defects and degeneracy.
 
     python bench/seeds_bench.py [--starts 24] [--closed-starts 12]
                                 [--chains planar_rr spherical_rr planar_4r spherical_4r]
+
+``--cost`` instead times the seeds alone, old against new in this one process: per chain
+(planar_rr, planar_4r, spherical_rr, spherical_4r, spatial_cc, spatial_4c by default) the
+exact dyads of every subset (``_dyad_groups``) and the whole ``task_seeds`` (ranking and
+pairing included), each the best of ``--repeats`` alternating runs, with the batched algebra
+and with the one-subset-at-a-time code it replaced (tests/solver/burmester_reference.py):
+
+    python bench/seeds_bench.py --cost [--repeats 15]
 """
 
 from __future__ import annotations
@@ -35,13 +43,19 @@ from common import time_to_best  # first: it pins one core before numpy loads
 import argparse
 import json
 import math
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager, nullcontext
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
+from unittest.mock import patch
 
 import numpy as np
 
+from solver.chains.planar.family import PlanarFamily
+from solver.chains.spherical.family import SphericalFamily
 from solver.synthesis import starts as solver_starts
 from solver.synthesis.multistart import prepare, run_start, solve
 from solver.synthesis.schema import parse_synthesis
@@ -81,13 +95,65 @@ def run(body: dict[str, Any], starts_from: tuple[str, ...], starts: int) -> dict
     return {"runs": out, "seed_ms": ms}
 
 
+COST_CHAINS = ["planar_rr", "planar_4r", "spherical_rr", "spherical_4r", "spatial_cc", "spatial_4c"]
+
+
+@contextmanager
+def reference_seeds() -> Iterator[None]:
+    """The exact seeds as before batching: each subset alone, by the saved reference algebra."""
+    from tests.solver import burmester_reference as reference
+
+    with ExitStack() as stack:
+        for cls in (PlanarFamily, SphericalFamily):
+            stack.enter_context(patch.object(cls, "seed_dyads_many", None))
+        stack.enter_context(patch("solver.chains.planar.family.planar_rr_dyads", reference.planar_rr_dyads))
+        for module in ("spherical", "spatial"):
+            stack.enter_context(patch(f"solver.chains.{module}.family.spherical_rr_dyads",
+                                      reference.spherical_rr_dyads))
+        yield
+
+
+def seed_cost(chains: list[str], repeats: int) -> None:
+    """Old and new milliseconds of the exact seeds' algebra and of task_seeds, per chain."""
+    print(f"exact seeds, old (one subset at a time) / new (batched), best of {repeats}, ms; one process")
+    header = (f"{'chain':13s} {'subsets':>7s} {'dyads':>6s} {'algebra old':>12s} {'new':>7s} {'ratio':>6s} "
+              f"{'task_seeds old':>15s} {'new':>7s} {'ratio':>6s}")
+    print(header)
+    print("-" * len(header))
+    for chain in chains:
+        body = json.loads((ROOT / "examples" / f"{chain}.json").read_text()) | {"starts": 1}
+        task = prepare(parse_synthesis(body | {"options": body.get("options", {}) | {"starts_from": ["exact"]}}))
+        best = dict.fromkeys(("ao", "an", "so", "sn"), math.inf)
+        for i in range(repeats + 1):  # the first round warms kernels and caches, not counted
+            for old in (False, True):
+                with reference_seeds() if old else nullcontext():
+                    t0 = time.perf_counter()
+                    groups = solver_starts._dyad_groups(task, "exact")
+                    t1 = time.perf_counter()
+                    solver_starts._SEEDS.clear()
+                    solver_starts.task_seeds(task)
+                    t2 = time.perf_counter()
+                    solver_starts._SEEDS.clear()
+                if i:
+                    a, b = ("ao", "so") if old else ("an", "sn")
+                    best[a], best[b] = min(best[a], t1 - t0), min(best[b], t2 - t1)
+        ms = {k: 1e3 * v for k, v in best.items()}
+        print(f"{chain:13s} {len(groups):7d} {sum(len(d) for _, d in groups):6d} {ms['ao']:12.2f} {ms['an']:7.2f} "
+              f"{ms['ao'] / ms['an']:6.2f} {ms['so']:15.2f} {ms['sn']:7.2f} {ms['so'] / ms['sn']:6.2f}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--starts", type=int, default=24, help="starts per dyad chain and strategy")
     parser.add_argument("--closed-starts", type=int, default=12, help="starts per 4R chain and strategy")
     parser.add_argument("--chains", nargs="+", default=["planar_rr", "spherical_rr", "planar_4r"],
-                        choices=["planar_rr", "spherical_rr", "planar_4r", "spherical_4r"])
+                        choices=COST_CHAINS)
+    parser.add_argument("--cost", action="store_true", help="time the seeds alone, old against new")
+    parser.add_argument("--repeats", type=int, default=15, help="--cost: runs per chain and version")
     args = parser.parse_args()
+    if args.cost:
+        seed_cost(args.chains if "--chains" in sys.argv else COST_CHAINS, args.repeats)
+        return
     print(f"{args.starts} starts per dyad chain and strategy, {args.closed_starts} per 4R (the seeds "
           "alone: up to as many), 10 locations (examples/), one core")
     header = (f"{'chain':13s} {'starts_from':22s} {'seeded':>6s} {'seed ms':>8s} {'median s':>9s} "
