@@ -143,7 +143,7 @@ def _roots_many(polys: list[CArray]) -> list[CArray]:
         else:
             roots = np.zeros((len(group), 0), dtype=complex)
         for (i, _, trailing), r in zip(group, roots):
-            out[i] = np.concatenate([r, np.zeros(trailing, dtype=r.dtype)])
+            out[i] = np.concatenate([r, np.zeros(trailing, dtype=r.dtype)]) if trailing else r
     return out
 
 
@@ -190,10 +190,10 @@ def plane_curve_intersections(f: Curve, g: Curve, degree: int, count: int = 1) -
     a_roots = _roots_many(polys)
     roots = np.concatenate(a_roots)
     of_root = np.repeat(np.arange(count), [len(r) for r in a_roots])
-    b_polys = []
-    for fb in _coefficients_in_b(f, roots, of_root, d):
-        ftop = np.nonzero(np.abs(fb) > 1e-13 * np.abs(fb).max())[0]
-        b_polys.append(fb[: ftop.max() + 1][::-1] if len(ftop) and ftop.max() > 0 else np.zeros(0, dtype=complex))
+    fb = _coefficients_in_b(f, roots, of_root, d)  # (R, d+1)
+    big = np.abs(fb) > 1e-13 * np.abs(fb).max(1, keepdims=True)
+    ftop = np.where(big.any(1), d - np.argmax(big[:, ::-1], 1), 0)  # each row's last big coefficient
+    b_polys = [row[: top + 1][::-1] if top > 0 else np.zeros(0, dtype=complex) for row, top in zip(fb, ftop)]
     b_roots = _roots_many(b_polys)
     kept = [k for k, bs in enumerate(b_roots) if len(b_polys[k])]
     if not kept:
@@ -339,12 +339,21 @@ def bilinear_solutions_many(B: Array) -> list[list[tuple[Array, Array]]]:
     x, y, Dn, problem = x[real].real, y[real].real, Dn[real], problem[real]
     x, y, residual = _newton(Dn, x, y, x / (x * x).sum(1, keepdims=True), y / (y * y).sum(1, keepdims=True),
                              REAL_STEPS, problem)
-    for xr, yr, s in zip(x[residual < 1e-12], y[residual < 1e-12], problem[residual < 1e-12]):
-        xr, yr = xr / np.linalg.norm(xr), yr / np.linalg.norm(yr)
-        if any(min(np.abs(xr - a).max(), np.abs(xr + a).max()) < SAME_TOLERANCE
-               and min(np.abs(yr - b).max(), np.abs(yr + b).max()) < SAME_TOLERANCE for a, b in found[s]):
-            continue
-        found[s].append((xr, yr))
+    good = residual < 1e-12
+    x, y, problem = x[good], y[good], problem[good]
+    x = np.array([v / np.linalg.norm(v) for v in x]).reshape(-1, 3)  # per row, as one solution's norm
+    y = np.array([v / np.linalg.norm(v) for v in y]).reshape(-1, 3)
+
+    def apart(v: CArray) -> Array:  # (n, n): max-norm distance of two rows up to sign
+        return np.minimum(np.abs(v[:, None] - v[None]).max(2), np.abs(v[:, None] + v[None]).max(2))
+
+    # Two solutions of one problem are one when both points agree up to sign; the first is kept.
+    same = (apart(x) < SAME_TOLERANCE) & (apart(y) < SAME_TOLERANCE) & (problem[:, None] == problem[None])
+    kept: list[int] = []
+    for i in range(len(x)):
+        if not same[i, kept].any():
+            kept.append(i)
+            found[problem[i]].append((x[i], y[i]))
     return found
 
 
