@@ -236,19 +236,15 @@ def _real_roots(c: Array, out: Array, start: int) -> int:
     return m + n_double
 
 @jit
-def _planar_sigma_candidates(b: Array, qr: Array, h: float, L2: float, out: Array) -> int:
-    """Candidates for ``sigma`` (:meth:`solver.chains.rotary.exact._ReducedPlanar.candidates`): the
-    real roots of ``P`` and the rotation term's minimum, written to ``out``; returns how many."""
-    coef = np.zeros(DEGREE + 1)
-    for j in range(P_SAMPLES):
-        s, co = _SIN[j], _COS[j]
-        c1 = b[0] * s + b[1] * co - qr[0]
-        c2 = b[2] * s + b[3] * co - qr[1]
-        X = 2 * (c1 * (b[0] * co - b[1] * s) + c2 * (b[2] * co - b[3] * s))
-        dr = -2 * L2 * (co * qr[2] - s * qr[3])
-        P = (c1 * c1 + c2 * c2) * (X + dr) ** 2 - h * h * X * X
-        for i in range(DEGREE + 1):
-            coef[i] += P * _Q[j, i]
+def _sigma_roots(coef: Array, out: Array) -> int:
+    """The real roots of ``P`` from its coefficients ``coef`` (DEGREE + 1,) in ``t = tan(psi / 2)``,
+    written to ``out`` as angles ``sigma = SIGMA_OFFSET + psi``; returns how many.
+
+    ``P`` is solved on ``|t| <= 1`` and, reversed, on ``|u| <= 1`` with ``u = 1/t``, so every
+    root lies in a bounded interval; a vanishing leading coefficient is floored at
+    ``LEADING_FLOOR`` of the largest (a root at infinity is a root ``u = 0`` of the reversed
+    half).  ``coef`` is changed in place.
+    """
     scale = 1e-300
     for i in range(DEGREE + 1):
         scale = max(scale, abs(coef[i]))
@@ -263,6 +259,24 @@ def _planar_sigma_candidates(b: Array, qr: Array, h: float, L2: float, out: Arra
         for i in range(n, n + m):
             out[i] = SIGMA_OFFSET + (2 * np.arctan(out[i]) if half == 0 else np.pi - 2 * np.arctan(out[i]))
         n += m
+    return n
+
+
+@jit
+def _planar_sigma_candidates(b: Array, qr: Array, h: float, L2: float, out: Array) -> int:
+    """Candidates for ``sigma`` (:meth:`solver.chains.rotary.exact._ReducedPlanar.candidates`): the
+    real roots of ``P`` and the rotation term's minimum, written to ``out``; returns how many."""
+    coef = np.zeros(DEGREE + 1)
+    for j in range(P_SAMPLES):
+        s, co = _SIN[j], _COS[j]
+        c1 = b[0] * s + b[1] * co - qr[0]
+        c2 = b[2] * s + b[3] * co - qr[1]
+        X = 2 * (c1 * (b[0] * co - b[1] * s) + c2 * (b[2] * co - b[3] * s))
+        dr = -2 * L2 * (co * qr[2] - s * qr[3])
+        P = (c1 * c1 + c2 * c2) * (X + dr) ** 2 - h * h * X * X
+        for i in range(DEGREE + 1):
+            coef[i] += P * _Q[j, i]
+    n = _sigma_roots(coef, out)
     out[n] = np.arctan2(L2 * qr[2], L2 * qr[3])
     return n + 1
 

@@ -13,7 +13,7 @@ With the slide eliminated, ``f(psi) = |r|^2 - w^2 / S`` and the stationarity con
 ``P(psi) = (w alpha' + S r') . (w alpha + S r)`` is a trigonometric polynomial of degree 6,
 like the planar RR dyad's: its 16 samples give the degree-12 polynomial in
 ``t = tan((psi - SIGMA_OFFSET)/2)``, whose real roots (and numerically double ones) are
-isolated by :func:`solver.chains.rotary.exact_kernels._real_roots`, the planar RR kernel's
+isolated by :func:`solver.chains.rotary.exact_kernels._sigma_roots`, the planar RR kernel's
 root finder, instead of the reference's companion eigenvalues; a complex root's real part,
 which the reference also tries, is never stationary, so the best candidate agrees to
 rounding.  Each candidate is polished by the RR kernel's safeguarded Newton step
@@ -34,8 +34,8 @@ import numpy as np
 
 from solver.chains.kernels import DyadKernels
 from solver.chains.rotary import exact_kernels
-from solver.chains.rotary.exact import LEADING_FLOOR, P_SAMPLES, POLISH_STEPS, SAMPLES, SIGMA_OFFSET
-from solver.chains.rotary.exact_kernels import _COS, _Q, _SIN, DEGREE, _frames, _real_roots
+from solver.chains.rotary.exact import P_SAMPLES, POLISH_STEPS, SAMPLES
+from solver.chains.rotary.exact_kernels import _COS, _Q, _SIN, DEGREE, _frames, _sigma_roots
 from solver.descent.compiled import descent_kernel, descent_warm_up
 from solver.jit import jit, jit_bound
 from solver.shared import Array
@@ -147,20 +147,7 @@ def _candidates(b: Array, q: Array, out: Array) -> int:
             P += (w * dalpha[i] + S * dr[i]) * (w * alpha[i] + S * r[i])
         for i in range(DEGREE + 1):
             coef[i] += P * _Q[j, i]
-    scale = 1e-300
-    for i in range(DEGREE + 1):
-        scale = max(scale, abs(coef[i]))
-    if not abs(coef[0]) > LEADING_FLOOR * scale:
-        coef[0] = LEADING_FLOOR * scale
-    halves = np.empty((2, DEGREE + 1))  # t on |t| <= 1, then u = 1/t on |u| <= 1
-    for i in range(DEGREE + 1):
-        halves[0, i], halves[1, DEGREE - i] = coef[i], coef[i]
-    k = 0
-    for half in range(2):
-        m = _real_roots(halves[half], out, k)
-        for i in range(k, k + m):
-            out[i] = SIGMA_OFFSET + (2 * np.arctan(out[i]) if half == 0 else np.pi - 2 * np.arctan(out[i]))
-        k += m
+    k = _sigma_roots(coef, out)
     if k == 0:  # f is periodic, so P has real roots; this only guards against rounding
         out[0] = _SAMPLE
         k = 1
