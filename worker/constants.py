@@ -59,22 +59,29 @@ MAX_CHUNK_SIZE = 64
 """Starts per chunk job at most: the starts a worker takes at once, which an idle worker can
 split but not take back once they are done."""
 
-CHUNK_SECONDS = 0.3
+CHUNK_SECONDS = 0.5
 """What one chunk should compute, at its chain's hint of a start's time: rq's fork and
-bookkeeping of each chunk cost about 36 ms, and at 8 starts a chunk of 3 ms starts
+bookkeeping of each chunk cost 30-40 ms, and at 8 starts a chunk of 3 ms starts
 (``planar_rr``) that held two workers to 1.28x one on a 256-start job
-(``python bench/service_bench.py --only speedup``)."""
+(``python bench/service_bench.py --only speedup``); a 256-start planar_4r in 32 chunks took
+1.33x its time in one process on one worker, in 4 chunks 1.17x. It is also about the
+longest a new synthesis waits for a busy worker's chunk to end."""
 
 
-def chunk_size_for(chain: str) -> int:
-    """Starts per chunk of a ``chain``'s synthesis when the settings do not fix one: the
-    power of two of starts that computes about :data:`CHUNK_SECONDS` at the chain's hint
-    (:attr:`solver.chains.protocol.Chain.start_seconds`), within the bounds above (64 for
-    the RR dyads, 16 for the CC dyad, 8 for the closed chains)."""
+def chunk_size_for(chain: str, total: int = 0, idle_workers: int = 0) -> int:
+    """Starts per chunk of a ``chain``'s synthesis of ``total`` starts when the settings do
+    not fix one: the power of two of starts that computes about :data:`CHUNK_SECONDS` at the
+    chain's hint (:attr:`solver.chains.protocol.Chain.start_seconds`), within the bounds
+    above, and no more than an even share of ``total`` among ``idle_workers`` (more than
+    one): a 32-start planar_4r then opens on both idle workers of a 2-core machine at once,
+    where one chunk would reach the second only by a split, a fork later."""
     from solver.chains import chain_or_group  # the worker's light modules load no chain until a job does
 
     fits = max(1.0, CHUNK_SECONDS / chain_or_group(chain).start_seconds)
-    return int(min(MAX_CHUNK_SIZE, max(MIN_CHUNK_SIZE, 2 ** math.floor(math.log2(fits)))))
+    size = int(min(MAX_CHUNK_SIZE, max(MIN_CHUNK_SIZE, 2 ** math.floor(math.log2(fits)))))
+    if idle_workers > 1 and total > 0:
+        size = min(size, -(-total // idle_workers))
+    return size
 
 DEFAULT_JOB_TIMEOUT = 1800
 """Seconds a chunk or fan-in job may run before rq kills it."""
@@ -126,6 +133,11 @@ SPLIT_POLL_INTERVAL = 0.05
 """Least seconds between a running chunk's asks whether a worker is hungry (one Redis
 script each: asked before every compiled start of 2 ms, it would cost a few per cent)."""
 
+SPLIT_MIN_SECONDS = 0.1
+"""Least compute, at the chunk's own pace so far, that a split hands an idle worker: its new
+chunk costs that worker 30-40 ms of pickup and fork before its first start, so a split of
+one 36 ms planar_4r start ended a 32-start synthesis 30-60 ms later than no split."""
+
 CANCEL_POLL_INTERVAL = 0.1
 """Seconds between reads of the cancel flag from inside a running start (``should_stop``)."""
 
@@ -142,6 +154,10 @@ QUEUE_WINDOW = 1
 new synthesis waits behind at most this many chunks of the others. One is enough to keep
 every worker busy (each chunk that starts feeds the next) and decides the next chunk as
 late as possible, when the share of each synthesis is known best."""
+
+PICK_SCAN = 32
+"""Syntheses a pick weighs at each end of an owner's ring (:mod:`worker.scheduler`): what
+bounds a pick's cost whatever the backlog."""
 
 DEFAULT_MAX_BATCH = 100
 """Most requests in one ``POST /v1/syntheses:batch``."""

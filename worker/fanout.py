@@ -1,7 +1,7 @@
 """Fan-out of one synthesis into chunk jobs, their fair feeding, and their cancellation.
 
-A synthesis of ``total`` starts becomes ``ceil(total / chunk_size)`` chunks, each a
-contiguous batch of start indices. Submission stores the synthesis and enters it in the
+A synthesis of ``total`` starts becomes ``ceil(total / chunk_size)`` chunks, its start
+indices dealt among them (:func:`plan_chunks`). Submission stores the synthesis and enters it in the
 scheduler of :mod:`worker.scheduler` and tops the chunk queue up, in one transaction;
 workers keep topping it up as they take chunks, and whoever settles the last chunk enqueues
 the fan-in (``finalize``) on the fan-in queue, which workers take first.
@@ -77,10 +77,17 @@ class IdempotencyClaim:
 
 
 def plan_chunks(total: int, chunk_size: int) -> list[list[int]]:
-    """Split start indices ``0 .. total-1`` into contiguous batches of ``chunk_size``."""
+    """Deal start indices ``0 .. total-1`` into ``ceil(total / chunk_size)`` chunks of at
+    most ``chunk_size``, chunk ``k`` taking ``k, k + n, k + 2n, ...``.
+
+    Dealt, not cut into runs: the starts come ranked (the exact seeds best fit first, then
+    the random draws), and a later start descends longer, so runs of them made the last
+    chunk the slowest; a 32-start planar_4r's second run of 16 took 320 ms to the first's
+    230 ms, and its synthesis waited for it."""
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
-    return [list(range(lo, min(lo + chunk_size, total))) for lo in range(0, total, chunk_size)]
+    count = -(-total // chunk_size)
+    return [list(range(k, total, count)) for k in range(count)]
 
 
 def start_count(request: Any) -> int:
@@ -93,11 +100,14 @@ def start_count(request: Any) -> int:
 
 
 def submission(
-    body: dict[str, Any], request: Any, options: FarmOptions, owner: str | None = None
+    body: dict[str, Any], request: Any, options: FarmOptions, owner: str | None = None,
+    idle_workers: int = 0,
 ) -> tuple[list[Command], SynthesisMeta]:
-    """The one transaction that stores a synthesis and enters it in the round-robin."""
-    chunk_size = options.chunk_size or c.chunk_size_for(request.chain)
-    chunks = plan_chunks(start_count(request), chunk_size)
+    """The one transaction that stores a synthesis and enters it in the round-robin; its
+    chunks are sized for the ``idle_workers`` waiting now (:func:`worker.constants.chunk_size_for`)."""
+    total = start_count(request)
+    chunk_size = options.chunk_size or c.chunk_size_for(request.chain, total, idle_workers)
+    chunks = plan_chunks(total, chunk_size)
     synthesis_id = uuid.uuid4().hex
     commands, meta = SynthesisStore.create_commands(
         synthesis_id,
@@ -162,19 +172,22 @@ def submit_many(
     """
     if claim is not None and len(items) != 1:
         raise ValueError(f"an idempotency claim is for one request, got {len(items)}")
+    queue_key = make_queue(connection, options.queue_name).key
+    queued, idle = queue_state(connection, queue_key)
+    # Every idle worker gets a chunk now, not only once a running chunk feeds the next.
+    window = max(c.QUEUE_WINDOW, idle)
     commands: list[Command] = []
     metas = []
     for body, request in items:
-        more, meta = submission(body, request, options, owner)
+        more, meta = submission(body, request, options, owner, idle)
         commands += more
         metas.append(meta)
     adding = [(owner, meta.id) for meta in metas]
-    queue_key = make_queue(connection, options.queue_name).key
-    full = int(connection.llen(queue_key)) >= c.QUEUE_WINDOW
+    full = queued >= window
     if full:
         commands.append(("llen", (queue_key,), {}))
     else:
-        commands += scheduler.pick_commands(connection, options.queue_name, c.QUEUE_WINDOW, adding)
+        commands += scheduler.pick_commands(connection, options.queue_name, window, adding)
     limit = options.max_active_per_owner if owner is not None else None
     with pinned_pipeline(connection) as pipe:
         if limit is None and claim is None:
@@ -195,9 +208,18 @@ def submit_many(
         # Nothing to enqueue while the workers are busy: the queue holds its window already.
         if not full:
             scheduler.enqueue_picks(connection, options.queue_name, picked)
-        elif int(picked) < c.QUEUE_WINDOW:  # emptied since the first read: pick now
-            scheduler.feed(connection, options.queue_name)
+        elif int(picked) < window:  # emptied since the first read: pick now
+            scheduler.feed(connection, options.queue_name, window)
     return metas
+
+
+def queue_state(connection: Redis, queue_key: str) -> tuple[int, int]:
+    """The chunk queue's length and the count of idle workers, in one round trip."""
+    with connection.pipeline(transaction=False) as reads:
+        reads.llen(queue_key)
+        scheduler.count_idle(reads)
+        queued, idle = reads.execute()
+    return int(queued), int(idle)
 
 
 def _check_unclaimed(raw: bytes | str | None) -> None:

@@ -21,6 +21,7 @@ from redis import RedisError
 from rq import get_current_job
 from rq.job import Job
 
+from solver.chains import chain_or_group
 from solver.errors import Cancelled, SolverError
 from solver.synthesis import starts
 from solver.synthesis.multistart import prepare, run_start, summarize
@@ -221,6 +222,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         recorded = store.done_indices(synthesis_id)
         todo = [i for i in indices if i not in recorded]
         position = 0
+        hint = chain_or_group(meta.chain).start_seconds  # a start's time until one has run
         while position < len(todo):
             if HAND_BACK.is_set():  # the worker is stopping: the rest goes elsewhere
                 given_back = todo[position:]
@@ -228,8 +230,9 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             if probe.check_now():  # between starts: always ask (one read per start)
                 state = c.CHUNK_STOPPED
                 break
-            if len(todo) - position >= 2 and hungry():
-                half = position + (len(todo) - position + 1) // 2
+            half = position + (len(todo) - position + 1) // 2
+            pace = computing / ran if ran else hint
+            if len(todo) - half >= 1 and pace * (len(todo) - half) >= c.SPLIT_MIN_SECONDS and hungry():
                 give = todo[half:]
                 keep = [i for i in indices if i not in given_away and i not in give]
                 if scheduler.split(connection, synthesis_id, chunk, keep, give, job.origin) is not None:
@@ -277,7 +280,8 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             scheduler.settle(connection, synthesis_id, chunk, job.origin)
         raise
     kept = [i for i in indices if i not in given_back and i not in given_away]
-    done = len(set(kept) & store.done_indices(synthesis_id))
+    recorded = store.done_indices(synthesis_id)
+    done = len(set(kept) & recorded)
     phases = {
         **(_pickup(meta.created_at, DEQUEUED_AT, entered_at) if DEQUEUED_AT is not None else {}),
         "claim": claimed - entered,
@@ -298,13 +302,15 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     seconds = time.perf_counter() - wall_start
     if ran:
         stats.observe(connection, stats.CHUNKS, meta.chain, seconds, ran)
-    if state == c.CHUNK_FINISHED and not given_back and not given_away and meta.n_chunks == 1:
-        # The synthesis' only chunk holds its task and every start: a fan-in job would fork
-        # a horse to do the same (a 1-start planar_rr spent a fifth of its round trip so).
-        # Written before the settle, the result makes that settle enqueue no fan-in; a
-        # crash in between leaves a final synthesis, which recovery then leaves alone.
-        # Anything amiss (a start without its record, an error in the merge) is left to
-        # the fan-in job, which reports it as it would for any synthesis.
+    if state == c.CHUNK_FINISHED and not given_back and len(recorded) >= meta.total:
+        # Every start is recorded: this chunk, the last to end, holds the task, and a fan-in
+        # job would fork a horse to do the same (a fifth of a 1-start planar_rr's round trip,
+        # 0.1 s of a 32-start planar_4r's). Written before the settle, the result makes that
+        # settle enqueue no fan-in; two chunks ending together both merge, and the first
+        # result written stands (:meth:`worker.storage.SynthesisStore.finish`). A crash in
+        # between leaves a final synthesis, which recovery then leaves alone. Anything amiss
+        # (an error in the merge) is left to the fan-in job, which reports it as it would
+        # for any synthesis.
         results = store.start_results(synthesis_id)
         if len(results) == meta.total:
             try:
@@ -334,13 +340,25 @@ def _pickup(created_at: str | None, dequeued_at: float, entered_at: float) -> di
     return {"pickup": dequeued_at - datetime.fromisoformat(created_at).timestamp()} | fork
 
 
+def _starts_text(starts: list[int]) -> str:
+    """``starts 2-3``, ``starts 1, 3``, ``starts 0, 4, ..., 60 (16 starts)``: a chunk's
+    starts as a reason names them (a chunk's starts are dealt, :func:`worker.fanout.plan_chunks`)."""
+    if not starts:
+        return "no starts"
+    if len(starts) > 1 and starts == list(range(starts[0], starts[-1] + 1)):
+        return f"starts {starts[0]}-{starts[-1]}"
+    if len(starts) <= 6:
+        return "starts " + ", ".join(map(str, starts))
+    return f"starts {starts[0]}, {starts[1]}, ..., {starts[-1]} ({len(starts)} starts)"
+
+
 def _describe_missing(chunks: list[ChunkRecord], missing: set[int]) -> str:
     parts = []
     for record in chunks:
         lost = missing.intersection(record.starts)
         if not lost:
             continue
-        span = f"starts {record.starts[0]}-{record.starts[-1]}" if record.starts else "no starts"
+        span = _starts_text(record.starts)
         what = record.error or f"abandoned while {record.state}"
         where = f" (last on {record.worker})" if record.worker else ""
         parts.append(
@@ -373,6 +391,8 @@ def _write_result(store: SynthesisStore, synthesis_id: str, task: Any, results: 
     submission to this result, queueing included.
     """
     meta = store.meta(synthesis_id)
+    if meta.is_final:  # another chunk, or the fan-in, merged it first
+        return False
     compute = sum(float(r.get("elapsed_s") or 0.0) for r in results)
     result = summarize(task, results, compute)
     result["wall_s"] = _elapsed_since(meta.created_at)

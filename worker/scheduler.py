@@ -62,6 +62,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from redis import Redis
+from redis.client import Pipeline
 from rq import Queue, Retry
 from rq.exceptions import NoSuchJobError
 from rq.job import Job, JobStatus
@@ -121,25 +122,35 @@ return 1
 # go to the synthesis with the shorter chunks so far (busy_s / settled; a new one has none):
 # its running chunk frees a worker soonest, and without the queued chunk it would then have
 # none, while the other keeps its worker for a long chunk. Then to the one fed least so far,
-# then round-robin (the pick moves to the end of its ring). Syntheses that are final, expired
-# or fully fed leave their ring, owners with an empty ring leave theirs.
-# KEYS: owners ring, rq chunk queue list. ARGV: key prefix, window.
 # then round-robin (the pick moves to the end of its ring). Syntheses that are final,
 # expired or fully fed leave their ring, owners with an empty ring leave theirs.
+# Of a ring longer than twice ARGV[2] (the scan), only that many at each end are weighed:
+# the head waited longest, and the tail holds the syntheses picked last, whose chunks are in
+# flight (what loads the owner). A scan of the whole ring made each pick cost in proportion
+# to the backlog: 2000 queued syntheses held Redis up to 19 ms a pick, and the API's
+# submissions behind it took a p99 of 0.3-1.1 s (python bench/service_bench.py --only latency).
 # Every key comes in KEYS (none is built here, see pick_commands): the caller read the rings
 # just before, and an owner or synthesis enlisted since, whose keys it could not pass, is
 # left for the next pick.
 # KEYS: owners ring, rq chunk queue list, each owner's ring, then per synthesis its meta,
-# chunks hash and settled set. ARGV: window, owner count, owner tags..., synthesis ids...
+# chunks hash and settled set. ARGV: window, scan, owner count, owner tags..., synthesis ids...
 # Returns a flat list: synthesis id, chunk, chunk record JSON, job timeout, retries, ttl, ...
 _PICK_LUA = """
 local want = tonumber(ARGV[1]) - redis.call('LLEN', KEYS[2])
-local n_owners = tonumber(ARGV[2])
+local scan = tonumber(ARGV[2])
+local n_owners = tonumber(ARGV[3])
 local rings, syntheses = {}, {}
-for i = 1, n_owners do rings[ARGV[2 + i]] = KEYS[2 + i] end
-for j = 3 + n_owners, #ARGV do
-  local k = 2 + n_owners + 3 * (j - 3 - n_owners)
+for i = 1, n_owners do rings[ARGV[3 + i]] = KEYS[2 + i] end
+for j = 4 + n_owners, #ARGV do
+  local k = 2 + n_owners + 3 * (j - 4 - n_owners)
   syntheses[ARGV[j]] = {KEYS[k + 1], KEYS[k + 2], KEYS[k + 3]}
+end
+local function ends(ring)
+  if ring == nil then return {} end
+  if redis.call('LLEN', ring) <= 2 * scan then return redis.call('LRANGE', ring, 0, -1) end
+  local both = redis.call('LRANGE', ring, 0, scan - 1)
+  for _, sid in ipairs(redis.call('LRANGE', ring, -scan, -1)) do table.insert(both, sid) end
+  return both
 end
 local out = {}
 while want > 0 do
@@ -147,7 +158,7 @@ while want > 0 do
   for _, owner in ipairs(redis.call('LRANGE', KEYS[1], 0, -1)) do
     local ring = rings[owner]
     local owner_load, pick, pick_load, pick_chunk_s, pick_fed, unseen = 0, nil, nil, nil, nil, ring == nil
-    for _, sid in ipairs(ring and redis.call('LRANGE', ring, 0, -1) or {}) do
+    for _, sid in ipairs(ends(ring)) do
       local keys = syntheses[sid]
       if keys == nil then
         unseen = true
@@ -265,17 +276,20 @@ def pick_commands(
     owners = [_text(o) for o in connection.lrange(OWNERS_KEY, 0, -1)]
     owners += [owner_tag(owner) for owner, _ in adding]
     owners = list(dict.fromkeys(owners))
+    scan = c.PICK_SCAN
     with connection.pipeline(transaction=False) as reads:
-        for owner in owners:
-            reads.lrange(_ring_key_of_tag(owner), 0, -1)
-        rings = reads.execute()
+        for owner in owners:  # the ends the script weighs (or more: a ring may shrink)
+            reads.lrange(_ring_key_of_tag(owner), 0, scan - 1)
+            reads.lrange(_ring_key_of_tag(owner), -scan, -1)
+        ends = reads.execute()
+    rings = [head + tail for head, tail in zip(ends[::2], ends[1::2])]
     sids = [_text(sid) for ring in rings for sid in ring] + [sid for _, sid in adding]
     sids = list(dict.fromkeys(sids))
     keys = [OWNERS_KEY, Queue.redis_queue_namespace_prefix + queue_name]
     keys += [_ring_key_of_tag(owner) for owner in owners]
     for sid in sids:
         keys += [SynthesisStore.key(sid, part) for part in (None, "chunks", "settled")]
-    args = (window, len(owners), *owners, *sids)
+    args = (window, scan, len(owners), *owners, *sids)
     return [("eval", (_PICK_LUA, len(keys), *keys, *args), {})]
 
 
@@ -448,6 +462,12 @@ def note_idle(connection: Redis, worker: str, queue_name: str) -> bool:
     return bool(connection.eval(_IDLE_LUA, len(keys), *keys, worker, repr(time.time()), ttl))
 
 
+def count_idle(pipe: Pipeline) -> None:
+    """Queue on ``pipe`` the count of workers noted hungry within
+    :data:`worker.constants.HUNGRY_KEEP` seconds (a worker that died idle counts until then)."""
+    pipe.zcount(HUNGRY_KEY, repr(time.time() - c.HUNGRY_KEEP), "+inf")
+
+
 def no_longer_idle(connection: Redis, worker: str) -> None:
     """Forget that ``worker`` was hungry: it has a job."""
     connection.zrem(HUNGRY_KEY, worker)
@@ -553,17 +573,11 @@ def recover(
     store = SynthesisStore(connection)
     done: list[str] = []
     waiting: list[Job] = []  # jobs that should be in a queue or running
-    for raw in connection.smembers(ACTIVE_KEY):
-        sid = raw.decode() if isinstance(raw, bytes) else str(raw)
-        try:
-            meta = store.meta(sid)
-        except Exception:
+    active = [_text(raw) for raw in connection.smembers(ACTIVE_KEY)]
+    for sid, meta, settled in store.metas_and_settled(active):
+        if meta is None or meta.is_final:
             connection.srem(ACTIVE_KEY, sid)
             continue
-        if meta.is_final:
-            connection.srem(ACTIVE_KEY, sid)
-            continue
-        settled = {int(k) for k in connection.smembers(store.key(sid, "settled"))}
         if len(settled) >= meta.n_chunks:
             (fan_in,) = _fetch_jobs(connection, [finalize_job_id(sid)])
             if fan_in is None:

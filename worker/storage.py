@@ -43,7 +43,7 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any
@@ -449,6 +449,27 @@ class SynthesisStore:
         if not raw:
             raise NoSuchSynthesis(synthesis_id)
         return self._meta_from_hash(synthesis_id, raw)
+
+    def metas_and_settled(
+        self, synthesis_ids: Sequence[str], batch: int = 256
+    ) -> Iterator[tuple[str, SynthesisMeta | None, set[int]]]:
+        """Each synthesis' metadata (None when gone or unreadable) and settled chunk numbers,
+        read ``batch`` syntheses a round trip: a maintenance pass reads every active one, and
+        one round trip each made a pass over 2000 queued syntheses cost its worker half a
+        second of a core."""
+        for lo in range(0, len(synthesis_ids), batch):
+            ids = synthesis_ids[lo : lo + batch]
+            with self.connection.pipeline(transaction=False) as pipe:
+                for sid in ids:
+                    pipe.hgetall(self._key(sid))
+                    pipe.smembers(self._key(sid, "settled"))
+                replies = pipe.execute()
+            for sid, raw, settled in zip(ids, replies[::2], replies[1::2], strict=True):
+                try:
+                    meta = self._meta_from_hash(sid, raw) if raw else None
+                except Exception:  # a hash no version wrote: the pass drops it
+                    meta = None
+                yield sid, meta, {int(k) for k in settled}
 
     def status(self, synthesis_id: str) -> str | None:
         """Return only the status (None when the synthesis does not exist)."""

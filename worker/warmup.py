@@ -8,6 +8,7 @@ the same words, so that a user knows why it pauses.
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
 
@@ -35,4 +36,19 @@ def warm_solver(*, quiet: bool = False) -> float:
     """
     seconds = warm_kernels(None if quiet else _say)
     log.info("solver kernels ready in %.1f s", seconds)
+    freeze_loaded_heap()
     return seconds
+
+
+def freeze_loaded_heap() -> None:
+    """Move every object alive now out of the garbage collector's reach (``gc.freeze``).
+
+    The loaded solver (numpy, scipy, numba's kernels) is some 190,000 objects that live as
+    long as the process, and a full collection walks them all: 85 ms on a quiet core. In
+    the API such a pause, under load, held every request in flight: at 100 POST/s beside
+    busy workers a run's p99 was 0.1-0.3 s, from a p50 of 10 ms (``python
+    bench/service_bench.py --only latency``). In a worker, a horse's collections then leave
+    the pages it shares with its parent unwritten, so they stay shared.
+    """
+    gc.collect()
+    gc.freeze()

@@ -335,8 +335,9 @@ class Chain:
     n_params: int
 
     start_seconds: float
-    """A start's compute time, roughly, on one core (the paper's-size task): the hint from
-    which the worker sizes its chunks (:func:`worker.constants.chunk_size_for`)."""
+    """A start's compute time, roughly, on one core (the paper's-size task; the mean per
+    start of ``python bench/chains_bench.py --starts 32 --quick``): the hint from which the
+    worker sizes its chunks (:func:`worker.constants.chunk_size_for`)."""
 
     metrics: dict[str, Chain]
     """The metrics a request may name (``options.metric``), each with the chain that computes

@@ -88,7 +88,8 @@ def test_the_allowed_job_names_are_the_job_functions() -> None:
 
 
 def test_plan_chunks_covers_every_start_once() -> None:
-    assert fanout.plan_chunks(10, 4) == [[0, 1, 2, 3], [4, 5, 6, 7], [8, 9]]
+    assert fanout.plan_chunks(10, 4) == [[0, 3, 6, 9], [1, 4, 7], [2, 5, 8]]
+    assert fanout.plan_chunks(4, 4) == [[0, 1, 2, 3]]
     assert fanout.plan_chunks(0, 4) == []
     with pytest.raises(ValueError):
         fanout.plan_chunks(3, 0)
@@ -218,6 +219,7 @@ def test_a_chunk_splits_for_an_idle_worker_and_every_start_runs_once(
 ) -> None:
     calls: Counter[int] = Counter()
     _wrap_run_start(monkeypatch, lambda task, index, stop: calls.update([index]))
+    monkeypatch.setattr(c, "SPLIT_MIN_SECONDS", 0.0)  # a planar_rr start's 2 ms pays for a split
     body = dict(paper_body, **FAST)
     sid = _submit(redis_conn, body, chunk_size=4)
     assert scheduler.note_idle(redis_conn, "idle", c.DEFAULT_QUEUE_NAME) is False  # chunk 0 queued
@@ -233,6 +235,21 @@ def test_a_chunk_splits_for_an_idle_worker_and_every_start_runs_once(
     assert _without_timing(snap.result) == _without_timing(solve(parse_synthesis(body)))
 
 
+def test_a_chunk_gives_an_idle_worker_no_less_than_a_split_costs(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    """Two planar_rr starts of 2 ms are less than an idle worker's fork of a new chunk: the
+    chunk keeps them, and the idle worker's note is left for a chunk worth splitting."""
+    body = dict(paper_body, **FAST)
+    sid = _submit(redis_conn, body, chunk_size=4)
+    redis_conn.zadd(scheduler.HUNGRY_KEY, {"idle": time.time()})
+    _drain(redis_conn)
+    snap = SynthesisStore(redis_conn).snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    assert [r.starts for r in snap.chunks] == [[0, 1, 2, 3]]
+    assert redis_conn.zscore(scheduler.HUNGRY_KEY, "idle") is not None
+
+
 def test_a_failing_chunk_is_retried(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -240,7 +257,7 @@ def test_a_failing_chunk_is_retried(
 
     def flaky(task: Any, index: int, should_stop: Any) -> None:
         calls[index] += 1
-        if index == 1 and calls[index] == 1:
+        if index == 2 and calls[index] == 1:  # chunk 0 holds starts 0 and 2
             raise RuntimeError("transient")
 
     _wrap_run_start(monkeypatch, flaky)
@@ -266,7 +283,7 @@ def test_a_chunk_out_of_retries_fails_the_synthesis_with_a_reason(
     meta = SynthesisStore(redis_conn).meta(sid)
     assert meta.status == c.STATUS_FAILED
     assert meta.error is not None
-    assert "chunk 1 (starts 2-3) gave up after 2 attempt(s)" in meta.error
+    assert "chunk 1 (starts 1, 3) gave up after 2 attempt(s)" in meta.error
     assert "OSError: disk on fire" in meta.error
 
 
@@ -376,17 +393,20 @@ def test_starts_whose_records_were_lost_run_again_instead_of_failing(
     body = dict(paper_body, **FAST, seed=4)
     sid = _submit(redis_conn, body, chunk_size=2)
     store = SynthesisStore(redis_conn)
-    real_enqueue = scheduler.enqueue_finalize
+    real_settle = scheduler.settle
     lost = {"done": False}
 
-    def enqueue_after_a_loss(connection: Redis, synthesis_id: str, *args: Any) -> None:
-        if not lost["done"]:  # the records of starts 1 and 2 went with the old master
+    def settle_then_lose(connection: Redis, synthesis_id: str, chunk: int, *args: Any, **kwargs: Any) -> Any:
+        settled = real_settle(connection, synthesis_id, chunk, *args, **kwargs)
+        if not lost["done"]:  # the records of the first chunk's starts went with the old master
             lost["done"] = True
-            redis_conn.hdel(store.key(sid, "starts"), "1", "2")
-            redis_conn.zrem(store.key(sid, "objectives"), "1", "2")
-        real_enqueue(connection, synthesis_id, *args)
+            redis_conn.hdel(store.key(sid, "starts"), "0", "1")
+            redis_conn.zrem(store.key(sid, "objectives"), "0", "1")
+        return settled
 
-    monkeypatch.setattr(scheduler, "enqueue_finalize", enqueue_after_a_loss)
+    # After the first chunk settled: the last chunk finds starts missing, so it merges
+    # nothing, and the fan-in finds the loss.
+    monkeypatch.setattr(scheduler, "settle", settle_then_lose)
     _drain(redis_conn)
     snapshot = store.snapshot(sid)
     assert snapshot.meta.status == c.STATUS_FINISHED, snapshot.meta.error

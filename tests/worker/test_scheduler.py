@@ -86,6 +86,28 @@ def test_owners_share_first_then_their_syntheses(
     assert order[0] == a1
 
 
+def test_a_pick_weighs_the_ends_of_a_long_ring_only_and_still_shares_fairly(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """With more syntheses than twice the scan, a pick reads the ring's ends: the oldest
+    waiting go first, in order, while the syntheses in flight (at the tail) still load their
+    owner, so that another owner's synthesis is served before a second chunk of alice's."""
+    monkeypatch.setattr(c, "PICK_SCAN", 2)
+    alice = [_submit(redis_conn, paper_body, starts=2, owner="alice") for _ in range(8)]
+    picking = scheduler.pick_commands(redis_conn, c.DEFAULT_QUEUE_NAME, 1)
+    (_, (_, numkeys, *_rest), _) = picking[0]
+    assert numkeys == 2 + 1 + 3 * 4  # two at each end of alice's one ring, not all eight
+    assert _take(redis_conn) == (alice[0], 0)  # queued at its submission; alice[1] is next
+    bob = _submit(redis_conn, paper_body, starts=2, owner="bob")
+    assert _take(redis_conn) == (alice[1], 0)
+    # alice has two chunks in flight, of alice[0] and alice[1], at her ring's tail: bob, with
+    # one, stays the less loaded for his second chunk too (a scan of the head alone would
+    # see alice unloaded, and feed alice[2] first).
+    assert _take(redis_conn) == (bob, 0)
+    assert _take(redis_conn) == (bob, 1)
+    assert _take(redis_conn) == (alice[2], 0)
+
+
 def test_a_given_back_rest_becomes_a_new_chunk_and_the_fan_in_waits_for_it(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:

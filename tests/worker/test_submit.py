@@ -115,14 +115,14 @@ def test_a_queue_emptied_during_a_submission_is_fed_after_it(
     body, options = request.model_dump(mode="json"), fanout.FarmOptions(chunk_size=2)
     first = fanout.submit(redis_conn, body, request, options)
     queue = fanout.make_queue(redis_conn, c.DEFAULT_QUEUE_NAME)
-    real_llen = redis_conn.llen
+    real_state = fanout.queue_state
 
-    def llen_then_dequeue(key: Any) -> Any:
-        length = real_llen(key)
+    def read_then_dequeue(connection: Redis, key: str) -> tuple[int, int]:
+        state = real_state(connection, key)
         queue.pop_job_id()  # a worker takes the queued job between the read and the transaction
-        return length
+        return state
 
-    monkeypatch.setattr(redis_conn, "llen", llen_then_dequeue)
+    monkeypatch.setattr(fanout, "queue_state", read_then_dequeue)
     second = fanout.submit(redis_conn, body, request, options)
     monkeypatch.undo()
     assert queue.job_ids == [fanout.chunk_job_id(second.id, 0)]

@@ -305,5 +305,5 @@ PLANAR_RR = OpenChain("planar_rr", PLANAR_FAMILY, 0.002, exact=planar_rr_nearest
     warm_up=(*exact_kernels.WARM_UP, *dprime.WARM_UP,
              descent_warm_up(_DESCENT, np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]]), 2)),
 ))
-PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR, 0.048,
+PLANAR_4R = ClosedChain("planar_4r", PLANAR_FAMILY, PLANAR_RR, 0.015,
                         kernels=rotary_4r_kernels(PLANAR_FAMILY, loop_objective.planar_4r_loop_objective, "planar_4r"))

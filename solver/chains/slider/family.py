@@ -324,7 +324,7 @@ class SliderDyad(OpenChain):
 PR_FAMILY = PRFamily()
 RP_FAMILY = RPFamily()
 
-PLANAR_PR = SliderDyad("planar_pr", PR_FAMILY, 0.004,
+PLANAR_PR = SliderDyad("planar_pr", PR_FAMILY, 0.009,
                        exact=partial(slider_nearest, kappa=PR_FAMILY.kappa, slide_joint=0), kernels=PR_KERNELS)
-PLANAR_RP = SliderDyad("planar_rp", RP_FAMILY, 0.004,
+PLANAR_RP = SliderDyad("planar_rp", RP_FAMILY, 0.01,
                        exact=partial(slider_nearest, kappa=RP_FAMILY.kappa, slide_joint=1), kernels=RP_KERNELS)

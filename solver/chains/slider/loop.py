@@ -297,5 +297,5 @@ class SliderLoop(ClosedChain):
 RRRP_FAMILY = SliderLoopFamily(PLANAR_PR.family, PlanarRRRPDesign, "B", "moving_pivot", PlanarPRDesign)
 RRPR_FAMILY = SliderLoopFamily(PLANAR_RP.family, PlanarRRPRDesign, "C", "fixed_pivot", PlanarRPDesign)
 
-PLANAR_RRRP = SliderLoop("planar_rrrp", RRRP_FAMILY, PLANAR_PR, 0.06, kernels=RRRP_KERNELS)
-PLANAR_RRPR = SliderLoop("planar_rrpr", RRPR_FAMILY, PLANAR_RP, 0.06, kernels=RRPR_KERNELS)
+PLANAR_RRRP = SliderLoop("planar_rrrp", RRRP_FAMILY, PLANAR_PR, 0.017, kernels=RRRP_KERNELS)
+PLANAR_RRPR = SliderLoop("planar_rrpr", RRPR_FAMILY, PLANAR_RP, 0.014, kernels=RRPR_KERNELS)

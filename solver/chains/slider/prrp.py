@@ -199,4 +199,4 @@ class PRRPLoop(ClosedChain):
 
 PRRP_FAMILY = PRRPFamily()
 
-PLANAR_PRRP = PRRPLoop("planar_prrp", PRRP_FAMILY, PLANAR_PR, 0.3)
+PLANAR_PRRP = PRRPLoop("planar_prrp", PRRP_FAMILY, PLANAR_PR, 0.4)

@@ -526,7 +526,7 @@ SPATIAL_FAMILY = SpatialFamily()
 
 _DESCENT = descent_kernel(dyad_kernels.spatial_cc_loop_objective, "spatial_cc")
 
-SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY, 0.0175, kernels=DyadKernels(
+SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY, 0.035, kernels=DyadKernels(
     warm=dyad_kernels.spatial_cc_warm_objective,
     refines=True,
     grid=dyad_kernels.spatial_cc_grid_distances,
@@ -535,4 +535,4 @@ SPATIAL_CC = OpenChain("spatial_cc", SPATIAL_FAMILY, 0.0175, kernels=DyadKernels
              descent_warm_up(_DESCENT, np.linspace(0.1, 1.0, 10),
                              np.array([[0.1, 0.2, 0.3, 0.9, 0.0, 0.1, 0.2, 0.0]]), 4)),
 ))
-SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC, 0.37, kernels=spatial_4c_kernels())
+SPATIAL_4C = ClosedChain("spatial_4c", SPATIAL_FAMILY, SPATIAL_CC, 0.073, kernels=spatial_4c_kernels())

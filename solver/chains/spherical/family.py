@@ -601,6 +601,6 @@ SPHERICAL_RR = OpenChain("spherical_rr", SPHERICAL_FAMILY, 0.002, exact=spherica
     warm_up=(*exact_kernels.WARM_UP, *dprime.WARM_UP,
              descent_warm_up(_DESCENT, np.array([0.1, 0.2, 0.3, 0.4, 0.5]), np.array([[0.1, 0.2, 0.3, 0.9]]), 2)),
 ))
-SPHERICAL_4R = ClosedChain("spherical_4r", SPHERICAL_FAMILY, SPHERICAL_RR, 0.045,
+SPHERICAL_4R = ClosedChain("spherical_4r", SPHERICAL_FAMILY, SPHERICAL_RR, 0.012,
                            kernels=rotary_4r_kernels(SPHERICAL_FAMILY, loop_objective.spherical_4r_loop_objective,
                                                      "spherical_4r"))
