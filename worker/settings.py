@@ -93,7 +93,8 @@ class Settings(BaseSettings):
     )
     chunk_size: PositiveInt | None = Field(
         default=None,
-        description="Starts per chunk; unset: per chain (64 for the RR dyads, 8 for the others).",
+        description="Starts per chunk; unset: about 0.5 s of compute at the chain's hint, 8 to 64, "
+        "at most an even share among the workers idle at submission (worker.constants.chunk_size_for).",
     )
     job_timeout: PositiveInt = Field(
         default=c.DEFAULT_JOB_TIMEOUT, description="Seconds one chunk or fan-in job may run."

@@ -64,11 +64,12 @@ EVENT_IDLE_CHECK = 15.0
 """Seconds without a pushed event after which a stream re-reads the synthesis anyway: a
 safety net should a message be lost with a dropped pub/sub connection."""
 
-EVENT_MIN_GAP = 0.02
+EVENT_MIN_GAP = 0.05
 """Seconds at least between two progress events of one stream: changes that come faster
 are answered by one read and one event. Each costs the API about 2 ms of CPU, on the cores
 the workers need: 256 planar_rr starts on two workers finish in under two seconds, and
-without the gap made 244 events. A change waits at most this long for its event."""
+without the gap made 244 events; at 20 ms, a 256-start planar_4r on two workers still made
+about 200, 0.37 s of the API's CPU in 4.6 s. A change waits at most this long for its event."""
 
 EVENT_WAIT = 1.0
 """Seconds one wait for a pub/sub message lasts (below the Redis client's socket timeout)."""
@@ -430,7 +431,7 @@ async def stream_events(
     """Server-sent events: `progress` whenever starts finish, then one final event.
 
     Workers push their progress over Redis pub/sub and the stream forwards it as it comes,
-    at most one `progress` event every 20 ms (faster changes are reported together).
+    at most one `progress` event every 50 ms (faster changes are reported together).
     A client that connects, or reconnects (with `Last-Event-ID` or not), first gets the
     current state. A `progress` event's `id` is the number of starts done, and `at` the
     time (Unix seconds) the worker recorded the change it reports (null for the first,

@@ -30,6 +30,7 @@ from service.processes import (
 )
 from tests.private_redis import private_redis
 from worker import fanout
+from worker.storage import SynthesisStore
 
 FAST = {"job_monitoring_interval": 1, "maintenance_interval": 2, "chunk_size": 4}
 QUICK = 5.0
@@ -154,24 +155,27 @@ def test_a_job_dequeued_and_lost_with_redis_is_run_after_all(
 
 
 @pytest.mark.slow
-def test_a_worker_killed_in_the_fan_in_leaves_the_merge_to_another(
+def test_a_worker_killed_in_the_merge_leaves_it_to_another(
     redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
-    # 400 quick starts: the fan-in, which reports every start's locations, takes seconds.
+    # 400 quick starts: the merge, which reports every start's locations, takes seconds. The
+    # last chunk merges once every start is recorded; killed then, its job is retried by
+    # another worker, which finds every start recorded and merges.
     body = dict(paper_body, starts=400, options={"max_iterations": 2})
     settings = dict(FAST, chunk_size=200)
     with LocalService(redis_server.url, workers=1, log_dir=tmp_path, settings=settings) as stack, \
             httpx.Client(base_url=stack.base_url, timeout=30) as client, \
             Redis.from_url(redis_server.url) as redis:
         sid = _submit_all(client, body, 1)[0]
-        fan_in = fanout.finalize_job_id(sid).encode()
+        records = SynthesisStore(redis).key(sid, "starts")
         victim = stack.worker_names[0]
         wait_until(
-            lambda: redis.hget(f"rq:worker:{victim}", "current_job") == fan_in,
+            lambda: redis.hlen(records) == 400,
             180,
-            "the worker to start the fan-in",
+            "the worker to record every start and merge",
             interval=0.005,
         )
+        assert redis.hget(f"rq:worker:{victim}", "current_job") == fanout.chunk_job_id(sid, 1).encode()
         kill_tree(stack.processes[victim].pid)
         stack.processes[victim].wait()
         assert client.get(f"/v1/syntheses/{sid}").json()["status"] == "running"
