@@ -471,13 +471,16 @@ async def stream_events(
                 if idle < EVENT_IDLE_CHECK:
                     continue
             idle = 0.0
-            wait = sent + EVENT_MIN_GAP - time.monotonic()
-            if message is not None and wait > 0 and events.parse(message["data"]).get("kind") != events.STATUS:
-                await anyio.sleep(wait)  # starts faster than the gap: one event for them all
-            # Several starts may finish at once: one read answers every message queued now.
+            # Starts faster than the gap get one event for them all; a status change (the
+            # final one above all) ends the wait at once: a 1-start synthesis' final event
+            # came up to a gap late behind the progress of its one start.
+            deadline, hurry = sent + EVENT_MIN_GAP, False
             while message is not None:
-                at = events.parse(message["data"]).get("at") or at
-                message = await pubsub.get_message(ignore_subscribe_messages=True, timeout=0)
+                parsed = events.parse(message["data"])
+                at = parsed.get("at") or at
+                hurry = hurry or parsed.get("kind") == events.STATUS
+                left = 0.0 if hurry else max(deadline - time.monotonic(), 0.0)
+                message = await pubsub.get_message(ignore_subscribe_messages=True, timeout=left)
             snapshot = await _progress(aredis, synthesis_id)
     except NoSuchSynthesis:
         yield ServerSentEvent(event="failed", data={"id": synthesis_id, "detail": "expired"})
