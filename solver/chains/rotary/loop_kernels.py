@@ -595,12 +595,16 @@ class RotaryLoopKernels(LoopKernels):
         return rotary_circuit_arcs(*self._closure(man))
 
     def sqdist_gradient(self, man: Manifold[ClosedChain], joints: Array, branch: Array, r: Array) -> Array:
+        """The Lagrange-form gradient (N, n_params); the driven dyad's own ``P`` and link:
+        a slider dyad has no link (``dc`` empty), so its chain has no link column."""
         chain = man.chain
         mats = chain.matrices(man)
         K, c, L1, L2 = self._closure(man)
         _, _, dL1, dL2 = self.family.link_factors(man.params[chain.n_dyad - 1 : chain.n_dyad])
+        dc = float(mats["dc"][0, 0]) if mats["dc"].size else 0.0
         C = np.ascontiguousarray
         return rotary_closed_gradient(
             C(mats["M1"]), C(mats["dM1"]), K, c, L1, L2, dL1, dL2, C(mats["Q"][0]), C(mats["N2"]),
-            C(mats["dN2"]), C(self.family.link_P[0]), float(mats["dc"][0, 0]),
-            C(joints, dtype=np.float64).reshape(-1, 1), C(branch, dtype=np.float64), C(r, dtype=np.float64))
+            C(mats["dN2"]), C(chain.dyad2.family.link_P[0]), dc,
+            C(joints, dtype=np.float64).reshape(-1, 1), C(branch, dtype=np.float64), C(r, dtype=np.float64),
+        )[:, : chain.n_params]

@@ -21,10 +21,9 @@ from typing import Any
 import numpy as np
 
 from solver.chains.planar.family import PLANAR_FAMILY
-from solver.chains.protocol import ClosedChain, Manifold
 from solver.chains.rotary import loop_objective
 from solver.chains.rotary.exact_kernels import _frames
-from solver.chains.rotary.loop_kernels import RotaryLoopKernels, rotary_closed_gradient
+from solver.chains.rotary.loop_kernels import RotaryLoopKernels
 from solver.chains.slider.family import PR_FAMILY, RP_FAMILY
 from solver.chains.slider.kernels import _line_frame, _point_frame
 from solver.descent.compiled import descent_kernel, descent_warm_up
@@ -84,32 +83,14 @@ def planar_rrpr_loop_objective(params: Array, q: Array, warm_joints: Array, warm
     return f, grad[:N_PARAMS].copy(), joints, sign, D, sq
 
 
-class SliderLoopKernels(RotaryLoopKernels):
-    """A slider four-bar's kernel record: the planar 4R's, with the driven dyad's ``P`` and no
-    link in the gradient."""
-
-    def sqdist_gradient(self, man: Manifold[ClosedChain], joints: Array, branch: Array, r: Array) -> Array:
-        """The 4R's Lagrange-form gradient (N, 9) with the slide's ``P`` and ``dc = 0``."""
-        chain = man.chain
-        mats = chain.matrices(man)
-        K, c, L1, L2 = self._closure(man)
-        _, _, dL1, dL2 = self.family.link_factors(man.params[chain.n_dyad - 1 : chain.n_dyad])
-        C = np.ascontiguousarray
-        return rotary_closed_gradient(
-            C(mats["M1"]), C(mats["dM1"]), K, c, L1, L2, dL1, dL2, C(mats["Q"][0]), C(mats["N2"]),
-            C(mats["dN2"]), C(chain.dyad2.family.link_P[0]), 0.0,
-            C(joints, dtype=np.float64).reshape(-1, 1), C(branch, dtype=np.float64), C(r, dtype=np.float64),
-        )[:, :N_PARAMS]
-
-
-def slider_loop_kernels(objective: Callable[..., Any], name: str) -> SliderLoopKernels:
+def slider_loop_kernels(objective: Callable[..., Any], name: str) -> RotaryLoopKernels:
     """A slider four-bar's record with its loop ``objective`` and that objective's compiled
     descent (cached as ``_descent_<name>``), both in its warm-up calls."""
     descent = descent_kernel(objective, name)
     params, q = np.linspace(0.1, 0.9, N_PARAMS), np.array([[0.1, 0.2, 0.3, 0.9, 1.0]])
     points = np.zeros((1, 2))
     warm_up = ((objective, (params, q, points, np.ones(1), points)), descent_warm_up(descent, params, q, 2))
-    return SliderLoopKernels(PLANAR_FAMILY, objective, descent, warm_up)
+    return RotaryLoopKernels(PLANAR_FAMILY, objective, descent, warm_up)
 
 
 RRRP_KERNELS = slider_loop_kernels(planar_rrrp_loop_objective, "planar_rrrp")
