@@ -66,6 +66,19 @@ GRADIENT_CASES = {
 }
 
 
+def assert_derivatives(cons: bounds.Constraints, x: np.ndarray, *penalty: float) -> None:
+    """The bounds' stacked Jacobian and the penalty's gradient (weights ``penalty``) at ``x``
+    match central differences of step 1e-6."""
+    h, eye = 1e-6, np.eye(x.size)
+    _, J = cons.stacked(x)
+    fd = np.array([(cons.stacked(x + h * e)[0] - cons.stacked(x - h * e)[0]) / (2 * h) for e in eye]).T
+    assert np.allclose(J, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
+    _, grad = cons.penalty(x, *penalty)
+    fd_grad = np.array([(cons.penalty(x + h * e, *penalty)[0] - cons.penalty(x - h * e, *penalty)[0]) / (2 * h)
+                        for e in eye])
+    assert np.allclose(grad, fd_grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
+
+
 @pytest.mark.parametrize("frame", ["as_given", "centred"])
 @pytest.mark.parametrize("chain", list(GRADIENT_CASES))
 def test_penalty_gradient_matches_central_differences(chain: str, frame: str) -> None:
@@ -81,20 +94,9 @@ def test_penalty_gradient_matches_central_differences(chain: str, frame: str) ->
         x = random_design(task, seed)
         g, J = cons.stacked(x)
         assert g.shape[0] == J.shape[0] and J.shape[1] == x.size
-        h = 1e-6
-        fd = np.empty_like(J)
-        for k in range(x.size):
-            e = np.zeros_like(x)
-            e[k] = h
-            fd[:, k] = (cons.stacked(x + e)[0] - cons.stacked(x - e)[0]) / (2 * h)
-        assert np.allclose(J, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
         weight, soft = 3.0, 0.25  # the order term (bounds.SOFT) takes its own weight
-        p, grad = cons.penalty(x, weight, soft)
-        assert p > 0  # some bound is violated: the check has active terms
-        fd_grad = np.array([(cons.penalty(x + h * np.eye(x.size)[k], weight, soft)[0]
-                             - cons.penalty(x - h * np.eye(x.size)[k], weight, soft)[0]) / (2 * h)
-                            for k in range(x.size)])
-        assert np.allclose(grad, fd_grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
+        assert cons.penalty(x, weight, soft)[0] > 0  # some bound is violated: the check has active terms
+        assert_derivatives(cons, x, weight, soft)
         # The values match the names: each bound's g is positive somewhere or not at all.
         assert any(v.max() > 0 for v in cons.values(x).values())
 

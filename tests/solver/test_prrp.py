@@ -365,7 +365,7 @@ def design_params(task: Any, d: dict[str, Any], branch: int = 1) -> Array:
 @pytest.mark.parametrize("frame", ["as_given", "centred"])
 def test_the_link_and_transmission_gradients_match_central_differences(frame: str) -> None:
     from solver.synthesis import bounds
-    from tests.solver.test_bounds import random_design
+    from tests.solver.test_bounds import assert_derivatives, random_design
 
     given = {"link_length": [1.5, 2.0], "min_transmission_angle_deg": 80.0,
              "line_direction": {"direction": [0.0, 1.0], "half_angle_deg": 20.0}}
@@ -373,17 +373,9 @@ def test_the_link_and_transmission_gradients_match_central_differences(frame: st
     cons = bounds.constraints(task)
     assert cons is not None and {name for name, _ in cons.terms} == set(given)
     active = set()
-    h = 1e-6
     for seed in range(4):
         x = random_design(task, seed)
-        _, J = cons.stacked(x)
-        fd = np.array([(cons.stacked(x + h * e)[0] - cons.stacked(x - h * e)[0]) / (2 * h)
-                       for e in np.eye(x.size)]).T
-        assert np.allclose(J, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
-        _, grad = cons.penalty(x, 3.0)
-        fd_grad = np.array([(cons.penalty(x + h * e, 3.0)[0] - cons.penalty(x - h * e, 3.0)[0]) / (2 * h)
-                            for e in np.eye(x.size)])
-        assert np.allclose(grad, fd_grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
+        assert_derivatives(cons, x, 3.0)
         active |= {name for name, v in cons.values(x).items() if v.max() > 0}
     assert {"link_length", "min_transmission_angle_deg"} <= active  # the checks had work to do
 

@@ -15,7 +15,7 @@ from solver.synthesis.evaluate import evaluate
 from solver.synthesis.multistart import prepare, solve
 from solver.synthesis.schema import parse_evaluate, parse_synthesis
 from solver.synthesis.task import from_user
-from tests.solver.test_bounds import random_design
+from tests.solver.test_bounds import assert_derivatives, random_design
 from tests.solver.test_slider_loops import DESIGN, POSE, crank_pin, locations, rot
 
 Array = np.ndarray
@@ -79,15 +79,7 @@ def test_the_slider_bounds_gradients_match_central_differences(chain: str, frame
     active = set()
     for seed in range(4):
         x = random_design(task, seed)
-        _, J = cons.stacked(x)
-        h = 1e-6
-        fd = np.array([(cons.stacked(x + h * e)[0] - cons.stacked(x - h * e)[0]) / (2 * h)
-                       for e in np.eye(x.size)]).T
-        assert np.allclose(J, fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(J).max()))
-        _, grad = cons.penalty(x, 3.0)
-        fd_grad = np.array([(cons.penalty(x + h * e, 3.0)[0] - cons.penalty(x - h * e, 3.0)[0]) / (2 * h)
-                            for e in np.eye(x.size)])
-        assert np.allclose(grad, fd_grad, rtol=1e-5, atol=1e-6 * (1 + np.abs(grad).max()))
+        assert_derivatives(cons, x, 3.0)
         active |= {name for name, v in cons.values(x).items() if v.max() > 0}
     assert {"link_length", "min_transmission_angle_deg"} <= active  # the checks had work to do
 
