@@ -29,8 +29,9 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 def heaviest(chain: str, inner: str, iterations: int, locations: int | None) -> dict[str, Any]:
     """The accepted request of ``chain`` with the most grid cells (grid 4096 per angle), or
     with ``locations`` locations."""
-    from service.limits import check_limits, grid_size
+    from service.limits import check_limits
     from solver.synthesis.schema import parse_synthesis
+    from solver.synthesis.task import grid_size
     from worker.settings import Settings
 
     settings = Settings()
@@ -91,11 +92,11 @@ def main() -> None:
           f"{'s/iteration':>11}")
     for chain in args.chains.split(","):
         for inner in args.inner.split(","):
-            from service.limits import grid_size
             from solver.synthesis.schema import parse_synthesis
+            from solver.synthesis.task import search_cells
 
             body = heaviest(chain, inner, args.iterations, args.locations)
-            cells = grid_size(parse_synthesis(body)) * len(body["locations"])
+            cells = search_cells(parse_synthesis(body))
             done = subprocess.run(
                 # The request on stdin: 1000 locations are past the kernel's argument limit.
                 [sys.executable, __file__, "--child"], input=json.dumps(body),

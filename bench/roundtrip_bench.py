@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--simple", action="store_true",
                         help="run rq SimpleWorkers (no fork) beside the forking workers")
     args = parser.parse_args(argv)
-    trees: dict[str, Path | None] = {"forked horses": None}
+    trees: dict[str, Path | None] = {"this checkout": None}
     if args.against:
         trees[f"{args.against}"] = args.against
     if args.simple:
@@ -162,10 +162,10 @@ def main(argv: list[str] | None = None) -> int:
                     values = [r.get(key, float("nan")) for r in trips]
                     print(f"  {key:>15}: {statistics.median(values) * 1e3:8.1f} ms"
                           f"   (min {min(values) * 1e3:.1f}, max {max(values) * 1e3:.1f})")
-            base = statistics.median(r["wall"] for r in runs["forked horses"])
+            base = statistics.median(r["wall"] for r in runs["this checkout"])
             for label, trips in list(runs.items())[1:]:
                 other = statistics.median(r["wall"] for r in trips)
-                print(f"  wall, forked horses / {label}: {base / other:.2f}")
+                print(f"  wall, this checkout / {label}: {base / other:.2f}")
     return 0
 
 

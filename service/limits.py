@@ -11,9 +11,8 @@ from typing import Any
 
 from fastapi.exceptions import RequestValidationError
 
-from solver.chains import CHAINS, GROUPS
-from solver.nearest import GRID_DEFAULT, grid_points
 from solver.synthesis.schema import MIN_LOCATIONS, DegenerateLimits
+from solver.synthesis.task import search_cells
 from worker.settings import Settings
 
 SOLVER_SLOTS = 2
@@ -23,35 +22,6 @@ the API's thread pool has 40 threads."""
 
 solver_slot = threading.BoundedSemaphore(SOLVER_SLOTS)
 """Held (``with solver_slot:``) by every route that runs the solver in the API process."""
-
-
-CLOSED_REFINED_WEIGHT = 16
-"""How many grid cells one cell of a closed chain's refined search counts for: it keeps far
-more per cell (about 2.8 kB, against 40 B for a planar dyad's and 160 B for a CC dyad's, by
-bench/memory_bench.py; 1000 locations on a 4096-point 4R grid took 23 GB and were killed)."""
-
-
-def grid_size(request: Any) -> int:
-    """Joint-grid points the solver searches per location for this request's options,
-    weighted by :data:`CLOSED_REFINED_WEIGHT` for a closed chain's refined search."""
-    if request.chain in GROUPS:  # a group's members search one by one: the largest counts
-        return max(_grid_size(c, request.options) for c in GROUPS[request.chain].members)
-    return _grid_size(CHAINS[request.chain], request.options)
-
-
-def _grid_size(chain: Any, options: Any) -> int:
-    n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
-    # int ** int is Any to mypy (a negative exponent makes a float); this exponent is not.
-    points: int = grid_points(chain, n) ** int(chain.angles.sum())
-    if not chain.closed:
-        return points
-    weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1
-    # A closed chain's grid has both branches; its starts fit its open dyad on the same
-    # locations and options first (solver.synthesis.starts.dyad_pool), whose grid in the grid mode is
-    # the larger: a planar_4r at grid 4096 searched 724^2 dyad points per location, and 1000
-    # locations of it died of the OOM killer (bench/memory_bench.py).
-    dyad = _grid_size(chain.dyad, options) if options.inner == "grid" else 0
-    return max(2 * points * weight, dyad)
 
 
 def admit(request: Any, settings: Settings) -> None:
@@ -140,7 +110,7 @@ def check_limits(request: Any, settings: Settings) -> None:
             f"got {options.max_iterations}",
             "less_than_equal",
         )
-    cells = grid_size(request) * n_locations
+    cells = search_cells(request)
     if cells > settings.max_grid_cells:
         refuse(
             ("options", "grid"),

@@ -24,6 +24,7 @@ from rq.exceptions import InvalidJobOperation, NoSuchJobError
 from rq.job import Job, JobStatus
 from rq.serializers import JSONSerializer
 
+from solver.synthesis.task import search_cells
 from worker import constants as c
 from worker import scheduler
 from worker.exceptions import AlreadyClaimed, QuotaExceeded
@@ -119,6 +120,7 @@ def submission(
         job_timeout=options.job_timeout,
         chunk_retries=options.chunk_retries,
         max_seconds=options.max_seconds,
+        cells=search_cells(request),
     )
     return commands + scheduler.enlist_commands(owner, synthesis_id), meta
 

@@ -23,6 +23,7 @@ from redis import Redis, RedisError
 from rq import Queue, Worker
 from rq.job import Job
 from rq.serializers import JSONSerializer
+from rq.timeouts import BaseDeathPenalty, TimerDeathPenalty, UnixSignalDeathPenalty
 from rq.utils import as_text, now
 from rq.worker import WorkerStatus
 
@@ -40,6 +41,7 @@ from worker.connection import connect_worker  # noqa: E402
 from worker.fanout import make_queue  # noqa: E402
 from worker.memory import read_memory  # noqa: E402
 from worker.settings import Settings  # noqa: E402
+from worker.storage import SynthesisStore  # noqa: E402
 from worker.warmup import warm_solver  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -69,6 +71,8 @@ class SynthesisWorker(Worker):
       minutes, when a pass is cut short (:meth:`clean_registries`).
     - While it waits for a job with nothing queued, it is noted hungry, and running chunks
       split their remaining starts for it (:func:`worker.scheduler.note_idle`).
+    - A chunk of a synthesis whose search is small (:attr:`inline_cells`) runs in a thread
+      of the worker, not in a forked horse (:meth:`execute_inline`).
     - The maintenance pass, after rq's own (which retries the jobs of dead workers), repairs
       what a crash between two scheduler steps left (:func:`worker.scheduler.recover`: it
       also settles a chunk that rq's cleanup failed for good) and tops the chunk queue up.
@@ -82,6 +86,23 @@ class SynthesisWorker(Worker):
     """Bytes of address space a horse may use (``RLIMIT_AS``); None: no limit. Past it, the
     job's allocation raises MemoryError, which fails the synthesis with the reason, instead
     of the kernel's OOM killer picking some process of the machine."""
+
+    inline_cells: int = 0
+    """A chunk whose synthesis' search has at most this many grid cells
+    (:attr:`worker.storage.SynthesisMeta.cells`) runs in a thread (:meth:`execute_inline`);
+    0: every job forks a horse."""
+
+    _inline: threading.Thread | None = None
+    """The thread running a chunk in the worker, while there is one."""
+
+    @property
+    def death_penalty_class(self) -> type[BaseDeathPenalty]:  # type: ignore[override]  # rq's is an attribute
+        """rq's job timeout: SIGALRM in the main thread (a horse's, or the fork's monitor);
+        a timer that raises in the job's own thread for a chunk run in a thread (signals
+        reach only the main thread)."""
+        if threading.current_thread() is threading.main_thread():
+            return UnixSignalDeathPenalty
+        return TimerDeathPenalty
 
     def main_work_horse(self, job: Job, queue: Queue) -> None:
         """rq's horse, under :attr:`memory_limit`."""
@@ -125,7 +146,10 @@ class SynthesisWorker(Worker):
             scheduler.no_longer_idle(self.connection, self.name)
         refused = trust.refusal(job)
         if refused is None:
-            super().execute_job(job, queue)
+            if self._runs_inline(job):
+                self.execute_inline(job, queue)
+            else:
+                super().execute_job(job, queue)
             return
         reason = f"refused: {refused}"
         self.log.error("Worker %s: job %s %s", self.name, job.id, reason)
@@ -134,6 +158,76 @@ class SynthesisWorker(Worker):
         self.prepare_execution(job)  # rq's failure handling cleans up an execution
         self.handle_job_failure(job, queue, exc_string=reason)
         self.set_state(WorkerStatus.IDLE)
+
+    def _runs_inline(self, job: Job) -> bool:
+        if not self.inline_cells or job.func_name != c.RUN_CHUNK or not job.args:
+            return False
+        try:
+            cells = SynthesisStore(self.connection).cells(str(job.args[0]))
+        except RedisError:  # the horse meets the same Redis and says so
+            return False
+        return 0 < cells <= self.inline_cells
+
+    def execute_inline(self, job: Job, queue: Queue) -> None:
+        """Run a small chunk as rq's ``SimpleWorker`` would, in a thread of this process.
+
+        A fork of the warm worker (400 MB of pages) and the horse's first touches of them
+        cost 10-15 ms, as much as a small synthesis' compute (``python
+        bench/roundtrip_bench.py``). What the horse gave is kept:
+
+        - Heartbeats: this thread renews them every ``job_monitoring_interval`` while the
+          chunk runs, as rq's monitor of a horse does; a killed worker's chunk is retried
+          elsewhere as a killed horse's is.
+        - Priority: the chunk's thread runs at the horses' niceness (Linux nices threads one
+          by one); the worker's heartbeats, and the API, keep theirs.
+        - A stop-job command (a cancel) cannot kill a thread: the chunk stops at its next
+          read of the canceled status, :data:`worker.constants.CANCEL_POLL_INTERVAL` at most
+          (:meth:`kill_horse`). A warm shutdown hands the chunk's rest back, as in a horse.
+        - Memory: no ``RLIMIT_AS`` (it would bind the whole worker), so only chunks of a
+          known small search run here (:attr:`inline_cells`: a planar_4r start on 400
+          locations, 2.3 M cells, peaked 65 MB above the warm worker); a bigger one forks
+          under the limit.
+        - A job's error is rq's failure of the job, as in a horse; the worker goes on.
+        """
+        self.prepare_execution(job)
+        thread = threading.Thread(
+            target=self._perform_inline, args=(job, queue), name=f"job {job.id}", daemon=True
+        )
+        self._inline = thread
+        job.started_at = now()
+        try:
+            thread.start()
+            while thread.is_alive():
+                thread.join(self.job_monitoring_interval)
+                if thread.is_alive():
+                    self.set_current_job_working_time((now() - job.started_at).total_seconds())
+                    self.maintain_heartbeats(job)
+        finally:
+            self._inline = None
+        self.set_current_job_working_time(0)
+        worker.jobs.HAND_BACK.clear()  # a horse's flag died with it; this one must not stay
+        self.set_state(WorkerStatus.IDLE)
+
+    def _perform_inline(self, job: Job, queue: Queue) -> None:
+        if self.nice:
+            thread = threading.get_native_id()
+            os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + self.nice)
+        try:
+            self.perform_job(job, queue)
+        except Exception:  # rq's own handling failed (Redis lost): the job's heartbeat
+            # expires with this thread, and rq's cleanup retries it, as for a lost horse.
+            self.log.exception("Worker %s: job %s: its handling failed", self.name, job.id)
+
+    def kill_horse(self, sig: signal.Signals = signal.SIGKILL) -> None:
+        """rq's, for a horse; a chunk in a thread is left to stop at its canceled status.
+
+        rq sends a stop-job command only for a canceled synthesis' chunk, and with no horse
+        rq's own would ``killpg`` this worker's process group.
+        """
+        if self._inline is not None or not self.horse_pid:
+            self.log.info("Worker %s: no horse to kill; the chunk stops at its flag", self.name)
+            return
+        super().kill_horse(sig)
 
     def register_birth(self) -> None:
         """Register, taking over a stale registration of the same name (see class notes)."""
@@ -172,7 +266,9 @@ class SynthesisWorker(Worker):
 
     def request_stop(self, signum: int, frame: FrameType | None) -> None:
         """Warm shutdown, and the running chunk hands its remaining starts back."""
-        if self.horse_pid:
+        if self._inline is not None:
+            worker.jobs.HAND_BACK.set()
+        elif self.horse_pid:
             try:
                 os.kill(self.horse_pid, signal.SIGUSR1)
             except ProcessLookupError:
@@ -272,6 +368,7 @@ def build_worker(
     job_monitoring_interval: int,
     memory_limit_mb: int | None = None,
     nice: int = 0,
+    inline_cells: int = 0,
 ) -> SynthesisWorker:
     """Configure a worker the way ``motionsynth worker`` runs it (tests build theirs here too).
 
@@ -295,6 +392,7 @@ def build_worker(
     )
     worker.memory_limit = memory_limit_mb * 2**20 if memory_limit_mb else None
     worker.nice = nice
+    worker.inline_cells = inline_cells
     return worker
 
 
@@ -357,6 +455,7 @@ def worker_command(args: argparse.Namespace) -> None:
                     job_monitoring_interval=settings.job_monitoring_interval,
                     memory_limit_mb=settings.worker_memory_mb,
                     nice=settings.worker_nice,
+                    inline_cells=settings.inline_cells,
                 )
                 worker.work(burst=burst, logging_level="INFO")
                 problem = "its loop ended"

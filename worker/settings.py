@@ -186,6 +186,13 @@ class Settings(BaseSettings):
         description="Address space in MiB one job of a worker may use (0: no limit); a "
         "synthesis that needs more fails with the reason.",
     )
+    inline_cells: NonNegativeInt = Field(
+        default=2**20,
+        description="A chunk whose search has at most this many grid cells (as "
+        "max_grid_cells counts them) runs in a thread of its worker instead of a forked job "
+        "process; 0: every job forks. Such a chunk needs well under 200 MB, far below "
+        "worker_memory_mb, and skips the fork's 10-15 ms.",
+    )
     worker_nice: int = Field(
         default=10, ge=0, le=19,
         description="Niceness of a worker's job processes (0-19): above the API's, so that "

@@ -187,6 +187,9 @@ class SynthesisMeta:
     settled_at: str | None = None
     deadline: float | None = None
     """Unix time by which it must be final; past it, the next check fails it (time cap)."""
+    cells: int = 0
+    """Grid cells of its search (:func:`solver.synthesis.task.search_cells`), which its
+    starts' memory grows with; 0 when not known."""
 
     @property
     def is_final(self) -> bool:
@@ -314,6 +317,7 @@ class SynthesisStore:
         job_timeout: int = c.DEFAULT_JOB_TIMEOUT,
         chunk_retries: int = c.DEFAULT_CHUNK_RETRIES,
         max_seconds: float | None = None,
+        cells: int = 0,
     ) -> tuple[list[Command], SynthesisMeta]:
         """The commands that store a new synthesis in status ``queued``, and its metadata.
 
@@ -337,6 +341,7 @@ class SynthesisStore:
             "fed": 0,
             "job_timeout": job_timeout,
             "chunk_retries": chunk_retries,
+            "cells": cells,
         }
         deadline = time.time() + max_seconds if max_seconds is not None else None
         if deadline is not None:
@@ -382,6 +387,7 @@ class SynthesisStore:
             job_timeout=job_timeout,
             chunk_retries=chunk_retries,
             deadline=deadline,
+            cells=cells,
         )
         return commands, meta
 
@@ -441,6 +447,7 @@ class SynthesisStore:
             chunk_retries=int(h.get("chunk_retries") or 0),
             settled_at=h.get("settled_at"),
             deadline=float(deadline) if deadline else None,
+            cells=int(h.get("cells") or 0),
         )
 
     def meta(self, synthesis_id: str) -> SynthesisMeta:
@@ -474,6 +481,10 @@ class SynthesisStore:
     def status(self, synthesis_id: str) -> str | None:
         """Return only the status (None when the synthesis does not exist)."""
         return _text(self.connection.hget(self._key(synthesis_id), "status"))
+
+    def cells(self, synthesis_id: str) -> int:
+        """Return only :attr:`SynthesisMeta.cells` (0 when not known or gone)."""
+        return int(_text(self.connection.hget(self._key(synthesis_id), "cells")) or 0)
 
     def request(self, synthesis_id: str) -> dict[str, Any]:
         """Return the stored request body."""

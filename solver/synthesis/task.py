@@ -28,7 +28,7 @@ from solver.descent.bfgs import ITERATED, ITERATION, OuterResult, bfgs, finite_d
 from solver.descent.compiled import gauss_newton_metric
 from solver.errors import Cancelled
 from solver.nearest import Nearest, nearest_points, points
-from solver.shared import Array
+from solver.shared import GRID_DEFAULT, Array
 
 FAR_ORIGIN_SPREADS = 3.0
 """A warning is given when the locations' centroid lies farther than this many spreads from
@@ -195,6 +195,45 @@ def prepare_group(request: Any) -> TaskGroup:
              for chain, n in zip(group.members, per) if n > 0]
     slots = [(i % len(tasks), i // len(tasks)) for i in range(total)]
     return TaskGroup(request, group.name, tasks, slots)
+
+
+CLOSED_REFINED_WEIGHT = 16
+"""How many grid cells one cell of a closed chain's refined search counts for: it keeps far
+more per cell (about 2.8 kB, against 40 B for a planar dyad's and 160 B for a CC dyad's, by
+bench/memory_bench.py; 1000 locations on a 4096-point 4R grid took 23 GB and were killed)."""
+
+
+def grid_size(request: Any) -> int:
+    """Joint-grid points the solver searches per location for a validated request's options,
+    weighted by :data:`CLOSED_REFINED_WEIGHT` for a closed chain's refined search."""
+    if request.chain in GROUPS:  # a group's members search one by one: the largest counts
+        return max(_grid_size(c, request.options) for c in GROUPS[request.chain].members)
+    return _grid_size(CHAINS[request.chain], request.options)
+
+
+def _grid_size(chain: Any, options: Any) -> int:
+    n = options.grid or GRID_DEFAULT[options.inner][chain.closed]
+    # int ** int is Any to mypy (a negative exponent makes a float); this exponent is not.
+    count: int = points.grid_points(chain, n) ** int(chain.angles.sum())
+    if not chain.closed:
+        return count
+    weight = CLOSED_REFINED_WEIGHT if options.inner == "refined" else 1
+    # A closed chain's grid has both branches; its starts fit its open dyad on the same
+    # locations and options first (solver.synthesis.starts.dyad_pool), whose grid in the grid mode is
+    # the larger: a planar_4r at grid 4096 searched 724^2 dyad points per location, and 1000
+    # locations of it died of the OOM killer (bench/memory_bench.py).
+    dyad = _grid_size(chain.dyad, options) if options.inner == "grid" else 0
+    return max(2 * count * weight, dyad)
+
+
+def search_cells(request: Any) -> int:
+    """Grid cells of a validated request's search, :func:`grid_size` times its locations:
+    what a start's memory grows with (a few floats a cell; ``bench/memory_bench.py``).
+
+    Cheap (no set-up): the service caps it per request, and the scheduler reads it at
+    submission to tell a small chunk from a big one.
+    """
+    return grid_size(request) * len(request.locations)
 
 
 def prepare(request: Any) -> Any:

@@ -210,11 +210,12 @@ def test_a_job_over_the_memory_limit_fails_its_synthesis_once(
 def test_an_idle_worker_gets_half_of_a_running_chunk(
     redis_conn: Redis, paper_body: dict[str, Any]
 ) -> None:
-    """One chunk of eight closed-chain starts and two workers: the running chunk splits for
-    the waiting worker (and splits again as workers run dry), so both work on it."""
+    """One chunk of 32 closed-chain starts (half a second of work) and two workers: the
+    running chunk splits for the waiting worker (and splits again as workers run dry), so
+    both work on it. A split must hand over at least SPLIT_MIN_SECONDS of work."""
     from rq import Worker
 
-    body = dict(paper_body, chain="planar_4r", starts=8, options={"max_iterations": 60})
+    body = dict(paper_body, chain="planar_4r", starts=32)
     store = SynthesisStore(redis_conn)
     with worker_process("w1"), worker_process("w2"):
         wait_until(
@@ -222,7 +223,7 @@ def test_an_idle_worker_gets_half_of_a_running_chunk(
             60,
             "both workers to register",
         )
-        sid = _submit(redis_conn, body, chunk_size=8)
+        sid = _submit(redis_conn, body, chunk_size=32)
         wait_until(lambda: store.status(sid) in c.TERMINAL_STATUSES, 180, "the synthesis to end")
     snap = store.snapshot(sid)
     assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
@@ -230,28 +231,98 @@ def test_an_idle_worker_gets_half_of_a_running_chunk(
     assert {r.worker for r in snap.chunks} == {"w1", "w2"}
     # The chunks partition the starts, and the result is the one process' result.
     held = sorted(i for r in snap.chunks for i in r.starts)
-    assert held == list(range(8))
+    assert held == list(range(32))
     result = snap.result
     assert result is not None
-    assert sorted(t["index"] for t in result["traces"]) == list(range(8))
+    assert sorted(t["index"] for t in result["traces"]) == list(range(32))
     alone = solve(parse_synthesis(body))
     assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
 
 
 def _niceness(pid: int) -> int:
-    with open(f"/proc/{pid}/stat") as stat:
-        return int(stat.read().rpartition(")")[2].split()[16])  # field 19, after the name
+    return _niceness_of(Path(f"/proc/{pid}/stat"))
+
+
+def _niceness_of(stat: Path) -> int:
+    return int(stat.read_text().rpartition(")")[2].split()[16])  # field 19, after the name
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads niceness from /proc")
-def test_a_workers_jobs_run_at_its_niceness_and_the_worker_at_its_own(redis_conn: Redis) -> None:
+@pytest.mark.parametrize("inline_cells", ["1048576", "0"], ids=["in-a-thread", "forked"])
+def test_a_workers_jobs_run_at_its_niceness_and_the_worker_at_its_own(
+    redis_conn: Redis, inline_cells: str
+) -> None:
+    """A small chunk runs in a thread of the worker, niced on its own; with
+    ``MOTIONSYNTH_INLINE_CELLS=0`` (or a big search) it forks a niced horse."""
     store = SynthesisStore(redis_conn)
-    # 64 planar 4R starts: seconds of work, so the horse is still there when looked at.
-    body = json.loads((EXAMPLE.parent / "planar_4r.json").read_text()) | {"starts": 64}
-    with worker_process("nice", MOTIONSYNTH_WORKER_NICE="7") as process:
-        sid = _submit(redis_conn, body, chunk_size=64)
+    # 256 planar 4R starts: seconds of work, so the job is still running when looked at.
+    body = json.loads((EXAMPLE.parent / "planar_4r.json").read_text()) | {"starts": 256}
+    env = {"MOTIONSYNTH_WORKER_NICE": "7", "MOTIONSYNTH_INLINE_CELLS": inline_cells}
+    with worker_process("nice", **env) as process:
+        sid = _submit(redis_conn, body, chunk_size=256)
         wait_until(lambda: store.chunks(sid)[0].state == c.CHUNK_RUNNING, 120,
                    "the chunk to run", alive=process, interval=0.01)
-        (horse,) = child_pids(process.pid)
-        assert _niceness(horse) == _niceness(os.getpid()) + 7
-        assert _niceness(process.pid) == _niceness(os.getpid())  # heartbeats keep their priority
+        own = _niceness(os.getpid())
+        threads = {int(t.name): _niceness_of(t / "stat") for t in Path(f"/proc/{process.pid}/task").iterdir()}
+        assert threads[process.pid] == own  # the main thread's heartbeats keep their priority
+        if inline_cells == "0":
+            (horse,) = child_pids(process.pid)
+            assert _niceness(horse) == own + 7
+            assert set(threads.values()) == {own}
+        else:
+            assert child_pids(process.pid) == []
+            # The chunk's thread (and its job timer, started from it); rq's pubsub thread not.
+            assert set(threads.values()) == {own, own + 7}
+        store.cancel(sid)
+
+
+def test_a_canceled_chunk_in_a_thread_stops_and_its_worker_goes_on(redis_conn: Redis) -> None:
+    """rq's stop-job command kills a horse's process group; a chunk that runs in a thread
+    of its worker has none (rq's kill would take the worker's own group), so it stops at
+    the canceled status, and the worker takes the next job."""
+    store = SynthesisStore(redis_conn)
+    body = json.loads((EXAMPLE.parent / "planar_4r.json").read_text()) | {"starts": 256}
+    with worker_process("canceled") as process:
+        sid = _submit(redis_conn, body, chunk_size=256)
+        wait_until(lambda: store.done_indices(sid), 120, "the chunk to record a start",
+                   alive=process, interval=0.01)
+        assert child_pids(process.pid) == []  # it runs in the worker
+        fanout.cancel(redis_conn, sid, c.DEFAULT_QUEUE_NAME)
+        from rq import Worker
+
+        wait_until(lambda: all(w.get_current_job_id() is None for w in Worker.all(connection=redis_conn)),
+                   10, "the chunk to stop", alive=process)
+        stopped_at = len(store.done_indices(sid))
+        small = json.loads(EXAMPLE.read_text()) | {"starts": 2}
+        after = _submit(redis_conn, small, chunk_size=2)
+        wait_until(lambda: store.status(after) in c.TERMINAL_STATUSES, 60, "the next synthesis",
+                   alive=process)
+        assert process.poll() is None
+    assert store.status(sid) == c.STATUS_CANCELED
+    assert stopped_at < 256
+    assert store.status(after) == c.STATUS_FINISHED
+
+
+def test_a_chunk_in_a_thread_past_its_job_timeout_fails_and_its_worker_goes_on(
+    redis_conn: Redis,
+) -> None:
+    """rq's timeout of a job run in a thread is a timer that raises in that thread (SIGALRM
+    reaches only the main thread): the chunk fails as a timed-out horse's would."""
+    store = SynthesisStore(redis_conn)
+    body = json.loads((EXAMPLE.parent / "planar_4r.json").read_text()) | {"starts": 1024}
+    request = parse_synthesis(body)
+    options = fanout.FarmOptions(chunk_size=1024, chunk_retries=0, job_timeout=1)
+    with worker_process("timed") as process:
+        sid = fanout.submit(redis_conn, request.model_dump(mode="json"), request, options).id
+        wait_until(lambda: store.status(sid) in c.TERMINAL_STATUSES, 60, "the synthesis to end",
+                   alive=process)
+        assert process.poll() is None
+        meta = store.meta(sid)
+        small = json.loads(EXAMPLE.read_text()) | {"starts": 2}
+        after = _submit(redis_conn, small, chunk_size=2)
+        wait_until(lambda: store.status(after) in c.TERMINAL_STATUSES, 60, "the next synthesis",
+                   alive=process)
+    assert meta.status == c.STATUS_FAILED
+    assert meta.error is not None and "timeout" in meta.error.lower(), meta.error
+    assert 0 < len(store.done_indices(sid)) < 1024
+    assert store.status(after) == c.STATUS_FINISHED
