@@ -101,6 +101,15 @@ class CancelProbe:
         self._next_check = time.monotonic() + self._interval
         return self._stopped
 
+    def saw(self, status: str | None) -> bool:
+        """Take a status read with a write (:meth:`SynthesisStore.record_start`) as a check
+        made now; past the deadline, check again here (the check fails the synthesis)."""
+        if self._deadline is not None and time.time() > self._deadline:
+            return self.check_now()
+        self._stopped = self._stopped or status is None or status in c.TERMINAL_STATUSES
+        self._next_check = time.monotonic() + self._interval
+        return self._stopped
+
     def __call__(self) -> bool:
         if self._stopped:
             return True
@@ -227,7 +236,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
             if HAND_BACK.is_set():  # the worker is stopping: the rest goes elsewhere
                 given_back = todo[position:]
                 break
-            if probe.check_now():  # between starts: always ask (one read per start)
+            if probe():  # the last start's record read the status; an older read is asked again
                 state = c.CHUNK_STOPPED
                 break
             half = position + (len(todo) - position + 1) // 2
@@ -248,7 +257,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                 state = c.CHUNK_STOPPED
                 break
             computed = time.perf_counter()
-            store.record_start(synthesis_id, start, meta.ttl)
+            probe.saw(store.record_start(synthesis_id, start, meta.ttl))
             ran += 1
             if starts.shared_parts(task) != saved:  # this start computed seeds or a pool
                 saved = starts.shared_parts(task)

@@ -30,7 +30,7 @@ KEY_LOCALS = re.compile(r"local\s+(?:(\w+),\s*)?(\w+)\s*=\s*(?:KEYS\[|rings\[|sy
 
 
 def test_there_are_scripts_to_check() -> None:
-    assert len(SCRIPTS) >= 9, sorted(SCRIPTS)
+    assert len(SCRIPTS) >= 10, sorted(SCRIPTS)
 
 
 @pytest.mark.parametrize("name", sorted(SCRIPTS))
@@ -41,6 +41,8 @@ def test_a_script_names_only_keys_it_was_given(name: str) -> None:
         given |= {g for g in match.groups() if g}
     for command, first in CALL.findall(text):
         first = first.strip()
+        if command == "PUBLISH":  # a channel, not a key
+            continue
         assert first.startswith("KEYS[") or first in given or first.startswith("ring"), (
             f"{name}: {command} on {first!r}, not a key passed in KEYS"
         )

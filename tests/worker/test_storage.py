@@ -65,6 +65,24 @@ def test_every_key_gets_the_ttl(store: SynthesisStore, redis_conn: Redis) -> Non
     assert all(0 < redis_conn.ttl(k) <= 600 for k in keys)
 
 
+def test_a_record_renews_the_ttl_publishes_progress_and_reads_the_status(
+    store: SynthesisStore, redis_conn: Redis
+) -> None:
+    from worker import events
+
+    redis_conn.expire(SynthesisStore.key("s1"), 5)
+    with redis_conn.pubsub() as listener:
+        listener.subscribe(events.channel("s1"))
+        assert listener.get_message(timeout=1)["type"] == "subscribe"  # type: ignore[index]
+        assert store.record_start("s1", _start(1, 0.1), ttl=600) == c.STATUS_QUEUED
+        published = listener.get_message(timeout=1)
+    assert published is not None and events.parse(published["data"])["kind"] == events.PROGRESS
+    assert redis_conn.ttl(SynthesisStore.key("s1")) > 5
+    store.cancel("s1")
+    assert store.record_start("s1", _start(2, float("nan")), ttl=600) == c.STATUS_CANCELED
+    assert store.record_start("gone", _start(0, 0.1), ttl=600) is None
+
+
 def test_first_chunk_marks_running_once(store: SynthesisStore) -> None:
     assert store.mark_running("s1")
     started = store.meta("s1").started_at
