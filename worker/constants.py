@@ -133,10 +133,11 @@ SPLIT_POLL_INTERVAL = 0.05
 """Least seconds between a running chunk's asks whether a worker is hungry (one Redis
 script each: asked before every compiled start of 2 ms, it would cost a few per cent)."""
 
-SPLIT_MIN_SECONDS = 0.1
+SPLIT_MIN_SECONDS = 0.03
 """Least compute, at the chunk's own pace so far, that a split hands an idle worker: its new
-chunk costs that worker 30-40 ms of pickup and fork before its first start, so a split of
-one 36 ms planar_4r start ended a 32-start synthesis 30-60 ms later than no split."""
+chunk costs that worker 5-10 ms of pickup and set-up before its first start in a thread
+(30-40 ms with a forked horse, when this was 0.1 s). At 0.1 s, the two workers of a 256-start
+planar_4r job ended 0.14 s apart (``python bench/service_bench.py --only speedup``)."""
 
 CANCEL_POLL_INTERVAL = 0.1
 """Seconds between reads of the cancel flag from inside a running start (``should_stop``)."""

@@ -29,6 +29,7 @@ from solver.synthesis.schema import parse_synthesis
 from worker import constants as c
 from worker import reasons, scheduler, stats
 from worker.exceptions import NoSuchSynthesis
+from worker.recorder import Recorder
 from worker.storage import ChunkRecord, SynthesisStore, utc_now
 
 log = logging.getLogger(__name__)
@@ -223,6 +224,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     wall_start = time.perf_counter()
     computing = recording = 0.0
     first_start: float | None = None
+    recorder = Recorder(store, synthesis_id, meta.ttl, probe.saw)
     try:
         task = _prepared_task(store, synthesis_id)
         saved = starts.shared_parts(task)
@@ -257,16 +259,20 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
                 state = c.CHUNK_STOPPED
                 break
             computed = time.perf_counter()
-            probe.saw(store.record_start(synthesis_id, start, meta.ttl))
+            recorder.record(start)
             ran += 1
             if starts.shared_parts(task) != saved:  # this start computed seeds or a pool
                 saved = starts.shared_parts(task)
                 shared = starts.shared_state(task)
                 if shared is not None:  # always true here (a part was just computed)
-                    store.save_shared_state(synthesis_id, shared, meta.ttl)
+                    recorder.save_shared_state(shared)
             computing += computed - began
             recording += time.perf_counter() - computed
+        waited = time.perf_counter()
+        recorder.close()
+        recording += time.perf_counter() - waited
     except DETERMINISTIC_ERRORS as exc:
+        recorder.close(quietly=True)
         reason = reasons.describe(exc)
         if isinstance(exc, MemoryError):
             reason = "it needs more memory than a worker may use (MOTIONSYNTH_WORKER_MEMORY_MB)"
@@ -278,6 +284,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         scheduler.settle(connection, synthesis_id, chunk, job.origin)
         return {"chunk": chunk, "state": c.CHUNK_FAILED, "ran": ran, "worker": worker}
     except Exception as exc:
+        recorder.close(quietly=True)
         store.update_chunk(
             synthesis_id,
             chunk,

@@ -86,10 +86,10 @@ def _submit_and_follow(client: httpx.Client, body: dict[str, Any]) -> list[tuple
 
 
 def test_progress_is_pushed_within_100_ms_of_a_start_finishing_in_the_median(client: httpx.Client) -> None:
-    # planar_4r starts take about 0.1 s each, wider than the 50 ms gap between events:
-    # each progress event reports one worker's new start.
+    # 96 planar_4r starts of about 15 ms each keep two workers busy for most of a second:
+    # a dozen 50 ms gaps between events, each event reporting the starts recorded since.
     body = json.loads(PLANAR_4R.read_text())
-    events = _submit_and_follow(client, dict(body, starts=24, seed=3))
+    events = _submit_and_follow(client, dict(body, starts=96, seed=3))
     # `at` is when the worker recorded the start (and published it): the delay is the push
     # through Redis pub/sub, the stream's read and the HTTP write, clocks of one machine.
     delays = [received - data["at"] for received, name, data in events if data.get("at")]

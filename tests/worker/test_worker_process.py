@@ -66,11 +66,12 @@ def test_worker_without_redis_url_exits_2() -> None:
 def test_a_sigkilled_workers_chunk_is_retried_elsewhere_within_60_s(
     redis_conn: Redis, paper_body: dict[str, Any], cut_short_pass: bool
 ) -> None:
-    # Two big chunks: the victim takes chunk 0 and dies in its middle.
-    body = dict(paper_body, starts=24, options={"max_iterations": 60})
+    # Two big chunks: the victim takes chunk 0 and dies in its middle. Closed-chain starts
+    # (tens of ms each, written as they end) leave the middle long enough to be seen.
+    body = dict(paper_body, chain="planar_4r", starts=64)
     store = SynthesisStore(redis_conn)
     with worker_process("victim") as victim:
-        sid = _submit(redis_conn, body, chunk_size=12)
+        sid = _submit(redis_conn, body, chunk_size=32)
         killed_at = _kill_mid_chunk(store, sid, victim)
     taken = store.chunks(sid)[0]
     assert taken.state == c.CHUNK_RUNNING and taken.workers == ["victim"]
@@ -101,8 +102,8 @@ def test_a_sigkilled_workers_chunk_is_retried_elsewhere_within_60_s(
     result = snap.result
     assert result is not None
     # Every start once, and the same best as an uninterrupted run of the same request.
-    assert sorted(t["index"] for t in result["traces"]) == list(range(24))
-    assert result["starts"]["total"] == 24
+    assert sorted(t["index"] for t in result["traces"]) == list(range(64))
+    assert result["starts"]["total"] == 64
     alone = solve(parse_synthesis(body))
     assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
     # Field by field: a design holds lists (pivots), and pytest 9's approx refuses a dict
@@ -118,10 +119,10 @@ def test_a_worker_restarted_under_its_own_name_takes_over_at_once(
 ) -> None:
     """rq refuses a name whose registration looks alive (a crashed worker's, for about a
     minute, or one restored with Redis' AOF); a restarted container reuses its name."""
-    body = dict(paper_body, starts=8, options={"max_iterations": 60})
+    body = dict(paper_body, chain="planar_4r", starts=32)
     store = SynthesisStore(redis_conn)
     with worker_process("w1") as first:
-        sid = _submit(redis_conn, body, chunk_size=8)
+        sid = _submit(redis_conn, body, chunk_size=32)
         killed_at = _kill_mid_chunk(store, sid, first)
     log = tmp_path / "w1.log"
     with worker_process("w1", log=log) as again:
