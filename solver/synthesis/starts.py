@@ -24,7 +24,7 @@ import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -123,8 +123,22 @@ to 0.67 of before (``bench/chains_bench.py --known --cpu``)."""
 SUBSET_SEED = 1 << 41
 """:func:`seed_subsets` draws its further subsets from ``default_rng([SUBSET_SEED, n])``."""
 
+V = TypeVar("V")
+
 _POOLS: OrderedDict[str, list[tuple[float, Array]]] = OrderedDict()
-_POOLS_KEPT = 8
+_KEPT = 8
+"""Tasks whose seeds, and dyad pools, this process keeps (the latest used): a worker runs
+chunks of many syntheses in one process (``worker.main`` runs small ones in a thread)."""
+
+
+def _keep(cache: OrderedDict[str, V], key: str, value: V) -> V:
+    """Store ``value`` in one of this process' caches as the latest, dropping the oldest
+    past :data:`_KEPT`."""
+    cache[key] = value
+    cache.move_to_end(key)
+    while len(cache) > _KEPT:
+        cache.popitem(last=False)
+    return value
 
 RunStart = Callable[[Task, int], dict[str, Any]]
 
@@ -325,10 +339,7 @@ def task_seeds(task: Task) -> Seeds:
                     found.append((f, params, 1))
         found.sort(key=lambda item: item[0])
         seeds.starts.extend((p, branch, source) for _, p, branch in found[:kept])
-    _SEEDS[key] = seeds
-    while len(_SEEDS) > _POOLS_KEPT:
-        _SEEDS.popitem(last=False)
-    return seeds
+    return _keep(_SEEDS, key, seeds)
 
 
 def seeds_report(task: Task, results: list[dict[str, Any]]) -> dict[str, Any] | None:
@@ -392,10 +403,7 @@ def dyad_pool(task: Task, run_start: RunStart, second: bool = False) -> list[tup
         found.append((float(r["objective"]), np.asarray(r["params"], dtype=float), D))
     found.sort(key=lambda item: item[0])
     pool = [(f, p) for f, p, _ in found[:POOL_SIZE]]
-    _POOLS[key] = pool
-    while len(_POOLS) > _POOLS_KEPT:
-        _POOLS.popitem(last=False)
-    return pool
+    return _keep(_POOLS, key, pool)
 
 
 def shared_state(task: Task | TaskGroup) -> dict[str, Any] | None:
@@ -443,11 +451,12 @@ def adopt_shared_state(task: Task | TaskGroup, state: dict[str, Any]) -> None:
     if state.get("key") != key:
         return
     if state["seeds"] is not None and key not in _SEEDS:
-        _SEEDS[key] = Seeds([(np.asarray(p, dtype=float), int(b), str(src)) for p, b, src in state["seeds"]["starts"]],
-                            list(state["seeds"]["subsets"]))
+        _keep(_SEEDS, key, Seeds([(np.asarray(p, dtype=float), int(b), str(src))
+                                  for p, b, src in state["seeds"]["starts"]],
+                                 list(state["seeds"]["subsets"])))
     pool_key = _pool_key(task, task.chain.dyad) if isinstance(task.chain, ClosedChain) else None
     if state["pool"] is not None and pool_key is not None and pool_key not in _POOLS:
-        _POOLS[pool_key] = [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]]
+        _keep(_POOLS, pool_key, [(float(f), np.asarray(p, dtype=float)) for f, p in state["pool"]])
 
 
 def pairs(pool: list[tuple[float, Array]], driven: list[tuple[float, Array]] | None = None,

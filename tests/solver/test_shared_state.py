@@ -43,3 +43,25 @@ def test_a_state_of_another_task_is_ignored() -> None:
     starts._SEEDS.clear()
     starts.adopt_shared_state(other, state)
     assert starts.shared_state(other) is None
+
+
+def test_adopted_states_are_kept_for_the_latest_tasks_only() -> None:
+    """A worker runs chunks of many syntheses in one process: what it adopts for each must
+    not pile up (the oldest go, as for the seeds and pools it computes)."""
+    body = json.loads((ROOT / "examples/planar_4r.json").read_text())
+    task = prepare(parse_synthesis(body))
+    run_start(task, 0)
+    state = starts.shared_state(task)
+    assert state is not None
+    starts._SEEDS.clear()
+    starts._POOLS.clear()
+    tasks = []
+    for seed in range(3 * starts._KEPT):
+        other = prepare(parse_synthesis(dict(body, seed=seed + 1)))
+        # The same parts under each task's own key: one state for each of many tasks.
+        moved = dict(state, key=starts._task_key(other))
+        starts.adopt_shared_state(other, json.loads(json.dumps(moved)))
+        tasks.append(other)
+    assert len(starts._SEEDS) == len(starts._POOLS) == starts._KEPT
+    assert starts.shared_parts(tasks[-1]) == (True, True)
+    assert starts.shared_parts(tasks[0]) == (False, False)
