@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -327,3 +328,32 @@ def test_a_chunk_in_a_thread_past_its_job_timeout_fails_and_its_worker_goes_on(
     assert meta.error is not None and "timeout" in meta.error.lower(), meta.error
     assert 0 < len(store.done_indices(sid)) < 1024
     assert store.status(after) == c.STATUS_FINISHED
+
+
+def test_a_worker_stopped_mid_chunk_in_a_thread_hands_the_rest_back(
+    redis_conn: Redis, paper_body: dict[str, Any]
+) -> None:
+    """A warm shutdown (SIGTERM) of a worker whose chunk runs in a thread: the chunk ends
+    its current start and gives the rest back, as a horse does on its SIGUSR1; the worker
+    exits 0 at once, and another one finishes the synthesis with every start once."""
+    body = dict(paper_body, chain="planar_4r", starts=64)
+    store = SynthesisStore(redis_conn)
+    with worker_process("leaving") as leaving:
+        sid = _submit(redis_conn, body, chunk_size=64)
+        wait_until(lambda: store.done_indices(sid), 120, "a start to be recorded",
+                   alive=leaving, interval=0.01)
+        assert child_pids(leaving.pid) == []
+        leaving.send_signal(signal.SIGTERM)
+        assert leaving.wait(timeout=30) == 0
+    handed = store.chunks(sid)[0]
+    assert handed.state == c.CHUNK_FINISHED and 1 <= len(handed.starts) < 64
+    with worker_process("staying"):
+        wait_until(lambda: store.status(sid) in c.TERMINAL_STATUSES, 120, "the synthesis to end")
+    snap = store.snapshot(sid)
+    assert snap.meta.status == c.STATUS_FINISHED, snap.meta.error
+    assert sorted(i for r in snap.chunks for i in r.starts) == list(range(64))
+    result = snap.result
+    assert result is not None
+    assert sorted(t["index"] for t in result["traces"]) == list(range(64))
+    alone = solve(parse_synthesis(body))
+    assert result["best"]["objective"] == pytest.approx(alone["best"]["objective"], rel=1e-9)
