@@ -187,7 +187,10 @@ class SynthesisWorker(Worker):
           known small search run here (:attr:`inline_cells`: a planar_4r start on 400
           locations, 2.3 M cells, peaked 65 MB above the warm worker); a bigger one forks
           under the limit.
-        - A job's error is rq's failure of the job, as in a horse; the worker goes on.
+        - A job's error is rq's failure of the job, as in a horse; the worker goes on. Its
+          timeout is a timer that raises in the thread when the solver is next in Python
+          (every kernel call returns within milliseconds); a crash of the process, which a
+          horse would have taken alone, takes the worker, and its chunk is retried elsewhere.
         """
         self.prepare_execution(job)
         thread = threading.Thread(
