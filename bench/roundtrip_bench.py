@@ -13,7 +13,7 @@ the checkout at PATH (its ``PYTHONPATH``), and alternates the two within each ro
 round opened by the next one), so that the before and the after meet the same load;
 phases that PATH's records lack print nan.
 ``--simple`` runs a service whose workers are rq's ``SimpleWorker`` (``bench/simple_worker.py``:
-no fork per job) beside the forking one, the same way.
+every job in the worker's process) beside this checkout's, the same way.
 
 Usage::
 
@@ -54,7 +54,8 @@ def phases(redis_url: str, synthesis_id: str, wall: float) -> dict[str, float]:
 
     From the synthesis' creation (stamped as the API builds its transaction), the first
     chunk's pickup (the transaction, the enqueue and the waiting worker's wake-up), fork
-    (rq's bookkeeping and the fork, to the job function) and claim (its record marked
+    (rq's bookkeeping and the fork of a horse, or the start of a small chunk's thread, to
+    the job function) and claim (its record marked
     running); over all chunks, the slowest one's task set-up, the starts' compute and
     their writes (sums over the chunks), and the chunks' span as a whole; the last chunk's end to the result (the
     merge, with a fan-in job's pickup and fork where there is one); and the rest (the POST
@@ -120,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--against", type=Path, default=None,
                         help="a checkout to run beside this one, round by round")
     parser.add_argument("--simple", action="store_true",
-                        help="run rq SimpleWorkers (no fork) beside the forking workers")
+                        help="run rq SimpleWorkers (no fork) beside this checkout's workers")
     args = parser.parse_args(argv)
     trees: dict[str, Path | None] = {"this checkout": None}
     if args.against:

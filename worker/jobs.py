@@ -35,8 +35,9 @@ from worker.storage import ChunkRecord, SynthesisStore, utc_now
 log = logging.getLogger(__name__)
 
 HAND_BACK = threading.Event()
-"""Set in a horse when its worker is stopping gracefully: the running chunk finishes its
-current start, then gives its remaining starts back to the scheduler."""
+"""Set when the worker is stopping gracefully (by ``SIGUSR1`` in a horse, by the worker
+itself for a chunk in its thread): the running chunk finishes its current start, then gives
+its remaining starts back to the scheduler."""
 
 
 DETERMINISTIC_ERRORS: tuple[type[BaseException], ...] = (
@@ -56,7 +57,8 @@ horse) is a crash, and rq retries the job."""
 
 DEQUEUED_AT: float | None = None
 """``time.time()`` when the worker took the running job (set by
-:meth:`worker.main.SynthesisWorker.execute_job` before it forks, so a horse inherits it):
+:meth:`worker.main.SynthesisWorker.execute_job` before it forks, so a horse inherits it, or
+starts the chunk's thread):
 the chunk's ``pickup`` phase runs from the synthesis' creation to there, and its ``fork``
 phase from there to the job function."""
 
@@ -163,8 +165,9 @@ class SplitProbe:
 def _prepared_task(store: SynthesisStore, synthesis_id: str) -> Any:
     """The synthesis' solver task, with what its chunks computed for all the starts.
 
-    Every horse is a fresh fork: the exact seeds and a closed chain's dyad pool that an
-    earlier chunk computed are read back, not computed again (the fan-in's report lists
+    A horse is a fresh fork, and a worker's thread may have run other syntheses since its
+    last chunk of this one: the exact seeds and a closed chain's dyad pool that an earlier
+    chunk computed are read back, not computed again (the fan-in's report lists
     the seeds: recomputing them was a quarter of a planar_4r fan-in).
     """
     task = prepare(parse_synthesis(store.request(synthesis_id)))
