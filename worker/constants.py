@@ -61,7 +61,8 @@ split but not take back once they are done."""
 
 CHUNK_SECONDS = 0.5
 """What one chunk should compute, at its chain's hint of a start's time: rq's fork and
-bookkeeping of each chunk cost 30-40 ms, and at 8 starts a chunk of 3 ms starts
+bookkeeping of each chunk cost 30-40 ms (5-10 ms for a small chunk run in the worker's
+thread, :meth:`worker.main.SynthesisWorker.execute_inline`), and at 8 starts a chunk of 3 ms starts
 (``planar_rr``) that held two workers to 1.28x one on a 256-start job
 (``python bench/service_bench.py --only speedup``); a 256-start planar_4r in 32 chunks took
 1.33x its time in one process on one worker, in 4 chunks 1.17x. It is also about the

@@ -183,8 +183,9 @@ class Settings(BaseSettings):
     )
     worker_memory_mb: NonNegativeInt = Field(
         default=4096,
-        description="Address space in MiB one job of a worker may use (0: no limit); a "
-        "synthesis that needs more fails with the reason.",
+        description="Address space in MiB one forked job of a worker may use (0: no limit); a "
+        "synthesis that needs more fails with the reason (a chunk small enough to run in the "
+        "worker's thread, inline_cells, runs without it).",
     )
     inline_cells: NonNegativeInt = Field(
         default=2**20,
