@@ -26,6 +26,7 @@ from redis import Redis, RedisError
 from redis.asyncio import Redis as AsyncRedis
 from redis.asyncio.retry import Retry as AsyncRetry
 from redis.backoff import ExponentialBackoff
+from redis.exceptions import OutOfMemoryError
 from redis.retry import Retry
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
@@ -124,11 +125,17 @@ def _refused_for_now(retry_after: int) -> Any:
     # A full store: accepted syntheses go on (their writes wait for room), new ones wait.
     # Too few replicas: the client retries, with its Idempotency-Key if it sent one.
     async def handler(request: Request, exc: Exception) -> JSONResponse:
+        detail = STORE_FULL if isinstance(exc, OutOfMemoryError) else str(exc)
         return JSONResponse(
-            status_code=503, content={"detail": str(exc)}, headers={"Retry-After": str(retry_after)}
+            status_code=503, content={"detail": detail}, headers={"Retry-After": str(retry_after)}
         )
 
     return handler
+
+
+STORE_FULL = "the job store is full (Redis refused the write for memory); retry later"
+"""The answer when Redis itself refuses a write for memory: the store filled within the
+memory gauge's ``memory_check_interval``, before the gauge saw it (StoreFull's answer)."""
 
 
 async def _on_quota_exceeded(request: Request, exc: Exception) -> JSONResponse:
@@ -274,6 +281,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(AlreadyFinal, _on_already_final)
     app.add_exception_handler(QuotaExceeded, _on_quota_exceeded)
     app.add_exception_handler(StoreFull, _refused_for_now(settings.full_retry_after))
+    app.add_exception_handler(OutOfMemoryError, _refused_for_now(settings.full_retry_after))
     app.add_exception_handler(ReplicationShortfall, _refused_for_now(5))
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     app.add_exception_handler(Exception, _on_unexpected)

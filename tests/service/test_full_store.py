@@ -66,8 +66,11 @@ def test_a_full_store_delays_accepted_syntheses_and_refuses_new_ones(
         )
         assert refused.headers["retry-after"] == "7", refused.headers
         assert "full" in refused.json()["detail"]
-        ready = client.get("/readyz")
-        assert ready.status_code == 503 and "full" in ready.json()["redis"], ready.text
+        # The refusal may be Redis' own (OOM) before the gauge's next reading; /readyz
+        # reads the gauge, which sees the store full within memory_check_interval.
+        ready = wait_until(lambda: (r := client.get("/readyz")).status_code == 503 and r,
+                           10, "/readyz to say full")
+        assert "full" in ready.json()["redis"], ready.text
         time.sleep(3)  # what would fail, fails by now
         for sid in ids:
             view = client.get(f"/v1/syntheses/{sid}")
@@ -96,3 +99,25 @@ def test_a_full_store_delays_accepted_syntheses_and_refuses_new_ones(
         redis.config_set("maxmemory", 0)  # no limit: no admission by memory
         assert wait_until(lambda: _post(client, dict(body, starts=4)).status_code == 202,
                           30, "admission without a maxmemory")
+
+
+def test_a_store_that_fills_before_the_gauge_sees_it_refuses_as_full(
+    tmp_path: Path, paper_body: dict[str, Any]
+) -> None:
+    """The API's memory gauge reuses a reading for ``memory_check_interval``: a store that
+    fills in between refuses the submission's write itself (OOM). That is the same 503 as
+    the gauge's, its Retry-After and a "full" reason, not "unavailable"."""
+    settings = dict(SETTINGS, memory_check_interval=3600)  # the first reading stays
+    with (
+        private_redis(tmp_path / "redis") as server,
+        LocalService(server.url, workers=0, log_dir=tmp_path, settings=settings) as service,
+        httpx.Client(base_url=service.base_url, timeout=60) as client,
+        Redis.from_url(server.url) as redis,
+    ):
+        assert _post(client, dict(paper_body, starts=4)).status_code == 202  # read: room
+        make_full(redis, 2 * used_memory(redis) + 8_000_000)
+        refused = _post(client, dict(paper_body, starts=4, seed=1))
+        assert refused.status_code == 503, refused.text
+        assert refused.headers["retry-after"] == "7", refused.headers
+        assert "full" in refused.json()["detail"], refused.text
+        assert "Redis unavailable" not in service.log("api")
