@@ -20,6 +20,7 @@ from pydantic import ValidationError
 from redis import RedisError
 from rq import get_current_job
 from rq.job import Job
+from rq.timeouts import JobTimeoutException
 
 from solver.chains import chain_or_group
 from solver.errors import Cancelled, SolverError
@@ -38,6 +39,38 @@ HAND_BACK = threading.Event()
 """Set when the worker is stopping gracefully (by ``SIGUSR1`` in a horse, by the worker
 itself for a chunk in its thread): the running chunk finishes its current start, then gives
 its remaining starts back to the scheduler."""
+
+
+class Overtime:
+    """rq's job timeout for a chunk run in a worker's thread, kept by the chunk itself.
+
+    The timer of :class:`worker.main.OvertimePenalty` sets it; the chunk's cancel probe, which
+    the solver polls every outer iteration and the chunk before every start, raises rq's
+    ``JobTimeoutException`` there. rq's own ``TimerDeathPenalty`` raises it asynchronously
+    wherever the thread is: inside numba's dispatcher it surfaced as ``SystemError ...
+    returned a result with an exception set`` (3 of 6 runs of
+    ``tests/worker/test_worker_process.py -k past_its_job_timeout``), not a timeout.
+    """
+
+    def __init__(self) -> None:
+        self._message: str | None = None
+
+    def start(self, message: str) -> None:
+        """The job ran past its time: raise ``message`` at the next check."""
+        self._message = message
+
+    def clear(self) -> None:
+        """A new job, or none: nothing to raise."""
+        self._message = None
+
+    def check(self) -> None:
+        """Raise ``JobTimeoutException`` if the job ran past its time."""
+        if self._message is not None:
+            raise JobTimeoutException(self._message)
+
+
+OVERTIME = Overtime()
+"""The running chunk's :class:`Overtime` (a worker runs one job at a time)."""
 
 
 DETERMINISTIC_ERRORS: tuple[type[BaseException], ...] = (
@@ -114,6 +147,7 @@ class CancelProbe:
         return self._stopped
 
     def __call__(self) -> bool:
+        OVERTIME.check()
         if self._stopped:
             return True
         if time.monotonic() < self._next_check:

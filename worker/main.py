@@ -23,7 +23,7 @@ from redis import Redis, RedisError
 from rq import Queue, Worker
 from rq.job import Job
 from rq.serializers import JSONSerializer
-from rq.timeouts import BaseDeathPenalty, TimerDeathPenalty, UnixSignalDeathPenalty
+from rq.timeouts import BaseDeathPenalty, UnixSignalDeathPenalty
 from rq.utils import as_text, now
 from rq.worker import WorkerStatus
 
@@ -45,6 +45,30 @@ from worker.storage import SynthesisStore  # noqa: E402
 from worker.warmup import warm_solver  # noqa: E402
 
 log = logging.getLogger(__name__)
+
+
+class OvertimePenalty(BaseDeathPenalty):
+    """rq's job timeout for a chunk run in a worker's thread: a timer that sets
+    :data:`worker.jobs.OVERTIME`, which the chunk raises as rq's ``JobTimeoutException`` at
+    its next cancel check (milliseconds apart)."""
+
+    _timer: threading.Timer | None = None
+
+    def setup_death_penalty(self) -> None:
+        """Start the timer."""
+        worker.jobs.OVERTIME.clear()
+        if self._timeout > 0:
+            message = f"Task exceeded maximum timeout value ({self._timeout} seconds)"
+            self._timer = threading.Timer(self._timeout, worker.jobs.OVERTIME.start, (message,))
+            self._timer.daemon = True
+            self._timer.start()
+
+    def cancel_death_penalty(self) -> None:
+        """Stop the timer; a time run out is forgotten with its job."""
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        worker.jobs.OVERTIME.clear()
 
 
 class SynthesisWorker(Worker):
@@ -98,11 +122,11 @@ class SynthesisWorker(Worker):
     @property
     def death_penalty_class(self) -> type[BaseDeathPenalty]:  # type: ignore[override]  # rq's is an attribute
         """rq's job timeout: SIGALRM in the main thread (a horse's, or the fork's monitor);
-        a timer that raises in the job's own thread for a chunk run in a thread (signals
-        reach only the main thread)."""
+        for a chunk run in a thread (signals reach only the main thread), a timer that the
+        chunk itself reads (:class:`OvertimePenalty`)."""
         if threading.current_thread() is threading.main_thread():
             return UnixSignalDeathPenalty
-        return TimerDeathPenalty
+        return OvertimePenalty
 
     def main_work_horse(self, job: Job, queue: Queue) -> None:
         """rq's horse, under :attr:`memory_limit`."""
@@ -188,8 +212,8 @@ class SynthesisWorker(Worker):
           locations, 2.3 M cells, peaked 65 MB above the warm worker); a bigger one forks
           under the limit.
         - A job's error is rq's failure of the job, as in a horse; the worker goes on. Its
-          timeout is a timer that raises in the thread when the solver is next in Python
-          (every kernel call returns within milliseconds); a crash of the process, which a
+          timeout is a timer that the chunk reads where it reads its cancel
+          (:class:`OvertimePenalty`: every kernel call returns within milliseconds); a crash of the process, which a
           horse would have taken alone, takes the worker, and its chunk is retried elsewhere.
         """
         self.prepare_execution(job)

@@ -308,7 +308,7 @@ def test_a_canceled_chunk_in_a_thread_stops_and_its_worker_goes_on(redis_conn: R
 def test_a_chunk_in_a_thread_past_its_job_timeout_fails_and_its_worker_goes_on(
     redis_conn: Redis,
 ) -> None:
-    """rq's timeout of a job run in a thread is a timer that raises in that thread (SIGALRM
+    """rq's timeout of a job run in a thread is a timer that the chunk reads (SIGALRM
     reaches only the main thread): the chunk fails as a timed-out horse's would."""
     store = SynthesisStore(redis_conn)
     body = json.loads((EXAMPLE.parent / "planar_4r.json").read_text()) | {"starts": 1024}
