@@ -132,7 +132,9 @@ a worker that died idle costs one needless split at most."""
 
 SPLIT_POLL_INTERVAL = 0.05
 """Least seconds between a running chunk's asks whether a worker is hungry (one Redis
-script each: asked before every compiled start of 2 ms, it would cost a few per cent)."""
+script each: asked before every compiled start of 2 ms, it would cost a few per cent). A
+start's record counts the idle workers on its way, and a count younger than this that is
+zero spares the ask (:class:`worker.jobs.SplitProbe`)."""
 
 SPLIT_MIN_SECONDS = 0.03
 """Least compute, at the chunk's own pace so far, that a split hands an idle worker: its new

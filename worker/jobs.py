@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import socket
 import threading
 import time
@@ -178,7 +179,11 @@ class SplitProbe:
     """Callable: whether an idle worker waits for some of this chunk's starts.
 
     It asks Redis (:func:`worker.scheduler.serve_hungry`, which takes the idle worker's
-    note) at most every ``interval`` seconds; the first call asks at once.
+    note) at most every ``interval`` seconds; the first call asks at once. A start's record
+    counts the idle workers on its way (:meth:`heard`): while the latest count is younger
+    than ``interval`` and zero, there is no one to ask for, and a chunk of short starts
+    asks only when a worker is idle (each ask is a round trip, 0.3-0.5 ms from a computing
+    process: a tenth of a second on a 256-start planar_4r).
     """
 
     def __init__(self, connection: Any, worker: str, queue_name: str, interval: float) -> None:
@@ -187,10 +192,19 @@ class SplitProbe:
         self._queue_name = queue_name
         self._interval = interval
         self._next_ask = 0.0
+        self._idle = 0
+        self._heard_at = -math.inf
+
+    def heard(self, idle: int, at: float) -> None:
+        """Take a count of idle workers made at ``time.monotonic()`` ``at``."""
+        if at >= self._heard_at:
+            self._idle, self._heard_at = idle, at
 
     def __call__(self) -> bool:
         now = time.monotonic()
         if now < self._next_ask:
+            return False
+        if self._idle == 0 and now - self._heard_at < self._interval:
             return False
         self._next_ask = now + self._interval
         return scheduler.serve_hungry(self._connection, self._worker, self._queue_name) is not None
@@ -261,7 +275,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     wall_start = time.perf_counter()
     computing = recording = 0.0
     first_start: float | None = None
-    recorder = Recorder(store, synthesis_id, meta.ttl, probe.saw)
+    recorder = Recorder(store, synthesis_id, meta.ttl, probe.saw, hungry.heard)
     try:
         task = _prepared_task(store, synthesis_id)
         saved = starts.shared_parts(task)

@@ -465,7 +465,14 @@ def note_idle(connection: Redis, worker: str, queue_name: str) -> bool:
 def count_idle(pipe: Pipeline) -> None:
     """Queue on ``pipe`` the count of workers noted hungry within
     :data:`worker.constants.HUNGRY_KEEP` seconds (a worker that died idle counts until then)."""
-    pipe.zcount(HUNGRY_KEY, repr(time.time() - c.HUNGRY_KEEP), "+inf")
+    _, key, low, high = idle_count_command()
+    pipe.zcount(key, low, high)
+
+
+def idle_count_command() -> tuple[str, ...]:
+    """The command of :func:`count_idle`, for a connection of one's own (its reply is an
+    integer)."""
+    return ("ZCOUNT", HUNGRY_KEY, repr(time.time() - c.HUNGRY_KEEP), "+inf")
 
 
 def no_longer_idle(connection: Redis, worker: str) -> None:

@@ -174,6 +174,11 @@ def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
+def record_reply(reply: Any) -> str | None:
+    """The synthesis' status that a start's record read (None: the synthesis is gone)."""
+    return _text(reply)
+
+
 def _text(value: bytes | str | None) -> str | None:
     if value is None:
         return None
@@ -632,8 +637,23 @@ class SynthesisStore:
         progress event (:mod:`worker.events`) and reads the synthesis' status, which it
         returns (None when the synthesis is gone): one round trip a start. A 5 kB record
         took 0.12 ms so against 0.19 ms as a transaction of 13 commands, whose chunk read
-        the status in a second round trip of 0.07 ms (a quiet machine's own Redis).
+        the status in a second round trip of 0.07 ms (a quiet machine's own Redis). A
+        running chunk sends the same script without waiting for its reply
+        (:class:`worker.recorder.Recorder`).
         """
+        keys, args = self.record_arguments(synthesis_id, start, ttl)
+        return record_reply(self._record(keys=keys, args=args))
+
+    @property
+    def record_script_sha(self) -> str:
+        """SHA1 of :meth:`record_start`'s script, for ``EVALSHA`` with
+        :meth:`record_arguments` (Redis answers ``NOSCRIPT`` until the store's client has
+        run it once since Redis started)."""
+        return str(self._record.sha)
+
+    def record_arguments(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> tuple[list[str], list[str | int]]:
+        """``(keys, args)`` of :meth:`record_start`'s script for one start; its reply is
+        read by :func:`record_reply`."""
         if len(start.get("trace") or ()) > c.TRACE_POINTS:
             start = {**start, "trace": capped_trace(start["trace"])}
         objective = start.get("objective")
@@ -646,8 +666,8 @@ class SynthesisStore:
         starts, objectives = self._key(synthesis_id, "starts"), self._key(synthesis_id, "objectives")
         keys = [starts, objectives, meta, *(k for k in others if k not in (starts, objectives))]
         args: list[str | int] = [index, json.dumps(start), repr(score), ttl,
-                events.channel(synthesis_id), events.message(events.PROGRESS)]
-        return _text(self._record(keys=keys, args=args))
+                                 events.channel(synthesis_id), events.message(events.PROGRESS)]
+        return keys, args
 
     def update_chunk(self, synthesis_id: str, chunk: int, **changes: Any) -> ChunkRecord:
         """Read-modify-write one chunk record.

@@ -323,3 +323,29 @@ def test_recovery_takes_a_job_hash_without_its_data_for_a_missing_job(
     assert scheduler.recover(redis_conn, c.DEFAULT_QUEUE_NAME, unclaimed_grace=0) == [f"requeued {broken}"]
     assert queue.job_ids == [broken]
     assert Job.fetch(broken, connection=redis_conn, serializer=JSONSerializer).args[0] == sid
+
+
+def test_a_running_chunk_asks_for_idle_workers_only_when_its_records_saw_one(
+    redis_conn: Redis, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A record's count of idle workers, younger than the probe's interval, stands in for
+    the probe's own ask when it is zero; a count above zero, or an old one, asks."""
+    from worker.jobs import SplitProbe
+
+    asks: list[str | None] = []
+    serve = scheduler.serve_hungry
+    monkeypatch.setattr(scheduler, "serve_hungry", lambda *args: asks.append(serve(*args)) or asks[-1])
+    q = c.DEFAULT_QUEUE_NAME
+    probe = SplitProbe(redis_conn, "busy", q, interval=0.05)
+    probe.heard(0, time.monotonic())
+    assert not probe() and asks == []  # a fresh record saw no one idle
+    assert scheduler.note_idle(redis_conn, "idle", q)
+    probe.heard(1, time.monotonic())
+    assert probe() and asks == ["idle"]  # it saw one: the ask takes its note
+    time.sleep(0.06)  # past the probe's interval since that ask
+    probe.heard(0, time.monotonic())
+    probe.heard(1, time.monotonic() - 1.0)  # older than the count it has: ignored
+    assert not probe() and asks == ["idle"]
+    time.sleep(0.06)
+    assert scheduler.note_idle(redis_conn, "idle", q)
+    assert probe() and asks == ["idle", "idle"]  # the count is old: it asks
