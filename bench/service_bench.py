@@ -537,7 +537,11 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
 
     The machine's speed drifts by 10% and more within a minute on a shared virtual machine,
     so each of ``--rounds`` rounds measures everything once, back to back, and the summary
-    gives the medians of the rounds' ratios (each a ratio of neighbouring runs).
+    gives the medians of the rounds' ratios (each a ratio of neighbouring runs). The one
+    worker is also read against the mean of the one-process runs just before and just
+    after it (``bracketed``), which cancels a drift that is steady over the three runs: the
+    one before it alone ran 7.6 s in one round and 7.1 s in the next, either side of a
+    1-worker run of 6.8 s.
     """
     print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
     waits = args.wait.split(",")
@@ -548,6 +552,7 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     ceilings: list[float] = []
     ratios: dict[str, list[float]] = {wait: [] for wait in waits}
     overheads: dict[str, list[float]] = {wait: [] for wait in waits}
+    bracketed: dict[str, list[float]] = {wait: [] for wait in waits}
     for round_ in range(1, args.rounds + 1):
         print(f" round {round_} of {args.rounds}")
         t0, cpu0 = time.perf_counter(), time.process_time()
@@ -574,6 +579,13 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
                     share = cpu / wall if wall else 0.0
                     print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
                 print("    CPU: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["cpu"].items()))
+                if workers == 1:
+                    t0 = time.perf_counter()
+                    solve(parse_synthesis(body))
+                    after = time.perf_counter() - t0
+                    bracketed[wait].append(r["wall_s"] / ((in_process + after) / 2))
+                    print(f"  in one process again:      {after:7.2f} s   (1 worker / the mean of"
+                          f" the one-process runs: {bracketed[wait][-1]:.2f} x)")
             ratios[wait].append(runs[1]["wall_s"] / runs[2]["wall_s"])
             overheads[wait].append(runs[1]["wall_s"] / in_process)
             # CPU seconds do not depend on what else the machine runs, as wall times do.
@@ -593,6 +605,8 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
               f" {statistics.median(shares):.0%} of the ceiling)")
         print(f"  1 worker / one process, {wait:6s}: {statistics.median(overheads[wait]):.2f} x"
               f"   (rounds: {', '.join(f'{x:.2f}' for x in overheads[wait])})")
+        print(f"  1 worker / one process, {wait:6s}, bracketed: {statistics.median(bracketed[wait]):.2f} x"
+              f"   (rounds: {', '.join(f'{x:.2f}' for x in bracketed[wait])})")
     print(f"  same best objective in all runs: {len(bests) == 1}")
 
 
