@@ -60,6 +60,7 @@ from redis import Redis
 
 from service.embedded import start_redis_server
 from service.processes import LocalService
+from solver.synthesis import starts as solver_starts
 from solver.synthesis.multistart import prepare, run_start, solve
 from solver.synthesis.schema import parse_synthesis
 from worker.storage import SynthesisStore
@@ -508,6 +509,17 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def one_process(body: dict[str, Any]) -> tuple[float, float, dict[str, Any]]:
+    """``(wall, cpu, result)`` of the job solved in this process, from cold caches of exact
+    seeds and dyad pools, as each run of the service computes them (a planar_4r's cost
+    60-90 ms, a per cent of the job, which a second solve here would skip)."""
+    solver_starts._SEEDS.clear()
+    solver_starts._POOLS.clear()
+    t0, cpu0 = time.perf_counter(), time.process_time()
+    result = solve(parse_synthesis(body))
+    return time.perf_counter() - t0, time.process_time() - cpu0, result
+
+
 def _run_half(request: Any, half: int) -> None:
     task = prepare(request)
     for index in range(half, task.total_starts, 2):
@@ -523,6 +535,8 @@ def two_processes(body: dict[str, Any]) -> float:
     """
     context = multiprocessing.get_context("fork")
     request = parse_synthesis(body)
+    solver_starts._SEEDS.clear()  # each process computes them, as in one_process
+    solver_starts._POOLS.clear()
     t0 = time.perf_counter()
     processes = [context.Process(target=_run_half, args=(request, half)) for half in (0, 1)]
     for process in processes:
@@ -555,9 +569,7 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     bracketed: dict[str, list[float]] = {wait: [] for wait in waits}
     for round_ in range(1, args.rounds + 1):
         print(f" round {round_} of {args.rounds}")
-        t0, cpu0 = time.perf_counter(), time.process_time()
-        local = solve(parse_synthesis(body))
-        in_process, in_process_cpu = time.perf_counter() - t0, time.process_time() - cpu0
+        in_process, in_process_cpu, local = one_process(body)
         bests.add(local["best"]["objective"])
         print(f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}")
         in_two = two_processes(body)
@@ -580,9 +592,7 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
                     print(f"    {name}: {wall:6.2f} s in chunks, {cpu:6.2f} s CPU ({share:.0%} of a core)")
                 print("    CPU: " + ", ".join(f"{k} {v:.2f} s" for k, v in r["cpu"].items()))
                 if workers == 1:
-                    t0 = time.perf_counter()
-                    solve(parse_synthesis(body))
-                    after = time.perf_counter() - t0
+                    after = one_process(body)[0]
                     bracketed[wait].append(r["wall_s"] / ((in_process + after) / 2))
                     print(f"  in one process again:      {after:7.2f} s   (1 worker / the mean of"
                           f" the one-process runs: {bracketed[wait][-1]:.2f} x)")
