@@ -48,11 +48,37 @@ from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any
 
+import orjson
 from redis import Redis
 
 from worker import constants as c
 from worker import events
 from worker.exceptions import AlreadyFinal, NoSuchSynthesis
+
+_OPTIONS = orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY  # what json.dumps took of ours
+
+
+def dumps(value: Any) -> bytes:
+    """A stored value as JSON: the requests, start records, shared states and results.
+
+    orjson, not the standard library: a planar_4r start's 4.8 kB record encodes in 0.009 ms
+    against 0.105 ms, and a 256-start result's 390 kB in about 1 ms against 12 ms
+    (``python bench/store_bench.py``), each in the chunk's or the fan-in's own time. It
+    writes a non-finite float as ``null``, where ``json.dumps`` wrote ``NaN`` (which is no
+    JSON); nothing stored holds one (``motionsynth solve`` writes results with
+    ``allow_nan=False``).
+    """
+    return orjson.dumps(value, option=_OPTIONS)
+
+
+def loads(raw: bytes | str) -> Any:
+    """A stored value read back (:func:`dumps`); a value written by ``json.dumps`` before
+    it, with a ``NaN`` in it, is read by ``json.loads`` as it was."""
+    try:
+        return orjson.loads(raw)
+    except orjson.JSONDecodeError:
+        return json.loads(raw)
+
 
 Command = tuple[str, tuple[Any, ...], dict[str, Any]]
 """One Redis command as ``(client method name, args, kwargs)``, for sync or async clients."""
@@ -244,13 +270,14 @@ class ChunkRecord:
         return self.workers[-1] if self.workers else None
 
     def to_json(self) -> str:
-        """Serialise for the chunks hash."""
+        """Serialise for the chunks hash, as ``json.dumps`` spaces it: a split's script
+        renumbers the record it is given by its text (:mod:`worker.scheduler`)."""
         return json.dumps(self.__dict__)
 
     @classmethod
     def from_json(cls, text: bytes | str) -> ChunkRecord:
         """Inverse of :meth:`to_json`."""
-        return cls(**json.loads(text))
+        return cls(**loads(text))
 
 
 @dataclass(frozen=True)
@@ -373,7 +400,7 @@ class SynthesisStore:
         }
         commands: list[Command] = [
             ("hset", (cls.key(synthesis_id),), {"mapping": mapping}),
-            ("set", (cls.key(synthesis_id, "request"), json.dumps(request_body)), {}),
+            ("set", (cls.key(synthesis_id, "request"), dumps(request_body)), {}),
         ]
         if records:
             commands.append(("hset", (cls.key(synthesis_id, "chunks"),), {"mapping": records}))
@@ -512,7 +539,7 @@ class SynthesisStore:
         raw = self.connection.get(self._key(synthesis_id, "request"))
         if raw is None:
             raise NoSuchSynthesis(synthesis_id)
-        body: dict[str, Any] = json.loads(raw)
+        body: dict[str, Any] = loads(raw)
         return body
 
     @classmethod
@@ -541,7 +568,7 @@ class SynthesisStore:
             raise NoSuchSynthesis(synthesis_id)
         meta = cls._meta_from_hash(synthesis_id, dict(zip(flat_meta[::2], flat_meta[1::2], strict=True)))
         raw_chunks = raw_chunks or []
-        result = json.loads(raw_result) if raw_result is not None else None
+        result = loads(raw_result) if raw_result is not None else None
         best: dict[str, Any] | None = None
         if result is not None and result.get("best"):
             final = result["best"]
@@ -551,7 +578,7 @@ class SynthesisStore:
                 "start": (final.get("starts") or [None])[0],
             } | ({"chain": final["chain"]} if "chain" in final else {})  # a group's solutions name theirs
         elif result is None and raw_start:
-            start = json.loads(raw_start)
+            start = loads(raw_start)
             if start.get("objective") is not None:
                 best = {
                     "objective": start["objective"],
@@ -569,18 +596,18 @@ class SynthesisStore:
     def start_results(self, synthesis_id: str) -> list[dict[str, Any]]:
         """Return every recorded ``run_start`` dict, sorted by start index."""
         raw = self.connection.hvals(self._key(synthesis_id, "starts"))
-        return sorted((json.loads(v) for v in raw), key=lambda s: int(s["index"]))
+        return sorted((loads(v) for v in raw), key=lambda s: int(s["index"]))
 
     def shared_state(self, synthesis_id: str) -> dict[str, Any] | None:
         """What the starts of a synthesis compute once and share (its exact seeds and dyad
         pool, :func:`solver.synthesis.starts.shared_state`), as the first chunk to compute it left it."""
         raw = self.connection.get(self._key(synthesis_id, "shared"))
-        return None if raw is None else json.loads(raw)
+        return None if raw is None else loads(raw)
 
     def save_shared_state(self, synthesis_id: str, state: dict[str, Any], ttl: int) -> None:
         """Keep the shared state for the chunks to come (any writer's is the same: it
         depends on the task alone)."""
-        self.connection.set(self._key(synthesis_id, "shared"), json.dumps(state), ex=ttl)
+        self.connection.set(self._key(synthesis_id, "shared"), dumps(state), ex=ttl)
 
     def done_indices(self, synthesis_id: str) -> set[int]:
         """Return the indices of the starts already recorded."""
@@ -651,7 +678,7 @@ class SynthesisStore:
         run it once since Redis started)."""
         return str(self._record.sha)
 
-    def record_arguments(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> tuple[list[str], list[str | int]]:
+    def record_arguments(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> tuple[list[str], list[bytes | str | int]]:
         """``(keys, args)`` of :meth:`record_start`'s script for one start; its reply is
         read by :func:`record_reply`."""
         if len(start.get("trace") or ()) > c.TRACE_POINTS:
@@ -665,7 +692,7 @@ class SynthesisStore:
         meta, *others = self._keys(synthesis_id)
         starts, objectives = self._key(synthesis_id, "starts"), self._key(synthesis_id, "objectives")
         keys = [starts, objectives, meta, *(k for k in others if k not in (starts, objectives))]
-        args: list[str | int] = [index, json.dumps(start), repr(score), ttl,
+        args: list[bytes | str | int] = [index, dumps(start), repr(score), ttl,
                                  events.channel(synthesis_id), events.message(events.PROGRESS)]
         return keys, args
 
@@ -707,7 +734,7 @@ class SynthesisStore:
                 timestamp_field,
                 utc_now(),
                 error,
-                json.dumps(result) if result is not None else "",
+                dumps(result) if result is not None else "",
                 ttl,
                 *allowed,
             ],
