@@ -34,6 +34,15 @@ FAR_ORIGIN_SPREADS = 3.0
 """A warning is given when the locations' centroid lies farther than this many spreads from
 the world origin of an ``"as_given"`` frame."""
 
+WIDE_SPREAD_LENGTHS = 30.0
+"""A warning is given when the locations' origins spread farther than this many
+characteristic lengths from their centroid (the RMS distance). The image point of a
+displacement scales its translation by the length and leaves its rotation alone, so the
+metric then weighs positions far above angles: the paper's planar 4R task (spread 7 at
+length 1) given in millimetres (7004) fitted its best start to a position RMS of 802 mm and
+an angle RMS of 9.5 deg, where the centred frame's automatic length fits 166 mm and 1.1 deg
+(16 starts; at 10x, 70 lengths: 7.0 against 1.7 units, 8.7 against 1.1 deg)."""
+
 
 @dataclass
 class Task:
@@ -142,6 +151,13 @@ def task_from(request: Any, locations: list[Any], options: Any) -> Task:
     if origins is not None:
         centroid = origins.mean(0)
         spread = _spread(origins) / length
+        if spread > WIDE_SPREAD_LENGTHS and length_option != "auto":
+            warnings.append(
+                f"the locations spread {spread:.3g} characteristic lengths ({length:.6g}) from "
+                "their centroid, so the image-space metric weighs their positions far above their "
+                "angles and the fit suffers: consider options.characteristic_length = 'auto' "
+                f"({auto_length(q1):.4g}) or options.frame = 'centred'"
+            )
         if frame == "centred":
             centre = centroid / length
             q = fam.algebra.mul(fam.world_shift(centre), q)
