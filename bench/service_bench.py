@@ -61,7 +61,7 @@ from redis import Redis
 from service.embedded import start_redis_server
 from service.processes import LocalService
 from solver.synthesis import starts as solver_starts
-from solver.synthesis.multistart import prepare, run_start, solve
+from solver.synthesis.multistart import prepare, run_start, summarize
 from solver.synthesis.schema import parse_synthesis
 from worker.storage import SynthesisStore
 from worker.warmup import warm_solver
@@ -115,6 +115,7 @@ def farm_wall_time(
     return {
         "wall_s": wall,
         "best": view["result"]["best"]["objective"],
+        "compute_s": view["result"]["elapsed_s"],
         "chunks": view["chunks"]["total"],
         "workers": view["chunks"]["workers"],
         "busy": busy_seconds(redis_url, sid),
@@ -512,12 +513,18 @@ def main(argv: list[str] | None = None) -> int:
 def one_process(body: dict[str, Any]) -> tuple[float, float, dict[str, Any]]:
     """``(wall, cpu, result)`` of the job solved in this process, from cold caches of exact
     seeds and dyad pools, as each run of the service computes them (a planar_4r's cost
-    60-90 ms, a per cent of the job, which a second solve here would skip)."""
+    60-90 ms, a per cent of the job, which a second solve here would skip).
+
+    It is ``solve``, step by step: the result's ``compute_s`` is the sum of the starts' own
+    ``elapsed_s``, as the service's result adds them up."""
     solver_starts._SEEDS.clear()
     solver_starts._POOLS.clear()
     t0, cpu0 = time.perf_counter(), time.process_time()
-    result = solve(parse_synthesis(body))
-    return time.perf_counter() - t0, time.process_time() - cpu0, result
+    task = prepare(parse_synthesis(body))
+    results = [run_start(task, i) for i in range(task.total_starts)]
+    result = summarize(task, results, time.perf_counter() - t0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    return wall, cpu, result | {"compute_s": sum(r["elapsed_s"] for r in results)}
 
 
 def _run_half(request: Any, half: int) -> None:
@@ -555,7 +562,11 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     worker is also read against the mean of the one-process runs just before and just
     after it (``bracketed``), which cancels a drift that is steady over the three runs: the
     one before it alone ran 7.6 s in one round and 7.1 s in the next, either side of a
-    1-worker run of 6.8 s.
+    1-worker run of 6.8 s. ``at equal compute`` reads the service's time outside its
+    starts (its wall time less the sum of its starts' ``elapsed_s``) against the one
+    process's (less the same sum there: its set-up and ``summarize``), both over the one
+    process's compute: what the service adds, free of the compute's drift, which the other
+    two ratios carry whole.
     """
     print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
     waits = args.wait.split(",")
@@ -567,6 +578,7 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     ratios: dict[str, list[float]] = {wait: [] for wait in waits}
     overheads: dict[str, list[float]] = {wait: [] for wait in waits}
     bracketed: dict[str, list[float]] = {wait: [] for wait in waits}
+    equal: dict[str, list[float]] = {wait: [] for wait in waits}
     for round_ in range(1, args.rounds + 1):
         print(f" round {round_} of {args.rounds}")
         in_process, in_process_cpu, local = one_process(body)
@@ -596,6 +608,16 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
                     bracketed[wait].append(r["wall_s"] / ((in_process + after) / 2))
                     print(f"  in one process again:      {after:7.2f} s   (1 worker / the mean of"
                           f" the one-process runs: {bracketed[wait][-1]:.2f} x)")
+                    # What each spends outside its starts is little and steady where the
+                    # starts' compute drifts with the machine: at the one process's compute,
+                    # the service's time is its compute plus its own outside part.
+                    mine = in_process - local["compute_s"]
+                    theirs = r["wall_s"] - r["compute_s"]
+                    compute = local["compute_s"]
+                    equal[wait].append((compute + theirs) / (compute + mine))
+                    print(f"  outside the starts:        one process {mine:.3f} s, 1 worker {theirs:.3f} s"
+                          f" (its starts {r['compute_s']:.2f} s against {compute:.2f} s):"
+                          f" {equal[wait][-1]:.3f} x at equal compute")
             ratios[wait].append(runs[1]["wall_s"] / runs[2]["wall_s"])
             overheads[wait].append(runs[1]["wall_s"] / in_process)
             # CPU seconds do not depend on what else the machine runs, as wall times do.
@@ -617,6 +639,8 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
               f"   (rounds: {', '.join(f'{x:.2f}' for x in overheads[wait])})")
         print(f"  1 worker / one process, {wait:6s}, bracketed: {statistics.median(bracketed[wait]):.2f} x"
               f"   (rounds: {', '.join(f'{x:.2f}' for x in bracketed[wait])})")
+        print(f"  1 worker / one process, {wait:6s}, at equal compute: {statistics.median(equal[wait]):.3f} x"
+              f"   (rounds: {', '.join(f'{x:.3f}' for x in equal[wait])})")
     print(f"  same best objective in all runs: {len(bests) == 1}")
 
 

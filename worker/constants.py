@@ -136,6 +136,13 @@ script each: asked before every compiled start of 2 ms, it would cost a few per 
 start's record counts the idle workers on its way, and a count younger than this that is
 zero spares the ask (:class:`worker.jobs.SplitProbe`)."""
 
+RECORD_BATCH_SECONDS = SPLIT_POLL_INTERVAL / 2
+"""Least seconds between a running chunk's sends of its records: the starts finished in
+between go in one write (:class:`worker.recorder.Recorder`). A send and the read of its
+replies cost 0.28 ms whatever it holds, a 2 ms planar_rr start's tenth; half the split
+poll's interval keeps the count of idle workers that each send brings younger than that
+interval, so that it still spares the split probe's own asks."""
+
 SPLIT_MIN_SECONDS = 0.03
 """Least compute, at the chunk's own pace so far, that a split hands an idle worker: its new
 chunk costs that worker 5-10 ms of pickup and set-up before its first start in a thread

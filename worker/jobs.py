@@ -210,16 +210,16 @@ class SplitProbe:
         return scheduler.serve_hungry(self._connection, self._worker, self._queue_name) is not None
 
 
-def _prepared_task(store: SynthesisStore, synthesis_id: str) -> Any:
-    """The synthesis' solver task, with what its chunks computed for all the starts.
+def _prepared_task(request: dict[str, Any], shared: dict[str, Any] | None) -> Any:
+    """The synthesis' solver task, with what its chunks computed for all the starts
+    (:meth:`worker.storage.SynthesisStore.chunk_inputs`).
 
     A horse is a fresh fork, and a worker's thread may have run other syntheses since its
     last chunk of this one: the exact seeds and a closed chain's dyad pool that an earlier
     chunk computed are read back, not computed again (the fan-in's report lists
     the seeds: recomputing them was a quarter of a planar_4r fan-in).
     """
-    task = prepare(parse_synthesis(store.request(synthesis_id)))
-    shared = store.shared_state(synthesis_id)
+    task = prepare(parse_synthesis(request))
     if shared is not None:
         starts.adopt_shared_state(task, shared)
     return task
@@ -254,7 +254,7 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     except NoSuchSynthesis:  # expired while it waited in the queue: nothing to settle
         return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
     probe = CancelProbe(store, synthesis_id, c.CANCEL_POLL_INTERVAL, meta.deadline)
-    if probe.check_now():
+    if probe.saw(meta.status):  # the status just read, a round trip less than asking again
         with contextlib.suppress(NoSuchSynthesis):  # expired: nothing is left to settle
             scheduler.settle(connection, synthesis_id, chunk, job.origin)
         return {"chunk": chunk, "state": c.CHUNK_STOPPED, "ran": 0, "worker": worker}
@@ -264,7 +264,8 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     if record.starts:  # a split since the job was enqueued gave some starts to another chunk
         mine = set(record.starts)
         indices = [i for i in indices if i in mine]
-    store.mark_running(synthesis_id)
+    if meta.status == c.STATUS_QUEUED:  # the first chunk to start moves it (2 round trips)
+        store.mark_running(synthesis_id, meta.ttl)
     claimed = time.perf_counter()
     ran = 0
     state = c.CHUNK_FINISHED
@@ -277,11 +278,11 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     first_start: float | None = None
     recorder = Recorder(store, synthesis_id, meta.ttl, probe.saw, hungry.heard)
     try:
-        task = _prepared_task(store, synthesis_id)
+        request, shared, recorded = store.chunk_inputs(synthesis_id)
+        task = _prepared_task(request, shared)
         saved = starts.shared_parts(task)
         # A retry after a crash skips what the previous attempt already recorded: start i
         # depends only on (seed, i), so its record is the same whoever computed it.
-        recorded = store.done_indices(synthesis_id)
         todo = [i for i in indices if i not in recorded]
         position = 0
         hint = chain_or_group(meta.chain).start_seconds  # a start's time until one has run
@@ -491,7 +492,8 @@ def finalize(synthesis_id: str) -> dict[str, Any]:
                 return {"status": c.STATUS_RUNNING, "rerun": len(lost)}
             store.fail(synthesis_id, _describe_missing(chunks, missing))
             return {"status": c.STATUS_FAILED, "missing": len(missing)}
-        _write_result(store, synthesis_id, _prepared_task(store, synthesis_id), results)
+        request, shared, _ = store.chunk_inputs(synthesis_id)
+        _write_result(store, synthesis_id, _prepared_task(request, shared), results)
         if meta.settled_at:
             stats.observe(job.connection, stats.FANIN, "all", _elapsed_since(meta.settled_at))
     except DETERMINISTIC_ERRORS as exc:

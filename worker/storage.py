@@ -61,9 +61,10 @@ _OPTIONS = orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY  # what json.dum
 def dumps(value: Any) -> bytes:
     """A stored value as JSON: the requests, start records, shared states and results.
 
-    orjson, not the standard library: a planar_4r start's 4.8 kB record encodes in 0.009 ms
-    against 0.105 ms, and a 256-start result's 390 kB in about 1 ms against 12 ms
-    (``python bench/store_bench.py``), each in the chunk's or the fan-in's own time. It
+    orjson, not the standard library: right after its start, a planar_4r start's 4.8 kB
+    record encodes in 0.03 ms against 0.24 ms, the fan-in reads 256 of them in 3 ms against
+    16 ms, and their 390 kB result encodes in 2 ms against 14 ms (``python
+    bench/records_bench.py``), each in the chunk's or the fan-in's own time. It
     writes a non-finite float as ``null``, where ``json.dumps`` wrote ``NaN`` (which is no
     JSON); nothing stored holds one (``motionsynth solve`` writes results with
     ``allow_nan=False``).
@@ -609,6 +610,18 @@ class SynthesisStore:
         depends on the task alone)."""
         self.connection.set(self._key(synthesis_id, "shared"), dumps(state), ex=ttl)
 
+    def chunk_inputs(self, synthesis_id: str) -> tuple[dict[str, Any], dict[str, Any] | None, set[int]]:
+        """What a chunk reads before its first start, in one round trip: the request, the
+        shared state (None if no chunk saved one) and the indices of the starts recorded."""
+        request, shared, done = read_sync(self.connection, [
+            ("get", (self._key(synthesis_id, "request"),), {}),
+            ("get", (self._key(synthesis_id, "shared"),), {}),
+            ("hkeys", (self._key(synthesis_id, "starts"),), {}),
+        ])
+        if request is None:
+            raise NoSuchSynthesis(synthesis_id)
+        return loads(request), None if shared is None else loads(shared), {int(k) for k in done}
+
     def done_indices(self, synthesis_id: str) -> set[int]:
         """Return the indices of the starts already recorded."""
         return {int(k) for k in self.connection.hkeys(self._key(synthesis_id, "starts"))}
@@ -678,7 +691,9 @@ class SynthesisStore:
         run it once since Redis started)."""
         return str(self._record.sha)
 
-    def record_arguments(self, synthesis_id: str, start: dict[str, Any], ttl: int) -> tuple[list[str], list[bytes | str | int]]:
+    def record_arguments(
+        self, synthesis_id: str, start: dict[str, Any], ttl: int
+    ) -> tuple[list[str], list[bytes | str | int]]:
         """``(keys, args)`` of :meth:`record_start`'s script for one start; its reply is
         read by :func:`record_reply`."""
         if len(start.get("trace") or ()) > c.TRACE_POINTS:
@@ -753,10 +768,11 @@ class SynthesisStore:
         """Count one more rerun of lost starts (:func:`worker.jobs.finalize`); the count."""
         return int(self.connection.hincrby(self._key(synthesis_id), "reruns", 1))
 
-    def mark_running(self, synthesis_id: str) -> bool:
-        """Move ``queued`` to ``running`` and stamp ``started_at`` (the first chunk wins)."""
+    def mark_running(self, synthesis_id: str, ttl: int | None = None) -> bool:
+        """Move ``queued`` to ``running`` and stamp ``started_at`` (the first chunk wins);
+        ``ttl``, the synthesis' own, spares reading it."""
         changed, _ = self._move(
-            synthesis_id, c.STATUS_RUNNING, [c.STATUS_QUEUED], timestamp_field="started_at"
+            synthesis_id, c.STATUS_RUNNING, [c.STATUS_QUEUED], timestamp_field="started_at", ttl=ttl
         )
         return changed
 
