@@ -522,9 +522,11 @@ def one_process(body: dict[str, Any]) -> tuple[float, float, dict[str, Any]]:
     t0, cpu0 = time.perf_counter(), time.process_time()
     task = prepare(parse_synthesis(body))
     results = [run_start(task, i) for i in range(task.total_starts)]
+    merging = time.perf_counter()
     result = summarize(task, results, time.perf_counter() - t0)
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
-    return wall, cpu, result | {"compute_s": sum(r["elapsed_s"] for r in results)}
+    return wall, cpu, result | {"compute_s": sum(r["elapsed_s"] for r in results),
+                                "merge_s": time.perf_counter() - merging}
 
 
 def _run_half(request: Any, half: int) -> None:
@@ -566,7 +568,10 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     starts (its wall time less the sum of its starts' ``elapsed_s``) against the one
     process's (less the same sum there: its set-up and ``summarize``), both over the one
     process's compute: what the service adds, free of the compute's drift, which the other
-    two ratios carry whole.
+    two ratios carry whole. The two-process ceiling runs the starts alone; the merge of
+    their results (``summarize``, 0.1 s of a 256-start planar_4r) runs after both on one
+    core whatever the service does, and the ceiling ``with the merge`` adds the one
+    process's.
     """
     print(f"{args.chain}, examples/{args.chain}.json, {args.starts} starts, seed {args.seed}")
     waits = args.wait.split(",")
@@ -575,6 +580,7 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
     warm_solver(quiet=True)
     bests: set[float] = set()
     ceilings: list[float] = []
+    merged: list[float] = []  # the ceiling with the merge, which no second core shortens
     ratios: dict[str, list[float]] = {wait: [] for wait in waits}
     overheads: dict[str, list[float]] = {wait: [] for wait in waits}
     bracketed: dict[str, list[float]] = {wait: [] for wait in waits}
@@ -586,7 +592,9 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
         print(f"  in one process (solve):   {in_process:7.2f} s   best {local['best']['objective']:.6e}")
         in_two = two_processes(body)
         ceilings.append(in_process / in_two)
-        print(f"  in two processes, no service: {in_two:5.2f} s   (this machine's ceiling: {ceilings[-1]:.2f} x)")
+        merged.append(in_process / (in_two + local["merge_s"]))
+        print(f"  in two processes, no service: {in_two:5.2f} s   (this machine's ceiling: {ceilings[-1]:.2f} x;"
+              f" {merged[-1]:.2f} x with the one process's merge, {local['merge_s']:.3f} s, after them)")
         for wait in waits:
             print(f"  the client waits by {'its event stream' if wait == 'events' else 'polling every 50 ms'}:")
             runs = {}
@@ -626,15 +634,18 @@ def speedup(redis_url: str, body: dict[str, Any], log_dir: Path, args: argparse.
                   f" {spent / in_process_cpu:.2f} x CPU (API, worker and horses:"
                   f" {spent:.2f} s against {in_process_cpu:.2f} s)")
             print(f"  speed-up 1 -> 2 workers:  {ratios[wait][-1]:7.2f} x   "
-                  f"({ratios[wait][-1] / ceilings[-1]:.0%} of the ceiling)")
+                  f"({ratios[wait][-1] / ceilings[-1]:.0%} of the ceiling,"
+                  f" {ratios[wait][-1] / merged[-1]:.0%} of it with the merge)")
     print(f" over {args.rounds} round(s), medians:")
     print(f"  the machine's ceiling (two processes, no service): {statistics.median(ceilings):.2f} x"
           f"   (rounds: {', '.join(f'{x:.2f}' for x in ceilings)})")
     for wait, values in ratios.items():
         shares = [r / ceiling for r, ceiling in zip(values, ceilings)]
+        with_merge = [r / ceiling for r, ceiling in zip(values, merged)]
         print(f"  speed-up 1 -> 2 workers, {wait:6s}: {statistics.median(values):.2f} x"
               f"   (rounds: {', '.join(f'{x:.2f}' for x in values)};"
-              f" {statistics.median(shares):.0%} of the ceiling)")
+              f" {statistics.median(shares):.0%} of the ceiling,"
+              f" {statistics.median(with_merge):.0%} of it with the merge)")
         print(f"  1 worker / one process, {wait:6s}: {statistics.median(overheads[wait]):.2f} x"
               f"   (rounds: {', '.join(f'{x:.2f}' for x in overheads[wait])})")
         print(f"  1 worker / one process, {wait:6s}, bracketed: {statistics.median(bracketed[wait]):.2f} x"
