@@ -7,7 +7,7 @@ hashes and result streams). The figure in docs/benchmarks.md comes from::
 
     python bench/store_bench.py --chain planar_rr --starts 1024
 
-and the bytes per start and location (the per-start records hold a row per location) from
+and the bytes per start and location (a start's record holds its nearest point of each location) from
 ``--locations 100`` (the example's planar path resampled to 100 locations).
 """
 

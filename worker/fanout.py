@@ -323,7 +323,10 @@ def cancel(connection: Redis, synthesis_id: str, queue_name: str) -> bool:
                 send_stop_job_command(connection, job.id, serializer=JSONSerializer)
                 # Its horse dies and can no longer say so.
                 store.update_chunk(synthesis_id, chunk, state=c.CHUNK_STOPPED, finished_at=utc_now())
-        except (InvalidJobOperation, NoSuchJobError):
-            # Started, finished or gone in the meantime: a chunk that started will see the flag.
+        except (InvalidJobOperation, NoSuchJobError, ValueError):
+            # Started, finished or gone in the meantime: a chunk that started will see the
+            # flag. rq's cancel lists the job's executions, then reads each: one that ended
+            # in between is a ValueError ("Execution ... not found in Redis"), which was a
+            # 500 on a DELETE of the page's live editing.
             continue
     return changed

@@ -19,7 +19,7 @@ from solver.errors import InfeasibleDesign
 from solver.nearest import Nearest
 from solver.shared import Array
 from solver.synthesis import bounds, defects, starts
-from solver.synthesis.report import design_report, nearest_record, readable, summarize
+from solver.synthesis.report import design_nearest, nearest_record, readable, summarize
 from solver.synthesis.task import Problem, Task, TaskGroup, prepare
 
 __all__ = ["Problem", "Task", "prepare", "run_start", "solve", "start_design", "summarize"]
@@ -59,7 +59,7 @@ def _bounded_start(problem: Problem, cons: bounds.Constraints, x: np.ndarray) ->
 
 
 def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Callable[[], bool] | None
-             ) -> tuple[dict[str, Any], np.ndarray, list[dict[str, Any]], Nearest, int, int, bool, list[float]]:
+             ) -> tuple[dict[str, Any], np.ndarray, Nearest, int, int, bool, list[float]]:
     """BFGS from ``params``, resumed while the global search finds a nearer basin.
 
     The outer loop follows each location's warm basin (cheap, and smooth in the design);
@@ -78,7 +78,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
 
     Returns
     -------
-    design, canonical params, rows, near, iterations, evaluations, converged, trace
+    design, canonical params, near, iterations, evaluations, converged, trace
     """
     x = params
     iterations = evaluations = 0
@@ -119,7 +119,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
         evaluations += out.evaluations
         trace.extend(out.trace if not trace else out.trace[1:])
         design, x = readable(task, out.x, problem.branch)
-        rows, fresh = design_report(task, x, problem.branch)
+        fresh = design_nearest(task, x, problem.branch)
         penalty = 0.0 if cons is None else cons.penalty(x, weight, soft)[0]
         stale = (task.mode == "refined" and np.isfinite(out.f) and stale_rounds < STALE_ROUNDS
                  and iterations < budget and fresh.objective + penalty < out.f * (1 - STALE_TOLERANCE))
@@ -135,7 +135,7 @@ def _descend(task: Task, problem: Problem, params: np.ndarray, should_stop: Call
             penalty_rounds += 1
             weight *= bounds.GROWTH
             budget = max(budget, iterations) + max(task.max_iterations // 2, 1)
-    return design, x, rows, fresh, iterations, evaluations, converged, trace
+    return design, x, fresh, iterations, evaluations, converged, trace
 
 
 def run_start(task: Task | TaskGroup, index: int, should_stop: Callable[[], bool] | None = None) -> dict[str, Any]:
@@ -147,8 +147,9 @@ def run_start(task: Task | TaskGroup, index: int, should_stop: Callable[[], bool
         JSON-able: ``index``, ``source`` ("guess", "exact", "algebraic", "random", or "none" for a slot
         past the seeds when ``starts_from`` has no "random"), ``objective`` (of ``design``,
         by a global search: what ``evaluate`` of that design gives), ``params`` (solver
-        frame, scaled), ``branch``, ``design`` (user frame and units), ``locations`` (the
-        per-location report), ``nearest`` (its image points), ``iterations``,
+        frame, scaled), ``branch``, ``design`` (user frame and units), ``nearest`` (its
+        nearest points, from which :func:`~solver.synthesis.report.summarize` reports a
+        distinct solution's locations), ``iterations``,
         ``evaluations``, ``converged``, ``trace`` (f at the start and after each iteration)
         and ``elapsed_s``; a :class:`~solver.synthesis.task.TaskGroup`'s also ``chain``
         (the member's) and ``member_index`` (the start's index in the member's task).
@@ -169,7 +170,7 @@ def run_start(task: Task | TaskGroup, index: int, should_stop: Callable[[], bool
                 "design": None, "iterations": 0, "evaluations": 0, "converged": False,
                 "trace": [], "elapsed_s": time.perf_counter() - t0, "error": str(exc)}
     problem = Problem(task, branch)
-    design, canonical, rows, near, iterations, evaluations, converged, trace = _descend(
+    design, canonical, near, iterations, evaluations, converged, trace = _descend(
         task, problem, params, should_stop)
     finite = bool(np.isfinite(near.objective))
     if finite and trace and trace[-1] != near.objective:
@@ -181,7 +182,6 @@ def run_start(task: Task | TaskGroup, index: int, should_stop: Callable[[], bool
         "params": canonical.tolist(),
         "branch": branch,
         "design": design,
-        "locations": rows if finite else None,
         "nearest": nearest_record(near) if finite else None,
         "iterations": iterations,
         "evaluations": evaluations,

@@ -1,10 +1,12 @@
 """Reports: a design's nearest points searched globally, and the distinct solutions of a run.
 
-Every objective a result reports is the objective of the design it reports: a start's report
-is made by :func:`design_report` from the design exactly as the result gives it (read back
-through the family's design model, as ``evaluate`` reads it), with a global search of each
-location's nearest point.  :func:`summarize` only merges and de-duplicates those reports, so
-the fan-in of a farmed run recomputes nothing but the motion test of exact tasks.
+Every objective a result reports is the objective of the design it reports: a start's
+nearest points are found by :func:`design_nearest` from the design exactly as the result gives
+it (read back through the family's design model, as ``evaluate`` reads it), with a global
+search of each location's nearest point.  :func:`summarize` only merges and de-duplicates
+the starts, and makes the per-location report (:func:`location_rows`) of each distinct
+solution from its start's recorded nearest points: the fan-in of a farmed run searches
+nothing again but the motion test of exact tasks.
 """
 
 from __future__ import annotations
@@ -47,8 +49,9 @@ MAX_DISTINCT = 1000
 (a start of a rejected motion must not come back as a new solution)."""
 
 
-def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
-    """Per-location ``squared_distance``, ``distance``, named joints and errors of a design.
+def design_nearest(task: Task, params: Array, branch: int) -> Nearest:
+    """A design's nearest points to the task's locations, by a global search
+    (:func:`solver.nearest.global_nearest`): what its reported objective is.
 
     Parameters
     ----------
@@ -56,6 +59,14 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
     params : ndarray, shape (n_params,)
         The design in the solver's frame and units.
     branch : int
+    """
+    man: Manifold[Any] = task.chain.manifold(params, branch)
+    return global_nearest(man, task.q, task.mode, task.resolution, task.spread)
+
+
+def location_rows(task: Task, params: Array, branch: int, near: Nearest) -> list[dict[str, Any]]:
+    """Per-location ``squared_distance``, ``distance``, named joints and errors of a design
+    at its nearest points ``near`` (:func:`design_nearest`; ``near.sqdist``, shape (N,)).
 
     Returns
     -------
@@ -63,15 +74,11 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
         One per location; joints in degrees and the task's length unit; the position and
         angle errors of :func:`solver.synthesis.errors.location_errors` where the design
         assembles.
-    near : Nearest
-        The global search's nearest points (:func:`solver.nearest.global_nearest`).
     """
     chain, fam = task.chain, task.chain.family
-    man: Manifold[Any] = chain.manifold(params, branch)  # either kind: a closed one's below
-    near = global_nearest(man, task.q, task.mode, task.resolution, task.spread)
     x = near.joints
     if isinstance(chain, ClosedChain):
-        x, _ = chain.open_joints(man, near.joints, near.branch)
+        x, _ = chain.open_joints(chain.manifold(params, branch), near.joints, near.branch)
     names = fam.joint_names
     rows = []
     for i in range(len(task.q)):
@@ -86,7 +93,14 @@ def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str
     if np.all(np.isfinite(near.sqdist)):
         for row, errs in zip(rows, location_errors(fam, task.q, near.D, task.length)):
             row |= errs
-    return rows, near
+    return rows
+
+
+def design_report(task: Task, params: Array, branch: int) -> tuple[list[dict[str, Any]], Nearest]:
+    """A design's :func:`location_rows` and the nearest points they are of
+    (:func:`design_nearest`)."""
+    near = design_nearest(task, params, branch)
+    return location_rows(task, params, branch, near), near
 
 
 def readable(task: Task, params: Array, branch: int) -> tuple[dict[str, Any], Array]:
@@ -248,16 +262,19 @@ def _same_motion(task: Task, a: tuple[Array, int, Nearest], b: tuple[Array, int,
 
 
 def nearest_record(near: Nearest) -> dict[str, Any]:
-    """A start's nearest points as JSON (what :func:`summarize` needs of them)."""
+    """A start's nearest points as JSON: what :func:`summarize` needs of them, the
+    per-location report of a distinct solution included (:func:`location_rows`, made from
+    them there, not for every start)."""
     return {"joints": near.joints.tolist(), "sign": near.sign.tolist(), "D": near.D.tolist(),
-            "branch": None if near.branch is None else near.branch.tolist()}
+            "sqdist": near.sqdist.tolist(), "branch": None if near.branch is None else near.branch.tolist()}
 
 
 def _nearest(record: dict[str, Any]) -> Nearest:
     joints = np.asarray(record["joints"], dtype=float)
     D = np.asarray(record["D"], dtype=float)
     branch = None if record["branch"] is None else np.asarray(record["branch"], dtype=float)
-    return Nearest(joints, np.asarray(record["sign"], dtype=float), D, np.zeros(len(D)), branch)
+    return Nearest(joints, np.asarray(record["sign"], dtype=float), D,
+                   np.asarray(record["sqdist"], dtype=float), branch)
 
 
 def summarize_group(group: TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
@@ -356,15 +373,15 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
         else:
             if len(solutions) >= MAX_SOLUTIONS or len(motions) >= MAX_DISTINCT:
                 continue
-            sqdist = np.array([row["squared_distance"] for row in r["locations"]])
-            found = assess(task, params, r["branch"], this[2], sqdist, r["design"])
+            rows = location_rows(task, params, r["branch"], this[2])
+            found = assess(task, params, r["branch"], this[2], this[2].sqdist, r["design"])
             within = {"within": True, "violated": []} if cons is None else cons.report(params, found["defects"])
             failed = bool(defects.unmet(require, found["defects"], found["degenerate"]))
             out = not within["within"]
             sol = None
             if not (failed or out):
                 sol = {"objective": r["objective"], "design": r["design"],
-                       "locations": r["locations"], "errors": error_summary(r["locations"]),
+                       "locations": rows, "errors": error_summary(rows),
                        "starts": []} | found | {"bounds": within}
                 solutions.append(sol)
             motions.append((this, sol, failed, out))

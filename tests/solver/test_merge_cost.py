@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from solver.chains import CHAINS
-from solver.synthesis import defects
+from solver.synthesis import defects, report
 from solver.synthesis.multistart import prepare, run_start, summarize
 from solver.synthesis.schema import parse_synthesis
 from tests.solver.test_defects import _planar_dyad, _spherical_dyad
@@ -120,3 +120,23 @@ def test_the_reported_range_is_the_least_and_greatest_angle(name: str, dyad: Any
         assert got == {"min": float(mu.min()), "max": float(mu.max())}  # the same numbers
         checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("name", ["planar_rr", "planar_4r", "spherical_4r", "spatial_4c", "planar_rrrp"])
+def test_a_solutions_locations_are_made_from_its_starts_record_as_a_search_of_its_design_gives_them(
+    name: str,
+) -> None:
+    # A start's record carries its nearest points, not its rows (half its bytes); the merge
+    # makes each distinct solution's rows from the JSON of those points.
+    body = json.loads((EXAMPLES / f"{name}.json").read_text()) | {"starts": 4, "seed": 0}
+    task = prepare(parse_synthesis(body))
+    records = [json.loads(json.dumps(run_start(task, i))) for i in range(task.total_starts)]
+    assert all("locations" not in r for r in records)
+    result = summarize(task, records, 0.0)
+    assert result["solutions"]
+    by_index = {r["index"]: r for r in records}
+    for solution in result["solutions"]:
+        start = by_index[solution["starts"][0]]
+        rows, near = report.design_report(task, np.asarray(start["params"]), start["branch"])
+        assert solution["locations"] == rows
+        assert solution["objective"] == near.objective

@@ -335,6 +335,25 @@ def test_cancel_before_any_work_drops_the_queued_jobs(
     assert (snap.meta.status, snap.done) == (c.STATUS_CANCELED, 0)
 
 
+def test_cancel_goes_on_past_a_chunk_whose_execution_ends_as_it_is_dropped(
+    redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The cancel read the chunk queued; before rq's cancel of it, a worker started it and
+    # its execution ended: rq then reads the job started, lists its executions and fails to
+    # read the one that is gone.
+    sid = _submit(redis_conn, dict(paper_body, **FAST), chunk_size=1)
+    rq_cancel = Job.cancel
+
+    def taken_meanwhile(job: Job, *args: Any, **kwargs: Any) -> None:
+        redis_conn.hset(job.key, "status", JobStatus.STARTED.value)
+        redis_conn.zadd(f"rq:executions:{job.id}", {"ended-meanwhile": time.time() + 60})
+        rq_cancel(job, *args, **kwargs)
+
+    monkeypatch.setattr(Job, "cancel", taken_meanwhile)
+    assert fanout.cancel(redis_conn, sid, c.DEFAULT_QUEUE_NAME) is True
+    assert SynthesisStore(redis_conn).status(sid) == c.STATUS_CANCELED
+
+
 def test_cancel_stops_a_running_chunk_inside_a_start(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
