@@ -45,14 +45,15 @@ services:
     # noeviction with a maxmemory: a full Redis refuses new work (the API answers 503) rather
     # than drop queued jobs; without a maxmemory, noeviction never refuses anything.
     # maxmemory and the result TTL fit each other (python bench/store_bench.py, README):
-    #   a synthesis keeps ~6.6 MB per 1024 planar_rr starts of 10 locations for its TTL
-    #   (about 1.5 kB per start + 0.35 kB per start and location; traces capped at 100
-    #   points), the largest one allowed (500,000 starts x locations) about 190 MB.
-    #   The API admits new work below 80 % of maxmemory: 0.8 x 1 GB = 819 MB of results,
-    #   ~124 such syntheses per TTL (7 days, MOTIONSYNTH_RESULT_TTL): ~17 a day. For more,
-    #   keep rate x TTL x footprint <= 0.8 x maxmemory (a TTL of 1 day: ~124 a day).
-    #   The other 20 %, 205 MB, is the room of accepted syntheses still writing: one of the
-    #   largest, or ~30 of 1024 starts, whose writes wait (never fail) when it runs out.
+    #   a synthesis keeps ~4.9 MB per 1024 planar_rr starts of 10 locations for its TTL
+    #   (about 2.7 kB per start + 0.2 kB per start and location; traces capped at 100
+    #   points), the largest one allowed (500,000 starts x locations, 4096 starts) about
+    #   115 MB. The API admits new work below 80 % of maxmemory: 0.8 x 1 GB = 819 MB of
+    #   results, ~167 syntheses of 1024 starts per TTL (7 days, MOTIONSYNTH_RESULT_TTL):
+    #   ~24 a day. For more, keep rate x TTL x footprint <= 0.8 x maxmemory (a TTL of 1
+    #   day: ~167 a day). The other 20 %, 205 MB, is the room of accepted syntheses still
+    #   writing: one of the largest, or ~40 of 1024 starts, whose writes wait (never fail)
+    #   when it runs out.
     command: ["sh", "/usr/local/etc/redis/start.sh", "--appendonly", "yes", "--appendfsync", "everysec", "--maxmemory", "${REDIS_MAXMEMORY:-1gb}", "--maxmemory-policy", "noeviction"]
     secrets: [redis_api_password, redis_worker_password]
     volumes:
