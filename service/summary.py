@@ -81,7 +81,12 @@ def usable(solution: dict[str, Any]) -> bool:
 def summary(result: dict[str, Any]) -> str:
     """A few lines: the best objective, its design, defects and errors, how many starts
     reached it, the time; and the best buildable, non-degenerate solution where the best is
-    not one.  Locations are numbered from 1."""
+    not one; last, the result's warnings.  Locations are numbered from 1."""
+    warnings = [f"warning: {warning}" for warning in result.get("warnings") or []]
+    return "\n".join([_findings(result), *warnings])
+
+
+def _findings(result: dict[str, Any]) -> str:
     best = result.get("best")
     starts = result["starts"]
     if best is None:

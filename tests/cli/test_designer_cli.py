@@ -41,6 +41,19 @@ def test_the_summary_names_the_best_buildable_solution_with_its_errors(planar_rr
     assert best["errors"]["position_max"] == max(r["position_error"] for r in best["locations"])
 
 
+def test_the_summary_ends_with_the_results_warnings(tmp_path: Path) -> None:
+    body = json.loads((ROOT / "examples" / "planar_4r.json").read_text())
+    millimetres = [dict(loc, x=loc["x"] * 1000, y=loc["y"] * 1000) for loc in body["locations"]]
+    request = tmp_path / "mm.json"
+    request.write_text(json.dumps(dict(body, locations=millimetres, starts=2)))
+    out = tmp_path / "result.json"
+    proc = run(["solve", str(request), "-o", str(out)])
+    assert proc.returncode == 0, proc.stderr
+    (warning,) = json.loads(out.read_text())["warnings"]
+    assert "characteristic lengths" in warning
+    assert f"\nwarning: {warning}\nresult JSON written to" in proc.stderr  # last in the summary
+
+
 def test_a_result_carries_its_request_and_can_be_drawn_and_solved_again(
         planar_rr: tuple[Path, dict, str], tmp_path: Path) -> None:
     path, result, _ = planar_rr
