@@ -61,10 +61,11 @@ _OPTIONS = orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY  # what json.dum
 def dumps(value: Any) -> bytes:
     """A stored value as JSON: the requests, start records, shared states and results.
 
-    orjson, not the standard library: right after its start, a planar_4r start's 4.8 kB
-    record encodes in 0.03 ms against 0.24 ms, the fan-in reads 256 of them in 3 ms against
-    16 ms, and their 390 kB result encodes in 2 ms against 14 ms (``python
-    bench/records_bench.py``), each in the chunk's or the fan-in's own time. It
+    orjson, not the standard library: right after its start, a planar_4r start's record
+    (4.8 kB then, with its per-location rows) encoded in 0.03 ms against 0.20 ms, the fan-in
+    read 256 of them in 2.5 ms against 12 ms, and their 390 kB result encoded in 1.7 ms
+    against 15.5 ms (``python bench/records_bench.py``), each in the chunk's or the fan-in's
+    own time. It
     writes a non-finite float as ``null``, where ``json.dumps`` wrote ``NaN`` (which is no
     JSON); nothing stored holds one (``motionsynth solve`` writes results with
     ``allow_nan=False``).

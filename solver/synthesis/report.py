@@ -269,12 +269,16 @@ def nearest_record(near: Nearest) -> dict[str, Any]:
             "sqdist": near.sqdist.tolist(), "branch": None if near.branch is None else near.branch.tolist()}
 
 
-def _nearest(record: dict[str, Any]) -> Nearest:
+def _nearest(start: dict[str, Any]) -> Nearest:
+    """A start's recorded nearest points (:func:`nearest_record`)."""
+    record = start["nearest"]
     joints = np.asarray(record["joints"], dtype=float)
     D = np.asarray(record["D"], dtype=float)
     branch = None if record["branch"] is None else np.asarray(record["branch"], dtype=float)
-    return Nearest(joints, np.asarray(record["sign"], dtype=float), D,
-                   np.asarray(record["sqdist"], dtype=float), branch)
+    # A record written before the records held ``sqdist`` (a synthesis farmed across an
+    # upgrade) has it in its per-location rows.
+    sqdist = record.get("sqdist") or [row["squared_distance"] for row in start["locations"]]
+    return Nearest(joints, np.asarray(record["sign"], dtype=float), D, np.asarray(sqdist, dtype=float), branch)
 
 
 def summarize_group(group: TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
@@ -363,7 +367,7 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
     motions_D: Array | None = None  # the nearest points of every motion, (M, N, k)
     for r in done:
         params = np.asarray(r["params"])
-        this = (params, r["branch"], _nearest(r["nearest"]))
+        this = (params, r["branch"], _nearest(r))
         near: list[int] | NDArray[np.int_] = (
             [] if motions_D is None else np.flatnonzero(_near_points(motions_D, this[2].D)))
         # sol, failed and out are read after the loop: those of the motion it breaks at.

@@ -140,3 +140,17 @@ def test_a_solutions_locations_are_made_from_its_starts_record_as_a_search_of_it
         rows, near = report.design_report(task, np.asarray(start["params"]), start["branch"])
         assert solution["locations"] == rows
         assert solution["objective"] == near.objective
+
+
+def test_records_written_before_they_held_their_squared_distances_merge_the_same() -> None:
+    # A synthesis farmed across an upgrade: some of its starts were recorded with their
+    # per-location rows and no ``sqdist`` beside the nearest points.
+    body = json.loads((EXAMPLES / "planar_4r.json").read_text()) | {"starts": 4, "seed": 0}
+    task = prepare(parse_synthesis(body))
+    records = [json.loads(json.dumps(run_start(task, i))) for i in range(task.total_starts)]
+    older = []
+    for r in records:
+        rows, _ = report.design_report(task, np.asarray(r["params"]), r["branch"])
+        nearest = {k: v for k, v in r["nearest"].items() if k != "sqdist"}
+        older.append(r | {"nearest": nearest, "locations": rows})
+    assert summarize(task, older, 0.0)["solutions"] == summarize(task, records, 0.0)["solutions"]
