@@ -11,10 +11,11 @@ nothing again but the motion test of exact tasks.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from solver.chains import ClosedChain
 from solver.chains.protocol import Manifold
@@ -281,6 +282,71 @@ def _nearest(start: dict[str, Any]) -> Nearest:
     return Nearest(joints, np.asarray(record["sign"], dtype=float), D, np.asarray(sqdist, dtype=float), branch)
 
 
+Appraisal = tuple[list[dict[str, Any]], dict[str, Any]]
+"""What the merge computes of a distinct solution: its per-location rows
+(:func:`location_rows`) and its :func:`assess` report."""
+
+
+def appraise(task: Task, start: dict[str, Any]) -> Appraisal:
+    """A start's :data:`Appraisal`, from its record alone (:func:`nearest_record`): the
+    same whoever computes it, and most of a merge's time (a 256-start planar_4r's 20
+    distinct solutions: 55 of its 63 ms)."""
+    params, near = np.asarray(start["params"]), _nearest(start)
+    rows = location_rows(task, params, start["branch"], near)
+    return rows, assess(task, params, start["branch"], near, near.sqdist, start["design"])
+
+
+class _Motions:
+    """The distinct motions met so far, each as ``(params, branch, nearest points)``, in
+    the order they were added."""
+
+    def __init__(self, task: Task) -> None:
+        self._task = task
+        self._known: list[tuple[Array, int, Nearest]] = []
+        self._D: Array | None = None  # their nearest image points, (M, N, k)
+
+    def __len__(self) -> int:
+        return len(self._known)
+
+    def find(self, params: Array, branch: int, near: Nearest) -> int | None:
+        """The position of the known motion that this design's is (:func:`_same_motion`),
+        if any."""
+        if self._D is None:
+            return None
+        this = (params, branch, near)
+        for k in np.flatnonzero(_near_points(self._D, near.D)):
+            if _same_motion(self._task, self._known[k], this):
+                return int(k)
+        return None
+
+    def add(self, params: Array, branch: int, near: Nearest) -> None:
+        """Remember a new motion."""
+        self._known.append((params, branch, near))
+        self._D = near.D[None] if self._D is None else np.concatenate([self._D, near.D[None]])
+
+
+def representatives(task: Task, start_results: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The starts whose :func:`appraise` a :func:`summarize` of these results computes,
+    best first: the best start of each distinct motion, the first :data:`MAX_SOLUTIONS`
+    (as though each met the requirements and bounds, which only their appraisals tell).
+
+    A merge of these results and a few more needs most of the same ones: a farm's worker
+    whose chunk ends while another runs a synthesis' last starts computes them meanwhile
+    (:mod:`worker.jobs`), and the merge that follows reads them.
+    """
+    done = sorted((r for r in start_results if r["objective"] is not None),
+                  key=lambda r: (r["objective"], r["index"]))
+    motions, chosen = _Motions(task), []
+    for r in done:
+        params, near = np.asarray(r["params"]), _nearest(r)
+        if motions.find(params, r["branch"], near) is None:
+            motions.add(params, r["branch"], near)
+            chosen.append(r)
+            if len(chosen) >= MAX_SOLUTIONS:
+                break
+    return chosen
+
+
 def summarize_group(group: TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
     """A group's result: each member's :func:`summarize` of its own starts, merged.
 
@@ -335,8 +401,13 @@ def summarize_group(group: TaskGroup, start_results: list[dict[str, Any]], elaps
     }
 
 
-def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float) -> dict[str, Any]:
+def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elapsed_s: float,
+              appraised: Callable[[dict[str, Any]], Appraisal] | None = None) -> dict[str, Any]:
     """Merge start results (any order) into the run's result; nothing is searched again.
+
+    ``appraised`` gives a start's :func:`appraise` where another process may have computed
+    it already (a farm's workers, :func:`representatives`); it is that function by default,
+    and a group's members always use it (their starts are numbered anew).
 
     Solutions outside ``options.require`` or ``options.bounds`` are dropped and counted
     (``starts.outside_requirements``, ``starts.outside_bounds``: a start outside both counts
@@ -353,6 +424,8 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
     """
     if isinstance(task, TaskGroup):
         return summarize_group(task, start_results, elapsed_s)
+    if appraised is None:
+        appraised = functools.partial(appraise, task)
     results = sorted(start_results, key=lambda r: r["index"])
     done = [r for r in results if r["objective"] is not None]
     done.sort(key=lambda r: (r["objective"], r["index"]))
@@ -361,36 +434,30 @@ def summarize(task: Task | TaskGroup, start_results: list[dict[str, Any]], elaps
     solutions: list[dict[str, Any]] = []
     # Every distinct motion met so far (the rejected ones too): its solution or None, and
     # whether it failed the requirements and the bounds.
-    motions: list[tuple[tuple[Array, int, Nearest], dict[str, Any] | None, bool, bool]] = []
+    motions = _Motions(task)
+    verdicts: list[tuple[dict[str, Any] | None, bool, bool]] = []  # each motion's: solution, failed, out
     outside = outside_bounds = 0
     accepted: list[dict[str, Any]] = []  # start results whose motion meets the requirements
-    motions_D: Array | None = None  # the nearest points of every motion, (M, N, k)
     for r in done:
-        params = np.asarray(r["params"])
-        this = (params, r["branch"], _nearest(r))
-        near: list[int] | NDArray[np.int_] = (
-            [] if motions_D is None else np.flatnonzero(_near_points(motions_D, this[2].D)))
-        # sol, failed and out are read after the loop: those of the motion it breaks at.
-        for motion, sol, failed, out in (motions[k] for k in near):  # noqa: B007
-            if _same_motion(task, motion, this):
-                break
-        else:
+        params, near = np.asarray(r["params"]), _nearest(r)
+        known = motions.find(params, r["branch"], near)
+        if known is None:
             if len(solutions) >= MAX_SOLUTIONS or len(motions) >= MAX_DISTINCT:
                 continue
-            rows = location_rows(task, params, r["branch"], this[2])
-            found = assess(task, params, r["branch"], this[2], this[2].sqdist, r["design"])
+            rows, found = appraised(r)
             within = {"within": True, "violated": []} if cons is None else cons.report(params, found["defects"])
             failed = bool(defects.unmet(require, found["defects"], found["degenerate"]))
             out = not within["within"]
-            sol = None
+            sol: dict[str, Any] | None = None
             if not (failed or out):
                 sol = {"objective": r["objective"], "design": r["design"],
                        "locations": rows, "errors": error_summary(rows),
                        "starts": []} | found | {"bounds": within}
                 solutions.append(sol)
-            motions.append((this, sol, failed, out))
-            D = this[2].D[None]
-            motions_D = D if motions_D is None else np.concatenate([motions_D, D])
+            motions.add(params, r["branch"], near)
+            verdicts.append((sol, failed, out))
+        else:
+            sol, failed, out = verdicts[known]
         if sol is None:
             outside += failed
             outside_bounds += out

@@ -154,3 +154,31 @@ def test_records_written_before_they_held_their_squared_distances_merge_the_same
         nearest = {k: v for k, v in r["nearest"].items() if k != "sqdist"}
         older.append(r | {"nearest": nearest, "locations": rows})
     assert summarize(task, older, 0.0)["solutions"] == summarize(task, records, 0.0)["solutions"]
+
+
+@pytest.mark.parametrize("name", ["planar_4r", "spherical_4r", "spatial_cc", "planar_rrrp"])
+def test_a_merge_of_appraisals_made_ahead_from_fewer_starts_is_the_merge_that_makes_them(name: str) -> None:
+    # A worker appraises the representatives of the starts recorded so far, and the merge of
+    # all of them reads those through JSON (as Redis holds them), computing the rest.
+    body = json.loads((EXAMPLES / f"{name}.json").read_text()) | {"starts": 12, "seed": 0}
+    task = prepare(parse_synthesis(body))
+    records = [json.loads(json.dumps(run_start(task, i))) for i in range(task.total_starts)]
+    ahead = report.representatives(task, records[:8])
+    assert ahead and len({r["index"] for r in ahead}) == len(ahead)
+    assert [r["objective"] for r in ahead] == sorted(r["objective"] for r in ahead)
+    saved = {r["index"]: json.loads(json.dumps(report.appraise(task, r))) for r in ahead}
+    used: list[int] = []
+
+    def appraised(start: dict[str, Any]) -> report.Appraisal:
+        if start["index"] in saved:
+            used.append(start["index"])
+            rows, found = saved[start["index"]]
+            return rows, found
+        return report.appraise(task, start)
+
+    merged = summarize(task, records, 0.0, appraised)
+    assert used  # the best of the first eight starts is a solution of all twelve
+    assert json.dumps(merged) == json.dumps(summarize(task, records, 0.0))
+    # Every solution is the representative of its motion, as the merge picks them.
+    firsts = {s["starts"][0] for s in merged["solutions"]}
+    assert firsts <= {r["index"] for r in report.representatives(task, records)}
