@@ -132,16 +132,20 @@ a worker that died idle costs one needless split at most."""
 
 SPLIT_POLL_INTERVAL = 0.05
 """Least seconds between a running chunk's asks whether a worker is hungry (one Redis
-script each: asked before every compiled start of 2 ms, it would cost a few per cent). A
-start's record counts the idle workers on its way, and a count younger than this that is
-zero spares the ask (:class:`worker.jobs.SplitProbe`)."""
+script each: asked before every compiled start of 2 ms, it would cost a few per cent), when
+it could not subscribe to the hungry channel: a start's record counts the idle workers on
+its way, and a count younger than this that is zero spares the ask
+(:class:`worker.jobs.SplitProbe`). Subscribed, it asks on a message only."""
 
-RECORD_BATCH_SECONDS = SPLIT_POLL_INTERVAL / 2
+RECORD_BATCH_SECONDS = 0.05
 """Least seconds between a running chunk's sends of its records: the starts finished in
 between go in one write (:class:`worker.recorder.Recorder`). A send and the read of its
-replies cost 0.28 ms whatever it holds, a 2 ms planar_rr start's tenth; half the split
-poll's interval keeps the count of idle workers that each send brings younger than that
-interval, so that it still spares the split probe's own asks."""
+replies cost 0.28 ms whatever it holds, a 2 ms planar_rr start's tenth, and each wakes
+Redis, which then takes a computing worker's core. At 25 ms, the two workers of a 256-start
+planar_4r spent 45-60 ms each recording their 128 starts; at 50 ms, 32-49 ms. The status
+that the replies bring stays younger than :data:`CANCEL_POLL_INTERVAL`, so the cancel probe
+still seldom asks for it itself; a split no longer waits on the idle count that each send
+brings (the hungry channel tells at once, :class:`worker.jobs.SplitProbe`)."""
 
 SPLIT_MIN_SECONDS = 0.03
 """Least compute, at the chunk's own pace so far, that a split hands an idle worker: its new

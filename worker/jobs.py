@@ -10,16 +10,19 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
 import socket
 import threading
 import time
+from collections.abc import Callable
 from datetime import datetime, timezone
 from types import FrameType
 from typing import Any
 
 from pydantic import ValidationError
 from redis import RedisError
-from rq import get_current_job
+from redis.client import PubSub
+from rq import Queue, get_current_job
 from rq.job import Job
 from rq.timeouts import JobTimeoutException
 
@@ -27,7 +30,9 @@ from solver.chains import chain_or_group
 from solver.errors import Cancelled, SolverError
 from solver.synthesis import starts
 from solver.synthesis.multistart import prepare, run_start, summarize
+from solver.synthesis.report import Appraisal, appraise, representatives
 from solver.synthesis.schema import parse_synthesis
+from solver.synthesis.task import Task
 from worker import constants as c
 from worker import reasons, scheduler, stats
 from worker.exceptions import NoSuchSynthesis
@@ -184,6 +189,15 @@ class SplitProbe:
     than ``interval`` and zero, there is no one to ask for, and a chunk of short starts
     asks only when a worker is idle (each ask is a round trip, 0.3-0.5 ms from a computing
     process: a tenth of a second on a 256-start planar_4r).
+
+    A worker noted hungry also says so on :data:`worker.scheduler.HUNGRY_CHANNEL`, which
+    the probe reads without waiting (2 us a look). While it listens, it asks at its first
+    look and on each message only: a worker that went idle had waited 40-50 ms for its
+    split at the end of a 256-start planar_4r on two workers (the next batch of records to
+    count it, then the interval), a share of the tail that only one worker computed. A
+    message missed (a subscription that reconnected) is said again by the idle worker's
+    next maintenance pass, which notes it again. The counts and the interval are for a
+    probe whose subscription failed.
     """
 
     def __init__(self, connection: Any, worker: str, queue_name: str, interval: float) -> None:
@@ -194,20 +208,58 @@ class SplitProbe:
         self._next_ask = 0.0
         self._idle = 0
         self._heard_at = -math.inf
+        self._bell = _hunger_bell(connection)
+        self._rung()  # notes made before this chunk began: its first ask covers them
 
     def heard(self, idle: int, at: float) -> None:
         """Take a count of idle workers made at ``time.monotonic()`` ``at``."""
         if at >= self._heard_at:
             self._idle, self._heard_at = idle, at
 
+    def _rung(self) -> bool:
+        """Whether a worker was noted hungry since the last look (its name was published)."""
+        global _BELL
+        if self._bell is None:
+            return False
+        rung = False
+        try:
+            while self._bell.get_message(timeout=0.0) is not None:
+                rung = True
+        except (RedisError, OSError):  # the counts in the records still tell
+            _BELL, self._bell = None, None
+        return rung
+
     def __call__(self) -> bool:
         now = time.monotonic()
-        if now < self._next_ask:
-            return False
-        if self._idle == 0 and now - self._heard_at < self._interval:
+        rung = self._rung()
+        if self._bell is not None:  # every note is heard: ask at the first look and on a message
+            if not (rung or self._next_ask == 0.0):
+                return False
+        elif now < self._next_ask or (self._idle == 0 and now - self._heard_at < self._interval):
             return False
         self._next_ask = now + self._interval
         return scheduler.serve_hungry(self._connection, self._worker, self._queue_name) is not None
+
+
+_BELL: tuple[int, PubSub] | None = None
+"""This process's subscription to :data:`worker.scheduler.HUNGRY_CHANNEL` and the process
+it was made in: the chunks a worker runs in its thread share one, a forked horse makes its
+own."""
+
+
+def _hunger_bell(connection: Any) -> PubSub | None:
+    """This process's subscription to the hungry channel (None if Redis refused it)."""
+    global _BELL
+    if _BELL is not None and _BELL[0] == os.getpid():
+        return _BELL[1]
+    try:
+        bell: PubSub = connection.pubsub(ignore_subscribe_messages=True)
+        bell.subscribe(scheduler.HUNGRY_CHANNEL)
+    except RedisError as exc:
+        log.warning("listening for hungry workers failed: %s", exc)
+        return None
+    _BELL = (os.getpid(), bell)
+    return bell
 
 
 def _prepared_task(request: dict[str, Any], shared: dict[str, Any] | None) -> Any:
@@ -350,12 +402,18 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
     kept = [i for i in indices if i not in given_back and i not in given_away]
     recorded = store.done_indices(synthesis_id)
     done = len(set(kept) & recorded)
+    ahead = 0.0
+    if state == c.CHUNK_FINISHED and not given_back and len(recorded) < meta.total:
+        ahead_start = time.perf_counter()
+        appraise_ahead(store, synthesis_id, chunk, task, worker, meta.ttl, job.origin)
+        ahead = time.perf_counter() - ahead_start
     phases = {
         **(_pickup(meta.created_at, DEQUEUED_AT, entered_at) if DEQUEUED_AT is not None else {}),
         "claim": claimed - entered,
         "setup": (first_start or time.perf_counter()) - claimed,
         "starts": computing,
         "records": recording,
+        **({"ahead": ahead} if ahead else {}),
     }
     store.update_chunk(
         synthesis_id,
@@ -397,6 +455,75 @@ def run_chunk(synthesis_id: str, chunk: int, indices: list[int]) -> dict[str, An
         "worker": worker,
         "given_back": len(given_back),
     }
+
+
+AHEAD_ERRORS: tuple[type[BaseException], ...] = (RedisError, *DETERMINISTIC_ERRORS)
+"""What stops :func:`appraise_ahead` and no more: the merge computes what it did not."""
+
+
+def appraise_ahead(store: SynthesisStore, synthesis_id: str, chunk: int, task: Any, worker: str,
+                   ttl: int, queue_name: str) -> int:
+    """While other chunks run a synthesis' last starts, appraise its likely solutions for
+    the merge; how many this worker appraised.
+
+    A merge is serial and mostly appraisals (:func:`solver.synthesis.report.appraise`: 55
+    of the 63 ms of a 256-start planar_4r's), each a function of one start's record. So
+    when this chunk ends with none of the synthesis' chunks queued, others still running
+    and no job waiting in the queue, its worker appraises the :func:`representatives` of
+    the starts recorded so far, the worst first: the merge, which takes them best first,
+    meets it in the middle, reading what it finds saved (:func:`_write_result`). It claims
+    them all at once (a third chunk ending then leaves them to it, and its worker is free
+    for a split), and stops when the synthesis is final or a job waits in the queue (another
+    synthesis' chunk must not wait on this one), giving back the claims it did not make. A
+    failure here only leaves the merge more to do.
+
+    Only then: the chunks that end while others are queued are followed by one of those,
+    so a lone worker never appraises twice.
+    """
+    if not isinstance(task, Task):  # a group's members number their starts anew
+        return 0
+    queue_key = Queue.redis_queue_namespace_prefix + queue_name
+    count = 0
+    try:
+        others = [r for r in store.chunks(synthesis_id) if r.chunk != chunk]
+        if not any(r.state == c.CHUNK_RUNNING for r in others) or any(
+                r.state == c.CHUNK_QUEUED for r in others) or store.appraising(synthesis_id):
+            return 0
+        chosen = {int(r["index"]): r for r in representatives(task, store.start_results(synthesis_id))}
+        mine, status, waiting = store.claim_appraisals(
+            synthesis_id, list(reversed(chosen)), worker, ttl, queue_key)
+        for position, index in enumerate(mine):
+            if status != c.STATUS_RUNNING or waiting or HAND_BACK.is_set():
+                store.release_appraisals(synthesis_id, mine[position:])
+                break
+            status, waiting = store.save_appraisal(
+                synthesis_id, index, appraise(task, chosen[index]), ttl, queue_key)
+            count += 1
+    except AHEAD_ERRORS as exc:
+        log.warning("synthesis %s: appraising ahead of the merge stopped: %s", synthesis_id,
+                    reasons.describe(exc))
+    return count
+
+
+def _appraised(store: SynthesisStore, synthesis_id: str, task: Any) -> Callable[[dict[str, Any]], Appraisal] | None:
+    """The merge's appraisals (``summarize``'s ``appraised``): the saved ones
+    (:func:`appraise_ahead`), a missing one read again (it may have been saved since the
+    merge began), else computed; None when no worker appraised ahead."""
+    saved = store.appraisals(synthesis_id)
+    if saved is None or not isinstance(task, Task):
+        return None
+
+    def appraised(start: dict[str, Any]) -> Appraisal:
+        index = int(start["index"])
+        found = saved.get(index)
+        if found is None:
+            found = store.appraisal(synthesis_id, index)
+        if found is None:
+            return appraise(task, start)
+        rows, report = found
+        return rows, report
+
+    return appraised
 
 
 def _pickup(created_at: str | None, dequeued_at: float, entered_at: float) -> dict[str, float]:
@@ -462,7 +589,7 @@ def _write_result(store: SynthesisStore, synthesis_id: str, task: Any, results: 
     if meta.is_final:  # another chunk, or the fan-in, merged it first
         return False
     compute = sum(float(r.get("elapsed_s") or 0.0) for r in results)
-    result = summarize(task, results, compute)
+    result = summarize(task, results, compute, _appraised(store, synthesis_id, task))
     result["wall_s"] = _elapsed_since(meta.created_at)
     return store.finish(synthesis_id, result)
 

@@ -79,6 +79,9 @@ OWNERS_KEY = f"{c.KEY_PREFIX}:sched:owners"
 ACTIVE_KEY = f"{c.KEY_PREFIX}:sched:active"
 UNCLAIMED_KEY = f"{c.KEY_PREFIX}:sched:unclaimed"
 HUNGRY_KEY = f"{c.KEY_PREFIX}:sched:hungry"
+HUNGRY_CHANNEL = f"{c.KEY_PREFIX}:sched:hungry"
+"""Where a worker noted hungry says so, its name the message: a running chunk that listens
+splits at its next start instead of at its next ask (:class:`worker.jobs.SplitProbe`)."""
 
 
 def owner_ring_key(owner: str | None) -> str:
@@ -239,6 +242,7 @@ _IDLE_LUA = """
 if redis.call('LLEN', KEYS[2]) > 0 or redis.call('LLEN', KEYS[3]) > 0 then return 0 end
 redis.call('ZADD', KEYS[1], ARGV[2], ARGV[1])
 redis.call('EXPIRE', KEYS[1], ARGV[3])
+redis.call('PUBLISH', ARGV[4], ARGV[1])
 return 1
 """
 
@@ -454,12 +458,13 @@ def settle(
 
 
 def note_idle(connection: Redis, worker: str, queue_name: str) -> bool:
-    """Note ``worker`` hungry if both its queues are empty (it is about to wait for work);
-    running chunks then split for it (:func:`serve_hungry`). Returns whether it was noted."""
+    """Note ``worker`` hungry if both its queues are empty (it is about to wait for work),
+    and publish its name on :data:`HUNGRY_CHANNEL`; running chunks then split for it
+    (:func:`serve_hungry`). Returns whether it was noted."""
     keys = (HUNGRY_KEY, Queue.redis_queue_namespace_prefix + queue_name,
             Queue.redis_queue_namespace_prefix + fanin_queue_name(queue_name))
     ttl = int(c.HUNGRY_KEEP) + 1
-    return bool(connection.eval(_IDLE_LUA, len(keys), *keys, worker, repr(time.time()), ttl))
+    return bool(connection.eval(_IDLE_LUA, len(keys), *keys, worker, repr(time.time()), ttl, HUNGRY_CHANNEL))
 
 
 def count_idle(pipe: Pipeline) -> None:

@@ -11,6 +11,8 @@ write so that a synthesis disappears as a whole once nobody touched it for that 
 ``motionsynth:syn:{<id>}:result``     string: the merged result as JSON, once finished
 ``motionsynth:syn:{<id>}:settled``    set: chunk numbers that reached a final state
 ``motionsynth:syn:{<id>}:shared``     string: what the starts compute once (seeds, dyad pool)
+``motionsynth:syn:{<id>}:appraised``  hash: start index -> its appraisal as JSON, computed ahead
+                                     of the merge; ``claim:<index>`` -> the worker computing it
 
 The braces are a Redis Cluster hash tag: all keys of one synthesis share a slot, so that a
 script touching several of them (a status read, a settle) could run on a Cluster. Scripts
@@ -320,7 +322,8 @@ class SynthesisStore:
     def _keys(self, synthesis_id: str) -> list[str]:
         return [self._key(synthesis_id)] + [
             self._key(synthesis_id, part)
-            for part in ("request", "starts", "objectives", "chunks", "result", "settled", "shared")
+            for part in ("request", "starts", "objectives", "chunks", "result", "settled", "shared",
+                         "appraised")
         ]
 
     @staticmethod
@@ -610,6 +613,63 @@ class SynthesisStore:
         """Keep the shared state for the chunks to come (any writer's is the same: it
         depends on the task alone)."""
         self.connection.set(self._key(synthesis_id, "shared"), dumps(state), ex=ttl)
+
+    # -- appraisals computed ahead of the merge (worker.jobs.appraise_ahead) ---------------
+
+    def claim_appraisals(
+        self, synthesis_id: str, indices: Sequence[int], worker: str, ttl: int, queue_key: str
+    ) -> tuple[list[int], str | None, int]:
+        """Claim the appraisals of starts ``indices`` for ``worker``, those no other worker
+        has claimed, and read whether to go on, in one round trip: ``(the claimed indices in
+        their order, the synthesis' status, the length of the list queue_key)`` (rq's queue:
+        there, another synthesis waits)."""
+        key = self._key(synthesis_id, "appraised")
+        *claimed, _, status, waiting = read_sync(self.connection, [
+            *(("hsetnx", (key, f"claim:{i}", worker), {}) for i in indices),
+            ("expire", (key, ttl), {}),
+            ("hget", (self._key(synthesis_id), "status"), {}),
+            ("llen", (queue_key,), {}),
+        ])
+        return [i for i, won in zip(indices, claimed) if won], _text(status), int(waiting)
+
+    def save_appraisal(
+        self, synthesis_id: str, index: int, appraisal: Any, ttl: int, queue_key: str
+    ) -> tuple[str | None, int]:
+        """Keep a start's appraisal for the merge, and read whether to go on (as
+        :meth:`claim_appraisals`) in the same round trip: ``(status, waiting)``.
+
+        ``json.dumps``, not :func:`dumps`: a defects report may hold an infinite or NaN
+        float, which orjson would write as ``null``, and the merge must read back what it
+        would have computed."""
+        key = self._key(synthesis_id, "appraised")
+        _, _, status, waiting = read_sync(self.connection, [
+            ("hset", (key, str(index), json.dumps(appraisal)), {}),
+            ("expire", (key, ttl), {}),
+            ("hget", (self._key(synthesis_id), "status"), {}),
+            ("llen", (queue_key,), {}),
+        ])
+        return _text(status), int(waiting)
+
+    def release_appraisals(self, synthesis_id: str, indices: Sequence[int]) -> None:
+        """Give back claims of appraisals that their worker will not make."""
+        if indices:
+            self.connection.hdel(self._key(synthesis_id, "appraised"), *(f"claim:{i}" for i in indices))
+
+    def appraising(self, synthesis_id: str) -> bool:
+        """Whether a worker began appraising ahead of the merge."""
+        return bool(self.connection.exists(self._key(synthesis_id, "appraised")))
+
+    def appraisals(self, synthesis_id: str) -> dict[int, Any] | None:
+        """The appraisals saved so far by start index; None if no worker began any."""
+        raw = self.connection.hgetall(self._key(synthesis_id, "appraised"))
+        if not raw:
+            return None
+        return {int(k): json.loads(v) for k, v in raw.items() if not str(_text(k)).startswith("claim:")}
+
+    def appraisal(self, synthesis_id: str, index: int) -> Any | None:
+        """One start's saved appraisal, if any."""
+        raw = self.connection.hget(self._key(synthesis_id, "appraised"), str(index))
+        return None if raw is None else json.loads(raw)
 
     def chunk_inputs(self, synthesis_id: str) -> tuple[dict[str, Any], dict[str, Any] | None, set[int]]:
         """What a chunk reads before its first start, in one round trip: the request, the

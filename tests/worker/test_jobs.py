@@ -250,6 +250,25 @@ def test_a_chunk_gives_an_idle_worker_no_less_than_a_split_costs(
     assert redis_conn.zscore(scheduler.HUNGRY_KEY, "idle") is not None
 
 
+def test_a_worker_noted_hungry_is_served_at_the_next_look_not_the_next_ask(redis_conn: Redis) -> None:
+    # The probe asks at most every interval (here an hour); the note's message on the
+    # hungry channel asks at once, and serves the idle worker.
+    probe = worker.jobs.SplitProbe(redis_conn, "busy", c.DEFAULT_QUEUE_NAME, 3600.0)
+    assert probe() is False  # the first look asks: no one is hungry
+    redis_conn.zadd(scheduler.HUNGRY_KEY, {"quiet": time.time()})  # noted without a word
+    assert probe() is False  # within the interval: not asked
+    assert scheduler.note_idle(redis_conn, "idle", c.DEFAULT_QUEUE_NAME) is True
+    deadline = time.monotonic() + 2.0
+    while not probe():
+        assert time.monotonic() < deadline, "the note's message never made the probe ask"
+        time.sleep(0.005)
+    # The longest-idle hungry worker was served (quiet); idle still waits, and no new
+    # message asks again before the interval.
+    assert redis_conn.zscore(scheduler.HUNGRY_KEY, "quiet") is None
+    assert redis_conn.zscore(scheduler.HUNGRY_KEY, "idle") is not None
+    assert probe() is False
+
+
 def test_a_failing_chunk_is_retried(
     redis_conn: Redis, paper_body: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:

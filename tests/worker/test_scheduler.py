@@ -329,9 +329,13 @@ def test_a_running_chunk_asks_for_idle_workers_only_when_its_records_saw_one(
     redis_conn: Redis, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A record's count of idle workers, younger than the probe's interval, stands in for
-    the probe's own ask when it is zero; a count above zero, or an old one, asks."""
+    the probe's own ask when it is zero; a count above zero, or an old one, asks. (So a
+    probe that could not subscribe to the hungry channel: one that did asks on its
+    messages, tests/worker/test_jobs.py.)"""
+    import worker.jobs
     from worker.jobs import SplitProbe
 
+    monkeypatch.setattr(worker.jobs, "_hunger_bell", lambda connection: None)
     asks: list[str | None] = []
     serve = scheduler.serve_hungry
     monkeypatch.setattr(scheduler, "serve_hungry", lambda *args: asks.append(serve(*args)) or asks[-1])
