@@ -13,6 +13,7 @@ write so that a synthesis disappears as a whole once nobody touched it for that 
 ``motionsynth:syn:{<id>}:shared``     string: what the starts compute once (seeds, dyad pool)
 ``motionsynth:syn:{<id>}:appraised``  hash: start index -> its appraisal as JSON, computed ahead
                                      of the merge; ``claim:<index>`` -> the worker computing it
+                                     (deleted once the synthesis is final)
 
 The braces are a Redis Cluster hash tag: all keys of one synthesis share a slot, so that a
 script touching several of them (a status read, a settle) could run on a Cluster. Scripts
@@ -821,6 +822,8 @@ class SynthesisStore:
         if changed:
             with self.connection.pipeline(transaction=False) as pipe:
                 self._refresh_ttl(pipe, synthesis_id, ttl)
+                if new_status in c.TERMINAL_STATUSES:  # only a merge reads them
+                    pipe.delete(self._key(synthesis_id, "appraised"))
                 events.publish(pipe, synthesis_id, events.STATUS)
                 pipe.execute()
         return bool(changed), previous

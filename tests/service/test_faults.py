@@ -67,11 +67,13 @@ def _busy_workers(url: str) -> int:
 def test_redis_sigkilled_and_restarted_every_accepted_synthesis_completes(
     redis_server: DurableRedis, tmp_path: Path, paper_body: dict[str, Any]
 ) -> None:
-    body = dict(paper_body, starts=8, options={"max_iterations": 40})
+    # 12 chunks of 4 short starts each (12 ms a chunk): 8-start syntheses were all done in
+    # 0.3 s at times, before a look saw both workers busy.
+    body = dict(paper_body, starts=48, options={"max_iterations": 40})
     with LocalService(redis_server.url, workers=2, log_dir=tmp_path, settings=FAST) as stack, \
             httpx.Client(base_url=stack.base_url, timeout=30) as client:
         ids = _submit_all(client, body, 12)
-        wait_until(lambda: _busy_workers(redis_server.url) == 2, 60, "both workers busy")
+        wait_until(lambda: _busy_workers(redis_server.url) == 2, 60, "both workers busy", interval=0.01)
         redis_server.kill()
 
         # While Redis is down: 503 with Retry-After, quickly, and /readyz says so.

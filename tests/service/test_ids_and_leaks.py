@@ -23,7 +23,7 @@ from service.processes import LocalService
 
 UNKNOWN = "0123456789abcdef0123456789abcdef"
 
-PARTS = (":chunks", ":starts", ":request", ":result", ":shared", ":objectives", "x", "-chunk-0")
+PARTS = (":chunks", ":starts", ":request", ":result", ":shared", ":objectives", ":appraised", "x", "-chunk-0")
 """Suffixes that name a synthesis' other keys or jobs (the scan below adds any new one)."""
 
 

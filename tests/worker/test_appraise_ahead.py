@@ -80,6 +80,7 @@ def test_a_chunk_that_ends_before_the_last_one_appraises_ahead_and_the_merge_rea
     firsts = {s["starts"][0] for s in snap.result["solutions"]}
     assert not set(made) & set(expected)  # the merge appraised none of those again
     assert firsts - set(made) <= set(expected)
+    assert not store.appraising(sid)  # only a merge reads them: gone with it
 
 
 def test_no_worker_appraises_ahead_while_a_chunk_is_queued_or_a_job_waits(
