@@ -206,6 +206,7 @@ class SplitProbe:
         self._queue_name = queue_name
         self._interval = interval
         self._next_ask = 0.0
+        self._asked = False
         self._idle = 0
         self._heard_at = -math.inf
         self._bell = _hunger_bell(connection)
@@ -233,11 +234,11 @@ class SplitProbe:
         now = time.monotonic()
         rung = self._rung()
         if self._bell is not None:  # every note is heard: ask at the first look and on a message
-            if not (rung or self._next_ask == 0.0):
+            if self._asked and not rung:
                 return False
         elif now < self._next_ask or (self._idle == 0 and now - self._heard_at < self._interval):
             return False
-        self._next_ask = now + self._interval
+        self._asked, self._next_ask = True, now + self._interval
         return scheduler.serve_hungry(self._connection, self._worker, self._queue_name) is not None
 
 

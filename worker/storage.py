@@ -617,27 +617,32 @@ class SynthesisStore:
 
     # -- appraisals computed ahead of the merge (worker.jobs.appraise_ahead) ---------------
 
+    def _ahead_commands(self, synthesis_id: str, ttl: int, queue_key: str) -> list[Command]:
+        """What an appraisal ahead's writes read in the same round trip, to say whether to
+        go on: the appraisals' TTL renewed, the synthesis' status, the length of the list
+        ``queue_key`` (rq's queue: there, another synthesis waits)."""
+        return [("expire", (self._key(synthesis_id, "appraised"), ttl), {}),
+                ("hget", (self._key(synthesis_id), "status"), {}),
+                ("llen", (queue_key,), {})]
+
     def claim_appraisals(
         self, synthesis_id: str, indices: Sequence[int], worker: str, ttl: int, queue_key: str
     ) -> tuple[list[int], str | None, int]:
         """Claim the appraisals of starts ``indices`` for ``worker``, those no other worker
-        has claimed, and read whether to go on, in one round trip: ``(the claimed indices in
-        their order, the synthesis' status, the length of the list queue_key)`` (rq's queue:
-        there, another synthesis waits)."""
+        has claimed: ``(the claimed indices in their order, status, waiting)``, the last two
+        read in the same round trip (:meth:`_ahead_commands`)."""
         key = self._key(synthesis_id, "appraised")
         *claimed, _, status, waiting = read_sync(self.connection, [
             *(("hsetnx", (key, f"claim:{i}", worker), {}) for i in indices),
-            ("expire", (key, ttl), {}),
-            ("hget", (self._key(synthesis_id), "status"), {}),
-            ("llen", (queue_key,), {}),
+            *self._ahead_commands(synthesis_id, ttl, queue_key),
         ])
         return [i for i, won in zip(indices, claimed) if won], _text(status), int(waiting)
 
     def save_appraisal(
         self, synthesis_id: str, index: int, appraisal: Any, ttl: int, queue_key: str
     ) -> tuple[str | None, int]:
-        """Keep a start's appraisal for the merge, and read whether to go on (as
-        :meth:`claim_appraisals`) in the same round trip: ``(status, waiting)``.
+        """Keep a start's appraisal for the merge: ``(status, waiting)``, read in the same
+        round trip (:meth:`_ahead_commands`).
 
         ``json.dumps``, not :func:`dumps`: a defects report may hold an infinite or NaN
         float, which orjson would write as ``null``, and the merge must read back what it
@@ -645,9 +650,7 @@ class SynthesisStore:
         key = self._key(synthesis_id, "appraised")
         _, _, status, waiting = read_sync(self.connection, [
             ("hset", (key, str(index), json.dumps(appraisal)), {}),
-            ("expire", (key, ttl), {}),
-            ("hget", (self._key(synthesis_id), "status"), {}),
-            ("llen", (queue_key,), {}),
+            *self._ahead_commands(synthesis_id, ttl, queue_key),
         ])
         return _text(status), int(waiting)
 
